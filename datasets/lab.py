@@ -21,11 +21,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from dgeo_graph import chain
+from dgeo_graph.georef import chain
 from dgeo_graph import conventions as _conventions
-from dgeo_graph.geodesy import PositionCRS, make_object_frame
+from dgeo_graph.geometry.geodesy import PositionCRS, make_object_frame
 from dgeo_graph.records import InsRecords, PhotoRecords
-from dgeo_graph.rotations import nav_from_body, roll_pitch_heading_from_nav_from_body
+from dgeo_graph.geometry.rotations import nav_from_body, roll_pitch_heading_from_nav_from_body
 from dgeo_graph.units import from_rad, to_rad
 
 #: the paper's §6 sensor accuracies

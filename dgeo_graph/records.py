@@ -11,11 +11,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .geodesy import PositionCRS
+from dgeo_graph.errors import DataError
 
-
-class DataError(ValueError):
-    """Input data that cannot be used as given (the message names the file and the item)."""
+from dgeo_graph.geometry.geodesy import PositionCRS
 
 
 @dataclass(frozen=True)

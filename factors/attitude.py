@@ -24,7 +24,7 @@ import gtsam
 import numpy as np
 
 from dgeo_graph import conventions as _conventions
-from dgeo_graph.rotations import _stack, log_so3, nav_from_body
+from dgeo_graph.geometry.rotations import _stack, log_so3, nav_from_body
 
 #: robust kernels offered by :func:`robust_noise_model` -> GTSAM mEstimator class
 ROBUST_KERNELS = {"huber": gtsam.noiseModel.mEstimator.Huber, "cauchy": gtsam.noiseModel.mEstimator.Cauchy}

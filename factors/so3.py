@@ -19,7 +19,7 @@ import math
 
 import numpy as np
 
-from dgeo_graph.rotations import skew
+from dgeo_graph.geometry.rotations import skew
 
 #: below this |w| [rad] the series forms are used (their truncation error is < 1e-16)
 _SMALL = 1e-4

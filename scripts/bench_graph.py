@@ -24,17 +24,9 @@ import time
 import gtsam
 import numpy as np
 
-from dgeo_graph.calibration import calibrate_linear, make_problem
+from dgeo_graph.estimate.problem import calibrate_linear, make_problem
 from dgeo_graph.datasets.lab import simulate_lab
-from dgeo_graph.nonlinear import (
-    MISALIGNMENT_KEY,
-    NonlinearOptions,
-    build_graph,
-    calibrate_nonlinear,
-    data_snooping,
-    levenberg_marquardt,
-    stochastic_model,
-)
+from dgeo_graph.estimate.angle_graph import MISALIGNMENT_KEY, NonlinearOptions, build_graph, calibrate_nonlinear, data_snooping, levenberg_marquardt, stochastic_model
 
 
 def layout(n: int) -> tuple:

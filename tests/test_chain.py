@@ -11,10 +11,12 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from dgeo_graph import chain, conventions
+from dgeo_graph.georef import chain
+from dgeo_graph import conventions
 from dgeo_graph.conventions import BLUH, PATB, PhotoConvention
-from dgeo_graph.geodesy import OBJECT_FROM_NAV_AXES, PositionCRS, make_object_frame, nav_from_ecef
-from dgeo_graph.rotations import SingularAttitudeError, angle_between, nav_from_body, orthonormality_error, rot_z
+from dgeo_graph.geometry.geodesy import OBJECT_FROM_NAV_AXES, PositionCRS, make_object_frame, nav_from_ecef
+from dgeo_graph.errors import SingularAttitudeError
+from dgeo_graph.geometry.rotations import angle_between, nav_from_body, orthonormality_error, rot_z
 from dgeo_graph.units import from_rad, to_rad, wrap
 
 ATOL_RAD = 1e-12  # [rad] the same chain evaluated two ways

@@ -10,7 +10,8 @@ from hypothesis import strategies as st
 
 from dgeo_graph import conventions
 from dgeo_graph.conventions import BLUH, PATB
-from dgeo_graph.rotations import SINGULAR_SIN, SingularAttitudeError, angle_between, orthonormality_error
+from dgeo_graph.geometry.rotations import SINGULAR_SIN, angle_between, orthonormality_error
+from dgeo_graph.errors import SingularAttitudeError
 from dgeo_graph.units import to_rad, wrap
 
 ATOL = 1e-12  # matrix elements (dimensionless)

@@ -9,12 +9,12 @@ import numpy as np
 import pyproj
 import pytest
 
-from dgeo_graph import chain
-from dgeo_graph import tool_conventions as tc
-from dgeo_graph.calibration import block_centre
+from dgeo_graph.georef import chain
+from dgeo_graph.conventions import tools as tc
+from dgeo_graph.estimate.problem import block_centre
 from dgeo_graph.cli import main as dgeo
-from dgeo_graph.detect import AngleTable, detect, detect_files
-from dgeo_graph.geodesy import PositionCRS, make_object_frame
+from dgeo_graph.estimate.detect import AngleTable, detect, detect_files
+from dgeo_graph.geometry.geodesy import PositionCRS, make_object_frame
 from dgeo_graph.records import InsRecords
 from dgeo_graph.units import from_rad
 

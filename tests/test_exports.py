@@ -8,16 +8,16 @@ import numpy as np
 import pycolmap
 import pytest
 
-from dgeo_graph import chain
-from dgeo_graph import tool_conventions as tc
+from dgeo_graph.georef import chain
+from dgeo_graph.conventions import tools as tc
 from dgeo_graph.cli import main as dgeo
 from dgeo_graph.datasets.lab import simulate_lab
-from dgeo_graph.eo import exterior_orientation
-from dgeo_graph.exports import TARGETS, write_export
-from dgeo_graph.geodesy import GridFrame, PositionCRS
-from dgeo_graph.io import InputError
+from dgeo_graph.georef.eo import exterior_orientation
+from dgeo_graph.io.exports import TARGETS, misalignment_from_metashape_offset_ypr, write_export
+from dgeo_graph.geometry.geodesy import GridFrame, PositionCRS
+from dgeo_graph.errors import InputError
 from dgeo_graph.records import InsRecords
-from dgeo_graph.rotations import angle_between
+from dgeo_graph.geometry.rotations import angle_between
 
 E = np.radians([0.21, 0.31, -0.15])
 ATOL_DEG = 1e-9  # the files carry 1e-10 deg
@@ -99,7 +99,7 @@ def test_metashape_opk_has_units_in_the_header(tmp_path, eo):
     assert any("EPSG:31466" in ln for ln in head)
     offset = next(ln for ln in head if "GPS/INS offset" in ln)
     yaw, pitch, roll = (float(offset.split(k)[1].split(",")[0].split()[0]) for k in ("yaw ", "pitch ", "roll "))
-    np.testing.assert_allclose(tc.misalignment_from_metashape_offset_ypr(*np.radians([yaw, pitch, roll])), E, atol=1e-7)
+    np.testing.assert_allclose(misalignment_from_metashape_offset_ypr(*np.radians([yaw, pitch, roll])), E, atol=1e-7)
 
 
 def test_opf_calibrated_cameras(tmp_path, sim, eo):
@@ -202,7 +202,7 @@ def test_metashape_ypr_from_a_projected_crs_names_the_geographic_crs_of_its_rows
 def test_geographic_3d_label_of_projected_crs(code, label):
     from pyproj import CRS
 
-    from dgeo_graph.exports import _geographic_3d_label
+    from dgeo_graph.io.exports import _geographic_3d_label
 
     assert _geographic_3d_label(CRS(code)) == label
 
@@ -264,7 +264,7 @@ def test_outputs_get_the_permissions_of_the_umask(tmp_path, eo):
     must have what open()/mkdir() give under the umask, as any tool's files do."""
     import stat
 
-    from dgeo_graph.results import write_json_atomic
+    from dgeo_graph.estimate.result import write_json_atomic
 
     old = os.umask(0o022)
     try:

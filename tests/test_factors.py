@@ -8,11 +8,12 @@ import numpy as np
 import pytest
 from gtsam.utils.numerical_derivative import numericalDerivative31, numericalDerivative32, numericalDerivative33, numericalDerivative11
 
-from dgeo_graph import chain, conventions
+from dgeo_graph.georef import chain
+from dgeo_graph import conventions
 from dgeo_graph import factors
 from dgeo_graph.factors import boresight as boresight_module
 from dgeo_graph.factors.so3 import right_jacobian_inverse_1
-from dgeo_graph.rotations import exp_so3, log_so3, nav_from_body
+from dgeo_graph.geometry.rotations import exp_so3, log_so3, nav_from_body
 
 JAC_ATOL = 1e-7  # numerical derivatives (central differences, step 1e-5) agree to ~1e-9
 KA, KN, KM = gtsam.symbol("c", 0), gtsam.symbol("n", 0), gtsam.symbol("m", 0)

@@ -10,24 +10,9 @@ import numpy as np
 import pyproj
 import pytest
 
-from dgeo_graph.geodesy import (
-    OBJECT_FROM_NAV_AXES,
-    WGS84,
-    GeodesyError,
-    GridDifferentialFrame,
-    GridFrame,
-    PositionCRS,
-    TangentFrame,
-    apply_lever_arm,
-    ecef_from_geodetic,
-    ellipsoid_of,
-    geodetic_from_ecef,
-    lever_arm_nav,
-    make_object_frame,
-    nav_from_ecef,
-    transport_rate_nav,
-)
-from dgeo_graph.rotations import angle_between, nav_from_body, orthonormality_error, rot_z
+from dgeo_graph.geometry.geodesy import OBJECT_FROM_NAV_AXES, WGS84, GridDifferentialFrame, GridFrame, PositionCRS, TangentFrame, apply_lever_arm, ecef_from_geodetic, ellipsoid_of, geodetic_from_ecef, lever_arm_nav, make_object_frame, nav_from_ecef, transport_rate_nav
+from dgeo_graph.errors import GeodesyError
+from dgeo_graph.geometry.rotations import angle_between, nav_from_body, orthonormality_error, rot_z
 
 ATOL_M = 1e-6  # 1 µm
 ATOL_M_INVERSE = 5e-6  # 5 µm: PROJ's closed-form (Bowring) ECEF -> geodetic height at aircraft heights

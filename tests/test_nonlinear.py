@@ -10,21 +10,12 @@ import json
 import numpy as np
 import pytest
 
-from dgeo_graph.calibration import calibrate_linear, make_problem
-from dgeo_graph.compare import linear_covariance_under_model
+from dgeo_graph.estimate.problem import calibrate_linear, make_problem
+from dgeo_graph.estimate.compare import linear_covariance_under_model
 from dgeo_graph.datasets import DATA_DIR
 from dgeo_graph.datasets.lab import simulate_lab
-from dgeo_graph.io import read_ins_csv, read_photo_csv
-from dgeo_graph.nonlinear import (
-    DEFAULT_INS_SIGMA,
-    DEFAULT_PHOTO_SIGMA,
-    NonlinearOptions,
-    angle_jacobians,
-    build_graph,
-    calibrate_nonlinear,
-    data_snooping,
-    stochastic_model,
-)
+from dgeo_graph.io.tables import read_ins_csv, read_photo_csv
+from dgeo_graph.estimate.angle_graph import DEFAULT_INS_SIGMA, DEFAULT_PHOTO_SIGMA, NonlinearOptions, angle_jacobians, build_graph, calibrate_nonlinear, data_snooping, stochastic_model
 from dgeo_graph.units import to_rad
 
 EXACT_RAD = 1e-9
@@ -182,7 +173,7 @@ def test_marginal_covariance_equals_reduced_model_and_redundancy():
 
 
 def test_angle_jacobians_against_central_differences():
-    from dgeo_graph import chain
+    from dgeo_graph.georef import chain
 
     sim = simulate_lab(np.random.default_rng(12), np.radians([3.0, -2.0, 5.0]), system="patb")
     problem = problem_of(sim)
@@ -271,7 +262,7 @@ def test_exclude_blunders(blundered, kernel):
 def test_iterative_snooping_removes_the_bad_photos_first(blundered):
     """Baarda's one-at-a-time snooping on the linearised model, from the LS estimate that
     the blunders distorted, peels off exactly the bad photos (worst first)."""
-    from dgeo_graph.nonlinear import iterative_data_snooping
+    from dgeo_graph.estimate.angle_graph import iterative_data_snooping
 
     problem, bad, truth = blundered
     result = calibrate_nonlinear(problem)
@@ -419,7 +410,7 @@ def test_levenberg_marquardt_matches_gtsam_on_builtin_factors():
     Python-driven LM reaches the same minimum."""
     import gtsam
 
-    from dgeo_graph.nonlinear import levenberg_marquardt
+    from dgeo_graph.estimate.angle_graph import levenberg_marquardt
 
     rng = np.random.default_rng(19)
     graph = gtsam.NonlinearFactorGraph()
@@ -449,7 +440,7 @@ def test_levenberg_marquardt_matches_gtsam_on_builtin_factors():
 def test_whitened_step_follows_key_order():
     import gtsam
 
-    from dgeo_graph.nonlinear import whitened_step
+    from dgeo_graph.estimate.angle_graph import whitened_step
 
     delta = gtsam.VectorValues()
     keys = [gtsam.symbol("n", 1), gtsam.symbol("c", 5), gtsam.symbol("m", 0)]
@@ -471,7 +462,7 @@ def test_single_photo_has_no_redundancy():
     assert np.all(np.isnan(result.extra["normalised_residuals"][0]["w_ins"]))
     assert result.blunders == ()
     assert np.all(np.isfinite(result.misalignment_std))
-    from dgeo_graph.results import _jsonable
+    from dgeo_graph.estimate.result import _jsonable
 
     json.dumps(_jsonable(result.to_json()), allow_nan=False)
 
@@ -479,7 +470,7 @@ def test_single_photo_has_no_redundancy():
 def test_global_test_of_the_sigmas(paper_problem):
     from scipy.stats import chi2
 
-    from dgeo_graph.nonlinear import chi2_quantile
+    from dgeo_graph.estimate.angle_graph import chi2_quantile
 
     for dof in (3, 24, 81, 30000):
         for p in (0.025, 0.975):
@@ -543,7 +534,7 @@ def cli_argv(command, photo, out, *extra):
 def numerical_tangent_jacobian(convention, angles, h=1e-6):
     """d log(R0^T R(a + d)) / d a by central differences of the convention's own matrix."""
     from dgeo_graph.conventions import get
-    from dgeo_graph.rotations import log_so3
+    from dgeo_graph.geometry.rotations import log_so3
 
     conv = get(convention)
     r0 = conv.image_from_object(*angles)
@@ -592,7 +583,7 @@ def test_photo_near_but_outside_the_singular_band_is_adjusted_and_linear_accepts
 
 def test_patb_phi_and_ins_pitch_at_their_singularities_are_refused():
     """The convention's own singular angle: PATB's is phi; the INS's is pitch."""
-    from dgeo_graph.io import InputError
+    from dgeo_graph.errors import InputError
 
     sim = simulate_lab(np.random.default_rng(3), system="patb")
     phi = sim.photo.phi.copy()
@@ -622,7 +613,7 @@ def test_patb_phi_and_ins_pitch_at_their_singularities_are_refused():
 def test_a_gtsam_runtime_error_is_one_line(tmp_path, capsys, monkeypatch):
     """Without the singularity check GTSAM itself meets the gimbal-lock photo ("Indeterminate
     linear system"): whatever GTSAM raises comes out as one line with its first line."""
-    from dgeo_graph import nonlinear
+    from dgeo_graph.estimate import angle_graph as nonlinear
     from dgeo_graph.cli import main as dgeo
 
     monkeypatch.setattr(nonlinear, "check_not_singular", lambda problem: None)

@@ -4,7 +4,7 @@ import json
 
 import numpy as np
 
-from dgeo_graph.calibration import calibrate_linear, make_problem
+from dgeo_graph.estimate.problem import calibrate_linear, make_problem
 from dgeo_graph.datasets.lab import simulate_lab
 
 

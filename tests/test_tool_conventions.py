@@ -5,11 +5,13 @@ import numpy as np
 import pyproj
 import pytest
 
-from dgeo_graph import chain
+from dgeo_graph.georef import chain
 from dgeo_graph import conventions as C
-from dgeo_graph import tool_conventions as tc
-from dgeo_graph.geodesy import OBJECT_FROM_NAV_AXES, PositionCRS, TangentFrame, ecef_from_geodetic, make_object_frame
-from dgeo_graph.rotations import SingularAttitudeError, angle_between, exp_so3, nav_from_body
+from dgeo_graph.conventions import tools as tc
+from dgeo_graph.geometry.geodesy import OBJECT_FROM_NAV_AXES, PositionCRS, TangentFrame, ecef_from_geodetic, make_object_frame
+from dgeo_graph.errors import SingularAttitudeError
+from dgeo_graph.geometry.rotations import angle_between, exp_so3, nav_from_body
+from dgeo_graph.io.exports import metashape_offset_ypr_from_misalignment, misalignment_from_metashape_offset_ypr
 
 ATOL = 1e-12
 D = np.radians
@@ -235,8 +237,8 @@ def test_metashape_offset_angles_compose_like_metashape():
     ypr2mat(ins ypr): the camera built that way equals our chain with misalignment e."""
     rng = np.random.default_rng(9)
     e = D(np.array([0.7, -0.4, 1.3]))
-    off = tc.metashape_offset_ypr_from_misalignment(e)
-    np.testing.assert_allclose(tc.misalignment_from_metashape_offset_ypr(*off), e, atol=1e-12)
+    off = metashape_offset_ypr_from_misalignment(e)
+    np.testing.assert_allclose(misalignment_from_metashape_offset_ypr(*off), e, atol=1e-12)
     for roll, pitch, heading in rng.uniform(-0.5, 0.5, (10, 3)):
         ins_ypr = tc.ypr_angles(tc.ypr_image_from_object(*tc.ypr_angles(np.eye(3))))  # warm-up: identity round trip
         assert np.allclose(ins_ypr, 0.0)

@@ -17,11 +17,12 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from dgeo_graph import trajectory as T
+from dgeo_graph.io import trajectory as T
 from dgeo_graph.cli import main as dgeo
-from dgeo_graph.geodesy import ecef_from_geodetic, geodetic_from_ecef, nav_from_ecef
-from dgeo_graph.io import InputError, read_ins_csv
-from dgeo_graph.rotations import angle_between, nav_from_body
+from dgeo_graph.geometry.geodesy import ecef_from_geodetic, geodetic_from_ecef, nav_from_ecef
+from dgeo_graph.errors import InputError
+from dgeo_graph.io.tables import read_ins_csv
+from dgeo_graph.geometry.rotations import angle_between, nav_from_body
 
 ATOL_RAD = 1e-9  # the issue's bound for attitudes
 ATOL_M = 1e-6  # 1 um
@@ -157,7 +158,7 @@ _CHILD = textwrap.dedent(
     """
     import json, sys
     import numpy as np
-    from dgeo_graph import trajectory as T
+    from dgeo_graph.io import trajectory as T
 
     def hwm_mb():
         for line in open("/proc/self/status"):
@@ -438,8 +439,8 @@ def test_dgeo_interpolate_refuses_impossible_seconds(small_flight, capsys, flag,
 def test_dgeo_calibrate_straight_from_trajectory_and_events(tmp_path, capsys):
     """calibrate --trajectory --events: the photo angles are made from the analytic motion
     at the exposure times with a known misalignment; the linear adjustment recovers it."""
-    from dgeo_graph import chain
-    from dgeo_graph.geodesy import TangentFrame
+    from dgeo_graph.georef import chain
+    from dgeo_graph.geometry.geodesy import TangentFrame
     from dgeo_graph.units import from_rad
 
     m = Motion(rate_deg_s=20.0, roll_deg=6.0, pitch_deg=-4.0)
@@ -629,8 +630,8 @@ def test_interpolated_sigmas_are_written_and_calibrate_uses_them_from_the_file(t
     `dgeo interpolate` carries the interpolated sigmas (read back by read_ins_csv: the
     analytic values at the exposures), and `calibrate INS.csv --method nonlinear` gives
     the same estimate, standard deviations and s0 as `calibrate --trajectory --events`."""
-    from dgeo_graph import chain
-    from dgeo_graph.geodesy import TangentFrame
+    from dgeo_graph.georef import chain
+    from dgeo_graph.geometry.geodesy import TangentFrame
     from dgeo_graph.units import from_rad
 
     m = Motion(rate_deg_s=20.0, roll_deg=6.0, pitch_deg=-4.0)

@@ -26,13 +26,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .geodesy import GeodesyError, PositionCRS
-from .records import InsRecords, PhotoRecords
-from .units import check_unit, from_rad, to_rad
+from dgeo_graph.errors import InputError
 
-
-class InputError(ValueError):
-    """A user's input that cannot be used: the message is one line naming file, line, column."""
+from dgeo_graph.errors import GeodesyError
+from dgeo_graph.geometry.geodesy import PositionCRS
+from dgeo_graph.records import InsRecords, PhotoRecords
+from dgeo_graph.units import check_unit, from_rad, to_rad
 
 
 #: largest plausible magnitude of each angle, in half turns (1 = 180 deg)

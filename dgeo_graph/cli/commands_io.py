@@ -14,13 +14,14 @@ import os
 
 import numpy as np
 
-from . import tool_conventions  # noqa: F401  (registers the tools' conventions)
-from .exports import TARGETS, write_export
-from .geodesy import PositionCRS
-from .io import InputError, position_crs_from_user
-from .results import write_json_atomic
-from .trajectory import DEFAULT_MAX_GAP, OUTPUT_CRS, ins_csv_columns, ins_from_trajectory, trajectory_format, write_ins_csv
-from .units import ANGLE_UNITS
+from dgeo_graph.conventions import tools as tool_conventions  # noqa: F401  (registers the tools' conventions)
+from dgeo_graph.io.exports import TARGETS, write_export
+from dgeo_graph.geometry.geodesy import PositionCRS
+from dgeo_graph.errors import InputError
+from dgeo_graph.io.tables import position_crs_from_user
+from dgeo_graph.estimate.result import write_json_atomic
+from dgeo_graph.io.trajectory import DEFAULT_MAX_GAP, OUTPUT_CRS, ins_csv_columns, ins_from_trajectory, trajectory_format, write_ins_csv
+from dgeo_graph.units import ANGLE_UNITS
 
 #: Settings keys the trajectory flags fill
 IO_KEYS = ("trajectory", "events", "format", "latency", "max_gap")
@@ -213,7 +214,7 @@ def add_detect_parser(subparsers):
 
 
 def run_detect(args) -> int:
-    from .detect import PLAUSIBLE_NOISE_GON, detect_files
+    from dgeo_graph.estimate.detect import PLAUSIBLE_NOISE_GON, detect_files
 
     origin = None
     if args.origin:

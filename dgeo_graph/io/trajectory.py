@@ -80,11 +80,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .geodesy import WGS84, PositionCRS, ecef_from_geodetic, geodetic_from_ecef, nav_from_ecef
-from .io import InputError, atomic_writer, id_column, number_column, read_table, require_columns
-from .records import InsRecords
-from .rotations import nav_from_body, roll_pitch_heading_from_nav_from_body
-from .units import check_unit, from_rad, to_rad
+from dgeo_graph.geometry.geodesy import WGS84, PositionCRS, ecef_from_geodetic, geodetic_from_ecef, nav_from_ecef
+from dgeo_graph.errors import InputError
+from dgeo_graph.io.tables import atomic_writer, id_column, number_column, read_table, require_columns
+from dgeo_graph.records import InsRecords
+from dgeo_graph.geometry.rotations import nav_from_body, roll_pitch_heading_from_nav_from_body
+from dgeo_graph.units import check_unit, from_rad, to_rad
 
 #: the 17 fields of an SBET record, in file order
 SBET_FIELDS = (

@@ -15,16 +15,19 @@ import sys
 
 import numpy as np
 
-from . import commands_io, conventions
-from .calibration import calibrate_linear, make_problem
-from .eo import exterior_orientation
-from .geodesy import OBJECT_FRAMES, GeodesyError
-from .io import InputError, check_output_file, read_ins_csv, read_photo_csv, write_eo_csv
-from .project import Settings, load_project, parse_triple, resolve
-from .records import DataError
-from .results import write_json_atomic
-from .rotations import SingularAttitudeError
-from .units import ANGLE_UNITS, from_rad, to_rad
+from dgeo_graph.cli import commands_io
+from dgeo_graph import conventions
+from dgeo_graph.estimate.problem import calibrate_linear, make_problem
+from dgeo_graph.georef.eo import exterior_orientation
+from dgeo_graph.geometry.geodesy import OBJECT_FRAMES
+from dgeo_graph.errors import GeodesyError
+from dgeo_graph.errors import InputError
+from dgeo_graph.io.tables import check_output_file, read_ins_csv, read_photo_csv, write_eo_csv
+from dgeo_graph.project.settings import Settings, load_project, parse_triple, resolve
+from dgeo_graph.errors import DataError
+from dgeo_graph.estimate.result import write_json_atomic
+from dgeo_graph.errors import SingularAttitudeError
+from dgeo_graph.units import ANGLE_UNITS, from_rad, to_rad
 
 USER_ERRORS = (InputError, DataError, GeodesyError, SingularAttitudeError, np.linalg.LinAlgError)
 
@@ -186,7 +189,7 @@ def _problem(settings: Settings):
 
 def nonlinear_options(settings: Settings):
     """NonlinearOptions from the settings (sigmas converted to radians here, at the edge)."""
-    from .nonlinear import NonlinearOptions
+    from dgeo_graph.estimate.angle_graph import NonlinearOptions
 
     for key, unit in (("ins_sigma", settings.ins_sigma_unit), ("photo_sigma", settings.photo_sigma_unit)):
         value = getattr(settings, key)
@@ -221,7 +224,7 @@ def nonlinear_options(settings: Settings):
 def _calibrate(settings: Settings, problem):
     if settings.method == "linear":
         return calibrate_linear(problem)
-    from .nonlinear import calibrate_nonlinear
+    from dgeo_graph.estimate.angle_graph import calibrate_nonlinear
 
     return calibrate_nonlinear(problem, nonlinear_options(settings))
 
@@ -359,7 +362,7 @@ def cmd_convert(args) -> int:
 
 
 def cmd_compare(args) -> int:
-    from .compare import compare, format_table
+    from dgeo_graph.estimate.compare import compare, format_table
 
     settings, project_path = _settings(args, ("ins", "photo", "truth", *_COMMON_KEYS, *_NONLINEAR_KEYS), "project")
     out = _check_output(settings, project_path, required=False)
@@ -394,7 +397,7 @@ def _check_truth(path: str, truth) -> None:
 
 
 def demo_project_path() -> str:
-    from .datasets import DATA_DIR
+    from dgeo_graph.datasets import DATA_DIR
 
     return str(DATA_DIR / "lab_demo" / "project.toml")
 
@@ -409,7 +412,7 @@ def cmd_demo(args) -> int:
     print(f"dgeo demo: the shipped lab calibration ({path})")
     true_e = np.asarray(truth["misalignment_deg"])
     print("true misalignment [deg]  " + "  ".join(f"e_{a} = {v:+.4f}" for a, v in zip("xyz", true_e)))
-    from .nonlinear import calibrate_nonlinear
+    from dgeo_graph.estimate.angle_graph import calibrate_nonlinear
 
     results = [calibrate_linear(problem), calibrate_nonlinear(problem, nonlinear_options(settings))]
     for result in results:

@@ -47,12 +47,13 @@ from dataclasses import dataclass
 import gtsam
 import numpy as np
 
-from . import factors
-from .calibration import CalibrationProblem, calibrate_linear
-from .results import CalibrationResult
-from .io import InputError
-from .rotations import SINGULAR_SIN, SingularAttitudeError, exp_so3, log_so3, orthonormality_error, roll_pitch_heading_from_nav_from_body
-from .units import from_rad, to_rad
+from dgeo_graph import factors
+from dgeo_graph.estimate.problem import CalibrationProblem, calibrate_linear
+from dgeo_graph.estimate.result import CalibrationResult
+from dgeo_graph.errors import InputError
+from dgeo_graph.geometry.rotations import SINGULAR_SIN, exp_so3, log_so3, orthonormality_error, roll_pitch_heading_from_nav_from_body
+from dgeo_graph.errors import SingularAttitudeError
+from dgeo_graph.units import from_rad, to_rad
 
 #: the paper's §6 sensor accuracies, used when neither options nor records give sigmas
 DEFAULT_INS_SIGMA = tuple(float(v) for v in np.radians([0.005, 0.005, 0.025]))  # roll, pitch, heading

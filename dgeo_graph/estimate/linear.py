@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .rotations import skew
+from dgeo_graph.geometry.rotations import skew
 
 
 @dataclass(frozen=True)

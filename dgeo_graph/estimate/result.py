@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .units import from_rad
+from dgeo_graph.units import from_rad
 
 
 def residual_std(residuals) -> np.ndarray:
@@ -116,7 +116,7 @@ def _jsonable(value):
 def write_json_atomic(path, payload: dict) -> None:
     """Write JSON to ``path`` through a temporary file in the same folder: never half-written
     (:func:`dgeo_graph.io.atomic_writer`: folder check, no device replaced, umask, cleanup)."""
-    from .io import atomic_writer  # io does not import this module: no cycle
+    from dgeo_graph.io.tables import atomic_writer  # io does not import this module: no cycle
 
     with atomic_writer(path) as fh:
         json.dump(_jsonable(payload), fh, indent=2)

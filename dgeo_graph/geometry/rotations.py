@@ -40,17 +40,11 @@ from __future__ import annotations
 
 import numpy as np
 
+from dgeo_graph.errors import SingularAttitudeError
+
 #: |sin(pitch)| above which roll and heading cannot be separated (pitch within
 #: about 0.0081 deg = 0.009 gon of +-90 deg): reported as an error, not returned.
 SINGULAR_SIN = 1.0 - 1e-8
-
-
-class SingularAttitudeError(ValueError):
-    """An Euler-angle extraction met its singular (gimbal-lock) configuration."""
-
-    def __init__(self, message: str, indices):
-        super().__init__(message)
-        self.indices = np.atleast_1d(np.asarray(indices))
 
 
 def _stack(rows):

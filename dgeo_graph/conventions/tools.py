@@ -72,11 +72,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import chain
-from . import conventions as _conventions
-from .conventions import PhotoConvention
-from .geodesy import OBJECT_FROM_NAV_AXES, LocalLevelFrame  # noqa: F401  (LocalLevelFrame: re-exported)
-from .rotations import _raise_if_singular, nav_from_body, roll_pitch_heading_from_nav_from_body, rot_x, rot_y, rot_z
+from dgeo_graph.conventions.registry import NAV_CONVENTIONS, PhotoConvention, get_any, get_nav, is_nav_convention, register, register_nav  # noqa: F401  (re-exported)
+from dgeo_graph.geometry.geodesy import OBJECT_FROM_NAV_AXES, LocalLevelFrame  # noqa: F401  (LocalLevelFrame: re-exported)
+from dgeo_graph.geometry.rotations import _raise_if_singular, nav_from_body, roll_pitch_heading_from_nav_from_body, rot_x, rot_y, rot_z
 
 #: photogrammetric image (x right, y top, z back) from INS body (x forward, y right, z down)
 #: for a camera looking along body z with the image top towards the front
@@ -116,7 +114,7 @@ def opk_angles(image_from_object):
     return phi, omega, kappa
 
 
-OPK = _conventions.register(
+OPK = register(
     PhotoConvention(
         name="opk",
         middle_angle=0,  # Rx(omega) Ry(phi) Rz(kappa)
@@ -195,27 +193,8 @@ DJI = PhotoConvention(
     aliases=("dji",),
 )
 
-#: nav-frame conventions (object = local level ENU at each photo)
-NAV_CONVENTIONS = {}
-for _c in (YPR, DJI):
-    for _k in (_c.name, *_c.aliases):
-        NAV_CONVENTIONS[_k] = _c
-
-
-def get_nav(name: str) -> PhotoConvention:
-    try:
-        return NAV_CONVENTIONS[name.lower()]
-    except KeyError:
-        raise KeyError(f"unknown yaw/pitch/roll convention {name!r}; expected one of {', '.join(sorted({c.name for c in NAV_CONVENTIONS.values()}))}") from None
-
-
-def get_any(name: str) -> PhotoConvention:
-    """A convention of the core registry or of :data:`NAV_CONVENTIONS`."""
-    return _conventions.get_any(name)
-
-
-def is_nav_convention(convention) -> bool:
-    return any(convention is c for c in NAV_CONVENTIONS.values())
+register_nav(YPR)
+register_nav(DJI)
 
 
 # -- the tools -----------------------------------------------------------------------------
@@ -268,34 +247,6 @@ def colmap_cam_from_world(image_from_world, centre_world):
     return r, t
 
 
-def metashape_offset_ypr_from_misalignment(misalignment, model: str = "exact"):
-    """Metashape's GNSS/INS offset angles (yaw, pitch, roll) [rad] for our misalignment e.
-
-    Metashape composes the camera from the INS ("antenna") frame as
-    ``camera_from_antenna = diag(1,-1,-1) * ypr2mat(offset)`` (Agisoft scripts), with the
-    INS frame in image-like axes (its own yaw/pitch/roll through ``ypr2mat``); ours is
-    ``image_from_ins_image = IMAGE_FROM_BODY R(e) IMAGE_FROM_BODY^T``. So
-    ``ypr2mat(offset) = IMAGE_FROM_BODY R(e) IMAGE_FROM_BODY^T``.
-
-    Not verified against Metashape itself: no published numerical example of the offset
-    was available, so the composition above (from Agisoft's scripts) is the only source
-    and the tests check self-consistency, not Metashape's numbers. Check one photo in
-    Metashape before relying on the offset; the exported camera angles do not depend on it.
-    """
-    m = chain.misalignment_matrix(misalignment, model)
-    if model == "first-order":
-        u, _, vt = np.linalg.svd(m)
-        m = u @ vt
-    enu_like = IMAGE_FROM_BODY @ m @ IMAGE_FROM_BODY.T
-    return ypr_angles(_t(enu_like))
-
-
-def misalignment_from_metashape_offset_ypr(yaw, pitch, roll):
-    """Inverse of :func:`metashape_offset_ypr_from_misalignment` (model ``exact``) -> e [rad]."""
-    from .rotations import log_so3
-
-    r = IMAGE_FROM_BODY.T @ ypr_enu_from_image(yaw, pitch, roll) @ IMAGE_FROM_BODY
-    return -log_so3(r)
 
 
 __all__ = [
@@ -313,6 +264,4 @@ __all__ = [
     "get_any",
     "colmap_cam_from_world",
     "photogrammetric_image_from_image",
-    "metashape_offset_ypr_from_misalignment",
-    "misalignment_from_metashape_offset_ypr",
 ]

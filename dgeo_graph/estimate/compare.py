@@ -23,12 +23,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import factors, linear
-from .calibration import CalibrationProblem, calibrate_linear
-from .nonlinear import NonlinearOptions, calibrate_nonlinear, stochastic_model
-from .results import CalibrationResult, _jsonable
-from .rotations import exp_so3, skew
-from .units import from_rad, to_rad
+from dgeo_graph import factors
+from dgeo_graph.estimate import linear
+from dgeo_graph.estimate.problem import CalibrationProblem, calibrate_linear
+from dgeo_graph.estimate.angle_graph import NonlinearOptions, calibrate_nonlinear, stochastic_model
+from dgeo_graph.estimate.result import CalibrationResult, _jsonable
+from dgeo_graph.geometry.rotations import exp_so3, skew
+from dgeo_graph.units import from_rad, to_rad
 
 COMPONENTS = ("e_x", "e_y", "e_z")
 

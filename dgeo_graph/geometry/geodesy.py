@@ -35,7 +35,9 @@ from dataclasses import dataclass
 import numpy as np
 import pyproj
 
-from .rotations import _stack, rot_z
+from dgeo_graph.errors import GeodesyError
+
+from dgeo_graph.geometry.rotations import _stack, rot_z
 
 #: T_n^E: nav (NED) -> object (ENU) axis change (paper §4)
 OBJECT_FROM_NAV_AXES = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
@@ -43,10 +45,6 @@ OBJECT_FROM_NAV_AXES = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1
 OBJECT_FRAMES = ("tangent", "grid", "grid-differential", "local-level")
 #: the object frame of the yaw/pitch/roll conventions (and only theirs)
 LOCAL_LEVEL = "local-level"
-
-
-class GeodesyError(ValueError):
-    """A CRS or position the geodesy cannot handle faithfully."""
 
 
 @dataclass(frozen=True)

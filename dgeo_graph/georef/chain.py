@@ -23,27 +23,15 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import conventions as _conventions
-from .geodesy import OBJECT_FROM_NAV_AXES, GridFrame, TangentFrame
-from .rotations import SingularAttitudeError, exp_so3, nav_from_body
-
-MISALIGNMENT_MODELS = ("exact", "first-order")
+from dgeo_graph import conventions as _conventions
+from dgeo_graph.geometry.geodesy import OBJECT_FROM_NAV_AXES, GridFrame, TangentFrame
+from dgeo_graph.errors import SingularAttitudeError
+from dgeo_graph.geometry.rotations import nav_from_body
+from dgeo_graph.georef.misalignment import MISALIGNMENT_MODELS, misalignment_matrix  # noqa: F401  (re-exported)
 
 #: epochs per chunk of the element-wise chain: keeps the working set in cache and the
 #: memory bounded whatever N is
 CHUNK = 32768
-
-
-def misalignment_matrix(misalignment, model: str = "exact"):
-    """R(e): camera body from INS body for e = (e_x, e_y, e_z) [rad]; (3,) -> (3, 3)."""
-    e = np.asarray(misalignment, dtype=float)
-    if model == "first-order":
-        ex, ey, ez = e[..., 0], e[..., 1], e[..., 2]
-        one = np.ones_like(ex)
-        return np.stack([np.stack([one, ez, -ey], -1), np.stack([-ez, one, ex], -1), np.stack([ey, -ex, one], -1)], -2)
-    if model == "exact":
-        return exp_so3(-e)
-    raise ValueError(f"unknown misalignment model {model!r}; expected one of {', '.join(MISALIGNMENT_MODELS)}")
 
 
 def _convention(system):

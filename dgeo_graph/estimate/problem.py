@@ -15,14 +15,16 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import chain, linear
-from . import conventions as _conventions
-from .geodesy import ecef_from_geodetic, geodetic_from_ecef, make_object_frame
-from .io import InputError
-from .records import InsRecords, PhotoRecords, match_ids
-from .results import CalibrationResult
-from .rotations import SingularAttitudeError, nav_from_body
-from .units import wrap
+from dgeo_graph.georef import chain
+from dgeo_graph.estimate import linear
+from dgeo_graph import conventions as _conventions
+from dgeo_graph.geometry.geodesy import ecef_from_geodetic, geodetic_from_ecef, make_object_frame
+from dgeo_graph.errors import InputError
+from dgeo_graph.records import InsRecords, PhotoRecords, match_ids
+from dgeo_graph.estimate.result import CalibrationResult
+from dgeo_graph.errors import SingularAttitudeError
+from dgeo_graph.geometry.rotations import nav_from_body
+from dgeo_graph.units import wrap
 
 
 def block_centre(ins: InsRecords):

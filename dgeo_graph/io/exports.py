@@ -43,12 +43,16 @@ import tempfile
 
 import numpy as np
 
-from . import conventions as _conventions
-from . import tool_conventions as _tools
-from .eo import ExteriorOrientation
-from .geodesy import GeodesyError, GridFrame, TangentFrame, angular_units
-from .io import InputError, apply_umask, atomic_writer
-from .units import from_rad
+from dgeo_graph import conventions as _conventions
+from dgeo_graph.conventions import tools as _tools
+from dgeo_graph.georef.eo import ExteriorOrientation
+from dgeo_graph.errors import GeodesyError
+from dgeo_graph.geometry.geodesy import GridFrame, TangentFrame, angular_units
+from dgeo_graph.errors import InputError
+from dgeo_graph.io.tables import apply_umask, atomic_writer
+from dgeo_graph.georef.misalignment import misalignment_matrix
+from dgeo_graph.geometry.rotations import log_so3
+from dgeo_graph.units import from_rad
 
 TARGETS = ("pix4d", "metashape", "opf", "colmap", "patb", "bluh")
 
@@ -216,7 +220,7 @@ def _write_metashape(path, eo, orientation=None):
     with atomic_writer(path) as fh:
         fh.write(f"# dgeo-graph camera reference for Agisoft Metashape: CRS {crs_text}\n")
         if eo.misalignment is not None:
-            off = np.degrees(_tools.metashape_offset_ypr_from_misalignment(eo.misalignment, eo.misalignment_model))
+            off = np.degrees(metashape_offset_ypr_from_misalignment(eo.misalignment, eo.misalignment_model))
             fh.write(
                 "# the camera angles below include the INS-camera misalignment; as a Metashape GPS/INS offset it is "
                 f"yaw {off[0]:.6f}, pitch {off[1]:.6f}, roll {off[2]:.6f} [deg] (do not apply it twice; derived from Agisoft's "
@@ -393,3 +397,30 @@ def write_export(target: str, path, eo: ExteriorOrientation, **options) -> None:
         _write_colmap(path, eo, **options)
     else:
         _write_records(path, eo, target)
+
+def metashape_offset_ypr_from_misalignment(misalignment, model: str = "exact"):
+    """Metashape's GNSS/INS offset angles (yaw, pitch, roll) [rad] for our misalignment e.
+
+    Metashape composes the camera from the INS ("antenna") frame as
+    ``camera_from_antenna = diag(1,-1,-1) * ypr2mat(offset)`` (Agisoft scripts), with the
+    INS frame in image-like axes (its own yaw/pitch/roll through ``ypr2mat``); ours is
+    ``image_from_ins_image = IMAGE_FROM_BODY R(e) IMAGE_FROM_BODY^T``. So
+    ``ypr2mat(offset) = IMAGE_FROM_BODY R(e) IMAGE_FROM_BODY^T``.
+
+    Not verified against Metashape itself: no published numerical example of the offset
+    was available, so the composition above (from Agisoft's scripts) is the only source
+    and the tests check self-consistency, not Metashape's numbers. Check one photo in
+    Metashape before relying on the offset; the exported camera angles do not depend on it.
+    """
+    m = misalignment_matrix(misalignment, model)
+    if model == "first-order":
+        u, _, vt = np.linalg.svd(m)
+        m = u @ vt
+    enu_like = _tools.IMAGE_FROM_BODY @ m @ _tools.IMAGE_FROM_BODY.T
+    return _tools.ypr_angles(_t(enu_like))
+
+
+def misalignment_from_metashape_offset_ypr(yaw, pitch, roll):
+    """Inverse of :func:`metashape_offset_ypr_from_misalignment` (model ``exact``) -> e [rad]."""
+    r = _tools.IMAGE_FROM_BODY.T @ _tools.ypr_enu_from_image(yaw, pitch, roll) @ _tools.IMAGE_FROM_BODY
+    return -log_so3(r)

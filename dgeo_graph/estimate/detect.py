@@ -49,13 +49,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import conventions as _conventions
-from . import tool_conventions as _tools
-from .calibration import calibrate_linear, make_problem
-from .geodesy import GeodesyError, check_grid_axes
-from .records import InsRecords, PhotoRecords
-from .rotations import SingularAttitudeError, nav_from_body, rot_z
-from .units import from_rad, to_rad
+from dgeo_graph import conventions as _conventions
+from dgeo_graph.conventions import tools as _tools
+from dgeo_graph.estimate.problem import calibrate_linear, make_problem
+from dgeo_graph.errors import GeodesyError
+from dgeo_graph.geometry.geodesy import check_grid_axes
+from dgeo_graph.records import InsRecords, PhotoRecords
+from dgeo_graph.errors import SingularAttitudeError
+from dgeo_graph.geometry.rotations import nav_from_body, rot_z
+from dgeo_graph.units import from_rad, to_rad
 
 #: INS variants: name -> function (roll, pitch, heading) -> (roll, pitch, heading)
 INS_VARIANTS = {
@@ -278,7 +280,7 @@ def _describe(c) -> str:
 
 def detect_files(ins_path, photo_path, crs, origin=None, noise_gon: float = PLAUSIBLE_NOISE_GON) -> dict:
     """Read an INS CSV and a photo CSV by their header names (angles as raw numbers) and detect."""
-    from .io import read_ins_csv, read_photo_csv, read_table
+    from dgeo_graph.io.tables import read_ins_csv, read_photo_csv, read_table
 
     # 'gon' is the widest unit the readers accept (heading up to 400, phi/omega/kappa up to
     # 400): reading in it and converting back returns the raw numbers

@@ -28,8 +28,8 @@ try:  # Python >= 3.11
 except ModuleNotFoundError:  # pragma: no cover - Python 3.10
     import tomli as tomllib
 
-from .geodesy import OBJECT_FRAMES
-from .io import InputError
+from dgeo_graph.geometry.geodesy import OBJECT_FRAMES
+from dgeo_graph.errors import InputError
 
 UNITS = ("deg", "gon", "rad")
 
@@ -194,7 +194,7 @@ def resolve(project: dict, flags: dict) -> Settings:
     # a project's photo_sigma is in its own system's angle order: under another --system
     # with other angles (phi/omega/kappa vs yaw/pitch/roll) it would be misread
     if "system" in from_flags and "photo_sigma" in project and "photo_sigma" not in from_flags and "system" in project:
-        from .conventions import get_any
+        from dgeo_graph.conventions import get_any
 
         try:
             before, after = get_any(project["system"]).angle_names, get_any(merged["system"]).angle_names

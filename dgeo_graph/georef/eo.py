@@ -11,12 +11,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import chain
-from . import conventions as _conventions
-from .calibration import check_frame, default_frame, resolve_origin
-from .geodesy import make_object_frame
-from .records import InsRecords
-from .rotations import SingularAttitudeError
+from dgeo_graph.georef import chain
+from dgeo_graph import conventions as _conventions
+from dgeo_graph.estimate.problem import check_frame, default_frame, resolve_origin
+from dgeo_graph.geometry.geodesy import make_object_frame
+from dgeo_graph.records import InsRecords
+from dgeo_graph.errors import SingularAttitudeError
 
 
 def _ids_at(ids, indices, limit: int = 5) -> str:

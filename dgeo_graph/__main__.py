@@ -1,0 +1,7 @@
+"""``python -m dgeo_graph``: the ``dgeo`` command."""
+
+import sys
+
+from dgeo_graph.cli.main import main
+
+sys.exit(main())

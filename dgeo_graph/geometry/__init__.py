@@ -1,0 +1,1 @@
+"""Geometry: rotations (the conventions spec), quaternions, geodesy and CRSs (pyproj), object frames."""
