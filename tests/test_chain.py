@@ -232,10 +232,10 @@ def test_nav_from_body_from_photo_inverts_the_chain(frame_name, system, model):
         assert err.max() < 1e-11
 
 
-def test_body_from_image_photogrammetric_is_the_papers_b():
+def test_camera_body_from_object_photogrammetric_is_the_papers_b():
     phi, omega, kappa = 0.01, -0.02, 2.3
     for conv in (BLUH, PATB):
-        b = chain.body_from_image_photogrammetric(phi, omega, kappa, conv.name)
+        b = chain.camera_body_from_object_photogrammetric(phi, omega, kappa, conv.name)
         np.testing.assert_allclose(b, conv.image_from_body.T @ conv.image_from_object(phi, omega, kappa), atol=0)
 
 

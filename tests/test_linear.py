@@ -109,7 +109,7 @@ def test_exact_rotation_data_give_sin_of_the_angle(system, frame, size_deg):
     theta = size_deg * DEG
     e = theta * U
     problem = noise_free_problem(e, system, frame)
-    x = linear.adjust(problem.body_from_image_photo, problem.body_from_object).misalignment
+    x = linear.adjust(problem.camera_body_from_object_photo, problem.body_from_object).misalignment
     np.testing.assert_allclose(x, np.sin(theta) * U, atol=1e-15, rtol=0)
     ratio = (x - e) / (-(theta**3) / 6.0 * U)
     assert np.all((0.9995 - theta**2 / 20 < ratio) & (ratio < 1.0 + 1e-5))  # sin x - x = -x^3/6 (1 - x^2/20 ...)
@@ -166,7 +166,7 @@ def noisy_runs(system, frame, ins_sigma, photo_sigma, seeds=N_SEEDS):
     for seed in range(seeds):
         sim = lab.simulate_lab(np.random.default_rng(1000 + seed), system=system, frame=frame, ins_sigma=ins_sigma, photo_sigma=photo_sigma)
         problem = calibration.make_problem(sim.ins, sim.photo, system, frame, sim.origin)
-        sol = linear.adjust(problem.body_from_image_photo, problem.body_from_object)
+        sol = linear.adjust(problem.camera_body_from_object_photo, problem.body_from_object)
         errors.append(sol.misalignment - sim.truth["misalignment"])
         reported_var.append(sol.std**2)
         theory_var.append(theoretical_variance(problem, sim, ins_sigma, photo_sigma))
@@ -233,7 +233,7 @@ def test_calibrate_linear_wraps_the_adjustment():
     sim = lab.simulate_lab(np.random.default_rng(21))
     problem = calibration.make_problem(sim.ins, sim.photo, "bluh", "tangent", sim.origin)
     result = calibration.calibrate_linear(problem)
-    sol = linear.adjust(problem.body_from_image_photo, problem.body_from_object)
+    sol = linear.adjust(problem.camera_body_from_object_photo, problem.body_from_object)
     np.testing.assert_array_equal(result.misalignment, sol.misalignment)
     np.testing.assert_array_equal(result.misalignment_cov, sol.covariance)
     assert result.misalignment_model == "first-order" and result.extra["redundancy"] == 3 * 28 - 3

@@ -45,7 +45,7 @@ def linear_covariance_under_model(problem: CalibrationProblem, ins_angle_cov, ph
     solution of error-free data is sin|e| e/|e| whatever the D_i, so to first order in the
     errors the estimate moves by Q sum A_i^T dl_i with dl = vec(B [xi_B]x) + vec(R(e) [xi_N]x D).
     """
-    b = problem.body_from_image_photo
+    b = problem.camera_body_from_object_photo
     d = problem.body_from_object
     ins = problem.ins
     j_ins = factors.nav_from_body_tangent_from_angles(ins.roll, ins.pitch, ins.heading)

@@ -58,17 +58,17 @@ def design_matrices(body_from_object):
     return np.swapaxes(s, -3, -2).reshape(d.shape[:-2] + (9, 3))
 
 
-def observations(body_from_image, body_from_object):
+def observations(camera_body_from_object, body_from_object):
     """l_i = vec(B_i - D_i), row-major; (N, 3, 3) x 2 -> (N, 9)."""
-    b = np.asarray(body_from_image, dtype=float)
+    b = np.asarray(camera_body_from_object, dtype=float)
     d = np.asarray(body_from_object, dtype=float)
     return (b - d).reshape(b.shape[:-2] + (9,))
 
 
-def adjust(body_from_image, body_from_object) -> LinearAdjustment:
+def adjust(camera_body_from_object, body_from_object) -> LinearAdjustment:
     """Solve paper eq. (5) for e from B_i (photogrammetric) and D_i (INS), (N, 3, 3) each."""
     a = design_matrices(body_from_object)
-    l = observations(body_from_image, body_from_object)
+    l = observations(camera_body_from_object, body_from_object)
     n = a.shape[0]
     if n < 1:
         raise ValueError("the linear adjustment needs at least one photo")

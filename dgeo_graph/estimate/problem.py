@@ -139,7 +139,7 @@ class CalibrationProblem:
         return self.convention.image_from_object(a[:, 0], a[:, 1], a[:, 2])
 
     @property
-    def body_from_image_photo(self) -> np.ndarray:
+    def camera_body_from_object_photo(self) -> np.ndarray:
         """B_i = (T_b^B)^T C_E^B (paper eq. 4), (N, 3, 3)."""
         return self.convention.image_from_body.T @ self.image_from_object_photo
 
@@ -232,7 +232,7 @@ def calibrate_linear(problem: CalibrationProblem) -> CalibrationResult:
     are per-photo angle residuals in the paper's sign, with the first-order model that
     the adjustment assumes (as the paper computed Table 5).
     """
-    sol = linear.adjust(problem.body_from_image_photo, problem.body_from_object)
+    sol = linear.adjust(problem.camera_body_from_object_photo, problem.body_from_object)
     residuals = problem.residuals(sol.misalignment, "first-order")
     return CalibrationResult(
         method="linear",

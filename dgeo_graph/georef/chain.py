@@ -43,8 +43,10 @@ def body_from_object(roll, pitch, heading, object_from_nav):
     return np.swapaxes(nav_from_body(roll, pitch, heading), -1, -2) @ np.swapaxes(np.asarray(object_from_nav, float), -1, -2)
 
 
-def body_from_image_photogrammetric(phi, omega, kappa, system):
-    """B_i of paper eq. (4): ``(T_b^B)^T @ image_from_object(phi, omega, kappa)``."""
+def camera_body_from_object_photogrammetric(phi, omega, kappa, system):
+    """B_i of paper eq. (4): ``(T_b^B)^T @ image_from_object(phi, omega, kappa)``, the camera
+    body (the INS-body-like axes of the camera) from object, so that B = R(e) @ D reads
+    ``camera_body_from_object = camera_body_from_body @ body_from_object``."""
     conv = _convention(system)
     return conv.image_from_body.T @ conv.image_from_object(phi, omega, kappa)
 
@@ -64,7 +66,7 @@ def nav_from_body_from_photo(phi, omega, kappa, object_from_nav, system, misalig
     Needs an invertible R(e) (for ``first-order`` the matrix inverse of M(e) is used).
     """
     conv = _convention(system)
-    b = body_from_image_photogrammetric(phi, omega, kappa, conv)
+    b = camera_body_from_object_photogrammetric(phi, omega, kappa, conv)
     if misalignment is not None:
         b = np.linalg.inv(misalignment_matrix(misalignment, model)) @ b
     return np.swapaxes(b @ np.asarray(object_from_nav, float), -1, -2)
