@@ -468,6 +468,22 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def flag_of(key: str) -> str:
+    """The command-line flag of a setting key (``ins_sigma`` -> ``--ins-sigma``)."""
+    return "--" + key.replace("_", "-")
+
+
+def render_error(exc: BaseException) -> str:
+    """One line for a user's error. An error about a setting (``exc.key``) whose message
+    starts with ``"<key>: "`` is shown under the setting's flag and its project-file key:
+    ``--origin ('origin' in a project file): ...``; the library never names flags."""
+    message = " ".join(str(exc).split())
+    key = getattr(exc, "key", None)
+    if key and message.startswith(f"{key}: "):
+        message = f"{flag_of(key)} ({key!r} in a project file): {message[len(key) + 2:]}"
+    return message
+
+
 def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -476,8 +492,7 @@ def main(argv=None) -> int:
         sys.stdout.flush()  # a closed pipe (dgeo demo | head) shows here, not at exit
         return rc
     except USER_ERRORS as exc:
-        message = " ".join(str(exc).split())
-        print(f"dgeo: error: {message}", file=sys.stderr)
+        print(f"dgeo: error: {render_error(exc)}", file=sys.stderr)
         return 1
     except BrokenPipeError:
         # the reader went away: no traceback; stdout to devnull so the exit flush is quiet
