@@ -15,7 +15,7 @@ from dgeo_graph.conventions import tools as tc
 from dgeo_graph.cli import main as dgeo
 from dgeo_graph.datasets import DATA_DIR
 from dgeo_graph.geometry.geodesy import OBJECT_FROM_NAV_AXES
-from dgeo_graph.io.tables import read_ins_csv
+from dgeo_graph.io.files import read_ins_csv
 
 from test_detect import TRUE_E, simulate_block
 
@@ -200,7 +200,7 @@ def test_a_system_flag_sets_aside_a_ypr_projects_local_level_frame(tmp_path, cap
 def test_library_defaults_to_the_conventions_own_frame():
     from dgeo_graph.estimate.problem import make_problem
     from dgeo_graph.georef.eo import exterior_orientation
-    from dgeo_graph.io.tables import read_photo_csv
+    from dgeo_graph.io.files import read_photo_csv
 
     ins = read_ins_csv(PAPER / "table4_ins.csv", "EPSG:31466", "deg")
     eo = exterior_orientation(ins, "ypr")

@@ -14,7 +14,7 @@ from dgeo_graph.estimate.problem import calibrate_linear, make_problem
 from dgeo_graph.estimate.compare import linear_covariance_under_model
 from dgeo_graph.datasets import DATA_DIR
 from dgeo_graph.datasets.lab import simulate_lab
-from dgeo_graph.io.tables import read_ins_csv, read_photo_csv
+from dgeo_graph.io.files import read_ins_csv, read_photo_csv
 from dgeo_graph.estimate.angle_graph import DEFAULT_INS_SIGMA, DEFAULT_PHOTO_SIGMA, NonlinearOptions, angle_jacobians, build_graph, calibrate_nonlinear, data_snooping, stochastic_model
 from dgeo_graph.units import to_rad
 

@@ -21,7 +21,7 @@ from dgeo_graph.io import trajectory as T
 from dgeo_graph.cli import main as dgeo
 from dgeo_graph.geometry.geodesy import ecef_from_geodetic, geodetic_from_ecef, nav_from_ecef
 from dgeo_graph.errors import InputError
-from dgeo_graph.io.tables import read_ins_csv
+from dgeo_graph.io.files import read_ins_csv
 from dgeo_graph.geometry.rotations import angle_between, nav_from_body
 
 ATOL_RAD = 1e-9  # the bound for attitudes

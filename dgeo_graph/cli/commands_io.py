@@ -18,7 +18,7 @@ from dgeo_graph.conventions import tools as tool_conventions  # noqa: F401  (reg
 from dgeo_graph.io.exports import TARGETS, write_export
 from dgeo_graph.geometry.geodesy import PositionCRS
 from dgeo_graph.errors import InputError
-from dgeo_graph.io.tables import position_crs_from_user
+from dgeo_graph.io.files import position_crs_from_user
 from dgeo_graph.estimate.result import write_json_atomic
 from dgeo_graph.io.trajectory import DEFAULT_MAX_GAP, OUTPUT_CRS, ins_csv_columns, ins_from_trajectory, trajectory_format, write_ins_csv
 from dgeo_graph.units import ANGLE_UNITS

@@ -22,7 +22,8 @@ from dgeo_graph.georef.eo import exterior_orientation
 from dgeo_graph.geometry.geodesy import OBJECT_FRAMES
 from dgeo_graph.errors import GeodesyError
 from dgeo_graph.errors import InputError
-from dgeo_graph.io.tables import check_output_file, read_ins_csv, read_photo_csv, write_eo_csv
+from dgeo_graph.io.files import read_ins_csv, read_photo_csv, write_eo_csv
+from dgeo_graph.io.tables import check_output_file
 from dgeo_graph.project.settings import Settings, load_project, parse_triple, resolve
 from dgeo_graph.errors import DataError
 from dgeo_graph.estimate.result import write_json_atomic

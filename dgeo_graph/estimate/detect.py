@@ -280,7 +280,7 @@ def _describe(c) -> str:
 
 def detect_files(ins_path, photo_path, crs, origin=None, noise_gon: float = PLAUSIBLE_NOISE_GON) -> dict:
     """Read an INS CSV and a photo CSV by their header names (angles as raw numbers) and detect."""
-    from dgeo_graph.io.tables import read_ins_csv, read_photo_csv, read_table
+    from dgeo_graph.io.files import read_ins_csv, read_photo_csv, read_table
 
     # 'gon' is the widest unit the readers accept (heading up to 400, phi/omega/kappa up to
     # 400): reading in it and converting back returns the raw numbers
