@@ -26,7 +26,10 @@ import numpy as np
 
 from dgeo_graph.estimate.problem import calibrate_linear, make_problem
 from dgeo_graph.datasets.lab import simulate_lab
-from dgeo_graph.estimate.angle_graph import MISALIGNMENT_KEY, NonlinearOptions, build_graph, calibrate_nonlinear, data_snooping, levenberg_marquardt, stochastic_model
+from dgeo_graph.estimate.angle_graph import MISALIGNMENT_KEY, build_graph, calibrate_nonlinear, data_snooping
+from dgeo_graph.estimate.lm import levenberg_marquardt
+from dgeo_graph.estimate.options import NonlinearOptions
+from dgeo_graph.estimate.stochastic import stochastic_model
 
 
 def layout(n: int) -> tuple:

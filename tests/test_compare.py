@@ -11,7 +11,7 @@ import pytest
 from dgeo_graph.estimate.problem import make_problem
 from dgeo_graph.estimate.compare import compare, format_table
 from dgeo_graph.datasets.lab import simulate_lab
-from dgeo_graph.estimate.angle_graph import NonlinearOptions
+from dgeo_graph.estimate.options import NonlinearOptions
 from dgeo_graph.units import from_rad, to_rad
 
 

@@ -15,7 +15,9 @@ from dgeo_graph.estimate.compare import linear_covariance_under_model
 from dgeo_graph.datasets import DATA_DIR
 from dgeo_graph.datasets.lab import simulate_lab
 from dgeo_graph.io.files import read_ins_csv, read_photo_csv
-from dgeo_graph.estimate.angle_graph import DEFAULT_INS_SIGMA, DEFAULT_PHOTO_SIGMA, NonlinearOptions, angle_jacobians, build_graph, calibrate_nonlinear, data_snooping, stochastic_model
+from dgeo_graph.estimate.angle_graph import angle_jacobians, build_graph, calibrate_nonlinear, data_snooping
+from dgeo_graph.estimate.options import DEFAULT_INS_SIGMA, DEFAULT_PHOTO_SIGMA, NonlinearOptions
+from dgeo_graph.estimate.stochastic import stochastic_model
 from dgeo_graph.units import to_rad
 
 EXACT_RAD = 1e-9
@@ -166,7 +168,7 @@ def test_marginal_covariance_equals_reduced_model_and_redundancy():
     np.testing.assert_allclose(snoop.cofactor, result.misalignment_cov, rtol=1e-5, atol=1e-6 * np.max(np.abs(result.misalignment_cov)))
     n = len(problem)
     assert result.extra["redundancy"] == 3 * n - 3
-    assert np.sum(snoop.redundancy_photo) + np.sum(snoop.redundancy_ins) == pytest.approx(3 * n - 3, rel=1e-9)
+    assert np.sum(snoop.redundancy_a) + np.sum(snoop.redundancy_b) == pytest.approx(3 * n - 3, rel=1e-9)
     # chi2 of the graph's priors equals the reduced model's d^T M^-1 d to first order
     assert result.extra["chi2"] == pytest.approx(snoop.chi2, rel=1e-3)
     assert result.s0 == pytest.approx(np.sqrt(result.extra["chi2"] / (3 * n - 3)), rel=1e-12)
@@ -410,7 +412,7 @@ def test_levenberg_marquardt_matches_gtsam_on_builtin_factors():
     Python-driven LM reaches the same minimum."""
     import gtsam
 
-    from dgeo_graph.estimate.angle_graph import levenberg_marquardt
+    from dgeo_graph.estimate.lm import levenberg_marquardt
 
     rng = np.random.default_rng(19)
     graph = gtsam.NonlinearFactorGraph()
@@ -440,7 +442,7 @@ def test_levenberg_marquardt_matches_gtsam_on_builtin_factors():
 def test_whitened_step_follows_key_order():
     import gtsam
 
-    from dgeo_graph.estimate.angle_graph import whitened_step
+    from dgeo_graph.estimate.lm import whitened_step
 
     delta = gtsam.VectorValues()
     keys = [gtsam.symbol("n", 1), gtsam.symbol("c", 5), gtsam.symbol("m", 0)]
@@ -470,7 +472,7 @@ def test_single_photo_has_no_redundancy():
 def test_global_test_of_the_sigmas(paper_problem):
     from scipy.stats import chi2
 
-    from dgeo_graph.estimate.angle_graph import chi2_quantile
+    from dgeo_graph.estimate.statistics import chi2_quantile
 
     for dof in (3, 24, 81, 30000):
         for p in (0.025, 0.975):

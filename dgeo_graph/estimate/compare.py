@@ -26,7 +26,9 @@ import numpy as np
 from dgeo_graph import factors
 from dgeo_graph.estimate import linear
 from dgeo_graph.estimate.problem import CalibrationProblem, calibrate_linear
-from dgeo_graph.estimate.angle_graph import NonlinearOptions, calibrate_nonlinear, stochastic_model
+from dgeo_graph.estimate.angle_graph import calibrate_nonlinear
+from dgeo_graph.estimate.options import NonlinearOptions
+from dgeo_graph.estimate.stochastic import stochastic_model
 from dgeo_graph.estimate.result import CalibrationResult, _jsonable
 from dgeo_graph.geometry.rotations import exp_so3, skew
 from dgeo_graph.units import from_rad, to_rad

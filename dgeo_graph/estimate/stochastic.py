@@ -1,0 +1,136 @@
+"""The stochastic model of the angle-level calibration: angle covariances per photo.
+
+Where the sigmas come from (precedence of :class:`~dgeo_graph.estimate.options.NonlinearOptions`):
+the options, else the records' sigma columns (or a bundle's 3x3 covariance per photo),
+else the paper's §6 defaults (:mod:`dgeo_graph.estimate.options`). Radians inside.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from dgeo_graph import factors
+from dgeo_graph.errors import DataError
+from dgeo_graph.estimate.options import DEFAULT_INS_SIGMA, DEFAULT_PHOTO_SIGMA, NonlinearOptions
+from dgeo_graph.units import from_rad
+
+if TYPE_CHECKING:  # annotations only
+    from dgeo_graph.estimate.problem import CalibrationProblem
+
+
+@dataclass(frozen=True)
+class StochasticModel:
+    """Angle covariances per photo: INS (roll, pitch, heading) and photo (the convention's
+    three angles), and where each came from ("options", "records", "default (paper §6)")."""
+
+    ins_angle_cov: np.ndarray  # (N, 3, 3) rad^2
+    photo_angle_cov: np.ndarray  # (N, 3, 3) rad^2
+    ins_source: str
+    photo_source: str
+
+    def take(self, index) -> "StochasticModel":
+        index = np.asarray(index, dtype=int)
+        return StochasticModel(self.ins_angle_cov[index], self.photo_angle_cov[index], self.ins_source, self.photo_source)
+
+    @property
+    def ins_sigma(self) -> np.ndarray:
+        """(N, 3) INS standard deviations [rad]."""
+        return np.sqrt(np.diagonal(self.ins_angle_cov, axis1=-2, axis2=-1))
+
+    @property
+    def photo_sigma(self) -> np.ndarray:
+        """(N, 3) photo standard deviations [rad]."""
+        return np.sqrt(np.diagonal(self.photo_angle_cov, axis1=-2, axis2=-1))
+
+    @property
+    def photo_correlated(self) -> bool:
+        """True when some photo's covariance has off-diagonal terms."""
+        diagonal = np.diagonal(self.photo_angle_cov, axis1=-2, axis2=-1)[..., None] * np.eye(3)
+        return bool(np.any(self.photo_angle_cov != diagonal))
+
+    @property
+    def photo_corr_max_abs(self) -> float:
+        """Largest |correlation| between two angles of one photo."""
+        sd = self.photo_sigma
+        corr = self.photo_angle_cov / (sd[..., :, None] * sd[..., None, :])
+        return float(np.max(np.abs(corr - np.eye(3)), initial=0.0))
+
+    def describe(self) -> dict:
+        """The sigmas used, with units and where they came from (for the result's ``extra``)."""
+
+        def uniform(a):
+            return bool(np.all(np.abs(a - a[0]) <= 1e-15 * np.abs(a[0]).max())) if len(a) else True
+
+        out = {"ins_sigma_source": self.ins_source, "photo_sigma_source": self.photo_source}
+        for name, sd, unit in (("ins_sigma", self.ins_sigma, "deg"), ("photo_sigma", self.photo_sigma, "gon")):
+            values = from_rad(sd, unit)
+            if uniform(sd):
+                out[f"{name}_{unit}"] = values[0].tolist()
+            else:  # per photo: the range (the values themselves are the user's input)
+                out[f"{name}_{unit}"] = "per photo"
+                out[f"{name}_{unit}_min"] = values.min(axis=0).tolist()
+                out[f"{name}_{unit}_max"] = values.max(axis=0).tolist()
+        if self.photo_correlated:
+            out["photo_cov"] = "per photo, with correlations"
+            out["photo_corr_max_abs"] = self.photo_corr_max_abs
+        return out
+
+
+def _checked_sigma(sigma, n, what, ids):
+    """``sigma`` as an (n, 3) array of positive finite standard deviations, else DataError
+    naming the first photos without one."""
+    s = np.asarray(sigma, dtype=float)
+    if s.shape != (n, 3):
+        raise DataError(f"{what} must have shape ({n}, 3), got {s.shape}")
+    bad = np.flatnonzero(~np.all(np.isfinite(s) & (s > 0), axis=1))
+    if bad.size:
+        raise DataError(
+            f"{what}: missing or non-positive standard deviations for photo(s) {', '.join(str(ids[i]) for i in bad[:5])}",
+            photo_id=ids[bad[0]],
+        )
+    return s
+
+
+def default_photo_sigma(convention) -> np.ndarray:
+    """The paper's photogrammetric sigmas in ``convention``'s angle order [rad]: 0.003 gon for
+    the tilts, 0.011 gon for the turn about the viewing axis (kappa; yaw for yaw/pitch/roll)."""
+    sd = np.full(3, DEFAULT_PHOTO_SIGMA[0])
+    sd[getattr(convention, "view_axis_angle", 2)] = DEFAULT_PHOTO_SIGMA[2]
+    return sd
+
+
+def _photo_covariance(problem: "CalibrationProblem", options: NonlinearOptions):
+    n = len(problem)
+    if options.photo_sigma is not None:
+        return factors.angle_covariance_from_sigma(np.tile(np.asarray(options.photo_sigma, float), (n, 1))), "options"
+    if problem.photo.cov is not None:
+        photo_cov = np.asarray(problem.photo.cov, dtype=float)
+        if photo_cov.shape != (n, 3, 3):
+            raise DataError(f"photo covariances must have shape ({n}, 3, 3), got {photo_cov.shape}")
+        eig = np.linalg.eigvalsh(0.5 * (photo_cov + np.swapaxes(photo_cov, -1, -2)))
+        bad = np.flatnonzero(~np.all(np.isfinite(eig) & (eig > 0), axis=1))
+        if bad.size:
+            raise DataError(
+                f"photo covariance not positive definite for photo(s) {', '.join(str(problem.ids[i]) for i in bad[:5])}",
+                photo_id=problem.ids[bad[0]],
+            )
+        return photo_cov, "records (3x3 covariance per photo)"
+    if problem.photo.sigma is not None:
+        return factors.angle_covariance_from_sigma(_checked_sigma(problem.photo.sigma, n, "photo sigma columns", problem.ids)), "records"
+    return factors.angle_covariance_from_sigma(np.tile(default_photo_sigma(problem.convention), (n, 1))), "default (paper §6)"
+
+
+def stochastic_model(problem: "CalibrationProblem", options: NonlinearOptions) -> StochasticModel:
+    """The angle covariances the nonlinear calibration uses (precedence in :class:`NonlinearOptions`)."""
+    n = len(problem)
+    if options.ins_sigma is not None:
+        ins_sd, ins_source = np.tile(np.asarray(options.ins_sigma, float), (n, 1)), "options"
+    elif problem.ins.sigma is not None:
+        ins_sd, ins_source = _checked_sigma(problem.ins.sigma, n, "INS sigma columns", problem.ids), "records"
+    else:
+        ins_sd, ins_source = np.tile(np.asarray(DEFAULT_INS_SIGMA), (n, 1)), "default (paper §6)"
+    photo_cov, photo_source = _photo_covariance(problem, options)
+    return StochasticModel(factors.angle_covariance_from_sigma(ins_sd), photo_cov, ins_source, photo_source)
