@@ -1,0 +1,253 @@
+"""Camera models and prior blocks for the Schur bundle solver, with analytic Jacobians.
+
+A *projection model* predicts every observation at once. The solver calls
+
+* ``project(cameras, points, globals_, camera_index, point_index) -> (pixels (N,2), depth (N,))``
+* ``linearize(...) -> (pixels, depth, J_camera (N,2,dc), J_point (N,2,3), J_global (N,2,dg) | None)``
+* ``retract_cameras(cameras, delta (C,dc))`` and ``retract_globals(globals_, delta (dg,))``
+
+with ``camera_dim`` (dc) and ``global_dim`` (dg, 0 when there is no shared block). Points are
+Euclidean (3) and retracted by addition. ``depth`` is positive in front of the camera.
+Rotations are perturbed on the left: R ← Exp(δ)·R, so d(R·X)/dδ = −[R·X]×.
+
+A *prior block* adds residuals that involve cameras and/or the global block but no points:
+``linearize(cameras, globals_) -> (camera_index (M,) | None, r (M,m), J_camera (M,m,dc) | None,
+J_global (M,m,dg) | None)`` and ``residuals(cameras, globals_) -> r (M,m)``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from . import so3
+
+__all__ = ["BalModel", "PinholePoseModel", "PosePrior", "GlobalPrior", "left_jacobian_inverse"]
+
+
+def _retract_pose_columns(cameras: np.ndarray, delta: np.ndarray) -> np.ndarray:
+    """Columns 0:3 are a rotation vector (left perturbation), the rest are Euclidean."""
+    out = np.array(cameras, dtype=np.float64, copy=True)
+    out[:, :3] = so3.compose_left(delta[:, :3], cameras[:, :3])
+    out[:, 3:] += delta[:, 3:]
+    return out
+
+
+class BalModel:
+    """BAL / Snavely radial camera: 9 parameters [w, t, f, k1, k2] per camera, no globals.
+
+    P = R(w)·X + t, p = −P.xy/P.z, pixel = f·(1 + k1|p|² + k2|p|⁴)·p; the camera looks down
+    −z, so depth = −P.z. Tangent of a camera: [δw (left, rad), δt, δf, δk1, δk2].
+    """
+
+    camera_dim = 9
+    global_dim = 0
+
+    def _camera_frame(self, cameras, points, camera_index, point_index):
+        rotation = so3.matrix_from_vector(cameras[:, :3])
+        rotated = np.einsum("nij,nj->ni", rotation[camera_index], points[point_index])
+        return rotation, rotated, rotated + cameras[camera_index, 3:6]
+
+    @staticmethod
+    def _distort(cam, p):
+        r2 = np.einsum("ni,ni->n", p, p)
+        f, k1, k2 = cam[:, 6], cam[:, 7], cam[:, 8]
+        d = 1.0 + r2 * (k1 + k2 * r2)
+        return f, k1, k2, r2, d
+
+    def project(self, cameras, points, globals_, camera_index, point_index):
+        _, _, p_cam = self._camera_frame(cameras, points, camera_index, point_index)
+        cam = cameras[camera_index]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            p = -p_cam[:, :2] / p_cam[:, 2:3]
+        f, _, _, _, d = self._distort(cam, p)
+        return (f * d)[:, None] * p, -p_cam[:, 2]
+
+    def linearize(self, cameras, points, globals_, camera_index, point_index):
+        rotation, rotated, p_cam = self._camera_frame(cameras, points, camera_index, point_index)
+        cam = cameras[camera_index]
+        n = len(camera_index)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            inv_z = 1.0 / p_cam[:, 2]
+            p = -p_cam[:, :2] * inv_z[:, None]
+        f, k1, k2, r2, d = self._distort(cam, p)
+        pixels = (f * d)[:, None] * p
+        # d p / d P (2x3): [[-1/z, 0, x/z^2], [0, -1/z, y/z^2]] = [-I/z | -p/z]
+        dp_dP = np.zeros((n, 2, 3))
+        dp_dP[:, 0, 0] = dp_dP[:, 1, 1] = -inv_z
+        dp_dP[:, :, 2] = -p * inv_z[:, None]
+        # d pixel / d p = f (d I + 2 (k1 + 2 k2 r2) p p^T)
+        c = 2.0 * f * (k1 + 2.0 * k2 * r2)
+        dpix_dp = c[:, None, None] * (p[:, :, None] * p[:, None, :])
+        dpix_dp[:, 0, 0] += f * d
+        dpix_dp[:, 1, 1] += f * d
+        dpix_dP = dpix_dp @ dp_dP
+        j_camera = np.empty((n, 2, 9))
+        j_camera[:, :, 0:3] = -dpix_dP @ so3.skew(rotated)
+        j_camera[:, :, 3:6] = dpix_dP
+        j_camera[:, :, 6] = d[:, None] * p
+        j_camera[:, :, 7] = (f * r2)[:, None] * p
+        j_camera[:, :, 8] = (f * r2 * r2)[:, None] * p
+        j_point = dpix_dP @ rotation[camera_index]
+        return pixels, -p_cam[:, 2], j_camera, j_point, None
+
+    def retract_cameras(self, cameras, delta):
+        return _retract_pose_columns(cameras, delta)
+
+    def retract_globals(self, globals_, delta):
+        return globals_
+
+
+class PinholePoseModel:
+    """Pinhole camera (COLMAP/OpenCV: x right, y down, z forward), fixed fx, fy, cx, cy.
+
+    Without a rig (``rig=False``) a camera block is cam_from_world [w, t] (6) and
+    P = R·X + t. With ``rig=True`` a camera block is body_from_world [w, t] (the INS pose
+    per photo) and the global block is [b, l] (6): b the rotation vector of cam_from_body
+    (boresight), l the lever arm (body frame, from the body origin to the projection centre),
+    so P = R(b)·(R·X + t − l). pixel = (fx·P.x/P.z + cx, fy·P.y/P.z + cy); depth = P.z.
+
+    intrinsics: (C, 4) or (4,) [fx, fy, cx, cy] in pixels.
+    """
+
+    camera_dim = 6
+
+    def __init__(self, intrinsics: np.ndarray, rig: bool = False):
+        self.intrinsics = np.atleast_2d(np.asarray(intrinsics, dtype=np.float64))
+        if self.intrinsics.shape[-1] != 4:
+            raise ValueError(f"intrinsics must be (C, 4) or (4,) [fx, fy, cx, cy], got {self.intrinsics.shape}")
+        self.rig = bool(rig)
+        self.global_dim = 6 if self.rig else 0
+
+    def _intrinsics(self, camera_index):
+        return self.intrinsics[0 if len(self.intrinsics) == 1 else camera_index]
+
+    def _camera_frame(self, cameras, points, globals_, camera_index, point_index):
+        rotation = so3.matrix_from_vector(cameras[:, :3])
+        rotated = np.einsum("nij,nj->ni", rotation[camera_index], points[point_index])
+        p_body = rotated + cameras[camera_index, 3:6]
+        if not self.rig:
+            return rotation, rotated, None, p_body
+        boresight = so3.matrix_from_vector(globals_[:3])
+        return rotation, rotated, boresight, (p_body - globals_[3:6]) @ boresight.T
+
+    def _pixels(self, p_cam, camera_index):
+        k = self._intrinsics(camera_index)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            inv_z = 1.0 / p_cam[:, 2]
+        u = k[..., 0] * p_cam[:, 0] * inv_z + k[..., 2]
+        v = k[..., 1] * p_cam[:, 1] * inv_z + k[..., 3]
+        return np.stack([u, v], axis=-1), inv_z, k
+
+    def project(self, cameras, points, globals_, camera_index, point_index):
+        p_cam = self._camera_frame(cameras, points, globals_, camera_index, point_index)[3]
+        return self._pixels(p_cam, camera_index)[0], p_cam[:, 2]
+
+    def linearize(self, cameras, points, globals_, camera_index, point_index):
+        rotation, rotated, boresight, p_cam = self._camera_frame(cameras, points, globals_, camera_index, point_index)
+        pixels, inv_z, k = self._pixels(p_cam, camera_index)
+        n = len(camera_index)
+        fx = np.broadcast_to(k[..., 0], (n,))
+        fy = np.broadcast_to(k[..., 1], (n,))
+        dpix_dP = np.zeros((n, 2, 3))
+        dpix_dP[:, 0, 0] = fx * inv_z
+        dpix_dP[:, 1, 1] = fy * inv_z
+        dpix_dP[:, 0, 2] = -fx * p_cam[:, 0] * inv_z * inv_z
+        dpix_dP[:, 1, 2] = -fy * p_cam[:, 1] * inv_z * inv_z
+        d_body = dpix_dP if boresight is None else dpix_dP @ boresight  # d pixel / d P_body
+        j_camera = np.empty((n, 2, 6))
+        j_camera[:, :, 0:3] = -d_body @ so3.skew(rotated)
+        j_camera[:, :, 3:6] = d_body
+        j_point = d_body @ rotation[camera_index]
+        j_global = None
+        if boresight is not None:
+            j_global = np.empty((n, 2, 6))
+            j_global[:, :, 0:3] = -dpix_dP @ so3.skew(p_cam)
+            j_global[:, :, 3:6] = -d_body
+        return pixels, p_cam[:, 2], j_camera, j_point, j_global
+
+    def retract_cameras(self, cameras, delta):
+        return _retract_pose_columns(cameras, delta)
+
+    def retract_globals(self, globals_, delta):
+        if not self.rig:
+            return globals_
+        return _retract_pose_columns(np.asarray(globals_)[None, :], np.asarray(delta)[None, :])[0]
+
+
+def left_jacobian_inverse(phi: np.ndarray) -> np.ndarray:
+    """J_l⁻¹(φ) of SO(3), (..., 3) -> (..., 3, 3): Log(Exp(δ)·Exp(φ)) ≈ φ + J_l⁻¹(φ)·δ."""
+    phi = np.asarray(phi, dtype=np.float64)
+    theta2 = np.einsum("...i,...i->...", phi, phi)
+    theta = np.sqrt(theta2)
+    small = theta < 1e-4
+    safe = np.where(small, 1.0, theta)
+    coeff = np.where(small, 1.0 / 12.0 + theta2 / 720.0,
+                     1.0 / (safe * safe) - (1.0 + np.cos(safe)) / (2.0 * safe * np.sin(safe)))
+    k = skew_phi = so3.skew(phi)
+    eye = np.broadcast_to(np.eye(3), k.shape)
+    return eye - 0.5 * skew_phi + coeff[..., None, None] * (k @ k)
+
+
+class PosePrior:
+    """Prior on the pose part [w, t] (the first 6 parameters) of some camera blocks.
+
+    Residual r = sqrt_information · [Log(R·R₀ᵀ); t − t₀] (dimensionless when the square-root
+    information is 1/σ with σ in rad and metres). camera_index: (M,) cameras; prior: (M, 6)
+    [w₀, t₀]; sqrt_information: (6, 6) or (M, 6, 6).
+    """
+
+    def __init__(self, camera_index, prior, sqrt_information):
+        self.camera_index = np.asarray(camera_index, dtype=np.int64)
+        self.prior = np.asarray(prior, dtype=np.float64).reshape(-1, 6)
+        info = np.asarray(sqrt_information, dtype=np.float64)
+        self.sqrt_information = np.broadcast_to(info, (len(self.camera_index), 6, 6))
+        self._prior_rotation_inverse = so3.quaternion_from_vector(-self.prior[:, :3])
+
+    def _error(self, cameras):
+        cams = cameras[self.camera_index]
+        q = so3.quaternion_multiply(so3.quaternion_from_vector(cams[:, :3]), self._prior_rotation_inverse)
+        return np.hstack([so3.vector_from_quaternion(q), cams[:, 3:6] - self.prior[:, 3:6]]), cams.shape[1]
+
+    def residuals(self, cameras, globals_):
+        error, _ = self._error(cameras)
+        return np.einsum("mij,mj->mi", self.sqrt_information, error)
+
+    def linearize(self, cameras, globals_):
+        error, dc = self._error(cameras)
+        m = len(self.camera_index)
+        d_error = np.zeros((m, 6, dc))
+        d_error[:, :3, :3] = left_jacobian_inverse(error[:, :3])
+        d_error[:, 3:, 3:6] = np.eye(3)
+        r = np.einsum("mij,mj->mi", self.sqrt_information, error)
+        return self.camera_index, r, self.sqrt_information @ d_error, None
+
+
+class GlobalPrior:
+    """Prior on the global block g: r = sqrt_information · (g ⊖ g₀).
+
+    With ``rotation_first=True`` (the rig's [b, l]) the first 3 entries are a rotation vector
+    compared by Log(R(b)·R(b₀)ᵀ); the others are Euclidean differences.
+    """
+
+    def __init__(self, prior, sqrt_information, rotation_first: bool = True):
+        self.prior = np.asarray(prior, dtype=np.float64)
+        self.sqrt_information = np.asarray(sqrt_information, dtype=np.float64)
+        self.rotation_first = bool(rotation_first)
+
+    def _error(self, globals_):
+        error = np.asarray(globals_, dtype=np.float64) - self.prior
+        if self.rotation_first:
+            q = so3.quaternion_multiply(so3.quaternion_from_vector(globals_[:3]), so3.quaternion_from_vector(-self.prior[:3]))
+            error[:3] = so3.vector_from_quaternion(q)
+        return error
+
+    def residuals(self, cameras, globals_):
+        return (self.sqrt_information @ self._error(globals_))[None, :]
+
+    def linearize(self, cameras, globals_):
+        error = self._error(globals_)
+        d_error = np.eye(len(error))
+        if self.rotation_first:
+            d_error[:3, :3] = left_jacobian_inverse(error[:3])
+        r = self.sqrt_information @ error
+        return None, r[None, :], None, (self.sqrt_information @ d_error)[None, :, :]

@@ -1,0 +1,237 @@
+"""The reduced camera system of a bundle: structure, Schur complement, solve, back-substitution.
+
+Unknowns (in the solver's Jacobi-scaled coordinates): C camera blocks of ``dc`` parameters,
+an optional global block of ``dg`` parameters shared by every observation, and P points of 3.
+The reduced variables are ``[camera 0 … camera C−1, global]`` (size C·dc + dg); each
+observation j touches the *extended* block ext(c_j) = camera c_j's columns plus the global
+columns, of width w = dc + dg, through F_j = [J_camera | J_global] (2 × w).
+
+Points are eliminated in closed form: V_p = Σ_j Jp_jᵀJp_j + D_p² = L_p·L_pᵀ (batched 3×3
+Cholesky), Z_j = L_p⁻¹·(F_jᵀ Jp_j)ᵀ (3 × w), and
+
+    S = Σ_j F_jᵀF_j + priors + D_c² − Σ_{j,k seen at the same point} Z_jᵀ Z_k.
+
+Observations are sorted by camera so the per-camera sums are contiguous slices; the
+cross terms are grouped by camera pair (one small GEMM per pair of cameras over all their
+common points), so no Python runs per observation.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.linalg
+import scipy.sparse
+import scipy.sparse.linalg
+
+__all__ = ["ReducedStructure", "Cholesky3", "point_sums"]
+
+
+def point_sums(point_index: np.ndarray, values: np.ndarray, num_points: int) -> np.ndarray:
+    """Σ over observations of ``values`` (N, k) grouped by point -> (P, k), via bincount."""
+    out = np.empty((num_points, values.shape[1]))
+    for col in range(values.shape[1]):
+        out[:, col] = np.bincount(point_index, weights=values[:, col], minlength=num_points)
+    return out
+
+
+class Cholesky3:
+    """Batched closed-form Cholesky of symmetric positive definite 3×3 blocks.
+
+    Built from the 6 unique entries (a00, a01, a02, a11, a12, a22), each (P,). ``ok`` is
+    False for a block that is not numerically positive definite. Keeps the entries of L⁻¹.
+    """
+
+    def __init__(self, a00, a01, a02, a11, a12, a22):
+        with np.errstate(invalid="ignore", divide="ignore"):
+            l00 = np.sqrt(a00)
+            l10 = a01 / l00
+            l20 = a02 / l00
+            l11 = np.sqrt(a11 - l10 * l10)
+            l21 = (a12 - l20 * l10) / l11
+            l22 = np.sqrt(a22 - l20 * l20 - l21 * l21)
+            self.i00, self.i11, self.i22 = 1.0 / l00, 1.0 / l11, 1.0 / l22
+            self.i10 = -l10 * self.i00 * self.i11
+            self.i21 = -l21 * self.i11 * self.i22
+            self.i20 = -(l20 * self.i00 + l21 * self.i10) * self.i22
+        self.ok = bool(np.all(np.isfinite(self.i22)) and np.all(np.isfinite(self.i20)))
+
+    def solve_lower(self, b: np.ndarray, index=None) -> np.ndarray:
+        """L⁻¹·b for b (M, 3, ...) where row m uses block ``index[m]`` (all blocks if None)."""
+        g = (lambda a: a) if index is None else (lambda a: a[index])
+        shape = (-1,) + (1,) * (b.ndim - 2)
+        i00, i10, i11, i20, i21, i22 = (g(a).reshape(shape) for a in (self.i00, self.i10, self.i11, self.i20, self.i21, self.i22))
+        out = np.empty_like(b)
+        out[:, 0] = i00 * b[:, 0]
+        out[:, 1] = i10 * b[:, 0] + i11 * b[:, 1]
+        out[:, 2] = i20 * b[:, 0] + i21 * b[:, 1] + i22 * b[:, 2]
+        return out
+
+    def solve_upper(self, b: np.ndarray) -> np.ndarray:
+        """L⁻ᵀ·b for b (P, 3)."""
+        out = np.empty_like(b)
+        out[:, 2] = self.i22 * b[:, 2]
+        out[:, 1] = self.i11 * b[:, 1] + self.i21 * b[:, 2]
+        out[:, 0] = self.i00 * b[:, 0] + self.i10 * b[:, 1] + self.i20 * b[:, 2]
+        return out
+
+
+class ReducedStructure:
+    """Index structure of the reduced camera system for fixed observations (built once).
+
+    camera_index, point_index: (N,) observations, already sorted by camera (the solver sorts).
+    Chooses the linear solver: ``dense`` (LAPACK Cholesky) up to ``dense_limit`` reduced
+    variables, else ``sparse`` (SuperLU on the CSR reduced matrix); see :meth:`solve`.
+    """
+
+    def __init__(self, camera_index, point_index, num_cameras, num_points, camera_dim, global_dim,
+                 linear_solver: str = "auto", dense_limit: int = 3000):
+        self.camera_index = np.asarray(camera_index, dtype=np.int64)
+        self.point_index = np.asarray(point_index, dtype=np.int64)
+        if np.any(np.diff(self.camera_index) < 0):
+            raise ValueError("observations must be sorted by camera")
+        self.num_cameras, self.num_points = int(num_cameras), int(num_points)
+        self.dc, self.dg = int(camera_dim), int(global_dim)
+        self.width = self.dc + self.dg
+        self.size = self.num_cameras * self.dc + self.dg
+        if linear_solver == "auto":
+            linear_solver = "dense" if self.size <= dense_limit else "sparse"
+        if linear_solver not in ("dense", "sparse"):
+            raise ValueError(f"linear_solver must be 'auto', 'dense' or 'sparse', got {linear_solver!r}")
+        self.linear_solver = linear_solver
+        counts = np.bincount(self.camera_index, minlength=self.num_cameras)
+        self.camera_starts = np.concatenate([[0], np.cumsum(counts)])
+        self.observed_cameras = np.flatnonzero(counts > 0)
+        self._build_pairs()
+        self._build_targets()
+
+    def ext_columns(self, cameras: np.ndarray) -> np.ndarray:
+        """(K,) cameras -> (K, w) reduced-variable indices of their extended blocks."""
+        cols = cameras[:, None] * self.dc + np.arange(self.dc)[None, :]
+        if self.dg:
+            glob = np.broadcast_to(self.num_cameras * self.dc + np.arange(self.dg), (len(cameras), self.dg))
+            cols = np.hstack([cols, glob])
+        return cols
+
+    def _build_pairs(self) -> None:
+        """All pairs j < k of observations of one point, grouped by camera pair (c_j, c_k)."""
+        by_point = np.argsort(self.point_index, kind="stable")  # within a point: by camera
+        track = np.bincount(self.point_index, minlength=self.num_points)
+        starts = np.concatenate([[0], np.cumsum(track)])[:-1]
+        first, second = [], []
+        for length in np.unique(track[track > 1]):
+            rows = by_point[starts[track == length][:, None] + np.arange(length)[None, :]]
+            a, b = np.triu_indices(int(length), k=1)
+            first.append(rows[:, a].ravel())
+            second.append(rows[:, b].ravel())
+        first = np.concatenate(first) if first else np.zeros(0, np.int64)
+        second = np.concatenate(second) if second else np.zeros(0, np.int64)
+        key = self.camera_index[first] * self.num_cameras + self.camera_index[second]
+        order = np.argsort(key, kind="stable")
+        self.pair_first, self.pair_second, key = first[order], second[order], key[order]
+        bounds = np.flatnonzero(np.diff(key)) + 1
+        self.group_starts = np.concatenate([[0], bounds]).astype(np.int64) if key.size else np.zeros(0, np.int64)
+        self.group_ends = np.concatenate([bounds, [key.size]]).astype(np.int64) if key.size else np.zeros(0, np.int64)
+        self.group_cameras = np.stack([key[self.group_starts] // self.num_cameras, key[self.group_starts] % self.num_cameras], 1)
+        # Many small groups: one batched matmul over all pairs beats a Python loop of GEMMs.
+        self.batched_pairs = len(self.group_starts) > 4 * max(1, key.size) ** 0.5 and key.size / max(1, len(self.group_starts)) < 8
+
+    def _build_targets(self) -> None:
+        """Row/column of every entry the diagonal blocks and the pair groups add to S."""
+        w = self.width
+        ext_diag = self.ext_columns(self.observed_cameras)
+        ext_a = self.ext_columns(self.group_cameras[:, 0])
+        ext_b = self.ext_columns(self.group_cameras[:, 1])
+        rows = [np.repeat(ext_diag, w, axis=1).ravel(), np.repeat(ext_a, w, axis=1).ravel(), np.tile(ext_b, (1, w)).ravel()]
+        cols = [np.tile(ext_diag, (1, w)).ravel(), np.tile(ext_b, (1, w)).ravel(), np.repeat(ext_a, w, axis=1).ravel()]
+        self.target_rows, self.target_cols = np.concatenate(rows), np.concatenate(cols)
+        if self.linear_solver == "dense":
+            self.target_flat = self.target_rows * self.size + self.target_cols
+
+    def assemble(self, camera_blocks: np.ndarray, pair_blocks: np.ndarray, diagonal: np.ndarray):
+        """S from per-camera extended blocks (K, w, w), pair-group blocks (G, w, w) (subtracted
+        with their transposes) and the extra diagonal (size,). Dense ndarray or CSR matrix."""
+        pairs = -pair_blocks.ravel()
+        weights = np.concatenate([camera_blocks.ravel(), pairs, pairs])
+        if self.linear_solver == "dense":
+            s = np.bincount(self.target_flat, weights=weights, minlength=self.size * self.size).reshape(self.size, self.size)
+            s[np.diag_indices(self.size)] += diagonal
+            return s
+        s = scipy.sparse.coo_matrix((weights, (self.target_rows, self.target_cols)), shape=(self.size, self.size)).tocsr()
+        return s + scipy.sparse.diags(diagonal, format="csr")
+
+    def pair_products(self, z: np.ndarray) -> np.ndarray:
+        """Σ_{pairs in group} Z_jᵀ Z_k for every camera-pair group: (G, w, w); z is (N, 3, w)."""
+        w = self.width
+        if len(self.group_starts) == 0:
+            return np.zeros((0, w, w))
+        x = z[self.pair_first]
+        y = z[self.pair_second]
+        if self.batched_pairs:
+            return np.add.reduceat(np.matmul(x.transpose(0, 2, 1), y), self.group_starts, axis=0)
+        x = x.reshape(-1, w)  # pair-major rows of 3: group g spans rows 3*start .. 3*end
+        y = y.reshape(-1, w)
+        out = np.empty((len(self.group_starts), w, w))
+        for g, (s, e) in enumerate(zip((3 * self.group_starts).tolist(), (3 * self.group_ends).tolist())):
+            np.dot(x[s:e].T, y[s:e], out=out[g])
+        return out
+
+    def camera_products(self, f: np.ndarray, z: np.ndarray) -> np.ndarray:
+        """Σ_{j in camera} (F_jᵀF_j − Z_jᵀZ_j) for each observed camera: (K, w, w)."""
+        w = self.width
+        out = np.empty((len(self.observed_cameras), w, w))
+        f2 = f.reshape(-1, w)
+        z2 = z.reshape(-1, w)
+        for i, c in enumerate(self.observed_cameras.tolist()):
+            s, e = int(self.camera_starts[c]), int(self.camera_starts[c + 1])
+            fs, zs = f2[2 * s:2 * e], z2[3 * s:3 * e]
+            np.dot(fs.T, fs, out=out[i])
+            out[i] -= zs.T @ zs
+        return out
+
+    def camera_sums(self, values: np.ndarray) -> np.ndarray:
+        """Σ over observations of ``values`` (N, w) into the reduced vector (size,)."""
+        out = np.zeros(self.size)
+        if len(self.observed_cameras) == 0:
+            return out
+        sums = np.add.reduceat(values, self.camera_starts[self.observed_cameras], axis=0)
+        block = np.zeros((self.num_cameras, self.dc))
+        block[self.observed_cameras] = sums[:, :self.dc]
+        out[:self.num_cameras * self.dc] = block.ravel()
+        if self.dg:
+            out[self.num_cameras * self.dc:] = sums[:, self.dc:].sum(axis=0)
+        return out
+
+    def solve(self, s, rhs: np.ndarray):
+        """Solve S·x = rhs; returns None when S is not numerically positive definite.
+
+        Dense: LAPACK Cholesky (cho_factor). Sparse: SuperLU (splu with the symmetric
+        MMD_AT_PLUS_A ordering). Measured on a 2 000-camera synthetic pinhole block (12 000
+        reduced variables, 2 cores): splu 0.35 s per solve vs block-Jacobi CG to 1e-10 1.9 s.
+        """
+        if self.linear_solver == "dense":
+            return _dense_cholesky_solve(s, rhs)
+        try:
+            lu = scipy.sparse.linalg.splu(s.tocsc(), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+                                          options=dict(SymmetricMode=True))
+        except RuntimeError:  # exactly singular
+            return None
+        x = lu.solve(rhs)
+        if not np.all(np.isfinite(x)) or np.any(lu.U.diagonal() <= 0):
+            return None
+        return x
+
+
+def _dense_cholesky_solve(s: np.ndarray, rhs: np.ndarray):
+    """x = S⁻¹·rhs by Cholesky, or None if S is not positive definite.
+
+    numpy's LAPACK, not scipy's: numpy and scipy each bundle an OpenBLAS with its own thread
+    pool, and calling scipy's right after numpy's GEMMs made a 441×441 factorisation take
+    100–170 ms instead of 1.5 ms here (the two pools compete for the 2 cores)."""
+    try:
+        lower = np.linalg.cholesky(s)
+    except np.linalg.LinAlgError:
+        return None
+    if not np.all(np.isfinite(lower)):
+        return None
+    y = np.linalg.solve(lower, rhs)
+    return np.linalg.solve(lower.T, y)

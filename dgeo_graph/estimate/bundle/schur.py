@@ -1,0 +1,345 @@
+"""Levenberg–Marquardt bundle adjustment on the reduced camera system (DESIGN.md §4).
+
+One iteration: analytic Jacobians of all observations (the model, vectorised), Jacobi
+scaling of the columns, points eliminated by batched 3×3 Cholesky, the reduced camera system
+by grouped products (:mod:`.reduced`), a Cholesky solve, back-substitution for the points.
+
+The trust-region logic follows Ceres' TrustRegionMinimizer with LevenbergMarquardtStrategy:
+column scaling 1/(1 + ‖J_i‖) computed at the first iteration; damping D² = clamp(diag(JᵀJ),
+min_lm_diagonal, max_lm_diagonal)/radius; a step is accepted when (actual / model cost
+decrease) > min_relative_decrease; on success radius /= max(1/3, 1 − (2ρ − 1)³) (at most
+max radius) and the decrease factor resets to 2; on failure radius /= decrease factor, which
+doubles. Stops: |Δcost| ≤ function_tolerance·cost, ‖step‖ ≤ parameter_tolerance·(‖x‖ +
+parameter_tolerance), max |gradient| ≤ gradient_tolerance, the iteration limit, the minimum
+radius, or too many consecutive invalid steps. Cost = ½Σr² (pixels², plus priors).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ._blas import blas_threads
+from .reduced import Cholesky3, ReducedStructure, point_sums
+
+__all__ = ["SolverOptions", "BundleResult", "solve_bundle"]
+
+
+@dataclass(frozen=True)
+class SolverOptions:
+    """Trust-region settings; the defaults are Ceres' Solver::Options defaults except the
+    iteration limit (100, as pycolmap's bundle adjuster)."""
+
+    max_iterations: int = 100
+    function_tolerance: float = 1e-6
+    gradient_tolerance: float = 1e-10
+    parameter_tolerance: float = 1e-8
+    initial_trust_region_radius: float = 1e4
+    max_trust_region_radius: float = 1e16
+    min_trust_region_radius: float = 1e-32
+    min_lm_diagonal: float = 1e-6
+    max_lm_diagonal: float = 1e32
+    min_relative_decrease: float = 1e-3
+    max_consecutive_invalid_steps: int = 5
+    jacobi_scaling: bool = True
+    linear_solver: str = "auto"  # "dense" (LAPACK Cholesky), "sparse" (SuperLU) or "auto"
+    blas_threads: int | None = 1  # OpenBLAS threads during the solve; None leaves them (see _blas)
+
+
+@dataclass(frozen=True, eq=False)
+class BundleResult:
+    """Outcome of :func:`solve_bundle`.
+
+    cameras (C, k), points (P, 3), globals_ (dg,): final parameters (the last accepted ones).
+    cost_history: cost after every accepted step, starting with the initial cost.
+    iterations: steps tried (successful + unsuccessful, as Ceres counts them: the step that
+    meets a function/parameter tolerance is not counted).
+    used / dropped: observation indices (into the caller's arrays) in the cost / excluded
+    because they were behind their camera at the start (depth ≤ 0).
+    timings: seconds per phase (jacobians, schur, solve, back_substitution, evaluate, total).
+    """
+
+    cameras: np.ndarray
+    points: np.ndarray
+    globals_: np.ndarray
+    initial_cost: float
+    final_cost: float
+    cost_history: list
+    iterations: int
+    successful_steps: int
+    unsuccessful_steps: int
+    termination: str
+    message: str
+    used: np.ndarray
+    dropped: np.ndarray
+    timings: dict = field(default_factory=dict)
+
+    @property
+    def num_observations_used(self) -> int:
+        return int(self.used.size)
+
+    @property
+    def num_observations_dropped(self) -> int:
+        return int(self.dropped.size)
+
+    @property
+    def cost_scope(self) -> str:
+        """What the cost sums (so it can be compared with another solver's)."""
+        return (f"1/2 sum of squared residuals (px^2) over the {self.used.size} observations in front of their camera "
+                f"at the start ({self.dropped.size} behind a camera excluded throughout), plus prior terms")
+
+
+class _State:
+    """Parameters and their cost; the problem's fixed data lives on the solver."""
+
+    def __init__(self, cameras, points, globals_, cost, residuals):
+        self.cameras, self.points, self.globals_ = cameras, points, globals_
+        self.cost, self.residuals = cost, residuals
+
+
+class _Solver:
+    def __init__(self, model, camera_index, point_index, observed, priors, options, num_cameras, num_points):
+        self.model, self.priors, self.options = model, list(priors), options
+        self.camera_index, self.point_index, self.observed = camera_index, point_index, observed
+        self.num_points = num_points
+        self.structure = ReducedStructure(camera_index, point_index, num_cameras, num_points,
+                                          model.camera_dim, model.global_dim, options.linear_solver)
+        self.timings = dict(jacobians=0.0, schur=0.0, solve=0.0, back_substitution=0.0, evaluate=0.0)
+        self.scale = None  # (reduced scales (size,), point scales (P, 3)) from the first linearisation
+
+    # ---- cost -------------------------------------------------------------------------
+    def evaluate(self, cameras, points, globals_) -> _State:
+        t0 = time.perf_counter()
+        pixels, _ = self.model.project(cameras, points, globals_, self.camera_index, self.point_index)
+        r = pixels - self.observed
+        cost = 0.5 * float(np.einsum("ni,ni->", r, r))
+        for prior in self.priors:
+            rp = prior.residuals(cameras, globals_)
+            cost += 0.5 * float(np.sum(rp * rp))
+        if not np.isfinite(cost):
+            cost = np.inf
+        self.timings["evaluate"] += time.perf_counter() - t0
+        return _State(cameras, points, globals_, cost, r)
+
+    # ---- linearisation ----------------------------------------------------------------
+    def linearize(self, state: _State):
+        """Scaled Jacobians: F (N, 2, w) = [J_camera | J_global], E (N, 2, 3), prior rows,
+        the gradient (reduced (size,), points (P, 3)) and the squared column norms."""
+        t0 = time.perf_counter()
+        st, n = self.structure, len(self.camera_index)
+        _, _, jc, jp, jg = self.model.linearize(state.cameras, state.points, state.globals_,
+                                                self.camera_index, self.point_index)
+        f = jc if not st.dg else np.concatenate([jc, jg], axis=2)
+        priors = [self._prior_rows(p, state) for p in self.priors]
+        if self.scale is None:
+            self.scale = self._jacobi_scale(f, jp, priors)
+        scale_r, scale_p = self.scale
+        ext = st.ext_columns(self.camera_index)
+        f = f * scale_r[ext][:, None, :]
+        e = jp * scale_p[self.point_index][:, None, :]
+        priors = [(cols, r, jac * scale_r[cols][:, None, :]) for cols, r, jac in priors]
+        r = state.residuals
+        grad_r = st.camera_sums(np.einsum("nki,nk->ni", f, r))
+        grad_p = point_sums(self.point_index, np.einsum("nki,nk->ni", e, r), self.num_points)
+        norm_r = st.camera_sums(np.einsum("nki,nki->ni", f, f))
+        for cols, rp, jac in priors:
+            np.add.at(grad_r, cols, np.einsum("mki,mk->mi", jac, rp))
+            np.add.at(norm_r, cols, np.einsum("mki,mki->mi", jac, jac))
+        self.timings["jacobians"] += time.perf_counter() - t0
+        return f, e, priors, grad_r, grad_p, norm_r
+
+    def _prior_rows(self, prior, state):
+        """One prior block as (reduced columns (M, q), residuals (M, m), Jacobian (M, m, q))."""
+        st = self.structure
+        cams, r, jcam, jglob = prior.linearize(state.cameras, state.globals_)
+        parts, cols = [], []
+        if cams is not None:
+            cams = np.asarray(cams, dtype=np.int64)
+            parts.append(jcam)
+            cols.append(cams[:, None] * st.dc + np.arange(st.dc)[None, :])
+        if jglob is not None:
+            parts.append(jglob)
+            cols.append(np.broadcast_to(st.num_cameras * st.dc + np.arange(st.dg), (len(r), st.dg)))
+        return np.hstack(cols), r, np.concatenate(parts, axis=2)
+
+    def _jacobi_scale(self, f, jp, priors):
+        st = self.structure
+        norm_r = st.camera_sums(np.einsum("nki,nki->ni", f, f))
+        for cols, _, jac in priors:
+            np.add.at(norm_r, cols, np.einsum("mki,mki->mi", jac, jac))
+        norm_p = point_sums(self.point_index, np.einsum("nki,nki->ni", jp, jp), self.num_points)
+        if not self.options.jacobi_scaling:
+            return np.ones_like(norm_r), np.ones_like(norm_p)
+        return 1.0 / (1.0 + np.sqrt(norm_r)), 1.0 / (1.0 + np.sqrt(norm_p))
+
+    # ---- the step -----------------------------------------------------------------------
+    def step(self, lin, radius, state):
+        """Solve (JᵀJ + D²)·y = −g in scaled coordinates; returns (y_r, y_p, J·y) or None."""
+        f, e, priors, grad_r, grad_p, norm_r = lin
+        st, o = self.structure, self.options
+        t0 = time.perf_counter()
+        norm_p = self._point_norms(e)
+        d_r = np.clip(norm_r, o.min_lm_diagonal, o.max_lm_diagonal) / radius
+        d_p = np.clip(norm_p, o.min_lm_diagonal, o.max_lm_diagonal) / radius
+        v = self._point_blocks(e, d_p)
+        if not v.ok:
+            return None
+        w_t = np.einsum("nkw,nki->niw", f, e)  # (N, 3, w) = (F_jᵀ E_j)ᵀ
+        z = v.solve_lower(w_t, self.point_index)
+        s = st.assemble(st.camera_products(f, z), st.pair_products(z), d_r)
+        if priors:
+            s = s + self._prior_normal(priors)
+        u = v.solve_lower(grad_p)
+        rhs = -grad_r + st.camera_sums(np.einsum("niw,ni->nw", z, u[self.point_index]))
+        self.timings["schur"] += time.perf_counter() - t0
+        t0 = time.perf_counter()
+        y_r = st.solve(s, rhs)
+        self.timings["solve"] += time.perf_counter() - t0
+        if y_r is None or not np.all(np.isfinite(y_r)):
+            return None
+        t0 = time.perf_counter()
+        ext = st.ext_columns(self.camera_index)
+        f_step = np.einsum("nkw,nw->nk", f, y_r[ext])  # (N, 2)
+        back = point_sums(self.point_index, np.einsum("nki,nk->ni", e, f_step), self.num_points)
+        y_p = -v.solve_upper(v.solve_lower(grad_p + back))
+        model_r = f_step + np.einsum("nki,ni->nk", e, y_p[self.point_index])
+        change = -float(np.einsum("nk,nk->", model_r, state.residuals + 0.5 * model_r))
+        for cols, rp, jac in priors:
+            mp = np.einsum("mki,mi->mk", jac, y_r[cols])
+            change -= float(np.sum(mp * (rp + 0.5 * mp)))
+        self.timings["back_substitution"] += time.perf_counter() - t0
+        return y_r, y_p, change
+
+    def _point_norms(self, e):
+        return point_sums(self.point_index, np.einsum("nki,nki->ni", e, e), self.num_points)
+
+    def _point_blocks(self, e, d_p) -> Cholesky3:
+        """V_p = Σ E_jᵀE_j + diag(d_p), factored."""
+        ee = np.stack([np.einsum("nk,nk->n", e[:, :, a], e[:, :, b]) for a, b in
+                       ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))], axis=1)
+        sums = point_sums(self.point_index, ee, self.num_points)
+        return Cholesky3(sums[:, 0] + d_p[:, 0], sums[:, 1], sums[:, 2], sums[:, 3] + d_p[:, 1], sums[:, 4],
+                         sums[:, 5] + d_p[:, 2])
+
+    def _prior_normal(self, priors):
+        """Σ JᵀJ of the prior rows in the reduced variables (dense or sparse like S)."""
+        st = self.structure
+        rows, cols, vals = [], [], []
+        for c, _, jac in priors:
+            q = c.shape[1]
+            rows.append(np.repeat(c, q, axis=1).ravel())
+            cols.append(np.tile(c, (1, q)).ravel())
+            vals.append(np.einsum("mki,mkj->mij", jac, jac).ravel())
+        rows, cols, vals = np.concatenate(rows), np.concatenate(cols), np.concatenate(vals)
+        if st.linear_solver == "dense":
+            return np.bincount(rows * st.size + cols, weights=vals, minlength=st.size * st.size).reshape(st.size, st.size)
+        import scipy.sparse
+        return scipy.sparse.coo_matrix((vals, (rows, cols)), shape=(st.size, st.size)).tocsr()
+
+    def retract(self, state, y_r, y_p):
+        """Unscale the step and apply it; returns the candidate parameters and ‖δ‖."""
+        st = self.structure
+        scale_r, scale_p = self.scale
+        delta_r, delta_p = y_r * scale_r, y_p * scale_p
+        cams = self.model.retract_cameras(state.cameras, delta_r[:st.num_cameras * st.dc].reshape(st.num_cameras, st.dc))
+        glob = state.globals_
+        if st.dg:
+            glob = self.model.retract_globals(state.globals_, delta_r[st.num_cameras * st.dc:])
+        norm = float(np.sqrt(np.dot(delta_r, delta_r) + np.sum(delta_p * delta_p)))
+        return cams, state.points + delta_p, glob, norm
+
+    def gradient_max_norm(self, lin) -> float:
+        """max |g| of the unscaled gradient (Ceres' gradient_max_norm for Euclidean blocks)."""
+        _, _, _, grad_r, grad_p, _ = lin
+        scale_r, scale_p = self.scale
+        g = max(float(np.max(np.abs(grad_r / scale_r), initial=0.0)), float(np.max(np.abs(grad_p / scale_p), initial=0.0)))
+        return g
+
+
+def _lm_loop(solver: _Solver, state: _State):
+    """Ceres' trust-region iteration; returns (state, history, counts, termination, message)."""
+    o = solver.options
+    radius, decrease = o.initial_trust_region_radius, 2.0
+    history, ok_steps, bad_steps, invalid_run = [state.cost], 0, 0, 0
+    lin = solver.linearize(state)
+    if solver.gradient_max_norm(lin) <= o.gradient_tolerance:
+        return state, history, (0, 0), "gradient_tolerance", "gradient tolerance reached at the start"
+    iteration = 0
+    while True:
+        if iteration >= o.max_iterations:
+            return state, history, (ok_steps, bad_steps), "max_iterations", f"{iteration} iterations"
+        if radius < o.min_trust_region_radius:
+            return state, history, (ok_steps, bad_steps), "min_trust_region_radius", f"radius {radius:.3g}"
+        iteration += 1
+        stepped = solver.step(lin, radius, state)
+        if stepped is None or not stepped[2] > 0.0:
+            bad_steps += 1
+            invalid_run += 1
+            if invalid_run > o.max_consecutive_invalid_steps:
+                return state, history, (ok_steps, bad_steps), "invalid_steps", f"{invalid_run} consecutive invalid steps"
+            radius, decrease = radius / decrease, decrease * 2.0
+            continue
+        invalid_run = 0
+        y_r, y_p, model_change = stepped
+        cams, pts, glob, step_norm = solver.retract(state, y_r, y_p)
+        x_norm = float(np.sqrt(np.sum(state.cameras ** 2) + np.sum(state.points ** 2) + np.sum(np.asarray(state.globals_) ** 2)))
+        if step_norm <= o.parameter_tolerance * (x_norm + o.parameter_tolerance):
+            return state, history, (ok_steps, bad_steps), "parameter_tolerance", \
+                f"|step| {step_norm:.3g} <= {o.parameter_tolerance:g} (|x| + tol)"
+        candidate = solver.evaluate(cams, pts, glob)
+        cost_change = state.cost - candidate.cost
+        if abs(cost_change) <= o.function_tolerance * state.cost:
+            return state, history, (ok_steps, bad_steps), "function_tolerance", \
+                f"|cost change|/cost {abs(cost_change) / state.cost:.3g} <= {o.function_tolerance:g}"
+        rho = cost_change / model_change
+        if rho > o.min_relative_decrease:
+            ok_steps += 1
+            state = candidate
+            history.append(state.cost)
+            radius = min(o.max_trust_region_radius, radius / max(1.0 / 3.0, 1.0 - (2.0 * rho - 1.0) ** 3))
+            decrease = 2.0
+            lin = solver.linearize(state)
+            if solver.gradient_max_norm(lin) <= o.gradient_tolerance:
+                return state, history, (ok_steps, bad_steps), "gradient_tolerance", "gradient tolerance reached"
+        else:
+            bad_steps += 1
+            radius, decrease = radius / decrease, decrease * 2.0
+
+
+def solve_bundle(model, cameras, points, camera_index, point_index, observed, globals_=None,
+                 priors=(), options: SolverOptions | None = None) -> BundleResult:
+    """Bundle adjustment of ``model`` (see :mod:`.models`) by Levenberg–Marquardt.
+
+    cameras: (C, k) camera blocks as the model reads them; points: (P, 3); camera_index,
+    point_index: (N,) ints; observed: (N, 2) pixels; globals_: (dg,) or None; priors:
+    prior blocks on cameras/globals. Observations behind their camera at the start
+    (depth ≤ 0) are excluded from the whole run and reported in ``dropped``.
+    """
+    t_start = time.perf_counter()
+    options = options or SolverOptions()
+    cameras = np.array(cameras, dtype=np.float64)
+    points = np.array(points, dtype=np.float64)
+    globals_ = np.zeros(0) if globals_ is None else np.array(globals_, dtype=np.float64)
+    camera_index = np.asarray(camera_index, dtype=np.int64)
+    point_index = np.asarray(point_index, dtype=np.int64)
+    observed = np.asarray(observed, dtype=np.float64)
+    if len(globals_) != model.global_dim:
+        raise ValueError(f"the model has {model.global_dim} global parameters, got {len(globals_)}")
+    _, depth = model.project(cameras, points, globals_, camera_index, point_index)
+    in_front = depth > 0
+    order = np.argsort(camera_index, kind="stable")
+    order = order[in_front[order]]
+    solver = _Solver(model, camera_index[order], point_index[order], observed[order], priors, options,
+                     len(cameras), len(points))
+    with blas_threads(options.blas_threads):
+        state = solver.evaluate(cameras, points, globals_)
+        initial = state.cost
+        state, history, (ok, bad), termination, message = _lm_loop(solver, state)
+    timings = dict(solver.timings, total=time.perf_counter() - t_start)
+    return BundleResult(
+        cameras=state.cameras, points=state.points, globals_=state.globals_, initial_cost=initial,
+        final_cost=state.cost, cost_history=history, iterations=ok + bad, successful_steps=ok,
+        unsuccessful_steps=bad, termination=termination, message=message,
+        used=np.sort(order), dropped=np.flatnonzero(~in_front), timings=timings)

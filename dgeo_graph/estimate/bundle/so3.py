@@ -1,0 +1,99 @@
+"""Vectorised rotations for the bundle solver: rotation vectors, unit quaternions, matrices.
+
+Conventions: a rotation vector w (rad) is the axis times the angle (Rodrigues / angle-axis,
+as in BAL and Ceres); quaternions are (w, x, y, z) with a non-negative scalar part after
+:func:`vector_from_quaternion`; every function takes stacks ``(..., 3)`` / ``(..., 4)`` /
+``(..., 3, 3)`` and never loops in Python.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = [
+    "skew", "matrix_from_vector", "quaternion_from_vector", "vector_from_quaternion",
+    "quaternion_multiply", "vector_from_matrix", "compose_left",
+]
+
+_SMALL = 1e-8  # below this angle (rad) the series forms are exact to double precision
+
+
+def skew(v: np.ndarray) -> np.ndarray:
+    """(..., 3) -> (..., 3, 3) cross-product matrices [v]x with [v]x·u = v × u."""
+    v = np.asarray(v, dtype=np.float64)
+    out = np.zeros(v.shape[:-1] + (3, 3))
+    out[..., 0, 1], out[..., 0, 2] = -v[..., 2], v[..., 1]
+    out[..., 1, 0], out[..., 1, 2] = v[..., 2], -v[..., 0]
+    out[..., 2, 0], out[..., 2, 1] = -v[..., 1], v[..., 0]
+    return out
+
+
+def matrix_from_vector(w: np.ndarray) -> np.ndarray:
+    """Rodrigues: (..., 3) rotation vectors -> (..., 3, 3) rotation matrices."""
+    w = np.asarray(w, dtype=np.float64)
+    theta2 = np.einsum("...i,...i->...", w, w)
+    theta = np.sqrt(theta2)
+    small = theta < _SMALL
+    safe = np.where(small, 1.0, theta)
+    a = np.where(small, 1.0 - theta2 / 6.0, np.sin(safe) / safe)
+    b = np.where(small, 0.5 - theta2 / 24.0, (1.0 - np.cos(safe)) / (safe * safe))
+    k = skew(w)
+    eye = np.broadcast_to(np.eye(3), k.shape)
+    return eye + a[..., None, None] * k + b[..., None, None] * (k @ k)
+
+
+def quaternion_from_vector(w: np.ndarray) -> np.ndarray:
+    """(..., 3) rotation vectors -> (..., 4) unit quaternions (w, x, y, z)."""
+    w = np.asarray(w, dtype=np.float64)
+    theta = np.sqrt(np.einsum("...i,...i->...", w, w))
+    half = 0.5 * theta
+    small = theta < _SMALL
+    safe = np.where(small, 1.0, theta)
+    s = np.where(small, 0.5 - theta * theta / 48.0, np.sin(half) / safe)
+    return np.concatenate([np.cos(half)[..., None], s[..., None] * w], axis=-1)
+
+
+def vector_from_quaternion(q: np.ndarray) -> np.ndarray:
+    """(..., 4) quaternions (any norm > 0) -> (..., 3) rotation vectors with angle in [0, π]."""
+    q = np.asarray(q, dtype=np.float64)
+    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
+    q = np.where(q[..., :1] < 0.0, -q, q)
+    v = q[..., 1:]
+    s = np.sqrt(np.einsum("...i,...i->...", v, v))
+    angle = 2.0 * np.arctan2(s, q[..., 0])
+    small = s < _SMALL
+    factor = np.where(small, 2.0 / q[..., 0], angle / np.where(small, 1.0, s))
+    return factor[..., None] * v
+
+
+def quaternion_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Hamilton product a ⊗ b of (..., 4) quaternions (the rotation b first, then a)."""
+    aw, ax, ay, az = np.moveaxis(np.asarray(a, dtype=np.float64), -1, 0)
+    bw, bx, by, bz = np.moveaxis(np.asarray(b, dtype=np.float64), -1, 0)
+    return np.stack([
+        aw * bw - ax * bx - ay * by - az * bz,
+        aw * bx + ax * bw + ay * bz - az * by,
+        aw * by - ax * bz + ay * bw + az * bx,
+        aw * bz + ax * by - ay * bx + az * bw,
+    ], axis=-1)
+
+
+def vector_from_matrix(r: np.ndarray) -> np.ndarray:
+    """(..., 3, 3) rotation matrices -> (..., 3) rotation vectors (Shepperd's quaternion)."""
+    r = np.asarray(r, dtype=np.float64)
+    trace = r[..., 0, 0] + r[..., 1, 1] + r[..., 2, 2]
+    diag = np.stack([r[..., 0, 0], r[..., 1, 1], r[..., 2, 2]], axis=-1)
+    candidates = np.stack([
+        np.stack([1.0 + trace, r[..., 2, 1] - r[..., 1, 2], r[..., 0, 2] - r[..., 2, 0], r[..., 1, 0] - r[..., 0, 1]], -1),
+        np.stack([r[..., 2, 1] - r[..., 1, 2], 1.0 + 2 * diag[..., 0] - trace, r[..., 0, 1] + r[..., 1, 0], r[..., 0, 2] + r[..., 2, 0]], -1),
+        np.stack([r[..., 0, 2] - r[..., 2, 0], r[..., 0, 1] + r[..., 1, 0], 1.0 + 2 * diag[..., 1] - trace, r[..., 1, 2] + r[..., 2, 1]], -1),
+        np.stack([r[..., 1, 0] - r[..., 0, 1], r[..., 0, 2] + r[..., 2, 0], r[..., 1, 2] + r[..., 2, 1], 1.0 + 2 * diag[..., 2] - trace], -1),
+    ], axis=-2)
+    pivot = np.argmax(np.concatenate([trace[..., None], diag], axis=-1), axis=-1)
+    q = np.take_along_axis(candidates, pivot[..., None, None], axis=-2)[..., 0, :]
+    return vector_from_quaternion(q)
+
+
+def compose_left(delta: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """Rotation vector of Exp(delta)·Exp(w): the left-perturbation retraction, (..., 3)."""
+    return vector_from_quaternion(quaternion_multiply(quaternion_from_vector(delta), quaternion_from_vector(w)))
