@@ -23,7 +23,8 @@ import numpy as np
 
 from dgeo_graph.georef import chain
 from dgeo_graph import conventions as _conventions
-from dgeo_graph.geometry.geodesy import PositionCRS, make_object_frame
+from dgeo_graph.geometry.crs import PositionCRS
+from dgeo_graph.geometry.frames import make_object_frame
 from dgeo_graph.records import InsRecords, PhotoRecords
 from dgeo_graph.geometry.rotations import nav_from_body, roll_pitch_heading_from_nav_from_body
 from dgeo_graph.units import from_rad, to_rad

@@ -13,7 +13,7 @@ import numpy as np
 
 from dgeo_graph.errors import DataError
 
-from dgeo_graph.geometry.geodesy import PositionCRS
+from dgeo_graph.geometry.crs import PositionCRS
 
 
 @dataclass(frozen=True)

@@ -25,7 +25,8 @@ import tracemalloc
 import numpy as np
 
 from dgeo_graph.georef import chain
-from dgeo_graph.geometry.geodesy import PositionCRS, TangentFrame
+from dgeo_graph.geometry.crs import PositionCRS
+from dgeo_graph.geometry.frames import TangentFrame
 
 CRS = "EPSG:31466"
 ORIGIN_EN = (2580116.0, 5700085.0)

@@ -14,7 +14,9 @@ from hypothesis import strategies as st
 from dgeo_graph.georef import chain
 from dgeo_graph import conventions
 from dgeo_graph.conventions import BLUH, PATB, PhotoConvention
-from dgeo_graph.geometry.geodesy import OBJECT_FROM_NAV_AXES, PositionCRS, make_object_frame, nav_from_ecef
+from dgeo_graph.geometry.crs import PositionCRS
+from dgeo_graph.geometry.frames import OBJECT_FROM_NAV_AXES, make_object_frame
+from dgeo_graph.geometry.geodesy import nav_from_ecef
 from dgeo_graph.errors import SingularAttitudeError
 from dgeo_graph.geometry.rotations import angle_between, nav_from_body, orthonormality_error, rot_z
 from dgeo_graph.units import from_rad, to_rad, wrap

@@ -14,7 +14,8 @@ from dgeo_graph.conventions import tools as tc
 from dgeo_graph.estimate.problem import block_centre
 from dgeo_graph.cli import main as dgeo
 from dgeo_graph.estimate.detect import AngleTable, detect, detect_files
-from dgeo_graph.geometry.geodesy import PositionCRS, make_object_frame
+from dgeo_graph.geometry.crs import PositionCRS
+from dgeo_graph.geometry.frames import make_object_frame
 from dgeo_graph.records import InsRecords
 from dgeo_graph.units import from_rad
 

@@ -14,7 +14,8 @@ from dgeo_graph.cli import main as dgeo
 from dgeo_graph.datasets.lab import simulate_lab
 from dgeo_graph.georef.eo import exterior_orientation
 from dgeo_graph.io.exports import TARGETS, misalignment_from_metashape_offset_ypr, write_export
-from dgeo_graph.geometry.geodesy import GridFrame, PositionCRS
+from dgeo_graph.geometry.crs import PositionCRS
+from dgeo_graph.geometry.frames import GridFrame
 from dgeo_graph.errors import InputError
 from dgeo_graph.records import InsRecords
 from dgeo_graph.geometry.rotations import angle_between

@@ -14,7 +14,7 @@ from dgeo_graph.georef import chain
 from dgeo_graph.conventions import tools as tc
 from dgeo_graph.cli import main as dgeo
 from dgeo_graph.datasets import DATA_DIR
-from dgeo_graph.geometry.geodesy import OBJECT_FROM_NAV_AXES
+from dgeo_graph.geometry.frames import OBJECT_FROM_NAV_AXES
 from dgeo_graph.io.files import read_ins_csv
 
 from test_detect import TRUE_E, simulate_block

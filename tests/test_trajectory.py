@@ -440,7 +440,7 @@ def test_dgeo_calibrate_straight_from_trajectory_and_events(tmp_path, capsys):
     """calibrate --trajectory --events: the photo angles are made from the analytic motion
     at the exposure times with a known misalignment; the linear adjustment recovers it."""
     from dgeo_graph.georef import chain
-    from dgeo_graph.geometry.geodesy import TangentFrame
+    from dgeo_graph.geometry.frames import TangentFrame
     from dgeo_graph.units import from_rad
 
     m = Motion(rate_deg_s=20.0, roll_deg=6.0, pitch_deg=-4.0)
@@ -631,7 +631,7 @@ def test_interpolated_sigmas_are_written_and_calibrate_uses_them_from_the_file(t
     analytic values at the exposures), and `calibrate INS.csv --method nonlinear` gives
     the same estimate, standard deviations and s0 as `calibrate --trajectory --events`."""
     from dgeo_graph.georef import chain
-    from dgeo_graph.geometry.geodesy import TangentFrame
+    from dgeo_graph.geometry.frames import TangentFrame
     from dgeo_graph.units import from_rad
 
     m = Motion(rate_deg_s=20.0, roll_deg=6.0, pitch_deg=-4.0)

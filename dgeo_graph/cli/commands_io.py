@@ -16,7 +16,7 @@ import numpy as np
 
 from dgeo_graph.conventions import tools as tool_conventions  # noqa: F401  (registers the tools' conventions)
 from dgeo_graph.io.exports import TARGETS, write_export
-from dgeo_graph.geometry.geodesy import PositionCRS
+from dgeo_graph.geometry.crs import PositionCRS
 from dgeo_graph.errors import InputError
 from dgeo_graph.io.files import position_crs_from_user
 from dgeo_graph.estimate.result import write_json_atomic

@@ -19,7 +19,7 @@ from dgeo_graph.cli import commands_io
 from dgeo_graph import conventions
 from dgeo_graph.estimate.problem import calibrate_linear, make_problem
 from dgeo_graph.georef.eo import exterior_orientation
-from dgeo_graph.geometry.geodesy import OBJECT_FRAMES
+from dgeo_graph.geometry.frames import OBJECT_FRAMES
 from dgeo_graph.errors import GeodesyError
 from dgeo_graph.errors import InputError
 from dgeo_graph.io.files import read_ins_csv, read_photo_csv, write_eo_csv

@@ -73,7 +73,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from dgeo_graph.conventions.registry import NAV_CONVENTIONS, PhotoConvention, get_any, get_nav, is_nav_convention, register, register_nav  # noqa: F401  (re-exported)
-from dgeo_graph.geometry.geodesy import OBJECT_FROM_NAV_AXES, LocalLevelFrame  # noqa: F401  (LocalLevelFrame: re-exported)
+from dgeo_graph.geometry.frames import OBJECT_FROM_NAV_AXES, LocalLevelFrame  # noqa: F401  (LocalLevelFrame: re-exported)
 from dgeo_graph.geometry.rotations import _raise_if_singular, nav_from_body, roll_pitch_heading_from_nav_from_body, rot_x, rot_y, rot_z
 
 #: photogrammetric image (x right, y top, z back) from INS body (x forward, y right, z down)

@@ -53,7 +53,7 @@ from dgeo_graph import conventions as _conventions
 from dgeo_graph.conventions import tools as _tools
 from dgeo_graph.estimate.problem import calibrate_linear, make_problem
 from dgeo_graph.errors import GeodesyError
-from dgeo_graph.geometry.geodesy import check_grid_axes
+from dgeo_graph.geometry.crs import check_grid_axes
 from dgeo_graph.records import InsRecords, PhotoRecords
 from dgeo_graph.errors import SingularAttitudeError
 from dgeo_graph.geometry.rotations import nav_from_body, rot_z

@@ -18,7 +18,8 @@ import numpy as np
 from dgeo_graph.georef import chain
 from dgeo_graph.estimate import linear
 from dgeo_graph import conventions as _conventions
-from dgeo_graph.geometry.geodesy import ecef_from_geodetic, geodetic_from_ecef, make_object_frame
+from dgeo_graph.geometry.frames import make_object_frame
+from dgeo_graph.geometry.geodesy import ecef_from_geodetic, geodetic_from_ecef
 from dgeo_graph.errors import InputError
 from dgeo_graph.records import InsRecords, PhotoRecords, match_ids
 from dgeo_graph.estimate.result import CalibrationResult

@@ -1,7 +1,8 @@
 """The INS -> image chain (paper §4-5): INS angles + positions -> image_from_object -> angles.
 
-Frames and names: the conventions spec in :mod:`dgeo_graph.rotations`; object frames in
-:mod:`dgeo_graph.geodesy`. For photo (or epoch) i::
+Frames and names: the conventions spec in :mod:`dgeo_graph.geometry.rotations`; object
+frames (one protocol, :class:`~dgeo_graph.geometry.frames.ObjectFrame`) in
+:mod:`dgeo_graph.geometry.frames`. For photo (or epoch) i::
 
     D_i = body_from_object_i = body_from_nav_i @ nav_i_from_object_i
         = (C_b^ni)^T C_e^ni (T_n^E C_n0^n' C_e^n0)^T                     (paper eq. 3)
@@ -24,9 +25,8 @@ from __future__ import annotations
 import numpy as np
 
 from dgeo_graph import conventions as _conventions
-from dgeo_graph.geometry.geodesy import OBJECT_FROM_NAV_AXES, GridFrame, TangentFrame
 from dgeo_graph.errors import SingularAttitudeError
-from dgeo_graph.geometry.rotations import nav_from_body
+from dgeo_graph.geometry.rotations import nav_from_body, sincos
 from dgeo_graph.georef.misalignment import MISALIGNMENT_MODELS, misalignment_matrix  # noqa: F401  (re-exported)
 
 #: epochs per chunk of the element-wise chain: keeps the working set in cache and the
@@ -97,48 +97,11 @@ def _matmul_soa(a, b):
     return out
 
 
-def _const(m):
-    return [[float(m[i][j]) for j in range(3)] for i in range(3)]
-
-
-def _sincos(angle):
-    """(sin, cos) of an array through the half-angle tangent: t = tan(x/2),
-    sin = 2t/(1+t^2), cos = (1-t^2)/(1+t^2).
-
-    Written by hand for speed: numpy's float64 tan is SIMD-vectorised, its sin and cos
-    are not (measured 1.7 ns vs 7.5 ns per element each here), so this costs less than
-    half of np.sin + np.cos, to a few ulp. At x = +-pi, tan(x/2) is about 1.6e16 in
-    floating point (pi/2 is not representable), which still gives sin ~ 1e-16, cos = -1.
-    """
-    t = np.tan(0.5 * angle)
-    t2 = t * t
-    d = 1.0 / (1.0 + t2)
-    return 2.0 * t * d, (1.0 - t2) * d
-
-
-def _nav_from_object_soa(frame, lat, lon):
-    """Per-epoch factor Y (SoA) and constant right factor K so that nav_from_object = Y @ K."""
-    if isinstance(frame, TangentFrame):
-        # nav_i_from_object = C_e^ni @ (T_n^E C_e^n0)^T
-        sp, cp = _sincos(lat)
-        sl, cl = _sincos(lon)
-        y = [[-sp * cl, -sp * sl, cp], [-sl, cl, 0.0], [-cp * cl, -cp * sl, -sp]]
-        return y, _const(frame.object_from_ecef.T)
-    if isinstance(frame, GridFrame):
-        # nav_i_from_object = T_n^E^T @ rot_z(-gamma)
-        gamma = frame.position_crs.meridian_convergence(lat, lon)
-        c, s = np.cos(gamma), np.sin(gamma)
-        rz = [[c, s, 0.0], [-s, c, 0.0], [0.0, 0.0, 1.0]]
-        return _matmul_soa(_const(OBJECT_FROM_NAV_AXES.T), rz), None
-    onav = np.swapaxes(frame.object_from_nav(lat, lon), -1, -2)
-    return [[onav[..., i, j] for j in range(3)] for i in range(3)], None
-
-
 def _body_from_nav_soa(roll, pitch, heading):
     """body_from_nav = nav_from_body^T (the paper's §2 product, transposed), as SoA."""
-    sr, cr = _sincos(roll)
-    sp, cp = _sincos(pitch)
-    sh, ch = _sincos(heading)
+    sr, cr = sincos(roll)
+    sp, cp = sincos(pitch)
+    sh, ch = sincos(heading)
     spsr, spcr = sp * sr, sp * cr
     return [
         [ch * cp, sh * cp, -sp],
@@ -151,7 +114,7 @@ def _image_from_object_chunk(roll, pitch, heading, lat, lon, frame, left, needed
     """Write the ``needed`` elements of image_from_object = left @ body_from_nav @ Y @ K
     into ``out`` (3, 3, n). The constants are folded together: element (i, j) is
     sum_kl left[i, k] K[l, j] G[k, l] with G = body_from_nav @ Y per epoch."""
-    y, k = _nav_from_object_soa(frame, lat, lon)
+    y, k = frame.nav_from_object_factors(lat, lon)
     g = _matmul_soa(_body_from_nav_soa(roll, pitch, heading), y)
     k = np.eye(3) if k is None else np.asarray(k)
     tmp = np.empty_like(out[0, 0])
@@ -184,9 +147,9 @@ _ELEMENTS = {
 def photo_angles_from_ins(roll, pitch, heading, lat, lon, frame, system, misalignment=None, model: str = "exact", chunk: int = CHUNK):
     """The whole chain for N epochs: INS angles + geodetic position -> (phi, omega, kappa).
 
-    roll, pitch, heading, lat, lon: (N,) [rad]; ``frame``: an object frame of
-    :mod:`dgeo_graph.geodesy`; ``system``: a convention name or object. Evaluated element by
-    element in chunks of ``chunk`` epochs (memory stays bounded; no (N, 3, 3) arrays).
+    roll, pitch, heading, lat, lon: (N,) [rad]; ``frame``: an
+    :class:`~dgeo_graph.geometry.frames.ObjectFrame`; ``system``: a convention name or
+    object. Evaluated element by element in chunks of ``chunk`` epochs (memory stays bounded; no (N, 3, 3) arrays).
     Returns three (N,) arrays [rad].
     """
     conv = _convention(system)

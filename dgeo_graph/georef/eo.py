@@ -14,7 +14,7 @@ import numpy as np
 from dgeo_graph.georef import chain
 from dgeo_graph import conventions as _conventions
 from dgeo_graph.estimate.problem import check_frame, default_frame, resolve_origin
-from dgeo_graph.geometry.geodesy import make_object_frame
+from dgeo_graph.geometry.frames import make_object_frame
 from dgeo_graph.records import InsRecords
 from dgeo_graph.errors import SingularAttitudeError
 

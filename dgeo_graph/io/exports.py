@@ -47,7 +47,8 @@ from dgeo_graph import conventions as _conventions
 from dgeo_graph.conventions import tools as _tools
 from dgeo_graph.georef.eo import ExteriorOrientation
 from dgeo_graph.errors import GeodesyError
-from dgeo_graph.geometry.geodesy import GridFrame, TangentFrame, angular_units
+from dgeo_graph.geometry.crs import angular_units
+from dgeo_graph.geometry.frames import GridFrame, TangentFrame
 from dgeo_graph.errors import InputError
 from dgeo_graph.io.tables import apply_umask, atomic_writer
 from dgeo_graph.georef.misalignment import misalignment_matrix

@@ -23,7 +23,7 @@ import math
 import numpy as np
 
 from dgeo_graph.errors import GeodesyError, InputError
-from dgeo_graph.geometry.geodesy import PositionCRS
+from dgeo_graph.geometry.crs import PositionCRS
 from dgeo_graph.io.tables import Table, atomic_writer, format_float, id_column, number_column, read_table, require_columns
 from dgeo_graph.records import InsRecords, PhotoRecords
 from dgeo_graph.units import check_unit, from_rad, to_rad

@@ -80,7 +80,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from dgeo_graph.geometry.geodesy import WGS84, PositionCRS, ecef_from_geodetic, geodetic_from_ecef, nav_from_ecef
+from dgeo_graph.geometry.crs import PositionCRS
+from dgeo_graph.geometry.geodesy import WGS84, ecef_from_geodetic, geodetic_from_ecef, nav_from_ecef
 from dgeo_graph.errors import InputError
 from dgeo_graph.io.tables import atomic_writer, id_column, number_column, read_table, require_columns
 from dgeo_graph.records import InsRecords

@@ -28,7 +28,7 @@ try:  # Python >= 3.11
 except ModuleNotFoundError:  # pragma: no cover - Python 3.10
     import tomli as tomllib
 
-from dgeo_graph.geometry.geodesy import OBJECT_FRAMES
+from dgeo_graph.geometry.frames import OBJECT_FRAMES
 from dgeo_graph.errors import InputError
 
 UNITS = ("deg", "gon", "rad")
