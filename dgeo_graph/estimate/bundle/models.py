@@ -42,52 +42,57 @@ class BalModel:
     camera_dim = 9
     global_dim = 0
 
-    def _camera_frame(self, cameras, points, camera_index, point_index):
-        rotation = so3.matrix_from_vector(cameras[:, :3])
-        rotated = np.einsum("nij,nj->ni", rotation[camera_index], points[point_index])
+    @staticmethod
+    def _camera_frame(cameras, points, camera_index, point_index):
+        """Per observation: R (N, 9) row-major, R·X (N, 3) and P = R·X + t (N, 3)."""
+        rotation = so3.matrix_from_vector(cameras[:, :3]).reshape(-1, 9)[camera_index]
+        x = points[point_index]
+        rotated = np.empty_like(x)
+        for i in range(3):
+            rotated[:, i] = rotation[:, 3 * i] * x[:, 0] + rotation[:, 3 * i + 1] * x[:, 1] + rotation[:, 3 * i + 2] * x[:, 2]
         return rotation, rotated, rotated + cameras[camera_index, 3:6]
 
     @staticmethod
-    def _distort(cam, p):
-        r2 = np.einsum("ni,ni->n", p, p)
-        f, k1, k2 = cam[:, 6], cam[:, 7], cam[:, 8]
+    def _image(cameras, p_cam, camera_index):
+        """Normalised point p, its intrinsics and distortion terms, and the pixel."""
+        cam = cameras[camera_index, 6:9]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            inv_z = 1.0 / p_cam[:, 2]
+        p = -p_cam[:, :2] * inv_z[:, None]
+        r2 = p[:, 0] * p[:, 0] + p[:, 1] * p[:, 1]
+        f, k1, k2 = cam[:, 0], cam[:, 1], cam[:, 2]
         d = 1.0 + r2 * (k1 + k2 * r2)
-        return f, k1, k2, r2, d
+        return p, inv_z, f, k1, k2, r2, d, (f * d)[:, None] * p
 
     def project(self, cameras, points, globals_, camera_index, point_index):
         _, _, p_cam = self._camera_frame(cameras, points, camera_index, point_index)
-        cam = cameras[camera_index]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            p = -p_cam[:, :2] / p_cam[:, 2:3]
-        f, _, _, _, d = self._distort(cam, p)
-        return (f * d)[:, None] * p, -p_cam[:, 2]
+        return self._image(cameras, p_cam, camera_index)[-1], -p_cam[:, 2]
 
     def linearize(self, cameras, points, globals_, camera_index, point_index):
         rotation, rotated, p_cam = self._camera_frame(cameras, points, camera_index, point_index)
-        cam = cameras[camera_index]
+        p, inv_z, f, k1, k2, r2, d, pixels = self._image(cameras, p_cam, camera_index)
         n = len(camera_index)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            inv_z = 1.0 / p_cam[:, 2]
-            p = -p_cam[:, :2] * inv_z[:, None]
-        f, k1, k2, r2, d = self._distort(cam, p)
-        pixels = (f * d)[:, None] * p
-        # d p / d P (2x3): [[-1/z, 0, x/z^2], [0, -1/z, y/z^2]] = [-I/z | -p/z]
-        dp_dP = np.zeros((n, 2, 3))
-        dp_dP[:, 0, 0] = dp_dP[:, 1, 1] = -inv_z
-        dp_dP[:, :, 2] = -p * inv_z[:, None]
-        # d pixel / d p = f (d I + 2 (k1 + 2 k2 r2) p p^T)
+        # d pixel / d p = a·I + c·p·pᵀ with a = f·d, c = 2f(k1 + 2 k2 r²);
+        # d p / d P = −(1/z)·[I | p]; so row k of d pixel / d P is −(1/z)·[m_k0, m_k1, m_k·p].
+        a = f * d
         c = 2.0 * f * (k1 + 2.0 * k2 * r2)
-        dpix_dp = c[:, None, None] * (p[:, :, None] * p[:, None, :])
-        dpix_dp[:, 0, 0] += f * d
-        dpix_dp[:, 1, 1] += f * d
-        dpix_dP = dpix_dp @ dp_dP
+        m01 = c * p[:, 0] * p[:, 1]
+        m00 = a + c * p[:, 0] * p[:, 0]
+        m11 = a + c * p[:, 1] * p[:, 1]
         j_camera = np.empty((n, 2, 9))
-        j_camera[:, :, 0:3] = -dpix_dP @ so3.skew(rotated)
-        j_camera[:, :, 3:6] = dpix_dP
+        j_point = np.empty((n, 2, 3))
+        for k, (mk0, mk1) in enumerate(((m00, m01), (m01, m11))):
+            g = np.empty((n, 3))
+            g[:, 0] = -inv_z * mk0
+            g[:, 1] = -inv_z * mk1
+            g[:, 2] = -inv_z * (mk0 * p[:, 0] + mk1 * p[:, 1])
+            j_camera[:, k, 0:3] = np.cross(rotated, g)  # −gᵀ[R·X]× = (R·X × g)ᵀ
+            j_camera[:, k, 3:6] = g
+            for i in range(3):
+                j_point[:, k, i] = g[:, 0] * rotation[:, i] + g[:, 1] * rotation[:, 3 + i] + g[:, 2] * rotation[:, 6 + i]
         j_camera[:, :, 6] = d[:, None] * p
         j_camera[:, :, 7] = (f * r2)[:, None] * p
         j_camera[:, :, 8] = (f * r2 * r2)[:, None] * p
-        j_point = dpix_dP @ rotation[camera_index]
         return pixels, -p_cam[:, 2], j_camera, j_point, None
 
     def retract_cameras(self, cameras, delta):

@@ -57,9 +57,11 @@ class Cholesky3:
 
     def solve_lower(self, b: np.ndarray, index=None) -> np.ndarray:
         """L⁻¹·b for b (M, 3, ...) where row m uses block ``index[m]`` (all blocks if None)."""
-        g = (lambda a: a) if index is None else (lambda a: a[index])
+        inv = np.stack([self.i00, self.i10, self.i11, self.i20, self.i21, self.i22], axis=1)
+        if index is not None:
+            inv = inv[index]  # one 2-D gather (much faster than six 1-D ones or a 3-D one)
         shape = (-1,) + (1,) * (b.ndim - 2)
-        i00, i10, i11, i20, i21, i22 = (g(a).reshape(shape) for a in (self.i00, self.i10, self.i11, self.i20, self.i21, self.i22))
+        i00, i10, i11, i20, i21, i22 = (inv[:, k].reshape(shape) for k in range(6))
         out = np.empty_like(b)
         out[:, 0] = i00 * b[:, 0]
         out[:, 1] = i10 * b[:, 0] + i11 * b[:, 1]
@@ -164,9 +166,11 @@ class ReducedStructure:
         w = self.width
         if len(self.group_starts) == 0:
             return np.zeros((0, w, w))
-        x = z[self.pair_first]
-        y = z[self.pair_second]
+        z2 = z.reshape(len(z), 3 * w)  # gathers of 2-D rows are ~2.5x faster than of (N, 3, w)
+        x = z2[self.pair_first]
+        y = z2[self.pair_second]
         if self.batched_pairs:
+            x, y = x.reshape(-1, 3, w), y.reshape(-1, 3, w)
             return np.add.reduceat(np.matmul(x.transpose(0, 2, 1), y), self.group_starts, axis=0)
         x = x.reshape(-1, w)  # pair-major rows of 3: group g spans rows 3*start .. 3*end
         y = y.reshape(-1, w)
@@ -222,16 +226,12 @@ class ReducedStructure:
 
 
 def _dense_cholesky_solve(s: np.ndarray, rhs: np.ndarray):
-    """x = S⁻¹·rhs by Cholesky, or None if S is not positive definite.
+    """x = S⁻¹·rhs by LAPACK Cholesky (potrf/potrs), or None if S is not positive definite.
 
-    numpy's LAPACK, not scipy's: numpy and scipy each bundle an OpenBLAS with its own thread
-    pool, and calling scipy's right after numpy's GEMMs made a 441×441 factorisation take
-    100–170 ms instead of 1.5 ms here (the two pools compete for the 2 cores)."""
+    Run it with the BLAS pools limited (see :mod:`._blas`): with numpy's and scipy's
+    OpenBLAS threads both awake, a 441×441 factorisation took 100–170 ms instead of 1.5 ms."""
     try:
-        lower = np.linalg.cholesky(s)
-    except np.linalg.LinAlgError:
+        factor = scipy.linalg.cho_factor(s, lower=True, overwrite_a=True, check_finite=True)
+    except (np.linalg.LinAlgError, ValueError):
         return None
-    if not np.all(np.isfinite(lower)):
-        return None
-    y = np.linalg.solve(lower, rhs)
-    return np.linalg.solve(lower.T, y)
+    return scipy.linalg.cho_solve(factor, rhs, check_finite=False)

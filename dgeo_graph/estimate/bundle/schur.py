@@ -54,8 +54,10 @@ class BundleResult:
 
     cameras (C, k), points (P, 3), globals_ (dg,): final parameters (the last accepted ones).
     cost_history: cost after every accepted step, starting with the initial cost.
-    iterations: steps tried (successful + unsuccessful, as Ceres counts them: the step that
-    meets a function/parameter tolerance is not counted).
+    iterations: trust-region steps computed, including the one that met a function or
+    parameter tolerance (neither successful nor unsuccessful). This equals Ceres'
+    num_successful_steps + num_unsuccessful_steps, which count its iteration 0 as a
+    successful step but not the final one.
     used / dropped: observation indices (into the caller's arrays) in the cost / excluded
     because they were behind their camera at the start (depth ≤ 0).
     timings: seconds per phase (jacobians, schur, solve, back_substitution, evaluate, total).
@@ -108,6 +110,7 @@ class _Solver:
                                           model.camera_dim, model.global_dim, options.linear_solver)
         self.timings = dict(jacobians=0.0, schur=0.0, solve=0.0, back_substitution=0.0, evaluate=0.0)
         self.scale = None  # (reduced scales (size,), point scales (P, 3)) from the first linearisation
+        self.ext_obs = self.structure.ext_columns(self.camera_index)  # (N, w) reduced columns per observation
 
     # ---- cost -------------------------------------------------------------------------
     def evaluate(self, cameras, points, globals_) -> _State:
@@ -135,15 +138,17 @@ class _Solver:
         priors = [self._prior_rows(p, state) for p in self.priors]
         if self.scale is None:
             self.scale = self._jacobi_scale(f, jp, priors)
-        scale_r, scale_p = self.scale
-        ext = st.ext_columns(self.camera_index)
-        f = f * scale_r[ext][:, None, :]
-        e = jp * scale_p[self.point_index][:, None, :]
+            self.obs_scale_r = self.scale[0][self.ext_obs][:, None, :]
+            self.obs_scale_p = self.scale[1][self.point_index][:, None, :]
+        scale_r = self.scale[0]
+        f *= self.obs_scale_r
+        e = jp * self.obs_scale_p
         priors = [(cols, r, jac * scale_r[cols][:, None, :]) for cols, r, jac in priors]
         r = state.residuals
-        grad_r = st.camera_sums(np.einsum("nki,nk->ni", f, r))
-        grad_p = point_sums(self.point_index, np.einsum("nki,nk->ni", e, r), self.num_points)
-        norm_r = st.camera_sums(np.einsum("nki,nki->ni", f, f))
+        r0, r1 = r[:, 0:1], r[:, 1:2]
+        grad_r = st.camera_sums(f[:, 0] * r0 + f[:, 1] * r1)
+        grad_p = point_sums(self.point_index, e[:, 0] * r0 + e[:, 1] * r1, self.num_points)
+        norm_r = st.camera_sums(f[:, 0] * f[:, 0] + f[:, 1] * f[:, 1])
         for cols, rp, jac in priors:
             np.add.at(grad_r, cols, np.einsum("mki,mk->mi", jac, rp))
             np.add.at(norm_r, cols, np.einsum("mki,mki->mi", jac, jac))
@@ -166,10 +171,10 @@ class _Solver:
 
     def _jacobi_scale(self, f, jp, priors):
         st = self.structure
-        norm_r = st.camera_sums(np.einsum("nki,nki->ni", f, f))
+        norm_r = st.camera_sums(f[:, 0] * f[:, 0] + f[:, 1] * f[:, 1])
         for cols, _, jac in priors:
             np.add.at(norm_r, cols, np.einsum("mki,mki->mi", jac, jac))
-        norm_p = point_sums(self.point_index, np.einsum("nki,nki->ni", jp, jp), self.num_points)
+        norm_p = point_sums(self.point_index, jp[:, 0] * jp[:, 0] + jp[:, 1] * jp[:, 1], self.num_points)
         if not self.options.jacobi_scaling:
             return np.ones_like(norm_r), np.ones_like(norm_p)
         return 1.0 / (1.0 + np.sqrt(norm_r)), 1.0 / (1.0 + np.sqrt(norm_p))
@@ -186,13 +191,16 @@ class _Solver:
         v = self._point_blocks(e, d_p)
         if not v.ok:
             return None
-        w_t = np.einsum("nkw,nki->niw", f, e)  # (N, 3, w) = (F_jᵀ E_j)ᵀ
+        w = st.width
+        w_t = np.empty((len(e), 3, w))  # (F_jᵀ E_j)ᵀ
+        for i in range(3):
+            w_t[:, i, :] = e[:, 0, i, None] * f[:, 0, :] + e[:, 1, i, None] * f[:, 1, :]
         z = v.solve_lower(w_t, self.point_index)
         s = st.assemble(st.camera_products(f, z), st.pair_products(z), d_r)
         if priors:
             s = s + self._prior_normal(priors)
-        u = v.solve_lower(grad_p)
-        rhs = -grad_r + st.camera_sums(np.einsum("niw,ni->nw", z, u[self.point_index]))
+        u = v.solve_lower(grad_p)[self.point_index]
+        rhs = -grad_r + st.camera_sums(z[:, 0] * u[:, 0:1] + z[:, 1] * u[:, 1:2] + z[:, 2] * u[:, 2:3])
         self.timings["schur"] += time.perf_counter() - t0
         t0 = time.perf_counter()
         y_r = st.solve(s, rhs)
@@ -200,11 +208,14 @@ class _Solver:
         if y_r is None or not np.all(np.isfinite(y_r)):
             return None
         t0 = time.perf_counter()
-        ext = st.ext_columns(self.camera_index)
-        f_step = np.einsum("nkw,nw->nk", f, y_r[ext])  # (N, 2)
-        back = point_sums(self.point_index, np.einsum("nki,nk->ni", e, f_step), self.num_points)
+        y_obs = y_r[self.ext_obs]
+        f_step = np.empty((len(e), 2))  # F_j·y (N, 2)
+        f_step[:, 0] = np.einsum("nw,nw->n", f[:, 0], y_obs)
+        f_step[:, 1] = np.einsum("nw,nw->n", f[:, 1], y_obs)
+        back = point_sums(self.point_index, e[:, 0] * f_step[:, 0:1] + e[:, 1] * f_step[:, 1:2], self.num_points)
         y_p = -v.solve_upper(v.solve_lower(grad_p + back))
-        model_r = f_step + np.einsum("nki,ni->nk", e, y_p[self.point_index])
+        yp_obs = y_p[self.point_index]
+        model_r = f_step + np.einsum("nki,ni->nk", e, yp_obs)
         change = -float(np.einsum("nk,nk->", model_r, state.residuals + 0.5 * model_r))
         for cols, rp, jac in priors:
             mp = np.einsum("mki,mi->mk", jac, y_r[cols])
@@ -213,11 +224,11 @@ class _Solver:
         return y_r, y_p, change
 
     def _point_norms(self, e):
-        return point_sums(self.point_index, np.einsum("nki,nki->ni", e, e), self.num_points)
+        return point_sums(self.point_index, e[:, 0] * e[:, 0] + e[:, 1] * e[:, 1], self.num_points)
 
     def _point_blocks(self, e, d_p) -> Cholesky3:
         """V_p = Σ E_jᵀE_j + diag(d_p), factored."""
-        ee = np.stack([np.einsum("nk,nk->n", e[:, :, a], e[:, :, b]) for a, b in
+        ee = np.stack([e[:, 0, a] * e[:, 0, b] + e[:, 1, a] * e[:, 1, b] for a, b in
                        ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))], axis=1)
         sums = point_sums(self.point_index, ee, self.num_points)
         return Cholesky3(sums[:, 0] + d_p[:, 0], sums[:, 1], sums[:, 2], sums[:, 3] + d_p[:, 1], sums[:, 4],
@@ -265,20 +276,20 @@ def _lm_loop(solver: _Solver, state: _State):
     history, ok_steps, bad_steps, invalid_run = [state.cost], 0, 0, 0
     lin = solver.linearize(state)
     if solver.gradient_max_norm(lin) <= o.gradient_tolerance:
-        return state, history, (0, 0), "gradient_tolerance", "gradient tolerance reached at the start"
+        return state, history, (0, 0, 0), "gradient_tolerance", "gradient tolerance reached at the start"
     iteration = 0
     while True:
         if iteration >= o.max_iterations:
-            return state, history, (ok_steps, bad_steps), "max_iterations", f"{iteration} iterations"
+            return state, history, (ok_steps, bad_steps, 0), "max_iterations", f"{iteration} iterations"
         if radius < o.min_trust_region_radius:
-            return state, history, (ok_steps, bad_steps), "min_trust_region_radius", f"radius {radius:.3g}"
+            return state, history, (ok_steps, bad_steps, 0), "min_trust_region_radius", f"radius {radius:.3g}"
         iteration += 1
         stepped = solver.step(lin, radius, state)
         if stepped is None or not stepped[2] > 0.0:
             bad_steps += 1
             invalid_run += 1
             if invalid_run > o.max_consecutive_invalid_steps:
-                return state, history, (ok_steps, bad_steps), "invalid_steps", f"{invalid_run} consecutive invalid steps"
+                return state, history, (ok_steps, bad_steps, 0), "invalid_steps", f"{invalid_run} consecutive invalid steps"
             radius, decrease = radius / decrease, decrease * 2.0
             continue
         invalid_run = 0
@@ -286,12 +297,12 @@ def _lm_loop(solver: _Solver, state: _State):
         cams, pts, glob, step_norm = solver.retract(state, y_r, y_p)
         x_norm = float(np.sqrt(np.sum(state.cameras ** 2) + np.sum(state.points ** 2) + np.sum(np.asarray(state.globals_) ** 2)))
         if step_norm <= o.parameter_tolerance * (x_norm + o.parameter_tolerance):
-            return state, history, (ok_steps, bad_steps), "parameter_tolerance", \
+            return state, history, (ok_steps, bad_steps, 1), "parameter_tolerance", \
                 f"|step| {step_norm:.3g} <= {o.parameter_tolerance:g} (|x| + tol)"
         candidate = solver.evaluate(cams, pts, glob)
         cost_change = state.cost - candidate.cost
         if abs(cost_change) <= o.function_tolerance * state.cost:
-            return state, history, (ok_steps, bad_steps), "function_tolerance", \
+            return state, history, (ok_steps, bad_steps, 1), "function_tolerance", \
                 f"|cost change|/cost {abs(cost_change) / state.cost:.3g} <= {o.function_tolerance:g}"
         rho = cost_change / model_change
         if rho > o.min_relative_decrease:
@@ -302,7 +313,7 @@ def _lm_loop(solver: _Solver, state: _State):
             decrease = 2.0
             lin = solver.linearize(state)
             if solver.gradient_max_norm(lin) <= o.gradient_tolerance:
-                return state, history, (ok_steps, bad_steps), "gradient_tolerance", "gradient tolerance reached"
+                return state, history, (ok_steps, bad_steps, 0), "gradient_tolerance", "gradient tolerance reached"
         else:
             bad_steps += 1
             radius, decrease = radius / decrease, decrease * 2.0
@@ -336,10 +347,10 @@ def solve_bundle(model, cameras, points, camera_index, point_index, observed, gl
     with blas_threads(options.blas_threads):
         state = solver.evaluate(cameras, points, globals_)
         initial = state.cost
-        state, history, (ok, bad), termination, message = _lm_loop(solver, state)
+        state, history, (ok, bad, last), termination, message = _lm_loop(solver, state)
     timings = dict(solver.timings, total=time.perf_counter() - t_start)
     return BundleResult(
         cameras=state.cameras, points=state.points, globals_=state.globals_, initial_cost=initial,
-        final_cost=state.cost, cost_history=history, iterations=ok + bad, successful_steps=ok,
+        final_cost=state.cost, cost_history=history, iterations=ok + bad + last, successful_steps=ok,
         unsuccessful_steps=bad, termination=termination, message=message,
         used=np.sort(order), dropped=np.flatnonzero(~in_front), timings=timings)
