@@ -236,5 +236,5 @@ def test_calibrate_linear_wraps_the_adjustment():
     sol = linear.adjust(problem.camera_body_from_object_photo, problem.body_from_object)
     np.testing.assert_array_equal(result.misalignment, sol.misalignment)
     np.testing.assert_array_equal(result.misalignment_cov, sol.covariance)
-    assert result.misalignment_model == "first-order" and result.extra["redundancy"] == 3 * 28 - 3
+    assert result.misalignment_model == "first-order" and result.redundancy == 3 * 28 - 3
     np.testing.assert_allclose(result.residuals, problem.residuals(sol.misalignment, "first-order"), atol=0)

@@ -15,6 +15,7 @@ from dgeo_graph.estimate.compare import linear_covariance_under_model
 from dgeo_graph.datasets import DATA_DIR
 from dgeo_graph.datasets.lab import simulate_lab
 from dgeo_graph.io.files import read_ins_csv, read_photo_csv
+from dgeo_graph.io.results import calibration_json, sigmas_json
 from dgeo_graph.estimate.angle_graph import angle_jacobians, build_graph, calibrate_nonlinear, data_snooping
 from dgeo_graph.estimate.options import DEFAULT_INS_SIGMA, DEFAULT_PHOTO_SIGMA, NonlinearOptions
 from dgeo_graph.estimate.stochastic import stochastic_model
@@ -98,7 +99,7 @@ def test_noise_free_grid_frame():
     e = np.radians([0.7, -0.4, 1.2])
     result = calibrate_nonlinear(noise_free("bluh", e, frame="grid"), PAPER_SIGMAS)
     assert np.max(np.abs(result.misalignment - e)) < EXACT_RAD
-    assert "object_from_nav_orthonormalised" not in result.extra
+    assert result.diagnostics.frame_orthonormality_error <= 1e-13  # a rotation: nothing to orthonormalise
 
 
 def test_grid_differential_frame_is_orthonormalised():
@@ -107,9 +108,10 @@ def test_grid_differential_frame_is_orthonormalised():
     e = np.radians([0.7, -0.4, 1.2])
     problem = noise_free("bluh", e, frame="grid-differential")
     result = calibrate_nonlinear(problem, PAPER_SIGMAS)
-    note = result.extra["object_from_nav_orthonormalised"]
-    assert 1e-6 < note["max_orthonormality_error"] < 1e-3
-    assert np.max(np.abs(result.misalignment - e)) < note["max_orthonormality_error"]
+    error = result.diagnostics.frame_orthonormality_error
+    assert 1e-6 < error < 1e-3
+    assert np.max(np.abs(result.misalignment - e)) < error
+    assert calibration_json(result)["object_from_nav_orthonormalised"]["max_orthonormality_error"] == error
 
 
 # -- honest precision ---------------------------------------------------------------------
@@ -125,8 +127,8 @@ def monte_carlo(runs: int, seed: int):
         errors.append(result.misalignment - sim.truth["misalignment"])
         stds.append(result.misalignment_std)
         s0.append(result.s0)
-        w.append([np.concatenate([r["w_photo"], r["w_ins"]]) for r in result.extra["normalised_residuals"]])
-    return np.array(errors), np.array(stds), np.array(s0), np.array(w).reshape(-1, 6), result.extra["redundancy"]
+        w.append(np.concatenate([result.diagnostics.snooping.w_a, result.diagnostics.snooping.w_b], axis=1))
+    return np.array(errors), np.array(stds), np.array(s0), np.array(w).reshape(-1, 6), result.redundancy
 
 
 def check_honest_precision(runs: int, seed: int):
@@ -167,11 +169,11 @@ def test_marginal_covariance_equals_reduced_model_and_redundancy():
     snoop = data_snooping(problem, result.misalignment, model)
     np.testing.assert_allclose(snoop.cofactor, result.misalignment_cov, rtol=1e-5, atol=1e-6 * np.max(np.abs(result.misalignment_cov)))
     n = len(problem)
-    assert result.extra["redundancy"] == 3 * n - 3
+    assert result.redundancy == 3 * n - 3
     assert np.sum(snoop.redundancy_a) + np.sum(snoop.redundancy_b) == pytest.approx(3 * n - 3, rel=1e-9)
     # chi2 of the graph's priors equals the reduced model's d^T M^-1 d to first order
-    assert result.extra["chi2"] == pytest.approx(snoop.chi2, rel=1e-3)
-    assert result.s0 == pytest.approx(np.sqrt(result.extra["chi2"] / (3 * n - 3)), rel=1e-12)
+    assert result.diagnostics.chi2 == pytest.approx(snoop.chi2, rel=1e-3)
+    assert result.s0 == pytest.approx(np.sqrt(result.diagnostics.chi2 / (3 * n - 3)), rel=1e-12)
 
 
 def test_angle_jacobians_against_central_differences():
@@ -246,19 +248,20 @@ def test_robust_estimate_resists_blunders_and_names_them(blundered, kernel):
     assert bad <= set(result.blunders)
     # alpha0 = 0.1 % per test, 150 tests on good photos: at most one false alarm expected
     assert len(set(result.blunders) - bad) <= 1
-    assert result.extra["robust"]["kernel"] == kernel
+    assert result.diagnostics.robust == kernel
 
 
 @pytest.mark.parametrize("kernel", [None, "huber"])
 def test_exclude_blunders(blundered, kernel):
     problem, bad, truth = blundered
     result = calibrate_nonlinear(problem, NonlinearOptions(robust=kernel, exclude_blunders=True))
-    assert set(result.extra["excluded"]) >= bad
-    assert len(set(result.extra["excluded"]) - bad) <= 1
-    assert not (set(result.photo_ids) & set(result.extra["excluded"]))
-    assert len(result.photo_ids) == len(problem) - len(result.extra["excluded"])
+    excluded = result.diagnostics.excluded
+    assert set(excluded) >= bad
+    assert len(set(excluded) - bad) <= 1
+    assert not (set(result.photo_ids) & set(excluded))
+    assert len(result.photo_ids) == len(problem) - len(excluded)
     assert z_max(result, truth) < 3.0
-    assert result.extra["redundancy"] == 3 * len(result.photo_ids) - 3
+    assert result.redundancy == 3 * len(result.photo_ids) - 3
 
 
 def test_iterative_snooping_removes_the_bad_photos_first(blundered):
@@ -277,7 +280,7 @@ def test_no_blunders_on_clean_data():
     problem = problem_of(simulate_lab(np.random.default_rng(14)))
     result = calibrate_nonlinear(problem, NonlinearOptions(exclude_blunders=True))
     assert result.blunders == ()
-    assert result.extra["excluded"] == []
+    assert result.diagnostics.excluded == ()
 
 
 # -- the paper's 9 photos -------------------------------------------------------------
@@ -351,13 +354,14 @@ def test_sigma_precedence_and_defaults():
     assert model.photo_source.startswith("records (3x3")
     np.testing.assert_allclose(model.photo_angle_cov, cov)
     result = calibrate_nonlinear(with_cov)
-    assert result.extra["sigmas"]["photo_cov"].startswith("per photo")
-    assert result.extra["sigmas"]["photo_corr_max_abs"] == pytest.approx(0.5 / np.sqrt(2.0))
+    sigmas = sigmas_json(result.diagnostics.stochastic)
+    assert sigmas["photo_cov"].startswith("per photo")
+    assert sigmas["photo_corr_max_abs"] == pytest.approx(0.5 / np.sqrt(2.0))
     # per-photo sigmas are summarised by their range
     sigma = problem.ins.sigma.copy()
     sigma[0] *= 2.0
     varied = dataclasses.replace(problem, ins=dataclasses.replace(problem.ins, sigma=sigma))
-    described = stochastic_model(varied, NonlinearOptions()).describe()
+    described = sigmas_json(stochastic_model(varied, NonlinearOptions()))
     assert described["ins_sigma_deg"] == "per photo"
     np.testing.assert_allclose(described["ins_sigma_deg_max"], [0.01, 0.01, 0.05])
     np.testing.assert_allclose(described["ins_sigma_deg_min"], [0.005, 0.005, 0.025])
@@ -380,9 +384,9 @@ def test_bad_sigmas_are_refused():
 
 def test_result_json_keeps_the_linear_keys_and_adds_its_own():
     problem = problem_of(simulate_lab(np.random.default_rng(17)))
-    lin = calibrate_linear(problem).to_json()
+    lin = calibration_json(calibrate_linear(problem))
     nl = calibrate_nonlinear(problem, NonlinearOptions(robust="cauchy"))
-    out = nl.to_json()
+    out = calibration_json(nl)
     assert set(lin) - {"redundancy"} <= set(out)
     for key in ("misalignment_cov_deg2", "s0", "iterations", "converged", "blunders", "sigmas", "normalised_residuals", "robust"):
         assert key in out
@@ -458,15 +462,15 @@ def test_single_photo_has_no_redundancy():
     """One photo: 3 conditions for 3 unknowns, r = 0: no s0, no testable residuals."""
     problem = problem_of(simulate_lab(np.random.default_rng(20))).subset([0])
     result = calibrate_nonlinear(problem, NonlinearOptions(exclude_blunders=True))
-    assert result.extra["redundancy"] == 0
+    assert result.redundancy == 0
     assert np.isnan(result.s0)
-    assert np.all(np.isnan(result.extra["normalised_residuals"][0]["w_photo"]))
-    assert np.all(np.isnan(result.extra["normalised_residuals"][0]["w_ins"]))
+    assert np.all(np.isnan(result.diagnostics.snooping.w_a[0]))
+    assert np.all(np.isnan(result.diagnostics.snooping.w_b[0]))
     assert result.blunders == ()
     assert np.all(np.isfinite(result.misalignment_std))
-    from dgeo_graph.estimate.result import _jsonable
+    from dgeo_graph.io.results import _jsonable
 
-    json.dumps(_jsonable(result.to_json()), allow_nan=False)
+    json.dumps(_jsonable(calibration_json(result)), allow_nan=False)
 
 
 def test_global_test_of_the_sigmas(paper_problem):
@@ -479,12 +483,12 @@ def test_global_test_of_the_sigmas(paper_problem):
             assert chi2_quantile(p, dof) == pytest.approx(chi2.ppf(p, dof), rel=1e-9)
     # the paper's 9 photos: residuals far smaller than the paper's sigmas predict
     result = calibrate_nonlinear(paper_problem)
-    test = result.extra["global_test"]
-    assert test["s0_squared"] == pytest.approx(result.s0**2)
-    assert not test["passed"] and test["verdict"] == "sigmas too large"
+    test = result.diagnostics.global_test
+    assert test.s0_squared == pytest.approx(result.s0**2)
+    assert not test.passed and test.verdict == "sigmas too large"
     # simulated data with the simulator's sigmas: consistent
     result = calibrate_nonlinear(problem_of(simulate_lab(np.random.default_rng(21))))
-    assert result.extra["global_test"]["passed"]
+    assert result.diagnostics.global_test.passed
 
 
 def test_bench_script_runs(tmp_path, capsys):

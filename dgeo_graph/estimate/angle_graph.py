@@ -54,7 +54,7 @@ from dgeo_graph.estimate import statistics
 from dgeo_graph.estimate.lm import LMReport, levenberg_marquardt
 from dgeo_graph.estimate.options import BAARDA_THRESHOLD, MIN_PHOTOS, NonlinearOptions
 from dgeo_graph.estimate.problem import CalibrationProblem, calibrate_linear
-from dgeo_graph.estimate.result import CalibrationResult
+from dgeo_graph.estimate.result import CalibrationResult, NonlinearDiagnostics
 from dgeo_graph.estimate.stochastic import StochasticModel, stochastic_model
 from dgeo_graph.geometry.rotations import SINGULAR_SIN, exp_so3, log_so3, orthonormality_error, roll_pitch_heading_from_nav_from_body
 from dgeo_graph.units import from_rad
@@ -397,48 +397,38 @@ def frame_orthonormality_error(problem: CalibrationProblem) -> float:
     return float(np.max(orthonormality_error(problem.object_from_nav), initial=0.0))
 
 
-def _extra(problem: CalibrationProblem, run: _Rounds, model_all: StochasticModel, options: NonlinearOptions, redundancy: int, s0: float) -> dict:
-    adj, sub, snoop = run.adjustment, run.adjusted, run.snooping
-    test = statistics.global_test(adj.chi2, redundancy)
-    extra = {
-        "redundancy": redundancy,
-        "chi2": adj.chi2,
-        "global_test": None if test is None else {"s0_squared": test.s0_squared, "alpha": test.alpha, "interval": list(test.interval), "passed": test.passed, "verdict": test.verdict},
-        "misalignment_cov_scaled_deg2": np.degrees(np.degrees(adj.covariance * (s0 * s0 if redundancy > 0 else np.nan))),
-        "misalignment_std_scaled_deg": np.degrees(np.sqrt(np.diag(adj.covariance)) * s0) if redundancy > 0 else [None] * 3,
-        "covariance": "a priori (stated sigmas), from GTSAM's marginal of the misalignment variable; the *_scaled_* keys multiply it by s0^2",
-        "sigmas": model_all.describe(),
-        "robust": None if options.robust is None else {"kernel": options.robust, "threshold": options.kernel_threshold, "applied_to": "norm of each prior's whitened 3-vector"},
-        "blunder_threshold": float(options.blunder_threshold),
-        "normalised_residuals": [
-            {"id": pid, "w_photo": wp, "w_ins": wi, "redundancy_photo": rp, "redundancy_ins": ri}
-            for pid, wp, wi, rp, ri in zip(sub.ids, snoop.w_a, snoop.w_b, snoop.redundancy_a, snoop.redundancy_b)
-        ],
-        "excluded": [problem.ids[i] for i in run.excluded],
-        "rounds": run.rounds,
-        "iterations_total": run.iterations_total,
-        "optimizer": {"name": "Levenberg-Marquardt (Python-driven, GTSAM elimination)", "message": adj.lm.message, "initial_error": adj.lm.initial_error, "final_error": adj.lm.error},
-    }
-    frame_error = frame_orthonormality_error(problem)
-    if frame_error > 1e-13:
-        extra["object_from_nav_orthonormalised"] = {
-            "max_orthonormality_error": frame_error,
-            "note": f"the {problem.settings.get('frame', 'object')} frame's object_from_nav is not a rotation (first-order C_n0^n'); the nearest rotation was used",
-        }
-    if run.excluded:
-        ex = problem.subset(run.excluded)
-        extra["excluded_residual_gon"] = [{"id": pid, "residual_gon": from_rad(r, "gon")} for pid, r in zip(ex.ids, ex.residuals(adj.misalignment, "exact"))]
-    return extra
+def _diagnostics(problem: CalibrationProblem, run: _Rounds, model_all: StochasticModel, options: NonlinearOptions, redundancy: int, s0: float) -> NonlinearDiagnostics:
+    adj = run.adjustment
+    excluded = problem.subset(run.excluded)
+    return NonlinearDiagnostics(
+        chi2=adj.chi2,
+        global_test=statistics.global_test(adj.chi2, redundancy),
+        misalignment_cov_scaled=adj.covariance * (s0 * s0 if redundancy > 0 else np.nan),
+        stochastic=model_all,
+        robust=options.robust,
+        robust_threshold=options.kernel_threshold,
+        blunder_threshold=float(options.blunder_threshold),
+        snooping=run.snooping,
+        excluded=excluded.ids,
+        excluded_residuals=excluded.residuals(adj.misalignment, "exact") if len(excluded) else np.zeros((0, 3)),
+        rounds=run.rounds,
+        iterations_total=run.iterations_total,
+        optimizer_message=adj.lm.message,
+        optimizer_initial_error=adj.lm.initial_error,
+        optimizer_final_error=adj.lm.error,
+        frame_orthonormality_error=frame_orthonormality_error(problem),
+    )
 
 
 def calibrate_nonlinear(problem: CalibrationProblem, options: NonlinearOptions = NonlinearOptions()) -> CalibrationResult:
     """The rigorous misalignment calibration (module docstring); model ``exact``.
 
     Initialised from :func:`~dgeo_graph.estimate.problem.calibrate_linear`. Returns a
-    :class:`~dgeo_graph.estimate.result.CalibrationResult` whose ``extra`` holds the sigmas
-    used, the robust settings, the redundancy, chi^2, the s0-scaled covariance, the
-    normalised residuals and redundancy numbers of every photo, the excluded photos (with
-    their residuals) and the LM's messages.
+    :class:`~dgeo_graph.estimate.result.CalibrationResult` with its ``redundancy`` and
+    :class:`~dgeo_graph.estimate.result.NonlinearDiagnostics`: the sigmas used, the robust
+    settings, chi^2 and the global test, the s0-scaled covariance, the normalised residuals
+    and redundancy numbers of every photo, the excluded photos (with their residuals) and
+    the LM's messages.
     """
     if len(problem) < 1:
         raise ValueError("the nonlinear calibration needs at least one photo")
@@ -462,5 +452,6 @@ def calibrate_nonlinear(problem: CalibrationProblem, options: NonlinearOptions =
         iterations=adj.lm.iterations,
         converged=bool(adj.lm.converged),
         blunders=excluded_ids + still_flagged,
-        extra=_extra(problem, run, model_all, options, redundancy, s0),
+        redundancy=redundancy,
+        diagnostics=_diagnostics(problem, run, model_all, options, redundancy, s0),
     )

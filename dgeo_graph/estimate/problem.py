@@ -244,5 +244,5 @@ def calibrate_linear(problem: CalibrationProblem) -> CalibrationResult:
         photo_ids=problem.ids,
         residuals=residuals,
         settings=dict(problem.settings),
-        extra={"redundancy": sol.redundancy},
+        redundancy=sol.redundancy,
     )

@@ -1,20 +1,19 @@
-"""The one result object every calibration estimator returns, and its JSON form.
+"""The one result object every calibration estimator returns.
 
-Angles are radians inside; :meth:`CalibrationResult.to_json` writes degrees and gon with
-the unit in every key. Residuals follow the paper's Table 5 sign: delta = photogrammetric
-angle - angle computed from the INS with the adjusted misalignment, wrapped to
-(-200, 200] gon, in the convention's angle order (phi, omega, kappa; or yaw, pitch, roll).
+Angles are radians inside (degrees and gon only in the writers,
+:mod:`dgeo_graph.io.results`). Residuals follow the paper's Table 5 sign: delta =
+photogrammetric angle - angle computed from the INS with the adjusted misalignment,
+wrapped to (-200, 200] gon, in the convention's angle order (phi, omega, kappa; or yaw,
+pitch, roll).
 """
 
 from __future__ import annotations
 
-import json
-import math
 from dataclasses import dataclass, field
-
 import numpy as np
 
-from dgeo_graph.units import from_rad
+from dgeo_graph.estimate.statistics import GlobalTest, Snooping
+from dgeo_graph.estimate.stochastic import StochasticModel
 
 
 def residual_std(residuals) -> np.ndarray:
@@ -31,8 +30,60 @@ def residual_std(residuals) -> np.ndarray:
 
 
 @dataclass(frozen=True)
+class NonlinearDiagnostics:
+    """What the angle-level nonlinear calibration reports besides its estimate (radians).
+
+    * ``chi2``: sum of the squared whitened prior residuals at the estimate;
+      ``global_test``: its chi-square test (None without redundancy);
+    * ``misalignment_cov_scaled`` (3, 3) [rad^2]: the a-priori covariance times s0^2 (NaN
+      without redundancy);
+    * ``stochastic``: the sigmas used, for all photos given (with their sources);
+    * ``robust``, ``robust_threshold``: the kernel and its k (None for least squares);
+      ``blunder_threshold``: the critical |w|;
+    * ``snooping``: normalised residuals and redundancy numbers of the adjusted photos (the
+      result's ``photo_ids`` order; ``w_a``/``redundancy_a`` photo angles, ``w_b``/
+      ``redundancy_b`` INS roll, pitch, heading);
+    * ``excluded``: ids removed by ``exclude_blunders``, in the order removed;
+      ``excluded_residuals`` (K, 3) [rad]: their residuals against the final estimate;
+    * ``rounds``: adjustments run; ``iterations_total``: LM linearisations over all rounds;
+    * ``optimizer_message``, ``optimizer_initial_error``, ``optimizer_final_error``: the
+      last LM run's stop reason and its graph errors;
+    * ``frame_orthonormality_error``: how far the object frame's object_from_nav was from a
+      rotation (``grid-differential``: the nearest rotation was used).
+    """
+
+    chi2: float
+    global_test: GlobalTest | None
+    misalignment_cov_scaled: np.ndarray
+    stochastic: StochasticModel
+    robust: str | None
+    robust_threshold: float | None
+    blunder_threshold: float
+    snooping: Snooping
+    excluded: tuple
+    excluded_residuals: np.ndarray
+    rounds: int
+    iterations_total: int
+    optimizer_message: str
+    optimizer_initial_error: float
+    optimizer_final_error: float
+    frame_orthonormality_error: float = 0.0
+
+    @property
+    def misalignment_std_scaled(self) -> np.ndarray:
+        """(3,) [rad]: s0-scaled standard deviations of e (NaN without redundancy)."""
+        return np.sqrt(np.diag(self.misalignment_cov_scaled))
+
+
+@dataclass(frozen=True)
 class CalibrationResult:
-    """Estimate, covariance, residuals, statistics and provenance of one calibration."""
+    """Estimate, covariance, residuals, statistics and provenance of one calibration.
+
+    ``redundancy``: the adjustment's degrees of freedom (3n - 3 for both the linear and the
+    angle-level estimators); ``diagnostics``: the nonlinear estimator's
+    (:class:`NonlinearDiagnostics`); ``extra``: JSON-ready additions of an estimator without
+    typed diagnostics, written as they are.
+    """
 
     method: str
     misalignment_model: str
@@ -45,6 +96,8 @@ class CalibrationResult:
     iterations: int | None = None
     converged: bool | None = None
     blunders: tuple = ()
+    redundancy: int | None = None
+    diagnostics: NonlinearDiagnostics | None = None
     extra: dict = field(default_factory=dict)
 
     @property
@@ -59,65 +112,3 @@ class CalibrationResult:
     @property
     def residual_std(self) -> np.ndarray:
         return residual_std(self.residuals)
-
-    def to_json(self) -> dict:
-        def lst(a):
-            return [float(x) for x in np.asarray(a, dtype=float).ravel()]
-
-        def mat(a):
-            return [lst(row) for row in np.asarray(a, dtype=float)]
-
-        out = {
-            "method": self.method,
-            "misalignment_model": self.misalignment_model,
-            "misalignment_deg": lst(from_rad(self.misalignment, "deg")),
-            "misalignment_gon": lst(from_rad(self.misalignment, "gon")),
-            "misalignment_rad": lst(self.misalignment),
-            "misalignment_std_deg": lst(from_rad(self.misalignment_std, "deg")),
-            "misalignment_std_gon": lst(from_rad(self.misalignment_std, "gon")),
-            "misalignment_cov_deg2": mat(np.degrees(np.degrees(self.misalignment_cov))),
-            "misalignment_corr": mat(self.misalignment_corr),
-            "s0": float(self.s0),
-            "residual_std_gon": lst(from_rad(self.residual_std, "gon")),
-            "n_photos": len(self.photo_ids),
-            "photos": [
-                {"id": pid, "residual_gon": lst(from_rad(r, "gon"))} for pid, r in zip(self.photo_ids, self.residuals)
-            ],
-            "settings": _jsonable(self.settings),
-        }
-        if self.iterations is not None:
-            out["iterations"] = int(self.iterations)
-        if self.converged is not None:
-            out["converged"] = bool(self.converged)
-        if self.method != "linear" or self.blunders:
-            out["blunders"] = list(self.blunders)
-        for key, value in self.extra.items():
-            out[key] = value
-        return _jsonable(out)  # NaN (e.g. no redundancy) becomes null: always valid JSON
-
-
-def _jsonable(value):
-    if isinstance(value, dict):
-        return {str(k): _jsonable(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_jsonable(v) for v in value]
-    if isinstance(value, np.ndarray):
-        return _jsonable(value.tolist())
-    if isinstance(value, (np.floating, float)):
-        v = float(value)
-        return v if math.isfinite(v) else None
-    if isinstance(value, (np.integer,)):
-        return int(value)
-    if isinstance(value, (np.bool_,)):
-        return bool(value)
-    return value
-
-
-def write_json_atomic(path, payload: dict) -> None:
-    """Write JSON to ``path`` through a temporary file in the same folder: never half-written
-    (:func:`dgeo_graph.io.atomic_writer`: folder check, no device replaced, umask, cleanup)."""
-    from dgeo_graph.io.tables import atomic_writer  # io does not import this module: no cycle
-
-    with atomic_writer(path) as fh:
-        json.dump(_jsonable(payload), fh, indent=2)
-        fh.write("\n")

@@ -17,7 +17,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.stats import chi2 as _chi2
 
 #: Baarda's critical value of |w| for a significance level alpha0 = 0.1 % (two-sided)
 BAARDA_THRESHOLD = 3.29
@@ -141,8 +140,10 @@ def unit_weight_std(chi2: float, r: int) -> float:
 
 
 def chi2_quantile(p: float, dof: int) -> float:
-    """Quantile of the chi-square distribution with ``dof`` degrees of freedom."""
-    return float(_chi2.ppf(p, dof))
+    """Quantile of the chi-square distribution with ``dof`` degrees of freedom (scipy's)."""
+    from scipy.stats import chi2  # imported on use: scipy.stats takes ~0.7 s to import
+
+    return float(chi2.ppf(p, dof))
 
 
 @dataclass(frozen=True)

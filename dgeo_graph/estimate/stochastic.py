@@ -8,17 +8,12 @@ else the paper's §6 defaults (:mod:`dgeo_graph.estimate.options`). Radians insi
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 import numpy as np
 
 from dgeo_graph import factors
 from dgeo_graph.errors import DataError
 from dgeo_graph.estimate.options import DEFAULT_INS_SIGMA, DEFAULT_PHOTO_SIGMA, NonlinearOptions
-from dgeo_graph.units import from_rad
-
-if TYPE_CHECKING:  # annotations only
-    from dgeo_graph.estimate.problem import CalibrationProblem
 
 
 @dataclass(frozen=True)
@@ -58,26 +53,6 @@ class StochasticModel:
         corr = self.photo_angle_cov / (sd[..., :, None] * sd[..., None, :])
         return float(np.max(np.abs(corr - np.eye(3)), initial=0.0))
 
-    def describe(self) -> dict:
-        """The sigmas used, with units and where they came from (for the result's ``extra``)."""
-
-        def uniform(a):
-            return bool(np.all(np.abs(a - a[0]) <= 1e-15 * np.abs(a[0]).max())) if len(a) else True
-
-        out = {"ins_sigma_source": self.ins_source, "photo_sigma_source": self.photo_source}
-        for name, sd, unit in (("ins_sigma", self.ins_sigma, "deg"), ("photo_sigma", self.photo_sigma, "gon")):
-            values = from_rad(sd, unit)
-            if uniform(sd):
-                out[f"{name}_{unit}"] = values[0].tolist()
-            else:  # per photo: the range (the values themselves are the user's input)
-                out[f"{name}_{unit}"] = "per photo"
-                out[f"{name}_{unit}_min"] = values.min(axis=0).tolist()
-                out[f"{name}_{unit}_max"] = values.max(axis=0).tolist()
-        if self.photo_correlated:
-            out["photo_cov"] = "per photo, with correlations"
-            out["photo_corr_max_abs"] = self.photo_corr_max_abs
-        return out
-
 
 def _checked_sigma(sigma, n, what, ids):
     """``sigma`` as an (n, 3) array of positive finite standard deviations, else DataError
@@ -102,7 +77,7 @@ def default_photo_sigma(convention) -> np.ndarray:
     return sd
 
 
-def _photo_covariance(problem: "CalibrationProblem", options: NonlinearOptions):
+def _photo_covariance(problem, options: NonlinearOptions):
     n = len(problem)
     if options.photo_sigma is not None:
         return factors.angle_covariance_from_sigma(np.tile(np.asarray(options.photo_sigma, float), (n, 1))), "options"
@@ -123,8 +98,11 @@ def _photo_covariance(problem: "CalibrationProblem", options: NonlinearOptions):
     return factors.angle_covariance_from_sigma(np.tile(default_photo_sigma(problem.convention), (n, 1))), "default (paper §6)"
 
 
-def stochastic_model(problem: "CalibrationProblem", options: NonlinearOptions) -> StochasticModel:
-    """The angle covariances the nonlinear calibration uses (precedence in :class:`NonlinearOptions`)."""
+def stochastic_model(problem, options: NonlinearOptions) -> StochasticModel:
+    """The angle covariances the nonlinear calibration uses for ``problem`` (a
+    :class:`~dgeo_graph.estimate.problem.CalibrationProblem`, not imported here: the
+    problem's module imports this one's through the result); precedence in
+    :class:`NonlinearOptions`."""
     n = len(problem)
     if options.ins_sigma is not None:
         ins_sd, ins_source = np.tile(np.asarray(options.ins_sigma, float), (n, 1)), "options"
