@@ -170,7 +170,7 @@ def test_project_wrong_type(tmp_path, capsys):
     project = tmp_path / "p.toml"
     project.write_text((PAPER / "project.toml").read_text().replace("origin = [2580116.0, 5700085.0, 107.0]", 'origin = "centre"'))
     err = run_failing(["calibrate", project, "-o", tmp_path / "R.json"], capsys, tmp_path / "R.json")
-    assert "'origin'" in err and "3 numbers" in err
+    assert "'origin'" in err and "3 finite numbers" in err
 
 
 def test_flags_override_project(tmp_path):
@@ -506,7 +506,7 @@ def test_a_calibration_file_with_impossible_values(tmp_path, capsys, doc, messag
         (["--misalignment=1e300,0,0"], "--misalignment: the misalignment has |e| = 1e+300 deg; expected a rotation of at most 180 deg"),
         (["--misalignment=200,0,0"], "|e| = 200 deg"),
         (["--to", "colmap", "--camera=1e300,1e300,1e300"], "camera width and height must be 1..1000000 px"),
-        (["--to", "opf", "--frame", "grid", "--camera=inf,1,1"], "camera width and height must be 1..1000000 px"),
+        (["--to", "opf", "--frame", "grid", "--camera=inf,1,1"], "--camera: expected 3 comma-separated finite numbers"),
     ],
 )
 def test_numbers_that_cannot_be_a_misalignment_or_a_camera(tmp_path, capsys, extra, message):

@@ -9,7 +9,7 @@ from dgeo_graph.datasets import DATA_DIR
 from dgeo_graph.georef.eo import exterior_orientation
 from dgeo_graph.errors import InputError
 from dgeo_graph.io.files import read_ins_csv, read_photo_csv, write_eo_csv
-from dgeo_graph.project.settings import load_project
+from dgeo_graph.project.toml import load_project
 from dgeo_graph.units import to_rad
 
 PAPER = DATA_DIR / "paper"

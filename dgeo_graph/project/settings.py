@@ -1,9 +1,13 @@
-"""Project files (TOML): the command's settings, typed, with flags overriding them.
+"""Settings: every setting of the commands, typed, and how a project file's values and the
+command line's combine (the command line wins).
 
-A project file holds the same settings as the command-line flags, under the flags' names
-with ``_`` for ``-`` (``ins_angle_unit = "deg"``). Paths are relative to the project
-file's folder. An unknown key, a wrong type or a value outside its choices is an error
-naming the key. Example (the paper's data, ``datasets/paper/project.toml``)::
+A project file (:mod:`dgeo_graph.project.toml`) holds the same settings as the command-line
+flags, under the flags' names with ``_`` for ``-`` (``ins_angle_unit = "deg"``). Paths are
+relative to the project file's folder. An unknown key, a wrong type or a value outside its
+choices is an error naming the key. Each command reads the keys it takes
+(:data:`COMMAND_KEYS`); its output is given in its own table (``[calibrate] output = ...``)
+so that running a project's commands in turn never replaces one's result with another's.
+Example (the paper's data, ``datasets/paper/project.toml``)::
 
     ins = "table4_ins.csv"
     photo = "table5_photo.csv"
@@ -23,15 +27,18 @@ import math
 import os
 from dataclasses import dataclass
 
-try:  # Python >= 3.11
-    import tomllib
-except ModuleNotFoundError:  # pragma: no cover - Python 3.10
-    import tomli as tomllib
-
 from dgeo_graph.geometry.frames import OBJECT_FRAMES
 from dgeo_graph.errors import InputError
 
-UNITS = ("deg", "gon", "rad")
+from dgeo_graph.factors import ROBUST_KERNELS
+from dgeo_graph.georef.misalignment import MISALIGNMENT_MODELS
+from dgeo_graph.units import ANGLE_UNITS
+from dgeo_graph.values import finite_numbers
+
+#: the choice lists of the settings that are not defined by the layer that owns them
+METHODS = ("linear", "nonlinear")
+TRAJECTORY_FORMATS = ("sbet", "csv")
+UNITS = ANGLE_UNITS
 
 
 @dataclass(frozen=True)
@@ -74,6 +81,8 @@ class Settings:
     given: frozenset = dataclasses.field(default=frozenset(), compare=False, repr=False)
     #: the keys the command line set (flags win over the project file)
     flags: frozenset = dataclasses.field(default=frozenset(), compare=False, repr=False)
+    #: the project file the settings came from (absolute), if any: never an output
+    project: str | None = dataclasses.field(default=None, compare=False)
 
 
 #: key -> (kind, choices); kinds: path, str, float, triple, bool
@@ -84,12 +93,12 @@ SCHEMA = {
     "system": ("str", None),
     "frame": ("str", OBJECT_FRAMES),
     "origin": ("triple", None),
-    "method": ("str", ("linear", "nonlinear")),
+    "method": ("str", METHODS),
     "ins_angle_unit": ("str", UNITS),
     "photo_angle_unit": ("str", UNITS),
     "misalignment": ("triple", None),
     "misalignment_unit": ("str", UNITS),
-    "misalignment_model": ("str", ("exact", "first-order")),
+    "misalignment_model": ("str", MISALIGNMENT_MODELS),
     "calibration": ("path", None),
     "output": ("path", None),
     "truth": ("path", None),
@@ -97,18 +106,18 @@ SCHEMA = {
     "ins_sigma_unit": ("str", UNITS),
     "photo_sigma": ("triple", None),
     "photo_sigma_unit": ("str", UNITS),
-    "robust": ("str", ("huber", "cauchy")),
+    "robust": ("str", tuple(ROBUST_KERNELS)),
     "robust_threshold": ("float", None),
     "exclude_blunders": ("bool", None),
     "blunder_threshold": ("float", None),
     "trajectory": ("path", None),
     "events": ("path", None),
-    "format": ("str", ("sbet", "csv")),
+    "format": ("str", TRAJECTORY_FORMATS),
     "latency": ("float", None),
     "max_gap": ("float", None),
     "to": ("str", None),
 }
-assert set(SCHEMA) == {f.name for f in dataclasses.fields(Settings)} - {"given", "flags"}
+assert set(SCHEMA) == {f.name for f in dataclasses.fields(Settings)} - {"given", "flags", "project"}
 
 
 def _check(where: str, key: str, value, *, base_dir: str | None = None):
@@ -130,48 +139,36 @@ def _check(where: str, key: str, value, *, base_dir: str | None = None):
             raise InputError(f"{where}: key {key!r} must be true or false, got {value!r}")
         return value
     if kind == "triple":
-        if (
-            not isinstance(value, (list, tuple))
-            or len(value) != 3
-            or any(isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) for v in value)
-        ):
-            raise InputError(f"{where}: key {key!r} must be a list of 3 numbers, got {value!r}")
-        return tuple(float(v) for v in value)
+        return finite_numbers(value, 3, what=f"{where}: key {key!r}", key=key, text=False)
     raise AssertionError(kind)
 
 
-def load_project(path) -> dict:
-    """Read a project file into {key: typed value}; paths made absolute."""
-    path = os.fspath(path)
-    try:
-        with open(path, "rb") as fh:
-            data = tomllib.load(fh)
-    except FileNotFoundError:
-        raise InputError(f"{path}: no such project file") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise InputError(f"{path}: not a valid TOML project file ({exc})") from None
-    except UnicodeDecodeError as exc:
-        raise InputError(f"{path}: not a text (UTF-8) TOML project file ({exc.reason} at byte {exc.start})") from None
-    except IsADirectoryError:
-        raise InputError(f"{path}: is a folder, expected a PROJECT.toml file") from None
-    base = os.path.dirname(os.path.abspath(path))
-    out = {}
-    for key, value in data.items():
-        if key not in SCHEMA:
-            raise InputError(f"{path}: unknown key {key!r} (known keys: {', '.join(SCHEMA)})")
-        out[key] = _check(path, key, value, base_dir=base)
-    return out
+_COMMON = ("crs", "system", "frame", "origin", "ins_angle_unit", "photo_angle_unit", "output")
+NONLINEAR_KEYS = ("ins_sigma", "ins_sigma_unit", "photo_sigma", "photo_sigma_unit", "robust", "robust_threshold", "exclude_blunders", "blunder_threshold")
+_TRAJECTORY = ("trajectory", "events", "format", "latency", "max_gap")
+
+#: the settings each command takes (a project file may hold others: a command ignores them)
+COMMAND_KEYS = {
+    "calibrate": ("ins", "photo", "method", *_COMMON, *NONLINEAR_KEYS, *_TRAJECTORY),
+    "convert": ("ins", "misalignment", "misalignment_unit", "misalignment_model", "calibration", *_COMMON, *_TRAJECTORY, "to"),
+    "compare": ("ins", "photo", "truth", *_COMMON, *NONLINEAR_KEYS),
+}
+
+#: the commands whose settings a project file may hold in a table of their own
+#: (``[calibrate]``, ``[convert]``, ``[compare]``); a table's keys override the top level's
+COMMANDS = tuple(COMMAND_KEYS)
+
+#: keys that a project file may hold only inside a command's table: one command's result
+#: must never be written where another's is
+PER_COMMAND_ONLY = ("output",)
 
 
-def parse_triple(text: str, flag: str) -> tuple:
-    parts = [p for p in text.replace(" ", "").split(",")]
-    try:
-        values = tuple(float(p) for p in parts)
-    except ValueError:
-        raise InputError(f"{flag}: expected three comma-separated numbers, got {text!r}") from None
-    if len(values) != 3 or not all(math.isfinite(v) for v in values):
-        raise InputError(f"{flag}: expected three comma-separated finite numbers, got {text!r}")
-    return values
+def check_value(where: str, key: str, value, *, base_dir: str | None = None):
+    """``value`` of setting ``key`` checked against :data:`SCHEMA` (paths made absolute
+    against ``base_dir``); InputError naming ``where`` and the key otherwise."""
+    if key not in SCHEMA:
+        raise InputError(f"{where}: unknown key {key!r} (known keys: {', '.join(SCHEMA)})", key=key)
+    return _check(where, key, value, base_dir=base_dir)
 
 
 def resolve(project: dict, flags: dict) -> Settings:

@@ -1,0 +1,29 @@
+"""``dgeo calibrate``: estimate the INS-camera misalignment (linear or nonlinear)."""
+
+from __future__ import annotations
+
+from dgeo_graph.cli import parser as P
+from dgeo_graph.project import pipeline
+
+
+def add_parser(sub):
+    p = sub.add_parser("calibrate", help="estimate the INS-camera misalignment")
+    P.add_common(p, positional="project", output_help="RESULT.json to write (required; '[calibrate] output' in a project file)")
+    p.add_argument("--ins", help="INS file (CSV); required without a project file or trajectory")
+    p.add_argument("--photo", help="photogrammetric angles (CSV); required without a project file")
+    P.add_method(p)
+    P.add_nonlinear(p)
+    P.add_trajectory_flags(p)
+    p.set_defaults(func=run)
+    return p
+
+
+def run(args) -> int:
+    settings = P.settings_from_args(args, "calibrate")
+    if settings.output is None:
+        pipeline.inputs.check_output(settings)  # the one-line "missing setting 'output'"
+    result = pipeline.calibrate(settings)
+    P.emit_warnings(result.warnings)
+    print(result.summary)
+    print(f"written {result.output}")
+    return 0

@@ -1,0 +1,26 @@
+"""``dgeo compare``: the linear and the nonlinear calibration side by side."""
+
+from __future__ import annotations
+
+from dgeo_graph.cli import parser as P
+from dgeo_graph.project import pipeline
+
+
+def add_parser(sub):
+    p = sub.add_parser("compare", help="linear and nonlinear calibration side by side")
+    P.add_common(p, positional="project", output_help="COMPARE.json to write (optional; '[compare] output' in a project file)")
+    p.add_argument("--ins", help="INS file (CSV); required without a project file")
+    p.add_argument("--photo", help="photogrammetric angles (CSV); required without a project file")
+    p.add_argument("--truth", help="truth.json of a simulated project (adds each estimate's error)")
+    P.add_nonlinear(p)
+    p.set_defaults(func=run)
+    return p
+
+
+def run(args) -> int:
+    settings = P.settings_from_args(args, "compare")
+    result = pipeline.compare(settings)
+    print(result.table)
+    if result.output is not None:
+        print(f"written {result.output}")
+    return 0

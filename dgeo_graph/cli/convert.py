@@ -1,0 +1,46 @@
+"""``dgeo convert``: INS roll/pitch/heading -> exterior orientation of a bundle system or a tool."""
+
+from __future__ import annotations
+
+from dgeo_graph.cli import parser as P
+from dgeo_graph.georef.misalignment import MISALIGNMENT_MODELS
+from dgeo_graph.io.exports import TARGETS
+from dgeo_graph.project import pipeline
+from dgeo_graph.units import ANGLE_UNITS
+from dgeo_graph.values import finite_numbers
+
+
+def add_parser(sub):
+    p = sub.add_parser("convert", help="INS roll/pitch/heading -> phi/omega/kappa of a bundle system")
+    P.add_common(p, positional="ins_or_project", output_help="EO CSV to write, or the export's file (a new or empty folder for --to colmap); required")
+    p.add_argument("--misalignment", metavar="EX,EY,EZ", help="misalignment to apply (paper eq. 4 sign; default none)")
+    p.add_argument("--misalignment-unit", choices=ANGLE_UNITS, help="unit of --misalignment (default deg)")
+    p.add_argument("--misalignment-model", choices=MISALIGNMENT_MODELS, help="exact rotation exp(-[e]x) (default) or the paper's first-order matrix (1)")
+    p.add_argument("--calibration", metavar="RESULT.json", help="take the misalignment and its model from a calibration result")
+    P.add_trajectory_flags(p)
+    p.add_argument("--to", choices=TARGETS, help="write the file this tool imports instead of the EO CSV")
+    p.add_argument("--camera", metavar="W,H,F", help="camera width, height [px] and focal length [px] (needed by --to opf and --to colmap)")
+    p.add_argument("--orientation", choices=("opk", "ypr"), help="angles of --to pix4d/metashape: opk (projected CRS, grid north; default) or ypr (true north)")
+    p.set_defaults(func=run)
+    return p
+
+
+def camera_option(text):
+    """--camera W,H,F: three finite numbers; W and H whole pixels (never truncated)."""
+    if text is None:
+        return None
+    w, h, f = finite_numbers(text, 3, what="--camera", names="W,H,F")
+    for name, v in (("W", w), ("H", h)):
+        if v != int(v):
+            from dgeo_graph.errors import InputError
+
+            raise InputError(f"--camera: the image {'width' if name == 'W' else 'height'} {name} must be a whole number of pixels, got {v:g}")
+    return (w, h, f)
+
+
+def run(args) -> int:
+    settings = P.settings_from_args(args, "convert", positional="ins_or_project")
+    options = {"camera": camera_option(getattr(args, "camera", None)), "orientation": getattr(args, "orientation", None)}
+    run = pipeline.convert(settings, options)
+    print(run.message)
+    return 0

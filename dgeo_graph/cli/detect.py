@@ -1,0 +1,40 @@
+"""``dgeo detect``: find the convention, angle units and object frame of an INS file and a
+bundle's angles."""
+
+from __future__ import annotations
+
+from dgeo_graph.project import pipeline
+
+
+def add_parser(sub):
+    p = sub.add_parser("detect", help="find the convention, angle units and object frame of an INS file and a bundle's angles")
+    p.add_argument("--ins", required=True, help="INS CSV (id, positions, roll, pitch, heading; angle unit unknown)")
+    p.add_argument("--photo", required=True, help="bundle angles CSV (id, phi, omega, kappa; convention and unit unknown)")
+    p.add_argument("--crs", required=True, help="CRS of the INS positions")
+    p.add_argument("--origin", metavar="E,N,H", help="tangent-plane origin in the position columns (default: block centre)")
+    p.add_argument("--noise", type=float, metavar="GON", help="plausible angle noise [gon] for the 'fits' verdict (default 0.1)")
+    p.add_argument("-o", "--output", help="DETECT.json to write (optional)")
+    p.set_defaults(func=run)
+    return p
+
+
+def run(args) -> int:
+    result = pipeline.detect(args.ins, args.photo, args.crs, args.output, origin=args.origin, noise_gon=args.noise)
+    report = result.report
+    best, runner = report["best"], report["runner_up"]
+    print(report["verdict"])
+    print(
+        f"best: {best['system']} / {best['frame']} / INS {best['ins_angle_unit']} / photo {best['photo_angle_unit']}"
+        f"  residual std [gon] {', '.join(f'{v:.4f}' for v in best['residual_std_gon'] or [])}"
+        f"  misalignment [deg] {', '.join(f'{v:+.4f}' for v in best['misalignment_deg'] or [])}"
+        f"  (as used by: {', '.join(best.get('tools', []))})"
+    )
+    if runner is not None and runner["residual_level_gon"] is not None:
+        print(
+            f"runner-up: {runner['system']} / {runner['frame']} / INS {runner['ins_angle_unit']} / photo {runner['photo_angle_unit']}"
+            f"  level {runner['residual_level_gon']:.4g} gon (best {best['residual_level_gon']:.4g})"
+        )
+    print(f"fits: {report['fits']}  ambiguous: {report['ambiguous']}  ({len(report['candidates'])} candidates tried)")
+    if result.output:
+        print(f"written {result.output}")
+    return 0

@@ -1,0 +1,149 @@
+"""The ``dgeo`` parser: the flags every command shares, the settings they fill, and the
+argument fix-ups argparse needs.
+
+The only place that knows a setting's flag: ``--ins-angle-unit`` fills the setting
+``ins_angle_unit``; :func:`flag_of` maps back for messages.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import re
+
+from dgeo_graph import __version__, conventions
+from dgeo_graph.errors import InputError
+from dgeo_graph.project.settings import COMMAND_KEYS, METHODS, SCHEMA, TRAJECTORY_FORMATS, Settings, resolve
+from dgeo_graph.project.toml import load_project
+from dgeo_graph.units import ANGLE_UNITS
+from dgeo_graph.values import finite_numbers
+
+#: flags whose value is a comma list of numbers: argparse takes "-51.2,-6.5,1250" for an
+#: option, so :func:`join_negative_lists` joins such a value to its flag first
+LIST_FLAGS = ("--origin", "--misalignment", "--ins-sigma", "--photo-sigma", "--camera", "--position-sigma", "--lever-arm")
+_NUMBER_LIST = re.compile(r"^-[0-9.]")
+
+#: settings whose value is "three numbers" on the command line
+_TRIPLES = tuple(key for key, (kind, _) in SCHEMA.items() if kind == "triple")
+
+
+def flag_of(key: str) -> str:
+    """The command-line flag of a setting key (``ins_sigma`` -> ``--ins-sigma``)."""
+    return "-o/--output" if key == "output" else "--" + key.replace("_", "-")
+
+
+def join_negative_lists(argv: list) -> list:
+    """``--origin -51.2,-6.5,1250`` -> ``--origin=-51.2,-6.5,1250`` (argparse would read the
+    value as an unknown option: southern and western coordinates start with a minus)."""
+    out, i = [], 0
+    while i < len(argv):
+        arg = argv[i]
+        if arg in LIST_FLAGS and i + 1 < len(argv) and _NUMBER_LIST.match(argv[i + 1]):
+            out.append(f"{arg}={argv[i + 1]}")
+            i += 2
+            continue
+        out.append(arg)
+        i += 1
+    return out
+
+
+class Parser(argparse.ArgumentParser):
+    """argparse with the project's error form: one line on stderr, then exit status 2."""
+
+    def error(self, message):
+        self.exit(2, f"dgeo: error: {self.prog}: {message} (see {self.prog} --help)\n")
+
+
+def add_common(p: argparse.ArgumentParser, *, positional: str, output_help: str = "output file"):
+    if positional == "project":
+        p.add_argument("project", nargs="?", help="PROJECT.toml (settings; flags override them)")
+    else:
+        p.add_argument(positional, nargs="?", help="INS.csv or PROJECT.toml")
+    p.add_argument("--crs", help="CRS of the positions, e.g. EPSG:31466 (projected), EPSG:4979 (lat/lon), EPSG:4978 (ECEF); required without a project file")
+    p.add_argument("--system", help=f"photogrammetric angle convention, required without a project file: {', '.join(conventions.all_names())}")
+    p.add_argument("--frame", choices=SCHEMA["frame"][1], help="object frame (default tangent; yaw/pitch/roll systems: local-level, their only one)")
+    p.add_argument("--origin", metavar="E,N,H", help="tangent-plane origin in the position columns (default: block centre)")
+    p.add_argument("--ins-angle-unit", choices=ANGLE_UNITS, help="unit of roll, pitch, heading (default deg)")
+    p.add_argument("--photo-angle-unit", choices=ANGLE_UNITS, help="unit of the photo angles (default gon; deg for ypr and dji-gimbal)")
+    p.add_argument("-o", "--output", help=output_help)
+
+
+def add_nonlinear(p: argparse.ArgumentParser):
+    from dgeo_graph.factors import ROBUST_KERNELS
+
+    g = p.add_argument_group("nonlinear estimator")
+    g.add_argument("--ins-sigma", metavar="R,P,H", help="INS roll, pitch, heading standard deviations (default 0.005,0.005,0.025 deg)")
+    g.add_argument("--ins-sigma-unit", choices=ANGLE_UNITS, help="unit of --ins-sigma (default deg)")
+    g.add_argument(
+        "--photo-sigma",
+        metavar="A,B,C",
+        help="photogrammetric standard deviations in the --system's angle order (phi,omega,kappa; yaw,pitch,roll for ypr and dji-gimbal) "
+        "(default: the paper's 0.003 gon, 0.011 gon on the turn about the view axis: kappa, ypr's yaw, dji's roll)",
+    )
+    g.add_argument("--photo-sigma-unit", choices=ANGLE_UNITS, help="unit of --photo-sigma (default gon)")
+    g.add_argument("--robust", choices=tuple(ROBUST_KERNELS), help="robust kernel (default none: least squares)")
+    g.add_argument("--robust-threshold", type=float, metavar="K", help="robust kernel threshold (normalised residual; default 2.8)")
+    g.add_argument("--exclude-blunders", action="store_true", default=None, help="re-adjust without the photos data snooping flags (default off)")
+    g.add_argument("--blunder-threshold", type=float, metavar="W", help="critical normalised residual for the blunder report (default 3.29)")
+
+
+def add_trajectory_flags(p: argparse.ArgumentParser, *, required: bool = False):
+    from dgeo_graph.io.trajectory import DEFAULT_MAX_GAP
+
+    g = p.add_argument_group("trajectory and exposure events (instead of a per-photo INS file)")
+    g.add_argument("--trajectory", required=required, help="trajectory file: Applanix SBET (.out/.sbet) or CSV (time, positions, roll, pitch, heading)")
+    g.add_argument("--events", required=required, help="events CSV: id, time [s, trajectory time]")
+    g.add_argument("--format", choices=TRAJECTORY_FORMATS, help="trajectory format (default: from the file extension)")
+    g.add_argument("--latency", type=float, help="event latency [s]: exposure time = event time + latency (may be negative; default 0)")
+    g.add_argument("--max-gap", type=float, help=f"largest trajectory gap [s] an event may fall in (default {DEFAULT_MAX_GAP})")
+
+
+def add_method(p: argparse.ArgumentParser):
+    p.add_argument("--method", choices=METHODS, help="linear: the paper's closed form (default); nonlinear: the factor graph")
+
+
+def flags_of(args: argparse.Namespace, keys) -> dict:
+    """{setting key: value} of the flags given (three-number flags parsed)."""
+    out = {}
+    for key in keys:
+        value = getattr(args, key, None)
+        if value is None:
+            continue
+        if key in _TRIPLES:
+            value = finite_numbers(value, 3, what=flag_of(key), key=key)
+        out[key] = value
+    return out
+
+
+def settings_from_args(args: argparse.Namespace, command: str, positional: str | None = "project") -> Settings:
+    """The command's Settings: its project file's values (top level and its table) overlaid
+    by the flags given (flags win)."""
+    project, project_path = {}, None
+    flags = flags_of(args, COMMAND_KEYS[command])
+    given = getattr(args, positional, None) if positional else None
+    if given is not None:
+        if given.lower().endswith(".toml"):
+            project = load_project(given, command)
+            project_path = os.path.abspath(given)
+        elif positional == "ins_or_project":
+            flags["ins"] = given
+        else:
+            raise InputError(f"{given}: expected a PROJECT.toml file")
+    settings = resolve(project, flags)
+    if project_path is not None:
+        import dataclasses
+
+        settings = dataclasses.replace(settings, project=project_path)
+    return settings
+
+
+def emit_warnings(warnings) -> None:
+    """Warnings go to stderr (and into the result JSON, where the pipeline puts them)."""
+    import sys
+
+    for w in warnings:
+        print(f"dgeo: warning: {w}", file=sys.stderr)
+
+
+def version_flag(parser: argparse.ArgumentParser):
+    parser.add_argument("--version", action="version", version=f"dgeo {__version__}")

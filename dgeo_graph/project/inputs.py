@@ -1,0 +1,283 @@
+"""The pipeline's checks and readers of a run's inputs: which settings are needed, which
+contradict each other, the INS source (file, or trajectory + events), the misalignment
+source (value, or a RESULT.json), the output path (checked before any work).
+
+Messages name settings as ``setting 'key'`` (or start with ``"key: "`` and carry
+``key=``); the command line shows them as its flags.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import os
+import tempfile
+
+import numpy as np
+
+from dgeo_graph import conventions
+from dgeo_graph.errors import InputError
+from dgeo_graph.project.settings import Settings
+from dgeo_graph.values import finite_numbers
+
+#: largest difference [m] of the semi-major and of the semi-minor axes of the target CRS's
+#: ellipsoid from the trajectory's (GRS 1980 and WGS 84: 0 and 0.105 mm)
+ELLIPSOID_AXES_TOLERANCE_M = 1e-3
+
+
+def require(settings: Settings, *keys) -> None:
+    """Each of ``keys`` must be set; a set ``system`` must be a known convention."""
+    for key in keys:
+        if getattr(settings, key) is None:
+            raise InputError(f"missing setting {key!r}: give setting {key!r} (or {key!r} in the project file)", key=key)
+    if settings.system is not None:
+        convention(settings)
+
+
+def convention(settings: Settings):
+    """The convention of setting 'system': the registry's names and aliases (pix4d-opk ...)
+    and the yaw/pitch/roll ones (ypr, dji-gimbal)."""
+    try:
+        return conventions.get_any(settings.system)
+    except (KeyError, ValueError):
+        raise InputError(
+            f"setting 'system': unknown photogrammetric system {settings.system!r}; expected one of "
+            f"{', '.join(conventions.all_names())} (or an alias such as pix4d-opk)",
+            key="system",
+        ) from None
+
+
+def frame_and_origin(settings: Settings, conv) -> tuple:
+    """(frame, origin) for ``conv``: as given, except that a convention which fixes its
+    frame (yaw/pitch/roll: local-level, no origin) takes it when no frame was given, and a
+    command-line system sets aside the frame and origin a project file holds for its own
+    system (the command line wins). A frame or origin that contradicts the convention is
+    refused (:func:`dgeo_graph.estimate.problem.check_frame`)."""
+    frame, origin = settings.frame, settings.origin
+    system_flag = "system" in settings.flags
+    if conv.object_frame is not None:
+        if "frame" not in settings.given or (system_flag and "frame" not in settings.flags):
+            frame = conv.object_frame
+        if system_flag and "origin" not in settings.flags:
+            origin = None
+    elif frame == "local-level" and system_flag and "frame" not in settings.flags:
+        frame = "tangent"  # a yaw/pitch/roll project's frame, set aside by a command-line system
+    return frame, origin
+
+
+# -- the INS source ----------------------------------------------------------------------
+
+
+def ins_keys(settings: Settings) -> tuple:
+    """The settings an INS source needs: ('ins',) or ('trajectory', 'events')."""
+    if settings.trajectory is not None or settings.events is not None:
+        return ("trajectory", "events")
+    return ("ins",)
+
+
+def check_ins_source(settings: Settings) -> None:
+    """Refuse settings that would be silently ignored or cannot be right: an INS file *and*
+    a trajectory, trajectory options without a trajectory, a latency that is not finite, a
+    largest gap that is not a positive number of seconds."""
+    trajectory = settings.trajectory is not None or settings.events is not None
+    if trajectory and settings.ins is not None:
+        raise InputError(f"give either an INS file ({settings.ins}) or setting 'trajectory'/setting 'events', not both (the INS file would be ignored)")
+    if not trajectory:
+        for key in ("format", "latency", "max_gap"):
+            if getattr(settings, key) is not None:
+                raise InputError(f"setting {key!r} ({key!r} in a project file) applies to setting 'trajectory'/setting 'events', and none was given", key=key)
+    check_seconds(settings.latency, settings.max_gap)
+
+
+def check_seconds(latency, max_gap) -> None:
+    if latency is not None and not np.isfinite(latency):
+        raise InputError(f"latency: expected a finite number of seconds, got {latency!r}", key="latency")
+    if max_gap is not None and not (np.isfinite(max_gap) and max_gap > 0):
+        raise InputError(f"max_gap: expected a positive number of seconds, got {max_gap!r}", key="max_gap")
+
+
+def trajectory_kind(settings: Settings) -> str:
+    from dgeo_graph.io.trajectory import trajectory_format
+
+    return trajectory_format(settings.trajectory, settings.format)
+
+
+def read_ins(settings: Settings):
+    """INS records from setting 'ins', or interpolated from 'trajectory' at 'events'."""
+    from dgeo_graph.io.files import read_ins_csv
+
+    check_ins_source(settings)
+    if settings.trajectory is not None or settings.events is not None:
+        return ins_from_settings(settings)
+    return read_ins_csv(settings.ins, settings.crs, settings.ins_angle_unit)
+
+
+def ins_from_settings(settings: Settings):
+    """INS records from 'trajectory'/'events' (and 'crs': the CSV's CRS, or the target CRS of an SBET)."""
+    from dgeo_graph.io.files import position_crs_from_user
+    from dgeo_graph.io.trajectory import ins_from_trajectory
+
+    for key in ("trajectory", "events"):
+        if getattr(settings, key) is None:
+            raise InputError(f"missing setting {key!r}: give setting {key!r} (or {key!r} in the project file); setting 'trajectory' and setting 'events' go together", key=key)
+    crs = position_crs_from_user(settings.crs) if settings.crs else None
+    fmt = trajectory_kind(settings)
+    if fmt == "sbet" and ("ins_angle_unit" in settings.given or settings.ins_angle_unit != "deg"):
+        raise InputError(
+            f"setting 'ins_angle_unit' = {settings.ins_angle_unit} ('ins_angle_unit' in a project file) applies to CSV trajectories "
+            f"and INS files only; an SBET's angles are radians by definition ({settings.trajectory})",
+            key="ins_angle_unit",
+        )
+    ins = ins_from_trajectory(settings.trajectory, settings.events, fmt, crs, settings.ins_angle_unit, settings.latency or 0.0, settings.max_gap)
+    if crs is not None:
+        ins = reproject_ins(ins, crs)
+    return ins
+
+
+def _semi_minor(ellipsoid) -> float:
+    return ellipsoid.a * (1.0 - 1.0 / ellipsoid.rf)
+
+
+def reproject_ins(ins, position_crs):
+    """Express interpolated records (EPSG:4979, WGS 84) in ``position_crs``'s columns.
+
+    No datum shift is applied: the trajectory's lat, lon and ellipsoidal height are taken
+    to be in the target CRS's datum as they stand (an SBET processed against ETRS89 base
+    stations is in ETRS89 although the file says nothing of it; one processed in WGS 84 /
+    ITRF differs from ETRS89 by decimetres that this does not remove). The target CRS must
+    therefore be on an ellipsoid whose semi-major and semi-minor axes agree with WGS 84's
+    within 1 mm: WGS 84 itself (UTM zones, geographic, geocentric) or GRS 1980 (ETRS89 /
+    UTM, e.g. EPSG:25832; their semi-minor axes differ by 0.1 mm). Anything else (Bessel:
+    DHDN, EPSG:31466) is refused with a message.
+    """
+    from dgeo_graph.io.trajectory import OUTPUT_CRS
+
+    if position_crs.crs.equals(ins.position_crs.crs):
+        return ins
+    e, w = position_crs.ellipsoid, ins.position_crs.ellipsoid
+    tol = ELLIPSOID_AXES_TOLERANCE_M
+    if abs(e.a - w.a) > tol or abs(_semi_minor(e) - _semi_minor(w)) > tol:
+        raise InputError(
+            f"setting 'crs' = {position_crs.name}: the trajectory is on {w.name} and this CRS on {e.name}; "
+            f"dgeo does not apply datum shifts -- give a CRS on {w.name} (e.g. a UTM zone) or {OUTPUT_CRS}",
+            key="crs",
+        )
+    if position_crs.has_vertical:
+        raise InputError(f"setting 'crs' = {position_crs.name}: gravity-related heights are not produced from a trajectory; give a CRS with ellipsoidal heights", key="crs")
+    p = np.stack(position_crs.positions_from_geodetic(ins.lat, ins.lon, ins.height), axis=-1)
+    return dataclasses.replace(ins, positions=p, position_crs=position_crs)
+
+
+# -- the misalignment source -----------------------------------------------------------------
+
+
+def misalignment_of(settings: Settings):
+    """(e [rad] or None, model) from setting 'misalignment' or a calibration RESULT.json."""
+    from dgeo_graph.units import to_rad
+
+    if settings.misalignment is not None and settings.calibration is not None:
+        raise InputError("give either setting 'misalignment' or setting 'calibration', not both")
+    if settings.calibration is not None:
+        for key in ("misalignment_model", "misalignment_unit"):
+            if key in settings.given:
+                raise InputError(
+                    f"setting {key!r} ({key!r} in a project file) conflicts with setting 'calibration': {settings.calibration} carries the misalignment, its unit and its model",
+                    key=key,
+                )
+    if settings.misalignment is not None:
+        e = to_rad(settings.misalignment, settings.misalignment_unit)
+        return plausible_misalignment(e, "setting 'misalignment'"), settings.misalignment_model
+    if settings.calibration is None:
+        return None, settings.misalignment_model
+    return read_calibration(settings.calibration)
+
+
+def read_calibration(path: str) -> tuple:
+    """(e [rad], model) from a RESULT.json (or BUNDLE.json) written by dgeo."""
+    from dgeo_graph.georef.misalignment import MISALIGNMENT_MODELS
+    from dgeo_graph.units import to_rad
+
+    try:
+        with open(path) as fh:
+            data = json.load(fh)
+    except FileNotFoundError:
+        raise InputError(f"{path}: no such calibration file", file=path) from None
+    except json.JSONDecodeError as exc:
+        raise InputError(f"{path}: not a JSON calibration result ({exc.msg} at line {exc.lineno})", file=path, line=exc.lineno) from None
+    if not isinstance(data, dict):
+        raise InputError(f"{path}: expected a JSON object with 'misalignment_deg' and 'misalignment_model'", file=path)
+    for key in ("misalignment_deg", "misalignment_model"):
+        if key not in data:
+            raise InputError(f"{path}: missing key {key!r} (expected a RESULT.json written by dgeo calibrate)", file=path)
+    # JSON (as Python reads it) admits NaN and Infinity: a misalignment must be finite
+    e = np.asarray(finite_numbers(data["misalignment_deg"], 3, what=f"{path}: key 'misalignment_deg'"))
+    model = data["misalignment_model"]
+    if model not in MISALIGNMENT_MODELS:
+        raise InputError(f"{path}: key 'misalignment_model' is {model!r}; expected {' or '.join(MISALIGNMENT_MODELS)}", file=path)
+    if "misalignment_rad" in data:  # full precision; it must agree with the degrees
+        e_rad = np.asarray(finite_numbers(data["misalignment_rad"], 3, what=f"{path}: key 'misalignment_rad'"))
+        if np.max(np.abs(e_rad - to_rad(e, "deg"))) > 1e-9:
+            raise InputError(f"{path}: keys 'misalignment_rad' and 'misalignment_deg' disagree; expected the same misalignment", file=path)
+        return plausible_misalignment(e_rad, path), model
+    return plausible_misalignment(to_rad(e, "deg"), path), model
+
+
+def plausible_misalignment(e, where: str):
+    """A misalignment is a rotation vector of at most half a turn (|e| <= 180 deg; a
+    boresight is a mounting error of a few degrees): beyond, the numbers are a mistake."""
+    e = np.asarray(e, dtype=float)
+    biggest = float(np.max(np.abs(e)))  # before the norm, which would overflow on 1e300
+    size = float(np.degrees(np.linalg.norm(e))) if biggest <= np.pi else math.degrees(biggest)
+    if not size <= 180.0:
+        raise InputError(f"{where}: the misalignment has |e| = {size:.6g} deg; expected a rotation of at most 180 deg (a boresight is a few degrees)")
+    return e
+
+
+# -- the output ------------------------------------------------------------------------------
+
+
+def input_paths(settings: Settings) -> list:
+    """Every input file of ``settings`` (the project file included)."""
+    paths = [settings.ins, settings.photo, settings.calibration, settings.trajectory, settings.events, settings.truth, settings.project]
+    return [p for p in paths if p]
+
+
+def check_output(settings: Settings, required: bool = True, empty_folder_ok: bool = False) -> str | None:
+    """The output path of ``settings``, checked before any work: not empty, not a device or
+    pipe (the atomic rename would replace it), not one of the inputs, not an existing
+    folder (unless ``empty_folder_ok`` and empty), and in a folder that exists and is
+    writable."""
+    from dgeo_graph.io.tables import check_output_file
+
+    out = settings.output
+    if out is None:
+        if required:
+            raise InputError("no output file: give setting 'output' (or 'output' in the project file's command table)", key="output")
+        return None
+    if not str(out).strip():
+        raise InputError("setting 'output' is empty; expected an output file path", key="output")
+    if os.path.exists(out) and not os.path.isdir(out):
+        check_output_file(out)  # not /dev/null or a pipe: the rename would replace it
+    real_out = os.path.realpath(out)
+    for p in input_paths(settings):
+        if os.path.realpath(p) == real_out or (os.path.exists(p) and os.path.exists(out) and os.path.samefile(p, out)):
+            raise InputError(f"{out}: the output file is also an input; choose another output path", file=out)
+    if os.path.isdir(out) and not (empty_folder_ok and not os.listdir(out)):
+        raise InputError(f"{out}: is a folder; expected an output file path" + (" (or a new or empty folder)" if empty_folder_ok else ""), file=out)
+    check_writable_folder(out)
+    return out
+
+
+def check_writable_folder(out: str) -> None:
+    """The folder ``out`` is written into must exist and be writable (checked before the
+    work, so that a long run does not end in an error; the message names ``out``)."""
+    folder = os.path.dirname(os.path.abspath(out))
+    if not os.path.isdir(folder):
+        raise InputError(f"{out}: the output folder {folder} does not exist", file=out)
+    try:  # a probe file, not os.access: root passes os.access on a read-only mount or folder
+        fd, probe = tempfile.mkstemp(dir=folder, prefix=".dgeo-", suffix=".probe")
+    except OSError as exc:
+        raise InputError(f"{out}: the output folder {folder} is not writable ({exc.strerror or exc})", file=out) from None
+    os.close(fd)
+    os.unlink(probe)

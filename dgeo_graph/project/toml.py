@@ -1,0 +1,83 @@
+"""Project files (TOML): a project's settings, typed and checked, for one command.
+
+Top-level keys are the settings of every command (:data:`~dgeo_graph.project.settings.SCHEMA`);
+a table named after a command (``[calibrate]``, ``[convert]``, ``[compare]``) holds settings
+for that command only and overrides the top level's. ``output`` is per command only: a
+top-level ``output`` would make ``dgeo convert p.toml`` replace the RESULT.json that
+``dgeo calibrate p.toml`` wrote. Paths are relative to the project file's folder. Example::
+
+    ins = "INS.csv"
+    photo = "PHOTO.csv"
+    crs = "EPSG:25832"
+    system = "bluh"
+
+    [calibrate]
+    method = "nonlinear"
+    output = "RESULT.json"
+
+    [convert]
+    output = "EO.csv"
+"""
+
+from __future__ import annotations
+
+import os
+
+try:  # Python >= 3.11
+    import tomllib
+except ModuleNotFoundError:  # pragma: no cover - Python 3.10
+    import tomli as tomllib
+
+from dgeo_graph.errors import InputError
+from dgeo_graph.project.settings import COMMANDS, PER_COMMAND_ONLY, SCHEMA, check_value
+
+__all__ = ["load_project", "read_toml"]
+
+
+def read_toml(path) -> dict:
+    """The TOML document at ``path`` as a dict; InputError (one line) when it is not one."""
+    path = os.fspath(path)
+    try:
+        with open(path, "rb") as fh:
+            return tomllib.load(fh)
+    except FileNotFoundError:
+        raise InputError(f"{path}: no such project file", file=path) from None
+    except tomllib.TOMLDecodeError as exc:
+        raise InputError(f"{path}: not a valid TOML project file ({exc})", file=path) from None
+    except UnicodeDecodeError as exc:
+        raise InputError(f"{path}: not a text (UTF-8) TOML project file ({exc.reason} at byte {exc.start})", file=path) from None
+    except IsADirectoryError:
+        raise InputError(f"{path}: is a folder, expected a PROJECT.toml file", file=path) from None
+
+
+def load_project(path, command: str | None = None) -> dict:
+    """Read a project file into {key: typed value} for ``command`` (its table's keys over the
+    top level's; None: the top level only); paths made absolute. Every table is checked,
+    whichever command reads the file."""
+    path = os.fspath(path)
+    data = read_toml(path)
+    base = os.path.dirname(os.path.abspath(path))
+    out, tables = {}, {}
+    for key, value in data.items():
+        if isinstance(value, dict) and key in COMMANDS:
+            tables[key] = {k: _value(path, f"[{key}] ", k, v, base) for k, v in value.items()}
+            continue
+        if isinstance(value, dict):
+            raise InputError(f"{path}: unknown table [{key}] (known tables: {', '.join(f'[{c}]' for c in COMMANDS)})", file=path, key=key)
+        if key in PER_COMMAND_ONLY:
+            raise InputError(
+                f"{path}: key {key!r} at the top level would be shared by {', '.join(COMMANDS)} (each would replace the "
+                f"others' result); give it in the command's table, e.g. [calibrate] {key} = \"RESULT.json\"",
+                file=path,
+                key=key,
+            )
+        out[key] = _value(path, "", key, value, base)
+    if command is not None:
+        out.update(tables.get(command, {}))
+    return out
+
+
+def _value(path: str, table: str, key: str, value, base: str):
+    if key not in SCHEMA:
+        raise InputError(f"{path}: unknown key {table}{key!r} (known keys: {', '.join(SCHEMA)})", file=path, key=key)
+    return check_value(f"{path} {table.strip()}" if table else path, key, value, base_dir=base)
