@@ -2,7 +2,7 @@
 
 Truth comes from analytic motion (uniform motion in ECEF, constant turn rate about the
 vertical, a cubic in ECEF for the Hermite case) evaluated at the event times, and from
-pyproj (geodetic <-> ECEF) through :mod:`dgeo_graph.geodesy`.
+pyproj (geodetic <-> ECEF) through :mod:`dgeo_graph.geometry.geodesy`.
 """
 
 import json
@@ -21,6 +21,7 @@ from dgeo_graph.io import trajectory as T
 from dgeo_graph.cli import main as dgeo
 from dgeo_graph.geometry.geodesy import ecef_from_geodetic, geodetic_from_ecef, nav_from_ecef
 from dgeo_graph.errors import InputError
+from dgeo_graph.georef.interpolate import interpolate, seconds_text
 from dgeo_graph.io.files import read_ins_csv
 from dgeo_graph.geometry.rotations import angle_between, nav_from_body
 
@@ -159,6 +160,8 @@ _CHILD = textwrap.dedent(
     import json, sys
     import numpy as np
     from dgeo_graph.io import trajectory as T
+    import scipy.spatial.transform  # the SLERP's library (imported on use), loaded before the baseline: only the reading counts
+    from dgeo_graph.georef.interpolate import interpolate
 
     def hwm_mb():
         for line in open("/proc/self/status"):
@@ -179,7 +182,7 @@ _CHILD = textwrap.dedent(
         for k in (20, 2000):
             counted.update(bytes=0, reads=0)
             times = np.linspace(1000.1, 1000.0 + 0.005 * (traj.n - 2), k)
-            ins = T.interpolate(traj, [str(i) for i in range(k)], times)
+            ins = interpolate(traj, [str(i) for i in range(k)], times)
             assert np.all(np.isfinite(ins.heading))
             out[f"{traj.n}:{k}"] = dict(counted)
     out["peak_mb"] = hwm_mb()
@@ -265,7 +268,7 @@ def test_interpolation_reproduces_analytic_motion_across_the_heading_wrap(tmp_pa
     truth = m.at(te)
     assert np.any(np.abs(truth["heading"]) > np.radians(179.9))  # events straddle the wrap
     for method in ("linear", "hermite"):
-        ins = T.interpolate(traj, [f"e{i}" for i in range(te.size)], te, position_method=method)
+        ins = interpolate(traj, [f"e{i}" for i in range(te.size)], te, position_method=method)
         assert _att_err(ins, truth) < ATOL_RAD
         assert _pos_err(ins, truth) < ATOL_M
     assert ins.position_crs.crs.to_epsg() == 4979
@@ -297,8 +300,8 @@ def test_hermite_uses_the_velocities_and_linear_cannot(tmp_path):
     pt = pos(te)
     truth_lat, truth_lon, truth_h = geodetic_from_ecef(pt[:, 0], pt[:, 1], pt[:, 2])
     truth = dict(lat=truth_lat, lon=truth_lon, height=truth_h)
-    herm = T.interpolate(traj, list("abcd"), te)  # auto: velocities present -> Hermite
-    lin = T.interpolate(traj, list("abcd"), te, position_method="linear")
+    herm = interpolate(traj, list("abcd"), te)  # auto: velocities present -> Hermite
+    lin = interpolate(traj, list("abcd"), te, position_method="linear")
     assert _pos_err(herm, truth) < ATOL_M
     assert 1e-4 < _pos_err(lin, truth) < 1e-1
 
@@ -310,7 +313,7 @@ def test_latency_shifts_the_exposure_time(tmp_path):
     traj = T.read_sbet(tmp_path / "m.out")
     te = np.array([1.0, 2.0, 3.3])
     for latency in (0.0123, -0.0471):
-        shifted = T.interpolate(traj, list("abc"), te, latency=latency)
+        shifted = interpolate(traj, list("abc"), te, latency=latency)
         truth = m.at(te + latency)
         assert _att_err(shifted, truth) < ATOL_RAD and _pos_err(shifted, truth) < ATOL_M
         np.testing.assert_allclose(shifted.time, te + latency)
@@ -326,13 +329,13 @@ def test_events_outside_or_in_a_gap_name_the_event(tmp_path):
     _write_motion_sbet(tmp_path / "g.out", m, t, np.zeros_like(t))
     traj = T.read_sbet(tmp_path / "g.out")
     with pytest.raises(InputError, match=r"event 'IMG_7'.*outside the trajectory"):
-        T.interpolate(traj, ["IMG_1", "IMG_7"], [1.0, 4.5])
+        interpolate(traj, ["IMG_1", "IMG_7"], [1.0, 4.5])
     with pytest.raises(InputError, match=r"event 'IMG_3'.*gap of 1.005 s"):
-        T.interpolate(traj, ["IMG_3"], [2.5])
-    ins = T.interpolate(traj, ["IMG_3"], [2.5], max_gap=2.0)  # allowed when asked for
+        interpolate(traj, ["IMG_3"], [2.5])
+    ins = interpolate(traj, ["IMG_3"], [2.5], max_gap=2.0)  # allowed when asked for
     assert len(ins) == 1
     with pytest.raises(InputError, match=r"event 'x'.*outside"):
-        T.interpolate(traj, ["x"], [0.5], latency=-0.6)
+        interpolate(traj, ["x"], [0.5], latency=-0.6)
 
 
 def test_csv_trajectory_errors(tmp_path):
@@ -483,10 +486,10 @@ def test_velocities_that_disagree_with_the_positions_are_not_used(tmp_path):
     T.write_sbet(tmp_path / "v.out", {name: rec[name] for name in T.SBET_FIELDS})
     traj = T.read_sbet(tmp_path / "v.out")
     te = np.array([0.5012, 1.7777])
-    ins = T.interpolate(traj, ["a", "b"], te)
+    ins = interpolate(traj, ["a", "b"], te)
     assert _pos_err(ins, m.at(te)) < ATOL_M and _att_err(ins, m.at(te)) < ATOL_RAD
     with pytest.raises(InputError, match=r"event 'a': the trajectory's velocities disagree with its positions"):
-        T.interpolate(traj, ["a", "b"], te, position_method="hermite")
+        interpolate(traj, ["a", "b"], te, position_method="hermite")
 
 
 @pytest.mark.parametrize("method", ["auto", "linear", "hermite"])
@@ -502,13 +505,13 @@ def test_sbet_with_the_opposite_wander_sign_is_refused(tmp_path, capsys, method)
     _write_motion_sbet(tmp_path / "opposite.out", m, t, wander, sign=-1.0)
     te = np.array([1.2345, 4.5])
     with pytest.raises(InputError) as exc:
-        T.interpolate(T.read_sbet(tmp_path / "opposite.out"), ["P0", "P1"], te, position_method=method)
+        interpolate(T.read_sbet(tmp_path / "opposite.out"), ["P0", "P1"], te, position_method=method)
     msg = str(exc.value)
     assert msg.startswith(f"{tmp_path / 'opposite.out'}: event 'P0' (epochs 246..247, wander angle 25.000 deg): ")
     assert "the velocities agree with the positions only if true heading = platform heading + wander angle" in msg
     assert "the file does not follow that convention" in msg and "\n" not in msg
     _write_motion_sbet(tmp_path / "applanix.out", m, t, wander)
-    ins = T.interpolate(T.read_sbet(tmp_path / "applanix.out"), ["P0", "P1"], te, position_method=method)
+    ins = interpolate(T.read_sbet(tmp_path / "applanix.out"), ["P0", "P1"], te, position_method=method)
     assert _att_err(ins, m.at(te)) < ATOL_RAD and _pos_err(ins, m.at(te)) < ATOL_M
     if method == "auto":
         (tmp_path / "e.csv").write_text("id,time\nP0,1.2345\n")
@@ -526,7 +529,7 @@ def test_opposite_wander_sign_cannot_be_told_without_wander_or_speed(tmp_path, v
     m = Motion(v_nav=v_nav)
     t = np.arange(0.0, 3.0, 0.005)
     _write_motion_sbet(tmp_path / "o.out", m, t, np.full_like(t, np.radians(wander_deg)), sign=-1.0)
-    ins = T.interpolate(T.read_sbet(tmp_path / "o.out"), ["a"], [1.2345])
+    ins = interpolate(T.read_sbet(tmp_path / "o.out"), ["a"], [1.2345])
     assert _pos_err(ins, m.at(np.array([1.2345]))) < ATOL_M
 
 
@@ -544,10 +547,10 @@ def test_messages_show_times_without_float_noise(tmp_path):
     T.write_sbet(tmp_path / "m.out", dict(time=t, lat=s["lat"], lon=s["lon"], height=s["height"], platform_heading=s["heading"]))
     traj = T.read_sbet(tmp_path / "m.out")
     with pytest.raises(InputError) as exc:
-        T.interpolate(traj, ["IMG_9"], [1059.985], latency=0.01)
+        interpolate(traj, ["IMG_9"], [1059.985], latency=0.01)
     assert str(exc.value) == "event 'IMG_9': exposure time 1059.995 s is outside the trajectory " f"{tmp_path / 'm.out'} (1000.0 .. 1004.995 s)"
-    assert T.seconds_text(1004.9999999999955) == "1005.0" and T.seconds_text(345678.123456789) == "345678.123456789"
-    assert T.seconds_text(-1e-13) == "0.0" and T.seconds_text(float("nan")) == "nan"
+    assert seconds_text(1004.9999999999955) == "1005.0" and seconds_text(345678.123456789) == "345678.123456789"
+    assert seconds_text(-1e-13) == "0.0" and seconds_text(float("nan")) == "nan"
 
 
 def test_write_ins_csv_never_writes_minus_zero(tmp_path):
@@ -556,7 +559,7 @@ def test_write_ins_csv_never_writes_minus_zero(tmp_path):
     m = Motion(roll_deg=0.0, pitch_deg=0.0)
     t = np.arange(0.0, 2.0, 0.005)
     _write_motion_sbet(tmp_path / "m.out", m, t, np.zeros_like(t))
-    ins = T.interpolate(T.read_sbet(tmp_path / "m.out"), ["a", "b"], [0.5, 1.0])
+    ins = interpolate(T.read_sbet(tmp_path / "m.out"), ["a", "b"], [0.5, 1.0])
     ins = dataclasses.replace(ins, roll=np.array([-0.0, -1e-17]), pitch=np.array([-3e-15, 0.0]), time=np.array([-0.0, 1.0]))
     T.write_ins_csv(tmp_path / "INS.csv", ins)
     rows = [line.split(",") for line in (tmp_path / "INS.csv").read_text().splitlines()[1:]]
@@ -585,15 +588,15 @@ def test_sbet_with_non_finite_records_is_refused_naming_the_epoch(tmp_path, caps
     bad["lat"][100:120] = np.nan  # epochs 100..119 (0.5 .. 0.595 s)
     T.write_sbet(tmp_path / "nan.out", {name: bad[name] for name in T.SBET_FIELDS})
     traj = T.read_sbet(tmp_path / "nan.out")
-    T.interpolate(traj, ["fine"], [1.5])  # the damaged records are not near this event
+    interpolate(traj, ["fine"], [1.5])  # the damaged records are not near this event
     with pytest.raises(InputError, match=r"nan.out: epoch 110: lat nan is not a finite number \(next to event 'P1'\)"):
-        T.interpolate(traj, ["P0", "P1"], [1.5, 0.5512])
+        interpolate(traj, ["P0", "P1"], [1.5, 0.5512])
     for field, index in (("wander", 0), ("time", len(t) - 1), ("v_y", 0)):
         bad = rec.copy()
         bad[field][index] = np.inf if field != "time" else np.nan
         T.write_sbet(tmp_path / f"{field}.out", {name: bad[name] for name in T.SBET_FIELDS})
         with pytest.raises(InputError, match=rf"{field}.out: epoch {index}: {field} (inf|nan) is not a finite number"):
-            T.interpolate(T.read_sbet(tmp_path / f"{field}.out"), ["P0"], [1.5])
+            interpolate(T.read_sbet(tmp_path / f"{field}.out"), ["P0"], [1.5])
     # through the CLI: one line, exit 1, nothing written (before: rows of nan and exit 0)
     out = tmp_path / "INS.csv"
     rc = dgeo(["interpolate", "--trajectory", str(tmp_path / "nan.out"), "--events", str(_events(tmp_path / "e.csv", P0=0.55)), "-o", str(out)])
@@ -606,7 +609,7 @@ def test_sbet_whose_times_do_not_increase_from_first_to_last_is_refused(tmp_path
     t = np.arange(0.0, 3.0, 0.005)[::-1]
     T.write_sbet(tmp_path / "rev.out", dict(time=t, lat=np.full(t.size, LAT0), lon=np.full(t.size, LON0)))
     with pytest.raises(InputError, match=r"rev.out: the times do not increase from the first epoch to the last \(2.995 .. 0.0 s\) \(a damaged SBET file, or not an SBET file\)"):
-        T.interpolate(T.read_sbet(tmp_path / "rev.out"), ["P0"], [1.5])
+        interpolate(T.read_sbet(tmp_path / "rev.out"), ["P0"], [1.5])
 
 
 @pytest.mark.parametrize("seed", [*range(8), 21, 23])  # 21: plausible order, times -5e38 .. -3e4 s; 23: times ~1e-300 s
@@ -689,13 +692,13 @@ def test_csv_trajectory_sigma_must_be_positive_at_the_events(tmp_path):
         T.read_trajectory_csv(tmp_path / "n.csv", "EPSG:4979")
     (tmp_path / "s.csv").write_text(head + "0,50,10,100,0,0,0,0,0,0\n1,50,10,100,0,0,0,0.01,0.01,0.02\n2,50,10,100,0,0,0,0.01,0.01,0.02\n3,50,10,100,0,0,0,0,0,0\n")
     traj = T.read_trajectory_csv(tmp_path / "s.csv", "EPSG:4979")
-    ins = T.interpolate(traj, ["a"], [1.5], max_gap=2.0)  # far from the zeros: fine
+    ins = interpolate(traj, ["a"], [1.5], max_gap=2.0)  # far from the zeros: fine
     np.testing.assert_allclose(np.degrees(ins.sigma), [[0.01, 0.01, 0.02]])
-    ins = T.interpolate(traj, ["d", "e"], [1.0, 2.0], max_gap=2.0)  # on the epochs beside the zeros: they get no weight
+    ins = interpolate(traj, ["d", "e"], [1.0, 2.0], max_gap=2.0)  # on the epochs beside the zeros: they get no weight
     np.testing.assert_allclose(np.degrees(ins.sigma), [[0.01, 0.01, 0.02]] * 2)
     for event in (0.0, 0.001, 0.5):  # next to the zeros: the interpolated u*s would over-weight the photo
         with pytest.raises(InputError, match=rf"event 'c': .* sigma_roll = 0 at an epoch next to the exposure time {event} s"):
-            T.interpolate(traj, ["c"], [event], max_gap=2.0)
+            interpolate(traj, ["c"], [event], max_gap=2.0)
 
 
 # -- options an SBET would silently ignore ---------------------------------------------------
@@ -800,5 +803,5 @@ def test_sbet_with_a_height_no_flight_has_is_refused_naming_the_epoch(tmp_path):
     del mm
     traj = T.read_sbet(tmp_path / "h.out")
     with pytest.raises(InputError, match=r"epoch 300: height 1e\+30 m is not a height of a survey flight.*next to event 'x'"):
-        T.interpolate(traj, ["x"], [1.501])
-    assert len(T.interpolate(traj, ["y"], [0.5])) == 1
+        interpolate(traj, ["x"], [1.501])
+    assert len(interpolate(traj, ["y"], [0.5])) == 1
