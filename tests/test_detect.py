@@ -13,7 +13,10 @@ from dgeo_graph.georef import chain
 from dgeo_graph.conventions import tools as tc
 from dgeo_graph.estimate.problem import block_centre
 from dgeo_graph.cli import main as dgeo
-from dgeo_graph.estimate.detect import AngleTable, detect, detect_files
+from dgeo_graph.estimate.detect import AngleTable
+from dgeo_graph.estimate.detect import detect as detect_candidates
+from dgeo_graph.io.results import detection_json
+from dgeo_graph.project.detection import detect_files
 from dgeo_graph.geometry.crs import PositionCRS
 from dgeo_graph.geometry.frames import make_object_frame
 from dgeo_graph.records import InsRecords
@@ -24,6 +27,10 @@ ORIGIN = (2580116.0, 5700085.0, 107.0)
 KEYS = {"system", "frame", "ins_angle_unit", "photo_angle_unit", "residual_std_gon", "misalignment_deg"}
 TRUE_E = np.radians([0.25, -0.35, 0.6])
 
+
+def detect(*args, **kwargs):
+    """DETECT.json's dict of the detection (the estimator's result through its writer)."""
+    return detection_json(detect_candidates(*args, **kwargs))
 
 def simulate_block(rng, system, frame, crs, lat0_deg, lon0_deg, extent_m, *, ins_unit="deg", photo_unit="gon", pitch_deg=0.0, spread_deg=3.0, n_strips=4, per_strip=8, height=800.0):
     """An aerial block: strips flown at headings 30 and 210 deg, roll and pitch varying by

@@ -13,6 +13,7 @@ import math
 
 import numpy as np
 
+from dgeo_graph.estimate.detect import AMBIGUITY_FACTOR, FIT_MULTIPLE, TIE_FACTOR
 from dgeo_graph.io.tables import atomic_writer
 from dgeo_graph.units import from_rad
 
@@ -325,3 +326,82 @@ def comparison_table(report: dict) -> str:
     excluded = ", ".join(str(b) for b in nl["excluded"])
     lines.append(f"  blunders (max |w| > {report['options']['blunder_threshold']:g}): {blunders}" + (f"; excluded: {excluded}" if excluded else ""))
     return "\n".join(lines)
+
+
+# --------------------------------------------------------------------------------------
+# DETECT.json
+# --------------------------------------------------------------------------------------
+
+
+def _candidate_json(c, with_tools: bool = False) -> dict:
+    level = float(from_rad(c.residual_level, "gon"))
+    out = {
+        "system": c.system,
+        "frame": c.frame,
+        "ins_angle_unit": c.ins_angle_unit,
+        "photo_angle_unit": c.photo_angle_unit,
+        "residual_std_gon": None if c.residual_std is None else [float(v) for v in from_rad(c.residual_std, "gon")],
+        "misalignment_deg": None if c.misalignment is None else [float(v) for v in from_rad(c.misalignment, "deg")],
+        "ins_variant": c.ins_variant,
+        "mount_deg": c.mount_deg,
+        "residual_level_gon": level if math.isfinite(level) else None,
+    }
+    if with_tools:
+        out["tools"] = list(c.tools or ())
+    return out
+
+
+def _describe_candidate(c) -> str:
+    extra = []
+    if c.ins_variant != "as-given":
+        extra.append(c.ins_variant)
+    if c.mount_deg:
+        extra.append(f"camera turned {c.mount_deg} deg")
+    tail = f" ({', '.join(extra)})" if extra else ""
+    return f"{c.system.upper()}, {c.frame} frame, INS {c.ins_angle_unit}, photo {c.photo_angle_unit}{tail}"
+
+
+def detection_verdict(detection) -> str:
+    """The one-sentence verdict of a :class:`~dgeo_graph.estimate.detect.Detection`."""
+    best, runner = detection.best, detection.runner_up
+    level = float(from_rad(best.residual_level, "gon"))
+    runner_level = None if runner is None else float(from_rad(runner.residual_level, "gon"))
+    if not detection.fits:
+        verdict = (
+            f"nothing fits: the best candidate leaves residuals of {level:.4g} gon, more than "
+            f"{FIT_MULTIPLE:g} x the plausible noise {float(from_rad(detection.noise, 'gon')):g} gon"
+        )
+    elif detection.ambiguous:
+        verdict = (
+            f"ambiguous: {_describe_candidate(best)} and {_describe_candidate(runner)} fit equally well on this data "
+            f"({level:.4g} vs {runner_level:.4g} gon)"
+        )
+        if detection.n_tied > 1:
+            verdict += "; the plainest reading with the smallest misalignment is reported first"
+    elif runner is not None:
+        verdict = f"{_describe_candidate(best)} ({level:.4g} gon; runner-up {runner_level:.4g} gon)"
+    else:
+        verdict = _describe_candidate(best)
+    return verdict + (f" (grid frame not tried: {detection.skipped_grid})" if detection.skipped_grid else "")
+
+
+def detection_json(detection) -> dict:
+    """DETECT.json of a :class:`~dgeo_graph.estimate.detect.Detection` (without the file
+    names, which :func:`dgeo_graph.project.detection.detect_files` adds)."""
+    runner = detection.runner_up
+    return {
+        "best": _candidate_json(detection.best, True),
+        "runner_up": None if runner is None else _candidate_json(runner, True),
+        "margin": detection.margin,
+        "ambiguous": detection.ambiguous,
+        "fits": detection.fits,
+        "verdict": detection_verdict(detection),
+        "n_photos": detection.n_photos,
+        "thresholds": {
+            "noise_gon": float(from_rad(detection.noise, "gon")),
+            "fit_multiple": FIT_MULTIPLE,
+            "ambiguity_factor": AMBIGUITY_FACTOR,
+            "tie_factor": TIE_FACTOR,
+        },
+        "candidates": [_candidate_json(c) | ({"note": c.note} if c.note is not None else {}) for c in detection.candidates],
+    }
