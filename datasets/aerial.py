@@ -23,11 +23,11 @@ the object frame is the tangent plane at its centre.
 from __future__ import annotations
 
 import numpy as np
-
-from dgeo_graph import conventions as _conventions
 from dgeo_graph.datasets.bundle_sim import BundleSimulation, assemble, object_frame_at
 from dgeo_graph.datasets.lab import INS_SIGMA_DEG
-from dgeo_graph.geometry.geodesy import PositionCRS
+
+from dgeo_graph import conventions as _conventions
+from dgeo_graph.geometry.crs import PositionCRS
 from dgeo_graph.georef.camera import Camera
 
 PIXEL_SIZE_MM = 27.6 / 3000
@@ -42,6 +42,8 @@ CHECK_SIGMA_M = (0.25, 0.25, 1.0)
 CRS = "EPSG:25832"
 ORIGIN_GEODETIC_DEG = (51.45, 7.25, 150.0)
 MISALIGNMENT_DEG = (0.2126, 0.3138, 0.0989)
+MISALIGNMENT_RAD = tuple(float(v) for v in np.radians(MISALIGNMENT_DEG))
+INS_SIGMA_RAD = tuple(float(v) for v in np.radians(INS_SIGMA_DEG))
 LEVER_ARM_M = (0.12, -0.05, -0.25)
 
 
@@ -86,10 +88,10 @@ def scaled_aerial_parameters(n_photos: int = 1600, n_observations: int = 480_000
     that puts ``n_observations / n_photos`` of them in each footprint)."""
     across, along = footprint_m(camera, flying_height)
     base, spacing = (1 - FORWARD_OVERLAP) * along, (1 - SIDE_OVERLAP) * across
-    n_strips = max(1, int(round(np.sqrt(n_photos * base / spacing))))
-    per_strip = max(2, int(round(n_photos / n_strips)))
+    n_strips = max(1, round(np.sqrt(n_photos * base / spacing)))
+    per_strip = max(2, round(n_photos / n_strips))
     area = (per_strip * base + along) * (n_strips * spacing + across - spacing)
-    n_points = int(round(n_observations / n_photos * area / (across * along)))
+    n_points = round(n_observations / n_photos * area / (across * along))
     return {"photos_per_strip": (per_strip,) * n_strips, "n_points": n_points}
 
 
@@ -102,13 +104,13 @@ def simulate_aerial(
     check_points: bool = True,
     check_sigma=(0.0, 0.0, 0.0),
     control_sigma=(0.03, 0.03, 0.05),
-    misalignment=tuple(np.radians(MISALIGNMENT_DEG)),
+    misalignment=MISALIGNMENT_RAD,
     lever_arm_body=LEVER_ARM_M,
     system: str = "bluh",
     mounting_deg: int = 90,
     camera: Camera = DCS460,
     image_sigma_px: float = 0.5,
-    ins_sigma=tuple(np.radians(INS_SIGMA_DEG)),
+    ins_sigma=INS_SIGMA_RAD,
     position_sigma=GNSS_SIGMA_M,
     flying_height: float = FLYING_HEIGHT_M,
     relief_m: float = 80.0,
@@ -134,7 +136,7 @@ def simulate_aerial(
         lat, lon, h = ORIGIN_GEODETIC_DEG
         origin = tuple(float(v) for v in pcrs.positions_from_geodetic(np.radians(lat), np.radians(lon), h))
     frame = object_frame_at(pcrs, origin)
-    x, y, strip, base, spacing = _layout(tuple(photos_per_strip), camera, flying_height)
+    x, y, strip, _, _ = _layout(tuple(photos_per_strip), camera, flying_height)
     n = x.size
     reference = np.column_stack([x, y, np.full(n, flying_height)]) + rng.normal(0.0, [2.0, 2.0, 3.0], (n, 3))
     spread = np.radians(attitude_spread_deg)

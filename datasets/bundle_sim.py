@@ -26,9 +26,18 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-from dgeo_graph.geometry.geodesy import PositionCRS, TangentFrame, ecef_from_geodetic, geodetic_from_ecef
+from dgeo_graph.geometry.crs import PositionCRS
+from dgeo_graph.geometry.frames import TangentFrame
+from dgeo_graph.geometry.geodesy import ecef_from_geodetic, geodetic_from_ecef
 from dgeo_graph.geometry.rotations import nav_from_body
-from dgeo_graph.georef.camera import Camera, cam_from_world, image_from_body, in_image, project, world_to_camera
+from dgeo_graph.georef.camera import (
+    Camera,
+    cam_from_world,
+    image_from_body,
+    in_image,
+    project,
+    world_to_camera,
+)
 from dgeo_graph.georef.misalignment import misalignment_matrix
 from dgeo_graph.records import InsRecords
 from dgeo_graph.units import from_rad
@@ -227,8 +236,7 @@ def assemble(name, *, frame, pcrs, origin, photo_ids, reference_object, roll, pi
 def _write_csv(path, header, rows):
     with open(path, "w") as fh:
         fh.write(",".join(header) + "\n")
-        for row in rows:
-            fh.write(",".join(row) + "\n")
+        fh.writelines(",".join(row) + "\n" for row in rows)
 
 
 def write_bundle_project(sim: BundleSimulation, folder, *, ins_angle_unit: str = "deg", write_sigmas: bool = True) -> dict:

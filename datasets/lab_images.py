@@ -16,11 +16,11 @@ plane there. Records and conventions: :mod:`dgeo_graph.datasets.bundle_sim`.
 from __future__ import annotations
 
 import numpy as np
-
-from dgeo_graph import conventions as _conventions
 from dgeo_graph.datasets.bundle_sim import BundleSimulation, assemble, object_frame_at
 from dgeo_graph.datasets.lab import INS_SIGMA_DEG, PAPER_ORIGIN, strip_layout
-from dgeo_graph.geometry.geodesy import PositionCRS
+
+from dgeo_graph import conventions as _conventions
+from dgeo_graph.geometry.crs import PositionCRS
 from dgeo_graph.georef.camera import Camera
 
 #: the lab camera: 3060 x 2036 pixels of 9 µm, f = 28 mm
@@ -30,6 +30,8 @@ LAB_CAMERA = Camera(width=3060, height=2036, focal=28.0 / PIXEL_SIZE_MM)
 IMAGE_SIGMA_PX = 0.002 / PIXEL_SIZE_MM
 #: the paper's Table 5 misalignment [deg]
 MISALIGNMENT_DEG = (0.2126, 0.3138, 0.0989)
+MISALIGNMENT_RAD = tuple(float(v) for v in np.radians(MISALIGNMENT_DEG))
+INS_SIGMA_RAD = tuple(float(v) for v in np.radians(INS_SIGMA_DEG))
 #: a lever arm of a few cm [m], INS body frame
 LEVER_ARM_M = (0.045, -0.062, 0.085)
 
@@ -55,13 +57,13 @@ def lab_points(rng: np.random.Generator, n_control: int = 40, n_tie: int = 20, f
 def simulate_lab_images(
     rng: np.random.Generator,
     *,
-    misalignment=tuple(np.radians(MISALIGNMENT_DEG)),
+    misalignment=MISALIGNMENT_RAD,
     lever_arm_body=LEVER_ARM_M,
     system: str = "bluh",
     mounting_deg: int = 0,
     camera: Camera = LAB_CAMERA,
     image_sigma_px: float = IMAGE_SIGMA_PX,
-    ins_sigma=tuple(np.radians(INS_SIGMA_DEG)),
+    ins_sigma=INS_SIGMA_RAD,
     position_sigma=(0.002, 0.002, 0.002),
     control_sigma=(0.0005, 0.0005, 0.0005),
     n_control: int = 40,

@@ -162,6 +162,60 @@ def _trace_square(b, diag):
     return float(btb.multiply(btb).sum()) + 2.0 * float(np.dot(diag, row_norm2)) + float(np.dot(diag, diag))
 
 
+def _selection(inter: Intersection, points):
+    """Indices into ``inter`` of the point ids ``points`` (all when None)."""
+    if points is None:
+        return np.arange(len(inter))
+    where = {str(i): k for k, i in enumerate(inter.point_ids)}
+    missing = [str(i) for i in points if str(i) not in where]
+    if missing:
+        raise DataError(f"point(s) {', '.join(missing[:5])} were not intersected")
+    return np.array([where[str(i)] for i in points], dtype=int)
+
+
+def _sensitivities(inter: Intersection, eo: InsExteriorOrientation):
+    """dX/dp (N, 3, 12) per observation: N^-1 J^T W dm/dp (the parameters of
+    :func:`_observation_derivatives`)."""
+    img, pidx = inter.image_index, inter.point_index
+    rot, trans = eo.cam_from_world()
+    pc = world_to_camera(inter.xyz[pidx], rot[img], trans[img])
+    jw = np.einsum("nki,nkl->nil", point_jacobian(pc, rot[img]), inter.weight)  # (N, 3, 2)
+    dm = _observation_derivatives(eo, inter.xyz[pidx], img)
+    return np.einsum("nij,njk->nik", inter.covariance[pidx], np.einsum("nil,nlk->nik", jw, dm))
+
+
+def _psd_factor(covariance):
+    """L with L L^T = covariance (6, 6), also for a singular one (a fixed lever arm)."""
+    if covariance is None:
+        return np.zeros((6, 6))
+    w, v = np.linalg.eigh(np.asarray(covariance, float))
+    return v * np.sqrt(np.clip(w, 0.0, None))
+
+
+def _effective_n(g_photo, cal_scaled, diag, pidx, img, sel, n_photos, n_points, var):
+    """nu per axis and for the stacked (x, y) vector (module docstring). ``diag`` (P, 3):
+    the independent variances (image, reference); the image part's x-y cross-covariance is
+    left out of the horizontal nu (small for near-nadir photos)."""
+    in_sel = np.full(n_points, -1)
+    in_sel[sel] = np.arange(len(sel))
+    obs = in_sel[pidx] >= 0
+    rows, cols = in_sel[pidx][obs], img[obs]
+    blocks = []
+    for axis in range(3):
+        vals = g_photo[obs, axis, :]  # entries at columns 6 photo + k
+        b = scipy.sparse.csr_matrix((vals.ravel(), (np.repeat(rows, 6), (6 * cols[:, None] + np.arange(6)).ravel())),
+                                    shape=(len(sel), 6 * n_photos))
+        blocks.append(scipy.sparse.hstack([b, scipy.sparse.csr_matrix(cal_scaled[sel, axis, :])]).tocsr())
+    eff = np.empty(3)
+    for axis in range(3):
+        tr = float(var[:, axis].sum())
+        eff[axis] = tr * tr / _trace_square(blocks[axis], diag[:, axis]) if tr > 0 else np.inf
+    tr_h = float(var[:, 0].sum() + var[:, 1].sum())
+    b_h = scipy.sparse.vstack(blocks[:2]).tocsr()
+    eff_h = tr_h * tr_h / _trace_square(b_h, np.concatenate([diag[:, 0], diag[:, 1]])) if tr_h > 0 else np.inf
+    return eff, float(eff_h)
+
+
 def predicted_rmse(intersection: Intersection, eo: InsExteriorOrientation, *, attitude_sigma, position_sigma,
                    calibration_covariance=None, reference_sigma=None, points=None) -> PredictedAccuracy:
     """The error budget of the module docstring over the points ``points`` (ids; default all
@@ -173,81 +227,36 @@ def predicted_rmse(intersection: Intersection, eo: InsExteriorOrientation, *, at
     coordinates, or None. The image sigmas are those of the intersection's weights.
     """
     inter = intersection
-    if points is None:
-        sel = np.arange(len(inter))
-    else:
-        where = {str(i): k for k, i in enumerate(inter.point_ids)}
-        missing = [str(i) for i in points if str(i) not in where]
-        if missing:
-            raise DataError(f"point(s) {', '.join(missing[:5])} were not intersected")
-        sel = np.array([where[str(i)] for i in points], dtype=int)
-    m = len(eo)
+    sel = _selection(inter, points)
+    m, p = len(eo), len(inter)
+    img, pidx = inter.image_index, inter.point_index
     s_photo = np.concatenate([np.broadcast_to(np.asarray(position_sigma, float), (m, 3)),
                               np.broadcast_to(np.asarray(attitude_sigma, float), (m, 3))], axis=1)
-    img, pidx = inter.image_index, inter.point_index
-    xyz = inter.xyz
-    rot, trans = eo.cam_from_world()
-    pc = world_to_camera(xyz[pidx], rot[img], trans[img])
-    jx = point_jacobian(pc, rot[img])
-    jw = np.einsum("nki,nkl->nil", jx, inter.weight)  # (N, 3, 2)
-    n_inv = inter.covariance  # N^-1 of the intersection's last step
-    dm = _observation_derivatives(eo, xyz[pidx], img)
-    g = np.einsum("nij,njk->nik", n_inv[pidx], np.einsum("nil,nlk->nik", jw, dm))  # (N, 3, 12): dX/dp per observation
-
-    g_photo = g[:, :, :6] * s_photo[img][:, None, :]  # scaled: unit-variance photo parameters
-    cov_photo = np.zeros((len(inter), 3, 3))
-    np.add.at(cov_photo, pidx, np.einsum("nik,njk->nij", g_photo, g_photo))
-    cal = np.zeros((len(inter), 3, 6))
+    g = _sensitivities(inter, eo)
+    g_photo = g[:, :, :6] * s_photo[img][:, None, :]  # per unit-variance photo parameter
+    cal = np.zeros((p, 3, 6))
     np.add.at(cal, pidx, g[:, :, 6:])
-    if calibration_covariance is None:
-        l_cal = np.zeros((6, 6))
-    else:
-        l_cal = np.linalg.cholesky(np.asarray(calibration_covariance, float) + 1e-300 * np.eye(6))
-    cal_scaled = cal @ l_cal
-    cov_cal = np.einsum("pik,pjk->pij", cal_scaled, cal_scaled)
-    cov_image = inter.covariance
-    ref_full = np.zeros((len(inter), 3))
+    cal_scaled = cal @ _psd_factor(calibration_covariance)
+    ref = np.zeros((p, 3))
     if reference_sigma is not None:
-        ref_full[sel] = np.broadcast_to(np.asarray(reference_sigma, float), (len(sel), 3))
+        ref[sel] = np.broadcast_to(np.asarray(reference_sigma, float), (len(sel), 3))
 
-    pos_part = g_photo[:, :, :3]
-    att_part = g_photo[:, :, 3:]
-    comp = {}
-    for name, gp in (("position", pos_part), ("attitude", att_part)):
-        c = np.zeros((len(inter), 3))
-        np.add.at(c, pidx, np.sum(gp * gp, axis=2))
-        comp[name] = np.sqrt(c[sel].mean(axis=0))
-    comp["image"] = np.sqrt(np.einsum("pii->pi", cov_image)[sel].mean(axis=0))
-    comp["calibration"] = np.sqrt(np.einsum("pii->pi", cov_cal)[sel].mean(axis=0))
-    comp["reference"] = np.sqrt((ref_full[sel] ** 2).mean(axis=0))
-    cov = cov_photo + cov_cal + cov_image + ref_full[:, :, None] * ref_full[:, None, :] * np.eye(3)
-    cov = cov[sel]
+    var_parts = {}
+    for name, gp in (("position", g_photo[:, :, :3]), ("attitude", g_photo[:, :, 3:])):
+        v = np.zeros((p, 3))
+        np.add.at(v, pidx, np.sum(gp * gp, axis=2))
+        var_parts[name] = v[sel]
+    var_parts["image"] = np.einsum("pii->pi", inter.covariance)[sel]
+    var_parts["calibration"] = np.sum(cal_scaled * cal_scaled, axis=2)[sel]
+    var_parts["reference"] = ref[sel] ** 2
+    components = {k: np.sqrt(v.mean(axis=0)) for k, v in var_parts.items()}
+
+    cov_photo = np.zeros((p, 3, 3))
+    np.add.at(cov_photo, pidx, np.einsum("nik,njk->nij", g_photo, g_photo))
+    cov = (cov_photo + np.einsum("pik,pjk->pij", cal_scaled, cal_scaled) + inter.covariance
+           + ref[:, :, None] ** 2 * np.eye(3))[sel]
     var = np.einsum("pii->pi", cov)
     rmse = np.sqrt(var.mean(axis=0))
-
-    # effective n per axis from the joint covariance of the selected points' errors
-    in_sel = np.full(len(inter), -1)
-    in_sel[sel] = np.arange(len(sel))
-    obs_sel = in_sel[pidx] >= 0
-    rows = in_sel[pidx][obs_sel]
-    cols = img[obs_sel]
-    n_sel = len(sel)
-    eff = np.empty(3)
-    blocks = []
-    for axis in range(3):
-        vals = g_photo[obs_sel, axis, :]  # (n, 6) entries at columns 6*photo + k
-        b = scipy.sparse.csr_matrix((vals.ravel(), (np.repeat(rows, 6), (6 * cols[:, None] + np.arange(6)).ravel())), shape=(n_sel, 6 * m))
-        b = scipy.sparse.hstack([b, scipy.sparse.csr_matrix(cal_scaled[sel, axis, :])]).tocsr()
-        d = np.einsum("pii->pi", cov_image)[sel, axis] + ref_full[sel, axis] ** 2
-        blocks.append((b, d))
-        tr = float(var[:, axis].sum())
-        eff[axis] = tr * tr / _trace_square(b, d) if tr > 0 else np.inf
-    # horizontal: the stacked (x, y) error vector (cross-covariances between the axes count)
-    b_h = scipy.sparse.vstack([blocks[0][0], blocks[1][0]]).tocsr()
-    d_h = np.concatenate([blocks[0][1], blocks[1][1]])
-    tr_h = float(var[:, 0].sum() + var[:, 1].sum())
-    # the image part's x-y cross-covariance is left out of d (diagonal); it is small for
-    # near-nadir geometry
-    eff_h = tr_h * tr_h / _trace_square(b_h, d_h) if tr_h > 0 else np.inf
-    return PredictedAccuracy(rmse_m=rmse, rmse_horizontal_m=float(np.hypot(rmse[0], rmse[1])), components=comp, covariance=cov,
-                             effective_n=eff, effective_n_horizontal=float(eff_h), point_ids=inter.point_ids[sel])
+    eff, eff_h = _effective_n(g_photo, cal_scaled, var_parts["image"] + var_parts["reference"], pidx, img, sel, m, p, var)
+    return PredictedAccuracy(rmse_m=rmse, rmse_horizontal_m=float(np.hypot(rmse[0], rmse[1])), components=components,
+                             covariance=cov, effective_n=eff, effective_n_horizontal=eff_h, point_ids=inter.point_ids[sel])

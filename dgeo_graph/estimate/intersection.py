@@ -26,7 +26,14 @@ import numpy as np
 import scipy.sparse
 
 from dgeo_graph.errors import DataError, EstimationError
-from dgeo_graph.georef.camera import Camera, centres_of_pose, distortion_jacobian, normalised_from_pixels, project, world_to_camera
+from dgeo_graph.georef.camera import (
+    Camera,
+    centres_of_pose,
+    distortion_jacobian,
+    normalised_from_pixels,
+    project,
+    world_to_camera,
+)
 
 #: smallest ratio of the ray normal matrix's eigenvalues accepted (rays closer to
 #: parallel than about 1e-5 rad are not an intersection)

@@ -263,7 +263,7 @@ class InsExteriorOrientation:
         """COLMAP poses (R (N, 3, 3), t (N, 3)) of the photos."""
         return cam_from_world(self.image_from_object, self.centres)
 
-    def replace(self, **changes) -> "InsExteriorOrientation":
+    def replace(self, **changes) -> InsExteriorOrientation:
         """A copy with some fields replaced (arrays are not copied)."""
         fields = {k: getattr(self, k) for k in self.__dataclass_fields__}
         fields.update(changes)
@@ -272,9 +272,10 @@ class InsExteriorOrientation:
 
 def ins_exterior_orientation(ins, object_frame, convention, misalignment=(0.0, 0.0, 0.0), lever_arm_body=(0.0, 0.0, 0.0), mounting_deg: int = 0):
     """:class:`InsExteriorOrientation` of INS records (:class:`dgeo_graph.records.InsRecords`)
-    in a :class:`~dgeo_graph.geometry.geodesy.TangentFrame` (its ``object_coordinates`` put
-    the reference points in the frame) with a calibration (e [rad], l [m])."""
-    if not hasattr(object_frame, "object_coordinates"):
+    in a Cartesian object frame (:class:`~dgeo_graph.geometry.frames.TangentFrame`: its
+    ``object_coordinates`` put the reference points in the frame) with a calibration
+    (e [rad], l [m])."""
+    if not getattr(object_frame, "is_cartesian", False) or not hasattr(object_frame, "object_coordinates"):
         raise InputError(f"direct georeferencing runs in a Cartesian object frame (tangent), not {getattr(object_frame, 'name', object_frame)!r}", key="frame")
     return InsExteriorOrientation(
         reference_object=object_frame.object_coordinates(ins.lat, ins.lon, ins.height),
