@@ -2,9 +2,13 @@
 
 A *projection model* predicts every observation at once. The solver calls
 
-* ``project(cameras, points, globals_, camera_index, point_index) -> (pixels (N,2), depth (N,))``
-* ``linearize(...) -> (pixels, depth, J_camera (N,2,dc), J_point (N,2,3), J_global (N,2,dg) | None)``
+* ``project(cameras, points, globals_, camera_index, point_index) -> (pixels (2,N), depth (N,))``
+* ``linearize(...) -> (pixels, depth, J_camera (2,dc,N), J_point (2,3,N), J_global (2,dg,N) | None)``
 * ``retract_cameras(cameras, delta (C,dc))`` and ``retract_globals(globals_, delta (dg,))``
+
+Per-observation arrays are "structure of arrays" (observation index last): every row is a
+contiguous (N,) vector, which made the element-wise work 2–3× faster than (N, 2, dc) here.
+Parameters stay one row per camera / point: cameras (C, k), points (P, 3).
 
 with ``camera_dim`` (dc) and ``global_dim`` (dg, 0 when there is no shared block). Points are
 Euclidean (3) and retracted by addition. ``depth`` is positive in front of the camera.
@@ -32,6 +36,29 @@ def _retract_pose_columns(cameras: np.ndarray, delta: np.ndarray) -> np.ndarray:
     return out
 
 
+def _world_to_camera(cameras, points, camera_index, point_index):
+    """Per observation: R row-major (9, N), R·X (3, N) and P = R·X + t (3, N)."""
+    rotation = so3.matrix_from_vector(cameras[:, :3]).reshape(-1, 9).T[:, camera_index]
+    x = points.T[:, point_index]
+    rotated = np.empty_like(x)
+    for i in range(3):
+        rotated[i] = rotation[3 * i] * x[0] + rotation[3 * i + 1] * x[1] + rotation[3 * i + 2] * x[2]
+    return rotation, rotated, rotated + cameras[:, 3:6].T[:, camera_index]
+
+
+def _cross(a, b, out):
+    """Row-wise a × b for (3, N) rows into ``out`` (3, N)."""
+    out[0] = a[1] * b[2] - a[2] * b[1]
+    out[1] = a[2] * b[0] - a[0] * b[2]
+    out[2] = a[0] * b[1] - a[1] * b[0]
+
+
+def _row_times_rotation(g, rotation, out):
+    """gᵀ·R per observation: g (3, N), R row-major (9, N) -> out (3, N)."""
+    for i in range(3):
+        out[i] = g[0] * rotation[i] + g[1] * rotation[3 + i] + g[2] * rotation[6 + i]
+
+
 class BalModel:
     """BAL / Snavely radial camera: 9 parameters [w, t, f, k1, k2] per camera, no globals.
 
@@ -43,57 +70,43 @@ class BalModel:
     global_dim = 0
 
     @staticmethod
-    def _camera_frame(cameras, points, camera_index, point_index):
-        """Per observation: R (N, 9) row-major, R·X (N, 3) and P = R·X + t (N, 3)."""
-        rotation = so3.matrix_from_vector(cameras[:, :3]).reshape(-1, 9)[camera_index]
-        x = points[point_index]
-        rotated = np.empty_like(x)
-        for i in range(3):
-            rotated[:, i] = rotation[:, 3 * i] * x[:, 0] + rotation[:, 3 * i + 1] * x[:, 1] + rotation[:, 3 * i + 2] * x[:, 2]
-        return rotation, rotated, rotated + cameras[camera_index, 3:6]
-
-    @staticmethod
     def _image(cameras, p_cam, camera_index):
-        """Normalised point p, its intrinsics and distortion terms, and the pixel."""
-        cam = cameras[camera_index, 6:9]
+        """Normalised point p (2, N), 1/z, intrinsics and distortion terms, pixel (2, N)."""
+        f, k1, k2 = cameras[:, 6:9].T[:, camera_index]
         with np.errstate(divide="ignore", invalid="ignore"):
-            inv_z = 1.0 / p_cam[:, 2]
-        p = -p_cam[:, :2] * inv_z[:, None]
-        r2 = p[:, 0] * p[:, 0] + p[:, 1] * p[:, 1]
-        f, k1, k2 = cam[:, 0], cam[:, 1], cam[:, 2]
+            inv_z = 1.0 / p_cam[2]
+        p = -p_cam[:2] * inv_z
+        r2 = p[0] * p[0] + p[1] * p[1]
         d = 1.0 + r2 * (k1 + k2 * r2)
-        return p, inv_z, f, k1, k2, r2, d, (f * d)[:, None] * p
+        return p, inv_z, f, k1, k2, r2, d, (f * d) * p
 
     def project(self, cameras, points, globals_, camera_index, point_index):
-        _, _, p_cam = self._camera_frame(cameras, points, camera_index, point_index)
-        return self._image(cameras, p_cam, camera_index)[-1], -p_cam[:, 2]
+        _, _, p_cam = _world_to_camera(cameras, points, camera_index, point_index)
+        return self._image(cameras, p_cam, camera_index)[-1], -p_cam[2]
 
     def linearize(self, cameras, points, globals_, camera_index, point_index):
-        rotation, rotated, p_cam = self._camera_frame(cameras, points, camera_index, point_index)
+        rotation, rotated, p_cam = _world_to_camera(cameras, points, camera_index, point_index)
         p, inv_z, f, k1, k2, r2, d, pixels = self._image(cameras, p_cam, camera_index)
         n = len(camera_index)
         # d pixel / d p = a·I + c·p·pᵀ with a = f·d, c = 2f(k1 + 2 k2 r²);
         # d p / d P = −(1/z)·[I | p]; so row k of d pixel / d P is −(1/z)·[m_k0, m_k1, m_k·p].
         a = f * d
         c = 2.0 * f * (k1 + 2.0 * k2 * r2)
-        m01 = c * p[:, 0] * p[:, 1]
-        m00 = a + c * p[:, 0] * p[:, 0]
-        m11 = a + c * p[:, 1] * p[:, 1]
-        j_camera = np.empty((n, 2, 9))
-        j_point = np.empty((n, 2, 3))
+        m01 = c * p[0] * p[1]
+        m00 = a + c * p[0] * p[0]
+        m11 = a + c * p[1] * p[1]
+        j_camera = np.empty((2, 9, n))
+        j_point = np.empty((2, 3, n))
+        fr2 = f * r2
         for k, (mk0, mk1) in enumerate(((m00, m01), (m01, m11))):
-            g = np.empty((n, 3))
-            g[:, 0] = -inv_z * mk0
-            g[:, 1] = -inv_z * mk1
-            g[:, 2] = -inv_z * (mk0 * p[:, 0] + mk1 * p[:, 1])
-            j_camera[:, k, 0:3] = np.cross(rotated, g)  # −gᵀ[R·X]× = (R·X × g)ᵀ
-            j_camera[:, k, 3:6] = g
-            for i in range(3):
-                j_point[:, k, i] = g[:, 0] * rotation[:, i] + g[:, 1] * rotation[:, 3 + i] + g[:, 2] * rotation[:, 6 + i]
-        j_camera[:, :, 6] = d[:, None] * p
-        j_camera[:, :, 7] = (f * r2)[:, None] * p
-        j_camera[:, :, 8] = (f * r2 * r2)[:, None] * p
-        return pixels, -p_cam[:, 2], j_camera, j_point, None
+            g = np.stack([-inv_z * mk0, -inv_z * mk1, -inv_z * (mk0 * p[0] + mk1 * p[1])])
+            _cross(rotated, g, j_camera[k, 0:3])  # −gᵀ[R·X]× = (R·X × g)ᵀ
+            j_camera[k, 3:6] = g
+            j_camera[k, 6] = d * p[k]
+            j_camera[k, 7] = fr2 * p[k]
+            j_camera[k, 8] = fr2 * r2 * p[k]
+            _row_times_rotation(g, rotation, j_point[k])
+        return pixels, -p_cam[2], j_camera, j_point, None
 
     def retract_cameras(self, cameras, delta):
         return _retract_pose_columns(cameras, delta)
@@ -127,48 +140,43 @@ class PinholePoseModel:
         return self.intrinsics[0 if len(self.intrinsics) == 1 else camera_index]
 
     def _camera_frame(self, cameras, points, globals_, camera_index, point_index):
-        rotation = so3.matrix_from_vector(cameras[:, :3])
-        rotated = np.einsum("nij,nj->ni", rotation[camera_index], points[point_index])
-        p_body = rotated + cameras[camera_index, 3:6]
+        rotation, rotated, p_body = _world_to_camera(cameras, points, camera_index, point_index)
         if not self.rig:
             return rotation, rotated, None, p_body
         boresight = so3.matrix_from_vector(globals_[:3])
-        return rotation, rotated, boresight, (p_body - globals_[3:6]) @ boresight.T
+        return rotation, rotated, boresight, boresight @ (p_body - globals_[3:6, None])
 
     def _pixels(self, p_cam, camera_index):
-        k = self._intrinsics(camera_index)
+        k = self._intrinsics(camera_index).T  # (4,) or (4, N)
         with np.errstate(divide="ignore", invalid="ignore"):
-            inv_z = 1.0 / p_cam[:, 2]
-        u = k[..., 0] * p_cam[:, 0] * inv_z + k[..., 2]
-        v = k[..., 1] * p_cam[:, 1] * inv_z + k[..., 3]
-        return np.stack([u, v], axis=-1), inv_z, k
+            inv_z = 1.0 / p_cam[2]
+        pixels = np.stack([k[0] * p_cam[0] * inv_z + k[2], k[1] * p_cam[1] * inv_z + k[3]])
+        return pixels, inv_z, k
 
     def project(self, cameras, points, globals_, camera_index, point_index):
         p_cam = self._camera_frame(cameras, points, globals_, camera_index, point_index)[3]
-        return self._pixels(p_cam, camera_index)[0], p_cam[:, 2]
+        return self._pixels(p_cam, camera_index)[0], p_cam[2]
 
     def linearize(self, cameras, points, globals_, camera_index, point_index):
         rotation, rotated, boresight, p_cam = self._camera_frame(cameras, points, globals_, camera_index, point_index)
         pixels, inv_z, k = self._pixels(p_cam, camera_index)
         n = len(camera_index)
-        fx = np.broadcast_to(k[..., 0], (n,))
-        fy = np.broadcast_to(k[..., 1], (n,))
-        dpix_dP = np.zeros((n, 2, 3))
-        dpix_dP[:, 0, 0] = fx * inv_z
-        dpix_dP[:, 1, 1] = fy * inv_z
-        dpix_dP[:, 0, 2] = -fx * p_cam[:, 0] * inv_z * inv_z
-        dpix_dP[:, 1, 2] = -fy * p_cam[:, 1] * inv_z * inv_z
-        d_body = dpix_dP if boresight is None else dpix_dP @ boresight  # d pixel / d P_body
-        j_camera = np.empty((n, 2, 6))
-        j_camera[:, :, 0:3] = -d_body @ so3.skew(rotated)
-        j_camera[:, :, 3:6] = d_body
-        j_point = d_body @ rotation[camera_index]
-        j_global = None
-        if boresight is not None:
-            j_global = np.empty((n, 2, 6))
-            j_global[:, :, 0:3] = -dpix_dP @ so3.skew(p_cam)
-            j_global[:, :, 3:6] = -d_body
-        return pixels, p_cam[:, 2], j_camera, j_point, j_global
+        zero = np.zeros(n)
+        fx_z, fy_z = k[0] * inv_z, k[1] * inv_z
+        dpix_dp = (np.stack([fx_z + zero, zero, -fx_z * p_cam[0] * inv_z]),  # rows of d pixel / d P
+                   np.stack([zero, fy_z + zero, -fy_z * p_cam[1] * inv_z]))
+        j_camera = np.empty((2, 6, n))
+        j_point = np.empty((2, 3, n))
+        j_global = None if boresight is None else np.empty((2, 6, n))
+        for row, h in enumerate(dpix_dp):
+            g = h if boresight is None else boresight.T @ h  # d pixel / d P_body
+            _cross(rotated, g, j_camera[row, 0:3])
+            j_camera[row, 3:6] = g
+            _row_times_rotation(g, rotation, j_point[row])
+            if j_global is not None:
+                _cross(p_cam, h, j_global[row, 0:3])  # −hᵀ[P]×
+                j_global[row, 3:6] = -g
+        return pixels, p_cam[2], j_camera, j_point, j_global
 
     def retract_cameras(self, cameras, delta):
         return _retract_pose_columns(cameras, delta)

@@ -27,10 +27,10 @@ __all__ = ["ReducedStructure", "Cholesky3", "point_sums"]
 
 
 def point_sums(point_index: np.ndarray, values: np.ndarray, num_points: int) -> np.ndarray:
-    """Σ over observations of ``values`` (N, k) grouped by point -> (P, k), via bincount."""
-    out = np.empty((num_points, values.shape[1]))
-    for col in range(values.shape[1]):
-        out[:, col] = np.bincount(point_index, weights=values[:, col], minlength=num_points)
+    """Σ over observations of ``values`` (k, N) grouped by point -> (k, P), via bincount."""
+    out = np.empty((values.shape[0], num_points))
+    for row in range(values.shape[0]):
+        out[row] = np.bincount(point_index, weights=values[row], minlength=num_points)
     return out
 
 
@@ -56,24 +56,23 @@ class Cholesky3:
         self.ok = bool(np.all(np.isfinite(self.i22)) and np.all(np.isfinite(self.i20)))
 
     def solve_lower(self, b: np.ndarray, index=None) -> np.ndarray:
-        """L⁻¹·b for b (M, 3, ...) where row m uses block ``index[m]`` (all blocks if None)."""
-        inv = np.stack([self.i00, self.i10, self.i11, self.i20, self.i21, self.i22], axis=1)
+        """L⁻¹·b for b (3, ..., M) where column m uses block ``index[m]`` (block m if None)."""
+        inv = (self.i00, self.i10, self.i11, self.i20, self.i21, self.i22)
         if index is not None:
-            inv = inv[index]  # one 2-D gather (much faster than six 1-D ones or a 3-D one)
-        shape = (-1,) + (1,) * (b.ndim - 2)
-        i00, i10, i11, i20, i21, i22 = (inv[:, k].reshape(shape) for k in range(6))
+            inv = np.stack(inv)[:, index]  # one gather of 6 rows
+        i00, i10, i11, i20, i21, i22 = inv
         out = np.empty_like(b)
-        out[:, 0] = i00 * b[:, 0]
-        out[:, 1] = i10 * b[:, 0] + i11 * b[:, 1]
-        out[:, 2] = i20 * b[:, 0] + i21 * b[:, 1] + i22 * b[:, 2]
+        out[0] = i00 * b[0]
+        out[1] = i10 * b[0] + i11 * b[1]
+        out[2] = i20 * b[0] + i21 * b[1] + i22 * b[2]
         return out
 
     def solve_upper(self, b: np.ndarray) -> np.ndarray:
-        """L⁻ᵀ·b for b (P, 3)."""
+        """L⁻ᵀ·b for b (3, P)."""
         out = np.empty_like(b)
-        out[:, 2] = self.i22 * b[:, 2]
-        out[:, 1] = self.i11 * b[:, 1] + self.i21 * b[:, 2]
-        out[:, 0] = self.i00 * b[:, 0] + self.i10 * b[:, 1] + self.i20 * b[:, 2]
+        out[2] = self.i22 * b[2]
+        out[1] = self.i11 * b[1] + self.i21 * b[2]
+        out[0] = self.i00 * b[0] + self.i10 * b[1] + self.i20 * b[2]
         return out
 
 
@@ -161,14 +160,16 @@ class ReducedStructure:
         s = scipy.sparse.coo_matrix((weights, (self.target_rows, self.target_cols)), shape=(self.size, self.size)).tocsr()
         return s + scipy.sparse.diags(diagonal, format="csr")
 
-    def pair_products(self, z: np.ndarray) -> np.ndarray:
-        """Σ_{pairs in group} Z_jᵀ Z_k for every camera-pair group: (G, w, w); z is (N, 3, w)."""
+    def pair_products(self, z_rows: np.ndarray) -> np.ndarray:
+        """Σ_{pairs in group} Z_jᵀ Z_k for every camera-pair group: (G, w, w).
+
+        z_rows: (N, 3w), row j = Z_j (3 × w) row-major. Gathering whole rows of a 2-D array
+        was 2.5× faster than gathering (N, 3, w) or the observation-last layout."""
         w = self.width
         if len(self.group_starts) == 0:
             return np.zeros((0, w, w))
-        z2 = z.reshape(len(z), 3 * w)  # gathers of 2-D rows are ~2.5x faster than of (N, 3, w)
-        x = z2[self.pair_first]
-        y = z2[self.pair_second]
+        x = z_rows[self.pair_first]
+        y = z_rows[self.pair_second]
         if self.batched_pairs:
             x, y = x.reshape(-1, 3, w), y.reshape(-1, 3, w)
             return np.add.reduceat(np.matmul(x.transpose(0, 2, 1), y), self.group_starts, axis=0)
@@ -179,12 +180,14 @@ class ReducedStructure:
             np.dot(x[s:e].T, y[s:e], out=out[g])
         return out
 
-    def camera_products(self, f: np.ndarray, z: np.ndarray) -> np.ndarray:
-        """Σ_{j in camera} (F_jᵀF_j − Z_jᵀZ_j) for each observed camera: (K, w, w)."""
+    def camera_products(self, f_rows: np.ndarray, z_rows: np.ndarray) -> np.ndarray:
+        """Σ_{j in camera} (F_jᵀF_j − Z_jᵀZ_j) per observed camera: (K, w, w).
+
+        f_rows (N, 2w) and z_rows (N, 3w): F_j and Z_j row-major, observations by camera."""
         w = self.width
         out = np.empty((len(self.observed_cameras), w, w))
-        f2 = f.reshape(-1, w)
-        z2 = z.reshape(-1, w)
+        f2 = f_rows.reshape(-1, w)
+        z2 = z_rows.reshape(-1, w)
         for i, c in enumerate(self.observed_cameras.tolist()):
             s, e = int(self.camera_starts[c]), int(self.camera_starts[c + 1])
             fs, zs = f2[2 * s:2 * e], z2[3 * s:3 * e]
@@ -193,16 +196,16 @@ class ReducedStructure:
         return out
 
     def camera_sums(self, values: np.ndarray) -> np.ndarray:
-        """Σ over observations of ``values`` (N, w) into the reduced vector (size,)."""
+        """Σ over observations of ``values`` (w, N) into the reduced vector (size,)."""
         out = np.zeros(self.size)
         if len(self.observed_cameras) == 0:
             return out
-        sums = np.add.reduceat(values, self.camera_starts[self.observed_cameras], axis=0)
+        sums = np.add.reduceat(values, self.camera_starts[self.observed_cameras], axis=1)  # (w, K)
         block = np.zeros((self.num_cameras, self.dc))
-        block[self.observed_cameras] = sums[:, :self.dc]
+        block[self.observed_cameras] = sums[:self.dc].T
         out[:self.num_cameras * self.dc] = block.ravel()
         if self.dg:
-            out[self.num_cameras * self.dc:] = sums[:, self.dc:].sum(axis=0)
+            out[self.num_cameras * self.dc:] = sums[self.dc:].sum(axis=1)
         return out
 
     def solve(self, s, rhs: np.ndarray):

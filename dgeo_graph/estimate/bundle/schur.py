@@ -20,6 +20,7 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
+import scipy.sparse
 
 from ._blas import blas_threads
 from .reduced import Cholesky3, ReducedStructure, point_sums
@@ -102,22 +103,32 @@ class _State:
 
 
 class _Solver:
+    """One bundle problem: observations (sorted by camera), model, priors and workspace.
+
+    Per-observation arrays are (rows, N); point arrays are (rows, P); the reduced vector is
+    (size,). All linear algebra runs in the Jacobi-scaled coordinates, as in Ceres.
+    """
+
     def __init__(self, model, camera_index, point_index, observed, priors, options, num_cameras, num_points):
         self.model, self.priors, self.options = model, list(priors), options
-        self.camera_index, self.point_index, self.observed = camera_index, point_index, observed
+        self.camera_index, self.point_index = camera_index, point_index
+        self.observed = np.ascontiguousarray(observed.T)  # (2, N)
         self.num_points = num_points
         self.structure = ReducedStructure(camera_index, point_index, num_cameras, num_points,
                                           model.camera_dim, model.global_dim, options.linear_solver)
         self.timings = dict(jacobians=0.0, schur=0.0, solve=0.0, back_substitution=0.0, evaluate=0.0)
-        self.scale = None  # (reduced scales (size,), point scales (P, 3)) from the first linearisation
-        self.ext_obs = self.structure.ext_columns(self.camera_index)  # (N, w) reduced columns per observation
+        self.scale = None  # (reduced scales (size,), point scales (3, P)) from the first linearisation
+        self.ext_obs = np.ascontiguousarray(self.structure.ext_columns(camera_index).T)  # (w, N) reduced columns
+
+    def point_sums(self, values: np.ndarray) -> np.ndarray:
+        return point_sums(self.point_index, values, self.num_points)
 
     # ---- cost -------------------------------------------------------------------------
     def evaluate(self, cameras, points, globals_) -> _State:
         t0 = time.perf_counter()
         pixels, _ = self.model.project(cameras, points, globals_, self.camera_index, self.point_index)
         r = pixels - self.observed
-        cost = 0.5 * float(np.einsum("ni,ni->", r, r))
+        cost = 0.5 * float(np.dot(r[0], r[0]) + np.dot(r[1], r[1]))
         for prior in self.priors:
             rp = prior.residuals(cameras, globals_)
             cost += 0.5 * float(np.sum(rp * rp))
@@ -128,27 +139,26 @@ class _Solver:
 
     # ---- linearisation ----------------------------------------------------------------
     def linearize(self, state: _State):
-        """Scaled Jacobians: F (N, 2, w) = [J_camera | J_global], E (N, 2, 3), prior rows,
-        the gradient (reduced (size,), points (P, 3)) and the squared column norms."""
+        """Scaled Jacobians F (2, w, N) = [J_camera | J_global] and E (2, 3, N), the prior
+        rows, the gradient (reduced (size,), points (3, P)) and the reduced squared column norms."""
         t0 = time.perf_counter()
-        st, n = self.structure, len(self.camera_index)
+        st = self.structure
         _, _, jc, jp, jg = self.model.linearize(state.cameras, state.points, state.globals_,
                                                 self.camera_index, self.point_index)
-        f = jc if not st.dg else np.concatenate([jc, jg], axis=2)
+        f = jc if not st.dg else np.concatenate([jc, jg], axis=1)
         priors = [self._prior_rows(p, state) for p in self.priors]
         if self.scale is None:
             self.scale = self._jacobi_scale(f, jp, priors)
-            self.obs_scale_r = self.scale[0][self.ext_obs][:, None, :]
-            self.obs_scale_p = self.scale[1][self.point_index][:, None, :]
+            self.obs_scale_r = self.scale[0][self.ext_obs]  # (w, N)
+            self.obs_scale_p = self.scale[1][:, self.point_index]  # (3, N)
         scale_r = self.scale[0]
         f *= self.obs_scale_r
         e = jp * self.obs_scale_p
         priors = [(cols, r, jac * scale_r[cols][:, None, :]) for cols, r, jac in priors]
         r = state.residuals
-        r0, r1 = r[:, 0:1], r[:, 1:2]
-        grad_r = st.camera_sums(f[:, 0] * r0 + f[:, 1] * r1)
-        grad_p = point_sums(self.point_index, e[:, 0] * r0 + e[:, 1] * r1, self.num_points)
-        norm_r = st.camera_sums(f[:, 0] * f[:, 0] + f[:, 1] * f[:, 1])
+        grad_r = st.camera_sums(f[0] * r[0] + f[1] * r[1])
+        grad_p = self.point_sums(e[0] * r[0] + e[1] * r[1])
+        norm_r = st.camera_sums(f[0] * f[0] + f[1] * f[1])
         for cols, rp, jac in priors:
             np.add.at(grad_r, cols, np.einsum("mki,mk->mi", jac, rp))
             np.add.at(norm_r, cols, np.einsum("mki,mki->mi", jac, jac))
@@ -170,37 +180,37 @@ class _Solver:
         return np.hstack(cols), r, np.concatenate(parts, axis=2)
 
     def _jacobi_scale(self, f, jp, priors):
+        """Ceres' column scaling 1/(1 + ‖column‖) of the first Jacobian (ones if disabled)."""
         st = self.structure
-        norm_r = st.camera_sums(f[:, 0] * f[:, 0] + f[:, 1] * f[:, 1])
+        norm_r = st.camera_sums(f[0] * f[0] + f[1] * f[1])
         for cols, _, jac in priors:
             np.add.at(norm_r, cols, np.einsum("mki,mki->mi", jac, jac))
-        norm_p = point_sums(self.point_index, jp[:, 0] * jp[:, 0] + jp[:, 1] * jp[:, 1], self.num_points)
+        norm_p = self.point_sums(jp[0] * jp[0] + jp[1] * jp[1])
         if not self.options.jacobi_scaling:
             return np.ones_like(norm_r), np.ones_like(norm_p)
         return 1.0 / (1.0 + np.sqrt(norm_r)), 1.0 / (1.0 + np.sqrt(norm_p))
 
     # ---- the step -----------------------------------------------------------------------
     def step(self, lin, radius, state):
-        """Solve (JᵀJ + D²)·y = −g in scaled coordinates; returns (y_r, y_p, J·y) or None."""
+        """Solve (JᵀJ + D²)·y = −g in scaled coordinates; (y_r, y_p (3, P), model decrease) or None."""
         f, e, priors, grad_r, grad_p, norm_r = lin
         st, o = self.structure, self.options
         t0 = time.perf_counter()
-        norm_p = self._point_norms(e)
+        ee = self.point_sums(np.stack([e[0, a] * e[0, b] + e[1, a] * e[1, b] for a, b in _PAIRS3]))
         d_r = np.clip(norm_r, o.min_lm_diagonal, o.max_lm_diagonal) / radius
-        d_p = np.clip(norm_p, o.min_lm_diagonal, o.max_lm_diagonal) / radius
-        v = self._point_blocks(e, d_p)
+        d_p = np.clip(ee[[0, 3, 5]], o.min_lm_diagonal, o.max_lm_diagonal) / radius
+        v = Cholesky3(ee[0] + d_p[0], ee[1], ee[2], ee[3] + d_p[1], ee[4], ee[5] + d_p[2])
         if not v.ok:
             return None
-        w = st.width
-        w_t = np.empty((len(e), 3, w))  # (F_jᵀ E_j)ᵀ
-        for i in range(3):
-            w_t[:, i, :] = e[:, 0, i, None] * f[:, 0, :] + e[:, 1, i, None] * f[:, 1, :]
-        z = v.solve_lower(w_t, self.point_index)
-        s = st.assemble(st.camera_products(f, z), st.pair_products(z), d_r)
+        y = v.solve_lower(e.transpose(1, 0, 2), self.point_index)  # (3, 2, N) = L⁻¹·E_jᵀ
+        z = y[:, 0, None, :] * f[None, 0] + y[:, 1, None, :] * f[None, 1]  # (3, w, N) = L⁻¹·E_jᵀ·F_j
+        z_rows = np.ascontiguousarray(z.transpose(2, 0, 1)).reshape(len(self.point_index), -1)  # (N, 3w)
+        f_rows = np.ascontiguousarray(f.transpose(2, 0, 1)).reshape(len(self.point_index), -1)  # (N, 2w)
+        s = st.assemble(st.camera_products(f_rows, z_rows), st.pair_products(z_rows), d_r)
         if priors:
             s = s + self._prior_normal(priors)
-        u = v.solve_lower(grad_p)[self.point_index]
-        rhs = -grad_r + st.camera_sums(z[:, 0] * u[:, 0:1] + z[:, 1] * u[:, 1:2] + z[:, 2] * u[:, 2:3])
+        u = v.solve_lower(grad_p)[:, self.point_index]  # (3, N)
+        rhs = -grad_r + st.camera_sums(z[0] * u[0] + z[1] * u[1] + z[2] * u[2])
         self.timings["schur"] += time.perf_counter() - t0
         t0 = time.perf_counter()
         y_r = st.solve(s, rhs)
@@ -208,31 +218,18 @@ class _Solver:
         if y_r is None or not np.all(np.isfinite(y_r)):
             return None
         t0 = time.perf_counter()
-        y_obs = y_r[self.ext_obs]
-        f_step = np.empty((len(e), 2))  # F_j·y (N, 2)
-        f_step[:, 0] = np.einsum("nw,nw->n", f[:, 0], y_obs)
-        f_step[:, 1] = np.einsum("nw,nw->n", f[:, 1], y_obs)
-        back = point_sums(self.point_index, e[:, 0] * f_step[:, 0:1] + e[:, 1] * f_step[:, 1:2], self.num_points)
+        y_obs = y_r[self.ext_obs]  # (w, N)
+        f_step = np.stack([np.einsum("wn,wn->n", f[0], y_obs), np.einsum("wn,wn->n", f[1], y_obs)])  # F_j·y
+        back = self.point_sums(e[0] * f_step[0] + e[1] * f_step[1])
         y_p = -v.solve_upper(v.solve_lower(grad_p + back))
-        yp_obs = y_p[self.point_index]
-        model_r = f_step + np.einsum("nki,ni->nk", e, yp_obs)
-        change = -float(np.einsum("nk,nk->", model_r, state.residuals + 0.5 * model_r))
+        yp_obs = y_p[:, self.point_index]
+        model_r = f_step + np.einsum("kin,in->kn", e, yp_obs)
+        change = -float(np.sum(model_r * (state.residuals + 0.5 * model_r)))
         for cols, rp, jac in priors:
             mp = np.einsum("mki,mi->mk", jac, y_r[cols])
             change -= float(np.sum(mp * (rp + 0.5 * mp)))
         self.timings["back_substitution"] += time.perf_counter() - t0
         return y_r, y_p, change
-
-    def _point_norms(self, e):
-        return point_sums(self.point_index, e[:, 0] * e[:, 0] + e[:, 1] * e[:, 1], self.num_points)
-
-    def _point_blocks(self, e, d_p) -> Cholesky3:
-        """V_p = Σ E_jᵀE_j + diag(d_p), factored."""
-        ee = np.stack([e[:, 0, a] * e[:, 0, b] + e[:, 1, a] * e[:, 1, b] for a, b in
-                       ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))], axis=1)
-        sums = point_sums(self.point_index, ee, self.num_points)
-        return Cholesky3(sums[:, 0] + d_p[:, 0], sums[:, 1], sums[:, 2], sums[:, 3] + d_p[:, 1], sums[:, 4],
-                         sums[:, 5] + d_p[:, 2])
 
     def _prior_normal(self, priors):
         """Σ JᵀJ of the prior rows in the reduced variables (dense or sparse like S)."""
@@ -246,14 +243,13 @@ class _Solver:
         rows, cols, vals = np.concatenate(rows), np.concatenate(cols), np.concatenate(vals)
         if st.linear_solver == "dense":
             return np.bincount(rows * st.size + cols, weights=vals, minlength=st.size * st.size).reshape(st.size, st.size)
-        import scipy.sparse
         return scipy.sparse.coo_matrix((vals, (rows, cols)), shape=(st.size, st.size)).tocsr()
 
     def retract(self, state, y_r, y_p):
         """Unscale the step and apply it; returns the candidate parameters and ‖δ‖."""
         st = self.structure
         scale_r, scale_p = self.scale
-        delta_r, delta_p = y_r * scale_r, y_p * scale_p
+        delta_r, delta_p = y_r * scale_r, (y_p * scale_p).T
         cams = self.model.retract_cameras(state.cameras, delta_r[:st.num_cameras * st.dc].reshape(st.num_cameras, st.dc))
         glob = state.globals_
         if st.dg:
@@ -265,8 +261,11 @@ class _Solver:
         """max |g| of the unscaled gradient (Ceres' gradient_max_norm for Euclidean blocks)."""
         _, _, _, grad_r, grad_p, _ = lin
         scale_r, scale_p = self.scale
-        g = max(float(np.max(np.abs(grad_r / scale_r), initial=0.0)), float(np.max(np.abs(grad_p / scale_p), initial=0.0)))
-        return g
+        return max(float(np.max(np.abs(grad_r / scale_r), initial=0.0)),
+                   float(np.max(np.abs(grad_p / scale_p), initial=0.0)))
+
+
+_PAIRS3 = ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))  # unique entries of a symmetric 3×3
 
 
 def _lm_loop(solver: _Solver, state: _State):
