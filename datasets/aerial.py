@@ -23,7 +23,12 @@ the object frame is the tangent plane at its centre.
 from __future__ import annotations
 
 import numpy as np
-from dgeo_graph.datasets.bundle_sim import BundleSimulation, assemble, object_frame_at
+from dgeo_graph.datasets.bundle_sim import (
+    BundleSimulation,
+    assemble,
+    object_frame_at,
+    write_bundle_project,
+)
 from dgeo_graph.datasets.lab import INS_SIGMA_DEG
 
 from dgeo_graph import conventions as _conventions
@@ -183,3 +188,12 @@ def _spread_pick(xy, k: int):
         d[chosen] = np.inf
         chosen.append(int(np.argmin(d)))
     return np.array(chosen, dtype=int)
+
+
+def write_aerial_project(folder, seed: int = 2001, *, check_sigma=CHECK_SIGMA_M, **kwargs) -> BundleSimulation:
+    """Simulate the paper's flight (with the paper's reference accuracy of the check points
+    by default) and write it as a project into ``folder``
+    (:func:`dgeo_graph.datasets.bundle_sim.write_bundle_project`); returns the simulation."""
+    sim = simulate_aerial(np.random.default_rng(seed), check_sigma=check_sigma, **kwargs)
+    write_bundle_project(sim, folder)
+    return sim

@@ -16,7 +16,12 @@ plane there. Records and conventions: :mod:`dgeo_graph.datasets.bundle_sim`.
 from __future__ import annotations
 
 import numpy as np
-from dgeo_graph.datasets.bundle_sim import BundleSimulation, assemble, object_frame_at
+from dgeo_graph.datasets.bundle_sim import (
+    BundleSimulation,
+    assemble,
+    object_frame_at,
+    write_bundle_project,
+)
 from dgeo_graph.datasets.lab import INS_SIGMA_DEG, PAPER_ORIGIN, strip_layout
 
 from dgeo_graph import conventions as _conventions
@@ -110,3 +115,12 @@ def simulate_lab_images(
         point_ids=point_ids, points_object=points, roles=roles, point_sigma=point_sigma, camera=camera,
         image_sigma_px=image_sigma_px, attitude_sigma=ins_sigma, position_sigma=position_sigma, search_radius=radius, rng=rng,
     )
+
+
+def write_lab_images_project(folder, seed: int = 2001, **kwargs) -> BundleSimulation:
+    """Simulate the lab block (``simulate_lab_images(np.random.default_rng(seed), **kwargs)``)
+    and write it as a project into ``folder``
+    (:func:`dgeo_graph.datasets.bundle_sim.write_bundle_project`); returns the simulation."""
+    sim = simulate_lab_images(np.random.default_rng(seed), **kwargs)
+    write_bundle_project(sim, folder)
+    return sim

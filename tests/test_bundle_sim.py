@@ -28,11 +28,13 @@ from dgeo_graph.datasets.lab_images import (
 from dgeo_graph import conventions
 from dgeo_graph.estimate.accuracy import check_point_statistics, predicted_rmse
 from dgeo_graph.estimate.intersection import intersect_observations
+from dgeo_graph.estimate.linear import adjust
 from dgeo_graph.geometry.rotations import (
     angle_between,
     nav_from_body,
     roll_pitch_heading_from_nav_from_body,
 )
+from dgeo_graph.georef import chain
 from dgeo_graph.georef.camera import (
     image_from_body,
     ins_exterior_orientation,
@@ -237,3 +239,32 @@ def test_budget_counts_the_calibration_and_is_honest_for_it():
     # one calibration draw per block: the MSE ratio over 12 blocks averages to 1 (a loose
     # band: each block is essentially one draw of a 6-dimensional error)
     assert np.all(np.mean(ratios, axis=0) > 0.3) and np.all(np.mean(ratios, axis=0) < 2.5)
+
+
+@pytest.mark.parametrize("mounting", [0, 90])
+def test_angle_level_calibration_of_the_true_eo_finds_e_to_first_order(mounting):
+    """The paper's linear adjustment (eq. 5) of the simulator's true EO against its true INS
+    attitude recovers e to first order (|error| <= |e|^2), the mounting taken out with the
+    camera's image_from_body."""
+    sim = simulate_lab_images(np.random.default_rng(7), mounting_deg=mounting)
+    t, frame = sim.truth, sim.object_frame
+    lat, lon, _ = geodetic_from_object(frame, t.reference_object)
+    d = chain.body_from_object(t.roll, t.pitch, t.heading, frame.object_from_nav(lat, lon))
+    b = image_from_body(conventions.get(sim.system).image_from_body, mounting).T @ t.image_from_object
+    e = adjust(b, d).misalignment
+    assert np.max(np.abs(e - t.misalignment)) <= np.sum(t.misalignment**2)
+    assert np.max(np.abs(e - t.misalignment)) > 0  # first order, not exact
+
+
+def test_demo_project_writers(tmp_path):
+    from dgeo_graph.datasets.aerial import write_aerial_project
+    from dgeo_graph.datasets.lab_images import write_lab_images_project
+
+    lab = write_lab_images_project(tmp_path / "lab")
+    aerial = write_aerial_project(tmp_path / "aerial")
+    for folder, sim in ((tmp_path / "lab", lab), (tmp_path / "aerial", aerial)):
+        names = sorted(p.name for p in folder.iterdir())
+        assert names == ["INS.csv", "observations.csv", "points.csv", "project.toml", "truth.json"]
+        with open(folder / "observations.csv") as fh:
+            assert sum(1 for _ in fh) == len(sim.observations) + 1
+    assert np.all(aerial.points.sigma[aerial.points.role == "check"] == CHECK_SIGMA_M)
