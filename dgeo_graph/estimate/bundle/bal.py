@@ -135,7 +135,7 @@ def _check_indices(path: str, data: bytes, column: np.ndarray, limit: int, offse
     if bad.any():
         row = int(np.flatnonzero(bad)[0])
         line = _line_of_token(data, offset + 4 * row)
-        raise BalFormatError(path, line, f"observation {row}: {what} index {column[row]!r} is not an integer in [0, {limit})")
+        raise BalFormatError(path, line, f"observation {row}: {what} index {float(column[row]):g} is not an integer in [0, {limit})")
 
 
 def read_bal(path: str | os.PathLike) -> BalProblem:
@@ -154,7 +154,7 @@ def read_bal(path: str | os.PathLike) -> BalProblem:
     if values.size < expected:
         section = _section_of(values.size, num_obs, num_cameras)
         raise BalFormatError(
-            path, _line_of_token(data, values.size),
+            path, _line_of_token(data, max(values.size - 1, 0)),
             f"file ends after {values.size} numbers; the header ({num_cameras} cameras, {num_points} points, "
             f"{num_obs} observations) needs {expected} (truncated in the {section})")
     if values.size > expected:
@@ -164,7 +164,7 @@ def read_bal(path: str | os.PathLike) -> BalProblem:
             f"{num_obs} observations; found {values.size - expected} more")
     if not np.all(np.isfinite(values)):
         token = int(np.flatnonzero(~np.isfinite(values))[0])
-        raise BalFormatError(path, _line_of_token(data, token), f"expected a finite number, found {values[token]!r}")
+        raise BalFormatError(path, _line_of_token(data, token), f"expected a finite number, found {float(values[token]):g}")
     obs = values[3:3 + 4 * num_obs].reshape(num_obs, 4)
     _check_indices(path, data, obs[:, 0], num_cameras, 3, "camera")
     _check_indices(path, data, obs[:, 1], num_points, 4, "point")

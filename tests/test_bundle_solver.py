@@ -1,0 +1,291 @@
+"""The vectorised Schur bundle solver: BAL reader, model Jacobians, GTSAM and Ceres (pycolmap)
+agreement on Ladybug-49, synthetic pinhole blocks with and without a shared boresight/lever arm."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from dgeo_graph.estimate.bundle import so3
+from dgeo_graph.estimate.bundle.bal import BalFormatError, read_bal
+from dgeo_graph.estimate.bundle.models import BalModel, GlobalPrior, PinholePoseModel, PosePrior
+from dgeo_graph.estimate.bundle.schur import SolverOptions, solve_bundle
+
+LADYBUG = Path(__file__).parent / "data" / "bal" / "problem-49-7776-pre.txt"
+
+
+@pytest.fixture(scope="module")
+def ladybug():
+    return read_bal(LADYBUG)
+
+
+def _cost_and_depth(model, cameras, points, globals_, camera_index, point_index, observed):
+    pixels, depth = model.project(cameras, points, globals_, camera_index, point_index)
+    r = pixels - observed.T
+    return 0.5 * np.sum(r * r, axis=0), depth
+
+
+# ---- reader ----------------------------------------------------------------------------------
+
+def test_reader_counts_and_arrays(ladybug):
+    assert (ladybug.num_cameras, ladybug.num_points, ladybug.num_observations) == (49, 7776, 31843)
+    assert ladybug.camera_index.dtype == np.int32 and ladybug.point_index.dtype == np.int32
+    assert ladybug.observed.shape == (31843, 2) and ladybug.points.shape == (7776, 3)
+    assert ladybug.intrinsics.shape == (49, 3) and ladybug.rotation_vectors.shape == (49, 3)
+    assert ladybug.observed[0].tolist() == [-332.65, 262.09]
+    assert ladybug.intrinsics[0, 0] == pytest.approx(399.751526)
+    assert not ladybug.points.flags.writeable
+
+
+def test_initial_cost_matches_published_figure(ladybug):
+    """Published ½Σr² = 8.5091e+05 counts all observations, the 31 behind a camera included."""
+    per_obs, depth = _cost_and_depth(BalModel(), ladybug.camera_parameters(), ladybug.points, None,
+                                     ladybug.camera_index, ladybug.point_index, ladybug.observed)
+    assert float(f"{per_obs.sum():.4e}") == 8.5091e5
+    assert int(np.sum(depth <= 0)) == 31
+    assert per_obs[depth > 0].sum() == pytest.approx(850802.0903411808, rel=1e-12)
+
+
+def _write(tmp_path, text):
+    path = tmp_path / "bad.txt"
+    path.write_text(text)
+    return path
+
+
+GOOD = "2 1 2\n0 0 1.0 2.0\n1 0 3.0 4.0\n" + "0.1\n" * 18 + "1\n2\n3\n"
+
+
+@pytest.mark.parametrize("text, line, words", [
+    (GOOD.rsplit("\n", 3)[0] + "\n", 22, "file ends after 30 numbers"),  # truncated in the points
+    ("2 1 2\n0 0 1.0 2.0\n", 2, "truncated in the observations"),
+    (GOOD.replace("3.0 4.0", "3.0 x4"), 3, "expected a number, found 'x4'"),
+    (GOOD.replace("1 0 3.0", "2 0 3.0"), 3, "observation 1: camera index 2 is not an integer in [0, 2)"),
+    (GOOD.replace("1 0 3.0", "1 5 3.0"), 3, "point index 5 is not"),
+    (GOOD.replace("1 0 3.0", "1 0.5 3.0"), 3, "point index 0.5"),
+    (GOOD + "7\n", 25, "expected end of file"),
+    ("2 1\n", 1, "expected a header"),
+    ("2 -1 2\n" + GOOD.split("\n", 1)[1], 1, "non-negative integer counts"),
+    (GOOD.replace("0 0 1.0 2.0", "0 0 nan 2.0"), 2, "expected a finite number, found nan"),
+])
+def test_bad_files_are_one_line_errors(tmp_path, text, line, words):
+    path = _write(tmp_path, text)
+    with pytest.raises(BalFormatError) as caught:
+        read_bal(path)
+    message = str(caught.value)
+    assert "\n" not in message and words in message
+    assert caught.value.line == line and message.startswith(f"{path}:{line}: ")
+    assert isinstance(caught.value, ValueError) and caught.value.path == str(path)
+
+
+def test_good_small_file_reads(tmp_path):
+    problem = read_bal(_write(tmp_path, GOOD))
+    assert problem.camera_index.tolist() == [0, 1] and problem.points.tolist() == [[1.0, 2.0, 3.0]]
+
+
+# ---- Jacobians --------------------------------------------------------------------------------
+
+def _check_jacobians(model, cameras, points, globals_, camera_index, point_index, h=1e-6):
+    """Central differences of model.project through the model's own retractions, rel 1e-6."""
+    _, _, jc, jp, jg = model.linearize(cameras, points, globals_, camera_index, point_index)
+    for k in range(model.camera_dim):
+        delta = np.zeros((len(cameras), model.camera_dim))
+        delta[:, k] = h
+        plus = model.project(model.retract_cameras(cameras, delta), points, globals_, camera_index, point_index)[0]
+        minus = model.project(model.retract_cameras(cameras, -delta), points, globals_, camera_index, point_index)[0]
+        _assert_close((plus - minus) / (2 * h), jc[:, k])
+    for k in range(3):
+        step = np.zeros_like(points)
+        step[:, k] = h
+        plus = model.project(cameras, points + step, globals_, camera_index, point_index)[0]
+        minus = model.project(cameras, points - step, globals_, camera_index, point_index)[0]
+        _assert_close((plus - minus) / (2 * h), jp[:, k])
+    for k in range(model.global_dim):
+        delta = np.zeros(model.global_dim)
+        delta[k] = h
+        plus = model.project(cameras, points, model.retract_globals(globals_, delta), camera_index, point_index)[0]
+        minus = model.project(cameras, points, model.retract_globals(globals_, -delta), camera_index, point_index)[0]
+        _assert_close((plus - minus) / (2 * h), jg[:, k])
+
+
+def _assert_close(numeric, analytic):
+    """Relative error of one Jacobian column (both pixel rows, all observations) below 1e-6."""
+    assert np.linalg.norm(numeric - analytic) <= 1e-6 * np.linalg.norm(analytic)
+
+
+def test_bal_jacobians_match_central_differences(ladybug):
+    rng = np.random.default_rng(1)
+    sel = rng.choice(ladybug.num_observations, 400, replace=False)
+    cameras = ladybug.camera_parameters()
+    cameras[:, 6] *= 1.0 + 0.01 * rng.standard_normal(len(cameras))
+    cameras[:, 7:9] = rng.normal(0, [0.05, 0.01], size=(len(cameras), 2))  # exercise the k1, k2 terms
+    _check_jacobians(BalModel(), cameras, np.array(ladybug.points), None,
+                     ladybug.camera_index[sel], ladybug.point_index[sel])
+
+
+@pytest.mark.parametrize("rig", [False, True])
+def test_pinhole_jacobians_match_central_differences(rig):
+    block = _synthetic_block(np.random.default_rng(2), num_cameras=5, num_points=60)
+    model = PinholePoseModel(block["intrinsics"], rig=rig)
+    globals_ = np.array([0.02, -0.01, 0.03, 0.1, -0.05, 0.2]) if rig else None
+    _check_jacobians(model, block["cameras"], block["points"], globals_, block["camera_index"], block["point_index"])
+
+
+def test_prior_jacobians_match_central_differences():
+    rng = np.random.default_rng(3)
+    cameras = np.hstack([rng.normal(0, 0.5, (4, 3)), rng.normal(0, 2, (4, 3))])
+    prior = PosePrior([0, 2, 3], cameras[[0, 2, 3]] + rng.normal(0, 0.05, (3, 6)), np.diag(rng.uniform(1, 5, 6)))
+    _, _, jac, _ = prior.linearize(cameras, None)
+    model = PinholePoseModel([500.0, 500.0, 0.0, 0.0])
+    for k in range(6):
+        delta = np.zeros((4, 6))
+        delta[:, k] = 1e-6
+        numeric = (prior.residuals(model.retract_cameras(cameras, delta), None)
+                   - prior.residuals(model.retract_cameras(cameras, -delta), None)) / 2e-6
+        assert np.allclose(numeric, jac[:, :, k], rtol=1e-6, atol=1e-8)
+    g = np.array([0.3, -0.2, 0.1, 1.0, 2.0, 3.0])
+    gprior = GlobalPrior(g + 0.05, np.eye(6) * 3.0)
+    rig = PinholePoseModel([500.0, 500.0, 0.0, 0.0], rig=True)
+    _, _, _, jg = gprior.linearize(None, g)
+    for k in range(6):
+        delta = np.zeros(6)
+        delta[k] = 1e-6
+        numeric = (gprior.residuals(None, rig.retract_globals(g, delta)) - gprior.residuals(None, rig.retract_globals(g, -delta))) / 2e-6
+        assert np.allclose(numeric[0], jg[0, :, k], rtol=1e-6, atol=1e-8)
+
+
+def test_rotation_round_trips():
+    rng = np.random.default_rng(4)
+    axis = rng.normal(0, 1.0, (200, 3))
+    w = axis / np.linalg.norm(axis, axis=1, keepdims=True) * rng.uniform(0, 3.1, (200, 1))  # angles < π
+    w[:5] *= 1e-10
+    assert np.allclose(so3.vector_from_matrix(so3.matrix_from_vector(w)), w, atol=1e-12)
+    assert np.allclose(so3.vector_from_quaternion(so3.quaternion_from_vector(w)), w, atol=1e-12)
+
+
+# ---- peers on Ladybug ---------------------------------------------------------------------------
+
+def test_cost_equals_gtsam_graph_error(ladybug):
+    from dgeo_graph.estimate.bundle.peers import gtsam_bal_error
+
+    rng = np.random.default_rng(5)
+    cameras = ladybug.camera_parameters()
+    cameras[:, :6] += rng.normal(0, 1e-3, (len(cameras), 6))
+    points = ladybug.points + rng.normal(0, 1e-3, ladybug.points.shape)
+    per_obs, depth = _cost_and_depth(BalModel(), cameras, points, None, ladybug.camera_index,
+                                     ladybug.point_index, ladybug.observed)
+    front = depth > 0
+    assert gtsam_bal_error(ladybug, cameras, points, observations=front) == pytest.approx(per_obs[front].sum(), rel=1e-12)
+
+
+def test_ladybug_reaches_the_ceres_final_cost(ladybug):
+    """Same observation set as pycolmap (its cost functor zeroes the 31 behind a camera; we
+    drop them at the start), same final cost; published Ceres figure 1.330848e+04."""
+    from dgeo_graph.estimate.bundle.peers import run_pycolmap
+
+    result = solve_bundle(BalModel(), ladybug.camera_parameters(), ladybug.points, ladybug.camera_index,
+                          ladybug.point_index, ladybug.observed)
+    peer = run_pycolmap(ladybug)
+    assert result.num_observations_dropped == 31 and result.num_observations_used == 31843 - 31
+    assert peer.initial_cost == pytest.approx(result.initial_cost, rel=1e-12)
+    assert result.final_cost == pytest.approx(peer.final_cost, rel=1e-6)
+    assert float(f"{result.final_cost:.6e}") == 1.330848e4
+    assert result.termination == "function_tolerance"
+    assert np.all(np.diff(result.cost_history) < 0)
+    assert set(result.timings) >= {"jacobians", "schur", "solve", "back_substitution"}
+
+
+# ---- synthetic pinhole blocks ---------------------------------------------------------------
+
+def _synthetic_block(rng, num_cameras=10, num_points=500, width=1000, height=800):
+    """Cameras on a strip looking along +z at points 8–14 m away; every in-image point observed,
+    points seen by fewer than two cameras left out.
+
+    Returns cameras (C, 6) cam_from_world [w, t], points (P, 3), intrinsics (4,) and the
+    noise-free observations (camera_index, point_index, observed (N, 2))."""
+    intrinsics = np.array([800.0, 820.0, width / 2, height / 2])
+    centres = np.column_stack([np.linspace(-6, 6, num_cameras), rng.uniform(-1, 1, num_cameras), np.zeros(num_cameras)])
+    rotations = rng.normal(0, 0.05, (num_cameras, 3))
+    translations = -np.einsum("nij,nj->ni", so3.matrix_from_vector(rotations), centres)
+    cameras = np.hstack([rotations, translations])
+    points = rng.uniform([-9, -5, 8], [9, 5, 14], (num_points, 3))
+    ci, pi = np.meshgrid(np.arange(num_cameras), np.arange(num_points), indexing="ij")
+    ci, pi = ci.ravel(), pi.ravel()
+    pixels, depth = PinholePoseModel(intrinsics).project(cameras, points, None, ci, pi)
+    inside = (depth > 0) & (pixels[0] > 0) & (pixels[0] < width) & (pixels[1] > 0) & (pixels[1] < height)
+    keep = np.bincount(pi[inside], minlength=num_points) >= 2  # points seen at least twice
+    inside &= keep[pi]
+    new_index = np.cumsum(keep) - 1
+    return dict(cameras=cameras, points=points[keep], intrinsics=intrinsics, camera_index=ci[inside],
+                point_index=new_index[pi[inside]], observed=pixels[:, inside].T)
+
+
+def _perturbed(rng, cameras, points):
+    return (cameras + np.hstack([rng.normal(0, 0.01, (len(cameras), 3)), rng.normal(0, 0.05, (len(cameras), 3))]),
+            points + rng.normal(0, 0.05, points.shape))
+
+
+def _gauge_priors(cameras, sigma=1e-6):
+    """Two cameras held at their true poses (a 7-DoF gauge needs at least that)."""
+    return [PosePrior([0, len(cameras) - 1], cameras[[0, -1]], np.eye(6) / sigma)]
+
+
+TIGHT = SolverOptions(function_tolerance=1e-15, gradient_tolerance=1e-12, parameter_tolerance=1e-15, max_iterations=60)
+
+
+@pytest.mark.parametrize("linear_solver", ["dense", "sparse"])
+def test_noise_free_block_recovers_truth(linear_solver):
+    rng = np.random.default_rng(7)
+    block = _synthetic_block(rng)
+    cameras0, points0 = _perturbed(rng, block["cameras"], block["points"])
+    options = SolverOptions(**{**TIGHT.__dict__, "linear_solver": linear_solver})
+    result = solve_bundle(PinholePoseModel(block["intrinsics"]), cameras0, points0, block["camera_index"],
+                          block["point_index"], block["observed"], priors=_gauge_priors(block["cameras"]),
+                          options=options)
+    assert result.final_cost < 1e-12
+    assert np.max(np.abs(result.cameras - block["cameras"])) < 1e-8
+    assert np.max(np.abs(result.points - block["points"])) < 1e-8
+
+
+def test_noise_free_rig_recovers_boresight_and_lever_arm():
+    """Body poses with priors at their true values, boresight and lever arm free (global block)."""
+    rng = np.random.default_rng(8)
+    block = _synthetic_block(rng, num_cameras=8, num_points=300)
+    boresight, lever = np.array([0.01, -0.02, 0.015]), np.array([0.1, -0.2, 0.3])
+    r_b = so3.matrix_from_vector(boresight)
+    # cam_from_world = cam_from_body ∘ body_from_world  =>  body_from_world = body_from_cam ∘ cam_from_world
+    r_c = so3.matrix_from_vector(block["cameras"][:, :3])
+    r_body = np.einsum("ij,njk->nik", r_b.T, r_c)
+    t_body = np.einsum("ij,nj->ni", r_b.T, block["cameras"][:, 3:6]) + lever
+    body = np.hstack([so3.vector_from_matrix(r_body), t_body])
+    model = PinholePoseModel(block["intrinsics"], rig=True)
+    pixels, _ = model.project(body, block["points"], np.concatenate([boresight, lever]), block["camera_index"], block["point_index"])
+    assert np.allclose(pixels.T, block["observed"], atol=1e-9)
+    priors = [PosePrior(np.arange(len(body)), body, np.eye(6) * 1e3)]
+    _, points0 = _perturbed(rng, block["cameras"], block["points"])
+    result = solve_bundle(model, body, points0, block["camera_index"], block["point_index"], block["observed"],
+                          globals_=np.zeros(6), priors=priors, options=TIGHT)
+    assert np.max(np.abs(result.globals_ - np.concatenate([boresight, lever]))) < 1e-8
+    assert np.max(np.abs(result.points - block["points"])) < 1e-8
+
+
+def test_noisy_block_rms_matches_sigma():
+    """σ = 0.5 px: RMS of the 2N pixel residuals within ±10 % of σ·sqrt(redundancy / 2N),
+    redundancy = 2N − (6C + 3P − 12) (two camera poses held by strong priors)."""
+    rng = np.random.default_rng(9)
+    block = _synthetic_block(rng, num_cameras=12, num_points=800)
+    sigma = 0.5
+    observed = block["observed"] + rng.normal(0, sigma, block["observed"].shape)
+    cameras0, points0 = _perturbed(rng, block["cameras"], block["points"])
+    model = PinholePoseModel(block["intrinsics"])
+    result = solve_bundle(model, cameras0, points0, block["camera_index"], block["point_index"], observed,
+                          priors=_gauge_priors(block["cameras"]))
+    per_obs, _ = _cost_and_depth(model, result.cameras, result.points, None, block["camera_index"],
+                                 block["point_index"], observed)
+    n = 2 * len(observed)
+    redundancy = n - (6 * len(block["cameras"]) + 3 * len(block["points"]) - 12)
+    rms = np.sqrt(2 * per_obs.sum() / n)
+    expected = sigma * np.sqrt(redundancy / n)
+    assert 0.9 * expected < rms < 1.1 * expected
+    assert result.termination in ("function_tolerance", "gradient_tolerance", "parameter_tolerance")
