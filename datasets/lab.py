@@ -10,7 +10,7 @@ Positions are Gauss-Krüger zone 2 (EPSG:31466) around the paper's point 0 unles
 projected CRS and origin are given. Randomness only from the ``np.random.Generator``
 passed in; the truth is returned with the data so that a test can compare.
 
-Frames and names: :mod:`dgeo_graph.rotations`.
+Frames and names: :mod:`dgeo_graph.geometry.rotations`.
 """
 
 from __future__ import annotations

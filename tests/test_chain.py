@@ -1,4 +1,4 @@
-"""dgeo_graph.chain: the INS -> image chain (paper §4-5).
+"""dgeo_graph.georef.chain: the INS -> image chain (paper §4-5).
 
 References: the straightforward matrix product of the paper's eq. (2)-(4) (built here from
 the verified pieces), GTSAM's Rot3.Expmap, the paper's printed matrix (1), and the paper's

@@ -1,7 +1,7 @@
-"""dgeo_graph.geodesy against pyproj (geodetic <-> ECEF, topocentric frames, CRSs, meridian
-convergence), numerical derivatives (nav directions, transport rate) and closed forms.
+"""dgeo_graph.geometry.geodesy, .crs and .frames against pyproj (geodetic <-> ECEF, topocentric
+frames, CRSs, meridian convergence), numerical derivatives (nav directions, transport rate) and closed forms.
 
-Frames and names: the conventions spec in dgeo_graph.rotations.
+Frames and names: the conventions spec in dgeo_graph.geometry.rotations.
 """
 
 import warnings
@@ -580,3 +580,38 @@ def test_a_sphere_given_as_a_proj_string_is_named_by_that_string_not_its_wkt():
         PositionCRS.from_user("+proj=merc +R=6378137")
     message = str(exc.value)
     assert "'+proj=merc +R=6378137' uses a sphere" in message and "[" not in message and len(message) < 200, message
+
+
+def test_every_object_frame_meets_the_protocol_and_its_factors_give_nav_from_object():
+    """The chain uses only the ObjectFrame protocol: each frame's (Y, K) factors multiply to
+    object_from_nav^T, and its coordinates are the tangent plane's or the CRS's positions."""
+    from dgeo_graph.geometry.frames import OBJECT_FRAMES, ObjectFrame
+
+    pcrs = PositionCRS.from_user("EPSG:32632")
+    lat, lon, h = np.array([48.0, 48.2, 47.9]) * DEG, np.array([9.0, 9.3, 8.8]) * DEG, np.array([500.0, 900.0, 1200.0])
+    origin = (48.1 * DEG, 9.1 * DEG, 600.0)
+    for name in OBJECT_FRAMES:
+        frame = make_object_frame(name, pcrs, origin)
+        assert isinstance(frame, ObjectFrame) and frame.name == name
+        y, k = frame.nav_from_object_factors(lat, lon)
+        y = np.moveaxis(np.array([[np.broadcast_to(v, lat.shape) for v in row] for row in y]), -1, 0)  # (N, 3, 3)
+        got = y if k is None else y @ k
+        np.testing.assert_allclose(got, np.swapaxes(frame.object_from_nav(lat, lon), -1, -2), atol=ATOL_UNIT)
+        if name == "local-level":
+            with pytest.raises(GeodesyError, match="no object coordinates"):
+                frame.object_coordinates(lat, lon, h)
+        elif frame.is_cartesian:
+            np.testing.assert_allclose(frame.object_coordinates(*origin), 0.0, atol=ATOL_M)
+        else:
+            np.testing.assert_allclose(frame.object_coordinates(lat, lon, h), np.stack(pcrs.positions_from_geodetic(lat, lon, h), axis=-1), atol=ATOL_M)
+            assert frame.coordinate_columns == ("easting", "northing", "height")
+
+
+def test_frame_errors_name_the_frame_setting_not_a_flag():
+    with pytest.raises(GeodesyError) as info:
+        make_object_frame("grid", PositionCRS.from_user("EPSG:22275"))
+    assert info.value.key == "frame" and str(info.value).startswith("frame: CRS EPSG:22275") and "--" not in str(info.value)
+    assert str(info.value).endswith("or use frame = tangent")
+    with pytest.raises(GeodesyError) as info:
+        make_object_frame("grid-differential", PositionCRS.from_user("EPSG:4979"), (0.0, 0.0, 0.0))
+    assert info.value.key == "frame"

@@ -1,4 +1,4 @@
-"""dgeo_graph.rotations: elementary rotations, ARINC 705 roll/pitch/heading, SO(3) helpers.
+"""dgeo_graph.geometry.rotations: elementary rotations, ARINC 705 roll/pitch/heading, SO(3) helpers.
 
 References: the paper's printed matrices (§2), scipy's Rotation (test-only), GTSAM's Rot3.
 Rotations are compared by the angle of R1^T R2 (rotations.angle_between).

@@ -271,7 +271,7 @@ def _grid_axes_problem(wkt: str) -> str | None:
     return None if ok else shown
 
 
-def check_grid_axes(position_crs: "PositionCRS", frame: str = "grid", key: str | None = None) -> None:
+def check_grid_axes(position_crs: PositionCRS, frame: str = "grid", key: str | None = None) -> None:
     """Refuse a projected CRS whose axes are not the (east, north) ones the grid frames
     assume (in either order: the position columns are easting, northing whatever the
     CRS's axis order), e.g. EPSG:22275 Cape / Lo15 (westing, southing) or Krovak (southing,

@@ -26,8 +26,9 @@ E         ``object``  object system: tangent plane (x east, y north, z up) or a 
   (:mod:`dgeo_graph.units`).
 * Shapes: angles ``()`` or ``(N,)``; matrices ``(3, 3)`` or ``(N, 3, 3)``; vectors ``(3,)``
   or ``(N, 3)``. Functions return the shape they were given.
-* Quaternions: GTSAM orders them (w, x, y, z), pycolmap (x, y, z, w); names say which
-  (``q_wxyz``) and conversion happens only where those libraries are called.
+* Quaternions: GTSAM orders them (w, x, y, z), pycolmap and scipy (x, y, z, w); names say
+  which (``q_wxyz``) and conversion happens only where those libraries are called
+  (:mod:`dgeo_graph.geometry.quaternions`: (w, x, y, z), SLERP, on scipy's ``Rotation``).
 * Rotations are compared by the angle of ``R1.T @ R2`` (:func:`angle_between`), never by
   Euler angles.
 

@@ -2,7 +2,7 @@
 
 :func:`exterior_orientation` runs the chain for N photos or trajectory epochs and returns
 an :class:`ExteriorOrientation` that writers (EO CSV, tool exports) consume. Frames and
-names: :mod:`dgeo_graph.rotations`.
+names: :mod:`dgeo_graph.geometry.rotations`; object frames: :mod:`dgeo_graph.geometry.frames`.
 """
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ import numpy as np
 from dgeo_graph.georef import chain
 from dgeo_graph import conventions as _conventions
 from dgeo_graph.estimate.problem import check_frame, default_frame, resolve_origin
-from dgeo_graph.geometry.frames import make_object_frame
+from dgeo_graph.geometry.frames import ObjectFrame, make_object_frame
 from dgeo_graph.records import InsRecords
 from dgeo_graph.errors import SingularAttitudeError
 
@@ -37,7 +37,7 @@ class ExteriorOrientation:
     ins: InsRecords
     convention: _conventions.PhotoConvention
     frame_name: str
-    frame: object
+    frame: ObjectFrame
     origin_geodetic: tuple
     phi: np.ndarray
     omega: np.ndarray
