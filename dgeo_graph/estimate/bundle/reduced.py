@@ -133,8 +133,6 @@ class ReducedStructure:
         self.group_starts = np.concatenate([[0], bounds]).astype(np.int64) if key.size else np.zeros(0, np.int64)
         self.group_ends = np.concatenate([bounds, [key.size]]).astype(np.int64) if key.size else np.zeros(0, np.int64)
         self.group_cameras = np.stack([key[self.group_starts] // self.num_cameras, key[self.group_starts] % self.num_cameras], 1)
-        # Many small groups: one batched matmul over all pairs beats a Python loop of GEMMs.
-        self.batched_pairs = len(self.group_starts) > 4 * max(1, key.size) ** 0.5 and key.size / max(1, len(self.group_starts)) < 8
 
     def _build_targets(self) -> None:
         """Row/column of every entry the diagonal blocks and the pair groups add to S."""
@@ -168,11 +166,10 @@ class ReducedStructure:
         w = self.width
         if len(self.group_starts) == 0:
             return np.zeros((0, w, w))
+        # One GEMM per camera pair. A single batched matmul over all pairs + reduceat was
+        # slower even with 9 452 groups of ~17 pairs (165 ms vs 44 ms, 2 000-camera strip).
         x = z_rows[self.pair_first]
         y = z_rows[self.pair_second]
-        if self.batched_pairs:
-            x, y = x.reshape(-1, 3, w), y.reshape(-1, 3, w)
-            return np.add.reduceat(np.matmul(x.transpose(0, 2, 1), y), self.group_starts, axis=0)
         x = x.reshape(-1, w)  # pair-major rows of 3: group g spans rows 3*start .. 3*end
         y = y.reshape(-1, w)
         out = np.empty((len(self.group_starts), w, w))
@@ -211,9 +208,11 @@ class ReducedStructure:
     def solve(self, s, rhs: np.ndarray):
         """Solve S·x = rhs; returns None when S is not numerically positive definite.
 
-        Dense: LAPACK Cholesky (cho_factor). Sparse: SuperLU (splu with the symmetric
-        MMD_AT_PLUS_A ordering). Measured on a 2 000-camera synthetic pinhole block (12 000
-        reduced variables, 2 cores): splu 0.35 s per solve vs block-Jacobi CG to 1e-10 1.9 s.
+        Dense: LAPACK Cholesky (cho_factor). Sparse (scipy has no sparse Cholesky): SuperLU
+        with the symmetric MMD_AT_PLUS_A ordering and diagonal pivots. Measured on a synthetic
+        2 000-camera strip (12 000 reduced variables, 0.75 M non-zeros, 1 thread): splu
+        0.05–0.07 s per solve, spsolve 0.08 s, block-Jacobi preconditioned CG 0.34 s (rtol
+        1e-6, 237 iterations) and 0.7–0.8 s (rtol 1e-10) — so splu.
         """
         if self.linear_solver == "dense":
             return _dense_cholesky_solve(s, rhs)
