@@ -111,23 +111,3 @@ def apply_lever_arm(lat, lon, height, nav_from_body_matrix, lever_arm_body, elli
     r_ecef = np.einsum("...ij,...j->...i", ecef_from_nav, r_nav)
     x, y, z = ecef_from_geodetic(lat, lon, height, ellipsoid)
     return geodetic_from_ecef(x + r_ecef[..., 0], y + r_ecef[..., 1], z + r_ecef[..., 2], ellipsoid)
-
-
-#: names that moved to :mod:`dgeo_graph.geometry.crs` and :mod:`dgeo_graph.geometry.frames`:
-#: still importable from here (resolved lazily, so geodesy imports neither) while other
-#: modules' imports move over; import them from their new modules
-_MOVED = {
-    **dict.fromkeys(("PositionCRS", "angular_units", "check_grid_axes", "ellipsoid_of", "GRID_AXES_TOL"), "crs"),
-    **dict.fromkeys(
-        ("OBJECT_FRAMES", "LOCAL_LEVEL", "OBJECT_FROM_NAV_AXES", "ObjectFrame", "TangentFrame", "GridFrame", "GridDifferentialFrame", "LocalLevelFrame", "make_object_frame"),
-        "frames",
-    ),
-}
-
-
-def __getattr__(name):
-    if name in _MOVED:
-        import importlib
-
-        return getattr(importlib.import_module(f"dgeo_graph.geometry.{_MOVED[name]}"), name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
