@@ -79,7 +79,7 @@ def test_calibrate_from_yaw_pitch_roll_recovers_the_misalignment(tmp_path, capsy
     "extra, message",
     [
         (["--frame", "tangent"], "--system ypr: its angles refer to the local-level frame"),
-        (["--origin", "500000,5500000,100"], "--origin ('origin' in a project file): the local level frame of yaw/pitch/roll is at each photo"),
+        (["--origin", "500000,5500000,100"], "--origin: the local level frame of yaw/pitch/roll is at each photo"),
     ],
 )
 def test_yaw_pitch_roll_take_no_frame_and_no_origin(tmp_path, capsys, extra, message):
@@ -95,7 +95,7 @@ def test_local_level_is_not_a_frame_for_omega_phi_kappa(tmp_path, capsys):
     out = tmp_path / "EO.csv"
     rc = dgeo(["convert", str(PAPER / "table4_ins.csv"), "--crs", "EPSG:31466", "--system", "bluh", "--frame", "local-level", "-o", str(out)])
     err = capsys.readouterr().err
-    assert rc == 1 and "--frame local-level ('frame' in a project file) is the frame of the yaw/pitch/roll conventions" in err and not out.exists()
+    assert rc == 1 and "--frame local-level is the frame of the yaw/pitch/roll conventions" in err and not out.exists()
 
 
 def test_a_system_flag_sets_aside_the_projects_frame_and_origin(tmp_path, capsys):

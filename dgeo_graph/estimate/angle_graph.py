@@ -75,7 +75,7 @@ def _singular_message(what: str, source: str, ids, indices, conv_name: str, name
         f"{source}: photo id {ids[i]!r}{more}: {conv_name} {names[k]} = {from_rad(value, 'gon'):.4f} gon ({math.degrees(value):.4f} deg) "
         f"is at the convention's singularity (gimbal lock: within {from_rad(band_rad, 'gon'):.3f} gon of {limit}), where the "
         f"{what} standard deviations cannot be mapped to a rotation covariance; the nonlinear method cannot use this photo "
-        f"(use --method linear, or remove the photo)"
+        f"(use setting 'method' = linear, or remove the photo)"
     )
 
 
@@ -92,7 +92,10 @@ def check_not_singular(problem: CalibrationProblem) -> None:
         conv.angles(conv.image_from_object(a[:, 0], a[:, 1], a[:, 2]))
     except SingularAttitudeError as exc:
         raise InputError(
-            _singular_message(f"{'/'.join(conv.angle_names)}", problem.photo.source, problem.ids, exc.indices, conv.name.upper(), conv.angle_names, a, band, "+-100 gon", conv.middle_angle)
+            _singular_message(f"{'/'.join(conv.angle_names)}", problem.photo.source, problem.ids, exc.indices, conv.name.upper(), conv.angle_names, a, band, "+-100 gon", conv.middle_angle),
+            file=problem.photo.source,
+            photo_id=problem.ids[int(exc.indices[0])],
+            key="method",
         ) from None
     try:
         roll_pitch_heading_from_nav_from_body(problem.nav_from_body)
@@ -100,7 +103,10 @@ def check_not_singular(problem: CalibrationProblem) -> None:
         ins = problem.ins
         b = np.stack([ins.roll, ins.pitch, ins.heading], axis=-1)
         raise InputError(
-            _singular_message("roll/pitch/heading", ins.source, problem.ids, exc.indices, "INS", ("roll", "pitch", "heading"), b, band, "+-100 gon", 1)
+            _singular_message("roll/pitch/heading", ins.source, problem.ids, exc.indices, "INS", ("roll", "pitch", "heading"), b, band, "+-100 gon", 1),
+            file=ins.source,
+            photo_id=problem.ids[int(exc.indices[0])],
+            key="method",
         ) from None
 
 
@@ -315,9 +321,11 @@ def _adjust(problem: CalibrationProblem, model: StochasticModel, initial, option
     try:
         return _adjust_graph(problem, model, initial, options)
     except RuntimeError as exc:
-        raise InputError(
+        raise EstimationError(
             f"{problem.photo.source}: the nonlinear calibration graph of {len(problem)} photo(s) could not be solved "
-            f"(GTSAM: {_first_line(exc)}); check the photos' angles, sigmas and the convention, or use --method linear"
+            f"(GTSAM: {_first_line(exc)}); check the photos' angles, sigmas and the convention, or use setting 'method' = linear",
+            file=problem.photo.source,
+            key="method",
         ) from None
 
 
@@ -431,7 +439,7 @@ def calibrate_nonlinear(problem: CalibrationProblem, options: NonlinearOptions =
     the LM's messages.
     """
     if len(problem) < 1:
-        raise ValueError("the nonlinear calibration needs at least one photo")
+        raise EstimationError("the nonlinear calibration needs at least one photo")
     check_not_singular(problem)
     model_all = stochastic_model(problem, options)
     run = _adjust_and_snoop(problem, model_all, calibrate_linear(problem).misalignment, options)

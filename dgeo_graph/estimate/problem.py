@@ -57,13 +57,17 @@ def check_frame(convention, frame: str, origin=None) -> None:
     own = getattr(convention, "object_frame", None)
     if own is not None and frame != own:
         raise InputError(
-            f"--system {convention.name}: its angles refer to the {own} frame (ENU at each photo, true north); "
-            f"--frame {frame} ('frame' in a project file) does not apply (leave it out)"
+            f"setting 'system' = {convention.name}: its angles refer to the {own} frame (ENU at each photo, true north); "
+            f"setting 'frame' = {frame} does not apply (leave it out)",
+            key="frame",
         )
     if own is None and frame == "local-level":
-        raise InputError(f"--frame local-level ('frame' in a project file) is the frame of the yaw/pitch/roll conventions; {convention.name} angles refer to a tangent plane or a map grid")
+        raise InputError(
+            f"setting 'frame' = local-level is the frame of the yaw/pitch/roll conventions; {convention.name} angles refer to a tangent plane or a map grid",
+            key="frame",
+        )
     if frame == "local-level" and origin is not None:
-        raise InputError("--origin ('origin' in a project file): the local level frame of yaw/pitch/roll is at each photo and has no origin; leave it out")
+        raise InputError("origin: the local level frame of yaw/pitch/roll is at each photo and has no origin; leave it out", key="origin")
 
 
 def resolve_origin(ins: InsRecords, origin=None):
@@ -82,18 +86,19 @@ def resolve_origin(ins: InsRecords, origin=None):
     try:
         p = np.asarray(origin, dtype=float).reshape(3)
     except (TypeError, ValueError):
-        raise InputError(f"--origin ('origin' in a project file): expected three numbers ({columns} in {crs_name}), got {origin!r}") from None
-    given = f"--origin {','.join(_fmt(v) for v in p)} ({columns} in {crs_name})"
+        raise InputError(f"origin: expected three numbers ({columns} in {crs_name}), got {origin!r}", key="origin") from None
+    given = f"setting 'origin' = {','.join(_fmt(v) for v in p)} ({columns} in {crs_name})"
     if not np.all(np.isfinite(p)):
-        raise InputError(f"{given}: expected three finite numbers")
+        raise InputError(f"{given}: expected three finite numbers", key="origin")
     with np.errstate(all="ignore"):
         lat0, lon0, h0 = (float(v) for v in pcrs.geodetic_from_positions(p[0], p[1], p[2]))
     if not (math.isfinite(lat0) and math.isfinite(lon0) and math.isfinite(h0) and abs(lat0) <= math.pi / 2):
-        raise InputError(f"{given}: does not convert to a point on the ellipsoid in CRS {crs_name}; expected a point near the block (default: its centre)")
+        raise InputError(f"{given}: does not convert to a point on the ellipsoid in CRS {crs_name}; expected a point near the block (default: its centre)", key="origin")
     if abs(h0) > MAX_ORIGIN_HEIGHT_M:
         raise InputError(
             f"{given}: its ellipsoidal height {h0:.0f} m is more than {MAX_ORIGIN_HEIGHT_M / 1e3:.0f} km from the ellipsoid; "
-            f"expected a point near the block (default: its centre)"
+            f"expected a point near the block (default: its centre)",
+            key="origin",
         )
     if len(ins.lat):
         # horizontal distance: the chord between the points' feet on the ellipsoid, as an
@@ -106,7 +111,8 @@ def resolve_origin(ins: InsRecords, origin=None):
         if not nearest <= MAX_ORIGIN_DISTANCE_M:
             raise InputError(
                 f"{given}: is {nearest / 1e3:.0f} km from the nearest photo (more than {MAX_ORIGIN_DISTANCE_M / 1e3:.0f} km); "
-                f"expected a point near the block (default: its centre)"
+                f"expected a point near the block (default: its centre)",
+                key="origin",
             )
     return lat0, lon0, h0
 
@@ -154,6 +160,8 @@ class CalibrationProblem:
             raise SingularAttitudeError(
                 f"{self.ins.source}: {self.convention.name} angles computed from the INS are singular (gimbal lock) for photo id(s) {shown}",
                 exc.indices,
+                file=self.ins.source,
+                photo_id=self.ids[int(exc.indices[0])],
             ) from None
 
     def residuals(self, misalignment, model: str) -> np.ndarray:
@@ -196,7 +204,8 @@ def make_problem(ins: InsRecords, photo: PhotoRecords, system: str, frame: str |
     if len(photo_index) < 2:  # one photo determines e exactly: no residual, no precision, no check
         raise InputError(
             f"{photo.source}: {len(photo_index)} photo in common with {ins.source}; a calibration needs at least 2 "
-            f"(the paper used 28)"
+            f"(the paper used 28)",
+            file=photo.source,
         )
     ins_m = ins.take(ins_index)
     photo_m = photo.take(photo_index)
