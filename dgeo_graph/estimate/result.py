@@ -81,8 +81,7 @@ class CalibrationResult:
 
     ``redundancy``: the adjustment's degrees of freedom (3n - 3 for both the linear and the
     angle-level estimators); ``diagnostics``: the nonlinear estimator's
-    (:class:`NonlinearDiagnostics`); ``extra``: JSON-ready additions of an estimator without
-    typed diagnostics, written as they are.
+    (:class:`NonlinearDiagnostics`), None for the linear one.
     """
 
     method: str
@@ -98,7 +97,6 @@ class CalibrationResult:
     blunders: tuple = ()
     redundancy: int | None = None
     diagnostics: NonlinearDiagnostics | None = None
-    extra: dict = field(default_factory=dict)
 
     @property
     def misalignment_std(self) -> np.ndarray:

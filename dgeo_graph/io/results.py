@@ -154,7 +154,6 @@ def calibration_json(result) -> dict:
         out["redundancy"] = int(result.redundancy)
     if result.diagnostics is not None:
         out.update(diagnostics_json(result))
-    out.update(result.extra)
     return _jsonable(out)
 
 
