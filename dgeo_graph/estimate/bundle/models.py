@@ -38,12 +38,21 @@ def _retract_pose_columns(cameras: np.ndarray, delta: np.ndarray) -> np.ndarray:
 
 def _world_to_camera(cameras, points, camera_index, point_index):
     """Per observation: R row-major (9, N), R·X (3, N) and P = R·X + t (3, N)."""
-    rotation = so3.matrix_from_vector(cameras[:, :3]).reshape(-1, 9).T[:, camera_index]
-    x = points.T[:, point_index]
+    rotation = _rows(so3.matrix_from_vector(cameras[:, :3]).reshape(-1, 9), camera_index)
+    x = _rows(points, point_index)
     rotated = np.empty_like(x)
     for i in range(3):
         rotated[i] = rotation[3 * i] * x[0] + rotation[3 * i + 1] * x[1] + rotation[3 * i + 2] * x[2]
-    return rotation, rotated, rotated + cameras[:, 3:6].T[:, camera_index]
+    return rotation, rotated, rotated + _rows(cameras[:, 3:6], camera_index)
+
+
+def _rows(table: np.ndarray, index: np.ndarray) -> np.ndarray:
+    """table (K, m) gathered at ``index`` as C-contiguous rows (m, N).
+
+    np.take along axis 1 of the transposed (small) table: ``a[:, index]`` comes back
+    Fortran-ordered (numpy puts the indexed axis first, then transposes), which made the
+    later row arithmetic several times slower."""
+    return np.take(np.ascontiguousarray(table.T), index, axis=1)
 
 
 def _cross(a, b, out):
@@ -72,7 +81,7 @@ class BalModel:
     @staticmethod
     def _image(cameras, p_cam, camera_index):
         """Normalised point p (2, N), 1/z, intrinsics and distortion terms, pixel (2, N)."""
-        f, k1, k2 = cameras[:, 6:9].T[:, camera_index]
+        f, k1, k2 = _rows(cameras[:, 6:9], camera_index)
         with np.errstate(divide="ignore", invalid="ignore"):
             inv_z = 1.0 / p_cam[2]
         p = -p_cam[:2] * inv_z
@@ -136,9 +145,6 @@ class PinholePoseModel:
         self.rig = bool(rig)
         self.global_dim = 6 if self.rig else 0
 
-    def _intrinsics(self, camera_index):
-        return self.intrinsics[0 if len(self.intrinsics) == 1 else camera_index]
-
     def _camera_frame(self, cameras, points, globals_, camera_index, point_index):
         rotation, rotated, p_body = _world_to_camera(cameras, points, camera_index, point_index)
         if not self.rig:
@@ -147,7 +153,7 @@ class PinholePoseModel:
         return rotation, rotated, boresight, boresight @ (p_body - globals_[3:6, None])
 
     def _pixels(self, p_cam, camera_index):
-        k = self._intrinsics(camera_index).T  # (4,) or (4, N)
+        k = self.intrinsics[0] if len(self.intrinsics) == 1 else _rows(self.intrinsics, camera_index)  # (4,) or (4, N)
         with np.errstate(divide="ignore", invalid="ignore"):
             inv_z = 1.0 / p_cam[2]
         pixels = np.stack([k[0] * p_cam[0] * inv_z + k[2], k[1] * p_cam[1] * inv_z + k[3]])

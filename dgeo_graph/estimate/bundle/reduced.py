@@ -59,7 +59,7 @@ class Cholesky3:
         """L⁻¹·b for b (3, ..., M) where column m uses block ``index[m]`` (block m if None)."""
         inv = (self.i00, self.i10, self.i11, self.i20, self.i21, self.i22)
         if index is not None:
-            inv = np.stack(inv)[:, index]  # one gather of 6 rows
+            inv = np.take(np.stack(inv), index, axis=1)  # one C-ordered gather of 6 rows
         i00, i10, i11, i20, i21, i22 = inv
         out = np.empty_like(b)
         out[0] = i00 * b[0]
@@ -168,8 +168,8 @@ class ReducedStructure:
             return np.zeros((0, w, w))
         # One GEMM per camera pair. A single batched matmul over all pairs + reduceat was
         # slower even with 9 452 groups of ~17 pairs (165 ms vs 44 ms, 2 000-camera strip).
-        x = z_rows[self.pair_first]
-        y = z_rows[self.pair_second]
+        x = np.take(z_rows, self.pair_first, axis=0)  # np.take: ~1.5× faster than z_rows[idx] here
+        y = np.take(z_rows, self.pair_second, axis=0)
         x = x.reshape(-1, w)  # pair-major rows of 3: group g spans rows 3*start .. 3*end
         y = y.reshape(-1, w)
         out = np.empty((len(self.group_starts), w, w))
@@ -177,33 +177,49 @@ class ReducedStructure:
             np.dot(x[s:e].T, y[s:e], out=out[g])
         return out
 
-    def camera_products(self, f_rows: np.ndarray, z_rows: np.ndarray) -> np.ndarray:
-        """Σ_{j in camera} (F_jᵀF_j − Z_jᵀZ_j) per observed camera: (K, w, w).
+    def camera_normal(self, rows: np.ndarray, rhs_rows: np.ndarray):
+        """Per observed camera: Σ_j A_jᵀA_j (K, w, w) and Σ_j A_jᵀb_j (K, w).
 
-        f_rows (N, 2w) and z_rows (N, 3w): F_j and Z_j row-major, observations by camera."""
+        rows (N, m·w): A_j (m × w) row-major, observations by camera; rhs_rows (N, m): b_j."""
         w = self.width
-        out = np.empty((len(self.observed_cameras), w, w))
-        f2 = f_rows.reshape(-1, w)
-        z2 = z_rows.reshape(-1, w)
+        m = rows.shape[1] // w
+        blocks = np.empty((len(self.observed_cameras), w, w))
+        vectors = np.empty((len(self.observed_cameras), w))
+        a2, b1 = rows.reshape(-1, w), rhs_rows.reshape(-1)
         for i, c in enumerate(self.observed_cameras.tolist()):
-            s, e = int(self.camera_starts[c]), int(self.camera_starts[c + 1])
-            fs, zs = f2[2 * s:2 * e], z2[3 * s:3 * e]
-            np.dot(fs.T, fs, out=out[i])
-            out[i] -= zs.T @ zs
+            s, e = m * int(self.camera_starts[c]), m * int(self.camera_starts[c + 1])
+            np.dot(a2[s:e].T, a2[s:e], out=blocks[i])
+            np.dot(a2[s:e].T, b1[s:e], out=vectors[i])
+        return blocks, vectors
+
+    def camera_apply(self, rows: np.ndarray, x: np.ndarray) -> np.ndarray:
+        """A_j·x_ext(c_j) for every observation: rows (N, m·w) -> (N, m); x the reduced vector."""
+        w = self.width
+        m = rows.shape[1] // w
+        out = np.zeros((rows.shape[0], m))
+        a2, o1 = rows.reshape(-1, w), out.reshape(-1)
+        glob = x[self.num_cameras * self.dc:]
+        for c in self.observed_cameras.tolist():
+            s, e = m * int(self.camera_starts[c]), m * int(self.camera_starts[c + 1])
+            ext = x[c * self.dc:(c + 1) * self.dc] if not self.dg else np.concatenate([x[c * self.dc:(c + 1) * self.dc], glob])
+            np.dot(a2[s:e], ext, out=o1[s:e])
+        return out
+
+    def reduced_vector(self, per_camera: np.ndarray) -> np.ndarray:
+        """(K, w) sums over each observed camera's observations -> the reduced vector (size,)."""
+        out = np.zeros(self.size)
+        block = np.zeros((self.num_cameras, self.dc))
+        block[self.observed_cameras] = per_camera[:, :self.dc]
+        out[:self.num_cameras * self.dc] = block.ravel()
+        if self.dg:
+            out[self.num_cameras * self.dc:] = per_camera[:, self.dc:].sum(axis=0)
         return out
 
     def camera_sums(self, values: np.ndarray) -> np.ndarray:
         """Σ over observations of ``values`` (w, N) into the reduced vector (size,)."""
-        out = np.zeros(self.size)
         if len(self.observed_cameras) == 0:
-            return out
-        sums = np.add.reduceat(values, self.camera_starts[self.observed_cameras], axis=1)  # (w, K)
-        block = np.zeros((self.num_cameras, self.dc))
-        block[self.observed_cameras] = sums[:self.dc].T
-        out[:self.num_cameras * self.dc] = block.ravel()
-        if self.dg:
-            out[self.num_cameras * self.dc:] = sums[self.dc:].sum(axis=1)
-        return out
+            return np.zeros(self.size)
+        return self.reduced_vector(np.add.reduceat(values, self.camera_starts[self.observed_cameras], axis=1).T)
 
     def solve(self, s, rhs: np.ndarray):
         """Solve S·x = rhs; returns None when S is not numerically positive definite.

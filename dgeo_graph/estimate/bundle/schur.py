@@ -102,6 +102,27 @@ class _State:
         self.cost, self.residuals = cost, residuals
 
 
+@dataclass(frozen=True, eq=False)
+class _Linearization:
+    """The radius-independent part of a step, in scaled coordinates.
+
+    f_rows (N, 2w): F_j = [J_camera | J_global] row-major; e (2, 3, N): point Jacobians;
+    priors: [(columns (M, q), r (M, m), J (M, m, q))]; grad_r (size,), grad_p (3, P);
+    norm_r (size,): diag(JᵀJ) of the reduced columns; ftf (K, w, w): Σ F_jᵀF_j per observed
+    camera; prior_normal: Σ JᵀJ of the priors (like S) or None; ee (6, P): Σ E_jᵀE_j per point.
+    """
+
+    f_rows: np.ndarray
+    e: np.ndarray
+    priors: list
+    grad_r: np.ndarray
+    grad_p: np.ndarray
+    norm_r: np.ndarray
+    ftf: np.ndarray
+    prior_normal: object
+    ee: np.ndarray
+
+
 class _Solver:
     """One bundle problem: observations (sorted by camera), model, priors and workspace.
 
@@ -139,8 +160,7 @@ class _Solver:
 
     # ---- linearisation ----------------------------------------------------------------
     def linearize(self, state: _State):
-        """Scaled Jacobians F (2, w, N) = [J_camera | J_global] and E (2, 3, N), the prior
-        rows, the gradient (reduced (size,), points (3, P)) and the reduced squared column norms."""
+        """Everything of the step that does not depend on the trust-region radius."""
         t0 = time.perf_counter()
         st = self.structure
         _, _, jc, jp, jg = self.model.linearize(state.cameras, state.points, state.globals_,
@@ -150,20 +170,25 @@ class _Solver:
         if self.scale is None:
             self.scale = self._jacobi_scale(f, jp, priors)
             self.obs_scale_r = self.scale[0][self.ext_obs]  # (w, N)
-            self.obs_scale_p = self.scale[1][:, self.point_index]  # (3, N)
+            self.obs_scale_p = np.take(self.scale[1], self.point_index, axis=1)  # (3, N)
         scale_r = self.scale[0]
         f *= self.obs_scale_r
         e = jp * self.obs_scale_p
         priors = [(cols, r, jac * scale_r[cols][:, None, :]) for cols, r, jac in priors]
         r = state.residuals
-        grad_r = st.camera_sums(f[0] * r[0] + f[1] * r[1])
-        grad_p = self.point_sums(e[0] * r[0] + e[1] * r[1])
-        norm_r = st.camera_sums(f[0] * f[0] + f[1] * f[1])
+        f_rows = np.ascontiguousarray(f.transpose(2, 0, 1)).reshape(len(self.point_index), -1)  # (N, 2w)
+        ftf, ftr = st.camera_normal(f_rows, np.ascontiguousarray(r.T))
+        grad_r = st.reduced_vector(ftr)
+        norm_r = st.reduced_vector(np.diagonal(ftf, axis1=1, axis2=2))
         for cols, rp, jac in priors:
             np.add.at(grad_r, cols, np.einsum("mki,mk->mi", jac, rp))
             np.add.at(norm_r, cols, np.einsum("mki,mki->mi", jac, jac))
+        lin = _Linearization(
+            f_rows=f_rows, e=e, priors=priors, grad_r=grad_r, grad_p=self.point_sums(e[0] * r[0] + e[1] * r[1]),
+            norm_r=norm_r, ftf=ftf, prior_normal=self._prior_normal(priors) if priors else None,
+            ee=self.point_sums(np.stack([e[0, a] * e[0, b] + e[1, a] * e[1, b] for a, b in _PAIRS3])))
         self.timings["jacobians"] += time.perf_counter() - t0
-        return f, e, priors, grad_r, grad_p, norm_r
+        return lin
 
     def _prior_rows(self, prior, state):
         """One prior block as (reduced columns (M, q), residuals (M, m), Jacobian (M, m, q))."""
@@ -191,26 +216,26 @@ class _Solver:
         return 1.0 / (1.0 + np.sqrt(norm_r)), 1.0 / (1.0 + np.sqrt(norm_p))
 
     # ---- the step -----------------------------------------------------------------------
-    def step(self, lin, radius, state):
+    def step(self, lin: _Linearization, radius, state):
         """Solve (JᵀJ + D²)·y = −g in scaled coordinates; (y_r, y_p (3, P), model decrease) or None."""
-        f, e, priors, grad_r, grad_p, norm_r = lin
-        st, o = self.structure, self.options
+        st, o, ee = self.structure, self.options, lin.ee
         t0 = time.perf_counter()
-        ee = self.point_sums(np.stack([e[0, a] * e[0, b] + e[1, a] * e[1, b] for a, b in _PAIRS3]))
-        d_r = np.clip(norm_r, o.min_lm_diagonal, o.max_lm_diagonal) / radius
+        d_r = np.clip(lin.norm_r, o.min_lm_diagonal, o.max_lm_diagonal) / radius
         d_p = np.clip(ee[[0, 3, 5]], o.min_lm_diagonal, o.max_lm_diagonal) / radius
         v = Cholesky3(ee[0] + d_p[0], ee[1], ee[2], ee[3] + d_p[1], ee[4], ee[5] + d_p[2])
         if not v.ok:
             return None
-        y = v.solve_lower(e.transpose(1, 0, 2), self.point_index)  # (3, 2, N) = L⁻¹·E_jᵀ
-        z = y[:, 0, None, :] * f[None, 0] + y[:, 1, None, :] * f[None, 1]  # (3, w, N) = L⁻¹·E_jᵀ·F_j
-        z_rows = np.ascontiguousarray(z.transpose(2, 0, 1)).reshape(len(self.point_index), -1)  # (N, 3w)
-        f_rows = np.ascontiguousarray(f.transpose(2, 0, 1)).reshape(len(self.point_index), -1)  # (N, 2w)
-        s = st.assemble(st.camera_products(f_rows, z_rows), st.pair_products(z_rows), d_r)
-        if priors:
-            s = s + self._prior_normal(priors)
-        u = v.solve_lower(grad_p)[:, self.point_index]  # (3, N)
-        rhs = -grad_r + st.camera_sums(z[0] * u[0] + z[1] * u[1] + z[2] * u[2])
+        # Z_j = L⁻¹·E_jᵀ·F_j (3 × w) per observation, row-major (N, 3w); one batched matmul of
+        # (N, 3, 2) by (N, 2, w) was 2.6× faster than the observation-last products + transpose.
+        n, w = len(self.point_index), st.width
+        y = v.solve_lower(lin.e.transpose(1, 0, 2), self.point_index)  # (3, 2, N) = L⁻¹·E_jᵀ
+        z_rows = np.matmul(np.ascontiguousarray(y.transpose(2, 0, 1)), lin.f_rows.reshape(n, 2, w)).reshape(n, -1)
+        u = np.take(v.solve_lower(lin.grad_p), self.point_index, axis=1)  # (3, N) = L⁻¹·g_p per observation
+        ztz, ztu = st.camera_normal(z_rows, np.ascontiguousarray(u.T))
+        s = st.assemble(lin.ftf - ztz, st.pair_products(z_rows), d_r)
+        if lin.prior_normal is not None:
+            s = s + lin.prior_normal
+        rhs = st.reduced_vector(ztu) - lin.grad_r  # −g_c + Σ_j Z_jᵀ·L⁻¹·g_p
         self.timings["schur"] += time.perf_counter() - t0
         t0 = time.perf_counter()
         y_r = st.solve(s, rhs)
@@ -218,14 +243,14 @@ class _Solver:
         if y_r is None or not np.all(np.isfinite(y_r)):
             return None
         t0 = time.perf_counter()
-        y_obs = y_r[self.ext_obs]  # (w, N)
-        f_step = np.stack([np.einsum("wn,wn->n", f[0], y_obs), np.einsum("wn,wn->n", f[1], y_obs)])  # F_j·y
+        f_step = np.ascontiguousarray(st.camera_apply(lin.f_rows, y_r).T)  # (2, N) = F_j·y
+        e = lin.e
         back = self.point_sums(e[0] * f_step[0] + e[1] * f_step[1])
-        y_p = -v.solve_upper(v.solve_lower(grad_p + back))
-        yp_obs = y_p[:, self.point_index]
+        y_p = -v.solve_upper(v.solve_lower(lin.grad_p + back))
+        yp_obs = np.take(y_p, self.point_index, axis=1)
         model_r = f_step + np.einsum("kin,in->kn", e, yp_obs)
         change = -float(np.sum(model_r * (state.residuals + 0.5 * model_r)))
-        for cols, rp, jac in priors:
+        for cols, rp, jac in lin.priors:
             mp = np.einsum("mki,mi->mk", jac, y_r[cols])
             change -= float(np.sum(mp * (rp + 0.5 * mp)))
         self.timings["back_substitution"] += time.perf_counter() - t0
@@ -259,10 +284,9 @@ class _Solver:
 
     def gradient_max_norm(self, lin) -> float:
         """max |g| of the unscaled gradient (Ceres' gradient_max_norm for Euclidean blocks)."""
-        _, _, _, grad_r, grad_p, _ = lin
         scale_r, scale_p = self.scale
-        return max(float(np.max(np.abs(grad_r / scale_r), initial=0.0)),
-                   float(np.max(np.abs(grad_p / scale_p), initial=0.0)))
+        return max(float(np.max(np.abs(lin.grad_r / scale_r), initial=0.0)),
+                   float(np.max(np.abs(lin.grad_p / scale_p), initial=0.0)))
 
 
 _PAIRS3 = ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))  # unique entries of a symmetric 3×3
