@@ -151,7 +151,8 @@ def test_prior_jacobians_match_central_differences():
     for k in range(6):
         delta = np.zeros(6)
         delta[k] = 1e-6
-        numeric = (gprior.residuals(None, rig.retract_globals(g, delta)) - gprior.residuals(None, rig.retract_globals(g, -delta))) / 2e-6
+        numeric = (gprior.residuals(None, rig.retract_globals(g, delta))
+                   - gprior.residuals(None, rig.retract_globals(g, -delta))) / 2e-6
         assert np.allclose(numeric[0], jg[0, :, k], rtol=1e-6, atol=1e-8)
 
 
@@ -176,7 +177,23 @@ def test_cost_equals_gtsam_graph_error(ladybug):
     per_obs, depth = _cost_and_depth(BalModel(), cameras, points, None, ladybug.camera_index,
                                      ladybug.point_index, ladybug.observed)
     front = depth > 0
-    assert gtsam_bal_error(ladybug, cameras, points, observations=front) == pytest.approx(per_obs[front].sum(), rel=1e-12)
+    ours = per_obs[front].sum()
+    assert gtsam_bal_error(ladybug, cameras, points, observations=front) == pytest.approx(ours, rel=1e-12)
+
+
+def test_our_gtsam_conversion_agrees_with_gtsam_read_bal(ladybug):
+    """gtsam.readBal converts BAL's −z camera itself; its graph's error equals our cost over
+    the observations in front (gtsam 4.3.0's GeneralSFMFactor gives the 31 behind zero error)."""
+    import gtsam
+
+    from dgeo_graph.estimate.bundle.peers import gtsam_bal_error
+
+    sfm = gtsam.readBal(str(LADYBUG))
+    theirs = sfm.generalSfmFactors().error(gtsam.initialCamerasAndPointsEstimate(sfm))
+    per_obs, depth = _cost_and_depth(BalModel(), ladybug.camera_parameters(), ladybug.points, None,
+                                     ladybug.camera_index, ladybug.point_index, ladybug.observed)
+    assert theirs == pytest.approx(per_obs[depth > 0].sum(), rel=1e-12)
+    assert gtsam_bal_error(ladybug) == pytest.approx(theirs, rel=1e-12)
 
 
 def test_ladybug_reaches_the_ceres_final_cost(ladybug):
@@ -260,7 +277,8 @@ def test_noise_free_rig_recovers_boresight_and_lever_arm():
     t_body = np.einsum("ij,nj->ni", r_b.T, block["cameras"][:, 3:6]) + lever
     body = np.hstack([so3.vector_from_matrix(r_body), t_body])
     model = PinholePoseModel(block["intrinsics"], rig=True)
-    pixels, _ = model.project(body, block["points"], np.concatenate([boresight, lever]), block["camera_index"], block["point_index"])
+    pixels, _ = model.project(body, block["points"], np.concatenate([boresight, lever]),
+                              block["camera_index"], block["point_index"])
     assert np.allclose(pixels.T, block["observed"], atol=1e-9)
     priors = [PosePrior(np.arange(len(body)), body, np.eye(6) * 1e3)]
     _, points0 = _perturbed(rng, block["cameras"], block["points"])

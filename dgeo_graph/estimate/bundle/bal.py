@@ -122,7 +122,8 @@ def _header(path: str, data: bytes, values: np.ndarray) -> tuple[int, int, int]:
         raise BalFormatError(path, 1, "expected a header 'num_cameras num_points num_observations'")
     head = values[:3]
     if not np.all(np.isfinite(head)) or np.any(head != np.round(head)) or np.any(head < 0):
-        raise BalFormatError(path, _line_of_token(data, 0), f"expected three non-negative integer counts, found {head.tolist()}")
+        raise BalFormatError(path, _line_of_token(data, 0),
+                             f"expected three non-negative integer counts, found {head.tolist()}")
     num_cameras, num_points, num_obs = (int(v) for v in head)
     if num_obs > 0 and (num_cameras == 0 or num_points == 0):
         raise BalFormatError(path, 1, f"{num_obs} observations of {num_cameras} cameras and {num_points} points")
@@ -135,7 +136,8 @@ def _check_indices(path: str, data: bytes, column: np.ndarray, limit: int, offse
     if bad.any():
         row = int(np.flatnonzero(bad)[0])
         line = _line_of_token(data, offset + 4 * row)
-        raise BalFormatError(path, line, f"observation {row}: {what} index {float(column[row]):g} is not an integer in [0, {limit})")
+        raise BalFormatError(path, line, f"observation {row}: {what} index {float(column[row]):g} "
+                                         f"is not an integer in [0, {limit})")
 
 
 def read_bal(path: str | os.PathLike) -> BalProblem:
@@ -164,7 +166,8 @@ def read_bal(path: str | os.PathLike) -> BalProblem:
             f"{num_obs} observations; found {values.size - expected} more")
     if not np.all(np.isfinite(values)):
         token = int(np.flatnonzero(~np.isfinite(values))[0])
-        raise BalFormatError(path, _line_of_token(data, token), f"expected a finite number, found {float(values[token]):g}")
+        raise BalFormatError(path, _line_of_token(data, token),
+                             f"expected a finite number, found {float(values[token]):g}")
     obs = values[3:3 + 4 * num_obs].reshape(num_obs, 4)
     _check_indices(path, data, obs[:, 0], num_cameras, 3, "camera")
     _check_indices(path, data, obs[:, 1], num_points, 4, "point")

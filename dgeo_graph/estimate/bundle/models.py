@@ -256,7 +256,8 @@ class GlobalPrior:
     def _error(self, globals_):
         error = np.asarray(globals_, dtype=np.float64) - self.prior
         if self.rotation_first:
-            q = so3.quaternion_multiply(so3.quaternion_from_vector(globals_[:3]), so3.quaternion_from_vector(-self.prior[:3]))
+            q = so3.quaternion_multiply(so3.quaternion_from_vector(globals_[:3]),
+                                        so3.quaternion_from_vector(-self.prior[:3]))
             error[:3] = so3.vector_from_quaternion(q)
         return error
 

@@ -132,7 +132,8 @@ class ReducedStructure:
         bounds = np.flatnonzero(np.diff(key)) + 1
         self.group_starts = np.concatenate([[0], bounds]).astype(np.int64) if key.size else np.zeros(0, np.int64)
         self.group_ends = np.concatenate([bounds, [key.size]]).astype(np.int64) if key.size else np.zeros(0, np.int64)
-        self.group_cameras = np.stack([key[self.group_starts] // self.num_cameras, key[self.group_starts] % self.num_cameras], 1)
+        first_key = key[self.group_starts]
+        self.group_cameras = np.stack([first_key // self.num_cameras, first_key % self.num_cameras], 1)
 
     def _build_targets(self) -> None:
         """Row/column of every entry the diagonal blocks and the pair groups add to S."""
@@ -140,8 +141,9 @@ class ReducedStructure:
         ext_diag = self.ext_columns(self.observed_cameras)
         ext_a = self.ext_columns(self.group_cameras[:, 0])
         ext_b = self.ext_columns(self.group_cameras[:, 1])
-        rows = [np.repeat(ext_diag, w, axis=1).ravel(), np.repeat(ext_a, w, axis=1).ravel(), np.tile(ext_b, (1, w)).ravel()]
-        cols = [np.tile(ext_diag, (1, w)).ravel(), np.tile(ext_b, (1, w)).ravel(), np.repeat(ext_a, w, axis=1).ravel()]
+        rows = [np.repeat(ext_diag, w, axis=1), np.repeat(ext_a, w, axis=1), np.tile(ext_b, (1, w))]
+        cols = [np.tile(ext_diag, (1, w)), np.tile(ext_b, (1, w)), np.repeat(ext_a, w, axis=1)]
+        rows, cols = [r.ravel() for r in rows], [c.ravel() for c in cols]
         self.target_rows, self.target_cols = np.concatenate(rows), np.concatenate(cols)
         if self.linear_solver == "dense":
             self.target_flat = self.target_rows * self.size + self.target_cols
@@ -152,10 +154,12 @@ class ReducedStructure:
         pairs = -pair_blocks.ravel()
         weights = np.concatenate([camera_blocks.ravel(), pairs, pairs])
         if self.linear_solver == "dense":
-            s = np.bincount(self.target_flat, weights=weights, minlength=self.size * self.size).reshape(self.size, self.size)
+            s = np.bincount(self.target_flat, weights=weights, minlength=self.size * self.size)
+            s = s.reshape(self.size, self.size)
             s[np.diag_indices(self.size)] += diagonal
             return s
-        s = scipy.sparse.coo_matrix((weights, (self.target_rows, self.target_cols)), shape=(self.size, self.size)).tocsr()
+        shape = (self.size, self.size)
+        s = scipy.sparse.coo_matrix((weights, (self.target_rows, self.target_cols)), shape=shape).tocsr()
         return s + scipy.sparse.diags(diagonal, format="csr")
 
     def pair_products(self, z_rows: np.ndarray) -> np.ndarray:
@@ -201,7 +205,9 @@ class ReducedStructure:
         glob = x[self.num_cameras * self.dc:]
         for c in self.observed_cameras.tolist():
             s, e = m * int(self.camera_starts[c]), m * int(self.camera_starts[c + 1])
-            ext = x[c * self.dc:(c + 1) * self.dc] if not self.dg else np.concatenate([x[c * self.dc:(c + 1) * self.dc], glob])
+            ext = x[c * self.dc:(c + 1) * self.dc]
+            if self.dg:
+                ext = np.concatenate([ext, glob])
             np.dot(a2[s:e], ext, out=o1[s:e])
         return out
 

@@ -267,7 +267,8 @@ class _Solver:
             vals.append(np.einsum("mki,mkj->mij", jac, jac).ravel())
         rows, cols, vals = np.concatenate(rows), np.concatenate(cols), np.concatenate(vals)
         if st.linear_solver == "dense":
-            return np.bincount(rows * st.size + cols, weights=vals, minlength=st.size * st.size).reshape(st.size, st.size)
+            dense = np.bincount(rows * st.size + cols, weights=vals, minlength=st.size * st.size)
+            return dense.reshape(st.size, st.size)
         return scipy.sparse.coo_matrix((vals, (rows, cols)), shape=(st.size, st.size)).tocsr()
 
     def retract(self, state, y_r, y_p):
@@ -275,7 +276,8 @@ class _Solver:
         st = self.structure
         scale_r, scale_p = self.scale
         delta_r, delta_p = y_r * scale_r, (y_p * scale_p).T
-        cams = self.model.retract_cameras(state.cameras, delta_r[:st.num_cameras * st.dc].reshape(st.num_cameras, st.dc))
+        delta_c = delta_r[:st.num_cameras * st.dc].reshape(st.num_cameras, st.dc)
+        cams = self.model.retract_cameras(state.cameras, delta_c)
         glob = state.globals_
         if st.dg:
             glob = self.model.retract_globals(state.globals_, delta_r[st.num_cameras * st.dc:])
@@ -312,13 +314,15 @@ def _lm_loop(solver: _Solver, state: _State):
             bad_steps += 1
             invalid_run += 1
             if invalid_run > o.max_consecutive_invalid_steps:
-                return state, history, (ok_steps, bad_steps, 0), "invalid_steps", f"{invalid_run} consecutive invalid steps"
+                return state, history, (ok_steps, bad_steps, 0), "invalid_steps", \
+                    f"{invalid_run} consecutive invalid steps"
             radius, decrease = radius / decrease, decrease * 2.0
             continue
         invalid_run = 0
         y_r, y_p, model_change = stepped
         cams, pts, glob, step_norm = solver.retract(state, y_r, y_p)
-        x_norm = float(np.sqrt(np.sum(state.cameras ** 2) + np.sum(state.points ** 2) + np.sum(np.asarray(state.globals_) ** 2)))
+        x_norm = float(np.sqrt(np.sum(state.cameras ** 2) + np.sum(state.points ** 2)
+                               + np.sum(np.asarray(state.globals_) ** 2)))
         if step_norm <= o.parameter_tolerance * (x_norm + o.parameter_tolerance):
             return state, history, (ok_steps, bad_steps, 1), "parameter_tolerance", \
                 f"|step| {step_norm:.3g} <= {o.parameter_tolerance:g} (|x| + tol)"

@@ -83,11 +83,13 @@ def vector_from_matrix(r: np.ndarray) -> np.ndarray:
     r = np.asarray(r, dtype=np.float64)
     trace = r[..., 0, 0] + r[..., 1, 1] + r[..., 2, 2]
     diag = np.stack([r[..., 0, 0], r[..., 1, 1], r[..., 2, 2]], axis=-1)
-    candidates = np.stack([
-        np.stack([1.0 + trace, r[..., 2, 1] - r[..., 1, 2], r[..., 0, 2] - r[..., 2, 0], r[..., 1, 0] - r[..., 0, 1]], -1),
-        np.stack([r[..., 2, 1] - r[..., 1, 2], 1.0 + 2 * diag[..., 0] - trace, r[..., 0, 1] + r[..., 1, 0], r[..., 0, 2] + r[..., 2, 0]], -1),
-        np.stack([r[..., 0, 2] - r[..., 2, 0], r[..., 0, 1] + r[..., 1, 0], 1.0 + 2 * diag[..., 1] - trace, r[..., 1, 2] + r[..., 2, 1]], -1),
-        np.stack([r[..., 1, 0] - r[..., 0, 1], r[..., 0, 2] + r[..., 2, 0], r[..., 1, 2] + r[..., 2, 1], 1.0 + 2 * diag[..., 2] - trace], -1),
+    d21, d02, d10 = r[..., 2, 1] - r[..., 1, 2], r[..., 0, 2] - r[..., 2, 0], r[..., 1, 0] - r[..., 0, 1]
+    s01, s02, s12 = r[..., 0, 1] + r[..., 1, 0], r[..., 0, 2] + r[..., 2, 0], r[..., 1, 2] + r[..., 2, 1]
+    candidates = np.stack([  # 4·q·q_k for each choice of the largest component k (w, x, y, z)
+        np.stack([1.0 + trace, d21, d02, d10], -1),
+        np.stack([d21, 1.0 + 2 * diag[..., 0] - trace, s01, s02], -1),
+        np.stack([d02, s01, 1.0 + 2 * diag[..., 1] - trace, s12], -1),
+        np.stack([d10, s02, s12, 1.0 + 2 * diag[..., 2] - trace], -1),
     ], axis=-2)
     pivot = np.argmax(np.concatenate([trace[..., None], diag], axis=-1), axis=-1)
     q = np.take_along_axis(candidates, pivot[..., None, None], axis=-2)[..., 0, :]
