@@ -199,7 +199,7 @@ def test_our_gtsam_conversion_agrees_with_gtsam_read_bal(ladybug):
 def test_ladybug_reaches_the_ceres_final_cost(ladybug):
     """Same observation set as pycolmap (its cost functor zeroes the 31 behind a camera; we
     drop them at the start), same final cost; published Ceres figure 1.330848e+04."""
-    from dgeo_graph.estimate.bundle.peers import run_pycolmap
+    from dgeo_graph.estimate.bundle.peers import gtsam_bal_error, run_pycolmap
 
     result = solve_bundle(BalModel(), ladybug.camera_parameters(), ladybug.points, ladybug.camera_index,
                           ladybug.point_index, ladybug.observed)
@@ -210,6 +210,12 @@ def test_ladybug_reaches_the_ceres_final_cost(ladybug):
     assert float(f"{result.final_cost:.6e}") == 1.330848e4
     assert result.termination == "function_tolerance"
     assert np.all(np.diff(result.cost_history) < 0)
+    # the accepted parameters, re-evaluated by GTSAM; pycolmap's, re-evaluated by us
+    gtsam_final = gtsam_bal_error(ladybug, result.cameras, result.points, result.used)
+    assert gtsam_final == pytest.approx(result.final_cost, rel=1e-12)
+    per_obs, _ = _cost_and_depth(BalModel(), peer.cameras, peer.points, None, ladybug.camera_index,
+                                 ladybug.point_index, ladybug.observed)
+    assert per_obs[result.used].sum() == pytest.approx(peer.final_cost, rel=1e-9)
     assert set(result.timings) >= {"jacobians", "schur", "solve", "back_substitution"}
 
 
@@ -265,7 +271,8 @@ def test_noise_free_block_recovers_truth(linear_solver):
     assert np.max(np.abs(result.points - block["points"])) < 1e-8
 
 
-def test_noise_free_rig_recovers_boresight_and_lever_arm():
+@pytest.mark.parametrize("linear_solver", ["dense", "sparse"])
+def test_noise_free_rig_recovers_boresight_and_lever_arm(linear_solver):
     """Body poses with priors at their true values, boresight and lever arm free (global block)."""
     rng = np.random.default_rng(8)
     block = _synthetic_block(rng, num_cameras=8, num_points=300)
@@ -283,7 +290,8 @@ def test_noise_free_rig_recovers_boresight_and_lever_arm():
     priors = [PosePrior(np.arange(len(body)), body, np.eye(6) * 1e3)]
     _, points0 = _perturbed(rng, block["cameras"], block["points"])
     result = solve_bundle(model, body, points0, block["camera_index"], block["point_index"], block["observed"],
-                          globals_=np.zeros(6), priors=priors, options=TIGHT)
+                          globals_=np.zeros(6), priors=priors,
+                          options=SolverOptions(**{**TIGHT.__dict__, "linear_solver": linear_solver}))
     assert np.max(np.abs(result.globals_ - np.concatenate([boresight, lever]))) < 1e-8
     assert np.max(np.abs(result.points - block["points"])) < 1e-8
 
