@@ -3,7 +3,15 @@
 * :mod:`.bal` — reader for "Bundle Adjustment in the Large" files;
 * :mod:`.so3` — vectorised rotation-vector / quaternion / matrix conversions;
 * :mod:`.models` — camera models with analytic Jacobians (BAL/Snavely radial, pinhole pose
-  with an optional shared body-to-camera offset) and pose priors;
-* :mod:`.schur` — the Levenberg–Marquardt solver on the reduced camera system;
-* :mod:`.peers` — the same problems in GTSAM (cost check) and pycolmap/Ceres (reference).
+  with an optional shared boresight and lever arm) and pose / global priors;
+* :mod:`.reduced` — the reduced camera system (structure, Schur complement, solves);
+* :mod:`.schur` — the Levenberg–Marquardt solver (Ceres' trust-region rules);
+* :mod:`.peers` — the same BAL problem in GTSAM (cost check) and pycolmap/Ceres (reference).
 """
+
+from .bal import BalFormatError, BalProblem, read_bal
+from .models import BalModel, GlobalPrior, PinholePoseModel, PosePrior
+from .schur import BundleResult, SolverOptions, solve_bundle
+
+__all__ = ["BalFormatError", "BalProblem", "read_bal", "BalModel", "GlobalPrior", "PinholePoseModel", "PosePrior",
+           "BundleResult", "SolverOptions", "solve_bundle"]
