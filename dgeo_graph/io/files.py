@@ -17,14 +17,14 @@ the file, the line and the column, and what was expected.
 
 from __future__ import annotations
 
-import csv
 import math
 
 import numpy as np
 
 from dgeo_graph.errors import GeodesyError, InputError
 from dgeo_graph.geometry.crs import PositionCRS
-from dgeo_graph.io.tables import Table, atomic_writer, format_float, id_column, number_column, read_table, require_columns
+from dgeo_graph.io import fastcsv
+from dgeo_graph.io.tables import Table, atomic_writer, id_column, number_column, read_table, require_columns
 from dgeo_graph.records import InsRecords, PhotoRecords
 from dgeo_graph.units import check_unit, from_rad, to_rad
 
@@ -59,7 +59,7 @@ def _check_angles(table: Table, name: str, values: np.ndarray, unit: str, half_t
         if unit == "rad":
             shown = {0.5: "pi/2", 1.0: "pi", 2.0: "2*pi"}[half_turns]
         raise InputError(
-            f"{table.path}: line {table.rows[k][0]}: column {name!r}: {float(values[k]):g} is beyond +-{shown} and cannot be "
+            f"{table.path}: line {table.line(k)}: column {name!r}: {float(values[k]):g} is beyond +-{shown} and cannot be "
             f"an angle in {unit} (is the angle unit wrong?)"
         )
 
@@ -84,7 +84,7 @@ def _optional_sigmas(table: Table, names, unit: str):
     bad = np.argwhere(sig <= 0)
     if bad.size:
         k, j = bad[0]
-        raise InputError(f"{table.path}: line {table.rows[k][0]}: column {names[j]!r}: a standard deviation must be > 0")
+        raise InputError(f"{table.path}: line {table.line(k)}: column {names[j]!r}: a standard deviation must be > 0")
     return to_rad(sig, unit)
 
 
@@ -107,7 +107,7 @@ def read_ins_csv(path, crs, angle_unit: str = "deg") -> InsRecords:
             bad = np.flatnonzero(np.abs(positions[:, j]) > lim)
             if bad.size:
                 k = int(bad[0])
-                raise InputError(f"{table.path}: line {table.rows[k][0]}: column {name!r}: {float(positions[k, j]):g} is not a {name} in degrees")
+                raise InputError(f"{table.path}: line {table.line(k)}: column {name!r}: {float(positions[k, j]):g} is not a {name} in degrees")
     roll, pitch, heading = _angles(table, ("roll", "pitch", "heading"), angle_unit, _INS_LIMITS)
     try:
         with np.errstate(all="ignore"):
@@ -118,7 +118,7 @@ def read_ins_csv(path, crs, angle_unit: str = "deg") -> InsRecords:
     if bad.size:
         k = int(bad[0])
         raise InputError(
-            f"{table.path}: line {table.rows[k][0]}: position {tuple(float(v) for v in positions[k])} cannot be converted "
+            f"{table.path}: line {table.line(k)}: position {tuple(float(v) for v in positions[k])} cannot be converted "
             f"from {position_crs.name} (outside the CRS's domain?)"
         )
     time = number_column(table, "time") if "time" in table.header else None
@@ -195,19 +195,19 @@ def _optional_covariance(table: Table, sigma, angle_columns=("phi", "omega", "ka
         raise InputError(f"{table.path}: has {', '.join(present)} but not {', '.join(missing)} (give all three or none)")
     if sigma is None:
         raise InputError(f"{table.path}: correlation columns need {', '.join(f'sigma_{c}' for c in angle_columns)}")
-    corr = np.broadcast_to(np.eye(3), (len(table.rows), 3, 3)).copy()
+    corr = np.broadcast_to(np.eye(3), (len(table), 3, 3)).copy()
     for name, i, j in correlations:
         r = number_column(table, name)
         bad = np.flatnonzero(np.abs(r) >= 1)
         if bad.size:
             k = int(bad[0])
-            raise InputError(f"{table.path}: line {table.rows[k][0]}: column {name!r}: {float(r[k]):g} is not a correlation in (-1, 1)")
+            raise InputError(f"{table.path}: line {table.line(k)}: column {name!r}: {float(r[k]):g} is not a correlation in (-1, 1)")
         corr[:, i, j] = corr[:, j, i] = r
     cov = corr * sigma[:, :, None] * sigma[:, None, :]
     not_pd = np.flatnonzero(np.linalg.eigvalsh(corr)[:, 0] <= 0)
     if not_pd.size:
         k = int(not_pd[0])
-        raise InputError(f"{table.path}: line {table.rows[k][0]}: the three correlations do not form a positive-definite matrix")
+        raise InputError(f"{table.path}: line {table.line(k)}: the three correlations do not form a positive-definite matrix")
     return cov
 
 
@@ -229,10 +229,9 @@ def write_eo_csv(path, eo, angle_unit: str = "gon") -> None:
     cols = eo.ins.position_crs.position_columns
     angles = from_rad(eo.angles, angle_unit)
     digits = 12 if angle_unit == "rad" else 10
-    columns = [list(eo.ids)]
-    columns += [[format_float(v) for v in col.tolist()] for col in np.asarray(eo.ins.positions, float).T]
-    columns += [[f"{v:.{digits}f}" for v in col.tolist()] for col in angles.T]
-    with atomic_writer(path) as fh:
-        w = csv.writer(fh, lineterminator="\n")
-        w.writerow(("id", *cols, *eo.convention.angle_names))
-        w.writerows(zip(*columns))
+    positions = np.asarray(eo.ins.positions, float)
+    columns = [("text", eo.ids)]
+    columns += [("shortest", positions[:, j]) for j in range(positions.shape[1])]
+    columns += [("fixed", angles[:, j], digits) for j in range(angles.shape[1])]
+    with atomic_writer(path, "wb") as fh:
+        fastcsv.write_csv(fh, ("id", *cols, *eo.convention.angle_names), columns)

@@ -17,30 +17,109 @@ import os
 import re
 import stat
 import tempfile
-from dataclasses import dataclass
 
 import numpy as np
 
 from dgeo_graph.errors import InputError
+from dgeo_graph.io import fastcsv
 
 
-@dataclass(frozen=True)
+class _NotPlain(Exception):
+    """A row the fast reader served is not a data row by the exact rules: read exactly."""
+
+
 class Table:
-    """A CSV file read as text: header names (lower case) and rows with their line numbers."""
+    """A CSV file read as text: ``path``, ``header`` (names, lower case) and the data rows'
+    cells with their line numbers.
 
-    path: str
-    header: tuple
-    rows: list  # list of (line_number, list_of_cells)
+    The cells are held either as rows (the exact line-by-line reader) or, for a plain file
+    (:mod:`dgeo_graph.io.fastcsv`), as pyarrow string columns whose row k is on line
+    ``first_line + k``. Read the cells through :func:`number_column`, :func:`id_column`,
+    :meth:`line` and :attr:`lines`; :attr:`rows` builds (line, cells) pairs of every row.
+    """
+
+    def __init__(self, path: str, header: tuple, rows: list | None = None, plain=None):
+        self.path = path
+        self.header = header
+        self._rows = rows
+        self._plain = plain
 
     def column(self, name: str) -> int:
         return self.header.index(name)
 
+    def __len__(self) -> int:
+        return len(self._rows) if self._plain is None else self._plain.columns.num_rows
+
+    def line(self, k: int) -> int:
+        """Line number of data row ``k``."""
+        return self._rows[k][0] if self._plain is None else self._plain.first_line + int(k)
+
+    @property
+    def lines(self) -> np.ndarray:
+        """Line numbers of the data rows."""
+        if self._plain is None:
+            return np.array([line for line, _ in self._rows], dtype=np.int64)
+        return np.arange(len(self), dtype=np.int64) + self._plain.first_line
+
+    @property
+    def rows(self) -> list:
+        """(line, cells) of every data row (built from the columns on the fast reader)."""
+        if self._plain is None:
+            return self._rows
+        cells = zip(*(c.to_pylist() for c in self._plain.columns.columns))
+        return [(self._plain.first_line + k, list(row)) for k, row in enumerate(cells)]
+
+    def _cells(self, i: int) -> list:
+        """Column ``i``'s cells as read, None where a row is short."""
+        if self._plain is not None:
+            return self._plain.columns.column(i).to_pylist()
+        return [row[i] if i < len(row) else None for _, row in self._rows]
+
+    def _check_row(self, k: int) -> None:
+        """Raise _NotPlain if the fast reader's row ``k`` is no data row by the exact rules
+        (a line of blank cells, which the exact reader drops)."""
+        if self._plain is not None:
+            cells = [c[k].as_py() for c in self._plain.columns.columns]
+            text = self._plain.separator.join(cells)
+            if not (text.strip() and not text.lstrip().startswith("#") and any(c.strip() for c in cells)):
+                raise _NotPlain
+
+    def _become_exact(self) -> None:
+        self.header, self._rows = _exact_table(self.path)
+        self._plain = None
+
 
 def read_table(path) -> Table:
+    """Read the CSV file ``path`` (rules: :func:`_split_lines`); plain files through pyarrow
+    (:mod:`dgeo_graph.io.fastcsv`), any other through the exact line-by-line reader. Both
+    give the same cells and the same messages."""
     path = os.fspath(path)
     try:
         if os.path.exists(path) and not os.path.isdir(path) and not stat.S_ISREG(os.stat(path).st_mode):
             raise InputError(f"{path}: not a regular file (a device or pipe); expected a CSV file")
+        fast = fastcsv.read_plain(path, _split_lines) if os.path.isfile(path) else None
+    except FileNotFoundError:
+        raise InputError(f"{path}: no such file") from None
+    if fast is not None:
+        line, cells, plain = fast
+        header = _checked_header(path, line, cells)
+        for too_long, count, text in plain.too_long:
+            row = text.split(plain.separator)  # a plain file has no quotes
+            if not (text.strip() and not text.lstrip().startswith("#") and any(c.strip() for c in row)):
+                continue  # no data row (the exact reader drops it)
+            if any(c.strip() for c in row[len(header):]):
+                raise InputError(_too_long_message(path, too_long, count, len(header)))
+            break
+        else:
+            if not plain.too_long:
+                return Table(path, header, plain=plain)
+    header, rows = _exact_table(path)
+    return Table(path, header, rows=rows)
+
+
+def _exact_table(path: str) -> tuple:
+    """(header, rows) of ``path`` by the exact line-by-line reader, every check made."""
+    try:
         with open(path, newline="", encoding="utf-8-sig") as fh:
             text = fh.read()
         numbered = _split_lines(path, text)
@@ -54,24 +133,29 @@ def read_table(path) -> Table:
         raise InputError(f"{path}: not a readable CSV file ({exc})") from None
     if not numbered:
         raise InputError(f"{path}: empty file, expected a header line and data rows")
-    _, header = numbered[0]
-    header = tuple(h.strip().lower() for h in header)
-    seen = {}
-    for i, name in enumerate(header):
-        if name and name in seen:
-            raise InputError(f"{path}: line {numbered[0][0]}: column {shown(name)} appears twice in the header")
-        seen[name] = i
+    header = _checked_header(path, *numbered[0])
     rows = numbered[1:]
     if not rows:
         raise InputError(f"{path}: no data rows after the header")
     n = len(header)
     for line, row in rows:  # a decimal comma or a stray separator would shift the columns
         if len(row) > n and any(c.strip() for c in row[n:]):
-            raise InputError(
-                f"{path}: line {line}: {len(row)} cells but the header names {n} columns "
-                f"(a decimal comma, or a separator inside a value?)"
-            )
-    return Table(path=path, header=header, rows=rows)
+            raise InputError(_too_long_message(path, line, len(row), n))
+    return header, rows
+
+
+def _checked_header(path: str, line: int, cells) -> tuple:
+    header = tuple(h.strip().lower() for h in cells)
+    seen = {}
+    for i, name in enumerate(header):
+        if name and name in seen:
+            raise InputError(f"{path}: line {line}: column {shown(name)} appears twice in the header")
+        seen[name] = i
+    return header
+
+
+def _too_long_message(path: str, line: int, count: int, n: int) -> str:
+    return f"{path}: line {line}: {count} cells but the header names {n} columns (a decimal comma, or a separator inside a value?)"
 
 
 _LINE_END = re.compile(r"\r\n|\r|\n")
@@ -82,25 +166,32 @@ def _split_lines(path: str, text: str) -> list:
     separator is taken from the header line (the first such line): a comma if it has one,
     else a semicolon, else a tab, else runs of blanks or tabs (the ASCII exports of
     trajectory software). Quotes are honoured within a line ("photo 1" is one cell); a
-    quote left open does not run on into the next lines (an InputError naming the line).
-    Cells are kept as read (numbers parse with surrounding blanks; ids are stripped by
-    id_column): stripping every cell here cost more than the whole chain."""
+    quote left open does not run on into the next lines (an InputError naming the line
+    where that cell opened). Cells are kept as read (numbers parse with surrounding blanks;
+    ids are stripped by id_column): stripping every cell here cost more than the whole chain."""
     # line ends \r\n, \r, \n only (str.splitlines also breaks at form feeds and U+2028 ...)
     keep = [(i + 1, ln) for i, ln in enumerate(_LINE_END.split(text)) if ln.strip() and not ln.lstrip().startswith("#")]
     first = keep[0][1] if keep else ""
     lines = [ln for _, ln in keep]
-    # a sentinel line: a quote left open on the last line swallows it, so every open quote
-    # shows as a missing row
-    for delimiter in (",", ";", "\t"):
-        if delimiter in first:
-            rows = list(csv.reader(lines + [""], delimiter=delimiter))
-            break
-    else:  # blanks and tabs alike; a blank delimiter that skips the blanks after it
-        rows = list(csv.reader([ln.replace("\t", " ") for ln in lines] + [""], delimiter=" ", skipinitialspace=True))
-    if len(rows) != len(keep) + 1:  # a quoted cell ran on over a line end
-        k = next((k for k, row in enumerate(rows) if any("\n" in c for c in row)), len(rows) - 1)
+    delimiter = next((d for d in (",", ";", "\t") if d in first), None)
+
+    def reader():
+        # a sentinel line: a quote left open on the last line swallows it, so every open
+        # quote shows as a row read from more than one line
+        if delimiter is not None:
+            return csv.reader(lines + [""], delimiter=delimiter)
+        # blanks and tabs alike; a blank delimiter that skips the blanks after it
+        return csv.reader([ln.replace("\t", " ") for ln in lines] + [""], delimiter=" ", skipinitialspace=True)
+
+    rows = list(reader())
+    if len(rows) != len(keep) + 1:  # a quoted cell ran on over a line end: where did it open?
+        lines_read, done = reader(), 0
+        for _ in lines_read:
+            if lines_read.line_num - done > 1:
+                break
+            done = lines_read.line_num
         raise InputError(
-            f"{path}: line {keep[min(k, len(keep) - 1)][0]}: a quote (\") opened in a cell is not closed on that line "
+            f"{path}: line {keep[min(done, len(keep) - 1)][0]}: a quote (\") opened in a cell is not closed on that line "
             f"(cells may not span lines)"
         )
     return [(line, row) for (line, _), row in zip(keep, rows) if any(c.strip() for c in row)]
@@ -123,53 +214,90 @@ def require_columns(table: Table, names, what: str):
         )
 
 
-def _cell(table: Table, line: int, row: list, name: str) -> str:
-    i = table.column(name)
-    text = row[i].strip() if i < len(row) else ""
+def _cell(table: Table, k: int, text, name: str) -> str:
+    """Cell ``text`` of row ``k`` stripped; an empty (or missing) cell is an InputError."""
+    text = text.strip() if text is not None else ""
     if text == "":
-        raise InputError(f"{table.path}: line {line}: column {name!r} is empty")
+        table._check_row(k)
+        raise InputError(f"{table.path}: line {table.line(k)}: column {name!r} is empty")
     return text
 
 
 def number_column(table: Table, name: str) -> np.ndarray:
     """Column ``name`` as finite floats; an empty, non-numeric or non-finite cell is an
     InputError naming its line."""
+    try:
+        return _number_column(table, name)
+    except _NotPlain:
+        table._become_exact()
+        return _number_column(table, name)
+
+
+def _number_column(table: Table, name: str) -> np.ndarray:
     i = table.column(name)
-    try:  # fast path: numpy parses the whole column; any problem -> the cell-by-cell check below
-        values = np.array([row[i] for _, row in table.rows], dtype=float)
-        if np.all(np.isfinite(values)):
+    if table._plain is not None:  # pyarrow converts the column; a problem -> the exact message of its row
+        column = table._plain.columns.column(i)
+        values = fastcsv.to_floats(column)
+        if values is not None and np.all(np.isfinite(values)):
             return values
-    except (ValueError, IndexError):
-        pass
-    out = np.empty(len(table.rows))
-    for k, (line, row) in enumerate(table.rows):
-        text = _cell(table, line, row, name)
-        try:
-            value = float(text)
-        except ValueError:
-            raise InputError(f"{table.path}: line {line}: column {name!r}: {shown(text)} is not a number") from None
-        if not math.isfinite(value):
-            raise InputError(f"{table.path}: line {line}: column {name!r}: {shown(text)} is not a finite number")
-        out[k] = value
+        k = int(np.flatnonzero(~np.isfinite(values))[0]) if values is not None else fastcsv.first_refused(column)
+        if values is None:  # a cell before the refused one may be NaN or infinite
+            before = fastcsv.to_floats(column.slice(0, k))
+            k = int(np.flatnonzero(~np.isfinite(before))[0]) if before is not None and not np.all(np.isfinite(before)) else k
+        _number(table, k, column[k].as_py(), name)  # raises, unless Python reads what pyarrow refused
+        cells = column.to_pylist()
+    else:
+        cells = table._cells(i)
+        try:  # numpy parses the whole column; any problem -> the cell-by-cell check below
+            values = np.array(cells, dtype=float)
+            if np.all(np.isfinite(values)):
+                return values
+        except (ValueError, TypeError):
+            pass
+    out = np.empty(len(cells))
+    for k, text in enumerate(cells):
+        out[k] = _number(table, k, text, name)
     return out
+
+
+def _number(table: Table, k: int, text, name: str) -> float:
+    text = _cell(table, k, text, name)
+    try:
+        value = float(text)
+    except ValueError:
+        table._check_row(k)
+        raise InputError(f"{table.path}: line {table.line(k)}: column {name!r}: {shown(text)} is not a number") from None
+    if not math.isfinite(value):
+        table._check_row(k)
+        raise InputError(f"{table.path}: line {table.line(k)}: column {name!r}: {shown(text)} is not a finite number")
+    return value
 
 
 def id_column(table: Table, name: str = "id") -> tuple:
     """Column ``name`` as stripped, non-empty, unique text; else an InputError naming the line."""
-    i = table.column(name)
     try:
-        ids = tuple(row[i].strip() for _, row in table.rows)
+        return _id_column(table, name)
+    except _NotPlain:
+        table._become_exact()
+        return _id_column(table, name)
+
+
+def _id_column(table: Table, name: str) -> tuple:
+    cells = table._cells(table.column(name))
+    try:
+        ids = tuple(map(str.strip, cells))
         if len(set(ids)) == len(ids) and all(ids):
             return ids
-    except IndexError:
+    except TypeError:  # a short row (None)
         pass
     ids = []
     first = {}
-    for line, row in table.rows:
-        pid = _cell(table, line, row, name)
+    for k, text in enumerate(cells):
+        pid = _cell(table, k, text, name)
         if pid in first:
-            raise InputError(f"{table.path}: line {line}: duplicate id {shown(pid)} (first on line {first[pid]})")
-        first[pid] = line
+            table._check_row(k)
+            raise InputError(f"{table.path}: line {table.line(k)}: duplicate id {shown(pid)} (first on line {table.line(first[pid])})")
+        first[pid] = k
         ids.append(pid)
     return tuple(ids)
 

@@ -1,0 +1,340 @@
+"""Big CSV tables fast: reading with pyarrow's multi-threaded C++ CSV reader, writing with
+numbers formatted by pyarrow's compute kernels, chunk by chunk.
+
+pyarrow rather than numpy's ``loadtxt``: on 1 M INS rows pyarrow reads every column as
+text in 0.2-0.3 s and converts the seven numbers in 0.15 s on two cores, where ``loadtxt``
+took 0.52 s for the numbers alone and 0.38 s more for the ids (one dtype per call, one
+thread, and no row of a bad cell).
+
+The reader serves only *plain* files and declines (returns None) everything else, which
+:mod:`dgeo_graph.io.tables` then reads with its exact line-by-line reader: so every
+message stays that reader's. Plain: UTF-8, a comma, semicolon or tab separator, no quote
+in the data rows, and every line after the header a data row of as many cells as the
+header (no blank lines, no short rows). Comment lines and rows whose cells are all blank
+are found afterwards (:func:`comment_rows`, and the tables' first error on a row, which
+re-checks that row by the exact rules). A row with more cells than the header is located
+by a second, single-threaded read, so that its message comes without reading the file
+line by line.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import os
+import re
+from collections import deque
+from concurrent.futures import ThreadPoolExecutor
+
+import numpy as np
+
+try:  # an optional speed-up: without pyarrow every table takes the exact reader
+    import pyarrow as pa
+    import pyarrow.compute as pc
+    import pyarrow.csv as pa_csv
+except ImportError:  # pragma: no cover
+    pa = pc = pa_csv = None
+
+#: bytes read at once when scanning a file's line ends
+_SCAN_BYTES = 1 << 24
+#: bytes searched for the header line (comment lines before it included)
+_HEAD_BYTES = 1 << 16
+_BOM = b"\xef\xbb\xbf"
+_LINE_END_BYTES = re.compile(rb"\r\n|\r|\n")
+
+
+class PlainTable:
+    """A plain file read by pyarrow: ``columns`` (a pyarrow Table of string columns, one
+    per header cell), ``first_line`` (the line of data row 0; data row k is on line
+    ``first_line + k``) and ``separator``; ``too_long``: (line, cell count) of the rows with
+    more cells than the header, in file order (pyarrow skipped them)."""
+
+    def __init__(self, columns, first_line: int, separator: str, too_long: list):
+        self.columns = columns
+        self.first_line = first_line
+        self.separator = separator
+        self.too_long = too_long
+
+
+def available() -> bool:
+    return pa is not None
+
+
+def header_of(path: str, split_lines):
+    """(header line number, header cells, byte offset after the header line, separator)
+    of ``path``, or None when the header is not within the first 64 KiB, the file is not
+    UTF-8 there, or the separator is blanks. ``split_lines``: the exact splitter of
+    :mod:`dgeo_graph.io.tables` (its rules decide which line is the header)."""
+    with open(path, "rb") as fh:
+        head = fh.read(_HEAD_BYTES)
+    start = len(_BOM) if head.startswith(_BOM) else 0
+    pos, line = start, 0
+    for m in _LINE_END_BYTES.finditer(head, start):
+        line += 1
+        text = head[pos : m.start()]
+        end, pos = pos, m.end()
+        if text.strip() and not text.lstrip().startswith(b"#"):
+            try:
+                numbered = split_lines(path, head[start : m.end()].decode("utf-8"))
+            except (UnicodeDecodeError, ValueError, csv.Error):  # (InputError is a ValueError)
+                return None
+            if len(numbered) != 1 or numbered[0][0] != line:
+                return None
+            separator = next((s for s in (",", ";", "\t") if s in head[end : m.start()].decode("utf-8")), None)
+            if separator is None:
+                return None
+            return line, numbered[0][1], pos, separator
+    return None
+
+
+def _scan(path: str, offset: int) -> tuple | None:
+    """(lines after ``offset``, a '#' among them) counting trailing line ends once; None if
+    a quote is among them."""
+    size = os.path.getsize(path)
+    lines, has_hash, last, prev_cr = 0, False, b"", False
+    with open(path, "rb") as fh:
+        fh.seek(offset)
+        while True:
+            chunk = fh.read(_SCAN_BYTES)
+            if not chunk:
+                break
+            if b'"' in chunk:
+                return None
+            has_hash = has_hash or b"#" in chunk
+            lines += chunk.count(b"\n") - (prev_cr and chunk[:1] == b"\n")
+            if b"\r" in chunk:
+                lines += chunk.count(b"\r") - chunk.count(b"\r\n")
+            prev_cr = chunk[-1:] == b"\r"
+            last = chunk[-4096:] if len(chunk) >= 4096 else last[-4096:] + chunk
+    if size <= offset:
+        return 0, False
+    tail = last.rstrip(b"\r\n")
+    if not tail:  # nothing but line ends after the header
+        return 0, has_hash
+    # line ends after the last cell do not end data rows
+    trailing = last[len(tail) :]
+    lines -= trailing.count(b"\n") + trailing.count(b"\r") - trailing.count(b"\r\n")
+    return lines + 1, has_hash
+
+
+def read_plain(path: str, split_lines) -> tuple | None:
+    """(header line, header cells, PlainTable) of a plain file, else None (module docstring)."""
+    if pa is None:
+        return None
+    found = header_of(path, split_lines)
+    if found is None:
+        return None
+    line, header, offset, separator = found
+    n = len(header)
+    scanned = _scan(path, offset)
+    if scanned is None or n < 2 or scanned[0] == 0:
+        return None
+    lines, has_hash = scanned
+    names = [f"c{i}" for i in range(n)]
+    invalid = []
+
+    def read(threads: bool, handler):
+        with pa.OSFile(path) as fh:
+            fh.seek(offset)
+            return pa_csv.read_csv(
+                fh,
+                read_options=pa_csv.ReadOptions(column_names=names, use_threads=threads, block_size=1 << 24),
+                parse_options=pa_csv.ParseOptions(delimiter=separator, quote_char=False, newlines_in_values=False, ignore_empty_lines=True, invalid_row_handler=handler),
+                convert_options=pa_csv.ConvertOptions(column_types={c: pa.string() for c in names}, strings_can_be_null=False, quoted_strings_can_be_null=False),
+            )
+
+    try:
+        columns = read(True, None)
+    except pa.ArrowInvalid:
+        try:  # rows of another cell count: which, and on which lines (the row numbers need one thread)
+            columns = read(False, lambda row: (invalid.append(row), "skip")[1])
+        except pa.ArrowInvalid:
+            return None
+    if columns.num_rows + len(invalid) != lines:  # blank lines were skipped: rows are not lines
+        return None
+    too_long = []
+    for row in invalid:  # (number counts the lines after the header)
+        if row.actual_columns < n or row.number is None:
+            return None  # a short row (legal), a blank or comment line: the exact reader
+        too_long.append((line + row.number, row.actual_columns, row.text))
+    table = PlainTable(columns, line + 1, separator, too_long)
+    if has_hash and comment_rows(table):
+        return None
+    return line, header, table
+
+
+def comment_rows(table: PlainTable) -> bool:
+    """Whether a row of ``table`` is a comment line by the exact rules (its line, the cells
+    joined by the separator since a plain file has no quotes, starts with '#' after
+    blanks)."""
+    cols = table.columns.columns
+    mask = None
+    for col in cols:
+        m = pc.match_substring(col, "#")
+        mask = m if mask is None else pc.or_(mask, m)
+    rows = np.flatnonzero(mask.to_numpy(zero_copy_only=False))
+    if not rows.size:
+        return False
+    picked = table.columns.take(pa.array(rows))
+    return any(table.separator.join(cells).lstrip().startswith("#") for cells in zip(*(c.to_pylist() for c in picked.columns)))
+
+
+def to_floats(column) -> np.ndarray | None:
+    """A string column as float64, or None when pyarrow refuses a cell (the caller then
+    finds it with :func:`first_refused`). Cells with blanks around them are trimmed first."""
+    try:
+        return pc.cast(column, pa.float64()).to_numpy()
+    except pa.ArrowInvalid:
+        pass
+    try:
+        return pc.cast(pc.utf8_trim_whitespace(column), pa.float64()).to_numpy()
+    except pa.ArrowInvalid:
+        return None
+
+
+def first_refused(column) -> int:
+    """Index of the first cell pyarrow cannot read as a number (trimmed); bisection, each
+    step converting the half that holds it (about two conversions of the column in all)."""
+    column = pc.utf8_trim_whitespace(column)
+    lo, hi = 0, len(column)
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        try:
+            pc.cast(column.slice(lo, mid - lo), pa.float64())
+            lo = mid
+        except pa.ArrowInvalid:
+            hi = mid
+    return lo
+
+
+# --------------------------------------------------------------------------------------
+# Writing: numbers formatted as Python writes them, many at a time
+# --------------------------------------------------------------------------------------
+
+#: rows formatted and written at once
+WRITE_CHUNK_ROWS = 1 << 16
+
+
+def _replace_where(strings, mask: np.ndarray, values: np.ndarray, fmt):
+    """``strings`` with the elements at ``mask`` formatted by Python's ``fmt``."""
+    if not mask.any():
+        return strings
+    return pc.replace_with_mask(strings, pa.array(mask), pa.array([fmt(v) for v in values[mask].tolist()], pa.string()))
+
+
+def shortest_strings(values: np.ndarray):
+    """``repr(float(v))`` of every value as a pyarrow string array (the text that reads
+    back as exactly the same double). pyarrow writes the same shortest digits where both
+    write them positionally (1e-4 <= |v| < 1e16, no exponent), only without the '.0' of a
+    whole number; whole numbers come from integers, the rest (exponents, NaN) from Python.
+    (Measured: faster than choosing the fewest decimals and formatting from integers.)"""
+    values = np.ascontiguousarray(values, dtype=float)
+    text = pc.cast(pa.array(values), pa.string())
+    with np.errstate(invalid="ignore"):
+        mag = np.abs(values)
+        whole = (values == np.floor(values)) & (mag < 2.0**53) & ~((values == 0) & np.signbit(values))
+        positional = (mag >= 1e-4) & (mag < 1e16) & ~whole
+    has_e = pc.match_substring(text, "e").to_numpy(zero_copy_only=False)
+    if whole.any():
+        ints = pc.binary_join_element_wise(pc.cast(pa.array(np.where(whole, values, 0).astype(np.int64)), pa.string()), ".0", "")
+        text = pc.if_else(pa.array(whole), ints, text)
+    return _replace_where(text, ~whole & ~(positional & ~has_e), values, lambda v: repr(float(v)))
+
+
+def fixed_strings(values: np.ndarray, digits: int):
+    """``f"{v:.{digits}f}"`` of every value as a pyarrow string array, from integers of
+    v * 10**digits; values near a rounding tie (within 1e-3 of a half unit, where the
+    product's rounding could decide), beyond 2**52 units or not finite go through Python."""
+    values = np.ascontiguousarray(values, dtype=float)
+    scale = 10.0**digits
+    with np.errstate(invalid="ignore", over="ignore"):
+        p = np.abs(values) * scale
+        q = np.rint(p)
+        python = ~(np.abs(np.abs(p - np.floor(p)) - 0.5) > 1e-3) | ~(p < 2.0**52)
+    q = np.where(python, 0, q).astype(np.int64)
+    unit = 10**digits
+    whole = pc.cast(pa.array(q // unit), pa.string())
+    frac = pc.utf8_lpad(pc.cast(pa.array(q % unit), pa.string()), digits, "0")
+    sign = pc.if_else(pa.array(np.signbit(values)), pa.scalar("-"), pa.scalar(""))
+    text = pc.binary_join_element_wise(sign, whole, ".", frac, "")
+    return _replace_where(text, python, values, lambda v: f"{v:.{digits}f}")
+
+
+def csv_cells(texts) -> object:
+    """Text cells as Python's csv writer (QUOTE_MINIMAL, '"' doubled) writes them."""
+    arr = pa.array(list(texts), pa.string()) if not isinstance(texts, (pa.Array, pa.ChunkedArray)) else texts
+    needs = pc.match_substring_regex(arr, '[,"\r\n]').to_numpy(zero_copy_only=False)
+    if not needs.any():
+        return arr
+
+    def quoted(s):
+        buf = io.StringIO()
+        csv.writer(buf, lineterminator="\n").writerow([s, "x"])
+        return buf.getvalue()[:-3]
+
+    out = np.asarray(arr.to_numpy(zero_copy_only=False), dtype=object)
+    out[needs] = [quoted(s) for s in out[needs].tolist()]
+    return pa.array(out, pa.string())
+
+
+def _lines(columns):
+    """Rows of pyarrow string ``columns`` (already CSV cells) joined by ',' and ended by
+    '\\n', as one bytes-like object."""
+    lines = pc.binary_join_element_wise(pc.binary_join_element_wise(*columns, ","), "", "\n")
+    if isinstance(lines, pa.ChunkedArray):
+        lines = lines.combine_chunks()
+    offsets = np.frombuffer(lines.buffers()[1], dtype=np.int32, count=len(lines) + 1, offset=lines.offset * 4)
+    return memoryview(lines.buffers()[2])[offsets[0] : offsets[-1]]
+
+
+def write_rows(fh, columns) -> None:
+    """Write the rows of pyarrow string ``columns`` (already CSV cells) to the binary ``fh``."""
+    fh.write(_lines(columns))
+
+
+def _cells(column, start: int, stop: int):
+    kind, values = column[0], column[1]
+    if kind == "text":
+        return csv_cells(list(values[start:stop]))
+    if kind == "shortest":
+        return shortest_strings(values[start:stop])
+    return fixed_strings(values[start:stop], column[2])
+
+
+def _python_cells(column) -> list:
+    kind, values = column[0], column[1]
+    if kind == "text":
+        return list(values)
+    if kind == "shortest":
+        return [repr(float(v)) for v in np.asarray(values, float).tolist()]
+    return [f"{v:.{column[2]}f}" for v in np.asarray(values, float).tolist()]
+
+
+def write_csv(fh, header, columns) -> None:
+    """Write a CSV file to the binary file ``fh``: the ``header`` names, then the rows of
+    ``columns``, each ``("text", strings)``, ``("shortest", floats)`` (``repr`` of each) or
+    ``("fixed", floats, digits)`` (``f"{v:.{digits}f}"``), ``WRITE_CHUNK_ROWS`` rows at a
+    time. The bytes are those of Python's csv writer (QUOTE_MINIMAL, '\\n' line ends)."""
+    buf = io.StringIO()
+    writer = csv.writer(buf, lineterminator="\n")
+    writer.writerow(header)
+    fh.write(buf.getvalue().encode("utf-8"))
+    n = len(columns[0][1]) if columns else 0
+    if pa is None:  # pragma: no cover
+        buf = io.StringIO()
+        csv.writer(buf, lineterminator="\n").writerows(zip(*(_python_cells(c) for c in columns)))
+        fh.write(buf.getvalue().encode("utf-8"))
+        return
+    def chunk(start):
+        return _lines([_cells(c, start, min(n, start + WRITE_CHUNK_ROWS)) for c in columns])
+
+    # pyarrow's kernels release the GIL: two chunks are formatted at once, in order, and
+    # no more than two wait (the output never is in memory whole)
+    with ThreadPoolExecutor(max_workers=2) as pool:
+        pending = deque()
+        for start in range(0, n, WRITE_CHUNK_ROWS):
+            pending.append(pool.submit(chunk, start))
+            if len(pending) > 2:
+                fh.write(pending.popleft().result())
+        while pending:
+            fh.write(pending.popleft().result())
