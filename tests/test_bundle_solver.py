@@ -315,3 +315,17 @@ def test_noisy_block_rms_matches_sigma():
     expected = sigma * np.sqrt(redundancy / n)
     assert 0.9 * expected < rms < 1.1 * expected
     assert result.termination in ("function_tolerance", "gradient_tolerance", "parameter_tolerance")
+
+
+def test_bad_inputs_are_one_line_errors():
+    block = _synthetic_block(np.random.default_rng(10), num_cameras=3, num_points=40)
+    model = PinholePoseModel(block["intrinsics"])
+    args = (block["cameras"], block["points"], block["camera_index"], block["point_index"], block["observed"])
+    with pytest.raises(ValueError, match="out of range"):
+        solve_bundle(model, args[0][:2], *args[1:])
+    with pytest.raises(ValueError, match="global parameters"):
+        solve_bundle(model, *args, globals_=np.zeros(6))
+    behind = args[0].copy()
+    behind[:, 3:6] = -behind[:, 3:6] - [0, 0, 100]  # every point behind every camera
+    with pytest.raises(ValueError, match="in front of its camera"):
+        solve_bundle(model, behind, *args[1:])

@@ -346,6 +346,21 @@ def _lm_loop(solver: _Solver, state: _State):
             radius, decrease = radius / decrease, decrease * 2.0
 
 
+def _check_inputs(model, cameras, points, camera_index, point_index, observed, globals_) -> None:
+    """Shapes and index ranges, as one-line ValueErrors."""
+    n = len(camera_index)
+    if cameras.ndim != 2 or points.ndim != 2 or points.shape[1] != 3:
+        raise ValueError(f"cameras must be (C, k) and points (P, 3), got {cameras.shape} and {points.shape}")
+    if len(point_index) != n or observed.shape != (n, 2) or n == 0:
+        raise ValueError(f"need N > 0 observations with camera_index, point_index (N,) and observed (N, 2); got "
+                         f"{camera_index.shape}, {point_index.shape}, {observed.shape}")
+    if camera_index.min() < 0 or camera_index.max() >= len(cameras) or point_index.min() < 0 \
+            or point_index.max() >= len(points):
+        raise ValueError(f"observation indices out of range for {len(cameras)} cameras and {len(points)} points")
+    if len(globals_) != model.global_dim:
+        raise ValueError(f"the model has {model.global_dim} global parameters, got {len(globals_)}")
+
+
 def solve_bundle(model, cameras, points, camera_index, point_index, observed, globals_=None,
                  priors=(), options: SolverOptions | None = None) -> BundleResult:
     """Bundle adjustment of ``model`` (see :mod:`.models`) by Levenberg–Marquardt.
@@ -363,10 +378,11 @@ def solve_bundle(model, cameras, points, camera_index, point_index, observed, gl
     camera_index = np.asarray(camera_index, dtype=np.int64)
     point_index = np.asarray(point_index, dtype=np.int64)
     observed = np.asarray(observed, dtype=np.float64)
-    if len(globals_) != model.global_dim:
-        raise ValueError(f"the model has {model.global_dim} global parameters, got {len(globals_)}")
+    _check_inputs(model, cameras, points, camera_index, point_index, observed, globals_)
     _, depth = model.project(cameras, points, globals_, camera_index, point_index)
     in_front = depth > 0
+    if not in_front.any():
+        raise ValueError(f"none of the {len(depth)} observations is in front of its camera")
     order = np.argsort(camera_index, kind="stable")
     order = order[in_front[order]]
     solver = _Solver(model, camera_index[order], point_index[order], observed[order], priors, options,
