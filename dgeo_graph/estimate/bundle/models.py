@@ -90,10 +90,12 @@ class BalModel:
         return p, inv_z, f, k1, k2, r2, d, (f * d) * p
 
     def project(self, cameras, points, globals_, camera_index, point_index):
+        """Pixels (2, N) and depths (N,) of the observations (see the module docstring)."""
         _, _, p_cam = _world_to_camera(cameras, points, camera_index, point_index)
         return self._image(cameras, p_cam, camera_index)[-1], -p_cam[2]
 
     def linearize(self, cameras, points, globals_, camera_index, point_index):
+        """Pixels, depths and the Jacobians (2, dc, N), (2, 3, N), (2, dg, N) or None."""
         rotation, rotated, p_cam = _world_to_camera(cameras, points, camera_index, point_index)
         p, inv_z, f, k1, k2, r2, d, pixels = self._image(cameras, p_cam, camera_index)
         n = len(camera_index)
@@ -118,9 +120,11 @@ class BalModel:
         return pixels, -p_cam[2], j_camera, j_point, None
 
     def retract_cameras(self, cameras, delta):
+        """Cameras moved by the tangent step delta (C, dc): rotation on the left, rest added."""
         return _retract_pose_columns(cameras, delta)
 
     def retract_globals(self, globals_, delta):
+        """The global block moved by delta (dg,) (unchanged when there is none)."""
         return globals_
 
 
@@ -160,10 +164,12 @@ class PinholePoseModel:
         return pixels, inv_z, k
 
     def project(self, cameras, points, globals_, camera_index, point_index):
+        """Pixels (2, N) and depths (N,) of the observations (see the module docstring)."""
         p_cam = self._camera_frame(cameras, points, globals_, camera_index, point_index)[3]
         return self._pixels(p_cam, camera_index)[0], p_cam[2]
 
     def linearize(self, cameras, points, globals_, camera_index, point_index):
+        """Pixels, depths and the Jacobians (2, dc, N), (2, 3, N), (2, dg, N) or None."""
         rotation, rotated, boresight, p_cam = self._camera_frame(cameras, points, globals_, camera_index, point_index)
         pixels, inv_z, k = self._pixels(p_cam, camera_index)
         n = len(camera_index)
@@ -185,9 +191,11 @@ class PinholePoseModel:
         return pixels, p_cam[2], j_camera, j_point, j_global
 
     def retract_cameras(self, cameras, delta):
+        """Cameras moved by the tangent step delta (C, dc): rotation on the left, rest added."""
         return _retract_pose_columns(cameras, delta)
 
     def retract_globals(self, globals_, delta):
+        """The global block moved by delta (dg,) (unchanged when there is none)."""
         if not self.rig:
             return globals_
         return _retract_pose_columns(np.asarray(globals_)[None, :], np.asarray(delta)[None, :])[0]
@@ -228,10 +236,12 @@ class PosePrior:
         return np.hstack([so3.vector_from_quaternion(q), cams[:, 3:6] - self.prior[:, 3:6]]), cams.shape[1]
 
     def residuals(self, cameras, globals_):
+        """Whitened prior residuals (M, m)."""
         error, _ = self._error(cameras)
         return np.einsum("mij,mj->mi", self.sqrt_information, error)
 
     def linearize(self, cameras, globals_):
+        """(camera_index | None, residuals (M, m), J_camera | None, J_global | None)."""
         error, dc = self._error(cameras)
         m = len(self.camera_index)
         d_error = np.zeros((m, 6, dc))
@@ -262,9 +272,11 @@ class GlobalPrior:
         return error
 
     def residuals(self, cameras, globals_):
+        """Whitened prior residuals (M, m)."""
         return (self.sqrt_information @ self._error(globals_))[None, :]
 
     def linearize(self, cameras, globals_):
+        """(camera_index | None, residuals (M, m), J_camera | None, J_global | None)."""
         error = self._error(globals_)
         d_error = np.eye(len(error))
         if self.rotation_first:

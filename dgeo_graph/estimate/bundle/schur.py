@@ -142,10 +142,12 @@ class _Solver:
         self.ext_obs = np.ascontiguousarray(self.structure.ext_columns(camera_index).T)  # (w, N) reduced columns
 
     def point_sums(self, values: np.ndarray) -> np.ndarray:
+        """(k, N) per-observation rows summed per point -> (k, P)."""
         return point_sums(self.point_index, values, self.num_points)
 
     # ---- cost -------------------------------------------------------------------------
     def evaluate(self, cameras, points, globals_) -> _State:
+        """Residuals (2, N) and cost ½Σr² (plus priors; inf if not finite) at the parameters."""
         t0 = time.perf_counter()
         pixels, _ = self.model.project(cameras, points, globals_, self.camera_index, self.point_index)
         r = pixels - self.observed
