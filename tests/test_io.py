@@ -148,3 +148,19 @@ def test_blanks_around_cells_and_short_rows(tmp_path):
     path.write_text("id,phi,omega,kappa\n7,0,0,0\n 7 ,1,1,1\n")
     with pytest.raises(InputError, match="line 3: duplicate id '7' \\(first on line 2\\)"):
         read_photo_csv(path, "gon")
+
+
+@pytest.mark.parametrize("crs,header,row", [
+    ("EPSG:25832", "id,easting,northing,height,roll,pitch,heading", "2,500010,5500000,1e7,0,0,0"),
+    ("EPSG:4979", "id,lat,lon,height,roll,pitch,heading", "2,50,10,-2e5,0,0,0"),
+    ("EPSG:4978", "id,x,y,z,roll,pitch,heading", "2,4e7,7e5,4.9e6,0,0,0"),
+])
+def test_a_height_no_survey_flight_has_is_refused(tmp_path, crs, header, row):
+    """Defect 10: a height of 1e7 m (the trajectory readers' limit is 100 km) was accepted."""
+    ok = {"EPSG:25832": "1,500000,5500000,1000,0,0,0", "EPSG:4979": "1,50,10,1000,0,0,0", "EPSG:4978": "1,4e6,7e5,4.9e6,0,0,0"}[crs]
+    path = tmp_path / "INS.csv"
+    path.write_text(f"{header}\n{ok}\n{row}\n")
+    with pytest.raises(InputError, match=r"INS.csv: line 3: .*not a height of a survey flight \(beyond \+-100000 m\)"):
+        read_ins_csv(path, crs, "deg")
+    path.write_text(f"{header}\n{ok}\n")
+    read_ins_csv(path, crs, "deg")

@@ -23,6 +23,7 @@ import numpy as np
 
 from dgeo_graph.errors import GeodesyError, InputError
 from dgeo_graph.geometry.crs import PositionCRS
+from dgeo_graph.georef.interpolate import MAX_HEIGHT_M
 from dgeo_graph.io import fastcsv
 from dgeo_graph.io.tables import Table, atomic_writer, id_column, number_column, read_table, require_columns
 from dgeo_graph.records import InsRecords, PhotoRecords
@@ -121,6 +122,7 @@ def read_ins_csv(path, crs, angle_unit: str = "deg") -> InsRecords:
             f"{table.path}: line {table.line(k)}: position {tuple(float(v) for v in positions[k])} cannot be converted "
             f"from {position_crs.name} (outside the CRS's domain?)"
         )
+    _check_heights(table, positions, h, cols)
     time = number_column(table, "time") if "time" in table.header else None
     return InsRecords(
         ids=ids,
@@ -136,6 +138,21 @@ def read_ins_csv(path, crs, angle_unit: str = "deg") -> InsRecords:
         sigma=_optional_sigmas(table, ("sigma_roll", "sigma_pitch", "sigma_heading"), angle_unit),
         time=time,
     )
+
+
+def _check_heights(table: Table, positions: np.ndarray, h: np.ndarray, cols) -> None:
+    """Refuse an ellipsoidal height beyond +-MAX_HEIGHT_M, the trajectory readers' limit
+    (1e7 m is a damaged or mis-scaled file: refused, not honoured)."""
+    bad = np.flatnonzero(np.abs(h) > MAX_HEIGHT_M)
+    if bad.size:
+        k = int(bad[0])
+        limit = f"not a height of a survey flight (beyond +-{MAX_HEIGHT_M:g} m)"
+        if "height" in cols:
+            raise InputError(f"{table.path}: line {table.line(k)}: column 'height': {float(positions[k, 2]):g} m is {limit}")
+        raise InputError(
+            f"{table.path}: line {table.line(k)}: position {tuple(float(v) for v in positions[k])} is {float(h[k]):.6g} m "
+            f"from the ellipsoid, {limit}"
+        )
 
 
 def read_photo_csv(path, angle_unit: str = "gon", angle_columns=("phi", "omega", "kappa")) -> PhotoRecords:
