@@ -401,6 +401,51 @@ def test_result_json_keeps_the_linear_keys_and_adds_its_own():
     assert 1 <= out["iterations"] <= 30 and out["converged"] is True
 
 
+@pytest.mark.parametrize("kernel", [None, "huber", "cauchy"])
+def test_array_solver_is_the_gtsam_graph(blundered, kernel):
+    """The vectorised solver minimises the GTSAM graph's own cost: at its solution
+    graph.error equals its cost, GTSAM's marginal of the misalignment equals its covariance,
+    and the LM on the graph itself lands on the same misalignment."""
+    import gtsam
+
+    from dgeo_graph.estimate import angle_graph, angle_solver
+
+    problem = blundered[0]
+    options = NonlinearOptions(robust=kernel)
+    model = stochastic_model(problem, options)
+    initial = calibrate_linear(problem).misalignment
+    sol = angle_solver.solve(angle_graph.graph_arrays(problem, model), initial, robust=kernel, threshold=options.kernel_threshold, step_tol=options.step_tol)
+    assert sol.converged
+    bg = build_graph(problem, model, kernel, options.kernel_threshold)
+    values = gtsam.Values()
+    values.insert(angle_graph.MISALIGNMENT_KEY, gtsam.Rot3(sol.misalignment_rotation))
+    for key, n in zip(bg.ins_keys, sol.nav_from_body):
+        values.insert(key, gtsam.Rot3(n))
+    for key, c in zip(bg.photo_keys, bg.chain(values)):
+        values.insert(key, gtsam.Rot3(c))
+    assert bg.graph.error(values) == pytest.approx(sol.error, rel=1e-10)
+    assert bg.graph.error(bg.initial_values(initial)) == pytest.approx(sol.initial_error, rel=1e-10)
+    marginal = gtsam.Marginals(bg.graph, values).marginalCovariance(angle_graph.MISALIGNMENT_KEY)
+    np.testing.assert_allclose(sol.cov_tangent, marginal, rtol=1e-6, atol=1e-9 * np.max(np.abs(marginal)))
+    on_graph = angle_graph._adjust_gtsam(problem, model, initial, options)
+    on_arrays = angle_graph._adjust_arrays(problem, model, initial, options)
+    sigma = np.sqrt(np.diag(on_graph.covariance))
+    tolerance = 1e-5 if kernel is None else 1e-3  # both stop within their step tolerance of the minimum
+    assert np.max(np.abs(on_arrays.misalignment - on_graph.misalignment) / sigma) < tolerance
+    assert on_arrays.chi2 == pytest.approx(on_graph.chi2, rel=1e-6 if kernel is None else 1e-3)
+
+
+def test_array_solver_refuses_a_singular_system():
+    from dgeo_graph.errors import EstimationError
+    from dgeo_graph.estimate import angle_graph, angle_solver
+
+    problem = problem_of(simulate_lab(np.random.default_rng(18), n_strips=2, per_strip=3))
+    arrays = angle_graph.graph_arrays(problem, stochastic_model(problem, NonlinearOptions()))
+    singular = dataclasses.replace(arrays, photo_tangent_cov=arrays.photo_tangent_cov * np.array([1.0, 1.0, 0.0]))
+    with pytest.raises(EstimationError, match="singular"):
+        angle_solver.solve(singular, np.zeros(3))
+
+
 def test_graph_structure():
     problem = problem_of(simulate_lab(np.random.default_rng(18), n_strips=2, per_strip=3))
     graph = build_graph(problem, stochastic_model(problem, NonlinearOptions()))

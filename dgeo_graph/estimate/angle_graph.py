@@ -19,13 +19,16 @@ condition equations (the constraints) against 6n + 3 unknowns, r = 6n + 3n - (6n
 substituted by the chain. s0 = sqrt(chi^2 / r) with chi^2 the sum of the squared whitened
 prior residuals.
 
-The optimiser is the Python-driven Levenberg-Marquardt of :mod:`dgeo_graph.estimate.lm`
-around GTSAM's linearisation and sparse elimination, never a GTSAM C++ optimiser with
-custom factors in it (DESIGN.md §4). After every step the camera attitudes are put back
-onto the constraint (``image_from_object_i`` recomputed from the chain), so that
-``graph.error`` is the objective of the constrained problem and the LM's accept/reject test
-is meaningful. It starts from the linear solution (paper eq. 5) and the observed INS
-attitudes.
+The graph is solved on arrays (:mod:`dgeo_graph.estimate.angle_solver`: every photo's
+factors linearised in one numpy pass, the INS attitudes eliminated per photo onto the
+misalignment), with the cost, Jacobians and marginal of the GTSAM graph built here
+(:func:`build_graph`; tests compare them). Where that solver meets a singular system the
+GTSAM graph itself is solved by the Python-driven Levenberg-Marquardt of
+:mod:`dgeo_graph.estimate.lm` around GTSAM's linearisation and sparse elimination, never a
+GTSAM C++ optimiser with custom factors in it (DESIGN.md §4); after every step its camera
+attitudes are put back onto the constraint, so that ``graph.error`` is the objective of the
+constrained problem. Both start from the linear solution (paper eq. 5) and the observed
+INS attitudes.
 
 Outputs (one :class:`~dgeo_graph.estimate.result.CalibrationResult`, ``method="nonlinear"``,
 ``misalignment_model="exact"``): e, its covariance from GTSAM's marginal of the
@@ -42,72 +45,22 @@ Frames and names: :mod:`dgeo_graph.geometry.rotations`; radians inside.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import gtsam
 import numpy as np
 
 from dgeo_graph import factors
-from dgeo_graph.errors import EstimationError, InputError, SingularAttitudeError
+from dgeo_graph.errors import EstimationError
 from dgeo_graph.estimate import statistics
-from dgeo_graph.estimate.lm import LMReport, levenberg_marquardt
+from dgeo_graph.estimate import angle_solver
+from dgeo_graph.estimate.angle_solver import AngleArrays
+from dgeo_graph.estimate.lm import levenberg_marquardt
 from dgeo_graph.estimate.options import BAARDA_THRESHOLD, MIN_PHOTOS, NonlinearOptions
 from dgeo_graph.estimate.problem import CalibrationProblem, calibrate_linear
 from dgeo_graph.estimate.result import CalibrationResult, NonlinearDiagnostics
-from dgeo_graph.estimate.stochastic import StochasticModel, stochastic_model
-from dgeo_graph.geometry.rotations import SINGULAR_SIN, exp_so3, log_so3, orthonormality_error, roll_pitch_heading_from_nav_from_body
-from dgeo_graph.units import from_rad
-
-
-
-# --------------------------------------------------------------------------------------
-# The conventions' singularities
-# --------------------------------------------------------------------------------------
-
-
-def _singular_message(what: str, source: str, ids, indices, conv_name: str, names, angles, band_rad: float, limit: str, k: int) -> str:
-    """``k``: index of the sequence's middle angle (the one at +-90 deg)."""
-    i = int(indices[0])
-    value = float(angles[i, k])
-    more = f" (and {len(indices) - 1} more photo(s))" if len(indices) > 1 else ""
-    return (
-        f"{source}: photo id {ids[i]!r}{more}: {conv_name} {names[k]} = {from_rad(value, 'gon'):.4f} gon ({math.degrees(value):.4f} deg) "
-        f"is at the convention's singularity (gimbal lock: within {from_rad(band_rad, 'gon'):.3f} gon of {limit}), where the "
-        f"{what} standard deviations cannot be mapped to a rotation covariance; the nonlinear method cannot use this photo "
-        f"(use setting 'method' = linear, or remove the photo)"
-    )
-
-
-def check_not_singular(problem: CalibrationProblem) -> None:
-    """Refuse photos whose photogrammetric or INS angles lie in their convention's singular
-    band (the conventions' own extraction test: |sin(middle angle)| > SINGULAR_SIN, i.e.
-    within about 0.009 gon of +-100 gon). There the Jacobian from the angles to the
-    rotation's tangent (:mod:`dgeo_graph.factors.attitude`) is singular, so the angle
-    sigmas give no rotation covariance (GTSAM: "Indeterminate linear system")."""
-    band = math.acos(SINGULAR_SIN)
-    conv = problem.convention
-    a = problem.photo_angles
-    try:
-        conv.angles(conv.image_from_object(a[:, 0], a[:, 1], a[:, 2]))
-    except SingularAttitudeError as exc:
-        raise InputError(
-            _singular_message(f"{'/'.join(conv.angle_names)}", problem.photo.source, problem.ids, exc.indices, conv.name.upper(), conv.angle_names, a, band, "+-100 gon", conv.middle_angle),
-            file=problem.photo.source,
-            photo_id=problem.ids[int(exc.indices[0])],
-            key="method",
-        ) from None
-    try:
-        roll_pitch_heading_from_nav_from_body(problem.nav_from_body)
-    except SingularAttitudeError as exc:
-        ins = problem.ins
-        b = np.stack([ins.roll, ins.pitch, ins.heading], axis=-1)
-        raise InputError(
-            _singular_message("roll/pitch/heading", ins.source, problem.ids, exc.indices, "INS", ("roll", "pitch", "heading"), b, band, "+-100 gon", 1),
-            file=ins.source,
-            photo_id=problem.ids[int(exc.indices[0])],
-            key="method",
-        ) from None
+from dgeo_graph.estimate.stochastic import StochasticModel, check_not_singular, stochastic_model
+from dgeo_graph.geometry.rotations import exp_so3, log_so3, orthonormality_error
 
 
 
@@ -125,6 +78,9 @@ def ins_key(i: int) -> int:
     """Key of photo i's INS attitude ``nav_from_body``."""
     return gtsam.symbol("n", i)
 
+
+#: the GTSAM-graph optimiser's name in the diagnostics
+LM_NAME = "Levenberg-Marquardt (Python-driven, GTSAM elimination)"
 
 #: key of the misalignment ``camera_body_from_body`` = exp(-[e]x)
 MISALIGNMENT_KEY = gtsam.symbol("m", 0)
@@ -199,17 +155,33 @@ def rotations(values, keys) -> np.ndarray:
     return np.array([values.atRot3(k).matrix() for k in keys]).reshape(-1, 3, 3)
 
 
-def build_graph(problem: CalibrationProblem, model: StochasticModel, robust: str | None = None, threshold: float | None = None) -> BoresightGraph:
-    """The graph of :func:`calibrate_nonlinear` for ``problem`` under ``model``."""
-    n = len(problem)
+def graph_arrays(problem: CalibrationProblem, model: StochasticModel) -> AngleArrays:
+    """The per-photo constants of the graph: measured attitudes, their tangent covariances
+    (the angle covariances of ``model`` mapped by :mod:`dgeo_graph.factors.attitude`), the chain."""
     conv = problem.convention
     ins = problem.ins
     ins_tangent = factors.tangent_covariance(factors.nav_from_body_tangent_from_angles(ins.roll, ins.pitch, ins.heading), model.ins_angle_cov)
     a = problem.photo_angles
     photo_tangent = factors.tangent_covariance(factors.image_from_object_tangent_from_angles(conv, a[:, 0], a[:, 1], a[:, 2]), model.photo_angle_cov)
-    photo_measured = problem.image_from_object_photo
-    ins_measured = problem.nav_from_body
-    nav_from_object = np.ascontiguousarray(np.swapaxes(nearest_rotation(problem.object_from_nav), -1, -2))
+    return AngleArrays(
+        photo_measured=problem.image_from_object_photo,
+        ins_measured=problem.nav_from_body,
+        photo_tangent_cov=photo_tangent,
+        ins_tangent_cov=ins_tangent,
+        image_from_body=np.asarray(conv.image_from_body, float),
+        nav_from_object=np.ascontiguousarray(np.swapaxes(nearest_rotation(problem.object_from_nav), -1, -2)),
+    )
+
+
+def build_graph(problem: CalibrationProblem, model: StochasticModel, robust: str | None = None, threshold: float | None = None) -> BoresightGraph:
+    """The GTSAM graph of the calibration for ``problem`` under ``model`` (the model that
+    :mod:`dgeo_graph.estimate.angle_solver` solves on arrays; kept to check its cost and
+    marginals, and as the fallback solver)."""
+    n = len(problem)
+    conv = problem.convention
+    arrays = graph_arrays(problem, model)
+    photo_measured, ins_measured, nav_from_object = arrays.photo_measured, arrays.ins_measured, arrays.nav_from_object
+    photo_tangent, ins_tangent = arrays.photo_tangent_cov, arrays.ins_tangent_cov
     graph = gtsam.NonlinearFactorGraph()
     photo_keys = [photo_key(i) for i in range(n)]
     ins_keys = [ins_key(i) for i in range(n)]
@@ -238,7 +210,7 @@ def build_graph(problem: CalibrationProblem, model: StochasticModel, robust: str
         ins_measured=ins_measured,
         photo_tangent_cov=photo_tangent,
         ins_tangent_cov=ins_tangent,
-        image_from_body=np.asarray(conv.image_from_body, float),
+        image_from_body=arrays.image_from_body,
         nav_from_object=nav_from_object,
     )
 
@@ -307,7 +279,12 @@ class _Adjustment:
     misalignment: np.ndarray
     covariance: np.ndarray
     chi2: float
-    lm: LMReport
+    iterations: int
+    converged: bool
+    message: str
+    initial_error: float
+    final_error: float
+    optimizer: str
 
 
 def _first_line(exc: BaseException) -> str:
@@ -316,6 +293,29 @@ def _first_line(exc: BaseException) -> str:
 
 
 def _adjust(problem: CalibrationProblem, model: StochasticModel, initial, options: NonlinearOptions) -> _Adjustment:
+    """The adjustment on arrays (:mod:`dgeo_graph.estimate.angle_solver`); where its linear
+    systems are singular, on the GTSAM graph, whose failure is reported."""
+    try:
+        return _adjust_arrays(problem, model, initial, options)
+    except EstimationError:
+        return _adjust_gtsam(problem, model, initial, options)
+
+
+def _adjust_arrays(problem: CalibrationProblem, model: StochasticModel, initial, options: NonlinearOptions) -> _Adjustment:
+    sol = angle_solver.solve(
+        graph_arrays(problem, model), initial, robust=options.robust, threshold=options.kernel_threshold,
+        max_iterations=int(options.max_iterations), step_tol=options.step_tol,
+    )  # fmt: skip
+    e = -log_so3(sol.misalignment_rotation)
+    # the marginal of R's tangent xi (R(e) exp(xi)); e = -log(R) gives de = -J_r(-e)^-1 xi
+    jac = factors.right_jacobian_inverse(-e)
+    cov_e = jac @ sol.cov_tangent @ jac.T
+    return _Adjustment(
+        e, 0.5 * (cov_e + cov_e.T), sol.chi2, sol.iterations, sol.converged, sol.message, sol.initial_error, sol.error, angle_solver.NAME
+    )
+
+
+def _adjust_gtsam(problem: CalibrationProblem, model: StochasticModel, initial, options: NonlinearOptions) -> _Adjustment:
     # GTSAM reports an unsolvable graph (indeterminate or ill-posed linear system) as a
     # RuntimeError with a many-line explanation: one line for the user instead
     try:
@@ -348,7 +348,8 @@ def _adjust_graph(problem: CalibrationProblem, model: StochasticModel, initial, 
     jac = factors.right_jacobian_inverse(-e)
     cov_e = jac @ cov_xi @ jac.T
     chi2_photo, chi2_ins = bg.chi2(lm.values)
-    return _Adjustment(e, 0.5 * (cov_e + cov_e.T), float(np.sum(chi2_photo) + np.sum(chi2_ins)), lm)
+    chi2 = float(np.sum(chi2_photo) + np.sum(chi2_ins))
+    return _Adjustment(e, 0.5 * (cov_e + cov_e.T), chi2, lm.iterations, lm.converged, lm.message, lm.initial_error, lm.error, LM_NAME)
 
 
 @dataclass(frozen=True)
@@ -384,7 +385,7 @@ def _adjust_and_snoop(problem: CalibrationProblem, model_all: StochasticModel, i
         sub = problem if len(active) == n_all else problem.subset(active)
         model = model_all if len(active) == n_all else model_all.take(active)
         adj = _adjust(sub, model, initial, options)
-        iterations_total += adj.lm.iterations
+        iterations_total += adj.iterations
         rounds += 1
         snoop = data_snooping(sub, adj.misalignment, model)
         flagged = np.flatnonzero(np.nan_to_num(snoop.w_max, nan=0.0) > options.blunder_threshold)
@@ -421,9 +422,10 @@ def _diagnostics(problem: CalibrationProblem, run: _Rounds, model_all: Stochasti
         excluded_residuals=excluded.residuals(adj.misalignment, "exact") if len(excluded) else np.zeros((0, 3)),
         rounds=run.rounds,
         iterations_total=run.iterations_total,
-        optimizer_message=adj.lm.message,
-        optimizer_initial_error=adj.lm.initial_error,
-        optimizer_final_error=adj.lm.error,
+        optimizer_name=adj.optimizer,
+        optimizer_message=adj.message,
+        optimizer_initial_error=adj.initial_error,
+        optimizer_final_error=adj.final_error,
         frame_orthonormality_error=frame_orthonormality_error(problem),
     )
 
@@ -457,8 +459,8 @@ def calibrate_nonlinear(problem: CalibrationProblem, options: NonlinearOptions =
         photo_ids=sub.ids,
         residuals=sub.residuals(adj.misalignment, "exact"),
         settings=dict(problem.settings),
-        iterations=adj.lm.iterations,
-        converged=bool(adj.lm.converged),
+        iterations=adj.iterations,
+        converged=bool(adj.converged),
         blunders=excluded_ids + still_flagged,
         redundancy=redundancy,
         diagnostics=_diagnostics(problem, run, model_all, options, redundancy, s0),

@@ -46,8 +46,8 @@ class NonlinearDiagnostics:
     * ``excluded``: ids removed by ``exclude_blunders``, in the order removed;
       ``excluded_residuals`` (K, 3) [rad]: their residuals against the final estimate;
     * ``rounds``: adjustments run; ``iterations_total``: LM linearisations over all rounds;
-    * ``optimizer_message``, ``optimizer_initial_error``, ``optimizer_final_error``: the
-      last LM run's stop reason and its graph errors;
+    * ``optimizer_name``, ``optimizer_message``, ``optimizer_initial_error``,
+      ``optimizer_final_error``: the last LM run's solver, stop reason and graph errors;
     * ``frame_orthonormality_error``: how far the object frame's object_from_nav was from a
       rotation (``grid-differential``: the nearest rotation was used).
     """
@@ -64,6 +64,7 @@ class NonlinearDiagnostics:
     excluded_residuals: np.ndarray
     rounds: int
     iterations_total: int
+    optimizer_name: str
     optimizer_message: str
     optimizer_initial_error: float
     optimizer_final_error: float

@@ -7,13 +7,16 @@ else the paper's §6 defaults (:mod:`dgeo_graph.estimate.options`). Radians insi
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from dgeo_graph import factors
-from dgeo_graph.errors import DataError
+from dgeo_graph.errors import DataError, InputError, SingularAttitudeError
 from dgeo_graph.estimate.options import DEFAULT_INS_SIGMA, DEFAULT_PHOTO_SIGMA, NonlinearOptions
+from dgeo_graph.geometry.rotations import SINGULAR_SIN, roll_pitch_heading_from_nav_from_body
+from dgeo_graph.units import from_rad
 
 
 @dataclass(frozen=True)
@@ -112,3 +115,50 @@ def stochastic_model(problem, options: NonlinearOptions) -> StochasticModel:
         ins_sd, ins_source = np.tile(np.asarray(DEFAULT_INS_SIGMA), (n, 1)), "default (paper §6)"
     photo_cov, photo_source = _photo_covariance(problem, options)
     return StochasticModel(factors.angle_covariance_from_sigma(ins_sd), photo_cov, ins_source, photo_source)
+
+
+# -- where angle sigmas give no rotation covariance ----------------------------------------
+
+
+def _singular_message(what: str, source: str, ids, indices, conv_name: str, names, angles, band_rad: float, limit: str, k: int) -> str:
+    """``k``: index of the sequence's middle angle (the one at +-90 deg)."""
+    i = int(indices[0])
+    value = float(angles[i, k])
+    more = f" (and {len(indices) - 1} more photo(s))" if len(indices) > 1 else ""
+    return (
+        f"{source}: photo id {ids[i]!r}{more}: {conv_name} {names[k]} = {from_rad(value, 'gon'):.4f} gon ({math.degrees(value):.4f} deg) "
+        f"is at the convention's singularity (gimbal lock: within {from_rad(band_rad, 'gon'):.3f} gon of {limit}), where the "
+        f"{what} standard deviations cannot be mapped to a rotation covariance; the nonlinear method cannot use this photo "
+        f"(use setting 'method' = linear, or remove the photo)"
+    )
+
+
+def check_not_singular(problem) -> None:
+    """Refuse photos whose photogrammetric or INS angles lie in their convention's singular
+    band (the conventions' own extraction test: |sin(middle angle)| > SINGULAR_SIN, i.e.
+    within about 0.009 gon of +-100 gon). There the Jacobian from the angles to the
+    rotation's tangent (:mod:`dgeo_graph.factors.attitude`) is singular, so the angle
+    sigmas give no rotation covariance (GTSAM: "Indeterminate linear system")."""
+    band = math.acos(SINGULAR_SIN)
+    conv = problem.convention
+    a = problem.photo_angles
+    try:
+        conv.angles(conv.image_from_object(a[:, 0], a[:, 1], a[:, 2]))
+    except SingularAttitudeError as exc:
+        raise InputError(
+            _singular_message(f"{'/'.join(conv.angle_names)}", problem.photo.source, problem.ids, exc.indices, conv.name.upper(), conv.angle_names, a, band, "+-100 gon", conv.middle_angle),
+            file=problem.photo.source,
+            photo_id=problem.ids[int(exc.indices[0])],
+            key="method",
+        ) from None
+    try:
+        roll_pitch_heading_from_nav_from_body(problem.nav_from_body)
+    except SingularAttitudeError as exc:
+        ins = problem.ins
+        b = np.stack([ins.roll, ins.pitch, ins.heading], axis=-1)
+        raise InputError(
+            _singular_message("roll/pitch/heading", ins.source, problem.ids, exc.indices, "INS", ("roll", "pitch", "heading"), b, band, "+-100 gon", 1),
+            file=ins.source,
+            photo_id=problem.ids[int(exc.indices[0])],
+            key="method",
+        ) from None

@@ -19,7 +19,6 @@ from dgeo_graph.units import from_rad
 
 #: what the nonlinear RESULT.json says about its covariance
 COVARIANCE_NOTE = "a priori (stated sigmas), from GTSAM's marginal of the misalignment variable; the *_scaled_* keys multiply it by s0^2"
-OPTIMIZER_NAME = "Levenberg-Marquardt (Python-driven, GTSAM elimination)"
 
 
 def _jsonable(value):
@@ -114,7 +113,7 @@ def diagnostics_json(result) -> dict:
         "excluded": list(d.excluded),
         "rounds": d.rounds,
         "iterations_total": d.iterations_total,
-        "optimizer": {"name": OPTIMIZER_NAME, "message": d.optimizer_message, "initial_error": d.optimizer_initial_error, "final_error": d.optimizer_final_error},
+        "optimizer": {"name": d.optimizer_name, "message": d.optimizer_message, "initial_error": d.optimizer_initial_error, "final_error": d.optimizer_final_error},
     }
     if d.frame_orthonormality_error > 1e-13:
         out["object_from_nav_orthonormalised"] = {
