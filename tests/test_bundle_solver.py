@@ -329,3 +329,37 @@ def test_bad_inputs_are_one_line_errors():
     behind[:, 3:6] = -behind[:, 3:6] - [0, 0, 100]  # every point behind every camera
     with pytest.raises(ValueError, match="in front of its camera"):
         solve_bundle(model, behind, *args[1:])
+
+
+def _strip(rng, num_cameras, spacing=3.0):
+    """A long strip of cameras 3 m apart (each point seen by ~4): a sparse reduced system."""
+    intrinsics = np.array([800.0, 800.0, 500.0, 400.0])
+    centres = np.column_stack([np.arange(num_cameras) * spacing, rng.uniform(-1, 1, num_cameras),
+                               np.zeros(num_cameras)])
+    rotations = rng.normal(0, 0.05, (num_cameras, 3))
+    cameras = np.hstack([rotations, -np.einsum("nij,nj->ni", so3.matrix_from_vector(rotations), centres)])
+    points = np.column_stack([rng.uniform(-6, spacing * num_cameras + 6, 10 * num_cameras),
+                              rng.uniform(-5, 5, 10 * num_cameras), rng.uniform(8, 14, 10 * num_cameras)])
+    near = np.clip(np.round(points[:, 0] / spacing).astype(int)[:, None] + np.arange(-4, 5), 0, num_cameras - 1)
+    key = np.unique(near.ravel() * len(points) + np.repeat(np.arange(len(points)), 9))
+    ci, pi = key // len(points), key % len(points)
+    pixels, depth = PinholePoseModel(intrinsics).project(cameras, points, None, ci, pi)
+    inside = (depth > 0) & (pixels[0] > 0) & (pixels[0] < 1000) & (pixels[1] > 0) & (pixels[1] < 800)
+    keep = np.bincount(pi[inside], minlength=len(points)) >= 2
+    inside &= keep[pi]
+    observed = pixels[:, inside].T + rng.normal(0, 0.5, (int(inside.sum()), 2))
+    return cameras, points[keep], intrinsics, ci[inside], (np.cumsum(keep) - 1)[pi[inside]], observed
+
+
+def test_sparse_and_dense_paths_take_the_same_steps():
+    """150-camera strip (900 reduced variables): SuperLU and dense Cholesky, same iterates."""
+    rng = np.random.default_rng(12)
+    cameras, points, intrinsics, ci, pi, observed = _strip(rng, 150)
+    cameras0, points0 = _perturbed(rng, cameras, points)
+    priors = _gauge_priors(cameras, sigma=1e-3)
+    dense, sparse = (solve_bundle(PinholePoseModel(intrinsics), cameras0, points0, ci, pi, observed,
+                                  priors=priors, options=SolverOptions(linear_solver=solver))
+                     for solver in ("dense", "sparse"))
+    assert dense.iterations == sparse.iterations and dense.termination == sparse.termination
+    assert sparse.final_cost == pytest.approx(dense.final_cost, rel=1e-10)
+    assert np.allclose(sparse.cost_history, dense.cost_history, rtol=1e-9)
