@@ -26,7 +26,8 @@ import numpy as np
 
 from dgeo_graph.estimate.problem import calibrate_linear, make_problem
 from dgeo_graph.datasets.lab import simulate_lab
-from dgeo_graph.estimate.angle_graph import MISALIGNMENT_KEY, build_graph, calibrate_nonlinear, data_snooping
+from dgeo_graph.estimate import angle_solver
+from dgeo_graph.estimate.angle_graph import MISALIGNMENT_KEY, build_graph, calibrate_nonlinear, data_snooping, graph_arrays
 from dgeo_graph.estimate.lm import levenberg_marquardt
 from dgeo_graph.estimate.options import NonlinearOptions
 from dgeo_graph.estimate.stochastic import stochastic_model
@@ -65,6 +66,10 @@ def phases(problem) -> dict:
     t0 = time.perf_counter()
     gtsam.Marginals(bg.graph, lm.values).marginalCovariance(MISALIGNMENT_KEY)
     out["marginal_s"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    solution = angle_solver.solve(graph_arrays(problem, model), calibrate_linear(problem).misalignment)
+    out["array_solver_s"] = time.perf_counter() - t0  # the same adjustment on arrays, with its covariance
+    out["array_solver_iterations"] = solution.iterations
     t0 = time.perf_counter()
     e = -np.asarray(gtsam.Rot3.Logmap(lm.values.atRot3(MISALIGNMENT_KEY)))
     data_snooping(problem, e, model)

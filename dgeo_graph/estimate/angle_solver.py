@@ -12,8 +12,8 @@ cost is the graph's: sum 0.5 |W r|^2 per prior, or GTSAM's robust loss of |W r| 
 kernel (its IRLS weights in the linearisation), so that ``graph.error`` of the GTSAM graph
 at the same point equals :attr:`AngleSolution.error` (tested). The marginal covariance of
 R's tangent is the inverse of the undamped Schur complement at the solution, which is what
-``gtsam.Marginals`` computes on the graph. 10 000 photos: ~0.1 s per iteration here; the
-GTSAM graph (one Python callback per boresight factor) took ~1.4 s per iteration.
+``gtsam.Marginals`` computes on the graph. Written by hand for speed: at 10 000 photos a
+linearisation costs ~0.1 s here against ~1.4 s on the GTSAM graph (a Python callback per factor).
 
 Right perturbations as in :mod:`dgeo_graph.factors`: n_i exp([dn]x), R exp([dm]x). With
 r_c = log(C_meas^T c), r_n = log(N_meas^T n): d r_c = J_r^-1(r_c) Q (dm - dn) with

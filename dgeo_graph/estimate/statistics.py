@@ -8,7 +8,7 @@ d_i = a_i - f(b_i, x), G_i = df/db_i, H_i = df/dx and M_i = Q_a,i + G_i Q_b,i G_
 (Gauss-Helmert model) Q_xx = (sum H^T M^-1 H)^-1, k = M^-1 d, Q_kk = M^-1 - M^-1 H Q_xx H^T
 M^-1; the observations' P-weighted residuals are k (a) and -G^T k (b) with cofactors Q_kk
 and G^T Q_kk G, so Baarda's normalised residual is w = k_j / sqrt(Q_kk,jj) and
-w = -(G^T k)_j / sqrt((G^T Q_kk G)_jj). Chi-square quantiles come from scipy.
+w = -(G^T k)_j / sqrt((G^T Q_kk G)_jj). Chi-square quantiles come from scipy.special.
 """
 
 from __future__ import annotations
@@ -140,10 +140,12 @@ def unit_weight_std(chi2: float, r: int) -> float:
 
 
 def chi2_quantile(p: float, dof: int) -> float:
-    """Quantile of the chi-square distribution with ``dof`` degrees of freedom (scipy's)."""
-    from scipy.stats import chi2  # imported on use: scipy.stats takes ~0.7 s to import
+    """Quantile of the chi-square distribution with ``dof`` degrees of freedom: what
+    ``scipy.stats.chi2.ppf`` computes (2 P^-1(dof/2, p), the inverse regularised incomplete
+    gamma), called in scipy.special, which imports in half the time of scipy.stats."""
+    from scipy.special import gammaincinv  # imported on use: no scipy cost for the linear method
 
-    return float(chi2.ppf(p, dof))
+    return float(2.0 * gammaincinv(0.5 * dof, p))
 
 
 @dataclass(frozen=True)
