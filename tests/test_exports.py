@@ -265,7 +265,7 @@ def test_outputs_get_the_permissions_of_the_umask(tmp_path, eo):
     must have what open()/mkdir() give under the umask, as any tool's files do."""
     import stat
 
-    from dgeo_graph.estimate.result import write_json_atomic
+    from dgeo_graph.io.results import write_json_atomic
 
     old = os.umask(0o022)
     try:

@@ -20,6 +20,7 @@ import numpy as np
 from dgeo_graph.cli import calibrate, compare, convert, demo, detect, interpolate
 from dgeo_graph.cli.parser import Parser, flag_of, join_negative_lists, version_flag
 from dgeo_graph.errors import DgeoError
+from dgeo_graph.io.tables import remove_temporaries
 from dgeo_graph.project.settings import SCHEMA
 
 #: what a user can cause and is told in one line (numpy's LinAlgError: a singular adjustment)
@@ -87,9 +88,11 @@ def main(argv=None) -> int:
         print(f"dgeo: error: {render_error(exc)}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:
+        remove_temporaries()
         print("dgeo: interrupted (Ctrl-C); nothing was written", file=sys.stderr)
         return 130
     except Terminated as exc:
+        remove_temporaries()
         name = signal.Signals(exc.signum).name
         print(f"dgeo: stopped by {name}; nothing was written", file=sys.stderr)
         return 128 + exc.signum

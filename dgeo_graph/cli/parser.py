@@ -51,7 +51,9 @@ class Parser(argparse.ArgumentParser):
     """argparse with the project's error form: one line on stderr, then exit status 2."""
 
     def error(self, message):
-        self.exit(2, f"dgeo: error: {self.prog}: {message} (see {self.prog} --help)\n")
+        command = self.prog.removeprefix("dgeo").strip()
+        where = f"{command}: " if command else ""
+        self.exit(2, f"dgeo: error: {where}{message} (see {self.prog} --help)\n")
 
 
 def add_common(p: argparse.ArgumentParser, *, positional: str, output_help: str = "output file"):

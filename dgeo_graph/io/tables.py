@@ -15,6 +15,7 @@ import csv
 import math
 import os
 import re
+import secrets
 import stat
 import tempfile
 
@@ -335,6 +336,46 @@ def atomic_writer(path, mode: str = "w"):
     return _AtomicWriter(os.fspath(path), mode)
 
 
+#: temporary files being written (absolute paths): removed by :func:`remove_temporaries`
+#: when a signal ends the run before a writer's own clean-up could run
+_TEMPORARIES: set = set()
+
+
+def create_temporary(folder: str, suffix: str = ".tmp") -> tuple:
+    """(fd, path) of a new hidden temporary file in ``folder`` (mode 0600, like mkstemp).
+
+    The path is registered for :func:`remove_temporaries` *before* the file is created, so
+    that a signal's exception, wherever it arrives (Python runs the handler in the main
+    thread whichever thread received the signal), never leaves a file nobody knows of.
+    """
+    while True:
+        path = os.path.join(folder, f".dgeo-{secrets.token_hex(4)}{suffix}")
+        _TEMPORARIES.add(path)
+        try:
+            return os.open(path, os.O_RDWR | os.O_CREAT | os.O_EXCL, 0o600), path
+        except FileExistsError:
+            _TEMPORARIES.discard(path)
+        except BaseException:  # a signal's exception: the file may exist by now
+            discard_temporary(path)
+            raise
+
+
+def discard_temporary(path: str) -> None:
+    """Remove a temporary file of :func:`create_temporary` (if still there) and forget it."""
+    try:
+        os.unlink(path)
+    except FileNotFoundError:
+        pass
+    _TEMPORARIES.discard(path)
+
+
+def remove_temporaries() -> None:
+    """Remove every temporary output still on disk (the command line calls this on Ctrl-C,
+    SIGTERM and SIGHUP, whose exception can arrive inside a writer's ``__enter__``)."""
+    for path in list(_TEMPORARIES):
+        discard_temporary(path)
+
+
 class _AtomicWriter:
     def __init__(self, path: str, mode: str):
         self.path = path
@@ -343,12 +384,23 @@ class _AtomicWriter:
     def __enter__(self):
         folder = os.path.dirname(os.path.abspath(self.path))
         if not os.path.isdir(folder):
-            raise InputError(f"{self.path}: the output folder {folder} does not exist")
+            raise InputError(f"{self.path}: the output folder {folder} does not exist", file=self.path)
         check_output_file(self.path)
-        fd, self.tmp = tempfile.mkstemp(prefix=".dgeo-", suffix=".tmp", dir=folder)
-        apply_umask(self.tmp)
-        self.fh = os.fdopen(fd, self.mode, newline="" if "b" not in self.mode else None)
+        fd, self.tmp = create_temporary(folder)
+        try:
+            apply_umask(self.tmp)
+            self.fh = os.fdopen(fd, self.mode, newline="" if "b" not in self.mode else None)
+        except BaseException:
+            try:
+                os.close(fd)
+            except OSError:  # fdopen owned it already
+                pass
+            self._remove()
+            raise
         return self.fh
+
+    def _remove(self):
+        discard_temporary(self.tmp)
 
     def __exit__(self, exc_type, exc, tb):
         try:
@@ -357,10 +409,9 @@ class _AtomicWriter:
                 try:
                     os.replace(self.tmp, self.path)
                 except OSError as err:  # (exc is __exit__'s argument)
-                    raise InputError(f"{self.path}: cannot write the output file ({err.strerror or err})") from None
+                    raise InputError(f"{self.path}: cannot write the output file ({err.strerror or err})", file=self.path) from None
         finally:
-            if os.path.exists(self.tmp):  # an error, or the rename itself failed
-                os.unlink(self.tmp)
+            self._remove()  # an error, or the rename itself failed
         return False
 
 

@@ -12,7 +12,6 @@ import dataclasses
 import json
 import math
 import os
-import tempfile
 
 import numpy as np
 
@@ -64,6 +63,15 @@ def frame_and_origin(settings: Settings, conv) -> tuple:
     elif frame == "local-level" and system_flag and "frame" not in settings.flags:
         frame = "tangent"  # a yaw/pitch/roll project's frame, set aside by a command-line system
     return frame, origin
+
+
+def photo_angle_unit(settings: Settings, conv) -> str:
+    """The unit of the photo (or EO) angles: as given, else gon for the photogrammetric
+    systems (the paper's, BLUH's and PATB's) and degrees for the yaw/pitch/roll conventions
+    (``ypr``, ``dji-gimbal``: their tools write degrees)."""
+    if "photo_angle_unit" in settings.given:
+        return settings.photo_angle_unit
+    return "deg" if conv.object_frame == "local-level" else settings.photo_angle_unit
 
 
 # -- the INS source ----------------------------------------------------------------------
@@ -275,9 +283,11 @@ def check_writable_folder(out: str) -> None:
     folder = os.path.dirname(os.path.abspath(out))
     if not os.path.isdir(folder):
         raise InputError(f"{out}: the output folder {folder} does not exist", file=out)
+    from dgeo_graph.io.tables import create_temporary, discard_temporary
+
     try:  # a probe file, not os.access: root passes os.access on a read-only mount or folder
-        fd, probe = tempfile.mkstemp(dir=folder, prefix=".dgeo-", suffix=".probe")
+        fd, probe = create_temporary(folder, ".probe")
     except OSError as exc:
         raise InputError(f"{out}: the output folder {folder} is not writable ({exc.strerror or exc})", file=out) from None
     os.close(fd)
-    os.unlink(probe)
+    discard_temporary(probe)

@@ -112,12 +112,13 @@ def problem_from_settings(settings: Settings):
     inputs.require(settings, *inputs.ins_keys(settings), "photo", "crs", "system")
     conv = inputs.convention(settings)
     ins = inputs.read_ins(settings)
-    photo = read_photo_csv(settings.photo, settings.photo_angle_unit, conv.angle_names)
+    photo_unit = inputs.photo_angle_unit(settings, conv)
+    photo = read_photo_csv(settings.photo, photo_unit, conv.angle_names)
     problem = make_problem(ins, photo, conv, *inputs.frame_and_origin(settings, conv))
     ins_unit = settings.ins_angle_unit
     if settings.trajectory is not None and inputs.trajectory_kind(settings) == "sbet":
         ins_unit = "rad"  # an SBET's angles, whatever the INS-file default says
-    problem.settings.update({"ins_angle_unit": ins_unit, "photo_angle_unit": settings.photo_angle_unit})
+    problem.settings.update({"ins_angle_unit": ins_unit, "photo_angle_unit": photo_unit})
     return problem
 
 
@@ -249,8 +250,9 @@ def convert(settings: Settings, export_options: dict | None = None) -> Conversio
         options = {k: v for k, v in export_options.items() if v is not None}
         write_export(settings.to, out, eo, **options)
         return ConversionRun(settings, eo, out, f"{len(eo.ids)} photos exported for {settings.to}; written {out}")
-    write_eo_csv(out, eo, settings.photo_angle_unit)
-    message = f"{len(eo.ids)} photos converted to {eo.convention.name.upper()} ({eo.frame_name} frame, {settings.photo_angle_unit}); written {out}"
+    unit = inputs.photo_angle_unit(settings, conv)
+    write_eo_csv(out, eo, unit)
+    message = f"{len(eo.ids)} photos converted to {eo.convention.name.upper()} ({eo.frame_name} frame, {unit}); written {out}"
     return ConversionRun(settings, eo, out, message)
 
 
@@ -367,7 +369,7 @@ def detect(ins: str, photo: str, crs: str, output: str | None = None, *, origin=
     angles; DETECT.json written to ``output`` when given."""
     from dgeo_graph.estimate.detect import PLAUSIBLE_NOISE_GON
     from dgeo_graph.io.results import write_json_atomic
-    from dgeo_graph.estimate.detect import detect_files
+    from dgeo_graph.project.detection import detect_files
 
     if origin is not None:
         origin = finite_numbers(origin, 3, what="origin", key="origin", names="E,N,H")

@@ -1,0 +1,162 @@
+"""The command at its edges, as a new user meets it: per-command outputs, negative comma
+lists, interrupts and signals, output folders checked before the work, one error prefix,
+--version, the unit default of yaw/pitch/roll."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from dgeo_graph import __version__
+from dgeo_graph.cli import main as dgeo
+
+ROOT = Path(__file__).resolve().parents[1]
+PAPER = ROOT / "datasets" / "paper"
+
+
+def _project(tmp_path, extra: str) -> Path:
+    text = (PAPER / "project.toml").read_text()
+    for name in ("table4_ins.csv", "table5_photo.csv"):
+        text = text.replace(f'"{name}"', json.dumps(str(PAPER / name)))
+    p = tmp_path / "p.toml"
+    p.write_text(text + "\n" + extra)
+    return p
+
+
+def test_each_command_writes_its_own_output_from_a_project(tmp_path):
+    """Defect: one shared 'output' key let `dgeo convert p.toml` replace calibrate's RESULT.json."""
+    p = _project(tmp_path, f'[calibrate]\noutput = "{tmp_path}/RESULT.json"\n\n[convert]\noutput = "{tmp_path}/EO.csv"\n')
+    assert dgeo(["calibrate", str(p)]) == 0
+    assert dgeo(["convert", str(p)]) == 0
+    result = json.loads((tmp_path / "RESULT.json").read_text())
+    assert "misalignment_deg" in result
+    assert (tmp_path / "EO.csv").read_text().startswith(("id", "#"))
+
+
+def test_a_top_level_output_is_refused_with_the_per_command_form(tmp_path, capsys):
+    p = _project(tmp_path, "")
+    p.write_text(p.read_text().replace("method =", f'output = "{tmp_path}/R.json"\nmethod ='))
+    assert dgeo(["calibrate", str(p)]) == 1
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1 and "[calibrate] output" in err
+    assert not (tmp_path / "R.json").exists()
+
+
+def test_an_unknown_table_or_a_wrong_key_in_a_table_is_named(tmp_path, capsys):
+    p = _project(tmp_path, "[calibrat]\nmethod = 'linear'\n")
+    assert dgeo(["calibrate", str(p), "-o", str(tmp_path / "R.json")]) == 1
+    assert "[calibrat]" in capsys.readouterr().err
+    p = _project(tmp_path, "[calibrate]\nmethd = 'linear'\n")
+    assert dgeo(["calibrate", str(p), "-o", str(tmp_path / "R.json")]) == 1
+    assert "methd" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("flag, value", [("--origin", "-51.2,-6.5,1250"), ("--misalignment", "-0.087,0.123,0.351")])
+def test_comma_lists_that_start_with_a_minus_are_values(tmp_path, capsys, flag, value):
+    """Defect: argparse took '-51.2,...' for an option ("expected one argument")."""
+    ins = tmp_path / "INS.csv"
+    ins.write_text("id,lat,lon,height,roll,pitch,heading\na,-51.2001,-6.5001,1250,0.5,-0.3,10\nb,-51.2003,-6.4998,1251,0.4,-0.2,11\n")
+    out = tmp_path / "EO.csv"
+    argv = ["convert", str(ins), "--crs", "EPSG:4979", "--system", "bluh", flag, value, "-o", str(out)]
+    assert dgeo(argv) == 0, capsys.readouterr().err
+    eq = [a if a != flag else a for a in argv]
+    eq[eq.index(flag) : eq.index(flag) + 2] = [f"{flag}={value}"]
+    out2 = tmp_path / "EO2.csv"
+    eq[-1] = str(out2)
+    assert dgeo(eq) == 0
+    assert out.read_text() == out2.read_text()
+
+
+def test_a_missing_output_folder_is_reported_first_naming_the_users_path(tmp_path, capsys, monkeypatch):
+    """Defect: reported only after the work, naming the temporary file."""
+    called = []
+    from dgeo_graph.project import pipeline
+
+    monkeypatch.setattr(pipeline, "problem_from_settings", lambda s: called.append(1))
+    out = tmp_path / "no" / "such" / "R.json"
+    assert dgeo(["calibrate", str(PAPER / "project.toml"), "-o", str(out)]) == 1
+    err = capsys.readouterr().err
+    assert not called and str(out) in err and "does not exist" in err and ".tmp" not in err
+
+
+def test_an_unwritable_output_folder_is_reported_first(tmp_path, capsys, monkeypatch):
+    """A read-only folder (root passes os.access there: the check writes a probe file)."""
+
+    def refuse(*args, **kwargs):
+        raise PermissionError(13, "Permission denied")
+
+    from dgeo_graph.io import tables
+
+    monkeypatch.setattr(tables.os, "open", refuse)
+    out = tmp_path / "R.json"
+    assert dgeo(["calibrate", str(PAPER / "project.toml"), "-o", str(out)]) == 1
+    err = capsys.readouterr().err
+    assert str(out) in err and "not writable" in err and len(err.strip().splitlines()) == 1
+
+
+def test_one_error_prefix_and_a_version(capsys):
+    with pytest.raises(SystemExit) as exc:
+        dgeo(["calibrate", "--bogus"])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert err.count("dgeo: error:") == 1 and err.count("dgeo") == 2  # the prefix and the help hint
+    with pytest.raises(SystemExit):
+        dgeo(["--version"])
+    assert capsys.readouterr().out.strip() == f"dgeo {__version__}"
+
+
+def test_yaw_pitch_roll_angles_default_to_degrees(tmp_path):
+    ins = tmp_path / "INS.csv"
+    ins.write_text("id,lat,lon,height,roll,pitch,heading\na,50.1,7.1,300,0.5,-0.3,10\nb,50.1003,7.1002,301,0.4,-0.2,11\n")
+    out = tmp_path / "EO.csv"
+    assert dgeo(["convert", str(ins), "--crs", "EPSG:4979", "--system", "ypr", "-o", str(out)]) == 0
+    deg = out.read_text()
+    out_gon = tmp_path / "EO_gon.csv"
+    assert dgeo(["convert", str(ins), "--crs", "EPSG:4979", "--system", "ypr", "--photo-angle-unit", "gon", "-o", str(out_gon)]) == 0
+    rows = [line for line in deg.splitlines() if line and not line.startswith("#")]
+    rows_gon = [line for line in out_gon.read_text().splitlines() if line and not line.startswith("#")]
+    header = rows[0].split(",")
+    yaw = header.index("yaw")
+    ratio = float(rows_gon[1].split(",")[yaw]) / float(rows[1].split(",")[yaw])
+    assert ratio == pytest.approx(400 / 360, rel=1e-9)
+
+
+def _big_ins(path: Path, rows: int) -> None:
+    rng = np.random.default_rng(3)
+    e = 500000 + 20000 * np.sin(np.arange(rows) * 1e-4)  # back and forth within the zone
+    n = 5600000 + rng.normal(0, 1, rows)
+    with open(path, "w") as fh:
+        fh.write("id,easting,northing,height,roll,pitch,heading\n")
+        np.savetxt(fh, np.column_stack([np.arange(rows), e, n, np.full(rows, 1000.0), rng.normal(0, 1, rows), rng.normal(0, 1, rows), rng.uniform(0, 360, rows)]), fmt=["%d", "%.3f", "%.3f", "%.1f", "%.5f", "%.5f", "%.5f"], delimiter=",")
+
+
+@pytest.mark.parametrize("signum, status", [(signal.SIGINT, 130), (signal.SIGTERM, 143), (signal.SIGHUP, 129)])
+def test_signals_exit_cleanly_and_leave_no_temporary_file(tmp_path, signum, status):
+    """Defect: Ctrl-C printed a traceback; SIGTERM/SIGHUP during a write left a hidden
+    partial .dgeo-XXXX.tmp in the output folder."""
+    ins = tmp_path / "INS.csv"
+    _big_ins(ins, 400_000)
+    out_dir = tmp_path / "out"
+    out_dir.mkdir()
+    out = out_dir / "EO.csv"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "dgeo_graph", "convert", str(ins), "--crs", "EPSG:25832", "--system", "bluh", "-o", str(out)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and proc.poll() is None and not list(out_dir.glob(".dgeo-*")):
+        time.sleep(0.002)
+    assert proc.poll() is None, "the conversion ended before its output was being written; enlarge the file"
+    proc.send_signal(signum)
+    stdout, stderr = proc.communicate(timeout=60)
+    assert proc.returncode == status, stderr
+    assert "Traceback" not in stderr and len(stderr.strip().splitlines()) == 1, stderr
+    assert os.listdir(out_dir) == [], os.listdir(out_dir)
