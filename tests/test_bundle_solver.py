@@ -249,6 +249,16 @@ def _perturbed(rng, cameras, points):
             points + rng.normal(0, 0.05, points.shape))
 
 
+def _perturbed_about_centres(rng, cameras, points):
+    """Rotations by ~0.01 rad about the camera centres, centres and points by ~5 cm (far from
+    the origin, perturbing t = −R·c directly would move the centre by |c|·0.01)."""
+    rotation = so3.matrix_from_vector(cameras[:, :3])
+    centres = -np.einsum("nji,nj->ni", rotation, cameras[:, 3:6]) + rng.normal(0, 0.05, (len(cameras), 3))
+    w = so3.compose_left(rng.normal(0, 0.01, (len(cameras), 3)), cameras[:, :3])
+    t = -np.einsum("nij,nj->ni", so3.matrix_from_vector(w), centres)
+    return np.hstack([w, t]), points + rng.normal(0, 0.05, points.shape)
+
+
 def _gauge_priors(cameras, sigma=1e-6):
     """Two cameras held at their true poses (a 7-DoF gauge needs at least that)."""
     return [PosePrior([0, len(cameras) - 1], cameras[[0, -1]], np.eye(6) / sigma)]
@@ -355,7 +365,7 @@ def test_sparse_and_dense_paths_take_the_same_steps():
     """150-camera strip (900 reduced variables): SuperLU and dense Cholesky, same iterates."""
     rng = np.random.default_rng(12)
     cameras, points, intrinsics, ci, pi, observed = _strip(rng, 150)
-    cameras0, points0 = _perturbed(rng, cameras, points)
+    cameras0, points0 = _perturbed_about_centres(rng, cameras, points)
     priors = _gauge_priors(cameras, sigma=1e-3)
     dense, sparse = (solve_bundle(PinholePoseModel(intrinsics), cameras0, points0, ci, pi, observed,
                                   priors=priors, options=SolverOptions(linear_solver=solver))

@@ -80,12 +80,15 @@ class ReducedStructure:
     """Index structure of the reduced camera system for fixed observations (built once).
 
     camera_index, point_index: (N,) observations, already sorted by camera (the solver sorts).
-    Chooses the linear solver: ``dense`` (LAPACK Cholesky) up to ``dense_limit`` reduced
-    variables, else ``sparse`` (SuperLU on the CSR reduced matrix); see :meth:`solve`.
+    Linear solver: ``dense`` (LAPACK Cholesky) or ``sparse`` (SuperLU on the CSR reduced
+    matrix), see :meth:`solve`; ``auto`` takes dense when S is small (≤ 500 variables) or more
+    than a fifth of its camera blocks are non-zero, else sparse. Measured (1 thread): Ladybug-49
+    (441 variables, 83 % of blocks) dense 1.5 ms per solve; 150- and 500-camera strips
+    (900 / 3 000 variables, ~6 % / 2 %) dense 10 / 270 ms, SuperLU 3 / 10 ms.
     """
 
     def __init__(self, camera_index, point_index, num_cameras, num_points, camera_dim, global_dim,
-                 linear_solver: str = "auto", dense_limit: int = 3000):
+                 linear_solver: str = "auto"):
         self.camera_index = np.asarray(camera_index, dtype=np.int64)
         self.point_index = np.asarray(point_index, dtype=np.int64)
         if np.any(np.diff(self.camera_index) < 0):
@@ -94,15 +97,17 @@ class ReducedStructure:
         self.dc, self.dg = int(camera_dim), int(global_dim)
         self.width = self.dc + self.dg
         self.size = self.num_cameras * self.dc + self.dg
-        if linear_solver == "auto":
-            linear_solver = "dense" if self.size <= dense_limit else "sparse"
-        if linear_solver not in ("dense", "sparse"):
+        if linear_solver not in ("auto", "dense", "sparse"):
             raise ValueError(f"linear_solver must be 'auto', 'dense' or 'sparse', got {linear_solver!r}")
-        self.linear_solver = linear_solver
         counts = np.bincount(self.camera_index, minlength=self.num_cameras)
         self.camera_starts = np.concatenate([[0], np.cumsum(counts)])
         self.observed_cameras = np.flatnonzero(counts > 0)
         self._build_pairs()
+        if linear_solver == "auto":
+            off_diagonal = np.count_nonzero(self.group_cameras[:, 0] != self.group_cameras[:, 1])
+            density = (self.num_cameras + 2 * off_diagonal) / max(1, self.num_cameras) ** 2
+            linear_solver = "dense" if self.size <= 500 or density > 0.2 else "sparse"
+        self.linear_solver = linear_solver
         self._build_targets()
 
     def ext_columns(self, cameras: np.ndarray) -> np.ndarray:
