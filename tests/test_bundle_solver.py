@@ -373,3 +373,18 @@ def test_sparse_and_dense_paths_take_the_same_steps():
     assert dense.iterations == sparse.iterations and dense.termination == sparse.termination
     assert sparse.final_cost == pytest.approx(dense.final_cost, rel=1e-10)
     assert np.allclose(sparse.cost_history, dense.cost_history, rtol=1e-9)
+
+
+@pytest.mark.long
+def test_two_thousand_camera_strip_on_the_sparse_path():
+    """2 000 cameras, ~87 000 observations (12 000 reduced variables): auto picks SuperLU and
+    the RMS lands in the σ band (≈ 16 s here; the 6 km chain converges slowly, as LM does)."""
+    rng = np.random.default_rng(12)
+    cameras, points, intrinsics, ci, pi, observed = _strip(rng, 2000)
+    cameras0, points0 = _perturbed_about_centres(rng, cameras, points)
+    result = solve_bundle(PinholePoseModel(intrinsics), cameras0, points0, ci, pi, observed,
+                          priors=_gauge_priors(cameras, sigma=1e-3))
+    n = 2 * len(observed)
+    redundancy = n - (6 * len(cameras) + 3 * len(points) - 12)
+    rms = np.sqrt(2 * result.final_cost / n)
+    assert 0.9 < rms / (0.5 * np.sqrt(redundancy / n)) < 1.1
