@@ -378,7 +378,7 @@ def test_sparse_and_dense_paths_take_the_same_steps():
 @pytest.mark.long
 def test_two_thousand_camera_strip_on_the_sparse_path():
     """2 000 cameras, ~87 000 observations (12 000 reduced variables): auto picks SuperLU and
-    the RMS lands in the σ band (≈ 16 s here; the 6 km chain converges slowly, as LM does)."""
+    the RMS lands in the σ band (16–21 s here; the 6 km chain takes all 100 iterations)."""
     rng = np.random.default_rng(12)
     cameras, points, intrinsics, ci, pi, observed = _strip(rng, 2000)
     cameras0, points0 = _perturbed_about_centres(rng, cameras, points)
