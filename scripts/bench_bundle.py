@@ -19,7 +19,7 @@ import sys
 import time
 from pathlib import Path
 
-from dgeo_graph.estimate.bundle.bal import BalFormatError, read_bal
+from dgeo_graph.io.bal import BalFormatError, read_bal
 from dgeo_graph.estimate.bundle.models import BalModel
 from dgeo_graph.estimate.bundle.peers import run_pycolmap
 from dgeo_graph.estimate.bundle.schur import SolverOptions, solve_bundle

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from dgeo_graph.estimate.bundle import so3
-from dgeo_graph.estimate.bundle.bal import BalFormatError, read_bal
+from dgeo_graph.io.bal import BalFormatError, read_bal
 from dgeo_graph.estimate.bundle.models import BalModel, GlobalPrior, PinholePoseModel, PosePrior
 from dgeo_graph.estimate.bundle.schur import SolverOptions, solve_bundle
 

@@ -1,6 +1,6 @@
 """Vectorised bundle adjustment with the Schur complement (DESIGN.md §4).
 
-* :mod:`.bal` — reader for "Bundle Adjustment in the Large" files;
+* :mod:`.problems` — the BAL problem (read by :mod:`dgeo_graph.io.bal`);
 * :mod:`.so3` — vectorised rotation-vector / quaternion / matrix conversions;
 * :mod:`.models` — camera models with analytic Jacobians (BAL/Snavely radial, pinhole pose
   with an optional shared boresight and lever arm) and pose / global priors;
@@ -9,9 +9,9 @@
 * :mod:`.peers` — the same BAL problem in GTSAM (cost check) and pycolmap/Ceres (reference).
 """
 
-from .bal import BalFormatError, BalProblem, read_bal
+from .problems import BalProblem
 from .models import BalModel, GlobalPrior, PinholePoseModel, PosePrior
 from .schur import BundleResult, SolverOptions, solve_bundle
 
-__all__ = ["BalFormatError", "BalProblem", "read_bal", "BalModel", "GlobalPrior", "PinholePoseModel", "PosePrior",
+__all__ = ["BalProblem", "BalModel", "GlobalPrior", "PinholePoseModel", "PosePrior",
            "BundleResult", "SolverOptions", "solve_bundle"]

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import so3
-from .bal import BalProblem
+from .problems import BalProblem
 
 __all__ = ["gtsam_bal_graph", "gtsam_bal_error", "colmap_reconstruction", "run_pycolmap", "PycolmapRun"]
 

@@ -21,14 +21,16 @@ from __future__ import annotations
 
 import os
 import warnings
-from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["BalFormatError", "BalProblem", "read_bal"]
+from dgeo_graph.errors import InputError
+from dgeo_graph.estimate.bundle.problems import BalProblem
+
+__all__ = ["BalFormatError", "BalProblem", "read_bal"]  # BalProblem: re-exported from estimate
 
 
-class BalFormatError(ValueError):
+class BalFormatError(InputError):
     """A BAL file that cannot be read; one line naming the file, the line and the problem.
 
     ``path`` is the file, ``line`` the 1-based line number of the offending token (the last
@@ -36,47 +38,8 @@ class BalFormatError(ValueError):
     """
 
     def __init__(self, path: str, line: int, message: str):
+        super().__init__(f"{path}:{int(line)}: {message}", file=str(path), line=int(line))
         self.path = str(path)
-        self.line = int(line)
-        super().__init__(f"{self.path}:{self.line}: {message}")
-
-
-@dataclass(frozen=True, eq=False)
-class BalProblem:
-    """A BAL problem as read from the file (arrays are read-only).
-
-    camera_index, point_index: (N,) int32 — the observing camera and observed point.
-    observed: (N, 2) float64 pixels as in the file.
-    rotation_vectors: (C, 3) Rodrigues vectors of cam_from_world (rad).
-    translations: (C, 3) cam_from_world translations.
-    intrinsics: (C, 3) f (px), k1, k2.
-    points: (P, 3) world points.
-    """
-
-    camera_index: np.ndarray
-    point_index: np.ndarray
-    observed: np.ndarray
-    rotation_vectors: np.ndarray
-    translations: np.ndarray
-    intrinsics: np.ndarray
-    points: np.ndarray
-    path: str = ""
-
-    @property
-    def num_cameras(self) -> int:
-        return int(self.rotation_vectors.shape[0])
-
-    @property
-    def num_points(self) -> int:
-        return int(self.points.shape[0])
-
-    @property
-    def num_observations(self) -> int:
-        return int(self.observed.shape[0])
-
-    def camera_parameters(self) -> np.ndarray:
-        """(C, 9) blocks [w, t, f, k1, k2] in the file's order (a new writable array)."""
-        return np.hstack([self.rotation_vectors, self.translations, self.intrinsics])
 
 
 def _tokens_per_line(data: bytes) -> np.ndarray:
