@@ -11,7 +11,7 @@ import pytest
 
 from dgeo_graph.georef import chain
 from dgeo_graph.conventions import tools as tc
-from dgeo_graph.estimate.problem import block_centre
+from dgeo_graph.georef.origin import block_centre
 from dgeo_graph.cli import main as dgeo
 from dgeo_graph.estimate.detect import AngleTable
 from dgeo_graph.estimate.detect import detect as detect_candidates

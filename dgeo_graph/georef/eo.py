@@ -13,7 +13,7 @@ import numpy as np
 
 from dgeo_graph.georef import chain
 from dgeo_graph import conventions as _conventions
-from dgeo_graph.estimate.problem import check_frame, default_frame, resolve_origin
+from dgeo_graph.georef.origin import check_frame, default_frame, resolve_origin
 from dgeo_graph.geometry.frames import ObjectFrame, make_object_frame
 from dgeo_graph.records import InsRecords
 from dgeo_graph.errors import SingularAttitudeError
