@@ -74,6 +74,17 @@ def strip_layout(n_strips: int = 4, per_strip: int = 7, field_size=(10.0, 6.0)):
     return e.ravel(), n.ravel()
 
 
+def lab_attitudes(rng: np.random.Generator, n: int, heading_deg: float = -28.8, attitude_spread_deg: float = 0.5, heading_spread_deg: float = 0.5):
+    """The true INS attitudes (roll, pitch, heading) [rad], (n,) each, of the lab flight: the
+    paper's crane attitude (roll -1.45 deg, pitch -0.45 deg) varied uniformly by
+    ``attitude_spread_deg``, heading ``heading_deg`` varied by ``heading_spread_deg``."""
+    spread = np.radians(attitude_spread_deg)
+    roll = np.radians(-1.45) + rng.uniform(-spread, spread, n)
+    pitch = np.radians(-0.45) + rng.uniform(-spread, spread, n)
+    heading = np.radians(heading_deg) + rng.uniform(-1, 1, n) * np.radians(heading_spread_deg)
+    return roll, pitch, heading
+
+
 def simulate_lab(
     rng: np.random.Generator,
     misalignment=(np.radians(0.2126), np.radians(0.3138), np.radians(0.0989)),
@@ -109,10 +120,7 @@ def simulate_lab(
     origin_geodetic = pcrs.geodetic_from_positions(*origin)
     object_frame = make_object_frame(frame, pcrs, tuple(float(v) for v in origin_geodetic))
 
-    spread = np.radians(attitude_spread_deg)
-    roll_t = np.radians(-1.45) + rng.uniform(-spread, spread, n)
-    pitch_t = np.radians(-0.45) + rng.uniform(-spread, spread, n)
-    heading_t = np.radians(heading_deg) + rng.uniform(-1, 1, n) * np.radians(heading_spread_deg)
+    roll_t, pitch_t, heading_t = lab_attitudes(rng, n, heading_deg, attitude_spread_deg, heading_spread_deg)
     c_bn = nav_from_body(roll_t, pitch_t, heading_t)
 
     conv = _conventions.get(system)
@@ -150,18 +158,8 @@ def simulate_lab(
         source="<simulated photos>",
         sigma=np.tile(np.asarray(photo_sigma, float), (n, 1)),
     )
-    truth = {
-        "misalignment": e,
-        "misalignment_model": misalignment_model,
-        "roll": roll_t,
-        "pitch": pitch_t,
-        "heading": heading_t,
-        "phi": phi_t,
-        "omega": omega_t,
-        "kappa": kappa_t,
-        "ins_sigma": np.asarray(ins_sigma, float),
-        "photo_sigma": np.asarray(photo_sigma, float),
-    }
+    truth = dict(misalignment=e, misalignment_model=misalignment_model, roll=roll_t, pitch=pitch_t, heading=heading_t,
+                 phi=phi_t, omega=omega_t, kappa=kappa_t, ins_sigma=np.asarray(ins_sigma, float), photo_sigma=np.asarray(photo_sigma, float))
     return LabSimulation(ins=ins, photo=photo, system=conv.name, frame=frame, origin=tuple(origin), truth=truth)
 
 
