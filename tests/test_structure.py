@@ -143,3 +143,14 @@ def test_the_pipeline_runs_a_calibration_without_argparse(tmp_path):
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.split() == ["linear", "9"] and out.exists()
+
+
+def test_every_package_is_installed():
+    """pyproject.toml lists the packages explicitly (factors/ and datasets/ are mapped into
+    dgeo_graph): a new subpackage missing there would be missing from a wheel."""
+    import tomllib
+
+    config = tomllib.loads((ROOT / "pyproject.toml").read_text())
+    listed = set(config["tool"]["setuptools"]["packages"])
+    found = {name for name, path in modules().items() if path.name == "__init__.py"}
+    assert found == listed, f"missing: {sorted(found - listed)}; listed but absent: {sorted(listed - found)}"
