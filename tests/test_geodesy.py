@@ -367,11 +367,11 @@ def test_grid_frame_maps_true_north_and_east_onto_their_grid_directions(code, ge
 
 
 def lo15_ins_csv(tmp_path):
-    """Two level photos, heading 0, 100 m apart (photo 2 east of photo 1) near 29.8 deg S,
-    15 deg E in EPSG:22275 (Cape / Lo15: Y westing, X southing), in the columns the reader
-    names easting, northing."""
+    """Two level photos, heading 0, 100 m apart (photo 2 east of photo 1) near 22.9 deg S,
+    14.5 deg E (Walvis Bay, the CRS's area of use) in EPSG:22275 (Cape / Lo15: Y westing,
+    X southing), in the columns the reader names easting, northing."""
     path = tmp_path / "INS.csv"
-    path.write_text("id,easting,northing,height,roll,pitch,heading\n1,0,3300000,1000,0,0,0\n2,-100,3300000,1000,0,0,0\n")
+    path.write_text("id,easting,northing,height,roll,pitch,heading\n1,51300,2533300,1000,0,0,0\n2,51200,2533300,1000,0,0,0\n")
     return path
 
 
@@ -412,16 +412,16 @@ def test_lo15_positions_are_read_and_the_tangent_frame_works(tmp_path, capsys):
     from dgeo_graph.cli import main as dgeo
 
     pcrs = PositionCRS.from_user("EPSG:22275")
-    lat, lon, h = pcrs.geodetic_from_positions([0.0, -100.0], [3300000.0, 3300000.0], [1000.0, 1000.0])
-    lon_ref, lat_ref = pyproj.Transformer.from_crs("EPSG:22275", "EPSG:4222", always_xy=True).transform([0.0, -100.0], [3300000.0, 3300000.0])
+    lat, lon, h = pcrs.geodetic_from_positions([51300.0, 51200.0], [2533300.0, 2533300.0], [1000.0, 1000.0])
+    lon_ref, lat_ref = pyproj.Transformer.from_crs("EPSG:22275", "EPSG:4222", always_xy=True).transform([51300.0, 51200.0], [2533300.0, 2533300.0])
     np.testing.assert_allclose(np.degrees(lat), lat_ref, atol=1e-10)
     np.testing.assert_allclose(np.degrees(lon), lon_ref, atol=1e-10)
     out = tmp_path / "EO.csv"
-    argv = ["convert", str(lo15_ins_csv(tmp_path)), "--crs", "EPSG:22275", "--system", "bluh", "--frame", "tangent", "--ins-angle-unit", "deg", "--origin", "0,3300000,1000", "-o", str(out)]
+    argv = ["convert", str(lo15_ins_csv(tmp_path)), "--crs", "EPSG:22275", "--system", "bluh", "--frame", "tangent", "--ins-angle-unit", "deg", "--origin", "51300,2533300,1000", "-o", str(out)]
     assert dgeo(argv) == 0, capsys.readouterr().err
     rows = np.genfromtxt(out, delimiter=",", names=True)
     assert rows["kappa"][0] == pytest.approx(100.0, abs=1e-6)  # at the origin
-    # photo 2 is 100 m east (Y = -100): in P0's tangent plane its true north has the bearing
+    # photo 2 is 100 m east (Y 100 m less): in P0's tangent plane its true north has the bearing
     # -(lon_2 - lon_0) sin(lat) (meridians converge to the pole), so kappa = 100 gon - bearing
     gamma_gon = (lon[1] - lon[0]) * np.sin(lat[0]) * 200.0 / np.pi
     assert rows["kappa"][1] == pytest.approx(100.0 + gamma_gon, abs=1e-5)

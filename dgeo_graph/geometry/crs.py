@@ -1,5 +1,6 @@
 """Positions in a user's CRS (pyproj): :class:`PositionCRS`, its ellipsoid and angular units,
-the meridian convergence, and the check that a projected CRS's axes fit the grid frames.
+the meridian convergence, the check that a projected CRS's axes fit the grid frames, and
+the check that positions lie in the CRS's area of use (:func:`check_area_of_use`).
 
 Frames, names and units: the conventions spec in :mod:`dgeo_graph.geometry.rotations`.
 A CRS with a vertical (gravity-related) component is converted with pyproj, and refused
@@ -289,3 +290,88 @@ def check_grid_axes(position_crs: PositionCRS, frame: str = "grid", key: str | N
             f"or use frame = tangent",
             key=key,
         )
+
+
+#: margin [deg] beyond a CRS's area of use (pyproj ``CRS.area_of_use``) within which
+#: positions are accepted: UTM zones and Gauss-Krueger strips are used a little beyond their
+#: bounds (a block across a zone boundary is kept in one zone; 2 deg of longitude is
+#: 130 km at 54 deg N). Easting and northing swapped land thousands of km away.
+AREA_OF_USE_MARGIN_DEG = 2.0
+
+
+def area_of_use(position_crs: PositionCRS):
+    """(west, south, east, north) [deg] of the horizontal CRS's area of use, or None when
+    pyproj knows none (a custom PROJ string). West > east crosses the antimeridian."""
+    crs = position_crs.crs
+    for candidate in ((crs.sub_crs_list[0],) if crs.is_compound else ()) + (crs,):
+        area = candidate.area_of_use
+        if area is not None:
+            return tuple(float(v) for v in area.bounds)
+    return None
+
+
+def _degrees_text(value: float, positive: str, negative: str) -> str:
+    return f"{abs(value):g}\N{DEGREE SIGN}{positive if value >= 0 else negative}"
+
+
+def area_of_use_text(position_crs: PositionCRS) -> str:
+    """'EPSG:25832 (ETRS89 / UTM zone 32N: 6°E–12.01°E, 36.53°N–84.01°N)' for a message."""
+    name = _short_name(position_crs.crs)
+    bounds = area_of_use(position_crs)
+    if bounds is None:
+        return name
+    west, south, east, north = bounds
+    span = (f"{_degrees_text(west, 'E', 'W')}\N{EN DASH}{_degrees_text(east, 'E', 'W')}, "
+            f"{_degrees_text(south, 'N', 'S')}\N{EN DASH}{_degrees_text(north, 'N', 'S')}")
+    return f"{name[:-1]}: {span})" if name.endswith(")") else f"{name} ({span})"
+
+
+def outside_area_of_use(position_crs: PositionCRS, lat, lon, margin_deg: float = AREA_OF_USE_MARGIN_DEG) -> np.ndarray:
+    """Mask (N,) of the points lat, lon [rad] (N,) farther than ``margin_deg`` outside the
+    CRS's area of use; all False without an area of use. Non-finite points are not marked
+    (the readers refuse them with their own message)."""
+    lat = np.degrees(np.atleast_1d(np.asarray(lat, dtype=float)))
+    lon = np.degrees(np.atleast_1d(np.asarray(lon, dtype=float)))
+    bounds = area_of_use(position_crs)
+    if bounds is None:
+        return np.zeros(lat.shape, dtype=bool)
+    west, south, east, north = bounds
+    with np.errstate(invalid="ignore"):
+        out = (lat < south - margin_deg) | (lat > north + margin_deg)
+        width = (east - west) % 360.0 or (360.0 if east > west else 0.0)
+        if width + 2 * margin_deg < 360.0:
+            out |= (lon - (west - margin_deg)) % 360.0 > width + 2 * margin_deg
+    return out & np.isfinite(lat) & np.isfinite(lon)
+
+
+def check_area_of_use(position_crs: PositionCRS, positions, lat, lon, where=None) -> None:
+    """Refuse positions (N, 3 in the CRS's position columns; their geodetic lat, lon [rad])
+    that lie outside the CRS's area of use by more than :data:`AREA_OF_USE_MARGIN_DEG`: a
+    GeodesyError naming the columns, the area and the first such point (``where(k)``
+    describes point k, e.g. ``"line 7"``), and asking whether the first two columns are
+    swapped when the swapped positions would lie inside. A CRS without an area of use
+    (some custom ones) passes."""
+    out = outside_area_of_use(position_crs, lat, lon)
+    if not out.any():
+        return
+    positions = np.atleast_2d(np.asarray(positions, dtype=float))
+    k = int(np.flatnonzero(out)[0])
+    c1, c2 = position_crs.position_columns[:2]
+    hint = f"is CRS {_short_name(position_crs.crs)} the CRS of these positions?"
+    if position_crs.kind != "geocentric":
+        try:
+            with np.errstate(all="ignore"), warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                lat_s, lon_s, _ = position_crs.geodetic_from_positions(positions[:, 1], positions[:, 0], positions[:, 2])
+            swapped_fit = bool(np.all(np.isfinite(lat_s) & np.isfinite(lon_s)) and not outside_area_of_use(position_crs, lat_s, lon_s).any())
+        except (GeodesyError, pyproj.exceptions.ProjError):
+            swapped_fit = False
+        if swapped_fit:
+            hint = f"are {c1} and {c2} swapped (in the header or the data)?"
+    at = f"first at {where(k)} " if where is not None else ""
+    count = f"{int(out.sum())} of {out.size} positions fall" if out.size > 1 else "the position falls"
+    raise GeodesyError(
+        f"{count} outside the area of use of {area_of_use_text(position_crs)} by more than {AREA_OF_USE_MARGIN_DEG:g}\N{DEGREE SIGN} "
+        f"(columns {c1}, {c2}): {at}({c1} {positions[k, 0]:.10g}, {c2} {positions[k, 1]:.10g} is lat {math.degrees(float(np.atleast_1d(lat)[k])):.6g}\N{DEGREE SIGN}, "
+        f"lon {math.degrees(float(np.atleast_1d(lon)[k])):.6g}\N{DEGREE SIGN}); {hint}"
+    )

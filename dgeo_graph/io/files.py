@@ -22,7 +22,7 @@ import math
 import numpy as np
 
 from dgeo_graph.errors import GeodesyError, InputError
-from dgeo_graph.geometry.crs import PositionCRS
+from dgeo_graph.geometry.crs import PositionCRS, check_area_of_use
 from dgeo_graph.georef.interpolate import MAX_HEIGHT_M
 from dgeo_graph.io import fastcsv
 from dgeo_graph.io.tables import Table, atomic_writer, id_column, number_column, read_table, require_columns
@@ -123,6 +123,7 @@ def read_ins_csv(path, crs, angle_unit: str = "deg") -> InsRecords:
             f"from {position_crs.name} (outside the CRS's domain?)"
         )
     _check_heights(table, positions, h, cols)
+    check_positions_in_area(table, position_crs, positions, lat, lon)
     time = number_column(table, "time") if "time" in table.header else None
     return InsRecords(
         ids=ids,
@@ -138,6 +139,17 @@ def read_ins_csv(path, crs, angle_unit: str = "deg") -> InsRecords:
         sigma=_optional_sigmas(table, ("sigma_roll", "sigma_pitch", "sigma_heading"), angle_unit),
         time=time,
     )
+
+
+def check_positions_in_area(table: Table, position_crs: PositionCRS, positions, lat, lon) -> None:
+    """Refuse positions outside the CRS's area of use (easting and northing swapped land
+    thousands of km away and would give angles wrong by the convergence there): an
+    InputError naming the file, the line and the columns
+    (:func:`dgeo_graph.geometry.crs.check_area_of_use`)."""
+    try:
+        check_area_of_use(position_crs, positions, lat, lon, where=lambda k: f"line {table.line(k)}")
+    except GeodesyError as exc:
+        raise InputError(f"{table.path}: {exc}", file=table.path, column=position_crs.position_columns[0]) from None
 
 
 def _check_heights(table: Table, positions: np.ndarray, h: np.ndarray, cols) -> None:

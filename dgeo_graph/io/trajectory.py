@@ -73,6 +73,7 @@ from dgeo_graph.errors import InputError
 from dgeo_graph.geometry.crs import PositionCRS
 from dgeo_graph.geometry.geodesy import WGS84
 from dgeo_graph.georef.interpolate import DEFAULT_MAX_GAP, interpolate, sbet_velocity_ned, seconds_text
+from dgeo_graph.io.files import check_positions_in_area
 from dgeo_graph.io.tables import atomic_writer, id_column, number_column, read_table, require_columns
 from dgeo_graph.records import InsRecords
 from dgeo_graph.units import check_unit, from_rad, to_rad
@@ -369,6 +370,7 @@ def read_trajectory_csv(path, crs, angle_unit: str = "deg") -> Trajectory:
     bad = np.flatnonzero(~np.isfinite(data["lat"] + data["lon"] + data["height"]))
     if bad.size:
         raise InputError(f"{table.path}: line {lines[int(bad[0])]}: position cannot be converted from {pcrs.name}")
+    check_positions_in_area(table, pcrs, np.stack(positions, axis=-1), data["lat"], data["lon"])
     vel = ("v_north", "v_east", "v_down")
     sig = ("sigma_roll", "sigma_pitch", "sigma_heading")
     for group, what in ((vel, "velocity"), (sig, "standard deviation")):

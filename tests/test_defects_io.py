@@ -1,0 +1,110 @@
+"""Defects of issue 8 found by trying the command as a new user would (5, 7, 8, 9).
+
+5: positions outside their CRS's area of use (easting and northing swapped) are refused;
+8: an SBET's times must increase strictly in every window the reader reads;
+9: what ``dgeo interpolate`` writes is what its help and the README say;
+7: ``detect`` compares residuals in one unit and noise model (tests/test_detect.py has the
+   whole matrix of unit pairs).
+"""
+
+import math
+import re
+
+import numpy as np
+import pyproj
+import pytest
+
+from dgeo_graph.cli import main as dgeo
+from dgeo_graph.errors import InputError
+from dgeo_graph.geometry.crs import AREA_OF_USE_MARGIN_DEG, PositionCRS, area_of_use_text, outside_area_of_use
+from dgeo_graph.io import trajectory as T
+from dgeo_graph.io.files import read_ins_csv
+
+# -- defect 5: positions against the CRS's area of use ------------------------------------------
+
+UTM32 = pyproj.Transformer.from_crs("EPSG:4258", "EPSG:25832", always_xy=True)
+
+
+def _utm32(lat_deg, lon_deg):
+    e, n = UTM32.transform(np.asarray(lon_deg, float), np.asarray(lat_deg, float))
+    return np.atleast_1d(e), np.atleast_1d(n)
+
+
+def _ins_csv(path, header, rows):
+    path.write_text(header + "\n" + "".join(",".join(str(v) for v in r) + "\n" for r in rows))
+    return path
+
+
+def _block(n=4, lat=50.0, lon=9.0):
+    e, n_ = _utm32(np.full(n, lat) + 1e-3 * np.arange(n), np.full(n, lon))
+    return [(f"P{i}", repr(float(e[i])), repr(float(n_[i])), 1200.0, 1.0, 2.0, 30.0) for i in range(n)]
+
+
+def test_easting_and_northing_swapped_in_the_header_are_refused(tmp_path, capsys):
+    rows = _block()
+    path = _ins_csv(tmp_path / "INS.csv", "id,northing,easting,height,roll,pitch,heading", rows)  # the header swapped
+    with pytest.raises(InputError) as info:
+        read_ins_csv(path, "EPSG:25832", "deg")
+    msg = str(info.value)
+    assert msg.startswith(f"{path}: 4 of 4 positions fall outside the area of use of EPSG:25832 (ETRS89 / UTM zone 32N: 6°E–12.01°E"), msg
+    assert "(columns easting, northing): first at line 2 (easting 55" in msg and "lon 5" in msg, msg
+    assert msg.endswith("are easting and northing swapped (in the header or the data)?"), msg
+    assert info.value.file == str(path)
+    # the same file with its header right is read
+    good = _ins_csv(tmp_path / "good.csv", "id,easting,northing,height,roll,pitch,heading", rows)
+    ins = read_ins_csv(good, "EPSG:25832", "deg")
+    np.testing.assert_allclose(np.degrees(ins.lon), 9.0, atol=1e-9)
+    # through the command: one line, exit 1, nothing written (before: exit 0, angles 0.1 gon off)
+    out = tmp_path / "EO.csv"
+    rc = dgeo(["convert", str(path), "--crs", "EPSG:25832", "--system", "bluh", "-o", str(out)])
+    err = capsys.readouterr().err
+    assert rc == 1 and "are easting and northing swapped" in err and len(err.strip().splitlines()) == 1, err
+    assert not out.exists()
+
+
+def test_positions_in_another_crs_are_refused_without_the_swap_hint(tmp_path):
+    """Gauss-Krueger zone 3 positions (EPSG:31467: easting 3 500 000 m) read as UTM 32N's
+    land far outside zone 32, and swapped they do too: the message asks for the CRS."""
+    e, n = pyproj.Transformer.from_crs("EPSG:4314", "EPSG:31467", always_xy=True).transform([9.0, 9.01], [50.0, 50.0])
+    path = _ins_csv(tmp_path / "INS.csv", "id,easting,northing,height,roll,pitch,heading", [("a", e[0], n[0], 900, 0, 0, 0), ("b", e[1], n[1], 900, 0, 0, 0)])
+    with pytest.raises(InputError, match=r"first at line 2 \(easting 35\d+.*\); is CRS EPSG:25832 \(ETRS89 / UTM zone 32N\) the CRS of these positions\?$"):
+        read_ins_csv(path, "EPSG:25832", "deg")
+    assert read_ins_csv(path, "EPSG:31467", "deg").lon[0] == pytest.approx(math.radians(9.0), abs=1e-5)  # its own CRS: read
+
+
+def test_margin_beyond_the_area_of_use(tmp_path):
+    """Positions up to AREA_OF_USE_MARGIN_DEG beyond the area of use (a block across a zone
+    boundary) are read; farther ones are refused, naming the line of the first one."""
+    assert 1.0 <= AREA_OF_USE_MARGIN_DEG <= 2.0
+    inside = 6.0 - 0.9 * AREA_OF_USE_MARGIN_DEG
+    outside = 6.0 - 1.1 * AREA_OF_USE_MARGIN_DEG
+    e, n = _utm32([50.0, 50.0, 50.0], [9.0, inside, outside])
+    header = "id,easting,northing,height,roll,pitch,heading"
+    rows = [(f"P{i}", repr(float(e[i])), repr(float(n[i])), 900, 0, 0, 0) for i in range(3)]
+    read_ins_csv(_ins_csv(tmp_path / "in.csv", header, rows[:2]), "EPSG:25832", "deg")
+    with pytest.raises(InputError, match=r"1 of 3 positions fall outside .* first at line 4 \(easting .* is lat 50°, lon 3.8°\); is CRS EPSG:25832 \(ETRS89 / UTM zone 32N\) the CRS of these positions\?"):
+        read_ins_csv(_ins_csv(tmp_path / "out.csv", header, rows), "EPSG:25832", "deg")
+
+
+def test_crs_without_an_area_of_use_and_world_crss_pass():
+    """A custom PROJ string has no area of use: nothing to check, positions pass; geographic
+    and geocentric CRSs cover the world; an antimeridian zone wraps."""
+    custom = PositionCRS.from_user("+proj=utm +zone=32 +ellps=GRS80 +units=m +no_defs")
+    assert not outside_area_of_use(custom, np.radians([2.0]), np.radians([51.0])).any()
+    for text in ("EPSG:4979", "EPSG:4978"):
+        assert not outside_area_of_use(PositionCRS.from_user(text), np.radians([-60.0, 80.0]), np.radians([-179.0, 179.0])).any()
+    zone1 = PositionCRS.from_user("EPSG:32601")  # 180 W .. 174 W
+    got = outside_area_of_use(zone1, np.radians([10.0] * 4), np.radians([179.0, -179.0, -172.5, -170.0]))
+    assert got.tolist() == [False, False, False, True]
+    assert area_of_use_text(zone1) == "EPSG:32601 (WGS 84 / UTM zone 1N: 180°W–174°W, 0°N–84°N)"
+
+
+def test_csv_trajectory_with_swapped_columns_is_refused(tmp_path):
+    t = np.arange(0.0, 2.0, 0.5)
+    e, n = _utm32(50.0 + 1e-5 * t, np.full(t.size, 9.0))
+    rows = [(repr(float(t[i])), repr(float(n[i])), repr(float(e[i])), 900, 0, 0, 0) for i in range(t.size)]
+    path = _ins_csv(tmp_path / "traj.csv", "time,easting,northing,height,roll,pitch,heading", rows)
+    with pytest.raises(InputError, match=r"traj.csv: 4 of 4 positions fall outside the area of use of EPSG:25832 .* first at line 2 .* are easting and northing swapped"):
+        T.read_trajectory_csv(path, "EPSG:25832")
+    rows = [(repr(float(t[i])), repr(float(e[i])), repr(float(n[i])), 900, 0, 0, 0) for i in range(t.size)]
+    T.read_trajectory_csv(_ins_csv(tmp_path / "ok.csv", "time,easting,northing,height,roll,pitch,heading", rows), "EPSG:25832")
