@@ -287,11 +287,18 @@ def test_usage_errors_are_one_line(capsys):
 
 
 def test_implausible_result_warns(tmp_path, capsys):
+    """The warning goes to stderr (one 'dgeo: warning:' line) and RESULT.json, not stdout."""
     out = tmp_path / "R.json"
     assert cli.main(["calibrate", str(PAPER / "project.toml"), "--system", "patb", "-o", str(out)]) == 0
-    assert "warning:" in capsys.readouterr().out
+    captured = capsys.readouterr()
+    assert "warning" not in captured.out
+    lines = [line for line in captured.err.splitlines() if line.startswith("dgeo: warning: ")]
+    assert len(lines) == 1 and "far beyond" in lines[0]
+    assert any("far beyond" in w for w in json.loads(out.read_text())["warnings"])
     assert cli.main(["calibrate", str(PAPER / "project.toml"), "-o", str(out)]) == 0
-    assert "warning:" not in capsys.readouterr().out
+    captured = capsys.readouterr()
+    assert "warning" not in captured.out + captured.err
+    assert json.loads(out.read_text())["warnings"] == []
 
 
 def test_system_aliases_of_the_registry_are_accepted(tmp_path):

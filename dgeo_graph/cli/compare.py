@@ -20,6 +20,7 @@ def add_parser(sub):
 def run(args) -> int:
     settings = P.settings_from_args(args, "compare")
     result = pipeline.compare(settings)
+    P.emit_warnings(result.warnings)
     print(result.table)
     if result.output is not None:
         print(f"written {result.output}")

@@ -42,5 +42,6 @@ def run(args) -> int:
     settings = P.settings_from_args(args, "convert", positional="ins_or_project")
     options = {"camera": camera_option(getattr(args, "camera", None)), "orientation": getattr(args, "orientation", None)}
     run = pipeline.convert(settings, options)
+    P.emit_warnings(run.warnings)
     print(run.message)
     return 0

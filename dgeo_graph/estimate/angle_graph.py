@@ -58,7 +58,7 @@ from dgeo_graph.estimate.angle_solver import AngleArrays
 from dgeo_graph.estimate.lm import levenberg_marquardt
 from dgeo_graph.estimate.options import BAARDA_THRESHOLD, MIN_PHOTOS, NonlinearOptions
 from dgeo_graph.estimate.problem import CalibrationProblem, calibrate_linear
-from dgeo_graph.estimate.result import CalibrationResult, NonlinearDiagnostics
+from dgeo_graph.estimate.result import CalibrationResult, NonlinearDiagnostics, with_warnings
 from dgeo_graph.estimate.stochastic import StochasticModel, check_not_singular, stochastic_model
 from dgeo_graph.geometry.rotations import exp_so3, log_so3, orthonormality_error
 
@@ -450,7 +450,7 @@ def calibrate_nonlinear(problem: CalibrationProblem, options: NonlinearOptions =
     s0 = statistics.unit_weight_std(adj.chi2, redundancy)
     excluded_ids = tuple(problem.ids[i] for i in run.excluded)
     still_flagged = tuple(sub.ids[i] for i in run.flagged)
-    return CalibrationResult(
+    result = CalibrationResult(
         method="nonlinear",
         misalignment_model="exact",
         misalignment=adj.misalignment,
@@ -465,3 +465,4 @@ def calibrate_nonlinear(problem: CalibrationProblem, options: NonlinearOptions =
         redundancy=redundancy,
         diagnostics=_diagnostics(problem, run, model_all, options, redundancy, s0),
     )
+    return with_warnings(result, problem)

@@ -93,7 +93,8 @@ class Comparison:
       difference's random part (negative where the first-order covariances do not nest);
     * ``model_difference`` (3,) [rad]: (|e| - sin|e|) e/|e|, the first-order model's
       shortfall on exact data;
-    * ``truth`` (3,) [rad] or None.
+    * ``truth`` (3,) [rad] or None;
+    * ``warnings``: the nonlinear calibration's (:func:`~dgeo_graph.estimate.result.calibration_warnings`).
     """
 
     n_photos: int
@@ -107,6 +108,7 @@ class Comparison:
     difference_expected_variance: np.ndarray
     model_difference: np.ndarray
     truth: np.ndarray | None = None
+    warnings: tuple = ()
 
     @property
     def linear_compared(self) -> CalibrationResult:
@@ -155,4 +157,5 @@ def compare(problem: CalibrationProblem, options: NonlinearOptions = NonlinearOp
         difference_expected_variance=np.diag(c_lin - nl.misalignment_cov),
         model_difference=model_diff,
         truth=e_true,
+        warnings=nl.warnings,
     )

@@ -5,15 +5,22 @@ Angles are radians inside (degrees and gon only in the writers,
 photogrammetric angle - angle computed from the INS with the adjusted misalignment,
 wrapped to (-200, 200] gon, in the convention's angle order (phi, omega, kappa; or yaw,
 pitch, roll).
+
+Warnings (:func:`calibration_warnings`) are collected here as plain sentences on the result
+(``warnings``): the writers put them into RESULT.json/COMPARE.json and the command prints
+them on stderr; nothing here prints.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
+
 import numpy as np
 
 from dgeo_graph.estimate.statistics import GlobalTest, Snooping
 from dgeo_graph.estimate.stochastic import StochasticModel
+from dgeo_graph.units import from_rad
 
 
 def residual_std(residuals) -> np.ndarray:
@@ -98,6 +105,7 @@ class CalibrationResult:
     blunders: tuple = ()
     redundancy: int | None = None
     diagnostics: NonlinearDiagnostics | None = None
+    warnings: tuple = ()  # sentences (:func:`calibration_warnings`)
 
     @property
     def misalignment_std(self) -> np.ndarray:
@@ -111,3 +119,106 @@ class CalibrationResult:
     @property
     def residual_std(self) -> np.ndarray:
         return residual_std(self.residuals)
+
+
+# --------------------------------------------------------------------------------------
+# Warnings: what a user must look at although the run succeeded
+# --------------------------------------------------------------------------------------
+
+#: beyond these a calibration is almost surely a convention, frame or unit mix-up (the
+#: paper's system reached 0.003/0.011 gon; boresights are mounted to within a few degrees)
+IMPLAUSIBLE_RESIDUAL_GON = 0.5
+IMPLAUSIBLE_MISALIGNMENT_DEG = 10.0
+
+#: |cos| of a sequence's middle angle below this: within 5.7 deg of its singularity
+#: (DJI gimbal pitch -90 deg = nadir), where errors of the two outer angles are amplified
+#: more than 10-fold (1/|cos|) and the two become one turn
+NEAR_SINGULAR_COS = 0.1
+
+
+def implausible_warning(result) -> str | None:
+    """The residuals or the misalignment are beyond any INS/bundle accuracy (None if not)."""
+    r = from_rad(result.residual_std, "gon")
+    worst = float(np.nanmax(r)) if np.any(np.isfinite(r)) else float("nan")
+    size = float(np.degrees(np.linalg.norm(result.misalignment)))
+    if not (worst > IMPLAUSIBLE_RESIDUAL_GON or size > IMPLAUSIBLE_MISALIGNMENT_DEG):
+        return None
+    return (
+        f"residual std up to {worst:.3g} gon and |e| = {size:.3g} deg are far beyond any INS/bundle "
+        f"accuracy or mounting tolerance: check setting 'system', setting 'frame' and the angle units (`dgeo detect` tries them all)"
+    )
+
+
+def _ids(ids, limit: int = 10) -> str:
+    ids = [str(i) for i in ids]
+    return ", ".join(ids[:limit]) + (f" and {len(ids) - limit} more" if len(ids) > limit else "")
+
+
+def near_singular_warning(convention, angles, ids, source: str) -> str | None:
+    """Photos whose angles (N, 3) [rad] of ``convention`` lie near its singularity (the
+    middle angle within 5.7 deg of +-90 deg; :data:`NEAR_SINGULAR_COS`), or None."""
+    middle = np.asarray(angles, dtype=float).reshape(-1, 3)[:, convention.middle_angle]
+    near = np.flatnonzero(np.abs(np.cos(middle)) < NEAR_SINGULAR_COS)
+    if near.size == 0:
+        return None
+    names = convention.angle_names
+    outer = [a for i, a in enumerate(names) if i != convention.middle_angle]
+    where = " (nadir)" if convention.name == "dji-gimbal" else ""
+    return (
+        f"{source}: {near.size} photo(s) with {convention.name} {names[convention.middle_angle]} within "
+        f"{np.degrees(np.arcsin(NEAR_SINGULAR_COS)):.1f} deg of +-90 deg{where}, "
+        f"the sequence's singularity: {outer[0]} and {outer[1]} there are nearly one turn, their errors amplified "
+        f"more than {1 / NEAR_SINGULAR_COS:.0f}-fold (photo id(s) {_ids(np.asarray(ids, dtype=object)[near])})"
+    )
+
+
+def blunder_warning(result) -> str | None:
+    """The photos data snooping flagged or excluded, with the false alarms the test level
+    expects on this block (None if none was flagged)."""
+    d = result.diagnostics
+    if d is None or not result.blunders:
+        return None
+    excluded = set(d.excluded)
+    kept = [b for b in result.blunders if b not in excluded]
+    parts = []
+    if d.excluded:
+        parts.append(f"{len(d.excluded)} excluded ({_ids(d.excluded)})")
+    if kept:
+        parts.append(f"{len(kept)} flagged and kept ({_ids(kept)})")
+    return f"data snooping (max |w| > {d.blunder_threshold:.3g}): {'; '.join(parts)}"
+
+
+def ignored_sigma_warning(result, problem) -> str | None:
+    """Per-photo sigma (or covariance) columns that the unweighted linear method does not use."""
+    if result.method != "linear":
+        return None
+    files = []
+    if getattr(problem.ins, "sigma", None) is not None:
+        files.append(f"{problem.ins.source} (roll/pitch/heading sigmas)")
+    if getattr(problem.photo, "sigma", None) is not None or getattr(problem.photo, "cov", None) is not None:
+        files.append(f"{problem.photo.source} ({'/'.join(problem.convention.angle_names)} sigmas)")
+    if not files:
+        return None
+    return (
+        f"per-photo standard deviations in {' and '.join(files)} are not used: the linear method (paper eq. 5) "
+        f"is unweighted; setting 'method' = nonlinear weights the photos by them"
+    )
+
+
+def with_warnings(result: CalibrationResult, problem) -> CalibrationResult:
+    """``result`` with :func:`calibration_warnings` added to its ``warnings`` (each once)."""
+    found = tuple(dict.fromkeys(result.warnings + calibration_warnings(result, problem)))
+    return result if found == result.warnings else dataclasses.replace(result, warnings=found)
+
+
+def calibration_warnings(result, problem) -> tuple:
+    """The warnings of a calibration ``result`` of ``problem``: implausible residuals or
+    misalignment, photos flagged by data snooping, per-photo sigmas the linear method
+    ignores, photo angles near their convention's singularity. A tuple of sentences."""
+    found = (
+        implausible_warning(result),
+        blunder_warning(result),
+        ignored_sigma_warning(result, problem),
+        near_singular_warning(problem.convention, problem.photo_angles, problem.ids, problem.photo.source),
+    )
+    return tuple(w for w in found if w)

@@ -142,6 +142,7 @@ def calibration_json(result) -> dict:
         "n_photos": len(result.photo_ids),
         "photos": [{"id": pid, "residual_gon": _lst(from_rad(r, "gon"))} for pid, r in zip(result.photo_ids, result.residuals)],
         "settings": _jsonable(result.settings),
+        "warnings": [str(w) for w in result.warnings],
     }
     if result.iterations is not None:
         out["iterations"] = int(result.iterations)
@@ -246,6 +247,7 @@ def comparison_json(comparison) -> dict:
         report["difference_expected_std_note"] = note
     report["model_difference_deg"] = np.degrees(c.model_difference)
     report["difference_explained"] = DIFFERENCE_EXPLAINED
+    report["warnings"] = [str(w) for w in c.warnings]
     if c.truth is not None:
         report["truth_deg"] = np.degrees(c.truth)
         for name, res in (("linear", c.linear_compared), ("nonlinear", c.nonlinear)):

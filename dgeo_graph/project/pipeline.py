@@ -44,15 +44,11 @@ __all__ = [
     "summary",
 ]
 
-#: beyond these a calibration is almost surely a convention, frame or unit mix-up (the
-#: paper's system reached 0.003/0.011 gon; boresights are mounted to within a few degrees)
-IMPLAUSIBLE_RESIDUAL_GON = 0.5
-IMPLAUSIBLE_MISALIGNMENT_DEG = 10.0
-
 
 @dataclass(frozen=True)
 class CalibrationRun:
-    """One calibration: its problem, result, the file written (or None) and a summary."""
+    """One calibration: its problem, result, the file written (or None), a summary and the
+    warnings (``result.warnings``: in RESULT.json too; the command prints them on stderr)."""
 
     settings: Settings
     problem: object
@@ -64,23 +60,27 @@ class CalibrationRun:
 
 @dataclass(frozen=True)
 class ConversionRun:
-    """One conversion: the exterior orientation, the file written and a one-line message."""
+    """One conversion: the exterior orientation, the file written, a one-line message and
+    the warnings (an EO CSV has no place for them: the command prints them on stderr)."""
 
     settings: Settings
     eo: object
     output: str | None
     message: str
+    warnings: tuple = field(default=())
 
 
 @dataclass(frozen=True)
 class ComparisonRun:
-    """One comparison of the linear and nonlinear methods (``report``: COMPARE.json's dict)."""
+    """One comparison of the linear and nonlinear methods (``report``: COMPARE.json's dict,
+    its ``warnings`` those of the run)."""
 
     settings: Settings
     problem: object
     report: dict
     output: str | None
     table: str
+    warnings: tuple = field(default=())
 
 
 def settings_for(project=None, command: str = "calibrate", **overrides) -> Settings:
@@ -171,15 +171,18 @@ def calibrate(settings: Settings) -> CalibrationRun:
             if key in settings.flags:
                 raise InputError(f"setting {key!r} applies only to setting 'method' = nonlinear (the linear adjustment is unweighted)", key=key)
     out = inputs.check_output(settings, required=False)
+    from dgeo_graph.estimate.result import with_warnings
+
     problem = problem_from_settings(settings)
-    result = _estimate(settings, problem)
+    result = with_warnings(_estimate(settings, problem), problem)
     if out is not None:
         write_json_atomic(out, calibration_json(result))
-    return CalibrationRun(settings, problem, result, out, summary(result, problem))
+    return CalibrationRun(settings, problem, result, out, summary(result, problem), result.warnings)
 
 
 def summary(result, problem) -> str:
-    """A short, readable summary of a calibration result."""
+    """A short, readable summary of a calibration result (stdout; its warnings are not in it:
+    ``result.warnings`` go to stderr and the result JSON)."""
     from dgeo_graph.io.results import sigmas_json
     from dgeo_graph.units import from_rad
 
@@ -210,13 +213,7 @@ def summary(result, problem) -> str:
         lines.append(f"iterations {result.iterations}, converged {result.converged}")
     if result.blunders:
         lines.append(f"blunders: {', '.join(result.blunders)}")
-    worst = float(np.nanmax(r)) if np.any(np.isfinite(r)) else float("nan")
-    size = float(np.degrees(np.linalg.norm(result.misalignment)))
-    if worst > IMPLAUSIBLE_RESIDUAL_GON or size > IMPLAUSIBLE_MISALIGNMENT_DEG:
-        lines.append(
-            f"warning: residual std up to {worst:.3g} gon and |e| = {size:.3g} deg are far beyond any INS/bundle "
-            f"accuracy or mounting tolerance: check setting 'system', setting 'frame' and the angle units (`dgeo detect` tries them all)"
-        )
+    # warnings are not part of the summary: they go to stderr and RESULT.json (result.warnings)
     return "\n".join(lines)
 
 
@@ -244,16 +241,34 @@ def convert(settings: Settings, export_options: dict | None = None) -> Conversio
     conv = inputs.convention(settings)
     frame, origin = inputs.frame_and_origin(settings, conv)
     eo = exterior_orientation(ins, conv, frame, origin, e, model)
+    warnings = conversion_warnings(eo, settings.to)
     if settings.to is not None:
         from dgeo_graph.io.exports import write_export
 
         options = {k: v for k, v in export_options.items() if v is not None}
         write_export(settings.to, out, eo, **options)
-        return ConversionRun(settings, eo, out, f"{len(eo.ids)} photos exported for {settings.to}; written {out}")
+        return ConversionRun(settings, eo, out, f"{len(eo.ids)} photos exported for {settings.to}; written {out}", warnings)
     unit = inputs.photo_angle_unit(settings, conv)
     write_eo_csv(out, eo, unit)
     message = f"{len(eo.ids)} photos converted to {eo.convention.name.upper()} ({eo.frame_name} frame, {unit}); written {out}"
-    return ConversionRun(settings, eo, out, message)
+    return ConversionRun(settings, eo, out, message, warnings)
+
+
+def conversion_warnings(eo, target: str | None) -> tuple:
+    """Warnings of a conversion: angles near the convention's singularity (DJI gimbal pitch
+    near -90 deg: nadir) and the paper's first-order M(e), which is no rotation, applied
+    to an export whose tool takes rotations."""
+    from dgeo_graph.estimate.result import near_singular_warning
+
+    found = [near_singular_warning(eo.convention, np.stack([eo.phi, eo.omega, eo.kappa], axis=-1), eo.ids, f"{eo.ins.source}, as {eo.convention.name}")]
+    if target is not None and eo.misalignment is not None and eo.misalignment_model == "first-order":
+        size = float(np.degrees(0.5 * np.dot(eo.misalignment, eo.misalignment)))
+        found.append(
+            f"the export for {target} applies the misalignment with model first-order (the paper's matrix M(e), not a rotation; "
+            f"it differs from the exact rotation by about |e|^2/2 = {size:.2g} deg) while {target} takes rotations: "
+            f"calibrate with setting 'method' = nonlinear (model exact) or give setting 'misalignment_model' = exact"
+        )
+    return tuple(w for w in found if w)
 
 
 # --------------------------------------------------------------------------------------
@@ -271,10 +286,11 @@ def compare(settings: Settings) -> ComparisonRun:
     out = inputs.check_output(settings, required=False)
     problem = problem_from_settings(settings)
     truth = read_truth(settings.truth) if settings.truth is not None else None
-    report = comparison_json(compare_methods(problem, nonlinear_options(settings), truth))
+    comparison = compare_methods(problem, nonlinear_options(settings), truth)
+    report = comparison_json(comparison)
     if out is not None:
         write_json_atomic(out, report)
-    return ComparisonRun(settings, problem, report, out, comparison_table(report))
+    return ComparisonRun(settings, problem, report, out, comparison_table(report), comparison.warnings)
 
 
 def read_truth(path: str) -> dict:
