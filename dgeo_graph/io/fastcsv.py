@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import csv
 import io
+import itertools
 import os
 import re
 from collections import deque
@@ -44,16 +45,80 @@ _LINE_END_BYTES = re.compile(rb"\r\n|\r|\n")
 
 
 class PlainTable:
-    """A plain file read by pyarrow: ``columns`` (a pyarrow Table of string columns, one
-    per header cell), ``first_line`` (the line of data row 0; data row k is on line
-    ``first_line + k``) and ``separator``; ``too_long``: (line, cell count) of the rows with
-    more cells than the header, in file order (pyarrow skipped them)."""
+    """A plain file read by pyarrow: its columns (one per header cell, :meth:`column`:
+    float64 where every cell is a number pyarrow reads, else text), ``first_line`` (the
+    line of data row 0; data row k is on line ``first_line + k``), ``separator``;
+    ``too_long``: (line, cell count, text) of the rows with more cells than the header, in
+    file order (pyarrow skipped them)."""
 
-    def __init__(self, columns, first_line: int, separator: str, too_long: list):
-        self.columns = columns
+    def __init__(self, path: str, offset: int, columns, first_line: int, separator: str, too_long: list):
+        self.path = path
+        self.offset = offset
+        self.columns = columns  # pyarrow Table, columns named c0, c1, ...
+        self.names = list(columns.schema.names)
+        self.text = [columns.schema.field(c).type == pa.string() for c in self.names]
+        self.num_rows = columns.num_rows
         self.first_line = first_line
         self.separator = separator
         self.too_long = too_long
+        self._numbers = {}
+
+    def is_text(self, i: int) -> bool:
+        return self.text[i]
+
+    def column(self, i: int):
+        return self.columns.column(self.names[i])
+
+    def numbers(self, i: int) -> np.ndarray:
+        """Number column ``i`` as a float64 array; pyarrow's copy is let go (the array is
+        kept for the next call)."""
+        if i not in self._numbers:
+            self._numbers[i] = self.column(i).to_numpy()
+            self.columns = self.columns.drop_columns([self.names[i]])
+        return self._numbers[i]
+
+    def text_column(self, i: int):
+        """Column ``i`` as the cells' text (read again when pyarrow read it as numbers)."""
+        if self.is_text(i):
+            return self.column(i)
+        return _read(self.path, self.offset, self.names, self.separator, {self.names[i]: pa.string()}, include=[self.names[i]]).column(0)
+
+    def row_cells(self, k: int) -> list:
+        """The cells of data row ``k``, from its line in the file (no quotes in a plain file)."""
+        with open(self.path, encoding="utf-8", newline=None) as fh:
+            fh.seek(self.offset)
+            text = next(itertools.islice(fh, k, k + 1))
+        return text.rstrip("\r\n").split(self.separator)
+
+
+#: Python's whitespace (str.strip), for pyarrow's regular expressions (RE2's \s is ASCII)
+_WHITESPACE = "[\\t\\n\\x0b\\x0c\\r\\x1c-\\x1f \\x{85}\\x{a0}\\x{1680}\\x{2000}-\\x{200a}\\x{2028}\\x{2029}\\x{202f}\\x{205f}\\x{3000}]"
+
+
+def stripped_unique(column) -> bool:
+    """Whether every cell of the text ``column`` is non-empty, unique and has no blank at
+    either end (then its cells are the ids as read)."""
+    pool = pa.system_memory_pool()  # the hash table of count_distinct is given back
+    if len(column) == 0 or pc.min(pc.utf8_length(column, memory_pool=pool)).as_py() == 0:
+        return False
+    if pc.any(pc.match_substring_regex(column, f"^{_WHITESPACE}|{_WHITESPACE}$", memory_pool=pool)).as_py():
+        return False
+    return pc.count_distinct(column, memory_pool=pool).as_py() == len(column)
+
+
+def _read(path: str, offset: int, names: list, separator: str, types: dict, threads: bool = True, handler=None, include=None):
+    with pa.OSFile(path) as fh:
+        fh.seek(offset)
+        return pa_csv.read_csv(
+            fh,
+            read_options=pa_csv.ReadOptions(column_names=names, use_threads=threads),
+            parse_options=pa_csv.ParseOptions(delimiter=separator, quote_char=False, newlines_in_values=False, ignore_empty_lines=True, invalid_row_handler=handler),
+            convert_options=pa_csv.ConvertOptions(column_types=types, null_values=[], strings_can_be_null=False, include_columns=include),
+            memory_pool=pa.system_memory_pool(),  # freed columns go back to malloc, for numpy to reuse
+        )
+
+
+_CONVERSION_COLUMN = re.compile(r"In CSV column #(\d+): CSV conversion error")
 
 
 def available() -> bool:
@@ -131,23 +196,25 @@ def read_plain(path: str, split_lines) -> tuple | None:
         return None
     lines, has_hash = scanned
     names = [f"c{i}" for i in range(n)]
+    # numbers where pyarrow reads every cell of a column (half the memory of text and no
+    # conversion after); a column it refuses is read as text (a column of names, or the
+    # column of a bad cell, which tables then finds), the others stay numbers
+    types = {c: (pa.string() if h.strip().lower() == "id" else pa.float64()) for c, h in zip(names, header)}
     invalid = []
-
-    def read(threads: bool, handler):
-        with pa.OSFile(path) as fh:
-            fh.seek(offset)
-            return pa_csv.read_csv(
-                fh,
-                read_options=pa_csv.ReadOptions(column_names=names, use_threads=threads, block_size=1 << 24),
-                parse_options=pa_csv.ParseOptions(delimiter=separator, quote_char=False, newlines_in_values=False, ignore_empty_lines=True, invalid_row_handler=handler),
-                convert_options=pa_csv.ConvertOptions(column_types={c: pa.string() for c in names}, strings_can_be_null=False, quoted_strings_can_be_null=False),
-            )
-
-    try:
-        columns = read(True, None)
-    except pa.ArrowInvalid:
+    columns = None
+    for _ in range(4):
+        try:
+            columns = _read(path, offset, names, separator, types)
+            break
+        except pa.ArrowInvalid as exc:
+            m = _CONVERSION_COLUMN.search(str(exc))
+            if m is None or int(m.group(1)) >= n:
+                break  # a row of another cell count (or worse)
+            types[names[int(m.group(1))]] = pa.string()
+    if columns is None:
+        types = {c: pa.string() for c in names}
         try:  # rows of another cell count: which, and on which lines (the row numbers need one thread)
-            columns = read(False, lambda row: (invalid.append(row), "skip")[1])
+            columns = _read(path, offset, names, separator, types, threads=False, handler=lambda row: (invalid.append(row), "skip")[1])
         except pa.ArrowInvalid:
             return None
     if columns.num_rows + len(invalid) != lines:  # blank lines were skipped: rows are not lines
@@ -157,26 +224,36 @@ def read_plain(path: str, split_lines) -> tuple | None:
         if row.actual_columns < n or row.number is None:
             return None  # a short row (legal), a blank or comment line: the exact reader
         too_long.append((line + row.number, row.actual_columns, row.text))
-    table = PlainTable(columns, line + 1, separator, too_long)
+    table = PlainTable(path, offset, columns, line + 1, separator, too_long)
     if has_hash and comment_rows(table):
         return None
     return line, header, table
 
 
 def comment_rows(table: PlainTable) -> bool:
-    """Whether a row of ``table`` is a comment line by the exact rules (its line, the cells
-    joined by the separator since a plain file has no quotes, starts with '#' after
-    blanks)."""
-    cols = table.columns.columns
+    """Whether a row of ``table`` is a comment line by the exact rules: its line (the cells
+    joined by the separator: a plain file has no quotes) starts with '#' after blanks. A
+    number column's cells are never blank and never hold '#'."""
+    text = [i for i in range(len(table.names)) if table.is_text(i)]
     mask = None
-    for col in cols:
-        m = pc.match_substring(col, "#")
+    for i in text:
+        m = pc.match_substring(table.column(i), "#")
         mask = m if mask is None else pc.or_(mask, m)
-    rows = np.flatnonzero(mask.to_numpy(zero_copy_only=False))
+    rows = np.flatnonzero(mask.to_numpy(zero_copy_only=False)) if mask is not None else np.empty(0, int)
     if not rows.size:
         return False
     picked = table.columns.take(pa.array(rows))
-    return any(table.separator.join(cells).lstrip().startswith("#") for cells in zip(*(c.to_pylist() for c in picked.columns)))
+    cells = [picked.column(c).to_pylist() if t else None for c, t in zip(table.names, table.text)]
+    for r in range(len(rows)):
+        for col in cells:
+            if col is None:
+                break  # a number first: no comment
+            if table.separator == "\t" and not col[r].strip():
+                continue  # blanks and tabs before the first cell
+            if col[r].lstrip().startswith("#"):
+                return True
+            break
+    return False
 
 
 def to_floats(column) -> np.ndarray | None:
@@ -314,11 +391,12 @@ def write_csv(fh, header, columns) -> None:
     """Write a CSV file to the binary file ``fh``: the ``header`` names, then the rows of
     ``columns``, each ``("text", strings)``, ``("shortest", floats)`` (``repr`` of each) or
     ``("fixed", floats, digits)`` (``f"{v:.{digits}f}"``), ``WRITE_CHUNK_ROWS`` rows at a
-    time. The bytes are those of Python's csv writer (QUOTE_MINIMAL, '\\n' line ends)."""
-    buf = io.StringIO()
-    writer = csv.writer(buf, lineterminator="\n")
-    writer.writerow(header)
-    fh.write(buf.getvalue().encode("utf-8"))
+    time; ``header`` None: no header row. The bytes are those of Python's csv writer
+    (QUOTE_MINIMAL, '\\n' line ends)."""
+    if header is not None:
+        buf = io.StringIO()
+        csv.writer(buf, lineterminator="\n").writerow(header)
+        fh.write(buf.getvalue().encode("utf-8"))
     n = len(columns[0][1]) if columns else 0
     if pa is None:  # pragma: no cover
         buf = io.StringIO()

@@ -49,7 +49,7 @@ class Table:
         return self.header.index(name)
 
     def __len__(self) -> int:
-        return len(self._rows) if self._plain is None else self._plain.columns.num_rows
+        return len(self._rows) if self._plain is None else self._plain.num_rows
 
     def line(self, k: int) -> int:
         """Line number of data row ``k``."""
@@ -64,23 +64,22 @@ class Table:
 
     @property
     def rows(self) -> list:
-        """(line, cells) of every data row (built from the columns on the fast reader)."""
-        if self._plain is None:
-            return self._rows
-        cells = zip(*(c.to_pylist() for c in self._plain.columns.columns))
-        return [(self._plain.first_line + k, list(row)) for k, row in enumerate(cells)]
+        """(line, cells) of every data row (a fast table is read again by the exact reader)."""
+        if self._plain is not None:
+            self._become_exact()
+        return self._rows
 
     def _cells(self, i: int) -> list:
         """Column ``i``'s cells as read, None where a row is short."""
         if self._plain is not None:
-            return self._plain.columns.column(i).to_pylist()
+            return self._plain.text_column(i).to_pylist()
         return [row[i] if i < len(row) else None for _, row in self._rows]
 
     def _check_row(self, k: int) -> None:
         """Raise _NotPlain if the fast reader's row ``k`` is no data row by the exact rules
         (a line of blank cells, which the exact reader drops)."""
         if self._plain is not None:
-            cells = [c[k].as_py() for c in self._plain.columns.columns]
+            cells = self._plain.row_cells(k)
             text = self._plain.separator.join(cells)
             if not (text.strip() and not text.lstrip().startswith("#") and any(c.strip() for c in cells)):
                 raise _NotPlain
@@ -236,8 +235,15 @@ def number_column(table: Table, name: str) -> np.ndarray:
 
 def _number_column(table: Table, name: str) -> np.ndarray:
     i = table.column(name)
-    if table._plain is not None:  # pyarrow converts the column; a problem -> the exact message of its row
-        column = table._plain.columns.column(i)
+    if table._plain is not None and not table._plain.is_text(i):  # pyarrow read the numbers
+        values = table._plain.numbers(i)
+        if np.all(np.isfinite(values)):
+            return values
+        k = int(np.flatnonzero(~np.isfinite(values))[0])
+        _number(table, k, table._plain.row_cells(k)[i], name)  # raises
+        cells = table._cells(i)
+    elif table._plain is not None:  # text: pyarrow converts it; a problem -> the exact message of its row
+        column = table._plain.column(i)
         values = fastcsv.to_floats(column)
         if values is not None and np.all(np.isfinite(values)):
             return values
@@ -284,7 +290,10 @@ def id_column(table: Table, name: str = "id") -> tuple:
 
 
 def _id_column(table: Table, name: str) -> tuple:
-    cells = table._cells(table.column(name))
+    i = table.column(name)
+    if table._plain is not None and table._plain.is_text(i) and fastcsv.stripped_unique(table._plain.column(i)):
+        return tuple(table._plain.column(i).to_pylist())
+    cells = table._cells(i)
     try:
         ids = tuple(map(str.strip, cells))
         if len(set(ids)) == len(ids) and all(ids):
