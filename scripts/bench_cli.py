@@ -1,0 +1,160 @@
+"""Benchmark of the command itself: ``dgeo convert`` on a generated INS file, next to a floor.
+
+    python scripts/bench_cli.py [--rows 1000000] [--repeat 1] [--keep DIR]
+
+Needs GNU time at /usr/bin/time for the peak memory of each subprocess (Debian: ``apt-get
+update && apt-get install -y time``); the script stops with that hint if it is missing.
+
+Generates, in a temporary folder, an INS CSV of ``--rows`` rows (ETRS89 / UTM 32N,
+EPSG:25832: ``id,time,easting,northing,height,roll,pitch,heading``, positions to the mm,
+roll and pitch of a few degrees, any heading, angles to 1e-6 deg), and a copy whose last
+line has a bad cell. Prints one JSON line:
+
+- ``rows``; ``convert_s``, ``convert_peak_mb``: ``dgeo convert INS.csv --crs EPSG:25832
+  --system bluh -o EO.csv`` as a subprocess (wall time, peak RSS from ``/usr/bin/time -v``);
+- ``pix4d_s``, ``pix4d_peak_mb``: the same with ``--to pix4d``;
+- ``bad_last_line_s``: the same command on the file with a bad cell on its last line
+  (it must fail naming that line; ``bad_last_line_message`` is its message);
+- ``floor_s``, ``floor_peak_mb``: the floor, a subprocess in which pyarrow reads the same
+  CSV and writes a CSV of the EO file's shape (id and six float columns);
+  ``ratio_to_floor`` = convert_s / floor_s;
+- ``library_s``: the library call in this process (read_ins_csv, exterior_orientation,
+  write_eo_csv).
+
+Each time is the best of ``--repeat`` runs; all are measured in this one run, so the ratio
+holds on a busy machine too.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import re
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+
+import numpy as np
+
+GNU_TIME = "/usr/bin/time"
+CRS = "EPSG:25832"
+HEADER = "id,time,easting,northing,height,roll,pitch,heading"
+
+FLOOR = """
+import sys, pyarrow as pa, pyarrow.csv as pc
+t = pc.read_csv(sys.argv[1])
+out = pa.table({"id": t["id"].cast(pa.string()), "easting": t["easting"], "northing": t["northing"], "height": t["height"],
+                "phi": t["roll"], "omega": t["pitch"], "kappa": t["heading"]})
+pc.write_csv(out, sys.argv[2])
+"""
+
+
+def make_ins_csv(path: str, rows: int, bad_last: bool = False, seed: int = 1, chunk: int = 1_000_000) -> None:
+    """An INS file of ``rows`` rows (see the module docstring), written in chunks."""
+    import pyarrow as pa
+    import pyarrow.csv as pc
+
+    rng = np.random.default_rng(seed)
+    with open(path, "wb") as fh:
+        fh.write((HEADER + "\n").encode())
+        for start in range(0, rows, chunk):
+            n = min(chunk, rows - start)
+            k = np.arange(start, start + n)
+            table = pa.table({
+                "id": pa.array(k + 1).cast(pa.string()),
+                "time": np.round(400000.0 + 0.5 * k, 3),
+                "easting": np.round(480000 + rng.uniform(0, 40000, n), 3),
+                "northing": np.round(5500000 + rng.uniform(0, 40000, n), 3),
+                "height": np.round(1000 + rng.normal(0, 20, n), 3),
+                "roll": np.round(rng.normal(0, 1.5, n), 6),
+                "pitch": np.round(rng.normal(0, 1.5, n), 6),
+                "heading": np.round(rng.uniform(0, 360, n), 6),
+            })
+            pc.write_csv(table, fh, pc.WriteOptions(include_header=False, quoting_style="none"))
+        if bad_last:  # one more line, whose heading is no number
+            fh.write(f"{rows + 1},{400000.0 + 0.5 * rows},500000.0,5520000.0,1000.0,0.5,-0.5,x\n".encode())
+
+
+def timed(argv: list) -> tuple:
+    """(wall seconds, peak RSS [MB], exit status, stderr) of ``argv`` under GNU time."""
+    start = time.perf_counter()
+    proc = subprocess.run([GNU_TIME, "-v", *argv], capture_output=True, text=True)
+    wall = time.perf_counter() - start
+    peak = re.search(r"Maximum resident set size \(kbytes\): (\d+)", proc.stderr)
+    if peak is None:
+        sys.exit(f"bench_cli: {GNU_TIME} -v gave no peak memory: {proc.stderr[-500:]}")
+    err = "\n".join(ln for ln in proc.stderr.splitlines() if not ln.startswith(("\t", "Command exited")))
+    return wall, int(peak.group(1)) / 1024.0, proc.returncode, err.strip()
+
+
+def best(argv: list, repeat: int, expect_ok: bool = True) -> tuple:
+    runs = [timed(argv) for _ in range(repeat)]
+    for _, _, code, err in runs:
+        if (code == 0) != expect_ok:
+            sys.exit(f"bench_cli: {' '.join(map(str, argv))} exited {code}: {err}")
+    wall = min(r[0] for r in runs)
+    return wall, max(r[1] for r in runs), runs[0][3]
+
+
+def library_seconds(ins_path: str, out: str, repeat: int) -> float:
+    from dgeo_graph.georef.eo import exterior_orientation
+    from dgeo_graph.io.files import read_ins_csv, write_eo_csv
+
+    times = []
+    for _ in range(repeat):
+        start = time.perf_counter()
+        ins = read_ins_csv(ins_path, CRS, "deg")
+        eo = exterior_orientation(ins, "bluh")
+        write_eo_csv(out, eo, "gon")
+        times.append(time.perf_counter() - start)
+        del ins, eo
+    return min(times)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--rows", type=int, default=1_000_000)
+    ap.add_argument("--repeat", type=int, default=1)
+    ap.add_argument("--keep", help="folder for the generated files (default: a temporary one, removed)")
+    args = ap.parse_args(argv)
+    if not (os.path.isfile(GNU_TIME) and os.access(GNU_TIME, os.X_OK)):
+        sys.exit(f"bench_cli: needs GNU time at {GNU_TIME} for peak memory; on Debian: apt-get update && apt-get install -y time")
+    folder = args.keep or tempfile.mkdtemp(prefix="dgeo-bench-cli-")
+    os.makedirs(folder, exist_ok=True)
+    try:
+        ins, bad = os.path.join(folder, "INS.csv"), os.path.join(folder, "INS_bad_last.csv")
+        make_ins_csv(ins, args.rows)
+        make_ins_csv(bad, args.rows, bad_last=True)
+        dgeo = [sys.executable, "-m", "dgeo_graph.cli", "convert"]
+        common = ["--crs", CRS, "--system", "bluh"]
+        floor_s, floor_mb, _ = best([sys.executable, "-c", FLOOR, ins, os.path.join(folder, "floor.csv")], args.repeat)
+        convert_s, convert_mb, _ = best([*dgeo, ins, *common, "-o", os.path.join(folder, "EO.csv")], args.repeat)
+        pix4d_s, pix4d_mb, _ = best([*dgeo, ins, *common, "--to", "pix4d", "-o", os.path.join(folder, "pix4d.csv")], args.repeat)
+        bad_s, _, bad_message = best([*dgeo, bad, *common, "-o", os.path.join(folder, "EO_bad.csv")], args.repeat, expect_ok=False)
+        library_s = library_seconds(ins, os.path.join(folder, "EO_library.csv"), args.repeat)
+        report = {
+            "rows": args.rows,
+            "convert_s": round(convert_s, 3),
+            "convert_peak_mb": round(convert_mb, 1),
+            "pix4d_s": round(pix4d_s, 3),
+            "pix4d_peak_mb": round(pix4d_mb, 1),
+            "bad_last_line_s": round(bad_s, 3),
+            "bad_last_line_message": bad_message.splitlines()[-1] if bad_message else "",
+            "floor_s": round(floor_s, 3),
+            "floor_peak_mb": round(floor_mb, 1),
+            "ratio_to_floor": round(convert_s / floor_s, 2),
+            "library_s": round(library_s, 3),
+            "ins_csv_mb": round(os.path.getsize(ins) / 1e6, 1),
+        }
+        print(json.dumps(report))
+    finally:
+        if not args.keep:
+            shutil.rmtree(folder, ignore_errors=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
