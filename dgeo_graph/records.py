@@ -2,7 +2,7 @@
 
 Units and frames are resolved on reading: angles are radians, positions are kept as read
 (in the columns of their CRS) *and* as geodetic lat, lon [rad], ellipsoidal height [m] on
-the CRS's own ellipsoid. Frames and names: :mod:`dgeo_graph.rotations`.
+the CRS's own ellipsoid. Frames and names: :mod:`dgeo_graph.geometry.rotations`.
 """
 
 from __future__ import annotations

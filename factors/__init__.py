@@ -6,7 +6,7 @@
   attitude observations as priors, their angle covariances mapped into Rot3's tangent space;
 * :mod:`.so3`: the SO(3) Jacobians these use.
 
-Frames and names: the conventions spec in :mod:`dgeo_graph.rotations`.
+Frames and names: the conventions spec in :mod:`dgeo_graph.geometry.rotations`.
 """
 
 from .attitude import (

@@ -14,7 +14,7 @@ The priors themselves are GTSAM's built-in C++ ``PriorFactorRot3`` with that ful
 covariance: its error is ``log(measured^T R)``, exactly the tangent of this convention,
 and a C++ factor costs no Python callback in the optimiser (DESIGN.md §4).
 
-Frames, names, angle order: :mod:`dgeo_graph.rotations` and
+Frames, names, angle order: :mod:`dgeo_graph.geometry.rotations` and
 :mod:`dgeo_graph.conventions`.
 """
 

@@ -14,7 +14,7 @@ with the variables
 
 and the constants ``image_from_body`` (T_b^B of the convention) and ``nav_from_object_i``
 (= ``object_from_nav_i^T``: T_n^E, C_n0^n', C_e^n0 and C_e^ni of the photo's position,
-precomputed by :class:`dgeo_graph.calibration.CalibrationProblem`).
+precomputed by :class:`dgeo_graph.estimate.problem.CalibrationProblem`).
 
 The error is the loop closure in INS body axes::
 

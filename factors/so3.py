@@ -10,7 +10,7 @@ pip wheels are built with ``GTSAM_ROT3_EXPMAP``, checked in the tests), and
   (GTSAM's ``Rot3.LogmapDerivative``).
 
 Written in numpy (GTSAM's functions take one vector at a time) so that they vectorise over
-photos; tested against GTSAM. Frames and names: :mod:`dgeo_graph.rotations`.
+photos; tested against GTSAM. Frames and names: :mod:`dgeo_graph.geometry.rotations`.
 """
 
 from __future__ import annotations

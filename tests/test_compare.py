@@ -1,4 +1,4 @@
-"""dgeo_graph.compare: the side-by-side report, and its claims about how large the
+"""dgeo_graph.estimate.compare: the side-by-side report, and its claims about how large the
 difference between the two methods and the linear method's true precision are, checked
 against Monte-Carlo simulation."""
 

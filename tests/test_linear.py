@@ -1,4 +1,4 @@
-"""dgeo_graph.linear: the paper's closed-form adjustment (eq. 5).
+"""dgeo_graph.estimate.linear: the paper's closed-form adjustment (eq. 5).
 
 References: the paper's printed A_i and l_i, simulation truth (datasets.lab), the closed-form
 behaviour of the first-order model on exact-rotation data (estimate = sin|e| e/|e|), and the

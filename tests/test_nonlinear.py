@@ -297,7 +297,7 @@ def paper_problem():
 
 
 def test_paper_nine_photos_nonlinear_agrees_with_linear(paper_problem):
-    """Bound derived for the difference nl - lin (see dgeo_graph.compare):
+    """Bound derived for the difference nl - lin (see dgeo_graph.estimate.compare):
 
     * model part b = (|e| - sin|e|) e/|e| (the linear solution of exact data is sin|e| u);
     * random part: both are linear in the same angle errors; the nonlinear estimate is the

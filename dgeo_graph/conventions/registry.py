@@ -26,7 +26,7 @@ class PhotoConvention:
 
     ``image_from_object(phi, omega, kappa)`` -> (..., 3, 3);
     ``angles(image_from_object)`` -> (phi, omega, kappa), raising
-    :class:`~dgeo_graph.rotations.SingularAttitudeError` at the singular configuration;
+    :class:`~dgeo_graph.errors.SingularAttitudeError` at the singular configuration;
     ``image_from_body``: T_b^B (3, 3).
     """
 

@@ -1,7 +1,7 @@
 """The angle conventions of the tools users have: Pix4D/OPF, Metashape, OpenSfM/ODM, COLMAP, DJI.
 
-Frames, names and units: the conventions spec in :mod:`dgeo_graph.rotations`; object
-frames in :mod:`dgeo_graph.geodesy`. Every convention here is a
+Frames, names and units: the conventions spec in :mod:`dgeo_graph.geometry.rotations`; object
+frames in :mod:`dgeo_graph.geometry.frames`. Every convention here is a
 :class:`~dgeo_graph.conventions.PhotoConvention` (so the chain, the calibration and the
 detective treat it like BLUH or PATB), with the image axes the tools use: the
 photogrammetric image system **x right, y top, z back** (from the scene towards the camera).

@@ -1,7 +1,7 @@
 """The paper's closed-form misalignment adjustment (paper §5, eq. 5), vectorised.
 
 For each photo i the nine elements of B_i - D_i are treated as observations of the first-
-order model B_i = M(e) D_i (:mod:`dgeo_graph.chain`): l_i = vec(B_i - D_i) (row-major,
+order model B_i = M(e) D_i (:mod:`dgeo_graph.georef.chain`): l_i = vec(B_i - D_i) (row-major,
 b11 - d11, b12 - d12, ..., b33 - d33), A_i as printed in the paper, and
 x = (sum A_i^T A_i)^-1 sum A_i^T l_i. Because M(e) - I = -[e]x, column c of B_i - D_i is
 [d_c]x e with d_c column c of D_i, which is how A_i is built here (and equals the

@@ -4,8 +4,8 @@ A :class:`CalibrationProblem` holds, for the photos present in both the INS and 
 photogrammetric data, everything the estimators need on arrays: the INS attitude
 ``nav_from_body`` (C_b^ni), the constant part of the chain ``object_from_nav`` (per
 photo), the convention and the photogrammetric angles. Estimators (this module's
-:func:`calibrate_linear`, :mod:`dgeo_graph.nonlinear`) take a problem and return a
-:class:`~dgeo_graph.results.CalibrationResult`. Frames and names: :mod:`dgeo_graph.rotations`.
+:func:`calibrate_linear`, :mod:`dgeo_graph.estimate.angle_graph`) take a problem and return a
+:class:`~dgeo_graph.estimate.result.CalibrationResult`. Frames and names: :mod:`dgeo_graph.geometry.rotations`.
 """
 
 from __future__ import annotations
