@@ -53,7 +53,8 @@ def test_a_plain_file_is_read_by_pyarrow_with_the_exact_readers_cells(tmp_path, 
         exact = tables.read_table(path)
     assert exact._plain is None
     assert table.header == exact.header and len(table) == len(exact) == 50
-    assert table.rows == exact.rows
+    assert [(line, list(cells)) for line, cells in table.rows] == [(line, list(cells)) for line, cells in exact.rows]
+    assert [line for line, _ in table.rows] == [line for line, _ in exact.rows] and table.rows[-1][0] == exact.rows[-1][0]
     np.testing.assert_array_equal(table.lines, exact.lines)
     for name in ("time", "easting", "roll"):
         np.testing.assert_array_equal(tables.number_column(table, name), tables.number_column(exact, name))

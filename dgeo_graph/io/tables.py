@@ -63,11 +63,10 @@ class Table:
         return np.arange(len(self), dtype=np.int64) + self._plain.first_line
 
     @property
-    def rows(self) -> list:
-        """(line, cells) of every data row (a fast table is read again by the exact reader)."""
-        if self._plain is not None:
-            self._become_exact()
-        return self._rows
+    def rows(self):
+        """(line, cells) of every data row; on a fast table a sequence whose cells are read
+        from the file when first used (``[line for line, _ in table.rows]`` reads none)."""
+        return self._rows if self._plain is None else _FastRows(self._plain)
 
     def _cells(self, i: int) -> list:
         """Column ``i``'s cells as read, None where a row is short."""
@@ -87,6 +86,50 @@ class Table:
     def _become_exact(self) -> None:
         self.header, self._rows = _exact_table(self.path)
         self._plain = None
+
+
+class _FastRows:
+    """The (line, cells) rows of a fast table, built on use."""
+
+    def __init__(self, plain):
+        self._plain = plain
+
+    def __len__(self) -> int:
+        return self._plain.num_rows
+
+    def __getitem__(self, k):
+        if isinstance(k, slice):
+            return [self[j] for j in range(*k.indices(len(self)))]
+        k = range(len(self))[k]
+        return self._plain.first_line + k, _FastCells(self._plain, k)
+
+    def __iter__(self):
+        first, n = self._plain.first_line, len(self)
+        return zip(range(first, first + n), (_FastCells(self._plain, k) for k in range(n)))
+
+
+class _FastCells:
+    """The cells of one row of a fast table, read from its line on first use."""
+
+    def __init__(self, plain, k: int):
+        self._plain, self._k, self._cells = plain, k, None
+
+    def _load(self) -> list:
+        if self._cells is None:
+            self._cells = self._plain.row_cells(self._k)
+        return self._cells
+
+    def __len__(self) -> int:
+        return len(self._load())
+
+    def __getitem__(self, i):
+        return self._load()[i]
+
+    def __iter__(self):
+        return iter(self._load())
+
+    def __eq__(self, other):
+        return list(self._load()) == list(other)
 
 
 def read_table(path) -> Table:
