@@ -27,13 +27,12 @@ from dgeo_graph.geometry.crs import PositionCRS
 from dgeo_graph.geometry.frames import make_object_frame
 from dgeo_graph.records import InsRecords, PhotoRecords
 from dgeo_graph.geometry.rotations import nav_from_body, roll_pitch_heading_from_nav_from_body
+from dgeo_graph.datasets import PAPER_ORIGIN  # noqa: F401  (the paper's point 0; re-exported)
 from dgeo_graph.units import from_rad, to_rad
 
 #: the paper's §6 sensor accuracies
 INS_SIGMA_DEG = (0.005, 0.005, 0.025)  # roll, pitch, heading
 PHOTO_SIGMA_GON = (0.003, 0.003, 0.011)  # phi, omega, kappa
-#: the paper's test-field origin, point 0 (Table 4), EPSG:31466 easting, northing, height
-PAPER_ORIGIN = (2580116.0, 5700085.0, 107.0)
 
 
 @dataclass(frozen=True)

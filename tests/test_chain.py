@@ -20,13 +20,14 @@ from dgeo_graph.geometry.geodesy import nav_from_ecef
 from dgeo_graph.errors import SingularAttitudeError
 from dgeo_graph.geometry.rotations import angle_between, nav_from_body, orthonormality_error, rot_z
 from dgeo_graph.units import from_rad, to_rad, wrap
+from dgeo_graph.datasets import PAPER_ORIGIN
 
 ATOL_RAD = 1e-12  # [rad] the same chain evaluated two ways
 ATOL = 1e-13  # matrix elements
 DEG = np.pi / 180.0
 CRS = PositionCRS.from_user("EPSG:31466")
-ORIGIN_EN = (2580116.0, 5700085.0)  # the paper's point 0 (Table 4)
-ORIGIN = tuple(float(v) for v in CRS.geodetic_from_positions(*ORIGIN_EN, 107.0))
+ORIGIN_EN = PAPER_ORIGIN[:2]  # the paper's point 0 (Table 4)
+ORIGIN = tuple(float(v) for v in CRS.geodetic_from_positions(*PAPER_ORIGIN))
 
 
 def epochs(n=50, seed=0, spread_m=20e3):

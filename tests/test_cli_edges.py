@@ -15,9 +15,10 @@ import pytest
 
 from dgeo_graph import __version__
 from dgeo_graph.cli import main as dgeo
+from dgeo_graph.datasets import PAPER_DIR
 
 ROOT = Path(__file__).resolve().parents[1]
-PAPER = ROOT / "datasets" / "paper"
+PAPER = PAPER_DIR
 
 
 def _project(tmp_path, extra: str) -> Path:

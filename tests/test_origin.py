@@ -15,11 +15,11 @@ import pytest
 
 from dgeo_graph.cli import main as dgeo
 from dgeo_graph.datasets import DATA_DIR
+from dgeo_graph.datasets import PAPER_ORIGIN
 
 PAPER = DATA_DIR / "paper"
 PROJECT = str(PAPER / "project.toml")
 PUBLISHED = json.loads((PAPER / "published.json").read_text())
-PAPER_ORIGIN = (2580116.0, 5700085.0, 107.0)
 CRS = "EPSG:31466"  # DHDN / Gauss-Krueger zone 2: axes northing, easting; columns easting, northing
 MISALIGNMENT_TOL_DEG = 0.005  # as tests/test_paper.py: 9 printed photos against the paper's 28
 
@@ -89,9 +89,9 @@ def test_origin_off_the_ellipsoid_is_refused(command, suffix, tmp_path, capsys):
     assert f"does not convert to a point on the ellipsoid in CRS {CRS}" in err
 
 
-def test_origin_height_out_of_range_is_refused(tmp_path, capsys):
+def test_origin_height_out_of_range_is_refused(tmp_path, capsys, paper_origin):
     out = tmp_path / "EO.csv"
-    code, err = run(["convert", PROJECT, "--origin", fmt((*PAPER_ORIGIN[:2], 1.0e6)), "-o", out], capsys)
+    code, err = run(["convert", PROJECT, "--origin", fmt((*paper_origin[:2], 1.0e6)), "-o", out], capsys)
     assert_refused(code, err, out)
     assert "height" in err and "100 km" in err
 
@@ -108,9 +108,9 @@ def test_origin_bound_is_100_km_from_the_nearest_photo(tmp_path, capsys):
     assert 139 <= km <= 141
 
 
-def test_the_papers_origin_still_reproduces_the_published_misalignment(tmp_path, capsys):
+def test_the_papers_origin_still_reproduces_the_published_misalignment(tmp_path, capsys, paper_origin):
     out = tmp_path / "RESULT.json"
-    code, err = run(["calibrate", PROJECT, "--origin", fmt(PAPER_ORIGIN), "--method", "linear", "-o", out], capsys)
+    code, err = run(["calibrate", PROJECT, "--origin", fmt(paper_origin), "--method", "linear", "-o", out], capsys)
     assert code == 0, err
     result = json.loads(out.read_text())
     np.testing.assert_allclose(result["misalignment_deg"], PUBLISHED["misalignment_deg"], atol=MISALIGNMENT_TOL_DEG, rtol=0)
