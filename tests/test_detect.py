@@ -21,9 +21,10 @@ from dgeo_graph.geometry.crs import PositionCRS
 from dgeo_graph.geometry.frames import make_object_frame
 from dgeo_graph.records import InsRecords
 from dgeo_graph.units import from_rad
+from dgeo_graph.datasets import PAPER_DIR, PAPER_ORIGIN
 
-PAPER = os.path.join(os.path.dirname(__file__), "..", "datasets", "paper")
-ORIGIN = (2580116.0, 5700085.0, 107.0)
+PAPER = str(PAPER_DIR)
+ORIGIN = PAPER_ORIGIN
 KEYS = {"system", "frame", "ins_angle_unit", "photo_angle_unit", "residual_std_gon", "misalignment_deg"}
 TRUE_E = np.radians([0.25, -0.35, 0.6])
 
