@@ -23,7 +23,9 @@ class InsRecords:
     ``roll``, ``pitch``, ``heading`` [rad] (ARINC 705, true heading); ``lat``, ``lon`` [rad],
     ``height`` [m, ellipsoidal]; ``positions`` (N, 3) as read, in ``position_crs``'s
     columns; ``sigma`` (N, 3) [rad] roll/pitch/heading standard deviations or None;
-    ``time`` (N,) [s] or None.
+    ``time`` (N,) [s] or None; ``cov`` (N, 3, 3) [rad²] the roll/pitch/heading covariance
+    when it is known in full (an orientation given as another system's angles), else None
+    (then ``sigma`` is the square root of its diagonal).
     """
 
     ids: tuple
@@ -38,6 +40,7 @@ class InsRecords:
     source: str = "<memory>"
     sigma: np.ndarray | None = None
     time: np.ndarray | None = None
+    cov: np.ndarray | None = None
 
     def __len__(self) -> int:
         return len(self.ids)
@@ -61,6 +64,7 @@ class InsRecords:
             source=self.source,
             sigma=pick(self.sigma),
             time=pick(self.time),
+            cov=pick(self.cov),
         )
 
 

@@ -109,12 +109,16 @@ def stochastic_model(problem, options: NonlinearOptions) -> StochasticModel:
     n = len(problem)
     if options.ins_sigma is not None:
         ins_sd, ins_source = np.tile(np.asarray(options.ins_sigma, float), (n, 1)), "options"
+    elif getattr(problem.ins, "cov", None) is not None:
+        _checked_sigma(problem.ins.sigma, n, "INS sigma columns", problem.ids)
+        ins_sd, ins_source = None, "records (3x3 covariance per photo, from the INS orientation's angles)"
     elif problem.ins.sigma is not None:
         ins_sd, ins_source = _checked_sigma(problem.ins.sigma, n, "INS sigma columns", problem.ids), "records"
     else:
         ins_sd, ins_source = np.tile(np.asarray(DEFAULT_INS_SIGMA), (n, 1)), "default (paper §6)"
     photo_cov, photo_source = _photo_covariance(problem, options)
-    return StochasticModel(factors.angle_covariance_from_sigma(ins_sd), photo_cov, ins_source, photo_source)
+    ins_cov = np.asarray(problem.ins.cov, float) if ins_sd is None else factors.angle_covariance_from_sigma(ins_sd)
+    return StochasticModel(ins_cov, photo_cov, ins_source, photo_source)
 
 
 # -- where angle sigmas give no rotation covariance ----------------------------------------

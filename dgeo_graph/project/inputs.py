@@ -117,8 +117,54 @@ def read_ins(settings: Settings):
 
     check_ins_source(settings)
     if settings.trajectory is not None or settings.events is not None:
+        if settings.ins_system is not None:
+            raise InputError("setting 'ins_system' applies to INS files; a trajectory holds roll, pitch, heading", key="ins_system")
         return ins_from_settings(settings)
+    if settings.ins_system is not None:
+        return ins_from_orientation(settings)
     return read_ins_csv(settings.ins, settings.crs, settings.ins_angle_unit)
+
+
+def ins_system(settings: Settings):
+    """The convention of setting 'ins_system' (a photogrammetric system: its angles with
+    the nominal mounting; yaw/pitch/roll conventions are refused: roll/pitch/heading is
+    the INS's own form)."""
+    try:
+        conv = conventions.get(settings.ins_system)
+    except (KeyError, ValueError):
+        raise InputError(
+            f"setting 'ins_system': unknown system {settings.ins_system!r}; expected one of {', '.join(conventions.names())} "
+            "(an INS file of roll, pitch, heading needs no setting 'ins_system')",
+            key="ins_system",
+        ) from None
+    return conv
+
+
+def ins_from_orientation(settings: Settings):
+    """INS records from a file of a photogrammetric system's angles (setting 'ins_system'):
+    the attitude nav_from_body each photo's angles imply with the system's nominal mounting,
+    in the object frame of setting 'frame' (:mod:`dgeo_graph.georef.ins_orientation`); the
+    angles' sigmas become a full roll/pitch/heading covariance."""
+    from dgeo_graph.geometry.frames import make_object_frame
+    from dgeo_graph.georef.ins_orientation import nav_from_body_of_orientation, roll_pitch_heading_covariance
+    from dgeo_graph.georef.origin import resolve_origin
+    from dgeo_graph.io.ins_orientation import read_ins_orientation_csv
+    from dgeo_graph.records import InsRecords
+
+    conv = ins_system(settings)
+    rec = read_ins_orientation_csv(settings.ins, settings.crs, settings.ins_angle_unit, conv.angle_names)
+    zeros = np.zeros(len(rec.ids))
+    located = InsRecords(rec.ids, zeros, zeros, zeros, rec.lat, rec.lon, rec.height, rec.positions, rec.position_crs, rec.source)
+    frame_name, origin = frame_and_origin(settings, convention(settings)) if settings.system else (settings.frame, settings.origin)
+    frame = make_object_frame(frame_name, rec.position_crs, resolve_origin(located, origin))
+    roll, pitch, heading, _ = nav_from_body_of_orientation(rec.angles, frame.object_from_nav(rec.lat, rec.lon), conv)
+    sigma = cov = None
+    if rec.sigma is not None:
+        from dgeo_graph.factors.attitude import angle_covariance_from_sigma
+
+        cov = roll_pitch_heading_covariance(rec.angles, angle_covariance_from_sigma(rec.sigma), roll, pitch, heading, conv)
+        sigma = np.sqrt(np.diagonal(cov, axis1=-2, axis2=-1))
+    return dataclasses.replace(located, roll=roll, pitch=pitch, heading=heading, sigma=sigma, time=rec.time, cov=cov)
 
 
 def ins_from_settings(settings: Settings):
