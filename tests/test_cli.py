@@ -9,10 +9,10 @@ import sys
 import pytest
 
 from dgeo_graph import cli
-from dgeo_graph.datasets import DATA_DIR
+from dgeo_graph.datasets import PAPER_DIR, PAPER_ORIGIN
 
-PAPER = DATA_DIR / "paper"
-ORIGIN = "2580116.0,5700085.0,107.0"
+PAPER = PAPER_DIR
+ORIGIN = ",".join(str(v) for v in PAPER_ORIGIN)
 
 
 @pytest.fixture()
@@ -576,3 +576,29 @@ def test_a_huge_cell_is_cut_in_the_message(paper_copy, tmp_path, capsys):
     edit(ins, lambda ls: ls[:2] + [ls[2].replace("-1.45", "x" * 5000, 1)] + ls[3:])
     err = run_failing(calibrate_argv(ins, photo, tmp_path / "R.json"), capsys, tmp_path / "R.json")
     assert "(5000 characters) is not a number" in err and len(err) < 400, err
+
+
+@pytest.mark.parametrize("level, critical", [("per-test", 3.29), ("block", 4.28)])
+def test_snooping_level_flag_and_project_key(tmp_path, capsys, level, critical):
+    """--snooping-level (or snooping_level in a project file): RESULT.json and the summary
+    give the level, the critical |w| and the false alarms it expects beside those flagged."""
+    out = tmp_path / "R.json"
+    assert cli.main(["calibrate", str(PAPER / "project.toml"), "--method", "nonlinear", "--snooping-level", level, "-o", str(out)]) == 0
+    stdout = capsys.readouterr().out
+    snoop = json.loads(out.read_text())["snooping"]
+    assert snoop["level"] == level and snoop["tests"] == 54 and snoop["critical_w"] == pytest.approx(critical, abs=0.005)
+    assert snoop["flagged_photos"] == 0
+    assert snoop["expected_false_alarms"] == pytest.approx(54 * snoop["alpha_test"])
+    assert f"data snooping       {level} level, |w| > {critical:.3g} on 54 tests" in stdout and "false alarm(s) expected, 0 photo(s) flagged" in stdout
+    project = tmp_path / "p.toml"
+    project.write_text((PAPER / "project.toml").read_text().replace('method = "linear"', f'method = "nonlinear"\nsnooping_level = "{level}"').replace('"table', f'"{PAPER}/table'))
+    assert cli.main(["calibrate", str(project), "-o", str(out)]) == 0
+    assert json.loads(out.read_text())["snooping"]["level"] == level
+
+
+def test_snooping_level_is_checked(tmp_path, capsys):
+    with pytest.raises(SystemExit):
+        cli.main(["calibrate", str(PAPER / "project.toml"), "--method", "nonlinear", "--snooping-level", "global", "-o", str(tmp_path / "R.json")])
+    assert "--snooping-level" in capsys.readouterr().err
+    assert cli.main(["calibrate", str(PAPER / "project.toml"), "--snooping-level", "block", "-o", str(tmp_path / "R.json")]) == 1
+    assert "--snooping-level" in capsys.readouterr().err and not (tmp_path / "R.json").exists()

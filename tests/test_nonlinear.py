@@ -674,3 +674,106 @@ def test_a_gtsam_runtime_error_is_one_line(tmp_path, capsys, monkeypatch):
     assert len(err.splitlines()) == 1 and "Traceback" not in err, err
     assert "could not be solved" in err and "GTSAM: Indeterminate linear system" in err
     assert not out.exists()
+
+
+# -- data snooping levels on a big block ------------------------------------------------
+
+BIG = dict(n_strips=40, per_strip=50)  # 2 000 photos, 12 000 tested observations
+SEEDS = range(10)
+
+
+def big_block(seed):
+    return problem_of(simulate_lab(np.random.default_rng(seed), **BIG))
+
+
+def test_per_test_level_false_alarms_match_alpha():
+    """Baarda's alpha0 = 0.1 % per test on clean 2 000-photo blocks: m * alpha0 = 12 tests
+    exceed 3.29 per block on average (reported as expected_false_alarms); over 10 blocks
+    the count lies in [60, 180], a two-sided band around 120 of +-4.5 sd (one photo's six
+    tests are correlated: the variance measured is ~1.5x Poisson's). The photos flagged are
+    at most the tests exceeded."""
+    exceeded = flagged = 0
+    for seed in SEEDS:
+        result = calibrate_nonlinear(big_block(seed), NonlinearOptions(snooping_level="per-test"))
+        level, snoop = result.diagnostics.snooping_level, result.diagnostics.snooping
+        assert level.level == "per-test" and level.critical == 3.29 and level.tests == 12000
+        assert level.expected_false_alarms == pytest.approx(12.0)
+        w = np.abs(np.concatenate([snoop.w_a.ravel(), snoop.w_b.ravel()]))
+        exceeded += int(np.sum(w > 3.29))
+        flagged += len(result.blunders)
+    assert 60 <= exceeded <= 180
+    assert flagged <= exceeded
+
+
+def test_block_level_excludes_no_clean_photo():
+    """Sidak's level for the block (0.1 %): a false alarm on one clean block has probability
+    0.001, so 10 blocks with exclude_blunders expect 0.01 false exclusions: at most 1
+    allowed (P(>= 2) ~ 5e-5)."""
+    excluded = 0
+    for seed in SEEDS:
+        result = calibrate_nonlinear(big_block(seed), NonlinearOptions(exclude_blunders=True))
+        level = result.diagnostics.snooping_level
+        assert level.level == "block" and level.tests == 12000
+        assert level.expected_false_alarms == pytest.approx(0.001, rel=1e-3)
+        assert 5.3 < level.critical < 5.4
+        excluded += len(result.diagnostics.excluded)
+    assert excluded <= 1
+
+
+@pytest.mark.parametrize("kernel", [None, "huber"])
+def test_block_level_finds_ten_percent_blunders(kernel):
+    """200 of 2 000 photos (10 %) with 0.1-0.2 gon (16-32 sigma) gross errors in phi or
+    omega: the block level (critical |w| 5.36) excludes exactly them."""
+    rng = np.random.default_rng(7)
+    sim = simulate_lab(rng, **BIG)
+    n = len(sim.photo.ids)
+    bad = rng.choice(n, n // 10, replace=False)
+    angles = sim.photo.angles.copy()
+    angles[bad, rng.integers(0, 2, bad.size)] += to_rad(rng.uniform(0.1, 0.2, bad.size) * rng.choice([-1, 1], bad.size), "gon")
+    problem = problem_of(dataclasses.replace(sim, photo=dataclasses.replace(sim.photo, phi=angles[:, 0], omega=angles[:, 1], kappa=angles[:, 2])))
+    result = calibrate_nonlinear(problem, NonlinearOptions(robust=kernel, exclude_blunders=True))
+    assert set(result.diagnostics.excluded) == {problem.ids[i] for i in bad}
+    assert result.diagnostics.snooping_level.level == "block"
+    assert z_max(result, sim.truth["misalignment"]) < 3.0
+
+
+def test_snooping_levels_are_sidak_and_baarda():
+    from scipy.stats import norm
+
+    from dgeo_graph.estimate.statistics import snooping_level
+
+    for m in (6, 54, 12000, 6_000_000):
+        level = snooping_level("block", m)
+        assert level.alpha_test == pytest.approx(1 - (1 - 0.001) ** (1 / m), rel=1e-9)
+        assert level.critical == pytest.approx(norm.isf(level.alpha_test / 2), rel=1e-12)
+        assert level.expected_false_alarms == pytest.approx(-m * np.expm1(np.log1p(-0.001) / m), rel=1e-9)
+    assert snooping_level("per-test", 54).critical == 3.29
+    given = snooping_level("block", 54, threshold=3.0)
+    assert given.level == "threshold" and given.critical == 3.0 and given.alpha_test == pytest.approx(2 * norm.sf(3.0))
+
+
+def test_blunder_threshold_overrides_the_level(blundered):
+    problem = blundered[0]
+    result = calibrate_nonlinear(problem, NonlinearOptions(blunder_threshold=3.0, snooping_level="block"))
+    assert result.diagnostics.blunder_threshold == 3.0 and result.diagnostics.snooping_level.level == "threshold"
+    out = calibration_json(result)
+    assert out["blunder_threshold"] == 3.0 and out["snooping"]["level"] == "threshold"
+    assert out["snooping"]["flagged_photos"] == len(result.blunders)
+
+
+def test_snooping_does_not_import_scipy_stats():
+    """scipy.stats costs 0.7 s to import: the critical values come from scipy.special."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, numpy as np\n"
+        "from dgeo_graph.datasets.lab import simulate_lab\n"
+        "from dgeo_graph.estimate.problem import make_problem\n"
+        "from dgeo_graph.estimate.angle_graph import calibrate_nonlinear\n"
+        "s = simulate_lab(np.random.default_rng(0))\n"
+        "r = calibrate_nonlinear(make_problem(s.ins, s.photo, s.system, s.frame, origin=s.origin))\n"
+        "assert r.diagnostics.snooping_level.level == 'block'\n"
+        "print('scipy.stats' in sys.modules)\n"
+    )
+    assert subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.strip() == "False"

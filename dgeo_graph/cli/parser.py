@@ -71,6 +71,7 @@ def add_common(p: argparse.ArgumentParser, *, positional: str, output_help: str 
 
 
 def add_nonlinear(p: argparse.ArgumentParser):
+    from dgeo_graph.estimate.statistics import SNOOPING_LEVELS
     from dgeo_graph.factors import ROBUST_KERNELS
 
     g = p.add_argument_group("nonlinear estimator")
@@ -85,8 +86,17 @@ def add_nonlinear(p: argparse.ArgumentParser):
     g.add_argument("--photo-sigma-unit", choices=ANGLE_UNITS, help="unit of --photo-sigma (default gon)")
     g.add_argument("--robust", choices=tuple(ROBUST_KERNELS), help="robust kernel (default none: least squares)")
     g.add_argument("--robust-threshold", type=float, metavar="K", help="robust kernel threshold (normalised residual; default 2.8)")
-    g.add_argument("--exclude-blunders", action="store_true", default=None, help="re-adjust without the photos data snooping flags (default off)")
-    g.add_argument("--blunder-threshold", type=float, metavar="W", help="critical normalised residual for the blunder report (default 3.29)")
+    g.add_argument(
+        "--exclude-blunders", action="store_true", default=None,
+        help="re-adjust without the photos data snooping flags (least squares: one at a time, worst first, only while the worst |w| exceeds "
+        "the critical value; robust: those flagged; then again until none is; default off)",
+    )  # fmt: skip
+    g.add_argument(
+        "--snooping-level", choices=SNOOPING_LEVELS,
+        help="level of the data-snooping tests: block (default; Sidak, 0.1 %% for the whole block: critical |w| 4.3 on 9 photos, 5.6 on 10 000) "
+        "or per-test (Baarda, alpha0 = 0.1 %% per test, |w| > 3.29: earlier results)",
+    )  # fmt: skip
+    g.add_argument("--blunder-threshold", type=float, metavar="W", help="critical normalised residual |w|; overrides --snooping-level (default: from the level)")
 
 
 def add_trajectory_flags(p: argparse.ArgumentParser, *, required: bool = False):

@@ -37,8 +37,9 @@ paper's sign (photogrammetric angle - angle from the INS and e), s0, iterations,
 convergence, and Baarda data snooping (:mod:`dgeo_graph.estimate.statistics`): normalised
 residuals ``w = (observation - adjusted) / sigma`` of each photo's three photogrammetric
 and three INS angles, with the redundancy taken into account (:func:`data_snooping`); a
-photo with ``max |w| > blunder_threshold`` is reported, and removed with
-``exclude_blunders``.
+photo with ``max |w|`` above the critical value of the snooping level (per test, or for
+the whole block: :class:`~dgeo_graph.estimate.options.NonlinearOptions`) is reported, and
+removed with ``exclude_blunders`` by the rule stated there.
 
 Frames and names: :mod:`dgeo_graph.geometry.rotations`; radians inside.
 """
@@ -359,17 +360,20 @@ class _Rounds:
     adjusted: CalibrationProblem  # the photos of the last adjustment
     adjustment: _Adjustment
     snooping: statistics.Snooping
-    flagged: np.ndarray  # indices into ``adjusted`` with max |w| > threshold
+    flagged: np.ndarray  # indices into ``adjusted`` with max |w| > the critical value
     excluded: list  # indices into the full problem, in the order removed
     rounds: int
     iterations_total: int
+    level: statistics.SnoopingLevel  # fixed in the first round, from the whole block
 
 
-def _blunders_to_remove(sub: CalibrationProblem, adj: _Adjustment, model: StochasticModel, flagged, options: NonlinearOptions) -> np.ndarray:
+def _blunders_to_remove(sub: CalibrationProblem, adj: _Adjustment, model: StochasticModel, flagged, options: NonlinearOptions, critical: float) -> np.ndarray:
+    """The exclusion rule of :class:`~dgeo_graph.estimate.options.NonlinearOptions`."""
     if options.robust is None:
-        # least squares: one at a time, worst first, on the linearised model; then the
-        # graph re-adjusts without them all and the test is repeated
-        return np.array(iterative_data_snooping(sub, adj.misalignment, model, options.blunder_threshold, MIN_PHOTOS), dtype=int)
+        # least squares: one at a time, worst first, on the linearised model, only while
+        # the worst |w| exceeds the critical value; then the graph re-adjusts without them
+        # all and the test is repeated
+        return np.array(iterative_data_snooping(sub, adj.misalignment, model, critical, MIN_PHOTOS), dtype=int)
     # the robust estimate was not distorted by the blunders: all flagged at once
     return flagged[: max(len(sub) - MIN_PHOTOS, 0)]
 
@@ -381,6 +385,7 @@ def _adjust_and_snoop(problem: CalibrationProblem, model_all: StochasticModel, i
     active = np.arange(n_all)
     excluded: list = []
     iterations_total = rounds = 0
+    level = None
     while True:
         sub = problem if len(active) == n_all else problem.subset(active)
         model = model_all if len(active) == n_all else model_all.take(active)
@@ -388,16 +393,18 @@ def _adjust_and_snoop(problem: CalibrationProblem, model_all: StochasticModel, i
         iterations_total += adj.iterations
         rounds += 1
         snoop = data_snooping(sub, adj.misalignment, model)
-        flagged = np.flatnonzero(np.nan_to_num(snoop.w_max, nan=0.0) > options.blunder_threshold)
+        if level is None:  # the level of the whole block's tests, kept through the rounds
+            level = options.level(statistics.tests_of(snoop))
+        flagged = np.flatnonzero(np.nan_to_num(snoop.w_max, nan=0.0) > level.critical)
         if not options.exclude_blunders or flagged.size == 0:
             break
-        remove = _blunders_to_remove(sub, adj, model, flagged, options)
+        remove = _blunders_to_remove(sub, adj, model, flagged, options, level.critical)
         if remove.size == 0:
             break
         excluded.extend(int(active[i]) for i in remove)
         active = np.delete(active, remove)
         initial = adj.misalignment
-    return _Rounds(sub, adj, snoop, flagged, excluded, rounds, iterations_total)
+    return _Rounds(sub, adj, snoop, flagged, excluded, rounds, iterations_total, level)
 
 
 def frame_orthonormality_error(problem: CalibrationProblem) -> float:
@@ -416,7 +423,8 @@ def _diagnostics(problem: CalibrationProblem, run: _Rounds, model_all: Stochasti
         stochastic=model_all,
         robust=options.robust,
         robust_threshold=options.kernel_threshold,
-        blunder_threshold=float(options.blunder_threshold),
+        blunder_threshold=float(run.level.critical),
+        snooping_level=run.level,
         snooping=run.snooping,
         excluded=excluded.ids,
         excluded_residuals=excluded.residuals(adj.misalignment, "exact") if len(excluded) else np.zeros((0, 3)),

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from dgeo_graph import factors
-from dgeo_graph.estimate.statistics import BAARDA_THRESHOLD
+from dgeo_graph.estimate.statistics import BAARDA_THRESHOLD, BLOCK_ALPHA, SNOOPING_LEVELS, SnoopingLevel, snooping_level  # noqa: F401
 from dgeo_graph.units import to_rad
 
 #: the robust kernels the priors accept (the factors' own table of GTSAM m-estimators)
@@ -39,6 +39,16 @@ DEFAULT_ROBUST_THRESHOLD = {kernel: 2.8 for kernel in ROBUST_KERNELS}
 LS_STEP_TOL = 1e-6
 ROBUST_STEP_TOL = 1e-4
 
+#: the level data snooping tests at unless told otherwise (setting ``snooping_level``):
+#: ``block``, Sidak's level alpha_block = 0.1 % for the whole block. Chosen over Baarda's
+#: per-test alpha0 = 0.1 % (3.29, ``per-test``, which reproduces earlier results) because
+#: the command calibrates whole flights: per test, a clean block of n photos (6n tests)
+#: draws ~0.4 % of its photos as "blunders" (42 of 10 000) and ``exclude_blunders`` would
+#: delete them; at the block level the probability of a single false alarm stays 0.1 % at
+#: any size. The price is power: the critical |w| is 4.3 on 9 photos, 4.5 on 28, 5.4 on
+#: 2 000, 5.6 on 10 000.
+DEFAULT_SNOOPING_LEVEL = "block"
+
 #: fewest photos a blunder exclusion may leave (r = 3n - 3 must stay > 0 with margin)
 MIN_PHOTOS = 3
 
@@ -57,8 +67,18 @@ class NonlinearOptions:
     the photos the data snooping flags (least squares: Baarda's iterative snooping, one at a
     time, worst first, on the linearised model, then a graph re-adjustment without them;
     robust: all flagged at once, the robust estimate was not distorted by them), until none
-    is flagged. ``blunder_threshold``: critical |w| (default :data:`BAARDA_THRESHOLD`).
-    ``max_iterations``: LM linearisations per adjustment.
+    is flagged. ``snooping_level``: the level of the tests (:data:`SNOOPING_LEVELS`,
+    default :data:`DEFAULT_SNOOPING_LEVEL`), ``block_alpha`` the block's level for
+    ``block`` (default :data:`BLOCK_ALPHA` = 0.1 %); ``blunder_threshold``: a critical |w|
+    that overrides the level (None: from the level). ``max_iterations``: LM
+    linearisations per adjustment.
+
+    The exclusion rule (never more than the evidence supports): the critical value c is
+    fixed once, from the level and the m observations of the whole block; least squares
+    removes one photo at a time, the worst first, and only while the worst |w| of the
+    photos left (x re-estimated without the removed ones) exceeds c; robust removes the
+    photos flagged at c; either then re-adjusts and tests again, until no photo exceeds c.
+    At least :data:`MIN_PHOTOS` photos always remain.
     """
 
     ins_sigma: tuple | None = None
@@ -66,8 +86,10 @@ class NonlinearOptions:
     robust: str | None = None
     robust_threshold: float | None = None
     exclude_blunders: bool = False
-    blunder_threshold: float = BAARDA_THRESHOLD
+    blunder_threshold: float | None = None
     max_iterations: int = 100
+    snooping_level: str = DEFAULT_SNOOPING_LEVEL
+    block_alpha: float = BLOCK_ALPHA
 
     def __post_init__(self):
         for name in ("ins_sigma", "photo_sigma"):
@@ -80,8 +102,12 @@ class NonlinearOptions:
             raise ValueError(f"unknown robust kernel {self.robust!r}; expected one of {', '.join(ROBUST_KERNELS)}")
         if self.robust_threshold is not None and not (self.robust_threshold > 0):
             raise ValueError(f"robust_threshold must be positive, got {self.robust_threshold!r}")
-        if not (self.blunder_threshold > 0):
+        if self.blunder_threshold is not None and not (self.blunder_threshold > 0):
             raise ValueError(f"blunder_threshold must be positive, got {self.blunder_threshold!r}")
+        if self.snooping_level not in SNOOPING_LEVELS:
+            raise ValueError(f"unknown snooping level {self.snooping_level!r}; expected one of {', '.join(SNOOPING_LEVELS)}")
+        if not (0.0 < self.block_alpha < 1.0):
+            raise ValueError(f"block_alpha must lie in (0, 1), got {self.block_alpha!r}")
         if int(self.max_iterations) < 1:
             raise ValueError(f"max_iterations must be at least 1, got {self.max_iterations!r}")
 
@@ -91,6 +117,11 @@ class NonlinearOptions:
         if self.robust is None:
             return None
         return float(self.robust_threshold) if self.robust_threshold is not None else DEFAULT_ROBUST_THRESHOLD[self.robust]
+
+    def level(self, tests: int) -> SnoopingLevel:
+        """The :class:`~dgeo_graph.estimate.statistics.SnoopingLevel` of these options on
+        ``tests`` observations (``blunder_threshold``, when set, overrides the level)."""
+        return snooping_level(self.snooping_level, tests, self.block_alpha, self.blunder_threshold)
 
     @property
     def step_tol(self) -> float:

@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from dgeo_graph.estimate.statistics import GlobalTest, Snooping
+from dgeo_graph.estimate.statistics import GlobalTest, Snooping, SnoopingLevel
 from dgeo_graph.estimate.stochastic import StochasticModel
 from dgeo_graph.units import from_rad
 
@@ -46,7 +46,8 @@ class NonlinearDiagnostics:
       without redundancy);
     * ``stochastic``: the sigmas used, for all photos given (with their sources);
     * ``robust``, ``robust_threshold``: the kernel and its k (None for least squares);
-      ``blunder_threshold``: the critical |w|;
+      ``blunder_threshold``: the critical |w|; ``snooping_level``: the level it comes from
+      (tests m, alpha per test, the false alarms m * alpha expected on this block);
     * ``snooping``: normalised residuals and redundancy numbers of the adjusted photos (the
       result's ``photo_ids`` order; ``w_a``/``redundancy_a`` photo angles, ``w_b``/
       ``redundancy_b`` INS roll, pitch, heading);
@@ -76,6 +77,7 @@ class NonlinearDiagnostics:
     optimizer_initial_error: float
     optimizer_final_error: float
     frame_orthonormality_error: float = 0.0
+    snooping_level: SnoopingLevel | None = None
 
     @property
     def misalignment_std_scaled(self) -> np.ndarray:
@@ -185,7 +187,17 @@ def blunder_warning(result) -> str | None:
         parts.append(f"{len(d.excluded)} excluded ({_ids(d.excluded)})")
     if kept:
         parts.append(f"{len(kept)} flagged and kept ({_ids(kept)})")
-    return f"data snooping (max |w| > {d.blunder_threshold:.3g}): {'; '.join(parts)}"
+    text = f"data snooping (max |w| > {d.blunder_threshold:.3g}{_level_text(d.snooping_level)}): {'; '.join(parts)}"
+    level = d.snooping_level
+    if level is not None and level.level != "block" and level.expected_false_alarms >= 1:
+        text += "; setting 'snooping_level' = block tests at 0.1 % for the whole block"
+    return text
+
+
+def _level_text(level) -> str:
+    if level is None:
+        return ""
+    return f", {level.level} level, {level.expected_false_alarms:.2g} false alarm(s) expected on {level.tests} tests"
 
 
 def ignored_sigma_warning(result, problem) -> str | None:

@@ -21,6 +21,83 @@ import numpy as np
 #: Baarda's critical value of |w| for a significance level alpha0 = 0.1 % (two-sided)
 BAARDA_THRESHOLD = 3.29
 
+#: the levels data snooping tests at (setting ``snooping_level``):
+#: ``per-test``: each normalised residual at alpha0 = :data:`PER_TEST_ALPHA` (Baarda's
+#: 3.29); on m tests of a clean block m * alpha0 false alarms are expected (6 observations
+#: per photo: 10 000 photos are 60 000 tests, 60 expected, ~42 photos flagged).
+#: ``block``: Sidak's level for the whole block, alpha_test = 1 - (1 - alpha_block)^(1/m)
+#: with m the number of observations tested and alpha_block = :data:`BLOCK_ALPHA`: the
+#: probability of any false alarm on a clean block is at most alpha_block whatever its
+#: size (the tests of one photo are correlated, which makes it smaller still).
+SNOOPING_LEVELS = ("per-test", "block")
+PER_TEST_ALPHA = 0.001
+BLOCK_ALPHA = 0.001
+
+
+def critical_normalised_residual(alpha_test: float) -> float:
+    """Two-sided critical |w| of a standard normal test at ``alpha_test``: Phi^-1(1 -
+    alpha/2), as ``scipy.stats.norm.isf(alpha/2)``, computed by scipy.special.ndtri (as
+    -ndtri(alpha/2), exact for tiny alpha; scipy.stats costs 0.7 s to import)."""
+    from scipy.special import ndtri  # imported on use: no scipy cost for the linear method
+
+    return float(-ndtri(0.5 * float(alpha_test)))
+
+
+def alpha_of_critical(critical: float) -> float:
+    """The two-sided level alpha = 2 Phi(-c) of a critical |w| c."""
+    from scipy.special import ndtr
+
+    return float(2.0 * ndtr(-float(critical)))
+
+
+def sidak_alpha(alpha_block: float, tests: int) -> float:
+    """Per-test level 1 - (1 - alpha_block)^(1/m) that keeps the probability of any false
+    alarm among ``tests`` = m independent tests at ``alpha_block`` (computed with expm1/log1p:
+    exact for m in the millions)."""
+    m = max(int(tests), 1)
+    return float(-math.expm1(math.log1p(-float(alpha_block)) / m))
+
+
+@dataclass(frozen=True)
+class SnoopingLevel:
+    """The level data snooping tested at on one block.
+
+    ``level``: ``per-test``, ``block`` or ``threshold`` (a critical |w| given directly);
+    ``tests``: m, the observations tested (finite w); ``alpha_test``: each test's two-sided
+    level; ``critical``: the critical |w|; ``alpha_block``: the block's level (``block``),
+    else None. ``expected_false_alarms`` = m * alpha_test, the number of tests a clean block
+    exceeds on average (the photos flagged are at most that many, as one photo's tests are
+    correlated).
+    """
+
+    level: str
+    tests: int
+    alpha_test: float
+    critical: float
+    alpha_block: float | None = None
+
+    @property
+    def expected_false_alarms(self) -> float:
+        return self.tests * self.alpha_test
+
+
+def snooping_level(level: str, tests: int, alpha_block: float = BLOCK_ALPHA, threshold: float | None = None) -> SnoopingLevel:
+    """The :class:`SnoopingLevel` of ``level`` (:data:`SNOOPING_LEVELS`) on ``tests``
+    observations; ``threshold`` (a critical |w|) overrides the level."""
+    if threshold is not None:
+        return SnoopingLevel("threshold", int(tests), alpha_of_critical(threshold), float(threshold))
+    if level == "per-test":
+        return SnoopingLevel("per-test", int(tests), PER_TEST_ALPHA, BAARDA_THRESHOLD)
+    if level == "block":
+        alpha = sidak_alpha(alpha_block, tests)
+        return SnoopingLevel("block", int(tests), alpha, critical_normalised_residual(alpha), float(alpha_block))
+    raise ValueError(f"unknown snooping level {level!r}; expected one of {', '.join(SNOOPING_LEVELS)}")
+
+
+def tests_of(snooping: "Snooping") -> int:
+    """m: the observations data snooping tested (finite normalised residuals)."""
+    return int(np.count_nonzero(np.isfinite(snooping.w_a)) + np.count_nonzero(np.isfinite(snooping.w_b)))
+
 
 @dataclass(frozen=True)
 class GaussHelmertTerms:

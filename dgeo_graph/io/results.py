@@ -93,6 +93,22 @@ def global_test_json(test) -> dict | None:
     return {"s0_squared": test.s0_squared, "alpha": test.alpha, "interval": list(test.interval), "passed": test.passed, "verdict": test.verdict}
 
 
+def snooping_level_json(level, flagged: int) -> dict | None:
+    """The level data snooping tested at (a :class:`~dgeo_graph.estimate.statistics.SnoopingLevel`)
+    beside the photos it flagged: ``expected_false_alarms`` = tests * alpha_test."""
+    if level is None:
+        return None
+    return {
+        "level": level.level,
+        "alpha_block": level.alpha_block,
+        "alpha_test": level.alpha_test,
+        "tests": level.tests,
+        "critical_w": level.critical,
+        "expected_false_alarms": level.expected_false_alarms,
+        "flagged_photos": int(flagged),
+    }
+
+
 def diagnostics_json(result) -> dict:
     """The nonlinear keys of RESULT.json from ``result.diagnostics``."""
     d = result.diagnostics
@@ -106,6 +122,7 @@ def diagnostics_json(result) -> dict:
         "sigmas": sigmas_json(d.stochastic),
         "robust": None if d.robust is None else {"kernel": d.robust, "threshold": d.robust_threshold, "applied_to": "norm of each prior's whitened 3-vector"},
         "blunder_threshold": d.blunder_threshold,
+        "snooping": snooping_level_json(d.snooping_level, len(result.blunders)),
         "normalised_residuals": [
             {"id": pid, "w_photo": wp, "w_ins": wi, "redundancy_photo": rp, "redundancy_ins": ri}
             for pid, wp, wi, rp, ri in zip(result.photo_ids, snoop.w_a, snoop.w_b, snoop.redundancy_a, snoop.redundancy_b)
@@ -198,6 +215,7 @@ def _nonlinear_stats(nl) -> dict:
         "blunders": list(nl.blunders),
         "excluded": [] if d is None else list(d.excluded),
         "sigmas": None if d is None else sigmas_json(d.stochastic),
+        "snooping": None if d is None else snooping_level_json(d.snooping_level, len(nl.blunders)),
         "global_test": None if d is None else global_test_json(d.global_test),
     }
 
@@ -214,6 +232,11 @@ def _variance_note(var_diff, var_lin) -> str | None:
     )
 
 
+def nl_threshold(result, options) -> float | None:
+    d = result.diagnostics
+    return d.blunder_threshold if d is not None else options.blunder_threshold
+
+
 def comparison_json(comparison) -> dict:
     """COMPARE.json of a :class:`~dgeo_graph.estimate.compare.Comparison`."""
     c = comparison
@@ -228,7 +251,9 @@ def comparison_json(comparison) -> dict:
             "robust": options.robust,
             "robust_threshold": options.kernel_threshold,
             "exclude_blunders": options.exclude_blunders,
-            "blunder_threshold": options.blunder_threshold,
+            "snooping_level": options.snooping_level,
+            # the critical |w| used (the level's, or the one given)
+            "blunder_threshold": nl_threshold(c.nonlinear, options),
         },
         "linear": _stats(c.linear),
         "nonlinear": _nonlinear_stats(c.nonlinear),
@@ -324,7 +349,9 @@ def comparison_table(report: dict) -> str:
         lines.append(f"  photo sigma {', '.join(names)}: {triple(sig.get('photo_sigma_gon'), 'gon')} [{sig.get('photo_sigma_source')}]")
     blunders = ", ".join(str(b) for b in nl["blunders"]) or "none"
     excluded = ", ".join(str(b) for b in nl["excluded"])
-    lines.append(f"  blunders (max |w| > {report['options']['blunder_threshold']:g}): {blunders}" + (f"; excluded: {excluded}" if excluded else ""))
+    snoop = nl.get("snooping") or {}
+    level = f", {snoop['level']} level: {snoop['expected_false_alarms']:.2g} false alarm(s) expected on {snoop['tests']} tests" if snoop else ""
+    lines.append(f"  blunders (max |w| > {report['options']['blunder_threshold']:.3g}{level}): {blunders}" + (f"; excluded: {excluded}" if excluded else ""))
     return "\n".join(lines)
 
 

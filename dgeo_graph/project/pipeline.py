@@ -139,7 +139,7 @@ def nonlinear_options(settings: Settings):
     for key, unit in (("ins_sigma", settings.ins_sigma_unit), ("photo_sigma", settings.photo_sigma_unit)):
         if getattr(settings, key) is not None:
             kwargs[key] = tuple(float(v) for v in to_rad(getattr(settings, key), unit))
-    for key in ("robust", "robust_threshold", "blunder_threshold"):
+    for key in ("robust", "robust_threshold", "blunder_threshold", "snooping_level"):
         if getattr(settings, key) is not None:
             kwargs[key] = getattr(settings, key)
     if settings.exclude_blunders:
@@ -211,6 +211,12 @@ def summary(result, problem) -> str:
         )
     if result.iterations is not None:
         lines.append(f"iterations {result.iterations}, converged {result.converged}")
+    level = getattr(getattr(result, "diagnostics", None), "snooping_level", None)
+    if level is not None:
+        lines.append(
+            f"data snooping       {level.level} level, |w| > {level.critical:.3g} on {level.tests} tests: "
+            f"{level.expected_false_alarms:.2g} false alarm(s) expected, {len(result.blunders)} photo(s) flagged"
+        )
     if result.blunders:
         lines.append(f"blunders: {', '.join(result.blunders)}")
     # warnings are not part of the summary: they go to stderr and RESULT.json (result.warnings)

@@ -31,6 +31,7 @@ from dgeo_graph.geometry.frames import OBJECT_FRAMES
 from dgeo_graph.errors import InputError
 
 from dgeo_graph.factors import ROBUST_KERNELS
+from dgeo_graph.estimate.statistics import SNOOPING_LEVELS
 from dgeo_graph.georef.misalignment import MISALIGNMENT_MODELS
 from dgeo_graph.units import ANGLE_UNITS
 from dgeo_graph.values import finite_numbers
@@ -69,6 +70,7 @@ class Settings:
     robust_threshold: float | None = None
     exclude_blunders: bool = False
     blunder_threshold: float | None = None
+    snooping_level: str | None = None  # None: the estimator's default (block)
     # trajectories and exports
     trajectory: str | None = None
     events: str | None = None
@@ -110,6 +112,7 @@ SCHEMA = {
     "robust_threshold": ("float", None),
     "exclude_blunders": ("bool", None),
     "blunder_threshold": ("float", None),
+    "snooping_level": ("str", SNOOPING_LEVELS),
     "trajectory": ("path", None),
     "events": ("path", None),
     "format": ("str", TRAJECTORY_FORMATS),
@@ -144,7 +147,8 @@ def _check(where: str, key: str, value, *, base_dir: str | None = None):
 
 
 _COMMON = ("crs", "system", "frame", "origin", "ins_angle_unit", "photo_angle_unit", "output")
-NONLINEAR_KEYS = ("ins_sigma", "ins_sigma_unit", "photo_sigma", "photo_sigma_unit", "robust", "robust_threshold", "exclude_blunders", "blunder_threshold")
+NONLINEAR_KEYS = ("ins_sigma", "ins_sigma_unit", "photo_sigma", "photo_sigma_unit", "robust", "robust_threshold", "exclude_blunders", "blunder_threshold",
+                  "snooping_level")
 _TRAJECTORY = ("trajectory", "events", "format", "latency", "max_gap")
 
 #: the settings each command takes (a project file may hold others: a command ignores them)
