@@ -103,12 +103,23 @@ def test_metashape_opk_has_units_in_the_header(tmp_path, eo):
     np.testing.assert_allclose(misalignment_from_metashape_offset_ypr(*np.radians([yaw, pitch, roll])), E, atol=1e-7)
 
 
+def _opf_resource(folder, item_type):
+    """The JSON document of the OPF project's item ``item_type`` (read through project.opf)."""
+    project = json.load(open(folder / "project.opf", encoding="utf-8"))
+    (item,) = [i for i in project["items"] if i["type"] == item_type]
+    return json.load(open(folder / item["resources"][0]["uri"], encoding="utf-8"))
+
+
 def test_opf_calibrated_cameras(tmp_path, sim, eo):
-    write_export("opf", tmp_path / "c.json", eo, camera=(6000, 4000, 5000))
-    doc = json.load(open(tmp_path / "c.json"))
+    """The OPF project's calibrated cameras: the angles are today's (grid north of the
+    projected CRS); positions are in the processing CRS (the CRS's easting, northing,
+    height plus the scene reference frame's shift). Schemas and layout: test_opf.py."""
+    write_export("opf", tmp_path / "opf", eo, camera=(6000, 4000, 5000))
+    doc = _opf_resource(tmp_path / "opf", "calibration")
     assert doc["format"] == "application/opf-calibrated-cameras+json" and doc["version"] == "1.0"
     assert doc["sensors"][0]["internals"]["type"] == "perspective"
     assert doc["sensors"][0]["internals"]["principal_point_px"] == [3000.0, 2000.0]
+    shift = _opf_resource(tmp_path / "opf", "scene_reference_frame")["base_to_canonical"]["shift"]
     cams = {str(c["id"]): c for c in doc["cameras"]}
     truth = _truth(sim.ins, "opk", GridFrame(sim.ins.position_crs))
     for k, pid in enumerate(eo.ids):
@@ -116,7 +127,7 @@ def test_opf_calibrated_cameras(tmp_path, sim, eo):
         omega, phi, kappa = np.radians(c["orientation_deg"])
         got = tc.opk_object_from_image(omega, phi, kappa).T
         assert angle_between(got, truth[k]) < 1e-12
-        np.testing.assert_allclose(c["position"], sim.ins.positions[k])
+        np.testing.assert_allclose(np.subtract(c["position"], shift), sim.ins.positions[k], rtol=0, atol=1e-9)
 
 
 def test_colmap_model_written_with_pycolmap(tmp_path, sim, eo):
@@ -160,7 +171,7 @@ def test_patb_and_bluh_records(tmp_path, sim, eo):
 
 def test_failed_export_leaves_nothing_and_unknown_target_is_refused(tmp_path, eo):
     with pytest.raises(InputError, match="needs the camera"):
-        write_export("opf", tmp_path / "c.json", eo)
+        write_export("opf", tmp_path / "opf", eo)
     with pytest.raises(InputError, match="needs the camera"):
         write_export("colmap", tmp_path / "m", eo)
     with pytest.raises(InputError, match="unknown export target 'agisoft'"):
@@ -179,9 +190,9 @@ def test_cli_convert_to(tmp_path, capsys):
     assert pycolmap.Reconstruction(str(tmp_path / "m")).num_images() == 9
     with pytest.raises(SystemExit):
         dgeo(args + ["--to", "agisoft"])
-    assert dgeo(args[:-1] + [str(tmp_path / "o.json"), "--to", "opf"]) == 1
+    assert dgeo(args[:-1] + [str(tmp_path / "o"), "--to", "opf"]) == 1
     assert "needs the camera" in capsys.readouterr().err
-    assert not (tmp_path / "o.json").exists()
+    assert not (tmp_path / "o").exists()
 
 
 def test_metashape_ypr_from_a_projected_crs_names_the_geographic_crs_of_its_rows(tmp_path, sim, eo):
@@ -241,14 +252,14 @@ def test_opf_camera_ids_stay_distinct_when_some_photo_ids_are_numbers(tmp_path, 
 
     ids = ("X", "1") + tuple(eo.ids[2:])
     mixed = dataclasses.replace(eo, ins=dataclasses.replace(eo.ins, ids=ids))
-    write_export("opf", tmp_path / "c.json", mixed, camera=(6000, 4000, 5000))
-    doc = json.load(open(tmp_path / "c.json"))
+    write_export("opf", tmp_path / "c", mixed, camera=(6000, 4000, 5000))
+    doc = _opf_resource(tmp_path / "c", "calibration")
     cids = [c["id"] for c in doc["cameras"]]
     assert len(set(cids)) == len(cids) == len(ids)
-    names = doc["extensions"]["DGEOGRAPH_export"]["image_names"]
-    assert [names[str(c)] for c in cids] == list(ids)
-    write_export("opf", tmp_path / "d.json", eo, camera=(6000, 4000, 5000))  # all numeric: kept
-    doc = json.load(open(tmp_path / "d.json"))
+    names = {c["id"]: c["uri"] for c in _opf_resource(tmp_path / "c", "camera_list")["cameras"]}
+    assert [names[c] for c in cids] == list(ids)  # the camera list keeps every photo id
+    write_export("opf", tmp_path / "d", eo, camera=(6000, 4000, 5000))  # all numeric: kept
+    doc = _opf_resource(tmp_path / "d", "calibration")
     assert [str(c["id"]) for c in doc["cameras"]] == list(eo.ids)
 
 
@@ -257,7 +268,8 @@ def test_opf_from_geographic_positions_says_what_to_do(tmp_path, sim):
     geo = InsRecords(**{**sim.ins.__dict__, "positions": np.stack([np.degrees(lat), np.degrees(lon), h], -1), "position_crs": PositionCRS.from_user("EPSG:4979")})
     eo_geo = exterior_orientation(geo, "bluh", "tangent", None, E, "exact")
     with pytest.raises(InputError, match=r"export opf: OPF cameras are positioned in a projected CRS.*give --crs a projected CRS"):
-        write_export("opf", tmp_path / "c.json", eo_geo, camera=(6000, 4000, 5000))
+        write_export("opf", tmp_path / "c", eo_geo, camera=(6000, 4000, 5000))
+    assert os.listdir(tmp_path) == []
 
 
 def test_outputs_get_the_permissions_of_the_umask(tmp_path, eo):

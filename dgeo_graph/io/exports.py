@@ -18,9 +18,10 @@ pix4d       PIX4Dmatic image geolocation and orientation file: a '#' first line 
 metashape   reference CSV: ``#`` header lines with CRS and units, then
             ``label,x,y,z,omega,phi,kappa`` (projected: chunk-CRS grid) or
             ``label,longitude,latitude,altitude,yaw,pitch,roll`` (geographic), degrees
-opf         OPF calibrated cameras JSON (``application/opf-calibrated-cameras+json`` 1.0):
-            positions and ``orientation_deg`` in the projected CRS; needs ``camera=(width,
-            height, focal_px)`` for the sensor's perspective internals
+opf         an OPF 1.0 project folder (:mod:`dgeo_graph.io.opf`): project.opf, camera list,
+            input cameras, scene reference frame (the projected CRS as WKT2, swap and shift
+            to the processing CRS), calibrated cameras (positions and omega, phi, kappa [deg]
+            against grid north); needs ``camera=(width, height, focal_px)``
 colmap      a COLMAP model folder (cameras, images, rigs, frames, empty points3D) written with
             pycolmap: world = tangent plane ENU at the EO's origin [m], ``cam_from_world`` per
             image; needs ``camera=(width, height, focal_px)``; ``text=True`` for text files
@@ -30,7 +31,8 @@ bluh        BLUH-style records: ``id X Y Z phi omega kappa`` [gon], same object 
 ==========  ====================================================================================
 
 Every file is written to a temporary file (or folder) beside the target and renamed
-when complete: an error never leaves a half-written output.
+when complete: an error never leaves a half-written output. The folder targets
+(:data:`FOLDER_TARGETS`) write into a new or empty folder.
 """
 
 from __future__ import annotations
@@ -50,12 +52,15 @@ from dgeo_graph.errors import GeodesyError
 from dgeo_graph.geometry.crs import angular_units
 from dgeo_graph.geometry.frames import GridFrame, TangentFrame
 from dgeo_graph.errors import InputError
+from dgeo_graph.io import opf as _opf
 from dgeo_graph.io.tables import apply_umask, atomic_writer
 from dgeo_graph.georef.misalignment import misalignment_matrix
 from dgeo_graph.geometry.rotations import log_so3
 from dgeo_graph.units import from_rad
 
 TARGETS = ("pix4d", "metashape", "opf", "colmap", "patb", "bluh")
+#: the targets whose output is a folder (new, or empty) rather than a file
+FOLDER_TARGETS = ("opf", "colmap")
 
 
 def _t(m):
@@ -84,13 +89,14 @@ def _object_coordinates(eo: ExteriorOrientation, target: str):
             f"frame of --system {eo.convention.name} is a different one at each photo -- convert with the records' "
             f"own system (--system {target}, --frame tangent or grid)"
         )
-    if isinstance(eo.frame, TangentFrame):
-        return eo.frame.object_coordinates(eo.ins.lat, eo.ins.lon, eo.ins.height), ("x_east_m", "y_north_m", "z_up_m"), f"tangent plane ENU at lat {np.degrees(eo.frame.lat0):.9f} deg, lon {np.degrees(eo.frame.lon0):.9f} deg, h {eo.frame.h0:.4f} m"
+    frame = eo.frame
+    if frame.is_cartesian:
+        return frame.object_coordinates(eo.ins.lat, eo.ins.lon, eo.ins.height), frame.coordinate_columns, frame.coordinate_description
     crs = eo.ins.position_crs
     if crs.kind != "projected":
         raise InputError(f"frame {eo.frame_name!r} with positions in {crs.name}: give a projected CRS or use the tangent frame")
     _require_metres(eo, target)
-    return np.asarray(eo.ins.positions, float), crs.position_columns, f"{crs.name} ({crs.crs.to_string()})"
+    return np.asarray(eo.ins.positions, float), frame.coordinate_columns, frame.coordinate_description  # the grid frames: the CRS's own
 
 
 def _require_metres(eo: ExteriorOrientation, target: str) -> None:
@@ -255,8 +261,31 @@ def _camera(options, target):
     return int(round(w)), int(round(h)), f
 
 
+def _write_folder(path, what: str, fill) -> None:
+    """Create the folder ``path`` (new, or empty: replaced) holding ``what``: ``fill(tmp)``
+    writes into a temporary folder beside it, renamed onto ``path`` when complete."""
+    path = os.fspath(path)
+    if os.path.exists(path) and (not os.path.isdir(path) or os.listdir(path)):
+        raise InputError(f"{path}: exists; {what} is written into a new (or empty) folder", file=path)
+    parent = os.path.dirname(os.path.abspath(path))
+    if not os.path.isdir(parent):
+        raise InputError(f"{path}: the output folder {parent} does not exist", file=path)
+    tmp = tempfile.mkdtemp(prefix=".dgeo-folder-", dir=parent)
+    try:
+        apply_umask(tmp, folder=True)
+        fill(tmp)
+        if os.path.isdir(path):
+            os.rmdir(path)
+        os.replace(tmp, path)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+
+
 def _write_opf(path, eo, **options):
-    w, h, f = _camera(options, "opf")
+    """The OPF project folder (:mod:`dgeo_graph.io.opf`): positions as read (easting,
+    northing, height) and omega, phi, kappa in the grid frame of the projected CRS."""
+    camera = _camera(options, "opf")
     if eo.ins.position_crs.kind != "projected":
         raise InputError(
             f"export opf: OPF cameras are positioned in a projected CRS; the positions are in {eo.ins.position_crs.name} "
@@ -264,45 +293,20 @@ def _write_opf(path, eo, **options):
         )
     _require_metres(eo, "opf")
     _, conv, frame = _orientation_for(eo, "opk")
-    ang = _angles_deg(conv, image_from_frame(eo, conv, frame))
-    names = {}
-    cameras = []
-    # OPF camera ids are integers: the photo ids themselves when they all are distinct
-    # integers, else 1..N for all (the names map keeps every photo id)
-    numeric = [int(p) for p in eo.ids if str(p).isdigit()]
-    use_ids = len(numeric) == len(eo.ids) and len(set(numeric)) == len(numeric)
-    for k, (pid, p, (phi, omega, kappa)) in enumerate(zip(eo.ids, eo.ins.positions, ang)):
-        cid = int(pid) if use_ids else k + 1
-        names[str(cid)] = pid
-        cameras.append({"id": cid, "sensor_id": 1, "position": [float(v) for v in p], "orientation_deg": [float(omega), float(phi), float(kappa)]})
-    payload = {
-        "format": "application/opf-calibrated-cameras+json",
-        "version": "1.0",
-        "cameras": cameras,
-        "sensors": [
-            {
-                "id": 1,
-                "internals": {
-                    "type": "perspective",
-                    "principal_point_px": [w / 2.0, h / 2.0],
-                    "focal_length_px": f,
-                    "radial_distortion": [0.0, 0.0, 0.0],
-                    "tangential_distortion": [0.0, 0.0],
-                },
-            }
-        ],
-        "extensions": {"DGEOGRAPH_export": {"crs": eo.ins.position_crs.crs.to_string(), "image_names": names, "angles": "omega, phi, kappa [deg], Rx Ry Rz from image (right, top, back) to the projected CRS"}},
-    }
-    with atomic_writer(path) as fh:
-        json.dump(payload, fh, indent=2)
-        fh.write("\n")
+    ang = _angles_deg(conv, image_from_frame(eo, conv, frame))  # registry order: phi, omega, kappa
+    cameras = _opf.OpfCameras(
+        ids=tuple(eo.ids), positions=np.asarray(eo.ins.positions, float), opk_deg=ang[:, [1, 0, 2]], crs=eo.ins.position_crs.crs, camera=camera, time=eo.ins.time
+    )
+    name = os.path.basename(os.path.abspath(os.fspath(path))) or "dgeo-graph export"
+    documents = _opf.project_documents(cameras, name)
+    _write_folder(path, "the OPF project", lambda tmp: _opf.write_documents(tmp, documents))
 
 
 def _write_colmap(path, eo, **options):
     import pycolmap
 
     w, h, f = _camera(options, "colmap")
-    if isinstance(eo.frame, TangentFrame):
+    if eo.frame.is_cartesian:  # the tangent frame: COLMAP's world as it is
         frame = eo.frame
     else:
         lat0, lon0, h0 = eo.origin_geodetic
@@ -316,15 +320,8 @@ def _write_colmap(path, eo, **options):
     for k, pid in enumerate(eo.ids):
         image = pycolmap.Image(name=str(pid), camera_id=1, image_id=k + 1)
         rec.add_image_with_trivial_frame(image, pycolmap.Rigid3d(pycolmap.Rotation3d(r[k]), t[k]))
-    path = os.fspath(path)
-    if os.path.exists(path) and (not os.path.isdir(path) or os.listdir(path)):
-        raise InputError(f"{path}: exists; the COLMAP model is written into a new (or empty) folder")
-    parent = os.path.dirname(os.path.abspath(path))
-    if not os.path.isdir(parent):
-        raise InputError(f"{path}: the output folder {parent} does not exist")
-    tmp = tempfile.mkdtemp(prefix=".dgeo-colmap-", dir=parent)
-    try:
-        apply_umask(tmp, folder=True)
+
+    def fill(tmp):
         if options.get("text"):
             rec.write_text(tmp)
         else:
@@ -341,12 +338,8 @@ def _write_colmap(path, eo, **options):
                 fh,
                 indent=2,
             )
-        if os.path.isdir(path):
-            os.rmdir(path)
-        os.replace(tmp, path)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
+
+    _write_folder(path, "the COLMAP model", fill)
 
 
 def _write_records(path, eo, system: str):
