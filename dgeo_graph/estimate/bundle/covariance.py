@@ -1,0 +1,188 @@
+"""The integrated bundle's normal system at a solution: determinacy, covariances, redundancy.
+
+With the whitened Jacobian J = [J_r | J_p] (J_r: reduced columns [cameras, free globals],
+J_p: points) the normal matrix is N = JᵀJ. The points are eliminated in closed form:
+V = J_pᵀJ_p (block-diagonal 3×3), B = J_pᵀJ_r, the reduced system S = J_rᵀJ_r − BᵀV⁻¹B
+(sparse). Then (Schur structure, no inverse of N):
+
+* Q_gg = (S⁻¹)_gg: ``dg`` sparse solves with S (a-priori covariance of the free globals);
+* Q_rr = S⁻¹ dense, only where snooping needs it (size ≤ :data:`DENSE_LIMIT`);
+* per observation j of point p: with the reduced row a_j = J_r,j − E_j·V_p⁻¹·B_p the hat
+  block is H_j = a_j·Q_rr·a_jᵀ + E_j·V_p⁻¹·E_jᵀ (the point's covariance V_p⁻¹ + G·Q_rr·Gᵀ and
+  its cross terms −G·Q_rr, G = V⁻¹B, enter through a_j), and Q_vv·P = I − H_j in the
+  whitened rows (whitened rows are the pixel components when L = diag(1/σ)·J_d).
+
+Determinacy: the correlation form D·S·D (D = diag(S)^-½) is factored; a relative eigenvalue
+below :data:`RANK_TOLERANCE` (or a failed factorisation) is an undetermined direction and
+its largest components name the variables.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.linalg
+import scipy.sparse
+import scipy.sparse.linalg
+
+from dgeo_graph.errors import EstimationError
+
+#: largest reduced system inverted densely (for the redundancy numbers); beyond it snooping is
+#: skipped with a warning (S⁻¹ of 3 000 variables is 72 MB and ~1 s here)
+DENSE_LIMIT = 3000
+#: smallest relative eigenvalue of the correlation-form normal matrix taken as determined
+RANK_TOLERANCE = 1e-10
+#: largest reduced system whose determinacy is checked by a full eigen-decomposition (it names
+#: the undetermined combination); larger ones by the pivots of a sparse LU
+EIGEN_LIMIT = 1200
+
+
+def _row_matrix(rows_jac, cols, n_cols):
+    """Sparse matrix of row blocks: rows_jac (M, m, q) at columns cols (M, q) -> (M·m, n_cols)."""
+    m_, m, q = rows_jac.shape
+    rows = np.repeat(np.arange(m_ * m).reshape(m_, m), q, axis=1).reshape(m_, m, q)
+    col = np.broadcast_to(cols[:, None, :], (m_, m, q))
+    return scipy.sparse.csr_matrix((rows_jac.ravel(), (rows.ravel(), col.ravel())), shape=(m_ * m, n_cols))
+
+
+class NormalSystem:
+    """The normal system of one linearisation (see the module docstring).
+
+    ``obs_rows``: image rows (2N) of the model; ``prior_blocks``: [(rows start, count)] of the
+    prior blocks stacked after them in J_r.
+    """
+
+    def __init__(self, model, observed, cameras, points, globals_, priors):
+        c, p, dg = len(cameras), len(points), model.global_dim
+        self.num_cameras, self.num_points, self.dg = c, p, dg
+        self.size = 6 * c + dg
+        pred, _, jc, jp, jg = model.linearize(cameras, points, globals_, model.camera_index, model.point_index)
+        n = pred.shape[1]
+        self.residuals_obs = (pred - observed).T  # (N, 2)
+        cam_cols = model.camera_index[:, None] * 6 + np.arange(6)
+        f = jc.transpose(2, 0, 1)
+        cols = cam_cols
+        if dg:
+            f = np.concatenate([f, jg.transpose(2, 0, 1)], axis=2)
+            cols = np.hstack([cam_cols, np.broadcast_to(6 * c + np.arange(dg), (n, dg))])
+        blocks, self.prior_slices, residuals = [_row_matrix(f, cols, self.size)], [], [self.residuals_obs.ravel()]
+        start = 2 * n
+        for prior in priors:
+            cams, r, jcam, jglob = prior.linearize(cameras, globals_)
+            parts, pcols = [], []
+            if cams is not None:
+                parts.append(jcam)
+                pcols.append(np.asarray(cams)[:, None] * 6 + np.arange(6))
+            if jglob is not None:
+                parts.append(jglob)
+                pcols.append(np.broadcast_to(6 * c + np.arange(dg), (len(r), dg)))
+            blocks.append(_row_matrix(np.concatenate(parts, axis=2), np.hstack(pcols), self.size))
+            self.prior_slices.append((start, r.size, r.shape[1]))
+            residuals.append(r.ravel())
+            start += r.size
+        self.j_r = scipy.sparse.vstack(blocks).tocsr()
+        self.residuals = np.concatenate(residuals)
+        self.point_index = model.point_index
+        self.e = jp.transpose(2, 0, 1)  # (N, 2, 3)
+        v = np.zeros((p, 3, 3))
+        np.add.at(v, self.point_index, np.einsum("nki,nkj->nij", self.e, self.e))
+        self.v = v
+        ones = np.ones((n, 2, 3))
+        rows = np.repeat(np.arange(2 * n).reshape(n, 2), 3, axis=1).reshape(n, 2, 3)
+        pcol = (self.point_index[:, None, None] * 3 + np.arange(3)[None, None, :]) * ones
+        self.j_p = scipy.sparse.csr_matrix((self.e.ravel(), (rows.ravel(), pcol.ravel().astype(np.int64))),
+                                           shape=(self.j_r.shape[0], 3 * p))
+        del ones
+
+    # ---- determinacy --------------------------------------------------------------------
+    def check_points(self, point_names):
+        """EstimationError naming a point whose 3×3 block is not positive definite."""
+        scale = 1.0 / np.sqrt(np.maximum(np.einsum("pii->pi", self.v), 1e-300))
+        eig = np.linalg.eigvalsh(self.v * scale[:, :, None] * scale[:, None, :])
+        bad = np.flatnonzero(eig[:, 0] < RANK_TOLERANCE * np.maximum(eig[:, 2], 1e-300))
+        if bad.size:
+            raise EstimationError(f"point {point_names[bad[0]]} is not determined by its observations "
+                                  f"({len(bad)} point(s) in all)")
+        self.v_inv = np.linalg.inv(self.v)
+
+    def reduced(self):
+        """S (sparse) and B = J_pᵀJ_r; needs :meth:`check_points` first."""
+        b = (self.j_p.T @ self.j_r).tocsr()
+        p = self.num_points
+        rows = np.repeat(np.arange(3 * p).reshape(p, 3), 3, axis=1).ravel()
+        cols = np.tile(np.arange(3 * p).reshape(p, 3), (1, 3)).ravel()
+        vinv = scipy.sparse.csr_matrix((self.v_inv.ravel(), (rows, cols)), shape=(3 * p, 3 * p))
+        self.g = (vinv @ b).tocsr()
+        self.s = (self.j_r.T @ self.j_r - b.T @ self.g).tocsc()
+        return self.s
+
+    def check_determinacy(self, variable_name):
+        """Factor the correlation form of S; EstimationError naming the undetermined variables.
+
+        ``variable_name(column) -> str`` names a reduced column."""
+        s = self.reduced()
+        d = 1.0 / np.sqrt(np.maximum(s.diagonal(), 1e-300))
+        zero = np.flatnonzero(s.diagonal() <= 0)
+        if zero.size:
+            raise EstimationError(f"{variable_name(zero[0])} is not determined (no observation constrains it)")
+        scaled = scipy.sparse.diags(d) @ s @ scipy.sparse.diags(d)
+        self._dense_scaled = None
+        if self.size <= EIGEN_LIMIT:
+            w, vec = np.linalg.eigh(scaled.toarray())
+            if w[0] < RANK_TOLERANCE * w[-1]:
+                null = vec[:, 0]
+                big = np.flatnonzero(np.abs(null) > 0.3 * np.abs(null).max())
+                names = ", ".join(dict.fromkeys(variable_name(k) for k in big))
+                raise EstimationError(f"not determined by the observations: {names} (relative eigenvalue {w[0] / w[-1]:.1e} "
+                                      f"of the normal matrix)")
+            self._dense_scaled = (w, vec, d)
+        try:
+            self._lu = scipy.sparse.linalg.splu(scaled.tocsc())
+        except RuntimeError:
+            raise EstimationError("the normal matrix is singular: some photo poses, points or the calibration are not "
+                                  "determined by the observations") from None
+        self._d = d
+        pivots = np.abs(self._lu.U.diagonal())
+        if not np.all(pivots > RANK_TOLERANCE * pivots.max()):
+            col = self._lu.perm_c[int(np.argmin(pivots))]
+            raise EstimationError(f"not determined by the observations: {variable_name(col)} (tiny pivot of the normal matrix)")
+
+    # ---- covariances ----------------------------------------------------------------------
+    def solve(self, rhs):
+        """S⁻¹·rhs via the correlation-form factor."""
+        d = self._d
+        return d[:, None] * self._lu.solve(d[:, None] * rhs) if rhs.ndim == 2 else d * self._lu.solve(d * rhs)
+
+    def global_covariance(self):
+        """Q_gg (dg, dg) of the free globals."""
+        if not self.dg:
+            return np.zeros((0, 0))
+        e = np.zeros((self.size, self.dg))
+        e[6 * self.num_cameras + np.arange(self.dg), np.arange(self.dg)] = 1.0
+        q = self.solve(e)[6 * self.num_cameras:]
+        return 0.5 * (q + q.T)
+
+    def q_rr(self):
+        """Q_rr = S⁻¹ dense (size ≤ DENSE_LIMIT)."""
+        if self._dense_scaled is None:
+            q = self.solve(np.eye(self.size))
+            return 0.5 * (q + q.T)
+        w, vec, d = self._dense_scaled
+        return (d[:, None] * vec) @ ((vec.T * d[None, :]) / w[:, None])
+
+    def hat_blocks(self, obs_rows, prior_rows):
+        """H_j (K, 2, 2) for model rows ``obs_rows`` (indices into the N observations) and for
+        2-row prior entries starting at J_r rows ``prior_rows`` (no point part)."""
+        q = self.q_rr()
+        n_obs = len(obs_rows)
+        rows = np.concatenate([np.stack([2 * obs_rows, 2 * obs_rows + 1], 1).ravel(),
+                               np.stack([prior_rows, prior_rows + 1], 1).ravel()])
+        k = len(rows) // 2
+        h = np.empty((k, 2, 2))
+        chunk = max(2, int(2e7 // max(self.size, 1)) // 2 * 2)  # rows per chunk: ~160 MB of dense rows
+        for lo in range(0, 2 * k, chunk):
+            sel = rows[lo:lo + chunk]
+            a = (self.j_r[sel] - self.j_p[sel] @ self.g).toarray().reshape(-1, 2, self.size)
+            h[lo // 2:lo // 2 + len(a)] = np.einsum("kis,kjs->kij", a @ q, a)
+        e = self.e[obs_rows]
+        h[:n_obs] += e @ self.v_inv[self.point_index[obs_rows]] @ np.swapaxes(e, 1, 2)
+        return h

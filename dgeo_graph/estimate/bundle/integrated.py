@@ -1,0 +1,389 @@
+"""The integrated bundle (issue 9; /work/tools/bundle_contract.md): image observations, control
+points, GNSS positions with lever arm, INS attitudes and the boresight in one adjustment.
+
+Variables: body_from_object [w, t] per photo (the INS pose: X_ref = −Rᵀt), tie points,
+weighted control points, and the free part of [b, l] (b = Log(cam_from_body), l the lever arm)
+— a fixed misalignment or lever arm is no variable at all (held by
+:class:`~.priors.IntegratedModel`), fixed control points (covariance 0) neither (their
+observations are a prior block on the cameras). Observations: every image observation
+(reprojection, the solver's vectorised pinhole rig model), a prior per weighted control
+point, the GNSS reference point per photo, the INS attitude per photo (roll/pitch/heading
+covariance S mapped to the left tangent of body_from_object: J·S·Jᵀ with
+J = nav_from_body_tangent_from_angles).
+
+Intrinsics are fixed, so the observed pixels are undistorted once to the ideal pinhole and
+whitened with L = diag(1/σ)·J_d, J_d = d(distorted)/d(undistorted) at the observation: the
+weight is the pixel covariance propagated exactly to first order (the residual's mapping is
+linearised at the measurement; for a pinhole camera it is the identity, and a noise-free
+observation gives the same solution as the distorted model).
+
+Robust kernels (Huber, Cauchy) act on the whitened 2-vector norm of each image observation
+as iteratively re-weighted least squares. The covariances are the inverse normal matrix at
+the solution with the stated sigmas (a priori), via :mod:`.covariance`; e = −Log(Mᵀ·R(b)),
+M = diag(1,−1,−1)·image_from_body, with the exact Jacobian de/dδb = −J_l⁻¹(−e)·Mᵀ.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from dgeo_graph.errors import DataError, EstimationError
+from dgeo_graph.estimate import statistics
+from dgeo_graph.estimate.accuracy import check_point_statistics
+from dgeo_graph.estimate.bundle import so3
+from dgeo_graph.estimate.bundle.covariance import DENSE_LIMIT, NormalSystem
+from dgeo_graph.estimate.bundle.models import left_jacobian_inverse
+from dgeo_graph.estimate.bundle.priors import AttitudePrior, FixedPointObservations, IntegratedModel, PositionPrior
+from dgeo_graph.estimate.bundle.schur import SolverOptions, solve_bundle
+from dgeo_graph.estimate.bundle.start import StartValues, start_values
+from dgeo_graph.estimate.intersection import intersect
+from dgeo_graph.georef.camera import IMAGE_FROM_CAMERA, project, world_to_camera
+
+__all__ = ["BundleProblem", "BundleOptions", "BundleAdjustment", "adjust_bundle", "ESTIMABLE", "ROBUST_THRESHOLD"]
+
+ESTIMABLE = frozenset({"misalignment", "lever-arm"})
+#: default kernel threshold k on the whitened 2-vector norm: the 95 % point of a chi
+#: distribution with 2 degrees of freedom (sqrt 5.99)
+ROBUST_THRESHOLD = 2.45
+#: IRLS: re-weighting stops when no weight changes by more than this
+IRLS_TOLERANCE = 1e-6
+IRLS_MAX = 30
+
+
+@dataclass(frozen=True)
+class BundleProblem:
+    """The integrated bundle's input (contract: /work/tools/bundle_contract.md)."""
+
+    photo_ids: tuple
+    convention: object
+    mounting_deg: int
+    camera: object
+    frame: object
+    reference_object: np.ndarray
+    roll: np.ndarray
+    pitch: np.ndarray
+    heading: np.ndarray
+    object_from_nav: np.ndarray
+    ins_angle_cov: np.ndarray
+    position_cov: np.ndarray | None
+    obs_image: np.ndarray
+    obs_point: np.ndarray
+    pixels: np.ndarray
+    pixel_sigma: np.ndarray
+    point_ids: tuple
+    point_role: np.ndarray
+    point_object: np.ndarray
+    point_cov: np.ndarray
+    misalignment: np.ndarray
+    lever_arm: np.ndarray
+    estimate: frozenset
+    robust: str | None = None
+    robust_threshold: float | None = None
+    settings: dict = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class BundleOptions:
+    max_iterations: int = 100
+    blunder_threshold: float | None = None  # None: Baarda 3.29
+    snooping: bool = True
+
+
+@dataclass(frozen=True)
+class BundleAdjustment:
+    """The integrated bundle's result, radians / metres (contract)."""
+
+    misalignment: np.ndarray
+    misalignment_cov: np.ndarray
+    lever_arm: np.ndarray
+    lever_arm_cov: np.ndarray
+    cross_cov: np.ndarray
+    s0: float
+    redundancy: int
+    chi2: float
+    global_test: object
+    reprojection_rms_px: float
+    photo_ids: tuple
+    image_from_object: np.ndarray
+    projection_centres: np.ndarray
+    body_from_object: np.ndarray
+    reference_object: np.ndarray
+    point_ids: tuple
+    points: np.ndarray
+    point_role: np.ndarray
+    n_observations: int
+    tie_points: int
+    dropped_single_ray: tuple
+    blunders: tuple
+    normalised_residuals: np.ndarray | None
+    redundancy_numbers: np.ndarray | None
+    iterations: int
+    converged: bool
+    termination: str
+    cost_history: list
+    check_points: object | None
+    warnings: tuple
+    settings: dict
+
+
+def _sqrt_information(cov):
+    """L with LᵀL = cov⁻¹ (…, k, k): the inverse of the lower Cholesky factor."""
+    chol = np.linalg.cholesky(cov)
+    return np.linalg.inv(chol)
+
+
+def _kernel_weights(norm, kernel, k):
+    if kernel == "huber":
+        return np.where(norm <= k, 1.0, k / np.maximum(norm, 1e-300))
+    return 1.0 / (1.0 + (norm / k) ** 2)
+
+
+def _misalignment_of(b, m):
+    """e = −Log(Mᵀ·R(b)) and de/dδb (3, 3)."""
+    e = -so3.vector_from_matrix(m.T @ so3.matrix_from_vector(b))
+    return e, -left_jacobian_inverse(-e) @ m.T
+
+
+class _Graph:
+    """The solver's arrays, model and priors for one problem and its start values."""
+
+    def __init__(self, problem: BundleProblem, sv: StartValues):
+        self.sv = sv
+        n_var = len(sv.variable_points)
+        rows = sv.var_obs  # image observations of variable points (indices into the problem)
+        pseudo_cam, pseudo_pt, pseudo_l, pseudo_target = [], [], [], []
+        for k, (slot, cov) in enumerate(zip(sv.weighted_slots, sv.weighted_cov)):
+            lx = _sqrt_information(cov)
+            target = lx @ sv.points[slot]
+            cam = sv.weighted_camera[k]
+            for r0, r1 in ((0, 1), (2, None)):
+                pseudo_cam.append(cam)
+                pseudo_pt.append(slot)
+                rows_l = np.zeros((2, 3))
+                rows_t = np.zeros(2)
+                rows_l[0], rows_t[0] = lx[r0], target[r0]
+                if r1 is not None:
+                    rows_l[1], rows_t[1] = lx[r1], target[r1]
+                pseudo_l.append(rows_l)
+                pseudo_target.append(rows_t)
+        cam = np.concatenate([problem.obs_image[rows], np.asarray(pseudo_cam, dtype=np.int64)])
+        pt = np.concatenate([sv.point_slot[problem.obs_point[rows]], np.asarray(pseudo_pt, dtype=np.int64)])
+        is_pseudo = np.concatenate([np.zeros(len(rows), bool), np.ones(len(pseudo_cam), bool)])
+        order = np.argsort(cam, kind="stable")
+        self.order = order
+        self.is_pseudo = is_pseudo[order]
+        n = len(order)
+        self.obs_of_row = np.full(n, -1)
+        self.obs_of_row[~self.is_pseudo] = rows[order[~self.is_pseudo]]
+        self.l0 = np.zeros((n, 2, 2))
+        self.l0[~self.is_pseudo] = sv.whitening[self.obs_of_row[~self.is_pseudo]]
+        self.ideal = np.zeros((n, 2))
+        self.ideal[~self.is_pseudo] = sv.ideal[self.obs_of_row[~self.is_pseudo]]
+        cam = np.asarray(cam[order], dtype=np.int64)
+        self.model = IntegratedModel(sv.intrinsics, cam, pt[order], self.l0.copy(), self.is_pseudo,
+                                     sv.globals_full, sv.free)
+        pl = np.zeros((n, 2, 3))
+        pt_target = np.zeros((n, 2))
+        pl[is_pseudo[order]] = np.asarray(pseudo_l).reshape(-1, 2, 3)[order[is_pseudo[order]] - len(rows)]
+        pt_target[is_pseudo[order]] = np.asarray(pseudo_target).reshape(-1, 2)[order[is_pseudo[order]] - len(rows)]
+        self.model.pseudo_rows, self.model.pseudo_target = pl, pt_target
+        self.fixed = None
+        if len(sv.fixed_obs):
+            f = sv.fixed_obs
+            self.fixed = FixedPointObservations(self.model, problem.obs_image[f], sv.fixed_xyz, sv.ideal[f],
+                                                sv.whitening[f].copy())
+        self.priors = [AttitudePrior(np.arange(len(sv.cameras)), sv.ins_body_from_object, sv.attitude_sqrt_info)]
+        if sv.position_sqrt_info is not None:
+            self.priors.append(PositionPrior(np.arange(len(sv.cameras)), problem.reference_object, sv.position_sqrt_info))
+        if self.fixed is not None:
+            self.priors.append(self.fixed)
+        self.n_var_points = n_var
+
+    def observed(self):
+        return self.model.observed(self.ideal)
+
+    def image_residual_norms(self, cameras, points, globals_):
+        """Unweighted whitened norms of the image rows (model rows without pseudo, then fixed)."""
+        pred, _ = self.model.base.project(cameras, points, self.model.full_globals(globals_), self.model.camera_index,
+                                          self.model.point_index)
+        v = pred.T - self.ideal
+        norms = [np.linalg.norm(np.einsum("nij,nj->ni", self.l0, v), axis=1)[~self.is_pseudo]]
+        if self.fixed is not None:
+            rv, _ = self.fixed.raw_residuals(cameras, globals_)
+            norms.append(np.linalg.norm(np.einsum("nij,nj->ni", self.sv.whitening[self.sv.fixed_obs], rv), axis=1))
+        return np.concatenate(norms)
+
+    def set_weights(self, weights):
+        n_model = int(np.count_nonzero(~self.is_pseudo))
+        sq = np.sqrt(weights)
+        w = self.l0.copy()
+        w[~self.is_pseudo] *= sq[:n_model, None, None]
+        self.model.sqrt_information = w
+        if self.fixed is not None:
+            self.fixed.sqrt_information = self.sv.whitening[self.sv.fixed_obs] * sq[n_model:, None, None]
+
+    def variable_name(self, problem, col):
+        c = len(self.sv.cameras)
+        if col < 6 * c:
+            return f"the pose of photo {problem.photo_ids[col // 6]}"
+        g = int(self.sv.free[col - 6 * c])
+        return "the misalignment" if g < 3 else f"the lever arm {'xyz'[g - 3]}"
+
+
+def _solve(graph: _Graph, problem: BundleProblem, options: BundleOptions):
+    """LM (and IRLS rounds for a robust kernel); returns (cameras, points, globals, info)."""
+    sv = graph.sv
+    solver_options = SolverOptions(max_iterations=options.max_iterations, function_tolerance=1e-12,
+                                   parameter_tolerance=1e-12, gradient_tolerance=1e-14)
+    cams, pts, glob = sv.cameras, sv.points, sv.globals_full[sv.free]
+    history, iterations, weights = [], 0, None
+    kernel = problem.robust
+    k = problem.robust_threshold or ROBUST_THRESHOLD
+    for _ in range(IRLS_MAX if kernel else 1):
+        result = solve_bundle(graph.model, cams, pts, graph.model.camera_index, graph.model.point_index,
+                              graph.observed(), glob, graph.priors, solver_options)
+        if result.num_observations_dropped:
+            raise EstimationError(f"{result.num_observations_dropped} observations are behind their camera at the start")
+        cams, pts, glob = result.cameras, result.points, result.globals_
+        history += list(result.cost_history)
+        iterations += result.iterations
+        if not kernel:
+            break
+        new = _kernel_weights(graph.image_residual_norms(cams, pts, glob), kernel, k)
+        change = np.inf if weights is None else float(np.max(np.abs(new - weights)))
+        weights = new
+        graph.set_weights(weights)
+        if change < IRLS_TOLERANCE:
+            break
+    converged = result.termination in ("function_tolerance", "parameter_tolerance", "gradient_tolerance")
+    return cams, pts, glob, dict(history=history, iterations=iterations, termination=result.termination,
+                                 converged=converged, cost=result.final_cost)
+
+
+def adjust_bundle(problem: BundleProblem, options: BundleOptions = BundleOptions()) -> BundleAdjustment:
+    """The integrated bundle adjustment of ``problem``; see the module docstring.
+
+    Errors (one line): no control and no GNSS (EstimationError, key ``points``), a photo
+    with fewer than 3 observations (DataError, photo_id), an undetermined variable
+    (EstimationError naming it)."""
+    unknown = set(problem.estimate) - ESTIMABLE
+    if unknown:
+        raise DataError(f"cannot estimate {', '.join(sorted(unknown))}; choose from {', '.join(sorted(ESTIMABLE))}",
+                        key="estimate")
+    sv = start_values(problem)
+    graph = _Graph(problem, sv)
+    point_names = [problem.point_ids[i] for i in sv.variable_points]
+    check = NormalSystem(graph.model, graph.observed().T, sv.cameras, sv.points, sv.globals_full[sv.free], graph.priors)
+    check.check_points(point_names)
+    check.check_determinacy(lambda col: graph.variable_name(problem, col))
+    cams, pts, glob, info = _solve(graph, problem, options)
+    normal = NormalSystem(graph.model, graph.observed().T, cams, pts, glob, graph.priors)
+    normal.check_points(point_names)
+    normal.check_determinacy(lambda col: graph.variable_name(problem, col))
+    return _result(problem, options, graph, normal, cams, pts, glob, info)
+
+
+def _calibration(sv, glob, q_gg, m, fixed_e):
+    """e, l and their covariances from the free globals and Q_gg (a fixed e as given)."""
+    full = sv.globals_full.copy()
+    full[sv.free] = glob
+    e, de_db = _misalignment_of(full[:3], m)
+    if 0 not in sv.free:
+        e = np.array(fixed_e, dtype=float)
+    q = np.zeros((6, 6))
+    q[np.ix_(sv.free, sv.free)] = q_gg
+    jac = np.zeros((6, 6))
+    jac[:3, :3] = de_db
+    jac[3:, 3:] = np.eye(3)
+    cov = jac @ q @ jac.T
+    return e, full[3:], cov
+
+
+def _result(problem, options, graph, normal, cams, pts, glob, info):
+    sv = graph.sv
+    warnings = list(sv.warnings)
+    e, lever, cov = _calibration(sv, glob, normal.global_covariance(), sv.m, problem.misalignment)
+    chi2 = float(2.0 * info["cost"])
+    n_image = len(sv.var_obs) + len(sv.fixed_obs)
+    unknowns = 6 * len(cams) + 3 * len(pts) + len(sv.free)
+    prior_obs = 3 * len(cams) * (2 if sv.position_sqrt_info is not None else 1) + 3 * len(sv.weighted_slots)
+    redundancy = 2 * n_image - unknowns + prior_obs
+    full = graph.model.full_globals(glob)
+    body_from_object = so3.matrix_from_vector(cams[:, :3])
+    reference = -np.einsum("nji,nj->ni", body_from_object, cams[:, 3:6])
+    centres = reference + np.einsum("nji,j->ni", body_from_object, full[3:])
+    cam_rot = so3.matrix_from_vector(full[:3]) @ body_from_object
+    image_from_object = IMAGE_FROM_CAMERA @ cam_rot
+    cam_t = -np.einsum("nij,nj->ni", cam_rot, centres)
+    used = np.concatenate([sv.var_obs, sv.fixed_obs])
+    xyz = np.full((len(problem.point_ids), 3), np.nan)
+    xyz[sv.variable_points] = pts
+    xyz[sv.fixed_points] = sv.fixed_xyz_by_point
+    pix = project(world_to_camera(xyz[problem.obs_point[used]], cam_rot[problem.obs_image[used]],
+                                  cam_t[problem.obs_image[used]]), problem.camera)
+    rms = float(np.sqrt(np.mean((pix - problem.pixels[used]) ** 2)))
+    w_norm, r_num, blunders = _snooping(problem, options, graph, normal, used, warnings)
+    checks = _check_points(problem, sv, cam_rot, cam_t, xyz, warnings)
+    return BundleAdjustment(
+        misalignment=e, misalignment_cov=cov[:3, :3], lever_arm=lever, lever_arm_cov=cov[3:, 3:], cross_cov=cov[:3, 3:],
+        s0=statistics.unit_weight_std(chi2, redundancy), redundancy=int(redundancy), chi2=chi2,
+        global_test=statistics.global_test(chi2, redundancy), reprojection_rms_px=rms, photo_ids=tuple(problem.photo_ids),
+        image_from_object=image_from_object, projection_centres=centres, body_from_object=body_from_object,
+        reference_object=reference, point_ids=tuple(problem.point_ids), points=xyz,
+        point_role=np.asarray(problem.point_role), n_observations=int(n_image), tie_points=int(sv.n_tie),
+        dropped_single_ray=tuple(sv.dropped_single_ray), blunders=blunders, normalised_residuals=w_norm,
+        redundancy_numbers=r_num, iterations=int(info["iterations"]), converged=bool(info["converged"]),
+        termination=info["termination"], cost_history=info["history"], check_points=checks, warnings=tuple(warnings),
+        settings=dict(problem.settings))
+
+
+def _snooping(problem, options, graph, normal, used, warnings):
+    """Normalised residuals and redundancy numbers (M_used, 2) of the used image observations
+    (ascending problem index), and the blunders."""
+    if not options.snooping:
+        return None, None, ()
+    if normal.size > DENSE_LIMIT:
+        warnings.append(f"data snooping skipped: the reduced system has {normal.size} variables (limit {DENSE_LIMIT})")
+        return None, None, ()
+    model_rows = np.flatnonzero(~graph.is_pseudo)
+    fixed_rows = np.zeros(0, dtype=np.int64)
+    if graph.fixed is not None:
+        start = [s for s in normal.prior_slices if s[2] == 2][-1][0]
+        fixed_rows = start + 2 * np.arange(len(graph.sv.fixed_obs))
+    h = normal.hat_blocks(model_rows, fixed_rows)
+    resid = np.concatenate([normal.residuals_obs[model_rows], normal.residuals[fixed_rows[:, None] + np.arange(2)]
+                            if len(fixed_rows) else np.zeros((0, 2))])
+    r_num = 1.0 - np.einsum("kii->ki", h)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        w = resid / np.sqrt(np.maximum(r_num, 1e-300))
+    w[r_num < 1e-10] = 0.0
+    obs = np.concatenate([graph.obs_of_row[model_rows], graph.sv.fixed_obs])  # problem index of each row
+    by_index = np.argsort(obs)
+    out_w, out_r, order = w[by_index], r_num[by_index], obs[by_index]
+    threshold = options.blunder_threshold or statistics.BAARDA_THRESHOLD
+    worst = np.max(np.abs(out_w), axis=1)
+    blunders = tuple({"image_id": str(problem.photo_ids[problem.obs_image[order[k]]]),
+                      "point_id": str(problem.point_ids[problem.obs_point[order[k]]]),
+                      "w": float(out_w[k][np.argmax(np.abs(out_w[k]))])}
+                     for k in np.flatnonzero(worst > threshold))
+    return out_w, out_r, blunders
+
+
+def _check_points(problem, sv, cam_rot, cam_t, xyz, warnings):
+    """Check points intersected from the adjusted EO (never adjusted) and their statistics."""
+    if not len(sv.check_obs):
+        return None
+    obs = sv.check_obs
+    ids, pidx = np.unique(problem.obs_point[obs], return_inverse=True)
+    try:
+        inter = intersect(problem.obs_image[obs], pidx, problem.pixels[obs], cam_rot, cam_t, problem.camera,
+                          sigma_px=problem.pixel_sigma[obs], point_ids=ids)
+        where = np.asarray(inter.point_ids, dtype=np.int64)
+        xyz[where] = inter.xyz
+        return check_point_statistics(inter.xyz, problem.point_object[where],
+                                      [problem.point_ids[i] for i in where], inter.rays)
+    except (DataError, EstimationError) as exc:
+        warnings.append(f"check points: {exc}")
+        return None

@@ -1,0 +1,204 @@
+"""The integrated bundle's blocks for the Schur solver: INS attitude and GNSS position priors on
+the body pose, image observations of fixed points, and a rig model with whitened observations,
+control-point priors and a selectable global block.
+
+Conventions of :mod:`.models`: a camera block is body_from_world [w, t] (rotation on the left,
+R ← Exp(δ)·R), the global block [b, l] (b = Log(cam_from_body), l the lever arm in the body
+frame), P = R(b)·(R·X + t − l). The INS/GNSS reference point is the body origin,
+X_ref = −Rᵀ·t; the projection centre is X_ref + Rᵀ·l.
+
+Prior blocks follow the solver's interface: ``linearize(cameras, globals_) -> (camera_index,
+r (M, m), J_camera (M, m, 6) | None, J_global (M, m, dg) | None)`` and ``residuals``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from . import so3
+from .models import PinholePoseModel, left_jacobian_inverse
+
+__all__ = ["AttitudePrior", "PositionPrior", "FixedPointObservations", "IntegratedModel"]
+
+
+class AttitudePrior:
+    """INS attitude of the body: r = L·Log(R·R₀ᵀ), R = body_from_world, R₀ the measured one.
+
+    ``sqrt_information`` (M, 3, 3) is L with LᵀL = Σ⁻¹ and Σ the covariance of the left
+    tangent δ of R (R = Exp(δ)·R₀): for INS angle errors d, body_from_world(a + d) =
+    Exp(−J(a)·d)·body_from_world(a) with J = nav_from_body_tangent_from_angles, so
+    Σ = J·S·Jᵀ (the sign drops out).
+    """
+
+    def __init__(self, camera_index, body_from_world, sqrt_information):
+        self.camera_index = np.asarray(camera_index, dtype=np.int64)
+        self._inverse = so3.quaternion_from_vector(-so3.vector_from_matrix(np.asarray(body_from_world, float)))
+        self.sqrt_information = np.asarray(sqrt_information, dtype=np.float64)
+
+    def _error(self, cameras):
+        q = so3.quaternion_from_vector(cameras[self.camera_index, :3])
+        return so3.vector_from_quaternion(so3.quaternion_multiply(q, self._inverse))
+
+    def residuals(self, cameras, globals_):
+        """Whitened residuals (M, 3)."""
+        return np.einsum("mij,mj->mi", self.sqrt_information, self._error(cameras))
+
+    def linearize(self, cameras, globals_):
+        """(camera_index, r (M, 3), J_camera (M, 3, dc), None)."""
+        error = self._error(cameras)
+        jac = np.zeros((len(error), 3, cameras.shape[1]))
+        jac[:, :, :3] = left_jacobian_inverse(error)
+        return self.camera_index, np.einsum("mij,mj->mi", self.sqrt_information, error), \
+            self.sqrt_information @ jac, None
+
+
+class PositionPrior:
+    """GNSS position of the reference point (body origin): r = L·(−Rᵀ·t − X_ref).
+
+    d(−Rᵀt)/dδ = −Rᵀ·[t]× (left rotation perturbation), d/dt = −Rᵀ. The lever arm is not in
+    this block: it sits between body origin and camera in the projection model.
+    """
+
+    def __init__(self, camera_index, reference_world, sqrt_information):
+        self.camera_index = np.asarray(camera_index, dtype=np.int64)
+        self.reference = np.asarray(reference_world, dtype=np.float64)
+        self.sqrt_information = np.asarray(sqrt_information, dtype=np.float64)
+
+    def _parts(self, cameras):
+        cams = cameras[self.camera_index]
+        rt = np.swapaxes(so3.matrix_from_vector(cams[:, :3]), 1, 2)
+        return rt, cams[:, 3:6], -np.einsum("mij,mj->mi", rt, cams[:, 3:6]) - self.reference
+
+    def residuals(self, cameras, globals_):
+        """Whitened residuals (M, 3)."""
+        return np.einsum("mij,mj->mi", self.sqrt_information, self._parts(cameras)[2])
+
+    def linearize(self, cameras, globals_):
+        """(camera_index, r (M, 3), J_camera (M, 3, dc), None)."""
+        rt, t, error = self._parts(cameras)
+        jac = np.zeros((len(error), 3, cameras.shape[1]))
+        jac[:, :, :3] = -rt @ so3.skew(t)
+        jac[:, :, 3:6] = -rt
+        return self.camera_index, np.einsum("mij,mj->mi", self.sqrt_information, error), \
+            self.sqrt_information @ jac, None
+
+
+class IntegratedModel:
+    """:class:`PinholePoseModel` (rig) with whitened observations, control-point priors as
+    pseudo-observations, and only the free part of [b, l] as the solver's global block.
+
+    Rows (in the solver's order, sorted by camera; the solver must be given exactly these
+    ``camera_index`` / ``point_index`` arrays): image observations whitened by
+    ``sqrt_information`` (N, 2, 2) (pixel residual v -> L·v), then ``pseudo`` rows, each
+    holding two (or one and a zero) rows of a point prior L_X·(X − X₀): their camera
+    Jacobian is zero (they are assigned to a camera that sees the point only so that the
+    solver's structure is unchanged). ``free``: indices into [b0, b1, b2, l0, l1, l2] that
+    are variables ({0,1,2}, {3,4,5}, all or none); the others are held at ``fixed_globals``
+    by leaving them out of the parameters.
+    """
+
+    camera_dim = 6
+
+    def __init__(self, intrinsics, camera_index, point_index, sqrt_information, pseudo, fixed_globals, free):
+        self.base = PinholePoseModel(intrinsics, rig=True)
+        self.camera_index = np.asarray(camera_index, dtype=np.int64)
+        self.point_index = np.asarray(point_index, dtype=np.int64)
+        self.sqrt_information = np.asarray(sqrt_information, dtype=np.float64)  # (N, 2, 2); pseudo rows ignored
+        self.pseudo = np.asarray(pseudo, dtype=bool)  # (N,)
+        self.pseudo_rows = np.zeros((len(self.camera_index), 2, 3))  # L_X rows of pseudo-observations
+        self.pseudo_target = np.zeros((len(self.camera_index), 2))  # L_X rows · X₀
+        self.fixed_globals = np.asarray(fixed_globals, dtype=np.float64)
+        self.free = np.asarray(sorted(free), dtype=np.int64)
+        self.global_dim = len(self.free)
+
+    def full_globals(self, globals_) -> np.ndarray:
+        """[b, l] (6,) from the free part."""
+        full = self.fixed_globals.copy()
+        full[self.free] = globals_
+        return full
+
+    def _check(self, camera_index, point_index):
+        if not (camera_index is self.camera_index or np.array_equal(camera_index, self.camera_index)) \
+                or not np.array_equal(point_index, self.point_index):
+            raise ValueError("IntegratedModel: the observations must be passed in the model's order")
+
+    def observed(self, pixels) -> np.ndarray:
+        """The solver's 'observed' rows (N, 2): whitened pixels, pseudo targets where pseudo."""
+        out = np.einsum("nij,nj->ni", self.sqrt_information, np.asarray(pixels, float))
+        out[self.pseudo] = self.pseudo_target[self.pseudo]
+        return out
+
+    def _pseudo_values(self, points, point_index):
+        x = points[point_index[self.pseudo]]
+        return np.einsum("nij,nj->in", self.pseudo_rows[self.pseudo], x)
+
+    def project(self, cameras, points, globals_, camera_index, point_index):
+        """Whitened predictions (2, N) and depths (N,)."""
+        self._check(camera_index, point_index)
+        pixels, depth = self.base.project(cameras, points, self.full_globals(globals_), camera_index, point_index)
+        out = np.einsum("nij,jn->in", self.sqrt_information, pixels)
+        out[:, self.pseudo] = self._pseudo_values(points, point_index)
+        return out, depth
+
+    def linearize(self, cameras, points, globals_, camera_index, point_index):
+        """Whitened predictions and Jacobians (2, 6, N), (2, 3, N), (2, dg, N) | None."""
+        self._check(camera_index, point_index)
+        pixels, depth, jc, jp, jg = self.base.linearize(cameras, points, self.full_globals(globals_),
+                                                        camera_index, point_index)
+        w = self.sqrt_information
+        out = np.einsum("nij,jn->in", w, pixels)
+        jc = np.einsum("nij,jkn->ikn", w, jc)
+        jp = np.einsum("nij,jkn->ikn", w, jp)
+        jg = np.einsum("nij,jkn->ikn", w, jg[:, self.free]) if self.global_dim else None
+        out[:, self.pseudo] = self._pseudo_values(points, point_index)
+        jc[:, :, self.pseudo] = 0.0
+        jp[:, :, self.pseudo] = self.pseudo_rows[self.pseudo].transpose(1, 2, 0)
+        if jg is not None:
+            jg[:, :, self.pseudo] = 0.0
+        return out, depth, jc, jp, jg
+
+    def retract_cameras(self, cameras, delta):
+        """Cameras moved by delta (C, 6): rotation on the left, translation added."""
+        return self.base.retract_cameras(cameras, delta)
+
+    def retract_globals(self, globals_, delta):
+        """The free globals moved by delta (dg,), the rotation b on the left."""
+        if not self.global_dim:
+            return globals_
+        full_delta = np.zeros(6)
+        full_delta[self.free] = delta
+        return self.base.retract_globals(self.full_globals(globals_), full_delta)[self.free]
+
+
+class FixedPointObservations:
+    """Image observations of fixed (sigma 0) control points as a prior block: the point is
+    no variable, r = L·(π(camera, [b, l], X) − u), rows (M, 2)."""
+
+    def __init__(self, model: IntegratedModel, camera_index, points, pixels, sqrt_information):
+        self.model = model
+        self.camera_index = np.asarray(camera_index, dtype=np.int64)
+        self.points = np.asarray(points, dtype=np.float64)
+        self.pixels = np.asarray(pixels, dtype=np.float64)
+        self.sqrt_information = np.asarray(sqrt_information, dtype=np.float64)
+        self._point_index = np.arange(len(self.points))
+
+    def raw_residuals(self, cameras, globals_):
+        """Unwhitened pixel residuals (M, 2) and depths (M,)."""
+        pixels, depth = self.model.base.project(cameras, self.points, self.model.full_globals(globals_),
+                                                self.camera_index, self._point_index)
+        return pixels.T - self.pixels, depth
+
+    def residuals(self, cameras, globals_):
+        """Whitened residuals (M, 2)."""
+        return np.einsum("mij,mj->mi", self.sqrt_information, self.raw_residuals(cameras, globals_)[0])
+
+    def linearize(self, cameras, globals_):
+        """(camera_index, r (M, 2), J_camera (M, 2, 6), J_global (M, 2, dg) | None)."""
+        m = self.model
+        pixels, _, jc, _, jg = m.base.linearize(cameras, self.points, m.full_globals(globals_),
+                                                self.camera_index, self._point_index)
+        w = self.sqrt_information
+        r = np.einsum("mij,mj->mi", w, pixels.T - self.pixels)
+        j_camera = w @ jc.transpose(2, 0, 1)
+        j_global = w @ jg[:, m.free].transpose(2, 0, 1) if m.global_dim else None
+        return self.camera_index, r, j_camera, j_global

@@ -1,0 +1,171 @@
+"""Start values and bookkeeping of the integrated bundle (:mod:`.integrated`).
+
+* Poses from the INS/GNSS chain with the given misalignment and lever arm: body_from_object
+  = (object_from_nav·nav_from_body)ᵀ, t = −R·X_ref (the body origin is the reference point).
+* Tie points by multi-ray triangulation (:func:`dgeo_graph.estimate.intersection.intersect`)
+  from the start EO; tie points seen in one photo are dropped and listed, those whose rays
+  are too close to parallel dropped with a warning.
+* Control points: fixed (covariance 0: no variable) or weighted (variable with a prior,
+  started at the known coordinates). Check points: never in the adjustment.
+* Pixels undistorted to the ideal pinhole, with the whitening L = diag(1/σ)·J_d.
+* Errors: no control and no GNSS (no gauge); a photo with fewer than 3 observations.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from dgeo_graph.errors import DataError, EstimationError
+from dgeo_graph.estimate.bundle import so3
+from dgeo_graph.estimate.intersection import intersect
+from dgeo_graph.factors.attitude import nav_from_body_tangent_from_angles, tangent_covariance
+from dgeo_graph.geometry.rotations import nav_from_body
+from dgeo_graph.georef.camera import IMAGE_FROM_CAMERA, distortion_jacobian, image_from_body, normalised_from_pixels
+from dgeo_graph.georef.misalignment import misalignment_matrix
+
+#: fewest observations a photo needs
+MIN_PHOTO_OBSERVATIONS = 3
+
+
+@dataclass
+class StartValues:
+    """Everything :class:`.integrated._Graph` needs; indices are into the problem's arrays."""
+
+    cameras: np.ndarray
+    ins_body_from_object: np.ndarray
+    attitude_sqrt_info: np.ndarray
+    position_sqrt_info: np.ndarray | None
+    intrinsics: np.ndarray
+    m: np.ndarray
+    globals_full: np.ndarray
+    free: np.ndarray
+    points: np.ndarray
+    variable_points: np.ndarray
+    point_slot: np.ndarray
+    var_obs: np.ndarray
+    fixed_obs: np.ndarray
+    fixed_xyz: np.ndarray
+    fixed_points: np.ndarray
+    fixed_xyz_by_point: np.ndarray
+    check_obs: np.ndarray
+    weighted_slots: np.ndarray
+    weighted_cov: np.ndarray
+    weighted_camera: np.ndarray
+    ideal: np.ndarray
+    whitening: np.ndarray
+    dropped_single_ray: tuple
+    n_tie: int
+    warnings: list
+
+
+def _inverse_cholesky(cov, what, key):
+    try:
+        return np.linalg.inv(np.linalg.cholesky(cov))
+    except np.linalg.LinAlgError:
+        raise DataError(f"the {what} covariance is not positive definite", key=key) from None
+
+
+def _pixels(problem):
+    """Ideal pinhole pixels (M, 2) and the whitening L (M, 2, 2)."""
+    cam = problem.camera
+    sigma = np.asarray(problem.pixel_sigma, float)
+    if not np.all(sigma > 0) or not np.all(np.isfinite(problem.pixels)):
+        raise DataError("image observations need finite pixels and positive sigmas", key="image_sigma")
+    xy = normalised_from_pixels(problem.pixels, cam)
+    ideal = np.stack([cam.focal * xy[:, 0] + cam.cx, cam.focal * xy[:, 1] + cam.cy], axis=1)
+    whitening = distortion_jacobian(xy, cam) / sigma[:, :, None]
+    return ideal, whitening
+
+
+def _poses(problem, m, e, lever):
+    """Start cameras (N, 6), the INS body_from_object and the COLMAP poses of the start EO."""
+    object_from_body = np.asarray(problem.object_from_nav, float) @ nav_from_body(problem.roll, problem.pitch, problem.heading)
+    r_bw = np.swapaxes(object_from_body, 1, 2)
+    t = -np.einsum("nij,nj->ni", r_bw, problem.reference_object)
+    cam_rot = (m @ misalignment_matrix(e, "exact")) @ r_bw
+    centres = problem.reference_object + object_from_body @ lever
+    cam_t = -np.einsum("nij,nj->ni", cam_rot, centres)
+    return np.hstack([so3.vector_from_matrix(r_bw), t]), r_bw, cam_rot, cam_t
+
+
+def _roles(problem):
+    role = np.asarray(problem.point_role).astype(str)
+    observed_role = role[problem.obs_point]
+    has_control = np.any(observed_role == "control")
+    if not has_control and problem.position_cov is None:
+        raise EstimationError("no gauge: the block has neither control points nor GNSS positions", key="points")
+    return role, observed_role
+
+
+def _photo_counts(problem, used):
+    counts = np.bincount(problem.obs_image[used], minlength=len(problem.photo_ids))
+    low = np.flatnonzero(counts < MIN_PHOTO_OBSERVATIONS)
+    if low.size:
+        pid = problem.photo_ids[low[0]]
+        raise DataError(f"photo {pid} has {counts[low[0]]} usable image observations; it needs at least "
+                        f"{MIN_PHOTO_OBSERVATIONS} ({low.size} photo(s) in all)", photo_id=str(pid))
+
+
+def start_values(problem) -> StartValues:
+    """Start values (see the module docstring)."""
+    warnings = []
+    role, observed_role = _roles(problem)
+    m = IMAGE_FROM_CAMERA @ image_from_body(problem.convention.image_from_body, problem.mounting_deg)
+    e0 = np.asarray(problem.misalignment, float)
+    l0 = np.asarray(problem.lever_arm, float)
+    cameras, r_bw, cam_rot, cam_t = _poses(problem, m, e0, l0)
+    ideal, whitening = _pixels(problem)
+    n_points = len(problem.point_ids)
+
+    cov = np.asarray(problem.point_cov, float)
+    fixed_pt = (role == "control") & np.all(cov.reshape(n_points, -1) == 0, axis=1)
+    weighted_pt = (role == "control") & ~fixed_pt
+    tie_obs = np.flatnonzero(observed_role == "tie")
+    rays = np.bincount(problem.obs_point[tie_obs], minlength=n_points)
+    single = (role == "tie") & (rays == 1)
+    dropped_single = tuple(str(problem.point_ids[i]) for i in np.flatnonzero(single))
+    tie_obs = tie_obs[rays[problem.obs_point[tie_obs]] >= 2]
+    tie_xyz = {}
+    if tie_obs.size:
+        inter = intersect(problem.obs_image[tie_obs], problem.obs_point[tie_obs], problem.pixels[tie_obs], cam_rot, cam_t,
+                          problem.camera, sigma_px=problem.pixel_sigma[tie_obs], point_ids=np.arange(n_points))
+        tie_xyz = {int(i): x for i, x in zip(inter.point_ids, inter.xyz)}
+        bad = [int(i) for i in inter.dropped_ids if rays[int(i)] >= 2]
+        if bad:
+            warnings.append(f"{len(bad)} tie point(s) dropped: rays too close to parallel at the start "
+                            f"({', '.join(str(problem.point_ids[i]) for i in bad[:5])})")
+        tie_obs = tie_obs[np.isin(problem.obs_point[tie_obs], list(tie_xyz))]
+    variable = np.array(sorted(set(tie_xyz) | set(np.flatnonzero(weighted_pt).tolist())), dtype=np.int64)
+    slot = np.full(n_points, -1, dtype=np.int64)
+    slot[variable] = np.arange(len(variable))
+    points = np.array([tie_xyz[i] if i in tie_xyz else problem.point_object[i] for i in variable]).reshape(-1, 3)
+
+    weighted_obs = np.flatnonzero(weighted_pt[problem.obs_point])
+    var_obs = np.sort(np.concatenate([tie_obs, weighted_obs]))
+    fixed_obs = np.flatnonzero(fixed_pt[problem.obs_point])
+    check_obs = np.flatnonzero(observed_role == "check")
+    _photo_counts(problem, np.concatenate([var_obs, fixed_obs]))
+
+    w_points = np.flatnonzero(weighted_pt & np.isin(np.arange(n_points), problem.obs_point))
+    first_camera = {}
+    for k in weighted_obs[::-1]:
+        first_camera[int(problem.obs_point[k])] = int(problem.obs_image[k])
+    jac = nav_from_body_tangent_from_angles(problem.roll, problem.pitch, problem.heading)
+    att_cov = tangent_covariance(jac, problem.ins_angle_cov)
+    pos = None if problem.position_cov is None else _inverse_cholesky(np.asarray(problem.position_cov, float),
+                                                                        "GNSS position", "position_sigma")
+    free = sorted(({0, 1, 2} if "misalignment" in problem.estimate else set())
+                  | ({3, 4, 5} if "lever-arm" in problem.estimate else set()))
+    fx = float(problem.camera.focal)
+    return StartValues(
+        cameras=cameras, ins_body_from_object=r_bw, attitude_sqrt_info=_inverse_cholesky(att_cov, "INS attitude", "ins_sigma"),
+        position_sqrt_info=pos, intrinsics=np.array([fx, fx, problem.camera.cx, problem.camera.cy], float), m=m,
+        globals_full=np.concatenate([so3.vector_from_matrix(m @ misalignment_matrix(e0, "exact")), l0]),
+        free=np.asarray(free, dtype=np.int64), points=points, variable_points=variable, point_slot=slot, var_obs=var_obs,
+        fixed_obs=fixed_obs, fixed_xyz=np.asarray(problem.point_object, float)[problem.obs_point[fixed_obs]],
+        fixed_points=np.flatnonzero(fixed_pt), fixed_xyz_by_point=np.asarray(problem.point_object, float)[fixed_pt],
+        check_obs=check_obs, weighted_slots=slot[w_points], weighted_cov=cov[w_points],
+        weighted_camera=np.array([first_camera[int(i)] for i in w_points], dtype=np.int64), ideal=ideal,
+        whitening=whitening, dropped_single_ray=dropped_single, n_tie=len(tie_xyz), warnings=warnings)
