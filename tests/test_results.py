@@ -27,3 +27,55 @@ def test_json_units_agree():
     cov = np.asarray(result["misalignment_cov_deg2"])
     np.testing.assert_allclose(np.sqrt(np.diag(cov)), result["misalignment_std_deg"], rtol=1e-12)
     assert len(result["photos"]) == result["n_photos"] == 28
+
+
+# -- JSON is UTF-8, ids as they are -----------------------------------------------------
+
+UMLAUT_ID = "Bild_Ü-07"
+
+
+def umlaut_project(tmp_path):
+    """The paper's 9 photos with photo 403 renamed to 'Bild_Ü-07' in both files (UTF-8)."""
+    from dgeo_graph.datasets import DATA_DIR
+
+    for name, target in (("table4_ins.csv", "INS.csv"), ("table5_photo.csv", "PHOTO.csv")):
+        text = (DATA_DIR / "paper" / name).read_text(encoding="utf-8").replace("\n403,", f"\n{UMLAUT_ID},")
+        (tmp_path / target).write_text(text, encoding="utf-8")
+    return ["--ins", tmp_path / "INS.csv", "--photo", tmp_path / "PHOTO.csv", "--crs", "EPSG:31466", "--system", "bluh"]
+
+
+def test_result_json_is_utf8_without_escapes(tmp_path):
+    """RESULT.json (both methods) carries the id, and COMPARE.json the paths, as UTF-8 bytes, no \\u escape."""
+    from dgeo_graph import cli
+
+    folder = tmp_path / "Flug_Ü"  # the paths in 'settings' are UTF-8 too
+    folder.mkdir()
+    inputs = umlaut_project(folder)
+    for command, extra in (("calibrate", ["--method", "linear"]), ("calibrate", ["--method", "nonlinear"]), ("compare", [])):
+        out = tmp_path / f"{command}.json"
+        assert cli.main([str(a) for a in [command, *inputs, *extra, "-o", out]]) == 0
+        data = out.read_bytes()
+        assert b"\\u" not in data and "Flug_Ü".encode("utf-8") in data
+        assert command == "compare" or UMLAUT_ID.encode("utf-8") in data  # COMPARE.json names no photo here
+    assert any(p["id"] == UMLAUT_ID for p in json.loads((tmp_path / "calibrate.json").read_bytes())["normalised_residuals"])
+
+
+def test_result_json_is_utf8_whatever_the_locale(tmp_path):
+    """Under an ASCII locale (no UTF-8 coercion) RESULT.json is still UTF-8."""
+    import os
+    import subprocess
+    import sys
+
+    inputs = umlaut_project(tmp_path)
+    code = (
+        "import sys\n"
+        "from dgeo_graph.project import pipeline\n"
+        f"s = pipeline.settings_for(None, 'calibrate', ins={str(inputs[1])!r}, photo={str(inputs[3])!r}, crs='EPSG:31466', system='bluh', output={str(tmp_path / 'R.json')!r})\n"
+        "pipeline.calibrate(s)\n"
+        "import locale; print(locale.getpreferredencoding())\n"
+    )
+    env = dict(os.environ, LC_ALL="C", LANG="C", PYTHONCOERCECLOCALE="0", PYTHONUTF8="0")
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
+    assert run.returncode == 0, run.stderr
+    data = (tmp_path / "R.json").read_bytes()
+    assert UMLAUT_ID.encode("utf-8") in data and b"\\u" not in data

@@ -189,7 +189,7 @@ def blunder_warning(result) -> str | None:
         parts.append(f"{len(kept)} flagged and kept ({_ids(kept)})")
     text = f"data snooping (max |w| > {d.blunder_threshold:.3g}{_level_text(d.snooping_level)}): {'; '.join(parts)}"
     level = d.snooping_level
-    if level is not None and level.level != "block" and level.expected_false_alarms >= 1:
+    if level is not None and level.level == "per-test" and level.expected_false_alarms >= 1:
         text += "; setting 'snooping_level' = block tests at 0.1 % for the whole block"
     return text
 

@@ -39,12 +39,19 @@ def _jsonable(value):
     return value
 
 
+def json_bytes(payload: dict) -> bytes:
+    """The JSON text of ``payload`` as UTF-8 bytes: ids and names as they are (no ``\\u``
+    escapes, ``ensure_ascii=False``), whatever the locale's encoding; NaN/inf as null."""
+    return (json.dumps(_jsonable(payload), indent=2, ensure_ascii=False) + "\n").encode("utf-8")
+
+
 def write_json_atomic(path, payload: dict) -> None:
-    """Write JSON to ``path`` through a temporary file in the same folder: never half-written
-    (:func:`dgeo_graph.io.tables.atomic_writer`: folder check, no device replaced, umask, cleanup)."""
-    with atomic_writer(path) as fh:
-        json.dump(_jsonable(payload), fh, indent=2)
-        fh.write("\n")
+    """Write JSON (UTF-8, :func:`json_bytes`) to ``path`` through a temporary file in the
+    same folder: never half-written (:func:`dgeo_graph.io.tables.atomic_writer`: folder
+    check, no device replaced, umask, cleanup)."""
+    data = json_bytes(payload)  # before the temporary file exists: an error leaves nothing
+    with atomic_writer(path, "wb") as fh:
+        fh.write(data)
 
 
 def _lst(a) -> list:

@@ -303,7 +303,7 @@ def read_truth(path: str) -> dict:
     """A simulated project's truth.json: a JSON object with one of misalignment_deg,
     misalignment_gon, misalignment_rad (3 finite numbers)."""
     try:
-        with open(path) as fh:
+        with open(path, encoding="utf-8") as fh:  # JSON is UTF-8 (RFC 8259), whatever the locale
             truth = json.load(fh)
     except FileNotFoundError:
         raise InputError(f"{path}: no such truth file", file=path) from None
