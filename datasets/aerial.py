@@ -23,6 +23,8 @@ the object frame is the tangent plane at its centre.
 from __future__ import annotations
 
 import numpy as np
+
+from dgeo_graph import conventions as _conventions
 from dgeo_graph.datasets.bundle_sim import (
     BundleSimulation,
     assemble,
@@ -30,8 +32,6 @@ from dgeo_graph.datasets.bundle_sim import (
     write_bundle_project,
 )
 from dgeo_graph.datasets.lab import INS_SIGMA_DEG
-
-from dgeo_graph import conventions as _conventions
 from dgeo_graph.geometry.crs import PositionCRS
 from dgeo_graph.georef.camera import Camera
 
@@ -190,10 +190,21 @@ def _spread_pick(xy, k: int):
     return np.array(chosen, dtype=int)
 
 
-def write_aerial_project(folder, seed: int = 2001, *, check_sigma=CHECK_SIGMA_M, **kwargs) -> BundleSimulation:
+def write_aerial_project(folder, seed: int = 2001, *, check_sigma=CHECK_SIGMA_M, calibration: str | None = None,
+                         **kwargs) -> BundleSimulation:
     """Simulate the paper's flight (with the paper's reference accuracy of the check points
     by default) and write it as a project into ``folder``
-    (:func:`dgeo_graph.datasets.bundle_sim.write_bundle_project`); returns the simulation."""
+    (:func:`dgeo_graph.datasets.bundle_sim.write_bundle_project`; ``calibration``: the file
+    its ``[georef]`` table names); returns the simulation.
+
+    Unless ``lever_arm_body`` is given, the system is the lab project's
+    (:data:`dgeo_graph.datasets.lab_images.LEVER_ARM_M`, the same misalignment and mounting),
+    so that the lab bundle's BUNDLE.json calibrates the flight as in the paper (§6 -> §7).
+    The shipped ``datasets/aerial_georef`` is ``write_aerial_project(folder,
+    calibration="calibration.json")`` with the shipped lab bundle's BUNDLE.json as that file."""
+    from dgeo_graph.datasets.lab_images import LEVER_ARM_M as LAB_LEVER_ARM_M
+
+    kwargs.setdefault("lever_arm_body", LAB_LEVER_ARM_M)
     sim = simulate_aerial(np.random.default_rng(seed), check_sigma=check_sigma, **kwargs)
-    write_bundle_project(sim, folder)
+    write_bundle_project(sim, folder, calibration=calibration)
     return sim

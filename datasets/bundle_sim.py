@@ -7,9 +7,9 @@ frame, the tangent plane (ENU) at an origin, and hand back:
 * ``ins``: :class:`~dgeo_graph.records.InsRecords` of the INS/GNSS *reference point* (not
   the projection centre: the lever arm lies between them), positions in the CRS, noisy;
 * ``position_sigma`` (N, 3) [m] of those positions (east, north, up);
-* ``observations``: :class:`ObservationRecords` (image_id, point_id, x, y [px], COLMAP
+* ``observations``: :class:`~dgeo_graph.io.observations.ObservationRecords` (image_id, point_id, x, y [px], COLMAP
   pixels: :mod:`dgeo_graph.georef.camera`);
-* ``points``: :class:`PointRecords`, the control and check points (tie points have none);
+* ``points``: :class:`~dgeo_graph.io.observations.PointRecords`, the control and check points (tie points have none);
 * ``camera``: :class:`~dgeo_graph.georef.camera.Camera`; ``system``, ``mounting_deg``;
 * ``truth``: :class:`BundleTruth` (poses, e, l, every point's true coordinates).
 
@@ -39,41 +39,11 @@ from dgeo_graph.georef.camera import (
     world_to_camera,
 )
 from dgeo_graph.georef.misalignment import misalignment_matrix
+from dgeo_graph.io.observations import ObservationRecords, PointRecords  # noqa: F401 (the records a simulation returns)
 from dgeo_graph.records import InsRecords
 from dgeo_graph.units import from_rad
 
 ROLES = ("control", "check")
-
-
-@dataclass(frozen=True)
-class ObservationRecords:
-    """Image observations: ``image_ids``, ``point_ids`` (N,) str; ``pixels`` (N, 2) [px];
-    ``sigma`` (N, 2) [px] or None."""
-
-    image_ids: np.ndarray
-    point_ids: np.ndarray
-    pixels: np.ndarray
-    sigma: np.ndarray | None = None
-
-    def __len__(self) -> int:
-        return len(self.image_ids)
-
-
-@dataclass(frozen=True)
-class PointRecords:
-    """Control and check points: ``ids``; ``positions`` (P, 3) in the CRS's position columns;
-    ``object`` (P, 3) [m] the same in the object frame; ``sigma`` (P, 3) [m] (east, north,
-    height); ``role`` (P,) ``control`` | ``check``."""
-
-    ids: np.ndarray
-    positions: np.ndarray
-    object: np.ndarray
-    sigma: np.ndarray
-    role: np.ndarray
-    position_crs: PositionCRS
-
-    def __len__(self) -> int:
-        return len(self.ids)
 
 
 @dataclass(frozen=True)
@@ -239,7 +209,8 @@ def _write_csv(path, header, rows):
         fh.writelines(",".join(row) + "\n" for row in rows)
 
 
-def write_bundle_project(sim: BundleSimulation, folder, *, ins_angle_unit: str = "deg", write_sigmas: bool = True) -> dict:
+def write_bundle_project(sim: BundleSimulation, folder, *, ins_angle_unit: str = "deg", write_sigmas: bool = True,
+                         calibration: str | None = None) -> dict:
     """Write ``INS.csv``, ``observations.csv``, ``points.csv``, ``truth.json`` and
     ``project.toml`` into ``folder``; return the truth dict written.
 
@@ -248,38 +219,57 @@ def write_bundle_project(sim: BundleSimulation, folder, *, ins_angle_unit: str =
     sigma_height`` [m] (named after the position columns). Observations: ``image_id,
     point_id, x, y`` [px] (+ ``sigma_x, sigma_y``). Points: ``point_id``, position columns,
     ``sigma_<column>`` [m], ``role``. ``project.toml`` names them, the CRS, system, frame
-    (tangent), origin, mounting, image sigma and the camera as a ``[camera]`` table.
+    (tangent), origin, mounting, image sigma and the camera as a ``[camera]`` table; its
+    ``[bundle]`` table the outputs ``BUNDLE.json``, ``EO.csv`` and the lever arm's start value,
+    its ``[georef]`` table ``GEOREF.json``, ``POINTS_DG.csv`` and, when given, the
+    ``calibration`` file (relative to ``folder``) that ``dgeo georef`` applies. A noise-free
+    simulation's zero sigmas, which no reader takes, are left out of the files (the readers'
+    defaults weight it) and its image sigma is written as the nominal 0.5 px.
     """
     os.makedirs(folder, exist_ok=True)
-    ins, cols = sim.ins, sim.ins.position_crs.position_columns
-    ang = from_rad(np.stack([ins.roll, ins.pitch, ins.heading], -1), ins_angle_unit)
-    s_ang = from_rad(ins.sigma, ins_angle_unit)
-    header = ["id", *cols, "roll", "pitch", "heading"]
-    if write_sigmas:
-        header += ["sigma_roll", "sigma_pitch", "sigma_heading", *(f"sigma_{c}" for c in cols)]
-    rows = []
-    for k, pid in enumerate(ins.ids):
-        row = [str(pid), *(f"{v:.4f}" for v in ins.positions[k]), *(f"{v:.9f}" for v in ang[k])]
-        if write_sigmas:
-            row += [*(f"{v:.9f}" for v in s_ang[k]), *(f"{v:.4f}" for v in sim.position_sigma[k])]
-        rows.append(row)
-    _write_csv(os.path.join(folder, "INS.csv"), header, rows)
-
+    _write_ins(sim, folder, ins_angle_unit, write_sigmas)
     obs = sim.observations
-    header = ["image_id", "point_id", "x", "y"] + (["sigma_x", "sigma_y"] if write_sigmas else [])
+    obs_sigmas = write_sigmas and bool(np.all(obs.sigma > 0))
+    header = ["image_id", "point_id", "x", "y"] + (["sigma_x", "sigma_y"] if obs_sigmas else [])
     fmt = [obs.image_ids, obs.point_ids, *(np.char.mod("%.4f", obs.pixels[:, j]) for j in range(2))]
-    if write_sigmas:
+    if obs_sigmas:
         fmt += [np.char.mod("%.4f", obs.sigma[:, j]) for j in range(2)]
     _write_csv(os.path.join(folder, "observations.csv"), header, zip(*fmt))
 
-    pts = sim.points
+    pts, cols = sim.points, sim.ins.position_crs.position_columns
     header = ["point_id", *cols, *(f"sigma_{c}" for c in cols), "role"]
     rows = [[str(pid), *(f"{v:.4f}" for v in pts.positions[k]), *(f"{v:.4f}" for v in pts.sigma[k]), str(pts.role[k])]
             for k, pid in enumerate(pts.ids)]
     _write_csv(os.path.join(folder, "points.csv"), header, rows)
+    truth = _truth_json(sim)
+    with open(os.path.join(folder, "truth.json"), "w") as fh:
+        json.dump(truth, fh, indent=1)
+        fh.write("\n")
+    with open(os.path.join(folder, "project.toml"), "w") as fh:
+        fh.write(_project_toml(sim, ins_angle_unit, calibration))
+    return truth
 
-    t = sim.truth
-    truth = {
+
+def _write_ins(sim: BundleSimulation, folder, ins_angle_unit: str, write_sigmas: bool) -> None:
+    ins, cols = sim.ins, sim.ins.position_crs.position_columns
+    ang = from_rad(np.stack([ins.roll, ins.pitch, ins.heading], -1), ins_angle_unit)
+    s_ang = from_rad(ins.sigma, ins_angle_unit)
+    ins_sigmas = write_sigmas and bool(np.all(s_ang > 0) and np.all(sim.position_sigma > 0))
+    header = ["id", *cols, "roll", "pitch", "heading"]
+    if ins_sigmas:
+        header += ["sigma_roll", "sigma_pitch", "sigma_heading", *(f"sigma_{c}" for c in cols)]
+    rows = []
+    for k, pid in enumerate(ins.ids):
+        row = [str(pid), *(f"{v:.4f}" for v in ins.positions[k]), *(f"{v:.9f}" for v in ang[k])]
+        if ins_sigmas:
+            row += [*(f"{v:.9f}" for v in s_ang[k]), *(f"{v:.4f}" for v in sim.position_sigma[k])]
+        rows.append(row)
+    _write_csv(os.path.join(folder, "INS.csv"), header, rows)
+
+
+def _truth_json(sim: BundleSimulation) -> dict:
+    t, ins = sim.truth, sim.ins
+    return {
         "misalignment_rad": [float(v) for v in t.misalignment],
         "misalignment_deg": [float(v) for v in np.degrees(t.misalignment)],
         "misalignment_model": "exact",
@@ -293,26 +283,28 @@ def write_bundle_project(sim: BundleSimulation, folder, *, ins_angle_unit: str =
         "crs": ins.position_crs.crs.to_string(),
         "origin": list(sim.origin),
         "n_images": len(ins),
-        "n_observations": len(obs),
+        "n_observations": len(sim.observations),
         "points": {str(pid): [float(v) for v in positions_from_object(sim.object_frame, ins.position_crs, t.points_object[k])]
                    for k, pid in enumerate(t.point_ids)},
     }
-    with open(os.path.join(folder, "truth.json"), "w") as fh:
-        json.dump(truth, fh, indent=1)
-        fh.write("\n")
+
+
+def _project_toml(sim: BundleSimulation, ins_angle_unit: str, calibration: str | None) -> str:
     cam = sim.camera
     cam_lines = [f"width = {cam.width!r}", f"height = {cam.height!r}", f"focal = {float(cam.focal)!r}",
                  f"cx = {float(cam.cx)!r}", f"cy = {float(cam.cy)!r}", f'model = "{cam.model}"']
     if cam.model != "pinhole":
         cam_lines += [f"k1 = {cam.k1!r}", f"k2 = {cam.k2!r}"] + ([f"p1 = {cam.p1!r}", f"p2 = {cam.p2!r}"] if cam.model == "opencv" else [])
-    with open(os.path.join(folder, "project.toml"), "w") as fh:
-        fh.write(
-            f"# Simulated block {sim.name!r} (dgeo_graph.datasets); truth in truth.json\n"
-            'ins = "INS.csv"\nobservations = "observations.csv"\npoints = "points.csv"\n'
-            f'crs = "{truth["crs"]}"\nsystem = "{sim.system}"\nframe = "tangent"\n'
-            f"origin = [{', '.join(repr(float(v)) for v in sim.origin)}]\n"
-            f'ins_angle_unit = "{ins_angle_unit}"\nmounting = {sim.mounting_deg}\n'
-            f"image_sigma = {sim.image_sigma_px!r}\nlever_arm = [0.0, 0.0, 0.0]\n"
-            'truth = "truth.json"\n\n[camera]\n' + "\n".join(cam_lines) + "\n"
-        )
-    return truth
+    georef_lines = ['output = "GEOREF.json"', 'points_out = "POINTS_DG.csv"'] + ([f'calibration = "{calibration}"'] if calibration else [])
+    image_sigma = sim.image_sigma_px if sim.image_sigma_px > 0 else 0.5
+    return (
+        f"# Simulated block {sim.name!r} (dgeo_graph.datasets); truth in truth.json\n"
+        'ins = "INS.csv"\nobservations = "observations.csv"\npoints = "points.csv"\n'
+        f'crs = "{sim.ins.position_crs.crs.to_string()}"\nsystem = "{sim.system}"\nframe = "tangent"\n'
+        f"origin = [{', '.join(repr(float(v)) for v in sim.origin)}]\n"
+        f'ins_angle_unit = "{ins_angle_unit}"\nmounting = {sim.mounting_deg}\n'
+        f"image_sigma = {image_sigma!r}\n"
+        'truth = "truth.json"\n\n[camera]\n' + "\n".join(cam_lines) + "\n\n"
+        '[bundle]\noutput = "BUNDLE.json"\neo = "EO.csv"\nlever_arm = [0.0, 0.0, 0.0]\n\n'
+        "[georef]\n" + "\n".join(georef_lines) + "\n"
+    )

@@ -16,6 +16,8 @@ plane there. Records and conventions: :mod:`dgeo_graph.datasets.bundle_sim`.
 from __future__ import annotations
 
 import numpy as np
+
+from dgeo_graph import conventions as _conventions
 from dgeo_graph.datasets.bundle_sim import (
     BundleSimulation,
     assemble,
@@ -23,8 +25,6 @@ from dgeo_graph.datasets.bundle_sim import (
     write_bundle_project,
 )
 from dgeo_graph.datasets.lab import INS_SIGMA_DEG, PAPER_ORIGIN, strip_layout
-
-from dgeo_graph import conventions as _conventions
 from dgeo_graph.geometry.crs import PositionCRS
 from dgeo_graph.georef.camera import Camera
 
@@ -39,6 +39,8 @@ MISALIGNMENT_RAD = tuple(float(v) for v in np.radians(MISALIGNMENT_DEG))
 INS_SIGMA_RAD = tuple(float(v) for v in np.radians(INS_SIGMA_DEG))
 #: a lever arm of a few cm [m], INS body frame
 LEVER_ARM_M = (0.045, -0.062, 0.085)
+#: the mounting of the shipped lab project: the camera as the aircraft carries it
+PROJECT_MOUNTING_DEG = 90
 
 
 def lab_points(rng: np.random.Generator, n_control: int = 40, n_tie: int = 20, field_size=(10.0, 6.0)):
@@ -118,9 +120,13 @@ def simulate_lab_images(
 
 
 def write_lab_images_project(folder, seed: int = 2001, **kwargs) -> BundleSimulation:
-    """Simulate the lab block (``simulate_lab_images(np.random.default_rng(seed), **kwargs)``)
-    and write it as a project into ``folder``
-    (:func:`dgeo_graph.datasets.bundle_sim.write_bundle_project`); returns the simulation."""
+    """Simulate the lab block (``simulate_lab_images(np.random.default_rng(seed), **kwargs)``;
+    the camera mounted turned by :data:`PROJECT_MOUNTING_DEG` unless ``mounting_deg`` is
+    given, as in the aircraft of :func:`dgeo_graph.datasets.aerial.write_aerial_project`) and
+    write it as a project into ``folder``
+    (:func:`dgeo_graph.datasets.bundle_sim.write_bundle_project`); returns the simulation.
+    The shipped ``datasets/lab_bundle`` is ``write_lab_images_project(folder)``."""
+    kwargs.setdefault("mounting_deg", PROJECT_MOUNTING_DEG)
     sim = simulate_lab_images(np.random.default_rng(seed), **kwargs)
     write_bundle_project(sim, folder)
     return sim

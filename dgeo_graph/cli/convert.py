@@ -17,6 +17,10 @@ def add_parser(sub):
     p.add_argument("--misalignment-unit", choices=ANGLE_UNITS, help="unit of --misalignment (default deg)")
     p.add_argument("--misalignment-model", choices=MISALIGNMENT_MODELS, help="exact rotation exp(-[e]x) (default) or the paper's first-order matrix (1)")
     p.add_argument("--calibration", metavar="RESULT.json", help="take the misalignment and its model from a calibration result")
+    p.add_argument("--lever-arm", metavar="X,Y,Z", help="lever arm [m], INS body frame, reference point -> projection centre: write projection centres (default: a BUNDLE.json's)")
+    from dgeo_graph.georef.camera import MOUNTINGS_DEG
+
+    p.add_argument("--mounting", type=int, choices=MOUNTINGS_DEG, help="camera turned about its axis by 0|90|180|270 deg (default 0, or a BUNDLE.json's)")
     P.add_trajectory_flags(p)
     p.add_argument("--to", choices=TARGETS, help="write the file this tool imports instead of the EO CSV")
     p.add_argument("--camera", metavar="W,H,F", help="camera width, height [px] and focal length [px] (needed by --to opf and --to colmap)")

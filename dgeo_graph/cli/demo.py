@@ -1,17 +1,22 @@
-"""``dgeo demo``: calibrate the shipped lab project both ways and print a summary."""
+"""``dgeo demo``: calibrate the shipped lab project both ways, run the lab bundle and the
+aerial direct georeferencing with its calibration, and print a summary."""
 
 from __future__ import annotations
+
+import tempfile
 
 from dgeo_graph.project import pipeline
 
 
 def add_parser(sub):
-    p = sub.add_parser("demo", help="calibrate the shipped lab project and print a summary")
+    p = sub.add_parser("demo", help="calibrate the shipped lab project, run the lab bundle and the aerial georef, and print a summary")
     p.set_defaults(func=run)
     return p
 
 
 def run(args) -> int:
+    from dgeo_graph.project import bundle
+
     problem, true_e, runs = pipeline.demo()
     print(f"dgeo demo: the shipped lab calibration ({pipeline.demo_project_path()})")
     print("true misalignment [deg]  " + "  ".join(f"e_{a} = {v:+.4f}" for a, v in zip("xyz", true_e)))
@@ -19,4 +24,13 @@ def run(args) -> int:
         print()
         print(pipeline.summary(result, problem))
         print("error [deg]          " + "  ".join(f"e_{a} = {v:+.4f}" for a, v in zip("xyz", err)))
+    lab, aerial = bundle.demo_projects()
+    with tempfile.TemporaryDirectory(prefix="dgeo-demo-") as folder:
+        run_b, run_g = bundle.demo(folder)
+    print()
+    print(f"the lab bundle: boresight and lever arm from image observations ({lab})")
+    print(run_b.summary)
+    print()
+    print(f"direct georeferencing of the aerial flight with the lab calibration alone ({aerial})")
+    print(run_g.summary)
     return 0

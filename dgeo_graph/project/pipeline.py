@@ -246,7 +246,12 @@ def convert(settings: Settings, export_options: dict | None = None) -> Conversio
     ins = inputs.read_ins(settings)
     conv = inputs.convention(settings)
     frame, origin = inputs.frame_and_origin(settings, conv)
-    eo = exterior_orientation(ins, conv, frame, origin, e, model)
+    from dgeo_graph.project import bundle as image_blocks  # a lever arm and a mounting (BUNDLE.json)
+
+    lever, mounting = image_blocks.convert_lever_arm_and_mounting(settings)
+    eo = image_blocks.mounted_eo(exterior_orientation(ins, conv, frame, origin, e, model), mounting)
+    if lever is not None:
+        eo = image_blocks.eo_at_projection_centres(eo, lever)
     warnings = conversion_warnings(eo, settings.to)
     if settings.to is not None:
         from dgeo_graph.io.exports import write_export
@@ -255,8 +260,12 @@ def convert(settings: Settings, export_options: dict | None = None) -> Conversio
         write_export(settings.to, out, eo, **options)
         return ConversionRun(settings, eo, out, f"{len(eo.ids)} photos exported for {settings.to}; written {out}", warnings)
     unit = inputs.photo_angle_unit(settings, conv)
-    write_eo_csv(out, eo, unit)
-    message = f"{len(eo.ids)} photos converted to {eo.convention.name.upper()} ({eo.frame_name} frame, {unit}); written {out}"
+    if lever is None:
+        write_eo_csv(out, eo, unit)
+    else:
+        image_blocks.write_centres_eo_csv(out, eo, unit, lever)
+    where = "" if lever is None else ", positions: projection centres"
+    message = f"{len(eo.ids)} photos converted to {eo.convention.name.upper()} ({eo.frame_name} frame, {unit}{where}); written {out}"
     return ConversionRun(settings, eo, out, message, warnings)
 
 

@@ -31,6 +31,7 @@ from dgeo_graph.geometry.frames import OBJECT_FRAMES
 from dgeo_graph.errors import InputError
 
 from dgeo_graph.factors import ROBUST_KERNELS
+from dgeo_graph.georef.camera import CAMERA_MODELS, MOUNTINGS_DEG
 from dgeo_graph.estimate.statistics import SNOOPING_LEVELS
 from dgeo_graph.georef.misalignment import MISALIGNMENT_MODELS
 from dgeo_graph.units import ANGLE_UNITS
@@ -40,6 +41,8 @@ from dgeo_graph.values import finite_numbers
 METHODS = ("linear", "nonlinear")
 TRAJECTORY_FORMATS = ("sbet", "csv")
 UNITS = ANGLE_UNITS
+#: what the integrated bundle may estimate (setting 'estimate'; default both)
+ESTIMATE_CHOICES = ("misalignment", "lever-arm")
 
 
 @dataclass(frozen=True)
@@ -78,6 +81,17 @@ class Settings:
     latency: float | None = None
     max_gap: float | None = None
     to: str | None = None
+    # the integrated bundle and direct georeferencing (dgeo bundle, dgeo georef)
+    observations: str | None = None
+    points: str | None = None
+    camera: object | None = None  # a georef.camera.Camera
+    image_sigma: float = 0.5
+    position_sigma: tuple | None = None
+    lever_arm: tuple | None = None
+    estimate: tuple = ESTIMATE_CHOICES
+    mounting: int = 0
+    eo: str | None = None
+    points_out: str | None = None
     #: the keys the project file or the flags set (the rest are defaults): lets a command
     #: tell "the user asked for deg" from "deg by default"
     given: frozenset = dataclasses.field(default=frozenset(), compare=False, repr=False)
@@ -119,6 +133,16 @@ SCHEMA = {
     "latency": ("float", None),
     "max_gap": ("float", None),
     "to": ("str", None),
+    "observations": ("path", None),
+    "points": ("path", None),
+    "camera": ("camera", None),
+    "image_sigma": ("positive", None),
+    "position_sigma": ("triple", None),
+    "lever_arm": ("triple", None),
+    "estimate": ("estimate", ESTIMATE_CHOICES),
+    "mounting": ("mounting", MOUNTINGS_DEG),
+    "eo": ("path", None),
+    "points_out": ("path", None),
 }
 assert set(SCHEMA) == {f.name for f in dataclasses.fields(Settings)} - {"given", "flags", "project"}
 
@@ -143,20 +167,92 @@ def _check(where: str, key: str, value, *, base_dir: str | None = None):
         return value
     if kind == "triple":
         return finite_numbers(value, 3, what=f"{where}: key {key!r}", key=key, text=False)
+    if kind == "positive":
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not (math.isfinite(value) and value > 0):
+            raise InputError(f"{where}: key {key!r} must be a positive number, got {value!r}", key=key)
+        return float(value)
+    if kind == "mounting":
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or value not in choices:
+            raise InputError(f"{where}: key {key!r} is {value!r}; expected one of {', '.join(map(str, choices))} (degrees)", key=key)
+        return int(value)
+    if kind == "estimate":
+        return _estimate(where, key, value, choices)
+    if kind == "camera":
+        return camera_of(where, value)
     raise AssertionError(kind)
+
+
+def _estimate(where: str, key: str, value, choices) -> tuple:
+    """A comma list (text) or a list of names out of ``choices``; "none" or [] for nothing."""
+    names = value.replace(" ", "").split(",") if isinstance(value, str) else value
+    if not isinstance(names, (list, tuple)) or not all(isinstance(n, str) for n in names):
+        raise InputError(f"{where}: key {key!r} must be a list of names out of {', '.join(choices)}, got {value!r}", key=key)
+    names = [n for n in names if n and n != "none"]
+    bad = [n for n in names if n not in choices]
+    if bad or len(set(names)) != len(names):
+        raise InputError(f"{where}: key {key!r} is {value!r}; expected a comma list of {', '.join(choices)} (each once) or none", key=key)
+    return tuple(n for n in choices if n in names)
+
+
+#: the keys of a project file's [camera] table
+CAMERA_KEYS = ("width", "height", "focal", "cx", "cy", "model", "k1", "k2", "p1", "p2")
+
+
+def camera_of(where: str, value):
+    """A :class:`~dgeo_graph.georef.camera.Camera` from ``W,H,F[,CX,CY]`` (text or a list of
+    numbers, pixels) or a ``[camera]`` table; an InputError naming ``where`` otherwise."""
+    from dgeo_graph.georef.camera import Camera
+
+    if isinstance(value, Camera):
+        return value
+    if isinstance(value, dict):
+        unknown = [k for k in value if k not in CAMERA_KEYS]
+        if unknown:
+            raise InputError(f"{where}: unknown key {unknown[0]!r} in [camera] (known keys: {', '.join(CAMERA_KEYS)})", key="camera")
+        missing = [k for k in ("width", "height", "focal") if k not in value]
+        if missing:
+            raise InputError(f"{where}: [camera] needs {', '.join(missing)} (pixels)", key="camera")
+        model = value.get("model", "pinhole")
+        if model not in CAMERA_MODELS:
+            raise InputError(f"{where}: [camera] model is {model!r}; expected one of {', '.join(CAMERA_MODELS)}", key="camera")
+        fields = {}
+        for k, v in value.items():
+            if k == "model":
+                continue
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+                raise InputError(f"{where}: [camera] {k} must be a finite number, got {v!r}", key="camera")
+            fields[k] = float(v)
+        args = dict(fields, model=model)
+    else:
+        text = isinstance(value, str)
+        count = len(value.split(",")) if text else (len(value) if isinstance(value, (list, tuple)) else 3)
+        numbers = finite_numbers(value, 5 if count == 5 else 3, what=f"{where}: key 'camera'", key="camera", names="W,H,F[,CX,CY] [px]")
+        args = dict(zip(("width", "height", "focal", "cx", "cy"), numbers))
+    for name in ("width", "height"):
+        if args[name] != int(args[name]):
+            raise InputError(f"{where}: camera {name} must be a whole number of pixels, got {args[name]:g}", key="camera")
+    try:
+        return Camera(**args)
+    except InputError as exc:
+        raise InputError(f"{where}: {exc}", key="camera") from None
 
 
 _COMMON = ("crs", "system", "frame", "origin", "ins_angle_unit", "photo_angle_unit", "output")
 NONLINEAR_KEYS = ("ins_sigma", "ins_sigma_unit", "photo_sigma", "photo_sigma_unit", "robust", "robust_threshold", "exclude_blunders", "blunder_threshold",
                   "snooping_level")
 _TRAJECTORY = ("trajectory", "events", "format", "latency", "max_gap")
+_IMAGES = ("ins", "observations", "points", "camera", "image_sigma", "ins_sigma", "ins_sigma_unit", "position_sigma", "mounting")
 
 #: the settings each command takes (a project file may hold others: a command ignores them)
 COMMAND_KEYS = {
     "calibrate": ("ins", "photo", "method", *_COMMON, *NONLINEAR_KEYS, *_TRAJECTORY),
     "convert": ("ins", "misalignment", "misalignment_unit", "misalignment_model", "calibration", *_COMMON, *_TRAJECTORY, "to"),
     "compare": ("ins", "photo", "truth", *_COMMON, *NONLINEAR_KEYS),
+    "bundle": (*_IMAGES, *_COMMON, *_TRAJECTORY, "lever_arm", "misalignment", "misalignment_unit", "estimate", "eo", "robust",
+               "robust_threshold", "blunder_threshold"),
+    "georef": (*_IMAGES, *_COMMON, *_TRAJECTORY, "calibration", "points_out"),
 }
+COMMAND_KEYS["convert"] += ("lever_arm", "mounting")
 
 #: the commands whose settings a project file may hold in a table of their own
 #: (``[calibrate]``, ``[convert]``, ``[compare]``); a table's keys override the top level's

@@ -17,6 +17,9 @@ top-level ``output`` would make ``dgeo convert p.toml`` replace the RESULT.json 
 
     [convert]
     output = "EO.csv"
+
+A table that is a setting's value (``[camera]``: ``width, height, focal, cx, cy, model,
+k1, k2, p1, p2``, see :func:`dgeo_graph.project.settings.camera_of`) is read as that setting.
 """
 
 from __future__ import annotations
@@ -32,6 +35,9 @@ from dgeo_graph.errors import InputError
 from dgeo_graph.project.settings import COMMANDS, PER_COMMAND_ONLY, SCHEMA, check_value
 
 __all__ = ["load_project", "read_toml"]
+
+#: settings whose value may be a table of their own (``[camera]``)
+VALUE_TABLES = ("camera",)
 
 
 def read_toml(path) -> dict:
@@ -62,8 +68,11 @@ def load_project(path, command: str | None = None) -> dict:
         if isinstance(value, dict) and key in COMMANDS:
             tables[key] = {k: _value(path, f"[{key}] ", k, v, base) for k, v in value.items()}
             continue
+        if isinstance(value, dict) and key in VALUE_TABLES:
+            out[key] = _value(path, "", key, value, base)
+            continue
         if isinstance(value, dict):
-            raise InputError(f"{path}: unknown table [{key}] (known tables: {', '.join(f'[{c}]' for c in COMMANDS)})", file=path, key=key)
+            raise InputError(f"{path}: unknown table [{key}] (known tables: {', '.join(f'[{c}]' for c in (*COMMANDS, *VALUE_TABLES))})", file=path, key=key)
         if key in PER_COMMAND_ONLY:
             raise InputError(
                 f"{path}: key {key!r} at the top level would be shared by {', '.join(COMMANDS)} (each would replace the "

@@ -1,0 +1,52 @@
+"""``dgeo bundle``: the integrated bundle: boresight and lever arm from image measurements,
+control, GNSS and INS in one adjustment (BUNDLE.json; the adjusted EO with --eo)."""
+
+from __future__ import annotations
+
+from dgeo_graph.cli import parser as P
+from dgeo_graph.georef.camera import MOUNTINGS_DEG
+from dgeo_graph.project import bundle as B
+from dgeo_graph.units import ANGLE_UNITS
+
+
+def add_block_flags(p):
+    """The flags of a block of photos with image observations (bundle and georef)."""
+    g = p.add_argument_group("block")
+    g.add_argument("--ins", help="INS file (CSV): id, positions, roll, pitch, heading [, sigma_roll.. and sigma_<position column> [m]]")
+    g.add_argument("--observations", metavar="OBS.csv", help="image observations: image_id, point_id, x, y [px, COLMAP pixels] [, sigma_x, sigma_y]")
+    g.add_argument("--points", metavar="POINTS.csv", help="control/check points: point_id, positions [, sigma_<column> [m]], role (control|check)")
+    g.add_argument("--camera", metavar="W,H,F[,CX,CY]", help="camera width, height, focal length and principal point [px] (or a [camera] table in the project file)")
+    g.add_argument("--image-sigma", type=float, metavar="PX", help="image measurement sigma [px] (default 0.5; sigma_x, sigma_y columns win)")
+    g.add_argument("--ins-sigma", metavar="R,P,H", help="INS roll, pitch, heading sigmas (default 0.005,0.005,0.025 deg; per-photo columns win)")
+    g.add_argument("--ins-sigma-unit", choices=ANGLE_UNITS, help="unit of --ins-sigma (default deg)")
+    g.add_argument("--position-sigma", metavar="E,N,U", help="GNSS position sigmas [m] along east, north, up (per-photo sigma columns win)")
+    g.add_argument("--mounting", type=int, choices=MOUNTINGS_DEG, help="camera turned about its axis by 0|90|180|270 deg (default 0)")
+
+
+def add_parser(sub):
+    p = sub.add_parser("bundle", help="integrated bundle: boresight and lever arm from image observations, control, GNSS and INS")
+    P.add_common(p, positional="project", output_help="BUNDLE.json to write (required; '[bundle] output' in a project file)")
+    add_block_flags(p)
+    g = p.add_argument_group("calibration")
+    g.add_argument("--lever-arm", metavar="X,Y,Z", help="lever arm [m] in the INS body frame, reference point -> projection centre (start or fixed value; default 0)")
+    g.add_argument("--misalignment", metavar="EX,EY,EZ", help="misalignment start (or fixed) value (paper eq. 4 sign; default 0)")
+    g.add_argument("--misalignment-unit", choices=ANGLE_UNITS, help="unit of --misalignment (default deg)")
+    g.add_argument("--estimate", metavar="LIST", help="what to estimate: comma list of misalignment, lever-arm, or none (default both)")
+    from dgeo_graph.factors import ROBUST_KERNELS
+
+    g.add_argument("--robust", choices=tuple(ROBUST_KERNELS), help="robust kernel on the reprojection residuals (default none)")
+    g.add_argument("--robust-threshold", type=float, metavar="K", help="robust kernel threshold (normalised residual)")
+    g.add_argument("--blunder-threshold", type=float, metavar="W", help="critical normalised residual of data snooping (default 3.29)")
+    p.add_argument("--eo", metavar="EO.csv", help="also write the adjusted EO (projection centres, angles) as an EO CSV")
+    P.add_trajectory_flags(p)
+    p.set_defaults(func=run)
+    return p
+
+
+def run(args) -> int:
+    settings = P.settings_from_args(args, "bundle")
+    result = B.bundle(settings)
+    P.emit_warnings(result.warnings)
+    print(result.summary)
+    print(f"written {result.output}" + (f" and {result.eo_output}" if result.eo_output else ""))
+    return 0

@@ -1,0 +1,28 @@
+"""``dgeo georef``: direct georeferencing accuracy (paper §7): EO from INS/GNSS and a
+calibration alone, multi-ray intersection, check-point statistics and the error budget."""
+
+from __future__ import annotations
+
+from dgeo_graph.cli import parser as P
+from dgeo_graph.cli.bundle import add_block_flags
+from dgeo_graph.project import bundle as B
+
+
+def add_parser(sub):
+    p = sub.add_parser("georef", help="direct georeferencing accuracy: intersect with the INS/GNSS EO and a calibration, compare with check points")
+    P.add_common(p, positional="project", output_help="GEOREF.json to write (required; '[georef] output' in a project file)")
+    add_block_flags(p)
+    p.add_argument("--calibration", metavar="BUNDLE.json", help="the calibration to apply (BUNDLE.json, or a RESULT.json: no lever arm)")
+    p.add_argument("--points-out", metavar="POINTS.csv", help="also write the intersected points (CRS positions, rays, sigmas)")
+    P.add_trajectory_flags(p)
+    p.set_defaults(func=run)
+    return p
+
+
+def run(args) -> int:
+    settings = P.settings_from_args(args, "georef")
+    result = B.georef(settings)
+    P.emit_warnings(result.warnings)
+    print(result.summary)
+    print(f"written {result.output}" + (f" and {result.points_output}" if result.points_output else ""))
+    return 0

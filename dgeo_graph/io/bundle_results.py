@@ -1,0 +1,204 @@
+"""BUNDLE.json and GEOREF.json, the adjusted EO CSV and the intersected points CSV.
+
+BUNDLE.json holds every key of RESULT.json (:func:`dgeo_graph.io.results.calibration_json`;
+``method`` = ``bundle``, ``misalignment_model`` = ``exact``, ``photos`` [{id, residual_gon}]
+with the residual as the paper's Table 5 defines it: the adjusted camera attitude's angle
+minus the angle the measured INS attitude gives with the adjusted misalignment, wrapped),
+so that ``dgeo convert --calibration BUNDLE.json`` and ``dgeo georef`` read it, and also
+``lever_arm_m``, ``lever_arm_std_m``, ``lever_arm_cov_m2``, ``calibration_covariance`` (6 x 6
+of e [rad] and l [m]: what the error budget of ``dgeo georef`` needs), ``s0``,
+``reprojection_rms_px``, ``observations`` {n, tie_points, dropped_single_ray, blunders:
+[{image_id, point_id, w}]}, the per-photo adjusted EO (``photos[*].projection_centre``,
+``angles``, ``reference_point``, described by ``eo``) and ``check_points`` when there are
+check points. Radians and metres come in; degrees, gon and the unit in every key go out.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from dgeo_graph.io import fastcsv
+from dgeo_graph.io.results import _deg2, _jsonable, _lst, _mat, global_test_json
+from dgeo_graph.io.tables import atomic_writer
+from dgeo_graph.units import from_rad
+
+__all__ = ["AdjustedEO", "bundle_json", "bundle_summary", "georef_json", "georef_summary", "write_eo_table", "write_points_table"]
+
+#: the first line of an EO CSV whose positions are projection centres
+CENTRES_COMMENT = "# positions: projection centres (INS/GNSS reference point + object_from_body @ lever arm {l} m)"
+CENTRES_ADJUSTED_COMMENT = "# positions: projection centres (adjusted by dgeo bundle)"
+#: the order of ``calibration_covariance``
+CALIBRATION_ORDER = ("e_x [rad]", "e_y [rad]", "e_z [rad]", "l_x [m]", "l_y [m]", "l_z [m]")
+
+
+@dataclass(frozen=True)
+class AdjustedEO:
+    """The adjusted EO, ready to write: ``ids``; ``centres`` and ``references`` (N, 3) in
+    the CRS's ``position_columns``; ``angles`` (N, 3) [rad] of ``angle_names`` in frame
+    ``frame``; ``residuals`` (N, 3) [rad]; ``angle_unit`` the unit to write."""
+
+    ids: tuple
+    centres: np.ndarray
+    references: np.ndarray
+    angles: np.ndarray
+    residuals: np.ndarray
+    position_columns: tuple
+    angle_names: tuple
+    frame: str
+    angle_unit: str
+
+
+def _std_corr(cov):
+    cov = np.asarray(cov, float)
+    std = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        corr = np.where(np.outer(std, std) > 0, cov / np.outer(std, std), 0.0)
+    return std, corr
+
+
+def bundle_json(adjustment, eo: AdjustedEO, settings: dict) -> dict:
+    """BUNDLE.json (module docstring) of a
+    :class:`~dgeo_graph.estimate.bundle.integrated.BundleAdjustment` and its :class:`AdjustedEO`."""
+    a = adjustment
+    e_std, e_corr = _std_corr(a.misalignment_cov)
+    l_std, _ = _std_corr(a.lever_arm_cov)
+    joint = np.block([[a.misalignment_cov, a.cross_cov], [np.asarray(a.cross_cov).T, a.lever_arm_cov]])
+    r_gon = from_rad(eo.residuals, "gon")
+    blunders = [dict(b) for b in a.blunders]
+    out = {
+        "method": "bundle",
+        "misalignment_model": "exact",
+        "misalignment_deg": _lst(from_rad(a.misalignment, "deg")),
+        "misalignment_gon": _lst(from_rad(a.misalignment, "gon")),
+        "misalignment_rad": _lst(a.misalignment),
+        "misalignment_std_deg": _lst(from_rad(e_std, "deg")),
+        "misalignment_std_gon": _lst(from_rad(e_std, "gon")),
+        "misalignment_cov_deg2": _mat(_deg2(a.misalignment_cov)),
+        "misalignment_corr": _mat(e_corr),
+        "lever_arm_m": _lst(a.lever_arm),
+        "lever_arm_std_m": _lst(l_std),
+        "lever_arm_cov_m2": _mat(a.lever_arm_cov),
+        "calibration_covariance": {"order": list(CALIBRATION_ORDER), "matrix": _mat(joint), "note": "a priori (stated sigmas)"},
+        "s0": float(a.s0),
+        "redundancy": int(a.redundancy),
+        "chi2": float(a.chi2),
+        "global_test": None if a.global_test is None else global_test_json(a.global_test),
+        "reprojection_rms_px": float(a.reprojection_rms_px),
+        "residual_std_gon": _lst(np.std(r_gon, axis=0, ddof=1) if len(r_gon) > 1 else np.zeros(3)),
+        "n_photos": len(eo.ids),
+        "observations": {"n": int(a.n_observations), "tie_points": int(a.tie_points),
+                         "dropped_single_ray": list(a.dropped_single_ray), "blunders": blunders},
+        "blunders": sorted({str(b["image_id"]) for b in blunders}),
+        "iterations": int(a.iterations),
+        "converged": bool(a.converged),
+        "termination": a.termination,
+        "eo": {"positions": "projection centres", "position_columns": list(eo.position_columns), "angle_names": list(eo.angle_names),
+               "angle_unit": eo.angle_unit, "frame": eo.frame},
+        "photos": [
+            {"id": pid, "residual_gon": _lst(r), "projection_centre": _lst(c), "angles": _lst(from_rad(ang, eo.angle_unit)),
+             "reference_point": _lst(ref)}
+            for pid, r, c, ang, ref in zip(eo.ids, r_gon, eo.centres, eo.angles, eo.references)
+        ],
+        "settings": _jsonable(settings),
+        "warnings": list(a.warnings),
+    }
+    if a.check_points is not None:
+        out["check_points"] = a.check_points.as_dict()
+    return _jsonable(out)
+
+
+def bundle_summary(report: dict) -> str:
+    """A few lines of BUNDLE.json for the terminal."""
+    e, s = report["misalignment_deg"], report["misalignment_std_deg"]
+    lv, ls = report["lever_arm_m"], report["lever_arm_std_m"]
+    o = report["observations"]
+    lines = [
+        f"{report['n_photos']} photos, {o['n']} observations, {o['tie_points']} tie points "
+        f"({len(o['dropped_single_ray'])} seen once, dropped), {report['settings'].get('system', '').upper()}",
+        "misalignment [deg]  " + "  ".join(f"e_{c} = {v:+.4f} +- {sd:.4f}" for c, v, sd in zip("xyz", e, s)),
+        "lever arm [m]       " + "  ".join(f"l_{c} = {v:+.4f} +- {sd:.4f}" for c, v, sd in zip("xyz", lv, ls)),
+        f"s0 = {report['s0']:.3g}, reprojection rms {report['reprojection_rms_px']:.3g} px, "
+        f"{report['iterations']} iterations, converged {report['converged']}",
+    ]
+    if o["blunders"]:
+        lines.append(f"blunders: {len(o['blunders'])} observations (photos {', '.join(report['blunders'][:8])})")
+    if "check_points" in report:
+        lines.append(_check_line(report["check_points"]))
+    return "\n".join(lines)
+
+
+def _check_line(cp: dict) -> str:
+    r = cp["rmse_m"]
+    text = f"check points: n = {cp['n']}, RMSE x/y/z = {r[0]:.3f}/{r[1]:.3f}/{r[2]:.3f} m, horizontal {cp['rmse_horizontal_m']:.3f} m"
+    if cp.get("predicted_rmse_m"):
+        p = cp["predicted_rmse_m"]
+        text += f" (predicted {p[0]:.3f}/{p[1]:.3f}/{p[2]:.3f} m)"
+    return text
+
+
+def georef_json(calibration: dict, intersection: dict, check_points, predicted, settings: dict, warnings) -> dict:
+    """GEOREF.json: ``calibration`` (what was applied), ``intersection`` (counts),
+    ``check_points`` {n, rmse_m, rmse_horizontal_m, mean_m, max_abs_m, predicted_rmse_m,
+    predicted_rmse_horizontal_m, predicted_band_99_m, predicted_components_m, points} or None,
+    ``settings``, ``warnings``."""
+    out = {"method": "direct georeferencing", "calibration": calibration, "intersection": intersection, "check_points": None,
+           "settings": settings, "warnings": list(warnings)}
+    if check_points is not None:
+        cp = check_points.as_dict()
+        cp.pop("warning", None)
+        cp["predicted_rmse_m"] = None
+        if predicted is not None:
+            lo, hi = predicted.band(0.99)
+            h_lo, h_hi = predicted.band_horizontal(0.99)
+            cp.update({
+                "predicted_rmse_m": _lst(predicted.rmse_m), "predicted_rmse_horizontal_m": float(predicted.rmse_horizontal_m),
+                "predicted_band_99_m": {"low": _lst(lo), "high": _lst(hi), "horizontal": [float(h_lo), float(h_hi)]},
+                "predicted_components_m": {k: _lst(v) for k, v in predicted.components.items()},
+                "effective_n": _lst(predicted.effective_n),
+            })
+        out["check_points"] = cp
+    return _jsonable(out)
+
+
+def georef_summary(report: dict) -> str:
+    """A few lines of GEOREF.json for the terminal."""
+    i = report["intersection"]
+    lines = [f"{i['n_photos']} photos, {i['n_observations']} observations; {i['points']} points intersected "
+             f"({i['dropped']} with fewer than 2 usable rays)"]
+    if report["check_points"] is not None:
+        lines.append(_check_line(report["check_points"]))
+    return "\n".join(lines)
+
+
+def write_eo_table(path, eo: AdjustedEO, lever_arm=None) -> None:
+    """``id``, the position columns (projection centres) and the angles in ``eo.angle_unit``,
+    as ``dgeo convert`` writes an EO CSV, after one comment line saying that the positions are
+    projection centres (with ``lever_arm`` [m] when given)."""
+    digits = 12 if eo.angle_unit == "rad" else 10
+    angles = from_rad(eo.angles, eo.angle_unit)
+    columns = [("text", list(eo.ids))]
+    columns += [("shortest", np.asarray(eo.centres[:, j], float)) for j in range(3)]
+    columns += [("fixed", np.asarray(angles[:, j], float), digits) for j in range(3)]
+    if lever_arm is None:
+        comment = CENTRES_ADJUSTED_COMMENT
+    else:
+        comment = CENTRES_COMMENT.format(l=",".join(f"{v:g}" for v in lever_arm))
+    with atomic_writer(path, "wb") as fh:
+        fh.write((comment + "\n").encode())
+        fastcsv.write_csv(fh, ("id", *eo.position_columns, *eo.angle_names), columns)
+
+
+def write_points_table(path, ids, positions, position_columns, rays, sigma=None) -> None:
+    """Intersected points: ``point_id``, the CRS's position columns, ``rays`` and, with
+    ``sigma`` (P, 3) [m], ``sigma_x, sigma_y, sigma_z`` (object axes, from the image sigmas)."""
+    columns = [("text", [str(i) for i in ids])]
+    columns += [("fixed", np.asarray(positions[:, j], float), 4) for j in range(3)]
+    columns += [("text", [str(int(r)) for r in rays])]
+    header = ["point_id", *position_columns, "rays"]
+    if sigma is not None:
+        columns += [("fixed", np.asarray(sigma[:, j], float), 4) for j in range(3)]
+        header += ["sigma_x", "sigma_y", "sigma_z"]
+    with atomic_writer(path, "wb") as fh:
+        fastcsv.write_csv(fh, header, columns)

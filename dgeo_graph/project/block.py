@@ -1,0 +1,180 @@
+"""A block of photos with image observations, read for ``dgeo bundle`` and ``dgeo georef``.
+
+:func:`read_block` reads INS records (file, or trajectory + events), image observations,
+control/check points and the camera of a run's settings and expresses them in the tangent
+plane (ENU) at setting 'origin' (default the block centre), the Cartesian frame the
+adjustment and the intersection run in. Position sigmas of the INS/GNSS reference points
+(setting 'position_sigma' or the INS file's ``sigma_<column>``; the columns win) and of
+control points are taken along the object axes east, north, up. Messages name settings,
+never flags.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+from dataclasses import dataclass
+
+import numpy as np
+
+from dgeo_graph.errors import DataError, InputError
+from dgeo_graph.project import inputs
+from dgeo_graph.project.settings import Settings
+
+__all__ = ["Block", "check_outputs", "read_block", "crs_positions", "provenance"]
+
+
+@dataclass(frozen=True)
+class Block:
+    """A block read and expressed in the tangent frame (see the module docstring).
+
+    ``ins`` (N photos, INS order), ``convention``, ``frame`` (TangentFrame), ``output_frame``
+    (the frame EO angles are written in) and its name, ``origin_geodetic``; ``camera``;
+    ``observations`` and ``obs_image`` (M,) into the photos; ``points`` (PointRecords with
+    ``object`` filled, or None); ``ins_sigma`` (N, 3) [rad]; ``position_sigma`` (N, 3) [m]
+    or None (no GNSS); ``mounting``; ``warnings``.
+    """
+
+    settings: Settings
+    ins: object
+    convention: object
+    frame: object
+    output_frame: object
+    output_frame_name: str
+    origin_geodetic: tuple
+    camera: object
+    observations: object
+    obs_image: np.ndarray
+    points: object
+    ins_sigma: np.ndarray
+    position_sigma: np.ndarray | None
+    mounting: int
+    warnings: tuple = ()
+
+
+# --------------------------------------------------------------------------------------
+# Outputs and the block
+# --------------------------------------------------------------------------------------
+
+
+def check_outputs(settings: Settings, extra: tuple) -> dict:
+    """{key: path} of setting 'output' (required) and the ``extra`` output keys that are set,
+    each checked before any work: not an input, not each other, in a writable folder."""
+    ins_paths = [p for p in (settings.observations, settings.points) if p]
+    out = {"output": inputs.check_output(settings)}
+    for key in extra:
+        path = getattr(settings, key)
+        if path is not None:
+            out[key] = inputs.check_output(dataclasses.replace(settings, output=path))
+    seen = {}
+    for key, path in out.items():
+        real = os.path.realpath(path)
+        if real in (os.path.realpath(p) for p in ins_paths):
+            raise InputError(f"{path}: the output file is also an input; choose another output path", file=path, key=key)
+        if real in seen:
+            raise InputError(f"setting {key!r} and setting {seen[real]!r} are the same file {path}; choose two paths", key=key)
+        seen[real] = key
+    return out
+
+
+def _sigmas(settings: Settings, ins) -> tuple:
+    """(INS sigma (N, 3) [rad], position sigma (N, 3) [m] or None): per-photo columns win."""
+    from dgeo_graph.estimate.options import DEFAULT_INS_SIGMA
+    from dgeo_graph.io.observations import read_position_sigma
+    from dgeo_graph.units import to_rad
+
+    n = len(ins)
+    for key in ("ins_sigma", "position_sigma"):
+        value = getattr(settings, key)
+        if value is not None and not all(v > 0 for v in value):
+            raise InputError(f"setting {key!r}: standard deviations must be > 0, got {','.join(f'{v:g}' for v in value)}", key=key)
+    if ins.sigma is not None:
+        ins_sigma = np.asarray(ins.sigma, float)
+    elif settings.ins_sigma is not None:
+        ins_sigma = np.tile(to_rad(np.asarray(settings.ins_sigma, float), settings.ins_sigma_unit), (n, 1))
+    else:
+        ins_sigma = np.tile(np.asarray(DEFAULT_INS_SIGMA, float), (n, 1))
+    columns = read_position_sigma(settings.ins, ins.position_crs) if settings.ins is not None else None
+    if columns is not None:
+        return ins_sigma, columns
+    if settings.position_sigma is not None:
+        return ins_sigma, np.tile(np.asarray(settings.position_sigma, float), (n, 1))
+    return ins_sigma, None
+
+
+def _photo_index(ins, obs) -> np.ndarray:
+    where = {str(pid): k for k, pid in enumerate(ins.ids)}
+    index = np.fromiter((where.get(str(i), -1) for i in obs.image_ids), dtype=int, count=len(obs))
+    unknown = np.flatnonzero(index < 0)
+    if unknown.size:
+        k = int(unknown[0])
+        raise DataError(f"{obs.where(k)}: observation in image {obs.image_ids[k]!r}, which the INS data ({ins.source}) do not have",
+                        photo_id=str(obs.image_ids[k]))
+    return index
+
+
+def _object_points(points, frame, observed) -> tuple:
+    """Points with ``object`` filled; a control point no photo sees is an error, an unseen
+    check point a warning (it cannot be evaluated)."""
+    pcrs = points.position_crs
+    lat, lon, h = pcrs.geodetic_from_positions(points.positions[:, 0], points.positions[:, 1], points.positions[:, 2])
+    obj = frame.object_coordinates(np.asarray(lat, float), np.asarray(lon, float), np.asarray(h, float))
+    unseen = [k for k, pid in enumerate(points.ids) if str(pid) not in observed]
+    control = [points.ids[k] for k in unseen if points.role[k] == "control"]
+    if control:
+        raise DataError(f"{points.source}: control point {control[0]!r} is observed in no image of the observations"
+                        + (f" (and {len(control) - 1} more)" if len(control) > 1 else ""))
+    warnings = ()
+    if unseen:
+        warnings = (f"{points.source}: {len(unseen)} check point(s) observed in no image ({', '.join(map(str, points.ids[unseen][:5]))}); not evaluated",)
+    return dataclasses.replace(points, object=obj), warnings
+
+
+def read_block(settings: Settings) -> Block:
+    """The block of ``settings`` (module docstring); one-line errors for unknown images,
+    duplicate or outside observations and unseen control points."""
+    from dgeo_graph.geometry.frames import TangentFrame, make_object_frame
+    from dgeo_graph.georef.origin import resolve_origin
+    from dgeo_graph.io.observations import read_observations, read_points
+
+    inputs.require(settings, *inputs.ins_keys(settings), "observations", "camera", "crs", "system")
+    conv = inputs.convention(settings)
+    if conv.object_frame is not None:
+        raise InputError(f"setting 'system' = {conv.name}: the bundle needs a photogrammetric system (bluh, patb, ...), "
+                         "not a yaw/pitch/roll convention", key="system")
+    frame_name, origin = inputs.frame_and_origin(settings, conv)
+    ins = inputs.read_ins(settings)
+    origin_geodetic = resolve_origin(ins, origin)
+    tangent = TangentFrame(*origin_geodetic, ins.position_crs.ellipsoid)
+    output_frame = make_object_frame(frame_name, ins.position_crs, origin_geodetic)
+    ins_sigma, position_sigma = _sigmas(settings, ins)
+    obs = read_observations(settings.observations, settings.camera)
+    obs_image = _photo_index(ins, obs)
+    points, warnings = None, ()
+    if settings.points is not None:
+        points, warnings = _object_points(read_points(settings.points, ins.position_crs), tangent, set(map(str, obs.point_ids)))
+    return Block(settings, ins, conv, tangent, output_frame, frame_name, origin_geodetic, settings.camera, obs, obs_image,
+                 points, ins_sigma, position_sigma, int(settings.mounting), warnings)
+
+
+def crs_positions(frame, position_crs, xyz) -> np.ndarray:
+    """CRS position columns (..., 3) of tangent-frame points ``xyz`` (..., 3) [m]."""
+    from dgeo_graph.geometry.geodesy import ecef_from_geodetic, geodetic_from_ecef
+
+    x0 = np.array(ecef_from_geodetic(frame.lat0, frame.lon0, frame.h0, frame.ellipsoid), dtype=float)
+    ecef = np.asarray(xyz, dtype=float) @ frame.object_from_ecef + x0
+    lat, lon, h = geodetic_from_ecef(ecef[..., 0], ecef[..., 1], ecef[..., 2], frame.ellipsoid)
+    return np.stack(position_crs.positions_from_geodetic(lat, lon, h), axis=-1)
+
+
+def provenance(block: Block) -> dict:
+    """The settings a result records (system, frame, CRS, origin, mounting, camera ...)."""
+    s, cam = block.settings, block.camera
+    lat0, lon0, h0 = block.origin_geodetic
+    origin = crs_positions(block.frame, block.ins.position_crs, np.zeros(3))
+    return {"system": block.convention.name, "frame": block.output_frame_name, "adjustment_frame": "tangent",
+            "crs": block.ins.position_crs.crs.to_string(), "origin": [float(v) for v in origin],
+            "origin_geodetic_deg": [float(np.degrees(lat0)), float(np.degrees(lon0)), float(h0)],
+            "mounting_deg": block.mounting, "ins_angle_unit": s.ins_angle_unit, "image_sigma_px": float(s.image_sigma),
+            "camera": {k: getattr(cam, k) for k in ("width", "height", "focal", "cx", "cy", "model", "k1", "k2", "p1", "p2")},
+            "estimate": list(s.estimate)}

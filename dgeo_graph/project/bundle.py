@@ -1,0 +1,397 @@
+"""The integrated bundle (``dgeo bundle``) and the accuracy of direct georeferencing
+(``dgeo georef``, paper §7): settings -> block -> estimator / intersection -> files; and
+what ``dgeo convert`` needs of a BUNDLE.json (lever arm, mounting).
+
+Both read the same block (:func:`dgeo_graph.project.block.read_block`). Outputs are
+checked before any work; nothing here prints or names a flag.
+
+Conventions (pixels, camera frame, image_from_camera, mounting, misalignment, lever arm):
+:mod:`dgeo_graph.georef.camera`; the estimator's contract:
+:mod:`dgeo_graph.estimate.bundle.integrated`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from dgeo_graph.errors import DataError, InputError
+from dgeo_graph.project import inputs
+from dgeo_graph.project.block import Block, check_outputs, crs_positions, provenance, read_block
+from dgeo_graph.project.settings import Settings
+
+__all__ = ["Block", "BundleRun", "GeorefRun", "read_block", "bundle_problem", "bundle", "georef", "read_bundle_calibration"]
+
+#: fewest points a photo of a bundle must see
+MIN_POINTS_PER_PHOTO = 3
+
+
+@dataclass(frozen=True)
+class BundleRun:
+    """One integrated bundle: its block, problem, adjustment, BUNDLE.json's dict, the files
+    written and a summary."""
+
+    settings: Settings
+    block: Block
+    problem: object
+    adjustment: object
+    report: dict
+    output: str | None
+    eo_output: str | None
+    summary: str
+    warnings: tuple = field(default=())
+
+
+@dataclass(frozen=True)
+class GeorefRun:
+    """One direct georeferencing run: block, EO, intersection, statistics, prediction,
+    GEOREF.json's dict, the files written and a summary."""
+
+    settings: Settings
+    block: Block
+    eo: object
+    intersection: object
+    check_points: object
+    predicted: object
+    report: dict
+    output: str | None
+    points_output: str | None
+    summary: str
+    warnings: tuple = field(default=())
+
+
+# --------------------------------------------------------------------------------------
+# dgeo bundle
+# --------------------------------------------------------------------------------------
+
+
+def _points_of(block: Block) -> tuple:
+    """(point_ids, obs_point, role, object, cov) of every observed point (sorted ids)."""
+    obs = block.observations
+    ids, obs_point = np.unique(obs.point_ids.astype(str), return_inverse=True)
+    p = len(ids)
+    role = np.full(p, "tie", dtype=object)
+    xyz = np.full((p, 3), np.nan)
+    cov = np.zeros((p, 3, 3))
+    if block.points is not None:
+        where = {pid: k for k, pid in enumerate(ids)}
+        for k, pid in enumerate(block.points.ids):
+            j = where.get(str(pid))
+            if j is not None:
+                role[j], xyz[j] = block.points.role[k], block.points.object[k]
+                cov[j] = np.diag(block.points.sigma[k] ** 2)
+    return tuple(ids), obs_point.ravel(), role, xyz, cov
+
+
+def _check_gauge(block: Block, obs_point, role) -> None:
+    counts = np.bincount(block.obs_image, minlength=len(block.ins))
+    few = np.flatnonzero(counts < MIN_POINTS_PER_PHOTO)
+    if few.size:
+        k = int(few[0])
+        raise DataError(f"photo {block.ins.ids[k]!r} sees {counts[k]} point(s) in {block.observations.source}; "
+                        f"a photo of the bundle needs at least {MIN_POINTS_PER_PHOTO}", photo_id=str(block.ins.ids[k]))
+    if block.position_sigma is None and not np.any(role == "control"):
+        raise DataError("no control points and no GNSS positions: the bundle has no datum; give control points (setting 'points', "
+                        "role control) or position sigmas (setting 'position_sigma', or sigma_<column> columns in the INS file)",
+                        key="position_sigma")
+
+
+def bundle_problem(block: Block):
+    """The :class:`~dgeo_graph.estimate.bundle.integrated.BundleProblem` of a block."""
+    from dgeo_graph.estimate.bundle.integrated import BundleProblem
+    from dgeo_graph.units import to_rad
+
+    s, ins, frame = block.settings, block.ins, block.frame
+    point_ids, obs_point, role, xyz, cov = _points_of(block)
+    _check_gauge(block, obs_point, role)
+    obs = block.observations
+    sigma = obs.sigma if obs.sigma is not None else np.full((len(obs), 2), float(s.image_sigma))
+    e0 = np.zeros(3) if s.misalignment is None else np.asarray(to_rad(s.misalignment, s.misalignment_unit), float)
+    l0 = np.zeros(3) if s.lever_arm is None else np.asarray(s.lever_arm, float)
+    return BundleProblem(
+        photo_ids=tuple(str(i) for i in ins.ids), convention=block.convention, mounting_deg=block.mounting, camera=block.camera,
+        frame=frame, reference_object=frame.object_coordinates(ins.lat, ins.lon, ins.height),
+        roll=np.asarray(ins.roll, float), pitch=np.asarray(ins.pitch, float), heading=np.asarray(ins.heading, float),
+        object_from_nav=frame.object_from_nav(ins.lat, ins.lon),
+        ins_angle_cov=np.einsum("ni,ij->nij", block.ins_sigma**2, np.eye(3)),
+        position_cov=None if block.position_sigma is None else np.einsum("ni,ij->nij", block.position_sigma**2, np.eye(3)),
+        obs_image=block.obs_image, obs_point=obs_point, pixels=obs.pixels, pixel_sigma=sigma, point_ids=point_ids,
+        point_role=role, point_object=xyz, point_cov=cov, misalignment=e0, lever_arm=l0, estimate=frozenset(s.estimate),
+        robust=s.robust, robust_threshold=s.robust_threshold, settings=provenance(block),
+    )
+
+
+def bundle(settings: Settings) -> BundleRun:
+    """Adjust the block of ``settings`` in one integrated bundle; BUNDLE.json written to
+    setting 'output' and, with setting 'eo', the adjusted EO as an EO CSV."""
+    from dgeo_graph.estimate.bundle.integrated import BundleOptions, adjust_bundle
+    from dgeo_graph.io import bundle_results
+    from dgeo_graph.io.results import write_json_atomic
+
+    outs = check_outputs(settings, ("eo",))
+    block = read_block(settings)
+    problem = bundle_problem(block)
+    if settings.blunder_threshold is not None and not settings.blunder_threshold > 0:
+        raise InputError(f"setting 'blunder_threshold': must be > 0, got {settings.blunder_threshold:g}", key="blunder_threshold")
+    adjustment = adjust_bundle(problem, BundleOptions(blunder_threshold=settings.blunder_threshold))
+    eo = adjusted_eo(block, adjustment)
+    report = bundle_results.bundle_json(adjustment, eo, provenance(block))
+    write_json_atomic(outs["output"], report)
+    if "eo" in outs:
+        bundle_results.write_eo_table(outs["eo"], eo)
+    warnings = tuple(block.warnings) + tuple(adjustment.warnings)
+    return BundleRun(settings, block, problem, adjustment, report, outs["output"], outs.get("eo"),
+                     bundle_results.bundle_summary(report), warnings)
+
+
+def output_image_from_object(block: Block, image_from_tangent, lat, lon):
+    """image_from_output_frame (N, 3, 3) of attitudes in the tangent frame, at the photos'
+    lat, lon [rad]: image_from_tangent @ tangent_from_nav @ nav_from_output."""
+    if block.output_frame_name == "tangent":
+        return np.asarray(image_from_tangent, float)
+    nav_from_out = np.swapaxes(block.output_frame.object_from_nav(lat, lon), -1, -2)
+    return np.asarray(image_from_tangent, float) @ block.frame.object_from_nav(lat, lon) @ nav_from_out
+
+
+def adjusted_eo(block: Block, adjustment):
+    """The :class:`~dgeo_graph.io.bundle_results.AdjustedEO` of an adjustment: projection
+    centres and reference points in the CRS, angles of the system in the output frame, and
+    the paper's residuals (adjusted camera angle minus the angle of the measured INS attitude
+    with the adjusted e, wrapped)."""
+    from dgeo_graph.georef.camera import ins_exterior_orientation
+    from dgeo_graph.io.bundle_results import AdjustedEO
+    from dgeo_graph.units import wrap
+
+    ins, conv, pcrs = block.ins, block.convention, block.ins.position_crs
+    centres = crs_positions(block.frame, pcrs, adjustment.projection_centres)
+    refs = crs_positions(block.frame, pcrs, adjustment.reference_object)
+    angles = np.stack(conv.angles(output_image_from_object(block, adjustment.image_from_object, ins.lat, ins.lon)), axis=-1)
+    chain = ins_exterior_orientation(ins, block.frame, conv, adjustment.misalignment, adjustment.lever_arm, block.mounting)
+    ins_angles = np.stack(conv.angles(output_image_from_object(block, chain.image_from_object, ins.lat, ins.lon)), axis=-1)
+    unit = inputs.photo_angle_unit(block.settings, conv)
+    return AdjustedEO(tuple(str(i) for i in ins.ids), centres, refs, angles, wrap(angles - ins_angles), pcrs.position_columns,
+                      tuple(conv.angle_names), block.output_frame_name, unit)
+
+
+# --------------------------------------------------------------------------------------
+# dgeo georef
+# --------------------------------------------------------------------------------------
+
+
+def georef(settings: Settings) -> GeorefRun:
+    """Direct georeferencing of the block of ``settings`` with the calibration of setting
+    'calibration' alone (no adjustment): every point seen in >= 2 photos intersected,
+    compared with the check points and with the error budget; GEOREF.json written to
+    setting 'output' and, with setting 'points_out', the intersected points."""
+    from dgeo_graph.estimate.accuracy import check_point_statistics, predicted_rmse
+    from dgeo_graph.estimate.intersection import intersect
+    from dgeo_graph.georef.camera import ins_exterior_orientation
+    from dgeo_graph.io import bundle_results
+    from dgeo_graph.io.results import write_json_atomic
+
+    inputs.require(settings, "calibration")
+    outs = check_outputs(settings, ("points_out",))
+    cal = read_bundle_calibration(settings.calibration)
+    block = read_block(settings)
+    warnings = list(block.warnings) + _check_calibration(block, cal)
+    eo = ins_exterior_orientation(block.ins, block.frame, block.convention, cal.misalignment, cal.lever_arm, block.mounting)
+    obs = block.observations
+    names, pidx = np.unique(obs.point_ids.astype(str), return_inverse=True)
+    sigma = obs.sigma if obs.sigma is not None else np.full((len(obs), 2), float(settings.image_sigma))
+    rot, trans = eo.cam_from_world()
+    inter = intersect(block.obs_image, pidx.ravel(), obs.pixels, rot, trans, block.camera, sigma_px=sigma,
+                      point_ids=names.astype(object))
+    stats = predicted = None
+    check = _check_selection(block, inter)
+    if check is not None:
+        ids, est, ref, rays, ref_sigma = check
+        stats = check_point_statistics(est, ref, ids, rays)
+        if stats.warning:
+            warnings.append(stats.warning)
+        if block.position_sigma is None:
+            warnings.append("no position sigmas (setting 'position_sigma' or the INS file's sigma columns): no predicted RMSE")
+        else:
+            predicted = predicted_rmse(inter, eo, attitude_sigma=block.ins_sigma, position_sigma=block.position_sigma,
+                                       calibration_covariance=cal.covariance, reference_sigma=ref_sigma, points=ids)
+    else:
+        warnings.append("no check point was intersected (role check, seen in >= 2 photos): no accuracy statistics")
+    counts = {"n_photos": len(block.ins), "n_observations": len(obs), "points": len(inter), "dropped": len(inter.dropped_ids),
+              "dropped_ids": [str(i) for i in inter.dropped_ids[:100]]}
+    report = bundle_results.georef_json(cal.as_dict(), counts, stats, predicted, provenance(block), warnings)
+    write_json_atomic(outs["output"], report)
+    if "points_out" in outs:
+        positions = crs_positions(block.frame, block.ins.position_crs, inter.xyz)
+        sig = np.sqrt(np.einsum("pii->pi", inter.covariance))
+        bundle_results.write_points_table(outs["points_out"], inter.point_ids, positions, block.ins.position_crs.position_columns,
+                                          inter.rays, sig)
+    return GeorefRun(settings, block, eo, inter, stats, predicted, report, outs["output"], outs.get("points_out"),
+                     bundle_results.georef_summary(report), tuple(warnings))
+
+
+@dataclass(frozen=True)
+class Calibration:
+    """A calibration read from a BUNDLE.json or RESULT.json: e [rad] and its model, the lever
+    arm l [m] (zeros when the file has none), the 6 x 6 covariance of (e, l) (None when the
+    file has no sigmas) and the file's settings."""
+
+    path: str
+    misalignment: np.ndarray
+    model: str
+    lever_arm: np.ndarray
+    covariance: np.ndarray | None
+    settings: dict
+    raw_keys: frozenset = frozenset()
+
+    def as_dict(self) -> dict:
+        return {"file": self.path, "misalignment_deg": np.degrees(self.misalignment), "misalignment_model": self.model,
+                "lever_arm_m": self.lever_arm, "covariance_used": self.covariance is not None}
+
+
+def read_bundle_calibration(path: str) -> Calibration:
+    """:class:`Calibration` of a BUNDLE.json (or a RESULT.json: no lever arm; its
+    misalignment covariance alone)."""
+    import json
+
+    from dgeo_graph.values import finite_numbers
+
+    e, model = inputs.read_calibration(path)
+    with open(path) as fh:
+        data = json.load(fh)
+    lever = np.zeros(3)
+    if "lever_arm_m" in data:
+        lever = np.asarray(finite_numbers(data["lever_arm_m"], 3, what=f"{path}: key 'lever_arm_m'"))
+    cov = None
+    joint = data.get("calibration_covariance")
+    try:
+        if isinstance(joint, dict):
+            cov = np.asarray(joint["matrix"], dtype=float).reshape(6, 6)
+        elif "misalignment_cov_deg2" in data:
+            cov = np.zeros((6, 6))
+            cov[:3, :3] = np.radians(np.radians(np.asarray(data["misalignment_cov_deg2"], dtype=float).reshape(3, 3)))
+    except (TypeError, ValueError, KeyError):
+        raise InputError(f"{path}: key 'calibration_covariance' must hold a 6 x 6 'matrix' of numbers", file=path) from None
+    if cov is not None and not np.all(np.isfinite(cov)):
+        raise InputError(f"{path}: the calibration covariance has non-finite entries", file=path)
+    settings = data.get("settings") if isinstance(data.get("settings"), dict) else {}
+    return Calibration(path, np.asarray(e, float), model, lever, cov, settings, frozenset(data))
+
+
+def _check_selection(block: Block, inter):
+    """(ids, intersected, reference, rays, reference sigma) of the intersected check points, or None."""
+    if block.points is None:
+        return None
+    where = {str(pid): k for k, pid in enumerate(inter.point_ids)}
+    rows = [(k, where[str(pid)]) for k, pid in enumerate(block.points.ids) if block.points.role[k] == "check" and str(pid) in where]
+    if not rows:
+        return None
+    k, j = (np.array(v, dtype=int) for v in zip(*rows))
+    pts = block.points
+    return inter.point_ids[j], inter.xyz[j], pts.object[k], inter.rays[j], pts.sigma[k]
+
+
+def _check_calibration(block: Block, cal) -> list:
+    """The calibration must be for this system and mounting; a first-order e is applied as
+    the exact rotation (they differ by O(|e|^2)): a warning says so."""
+    s = cal.settings
+    for key, ours in (("system", block.convention.name), ("mounting_deg", block.mounting)):
+        if key in s and s[key] is not None and s[key] != ours:
+            name = "system" if key == "system" else "mounting"
+            raise InputError(f"{block.settings.calibration}: the calibration is for {key.split('_')[0]} {s[key]!r}, this block's "
+                             f"setting {name!r} is {ours!r}", key=name)
+    if cal.model != "exact":
+        return [f"{block.settings.calibration}: a {cal.model} misalignment, applied as the exact rotation (difference O(|e|^2))"]
+    return []
+
+
+# --------------------------------------------------------------------------------------
+# dgeo convert with a lever arm and a mounting
+# --------------------------------------------------------------------------------------
+
+
+def convert_lever_arm_and_mounting(settings: Settings) -> tuple:
+    """(lever arm [m] or None, mounting [deg]) of ``dgeo convert``: from setting 'lever_arm'
+    or the calibration's ``lever_arm_m`` (not both), and from setting 'mounting' or the
+    calibration's ``settings.mounting_deg`` (they must agree)."""
+    lever, mounting = settings.lever_arm, int(settings.mounting)
+    if settings.calibration is None:
+        return (None if lever is None else np.asarray(lever, float)), mounting
+    cal = read_bundle_calibration(settings.calibration)
+    if "lever_arm_m" in cal.raw_keys:
+        if lever is not None:
+            raise InputError(f"give either setting 'lever_arm' or setting 'calibration' ({settings.calibration} has a lever arm), not both",
+                             key="lever_arm")
+        lever = cal.lever_arm
+    own = cal.settings.get("mounting_deg")
+    if own is not None:
+        if "mounting" in settings.given and int(own) != mounting:
+            raise InputError(f"{settings.calibration}: the calibration is for mounting {own}, setting 'mounting' is {mounting}",
+                             key="mounting")
+        mounting = int(own)
+    return (None if lever is None else np.asarray(lever, float)), mounting
+
+
+def mounted_eo(eo, mounting: int):
+    """``eo`` (:class:`~dgeo_graph.georef.eo.ExteriorOrientation`) for a camera turned by
+    ``mounting`` degrees: image_from_object = image_from_body(m) @ (T_b^B)^T @ image_from_object."""
+    from dgeo_graph.georef.camera import image_from_body
+
+    if not mounting:
+        return eo
+    t = np.asarray(eo.convention.image_from_body, float)
+    turn = image_from_body(t, mounting) @ t.T
+    phi, omega, kappa = eo.convention.angles(turn @ eo.image_from_object)
+    return dataclasses.replace(eo, phi=phi, omega=omega, kappa=kappa)
+
+
+def eo_at_projection_centres(eo, lever_arm):
+    """``eo`` with its positions moved from the INS/GNSS reference points to the projection
+    centres, X_pc = X_ref + object_from_body @ l (through ECEF: exact, any CRS)."""
+    from dgeo_graph.geometry.geodesy import apply_lever_arm
+    from dgeo_graph.geometry.rotations import nav_from_body
+
+    ins = eo.ins
+    pcrs = ins.position_crs
+    lat, lon, h = apply_lever_arm(ins.lat, ins.lon, ins.height, nav_from_body(ins.roll, ins.pitch, ins.heading), lever_arm,
+                                  pcrs.ellipsoid)
+    positions = np.stack(pcrs.positions_from_geodetic(lat, lon, h), axis=-1)
+    return dataclasses.replace(eo, ins=dataclasses.replace(ins, lat=np.asarray(lat), lon=np.asarray(lon), height=np.asarray(h),
+                                                           positions=positions))
+
+
+def write_centres_eo_csv(path, eo, angle_unit: str, lever_arm) -> None:
+    """The EO CSV of ``dgeo convert`` whose positions are projection centres (one comment line says so)."""
+    from dgeo_graph.io.bundle_results import AdjustedEO, write_eo_table
+
+    adj = AdjustedEO(tuple(eo.ids), np.asarray(eo.ins.positions, float), np.asarray(eo.ins.positions, float), eo.angles,
+                     np.zeros_like(eo.angles), eo.ins.position_crs.position_columns, tuple(eo.convention.angle_names),
+                     eo.frame_name, angle_unit)
+    write_eo_table(path, adj, lever_arm=lever_arm)
+
+
+# --------------------------------------------------------------------------------------
+# dgeo demo: the lab bundle and the aerial georef
+# --------------------------------------------------------------------------------------
+
+
+def demo_projects() -> tuple:
+    """(lab project, aerial project): the shipped ``datasets/lab_bundle`` and ``datasets/aerial_georef``."""
+    from dgeo_graph.datasets import DATA_DIR
+
+    return str(DATA_DIR / "lab_bundle" / "project.toml"), str(DATA_DIR / "aerial_georef" / "project.toml")
+
+
+def demo(folder: str) -> tuple:
+    """The paper's two steps on the shipped simulations: the lab bundle (§6) calibrates
+    boresight and lever arm, the aerial flight (§7) is then georeferenced with that
+    calibration alone. Outputs go to ``folder``; returns (BundleRun, GeorefRun)."""
+    from dgeo_graph.project.pipeline import settings_for
+
+    lab, aerial = demo_projects()
+    calibration = os.path.join(folder, "BUNDLE.json")
+    run_b = bundle(settings_for(lab, "bundle", output=calibration, eo=os.path.join(folder, "EO.csv")))
+    run_g = georef(settings_for(aerial, "georef", calibration=calibration, output=os.path.join(folder, "GEOREF.json"),
+                                points_out=os.path.join(folder, "POINTS_DG.csv")))
+    return run_b, run_g
