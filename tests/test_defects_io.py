@@ -17,6 +17,7 @@ import pytest
 from dgeo_graph.cli import main as dgeo
 from dgeo_graph.errors import InputError
 from dgeo_graph.geometry.crs import AREA_OF_USE_MARGIN_DEG, PositionCRS, area_of_use_text, outside_area_of_use
+from dgeo_graph.georef.interpolate import interpolate, seconds_text
 from dgeo_graph.io import trajectory as T
 from dgeo_graph.io.files import read_ins_csv
 
@@ -108,3 +109,49 @@ def test_csv_trajectory_with_swapped_columns_is_refused(tmp_path):
         T.read_trajectory_csv(path, "EPSG:25832")
     rows = [(repr(float(t[i])), repr(float(e[i])), repr(float(n[i])), 900, 0, 0, 0) for i in range(t.size)]
     T.read_trajectory_csv(_ins_csv(tmp_path / "ok.csv", "time,easting,northing,height,roll,pitch,heading", rows), "EPSG:25832")
+
+
+# -- defect 8: an SBET's times around the events ------------------------------------------------
+
+LAT0, LON0, H0 = math.radians(50.0), math.radians(10.0), 800.0
+
+
+def _moving_sbet(path, t):
+    """An SBET flying north-east at 40 m/s (positions from the times as written)."""
+    n = t.size
+    lat = LAT0 + (28.0 / 6.37e6) * np.arange(n) * 0.005
+    lon = LON0 + (28.0 / (6.37e6 * math.cos(LAT0))) * np.arange(n) * 0.005
+    T.write_sbet(path, dict(time=t, lat=lat, lon=lon, height=np.full(n, H0), v_x=np.full(n, 28.0), v_y=np.full(n, 28.0)))
+    return path
+
+
+@pytest.mark.parametrize("shift, word", [(0.0, "repeats"), (-0.001, "is before")])
+def test_sbet_with_a_repeated_or_decreasing_time_next_to_an_event_is_refused(tmp_path, capsys, shift, word):
+    """Record 301 stamped with record 300's time (or 1 ms before it): before, the event at
+    1.503 s was bracketed by records 301..302 and placed 0.14 m from where it was flown."""
+    t = np.arange(600) * 0.005
+    t[301] = t[300] + shift
+    path = _moving_sbet(tmp_path / "m.out", t)
+    traj = T.read_sbet(path)
+    interpolate(traj, ["far"], [2.5])  # the damaged record is not near this event: fine
+    pattern = rf"m.out: record 301: time {re.escape(seconds_text(1.5 + shift))} s {word} the time of record 300 \(1.5 s\); an SBET's times must increase strictly"
+    with pytest.raises(InputError, match=pattern):
+        interpolate(traj, ["P1"], [1.503])
+    out = tmp_path / "INS.csv"
+    events = tmp_path / "e.csv"
+    events.write_text("id,time\nP1,1.503\n")
+    rc = dgeo(["interpolate", "--trajectory", str(path), "--events", str(events), "-o", str(out)])
+    err = capsys.readouterr().err
+    assert rc == 1 and re.search(pattern, err) and len(err.strip().splitlines()) == 1, err
+    assert not out.exists()
+
+
+def test_sbet_times_next_to_the_bracket_are_checked_outside_the_search_window(tmp_path, monkeypatch):
+    """With a search window of one record either side, record k + 2 of the event's bracket
+    k, k + 1 lies outside every window read; its repeated time is refused all the same."""
+    monkeypatch.setattr(T, "SEARCH_WINDOW", 1)
+    t = np.arange(600) * 0.005
+    t[302] = t[301]
+    traj = T.read_sbet(_moving_sbet(tmp_path / "m.out", t))
+    with pytest.raises(InputError, match=r"m.out: epoch 302: time 1.505 s does not follow epoch 301's 1.505 s \(next to event 'P1'\); a trajectory's times must increase strictly"):
+        interpolate(traj, ["P1"], [1.5012])

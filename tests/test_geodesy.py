@@ -10,10 +10,10 @@ import numpy as np
 import pyproj
 import pytest
 
+from dgeo_graph.errors import GeodesyError
 from dgeo_graph.geometry.crs import PositionCRS, ellipsoid_of
 from dgeo_graph.geometry.frames import OBJECT_FROM_NAV_AXES, GridDifferentialFrame, GridFrame, TangentFrame, make_object_frame
 from dgeo_graph.geometry.geodesy import WGS84, apply_lever_arm, ecef_from_geodetic, geodetic_from_ecef, lever_arm_nav, nav_from_ecef, transport_rate_nav
-from dgeo_graph.errors import GeodesyError
 from dgeo_graph.geometry.rotations import angle_between, nav_from_body, orthonormality_error, rot_z
 
 ATOL_M = 1e-6  # 1 µm

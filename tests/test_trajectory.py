@@ -17,13 +17,13 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from dgeo_graph.io import trajectory as T
 from dgeo_graph.cli import main as dgeo
-from dgeo_graph.geometry.geodesy import ecef_from_geodetic, geodetic_from_ecef, nav_from_ecef
 from dgeo_graph.errors import InputError
-from dgeo_graph.georef.interpolate import interpolate, seconds_text
-from dgeo_graph.io.files import read_ins_csv
+from dgeo_graph.geometry.geodesy import ecef_from_geodetic, geodetic_from_ecef, nav_from_ecef
 from dgeo_graph.geometry.rotations import angle_between, nav_from_body
+from dgeo_graph.georef.interpolate import interpolate, seconds_text
+from dgeo_graph.io import trajectory as T
+from dgeo_graph.io.files import read_ins_csv
 
 ATOL_RAD = 1e-9  # the issue's bound for attitudes
 ATOL_M = 1e-6  # 1 um
@@ -136,19 +136,34 @@ def test_truncated_or_foreign_sbet_is_refused(tmp_path):
         T.read_sbet(tmp_path / "missing.out")
 
 
+def _uniform_records(k):
+    """Records k (array of indices) of a 200 Hz SBET starting at 1000 s."""
+    rec = np.zeros(k.size, dtype=T.SBET_DTYPE)
+    rec["time"] = 1000.0 + 0.005 * k
+    rec["lat"] = LAT0
+    rec["lon"] = LON0 + 1e-9 * k
+    rec["height"] = H0
+    rec["platform_heading"] = 1e-7 * k
+    return rec
+
+
 def _write_uniform_sbet(path, n):
     """A 200 Hz SBET of n records written in chunks (no whole-file array in memory)."""
-    mm = np.memmap(path, dtype=T.SBET_DTYPE, mode="w+", shape=(n,))
-    step = 1 << 20
-    for s in range(0, n, step):
-        k = np.arange(s, min(n, s + step))
-        mm["time"][s : s + k.size] = 1000.0 + 0.005 * k
-        mm["lat"][s : s + k.size] = LAT0
-        mm["lon"][s : s + k.size] = LON0 + 1e-9 * k
-        mm["height"][s : s + k.size] = H0
-        mm["platform_heading"][s : s + k.size] = 1e-7 * k
-    mm.flush()
-    del mm
+    with open(path, "wb") as fh:
+        for s in range(0, n, 1 << 20):
+            fh.write(_uniform_records(np.arange(s, min(n, s + (1 << 20)))).tobytes())
+
+
+def _write_sparse_uniform_sbet(path, n, record_ranges):
+    """The file of :func:`_write_uniform_sbet` as a sparse file: its size is n records, but
+    only the records in ``record_ranges`` ((start, stop) pairs) are written; the rest is a
+    hole that reads as zeros (time 0: a reader that looked there would find its times not
+    increasing and refuse the file)."""
+    with open(path, "wb") as fh:
+        fh.truncate(n * T.SBET_RECORD_BYTES)
+        for start, stop in record_ranges:
+            start, stop = max(0, int(start)), min(n, int(stop))
+            os.pwrite(fh.fileno(), _uniform_records(np.arange(start, stop)).tobytes(), start * T.SBET_RECORD_BYTES)
 
 
 # The child reports its own peak resident memory (VmHWM of /proc/self/status, which starts
@@ -181,9 +196,10 @@ _CHILD = textwrap.dedent(
         traj = T.read_sbet(path)
         for k in (20, 2000):
             counted.update(bytes=0, reads=0)
-            times = np.linspace(1000.1, 1000.0 + 0.005 * (traj.n - 2), k)
+            times = np.linspace(1000.1, 1000.0 + 0.005 * (traj.n - 2), k)  # as _event_times
             ins = interpolate(traj, [str(i) for i in range(k)], times)
             assert np.all(np.isfinite(ins.heading))
+            assert np.allclose(ins.lon, ins.lon[0] + 1e-9 * (times - times[0]) / 0.005, rtol=0, atol=1e-12)  # the records written
             out[f"{traj.n}:{k}"] = dict(counted)
     out["peak_mb"] = hwm_mb()
     print(json.dumps(out))
@@ -191,20 +207,41 @@ _CHILD = textwrap.dedent(
 )
 
 
+def _event_times(n, k):
+    """The child's k event times on an n-record file (spread over the whole flight)."""
+    return np.linspace(1000.1, 1000.0 + 0.005 * (n - 2), k)
+
+
+#: records written either side of each event's record in the sparse file: the search's
+#: window (SEARCH_WINDOW either side of its guess, which on a uniform rate is the event's
+#: record) and the bracket's neighbours, with 4 to spare
+_SPARSE_HALF_WIDTH = T.SEARCH_WINDOW + 4
+
+
 @pytest.mark.skipif(not os.path.exists("/proc/self/status"), reason="needs Linux /proc for the resident-memory peak")
 def test_sbet_of_one_gigabyte_reads_only_what_the_events_need(tmp_path):
     """A >= 1 GB SBET (200 Hz, ~11 h) is never read whole: interpolating 2000 events leaves
-    the peak resident memory of a fresh process far below the file size, and the bytes read
-    per event are the same on the 1 GB file as on a 1 MB one (time in proportion to the
-    events, not the file size)."""
+    the peak resident memory of a fresh process far below the file size, and the reads and
+    bytes read per event are the same on the 1 GB file as on an 8 MB one (time in
+    proportion to the events, not the file size).
+
+    The 1 GB file is sparse: only the records around the events (and the two end records)
+    are written, so it takes ~30 MB of disk; the rest reads as zeros, which the reader
+    would refuse (times not increasing), so the test also shows that nothing else is read."""
     n_big = (1 << 30) // T.SBET_RECORD_BYTES + 1
-    n_small = (1 << 20) // T.SBET_RECORD_BYTES + 1
-    if shutil.disk_usage(tmp_path).free < 3 * n_big * T.SBET_RECORD_BYTES:
-        pytest.skip("not enough disk space for a 1 GB SBET")
+    n_small = (8 << 20) // T.SBET_RECORD_BYTES + 1
+    if shutil.disk_usage(tmp_path).free < 200 << 20:
+        pytest.skip("not enough disk space for the test's files (200 MB)")
     big, small = tmp_path / "big.out", tmp_path / "small.out"
-    _write_uniform_sbet(big, n_big)
+    centres = np.concatenate([np.round((_event_times(n_big, k) - 1000.0) / 0.005) for k in (20, 2000)]).astype(np.int64)
+    h = _SPARSE_HALF_WIDTH
+    # the search's windows are clipped to the file: near its ends they reach 2 * SEARCH_WINDOW + 1 records in
+    _write_sparse_uniform_sbet(big, n_big, [(0, 2 * h), (n_big - 2 * h, n_big), *((c - h, c + h + 1) for c in centres)])
     _write_uniform_sbet(small, n_small)
     assert os.path.getsize(big) >= 1 << 30
+    on_disk = os.stat(big).st_blocks * 512
+    if on_disk > 100 << 20:  # pragma: no cover  (a file system without holes)
+        pytest.skip(f"the file system does not keep holes in a sparse file ({on_disk >> 20} MB on disk)")
     res = subprocess.run([sys.executable, "-c", _CHILD, str(big), str(small)], capture_output=True, text=True, timeout=300)
     assert res.returncode == 0, res.stderr
     out = json.loads(res.stdout.strip().splitlines()[-1])
@@ -215,30 +252,30 @@ def test_sbet_of_one_gigabyte_reads_only_what_the_events_need(tmp_path):
     for k in (20, 2000):
         b, s = out[f"{n_big}:{k}"], out[f"{n_small}:{k}"]
         # a near-uniform rate: the first interpolation guess lands on the event's window,
-        # plus the two end records and the bracketing records: a few kB per event
+        # plus the two end records and the bracket with its two neighbours: a few kB per event
         assert b["bytes"] <= k * (window + 4 * T.SBET_RECORD_BYTES) + 2 * T.SBET_RECORD_BYTES + window, (k, b)
-        assert b["bytes"] >= k * 2 * T.SBET_RECORD_BYTES, (k, b)  # it did read each event's two epochs
+        assert b["bytes"] >= k * 4 * T.SBET_RECORD_BYTES, (k, b)  # it did read each event's bracket and neighbours
         assert b["reads"] <= s["reads"] + 2 and b["bytes"] <= s["bytes"] + 2 * window, (k, b, s)
     assert out[f"{n_big}:2000"]["bytes"] > 50 * out[f"{n_big}:20"]["bytes"], out  # grows with the events
+    assert os.stat(big).st_blocks * 512 == on_disk  # (reading wrote nothing)
 
 
 @settings(max_examples=200, deadline=None)
 @given(
-    steps=st.lists(st.floats(0.0, 5.0), min_size=1, max_size=400),
+    steps=st.lists(st.floats(1e-3, 5.0), min_size=1, max_size=400),
     gaps=st.lists(st.tuples(st.integers(0, 399), st.floats(1.0, 1e6)), max_size=3),
     events=st.lists(st.floats(0.0, 1.0), min_size=1, max_size=20),
     window=st.integers(1, 5),
 )
 def test_locate_on_an_sbet_equals_searchsorted(tmp_path_factory, steps, gaps, events, window):
     """The SBET's windowed interpolation search gives the epoch index np.searchsorted gives
-    on the whole time column: repeated epochs, irregular rates, long gaps, tiny windows."""
+    on the whole time column: irregular rates, long gaps, tiny windows (repeated epochs are
+    refused: test_sbet_with_a_repeated_or_decreasing_time_next_to_an_event_is_refused)."""
     dt = np.asarray(steps)
     for i, g in gaps:
         if i < dt.size:
             dt[i] += g
     t = np.concatenate([[100.0], 100.0 + np.cumsum(dt)])
-    if t[-1] == t[0]:
-        t[-1] += 1.0
     path = tmp_path_factory.mktemp("loc") / "t.out"
     T.write_sbet(path, dict(time=t, lat=np.full(t.size, LAT0), lon=np.full(t.size, LON0), height=np.full(t.size, H0)))
     te = t[0] + np.asarray(events) * (t[-1] - t[0])
@@ -442,8 +479,8 @@ def test_dgeo_interpolate_refuses_impossible_seconds(small_flight, capsys, flag,
 def test_dgeo_calibrate_straight_from_trajectory_and_events(tmp_path, capsys):
     """calibrate --trajectory --events: the photo angles are made from the analytic motion
     at the exposure times with a known misalignment; the linear adjustment recovers it."""
-    from dgeo_graph.georef import chain
     from dgeo_graph.geometry.frames import TangentFrame
+    from dgeo_graph.georef import chain
     from dgeo_graph.units import from_rad
 
     m = Motion(rate_deg_s=20.0, roll_deg=6.0, pitch_deg=-4.0)
@@ -633,8 +670,8 @@ def test_interpolated_sigmas_are_written_and_calibrate_uses_them_from_the_file(t
     `dgeo interpolate` carries the interpolated sigmas (read back by read_ins_csv: the
     analytic values at the exposures), and `calibrate INS.csv --method nonlinear` gives
     the same estimate, standard deviations and s0 as `calibrate --trajectory --events`."""
-    from dgeo_graph.georef import chain
     from dgeo_graph.geometry.frames import TangentFrame
+    from dgeo_graph.georef import chain
     from dgeo_graph.units import from_rad
 
     m = Motion(rate_deg_s=20.0, roll_deg=6.0, pitch_deg=-4.0)

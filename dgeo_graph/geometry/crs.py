@@ -64,7 +64,7 @@ class PositionCRS:
     has_vertical: bool
 
     @classmethod
-    def from_user(cls, text: str) -> "PositionCRS":
+    def from_user(cls, text: str) -> PositionCRS:
         try:
             crs = pyproj.CRS.from_user_input(text)
         except pyproj.exceptions.CRSError as exc:

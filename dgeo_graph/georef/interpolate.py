@@ -23,7 +23,10 @@ inside; degrees only in files).
 * the records read are checked: finite numbers, a latitude within +-pi/2 and a longitude
   within +-2*pi, a height within +-100 km, and for an SBET a time within +-1e10 s (GPS
   time in any of its forms) and end times that increase by at least 0.1 ms per record on
-  average; otherwise the file is refused as damaged, naming the epoch index;
+  average; the times of the two epochs around each event and of their neighbours must
+  increase strictly (as every window an SBET's search reads must:
+  :func:`dgeo_graph.io.trajectory.check_sbet_times`); otherwise the file is refused as
+  damaged, naming the epoch index;
 * an event before the first or after the last epoch, or between two epochs more than
   ``max_gap`` seconds apart, is an error naming the event.
 
@@ -145,6 +148,22 @@ def _check_epochs(trajectory: TrajectorySource, index, epochs: dict, ids=None) -
             )
 
 
+def _check_neighbour_times(trajectory: TrajectorySource, ids, index, times) -> None:
+    """Refuse times (N, 4) of the epochs ``index`` (N, 4: k - 1, k, k + 1, k + 2, clipped to
+    the file) around each event that are not finite or do not increase strictly: a repeated
+    or decreasing time next to an event means a record out of place (decimetres of position
+    error, silently), in an SBET too, which is never read whole."""
+    with np.errstate(invalid="ignore"):
+        bad = (np.diff(index, axis=-1) > 0) & ~(np.diff(times, axis=-1) > 0)
+    if bad.any():
+        j, c = (int(v) for v in np.argwhere(bad)[0])
+        a, b = int(index[j, c]), int(index[j, c + 1])
+        raise InputError(
+            f"{trajectory.source}: epoch {b}: time {seconds_text(times[j, c + 1])} s does not follow epoch {a}'s "
+            f"{seconds_text(times[j, c])} s (next to event {ids[j]!r}); a trajectory's times must increase strictly{_not_sbet_hint(trajectory)}"
+        )
+
+
 def _brackets(trajectory: TrajectorySource, ids, t, max_gap: float):
     """Index k of the epoch at or before each time t (so that t lies in [t_k, t_k+1]),
     checking the end records, range and gaps, and that the records read are finite; reads
@@ -173,9 +192,14 @@ def _brackets(trajectory: TrajectorySource, ids, t, max_gap: float):
                 f"({seconds_text(t_first)} .. {seconds_text(t_last)} s)"
             )
     k = trajectory.locate(t)  # a few small windows per event, never the whole time column
-    both = trajectory.take(np.concatenate([k, k + 1]))
+    m = len(k)
+    # the bracket and the epoch either side of it, read together (one run of 4 records)
+    before, after = np.maximum(k - 1, 0), np.minimum(k + 2, n - 1)
+    read = trajectory.take(np.concatenate([k, k + 1, before, after]))
+    both = {key: v[: 2 * m] for key, v in read.items()}
     _check_epochs(trajectory, np.concatenate([k, k + 1]), both, ids)
-    t0, t1 = both["time"][: len(k)], both["time"][len(k) :]
+    t0, t1 = both["time"][:m], both["time"][m:]
+    _check_neighbour_times(trajectory, ids, np.stack([before, k, k + 1, after], -1), np.stack([read["time"][2 * m : 3 * m], t0, t1, read["time"][3 * m :]], -1))
     hint = _not_sbet_hint(trajectory)
     for j, pid in enumerate(ids):
         if not (t1[j] > t0[j]):
@@ -187,7 +211,6 @@ def _brackets(trajectory: TrajectorySource, ids, t, max_gap: float):
                 f"event {pid!r}: exposure time {seconds_text(t[j])} s falls in a gap of {float(t1[j] - t0[j]):.6g} s of the trajectory "
                 f"{trajectory.source} ({seconds_text(t0[j])} .. {seconds_text(t1[j])} s), longer than the largest allowed gap {float(max_gap):g} s"
             )
-    m = len(k)
     first = {key: v[:m] for key, v in both.items()}
     second = {key: v[m:] for key, v in both.items()}
     return k, first, second

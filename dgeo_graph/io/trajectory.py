@@ -46,7 +46,10 @@ Readers
                     the records next to each event must hold finite numbers, a latitude
                     within +-pi/2 and a longitude within +-2*pi, a time within +-1e10 s
                     (GPS time in any of its forms); the end times must increase, by at least
-                    0.1 ms per record on average. Otherwise the file is refused as damaged or
+                    0.1 ms per record on average; the times in every window the search reads,
+                    and those of each event's two records and their neighbours, must increase
+                    strictly (a repeated time next to an event misplaces it by decimetres,
+                    silently). Otherwise the file is refused as damaged or
                     not an SBET file, naming the epoch index.
 :func:`read_trajectory_csv`  ASCII/CSV by header names: ``time``, the position columns of
                     the CRS (as in :mod:`dgeo_graph.io.files`), ``roll, pitch, heading`` (true
@@ -80,24 +83,9 @@ from dgeo_graph.units import check_unit, from_rad, to_rad
 
 #: the 17 fields of an SBET record, in file order
 SBET_FIELDS = (
-    "time",
-    "lat",
-    "lon",
-    "height",
-    "v_x",
-    "v_y",
-    "v_z",
-    "roll",
-    "pitch",
-    "platform_heading",
-    "wander",
-    "acc_x",
-    "acc_y",
-    "acc_z",
-    "rate_x",
-    "rate_y",
-    "rate_z",
-)
+    "time", "lat", "lon", "height", "v_x", "v_y", "v_z", "roll", "pitch", "platform_heading", "wander",
+    "acc_x", "acc_y", "acc_z", "rate_x", "rate_y", "rate_z",
+)  # fmt: skip
 SBET_DTYPE = np.dtype([(name, "<f8") for name in SBET_FIELDS])
 SBET_RECORD_BYTES = SBET_DTYPE.itemsize  # 136
 
@@ -225,14 +213,38 @@ class _SbetReader:
 
     def time_window(self):
         """A callable (start, stop) -> times of records start..stop-1 reading one open file;
-        call its ``close()`` when done."""
+        call its ``close()`` when done. Every window read must hold finite, strictly
+        increasing times (:func:`check_sbet_times`)."""
         fh = open(self.path, "rb")
 
         def window(start, stop):
-            return self._read(fh, start, stop)["time"].astype(float)
+            times = self._read(fh, start, stop)["time"].astype(float)
+            check_sbet_times(self.path, start, times)
+            return times
 
         window.close = fh.close
         return window
+
+
+def check_sbet_times(path, start: int, times: np.ndarray) -> None:
+    """Refuse SBET records ``start``.. whose times (k,) [s] are not finite or do not increase
+    strictly: a duplicate or decreasing time next to an event would bracket it wrongly (a
+    silent position error of decimetres); the message names the file, the record index and
+    the times."""
+    bad = np.flatnonzero(~np.isfinite(times))
+    if bad.size:
+        i = int(bad[0])
+        raise InputError(f"{path}: record {start + i}: time {float(times[i]):.6g} is not a finite number (a damaged SBET file, or not an SBET file)", file=path)
+    with np.errstate(invalid="ignore"):
+        bad = np.flatnonzero(~(np.diff(times) > 0))
+    if bad.size:
+        i = int(bad[0]) + 1
+        same = "repeats" if times[i] == times[i - 1] else "is before"
+        raise InputError(
+            f"{path}: record {start + i}: time {seconds_text(times[i])} s {same} the time of record {start + i - 1} "
+            f"({seconds_text(times[i - 1])} s); an SBET's times must increase strictly (a damaged SBET file, or not an SBET file)",
+            file=path,
+        )
 
 
 def _interpolation_search(read, n: int, t: np.ndarray) -> np.ndarray:
