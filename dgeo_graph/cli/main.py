@@ -17,7 +17,7 @@ import sys
 
 import numpy as np
 
-from dgeo_graph.cli import bundle, calibrate, compare, convert, demo, detect, georef, interpolate
+from dgeo_graph.cli import batch, bundle, calibrate, compare, convert, demo, detect, georef, interpolate
 from dgeo_graph.cli.parser import Parser, flag_of, join_negative_lists, version_flag
 from dgeo_graph.errors import DgeoError
 from dgeo_graph.io.tables import remove_temporaries
@@ -26,7 +26,7 @@ from dgeo_graph.project.settings import SCHEMA
 #: what a user can cause and is told in one line (numpy's LinAlgError: a singular adjustment)
 USER_ERRORS = (DgeoError, np.linalg.LinAlgError)
 
-COMMANDS = (convert, calibrate, compare, interpolate, detect, bundle, georef, demo)
+COMMANDS = (convert, calibrate, compare, interpolate, detect, bundle, georef, batch, demo)
 
 _SETTING = re.compile(r"setting '([a-z_]+)'(?: = (\S+))?")
 

@@ -133,18 +133,21 @@ def _covariance(lin: _Linearised) -> np.ndarray:
 
 
 def solve(s: AngleArrays, misalignment, *, robust=None, threshold=None, max_iterations=100, step_tol=1e-6, relative_tol=1e-12,
-          lambda_initial=1e-5, lambda_factor=10.0, lambda_max=1e8) -> AngleSolution:
+          lambda_initial=1e-5, lambda_factor=10.0, lambda_max=1e8, callback=None) -> AngleSolution:
     """Levenberg-Marquardt from the observed INS attitudes and ``misalignment`` e [rad]
     (module docstring). Raises :class:`~dgeo_graph.errors.EstimationError` when a linear
-    system is singular or not finite (the caller may retry on the GTSAM graph)."""
+    system is singular or not finite (the caller may retry on the GTSAM graph).
+    ``callback(iteration, error)``, if given, is called after each accepted step."""
     try:
         with np.errstate(divide="raise", invalid="raise", over="raise"):
-            return _solve(s, misalignment, robust, threshold, max_iterations, step_tol, relative_tol, lambda_initial, lambda_factor, lambda_max)
+            return _solve(s, misalignment, robust, threshold, max_iterations, step_tol, relative_tol, lambda_initial, lambda_factor, lambda_max,
+                          callback)
     except (np.linalg.LinAlgError, FloatingPointError) as exc:
         raise EstimationError(f"singular or non-finite linear system ({exc})") from None
 
 
-def _solve(s, misalignment, robust, threshold, max_iterations, step_tol, relative_tol, lambda_initial, lambda_factor, lambda_max) -> AngleSolution:
+def _solve(s, misalignment, robust, threshold, max_iterations, step_tol, relative_tol, lambda_initial, lambda_factor, lambda_max,
+           callback=None) -> AngleSolution:
     w_c, w_n = _whitening(s.photo_tangent_cov), _whitening(s.ins_tangent_cov)
     d_n = np.diagonal(np.linalg.inv(s.ins_tangent_cov), axis1=-2, axis2=-1).copy()
     d_m = np.diagonal(np.linalg.inv(s.photo_tangent_cov).sum(axis=0)).copy()
@@ -174,6 +177,8 @@ def _solve(s, misalignment, robust, threshold, max_iterations, step_tol, relativ
         decrease = err - lin_new.error
         r_mat, n, lin, err = r_new, n_new, lin_new, lin_new.error
         lam = max(lam / lambda_factor, 1e-12)
+        if callback is not None:
+            callback(iterations, float(err))
         if step <= step_tol or decrease <= relative_tol * err:
             converged = True
             message = "step below tolerance" if step <= step_tol else "relative decrease below tolerance"

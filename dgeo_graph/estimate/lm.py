@@ -58,6 +58,7 @@ def levenberg_marquardt(
     lambda_max: float = 1e8,
     step_tol: float = 1e-6,
     relative_tol: float = 1e-12,
+    callback=None,
 ) -> LMReport:
     """Levenberg-Marquardt driven from Python around GTSAM's linearisation and elimination.
 
@@ -71,7 +72,8 @@ def levenberg_marquardt(
     times sqrt(D_k) (in units of its prior sigma). Converged when an accepted step's
     largest whitened component is below ``step_tol`` or the error decreased by less than
     ``relative_tol`` of itself, or when no step can decrease the error any more and the
-    step is below ``step_tol``.
+    step is below ``step_tol``. ``callback(iteration, error)``, if given, is called after
+    each accepted step (a plain callable: progress display is the caller's business).
     """
     err0 = err = graph.error(values)
     lam = lambda_initial
@@ -110,6 +112,8 @@ def levenberg_marquardt(
         decrease = err - new_err
         values, err = candidate, new_err
         lam = max(lam / lambda_factor, 1e-12)
+        if callback is not None:
+            callback(iterations, float(err))
         if step <= step_tol or decrease <= relative_tol * err:
             converged = True
             message = "step below tolerance" if step <= step_tol else "relative decrease below tolerance"

@@ -23,6 +23,7 @@ Example (the paper's data, ``datasets/paper/project.toml``)::
 from __future__ import annotations
 
 import dataclasses
+import datetime
 import math
 import os
 from dataclasses import dataclass
@@ -92,6 +93,9 @@ class Settings:
     mounting: int = 0
     eo: str | None = None
     points_out: str | None = None
+    # a project's metadata (batch stability tables): when (ISO 8601 text) and which system
+    date: str | None = None
+    system_id: str | None = None
     #: the keys the project file or the flags set (the rest are defaults): lets a command
     #: tell "the user asked for deg" from "deg by default"
     given: frozenset = dataclasses.field(default=frozenset(), compare=False, repr=False)
@@ -143,6 +147,8 @@ SCHEMA = {
     "mounting": ("mounting", MOUNTINGS_DEG),
     "eo": ("path", None),
     "points_out": ("path", None),
+    "date": ("date", None),
+    "system_id": ("str", None),
 }
 assert set(SCHEMA) == {f.name for f in dataclasses.fields(Settings)} - {"given", "flags", "project"}
 
@@ -167,6 +173,13 @@ def _check(where: str, key: str, value, *, base_dir: str | None = None):
         return value
     if kind == "triple":
         return finite_numbers(value, 3, what=f"{where}: key {key!r}", key=key, text=False)
+    if kind == "date":  # ISO 8601 text or a TOML date/date-time, kept as ISO 8601 text
+        text = value.isoformat() if isinstance(value, datetime.date) else value
+        try:
+            datetime.datetime.fromisoformat(text)
+        except (TypeError, ValueError):
+            raise InputError(f"{where}: key {key!r} must be an ISO 8601 date or date-time (2001-06-14, 2001-06-14T10:30:00+00:00), got {value!r}", key=key) from None
+        return text
     if kind == "positive":
         if isinstance(value, bool) or not isinstance(value, (int, float)) or not (math.isfinite(value) and value > 0):
             raise InputError(f"{where}: key {key!r} must be a positive number, got {value!r}", key=key)

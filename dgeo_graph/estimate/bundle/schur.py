@@ -296,8 +296,9 @@ class _Solver:
 _PAIRS3 = ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))  # unique entries of a symmetric 3×3
 
 
-def _lm_loop(solver: _Solver, state: _State):
-    """Ceres' trust-region iteration; returns (state, history, counts, termination, message)."""
+def _lm_loop(solver: _Solver, state: _State, callback=None):
+    """Ceres' trust-region iteration; returns (state, history, counts, termination, message);
+    ``callback(iteration, cost)`` after each successful step."""
     o = solver.options
     radius, decrease = o.initial_trust_region_radius, 2.0
     history, ok_steps, bad_steps, invalid_run = [state.cost], 0, 0, 0
@@ -338,6 +339,8 @@ def _lm_loop(solver: _Solver, state: _State):
             ok_steps += 1
             state = candidate
             history.append(state.cost)
+            if callback is not None:
+                callback(iteration, float(state.cost))
             radius = min(o.max_trust_region_radius, radius / max(1.0 / 3.0, 1.0 - (2.0 * rho - 1.0) ** 3))
             decrease = 2.0
             lin = solver.linearize(state)
@@ -364,13 +367,14 @@ def _check_inputs(model, cameras, points, camera_index, point_index, observed, g
 
 
 def solve_bundle(model, cameras, points, camera_index, point_index, observed, globals_=None,
-                 priors=(), options: SolverOptions | None = None) -> BundleResult:
+                 priors=(), options: SolverOptions | None = None, callback=None) -> BundleResult:
     """Bundle adjustment of ``model`` (see :mod:`.models`) by Levenberg–Marquardt.
 
     cameras: (C, k) camera blocks as the model reads them; points: (P, 3); camera_index,
     point_index: (N,) ints; observed: (N, 2) pixels; globals_: (dg,) or None; priors:
     prior blocks on cameras/globals. Observations behind their camera at the start
     (depth ≤ 0) are excluded from the whole run and reported in ``dropped``.
+    ``callback(iteration, cost)``, if given, is called after each successful step.
     """
     t_start = time.perf_counter()
     options = options or SolverOptions()
@@ -392,7 +396,7 @@ def solve_bundle(model, cameras, points, camera_index, point_index, observed, gl
     with blas_threads(options.blas_threads):
         state = solver.evaluate(cameras, points, globals_)
         initial = state.cost
-        state, history, (ok, bad, last), termination, message = _lm_loop(solver, state)
+        state, history, (ok, bad, last), termination, message = _lm_loop(solver, state, callback)
     timings = dict(solver.timings, total=time.perf_counter() - t_start)
     return BundleResult(
         cameras=state.cameras, points=state.points, globals_=state.globals_, initial_cost=initial,

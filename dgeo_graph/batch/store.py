@@ -1,0 +1,70 @@
+"""A project's output folder, replaced as a whole: never half-written.
+
+The files are written into a hidden staging folder in OUT_DIR (``.dgeo-<hex>.tmp``), which
+then takes the project's name by rename (an existing folder is first renamed aside and
+removed after). An interruption leaves either the previous folder or the new one, plus at
+most a hidden staging or old folder, which the next run removes.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import secrets
+import shutil
+
+from dgeo_graph.io.tables import apply_umask
+
+__all__ = ["RECORD_NAME", "write_project_folder", "read_record", "remove_leftovers"]
+
+#: the per-project record of a batch run (see :mod:`dgeo_graph.batch`)
+RECORD_NAME = "BATCH.json"
+
+
+def write_project_folder(out_dir: str, name: str, files: dict, record: dict) -> str:
+    """Replace ``out_dir/name`` by a folder holding ``files`` (name -> bytes) and the
+    record (written last); returns the folder's path."""
+    staging = os.path.join(out_dir, f".dgeo-{secrets.token_hex(6)}.tmp")
+    os.mkdir(staging)
+    try:
+        apply_umask(staging, folder=True)
+        for entry, data in files.items():
+            with open(os.path.join(staging, entry), "wb") as fh:
+                fh.write(data)
+        with open(os.path.join(staging, RECORD_NAME), "w", encoding="utf-8") as fh:
+            json.dump(record, fh, indent=2, allow_nan=False)
+            fh.write("\n")
+        target = os.path.join(out_dir, name)
+        old = None
+        if os.path.lexists(target):
+            old = os.path.join(out_dir, f".dgeo-{secrets.token_hex(6)}.old")
+            os.rename(target, old)
+        os.rename(staging, target)
+        staging = None
+        if old is not None:
+            shutil.rmtree(old, ignore_errors=True)
+        return target
+    finally:
+        if staging is not None:
+            shutil.rmtree(staging, ignore_errors=True)
+
+
+def read_record(folder: str) -> dict | None:
+    """The record of an earlier run in ``folder``, or None (absent or unreadable)."""
+    try:
+        with open(os.path.join(folder, RECORD_NAME), encoding="utf-8") as fh:
+            record = json.load(fh)
+    except (OSError, ValueError):
+        return None
+    return record if isinstance(record, dict) else None
+
+
+def remove_leftovers(out_dir: str) -> None:
+    """Staging and old folders (and temporary files) an interrupted run may have left."""
+    for entry in os.listdir(out_dir):
+        path = os.path.join(out_dir, entry)
+        if entry.startswith(".dgeo-") and entry.endswith((".tmp", ".old")):
+            if os.path.isdir(path):
+                shutil.rmtree(path, ignore_errors=True)
+            else:
+                os.unlink(path)

@@ -1,0 +1,154 @@
+"""One project's run where it is executed (this process, a pool worker or a Dask worker).
+
+:func:`run_task` calls the pipeline with the output in a private temporary folder, reads
+the file(s) written back as bytes and returns them with the summary's values: the client
+writes them into OUT_DIR, so a worker needs the project's *inputs* at the same paths
+(a shared file system on a cluster) but no access to OUT_DIR. Every exception a project
+raises becomes a ``failed`` result with a one-line message; nothing here prints. The bytes
+are the pipeline's own writer's, so a result is the same file wherever it was computed.
+"""
+
+from __future__ import annotations
+
+import importlib
+import json
+import math
+import os
+import signal
+import tempfile
+import time
+from dataclasses import dataclass, field
+
+__all__ = ["Task", "TaskResult", "run_task", "RESULT_NAMES", "PRELOAD", "init_pool_worker"]
+
+#: the file each command writes, as the single-project commands name it
+RESULT_NAMES = {"calibrate": "RESULT.json", "compare": "COMPARE.json", "bundle": "BUNDLE.json", "georef": "GEOREF.json"}
+
+#: modules a pool's fork server imports once, so that each worker starts warm
+PRELOAD = ("numpy", "pyproj", "gtsam", "dgeo_graph.project.pipeline", "dgeo_graph.estimate.problem",
+           "dgeo_graph.estimate.angle_graph", "dgeo_graph.io.results")
+
+#: the temporary folder of the task running in this process (removed on SIGTERM)
+_CURRENT: list = []
+
+
+@dataclass(frozen=True)
+class Task:
+    """What a worker needs to run one project (picklable, small)."""
+
+    project: str  # absolute path of the project file
+    command: str
+
+
+@dataclass(frozen=True)
+class TaskResult:
+    """A run's outcome as the worker saw it: status ok | failed, the files written (name ->
+    bytes), the summary's values (:func:`values_from_json`), the first INS time [s] and the
+    seconds the pipeline took."""
+
+    status: str
+    seconds: float
+    files: dict = field(default_factory=dict)
+    values: dict = field(default_factory=dict)
+    ins_time: float | None = None
+    error: str | None = None
+
+
+def one_line(exc: BaseException) -> str:
+    """A failure as one line: a user's error (DgeoError, a singular system) by its message,
+    anything else with its type, since it is a defect rather than bad input."""
+    import numpy as np
+
+    from dgeo_graph.errors import DgeoError
+
+    text = " ".join(str(exc).split())
+    if isinstance(exc, (DgeoError, np.linalg.LinAlgError)):
+        return text or type(exc).__name__
+    return f"{type(exc).__name__}: {text}" if text else type(exc).__name__
+
+
+def _command_function(command: str):
+    from dgeo_graph.project import pipeline
+
+    if command in ("calibrate", "compare"):
+        return getattr(pipeline, command)
+    try:
+        module = importlib.import_module("dgeo_graph.project.bundle")
+    except ImportError:
+        module = None
+    function = getattr(module, command, None)
+    if function is None:
+        from dgeo_graph.errors import InputError
+
+        raise InputError(f"command {command!r} is not available in this installation (dgeo_graph.project.bundle.{command} is missing)")
+    return function
+
+
+def run_task(task: Task) -> TaskResult:
+    """Run ``task`` (module docstring); never raises for a project's own failure."""
+    t0 = time.perf_counter()
+    try:
+        with tempfile.TemporaryDirectory(prefix="dgeo-batch-") as folder:
+            _CURRENT.append(folder)
+            try:
+                return _run(task, folder, t0)
+            finally:
+                _CURRENT.remove(folder)
+    except Exception as exc:  # noqa: BLE001 - every failure of a project is reported, not raised
+        return TaskResult("failed", time.perf_counter() - t0, error=one_line(exc))
+
+
+def _run(task: Task, folder: str, t0: float) -> TaskResult:
+    from dgeo_graph.project.pipeline import settings_for
+
+    function = _command_function(task.command)
+    name = RESULT_NAMES[task.command]
+    settings = settings_for(task.project, task.command, output=os.path.join(folder, name))
+    run = function(settings)
+    files = {}
+    for entry in sorted(os.listdir(folder)):
+        with open(os.path.join(folder, entry), "rb") as fh:
+            files[entry] = fh.read()
+    seconds = time.perf_counter() - t0
+    if name not in files:
+        return TaskResult("failed", seconds, error=f"the {task.command} run wrote no {name}")
+    values = values_from_json(task.command, json.loads(files[name]))
+    return TaskResult("ok", seconds, files, values, _first_time(run))
+
+
+def _first_time(run) -> float | None:
+    """The first INS (exposure) time [s] of the run's problem, if its records have times."""
+    times = getattr(getattr(getattr(run, "problem", None), "ins", None), "time", None)
+    if times is None or len(times) == 0:
+        return None
+    value = float(min(times))
+    return value if math.isfinite(value) else None
+
+
+def values_from_json(command: str, payload: dict) -> dict:
+    """The summary's numbers from a result file's JSON: a comparison's nonlinear estimate,
+    any other file's top level (RESULT.json's keys: misalignment_deg, misalignment_std_deg,
+    s0, n_photos, blunders; ``blunders`` None where the method does no data snooping)."""
+    source = payload.get("nonlinear", payload) if command == "compare" else payload
+    blunders = source.get("blunders")
+    return {
+        "misalignment_deg": source.get("misalignment_deg"),
+        "misalignment_std_deg": source.get("misalignment_std_deg"),
+        "s0": source.get("s0"),
+        "photos": source.get("n_photos"),
+        "blunders": None if blunders is None else len(blunders),
+    }
+
+
+def _terminate(signum, frame):
+    for folder in list(_CURRENT):  # a stopped batch leaves no temporary folder behind
+        import shutil
+
+        shutil.rmtree(folder, ignore_errors=True)
+    os._exit(128 + signum)
+
+
+def init_pool_worker() -> None:
+    """A pool worker leaves Ctrl-C to the client (which stops the pool) and cleans up on SIGTERM."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, _terminate)
