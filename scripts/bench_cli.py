@@ -19,7 +19,9 @@ line has a bad cell. Prints one JSON line:
   CSV and writes a CSV of the EO file's shape (id and six float columns);
   ``ratio_to_floor`` = convert_s / floor_s;
 - ``library_s``: the library call in this process (read_ins_csv, exterior_orientation,
-  write_eo_csv).
+  write_eo_csv);
+- ``stream_s``, ``stream_peak_mb``: the chunked conversion
+  (:func:`dgeo_graph.io.stream.convert_ins_csv`, the same bytes) as a subprocess.
 
 Each time is the best of ``--repeat`` runs; all are measured in this one run, so the ratio
 holds on a busy machine too.
@@ -42,6 +44,12 @@ import numpy as np
 GNU_TIME = "/usr/bin/time"
 CRS = "EPSG:25832"
 HEADER = "id,time,easting,northing,height,roll,pitch,heading"
+
+STREAM = """
+import sys
+from dgeo_graph.io.stream import convert_ins_csv
+convert_ins_csv(sys.argv[1], "EPSG:25832", "deg", "bluh", None, None, None, "exact", sys.argv[2], "gon")
+"""
 
 FLOOR = """
 import sys, pyarrow as pa, pyarrow.csv as pc
@@ -134,6 +142,7 @@ def main(argv=None) -> int:
         convert_s, convert_mb, _ = best([*dgeo, ins, *common, "-o", os.path.join(folder, "EO.csv")], args.repeat)
         pix4d_s, pix4d_mb, _ = best([*dgeo, ins, *common, "--to", "pix4d", "-o", os.path.join(folder, "pix4d.csv")], args.repeat)
         bad_s, _, bad_message = best([*dgeo, bad, *common, "-o", os.path.join(folder, "EO_bad.csv")], args.repeat, expect_ok=False)
+        stream_s, stream_mb, _ = best([sys.executable, "-c", STREAM, ins, os.path.join(folder, "EO_stream.csv")], args.repeat)
         library_s = library_seconds(ins, os.path.join(folder, "EO_library.csv"), args.repeat)
         report = {
             "rows": args.rows,
@@ -147,6 +156,8 @@ def main(argv=None) -> int:
             "floor_peak_mb": round(floor_mb, 1),
             "ratio_to_floor": round(convert_s / floor_s, 2),
             "library_s": round(library_s, 3),
+            "stream_s": round(stream_s, 3),
+            "stream_peak_mb": round(stream_mb, 1),
             "ins_csv_mb": round(os.path.getsize(ins) / 1e6, 1),
         }
         print(json.dumps(report))

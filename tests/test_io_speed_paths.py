@@ -179,3 +179,71 @@ def test_eo_bytes_for_awkward_ids_and_values(tmp_path):
     w.writerow(("id", "easting", "northing", "height", "phi", "omega", "kappa"))
     w.writerows(zip(ids, *([repr(float(v)) for v in positions[:, j].tolist()] for j in range(3)), *([f"{v:.10f}" for v in angles[:, j].tolist()] for j in range(3))))
     assert out.getvalue() == buf.getvalue().encode()
+
+
+# -- the chunked conversion -------------------------------------------------------------
+
+
+def big_ins(tmp_path, n=120_000, seed=3, name="big.csv"):
+    rng = np.random.default_rng(seed)
+    e = np.round(480000 + rng.uniform(0, 40000, n), 3)
+    north = np.round(5500000 + rng.uniform(0, 40000, n), 3)
+    h = np.round(1000 + rng.normal(0, 20, n), 3)
+    r, p, hd = np.round(rng.normal(0, 1.5, (2, n)), 6).tolist() + [np.round(rng.uniform(0, 360, n), 6).tolist()]
+    lines = [HEADER] + [f"{k + 1},{400000 + 0.5 * k},{a},{b},{c},{x},{y},{z}" for k, (a, b, c, x, y, z) in enumerate(zip(e.tolist(), north.tolist(), h.tolist(), r, p, hd))]
+    return write(tmp_path, lines, name)
+
+
+SETTINGS = [
+    ("bluh", None, None, None, "exact", "gon"),
+    ("patb", "grid", None, (0.003, -0.002, 0.001), "first-order", "deg"),
+    ("bluh", "tangent", (500000.0, 5520000.0, 1000.0), (0.003, -0.002, 0.001), "exact", "rad"),
+    ("ypr", None, None, None, "exact", "deg"),
+]
+
+
+@pytest.mark.parametrize("setting", SETTINGS, ids=[s[0] + "-" + str(s[1]) for s in SETTINGS])
+def test_the_chunked_conversion_writes_the_same_bytes(tmp_path, setting, monkeypatch):
+    from dgeo_graph.io import stream
+
+    system, frame, origin, e, model, unit = setting
+    path = big_ins(tmp_path)
+    whole, chunked = tmp_path / "whole.csv", tmp_path / "chunked.csv"
+    ins = read_ins_csv(path, CRS, "deg")
+    write_eo_csv(whole, exterior_orientation(ins, system, frame, origin, e, model), unit)
+    monkeypatch.setattr(stream, "read_ins_csv", lambda *a: pytest.fail("the chunked conversion read the whole file"))
+    assert stream.convert_ins_csv(path, CRS, "deg", system, frame, origin, e, model, chunked, unit, chunk_bytes=1 << 20) == len(ins)
+    assert chunked.read_bytes() == whole.read_bytes()
+
+
+CHUNKED_BAD = {
+    "a bad cell in a later chunk": lambda ls: ls[:90_000] + [ls[90_000].rsplit(",", 1)[0] + ",x"] + ls[90_001:],
+    "a duplicate id across chunks": lambda ls: ls[:100_000] + [ls[5].split(",", 1)[0] + "," + ls[100_000].split(",", 1)[1]] + ls[100_001:],
+    "a blank line": lambda ls: ls[:70_000] + [""] + ls[70_000:],
+    "a comment line": lambda ls: ls[:70_000] + ["# turn"] + ls[70_000:],
+    "an id with blanks equal to another": lambda ls: ls[:100_000] + [" 7 ," + ls[100_000].split(",", 1)[1]] + ls[100_001:],
+    "a height beyond 100 km": lambda ls: ls[:80_000] + [",".join(c if j != 4 else "1e7" for j, c in enumerate(ls[80_000].split(",")))] + ls[80_001:],
+}
+
+
+@pytest.mark.parametrize("case", sorted(CHUNKED_BAD))
+def test_the_chunked_conversion_gives_the_whole_files_message_and_no_file(tmp_path, case):
+    from dgeo_graph.io import stream
+
+    path = big_ins(tmp_path)
+    path.write_text("\n".join(CHUNKED_BAD[case](path.read_text().split("\n"))))
+    out = tmp_path / "EO.csv"
+    try:
+        write_eo_csv(out, exterior_orientation(read_ins_csv(path, CRS, "deg"), "bluh"), "gon")
+        expected = None
+    except InputError as exc:
+        expected = str(exc)
+    out.unlink(missing_ok=True)
+    try:
+        stream.convert_ins_csv(path, CRS, "deg", "bluh", None, None, None, "exact", out, "gon", chunk_bytes=1 << 20)
+        got = None
+    except InputError as exc:
+        got = str(exc)
+    assert got == expected
+    assert out.exists() == (expected is None)
+    assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".dgeo-")] == []

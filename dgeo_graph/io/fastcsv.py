@@ -51,8 +51,9 @@ class PlainTable:
     ``too_long``: (line, cell count, text) of the rows with more cells than the header, in
     file order (pyarrow skipped them)."""
 
-    def __init__(self, path: str, offset: int, columns, first_line: int, separator: str, too_long: list):
+    def __init__(self, path: str, offset: int, columns, first_line: int, separator: str, too_long: list, first_row: int = 0):
         self.path = path
+        self.first_row = first_row  # of a chunk of the file: the file's data row of its row 0
         self.offset = offset
         self.columns = columns  # pyarrow Table, columns named c0, c1, ...
         self.names = list(columns.schema.names)
@@ -81,13 +82,14 @@ class PlainTable:
         """Column ``i`` as the cells' text (read again when pyarrow read it as numbers)."""
         if self.is_text(i):
             return self.column(i)
-        return _read(self.path, self.offset, self.names, self.separator, {self.names[i]: pa.string()}, include=[self.names[i]]).column(0)
+        whole = _read(self.path, self.offset, self.names, self.separator, {self.names[i]: pa.string()}, include=[self.names[i]]).column(0)
+        return whole.slice(self.first_row, self.num_rows)
 
     def row_cells(self, k: int) -> list:
         """The cells of data row ``k``, from its line in the file (no quotes in a plain file)."""
         with open(self.path, encoding="utf-8", newline=None) as fh:
             fh.seek(self.offset)
-            text = next(itertools.islice(fh, k, k + 1))
+            text = next(itertools.islice(fh, self.first_row + k, self.first_row + k + 1))
         return text.rstrip("\r\n").split(self.separator)
 
 
@@ -228,6 +230,47 @@ def read_plain(path: str, split_lines) -> tuple | None:
     if has_hash and comment_rows(table):
         return None
     return line, header, table
+
+
+def plain_batches(path: str, split_lines, block_bytes: int):
+    """(header line, header cells, expected rows, batches) of a plain file read as a stream:
+    ``batches()`` yields PlainTables of about ``block_bytes`` of the file each or, with
+    ``batches(include)`` (column indices), pyarrow Tables of these columns; None when the file
+    is not plain as far as its header and a scan of its bytes tell (a '#' in the rows
+    included). The consumer checks that the rows add up to the expected rows (blank lines
+    would be skipped); a row of another cell count or a cell pyarrow cannot read raises
+    pyarrow.ArrowInvalid."""
+    if pa is None:
+        return None
+    found = header_of(path, split_lines)
+    if found is None:
+        return None
+    line, header, offset, separator = found
+    scanned = _scan(path, offset)
+    if scanned is None or len(header) < 2 or scanned[0] == 0 or scanned[1]:
+        return None
+    names = [f"c{i}" for i in range(len(header))]
+    types = {c: (pa.string() if h.strip().lower() == "id" else pa.float64()) for c, h in zip(names, header)}
+
+    def batches(include=None):
+        start = 0
+        with pa.OSFile(path) as fh:
+            fh.seek(offset)
+            reader = pa_csv.open_csv(
+                fh,
+                read_options=pa_csv.ReadOptions(column_names=names, block_size=block_bytes),
+                parse_options=pa_csv.ParseOptions(delimiter=separator, quote_char=False, newlines_in_values=False, ignore_empty_lines=True),
+                convert_options=pa_csv.ConvertOptions(
+                    column_types=types, null_values=[], strings_can_be_null=False, include_columns=None if include is None else [names[i] for i in include]
+                ),
+                memory_pool=pa.system_memory_pool(),
+            )
+            for batch in reader:
+                columns = pa.Table.from_batches([batch])
+                yield columns if include is not None else PlainTable(path, offset, columns, line + 1 + start, separator, [], first_row=start)
+                start += batch.num_rows
+
+    return line, header, scanned[0], batches
 
 
 def comment_rows(table: PlainTable) -> bool:
@@ -387,32 +430,57 @@ def _python_cells(column) -> list:
     return [f"{v:.{column[2]}f}" for v in np.asarray(values, float).tolist()]
 
 
+class CsvWriter:
+    """Rows written to the binary file ``fh`` as they come (see :func:`write_csv`): the
+    ``header`` first (None: none), then :meth:`write` of column chunks, formatted
+    ``WRITE_CHUNK_ROWS`` rows at a time by two threads (pyarrow's kernels release the GIL),
+    in order, with no more than two chunks waiting (the output is never in memory whole)."""
+
+    def __init__(self, fh, header):
+        self.fh = fh
+        if header is not None:
+            buf = io.StringIO()
+            csv.writer(buf, lineterminator="\n").writerow(header)
+            fh.write(buf.getvalue().encode("utf-8"))
+        self._pool = ThreadPoolExecutor(max_workers=2)
+        self._pending = deque()
+
+    def write(self, columns) -> None:
+        n = len(columns[0][1]) if columns else 0
+        if pa is None:  # pragma: no cover
+            buf = io.StringIO()
+            csv.writer(buf, lineterminator="\n").writerows(zip(*(_python_cells(c) for c in columns)))
+            self.fh.write(buf.getvalue().encode("utf-8"))
+            return
+        for start in range(0, n, WRITE_CHUNK_ROWS):
+            self._pending.append(self._pool.submit(_chunk_lines, columns, start, min(n, start + WRITE_CHUNK_ROWS)))
+            if len(self._pending) > 2:
+                self.fh.write(self._pending.popleft().result())
+
+    def close(self) -> None:
+        try:
+            while self._pending:
+                self.fh.write(self._pending.popleft().result())
+        finally:
+            self._pool.shutdown(cancel_futures=True)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+        return False
+
+
+def _chunk_lines(columns, start: int, stop: int):
+    return _lines([_cells(c, start, stop) for c in columns])
+
+
 def write_csv(fh, header, columns) -> None:
     """Write a CSV file to the binary file ``fh``: the ``header`` names, then the rows of
     ``columns``, each ``("text", strings)``, ``("shortest", floats)`` (``repr`` of each) or
     ``("fixed", floats, digits)`` (``f"{v:.{digits}f}"``), ``WRITE_CHUNK_ROWS`` rows at a
     time; ``header`` None: no header row. The bytes are those of Python's csv writer
     (QUOTE_MINIMAL, '\\n' line ends)."""
-    if header is not None:
-        buf = io.StringIO()
-        csv.writer(buf, lineterminator="\n").writerow(header)
-        fh.write(buf.getvalue().encode("utf-8"))
-    n = len(columns[0][1]) if columns else 0
-    if pa is None:  # pragma: no cover
-        buf = io.StringIO()
-        csv.writer(buf, lineterminator="\n").writerows(zip(*(_python_cells(c) for c in columns)))
-        fh.write(buf.getvalue().encode("utf-8"))
-        return
-    def chunk(start):
-        return _lines([_cells(c, start, min(n, start + WRITE_CHUNK_ROWS)) for c in columns])
-
-    # pyarrow's kernels release the GIL: two chunks are formatted at once, in order, and
-    # no more than two wait (the output never is in memory whole)
-    with ThreadPoolExecutor(max_workers=2) as pool:
-        pending = deque()
-        for start in range(0, n, WRITE_CHUNK_ROWS):
-            pending.append(pool.submit(chunk, start))
-            if len(pending) > 2:
-                fh.write(pending.popleft().result())
-        while pending:
-            fh.write(pending.popleft().result())
+    with CsvWriter(fh, header) as writer:
+        writer.write(columns)

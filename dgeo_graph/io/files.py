@@ -93,7 +93,12 @@ def read_ins_csv(path, crs, angle_unit: str = "deg") -> InsRecords:
     """Read an INS file (see the module docstring); ``crs``: a CRS string or PositionCRS."""
     check_unit(angle_unit)
     position_crs = crs if isinstance(crs, PositionCRS) else position_crs_from_user(crs)
-    table = read_table(path)
+    return ins_from_table(read_table(path), position_crs, angle_unit)
+
+
+def ins_from_table(table: Table, position_crs: PositionCRS, angle_unit: str) -> InsRecords:
+    """The INS records of a table read from an INS file, every check made (the body of
+    :func:`read_ins_csv`; :mod:`dgeo_graph.io.stream` calls it on each chunk)."""
     cols = position_crs.position_columns
     _hint_other_positions(table, cols, position_crs)
     require_columns(
@@ -255,6 +260,13 @@ def write_eo_csv(path, eo, angle_unit: str = "gon") -> None:
     are written back exactly as read.
     """
     check_unit(angle_unit)
+    header, columns = eo_csv_columns(eo, angle_unit)
+    with atomic_writer(path, "wb") as fh:
+        fastcsv.write_csv(fh, header, columns)
+
+
+def eo_csv_columns(eo, angle_unit: str) -> tuple:
+    """(header, columns) of an EO file for :mod:`dgeo_graph.io.fastcsv`'s writer."""
     cols = eo.ins.position_crs.position_columns
     angles = from_rad(eo.angles, angle_unit)
     digits = 12 if angle_unit == "rad" else 10
@@ -262,5 +274,4 @@ def write_eo_csv(path, eo, angle_unit: str = "gon") -> None:
     columns = [("text", eo.ids)]
     columns += [("shortest", positions[:, j]) for j in range(positions.shape[1])]
     columns += [("fixed", angles[:, j], digits) for j in range(angles.shape[1])]
-    with atomic_writer(path, "wb") as fh:
-        fastcsv.write_csv(fh, ("id", *cols, *eo.convention.angle_names), columns)
+    return ("id", *cols, *eo.convention.angle_names), columns

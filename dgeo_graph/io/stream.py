@@ -1,0 +1,127 @@
+"""An INS file converted to an EO file chunk by chunk, for flights too big to hold at once.
+
+:func:`convert_ins_csv` gives the bytes of ``write_eo_csv(out, exterior_orientation(
+read_ins_csv(path, ...), ...))`` and the messages of these calls, in memory that does not
+grow with the rows' count beyond three numbers per row (the latitudes, longitudes and
+heights the block centre and the origin's checks need). Two passes over a plain file
+(:mod:`dgeo_graph.io.fastcsv`): the positions first (for the origin, from all of them as
+:func:`~dgeo_graph.georef.origin.resolve_origin` takes it), then every chunk read with
+every check of :func:`~dgeo_graph.io.files.read_ins_csv`, chained and written. A file that
+is not plain, or any problem on the way (a bad cell, duplicate ids across chunks, rows
+that do not add up), makes it run the three calls on the whole file instead, so that the
+message is theirs; the partial output is never renamed into place.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from dgeo_graph import conventions as _conventions
+from dgeo_graph.errors import DgeoError
+from dgeo_graph.geometry.crs import PositionCRS
+from dgeo_graph.geometry.frames import make_object_frame
+from dgeo_graph.georef import chain
+from dgeo_graph.georef.eo import ExteriorOrientation, exterior_orientation
+from dgeo_graph.georef.origin import check_frame, default_frame, resolve_origin
+from dgeo_graph.io import fastcsv, tables
+from dgeo_graph.io.files import eo_csv_columns, ins_from_table, position_crs_from_user, read_ins_csv, write_eo_csv
+from dgeo_graph.records import InsRecords
+from dgeo_graph.units import check_unit
+
+try:
+    import pyarrow as pa
+    import pyarrow.compute as pc
+except ImportError:  # pragma: no cover
+    pa = pc = None
+
+#: bytes of the file read per chunk (about 400 000 rows of an INS file)
+CHUNK_BYTES = 1 << 25
+
+
+class _WholeFile(Exception):
+    """Something only the whole-file path reports (or reads) right."""
+
+
+def convert_ins_csv(path, crs, ins_angle_unit, system, frame, origin, misalignment, misalignment_model, out, photo_angle_unit, chunk_bytes: int = CHUNK_BYTES) -> int:
+    """Read the INS file ``path``, compute the exterior orientation of ``system`` in
+    ``frame`` (``origin`` in the position columns, None: the block centre; ``misalignment``
+    [rad] or None, with its model) and write the EO file ``out`` in ``photo_angle_unit``;
+    the number of photos. Same arguments, bytes and messages as the three calls."""
+    check_unit(ins_angle_unit)
+    check_unit(photo_angle_unit)
+    position_crs = crs if isinstance(crs, PositionCRS) else position_crs_from_user(crs)
+    conv = _conventions.get_any(system) if isinstance(system, str) else system
+    try:
+        return _streamed(str(path), position_crs, ins_angle_unit, conv, frame, origin, misalignment, misalignment_model, out, photo_angle_unit, chunk_bytes)
+    except (_WholeFile, DgeoError):
+        pass
+    except Exception as exc:  # pyarrow's errors (a row of another cell count, a cell it cannot read)
+        if pa is None or not isinstance(exc, pa.ArrowException):
+            raise
+    ins = read_ins_csv(path, position_crs, ins_angle_unit)
+    eo = exterior_orientation(ins, conv, frame, origin, misalignment, misalignment_model)
+    write_eo_csv(out, eo, photo_angle_unit)
+    return len(eo.ids)
+
+
+def _streamed(path, position_crs, angle_unit, conv, frame, origin, misalignment, model, out, photo_angle_unit, chunk_bytes) -> int:
+    if pa is None:
+        raise _WholeFile
+    frame = default_frame(conv, frame)
+    check_frame(conv, frame, origin)
+    if model not in chain.MISALIGNMENT_MODELS:
+        raise _WholeFile
+    e = None if misalignment is None else np.asarray(misalignment, dtype=float).reshape(3)
+    found = fastcsv.plain_batches(path, tables._split_lines, chunk_bytes)
+    if found is None:
+        raise _WholeFile
+    line, cells, expected, batches = found
+    header = tables._checked_header(path, line, cells)
+    origin_geodetic = _origin(path, header, expected, batches, position_crs, origin)
+    object_frame = make_object_frame(frame, position_crs, origin_geodetic)
+    rows, ids = 0, []
+    with tables.atomic_writer(out, "wb") as fh:
+        writer = None
+        try:
+            for plain in batches():
+                ins = ins_from_table(tables.Table(path, header, plain=plain), position_crs, angle_unit)
+                phi, omega, kappa = chain.photo_angles_from_ins(ins.roll, ins.pitch, ins.heading, ins.lat, ins.lon, object_frame, conv, e, model)
+                eo = ExteriorOrientation(ins, conv, frame, object_frame, origin_geodetic, phi, omega, kappa, e, model)
+                names, columns = eo_csv_columns(eo, photo_angle_unit)
+                writer = writer or fastcsv.CsvWriter(fh, names)
+                writer.write(columns)
+                column = plain.column(header.index("id"))
+                if not fastcsv.stripped_unique(column):
+                    raise _WholeFile  # (ids with blanks at an end: their stripped text is what must be unique)
+                ids.append(column)
+                rows += plain.num_rows
+        finally:
+            if writer is not None:
+                writer.close()
+        every = pa.chunked_array([c for col in ids for c in col.chunks], pa.string())
+        if writer is None or rows != expected or pc.count_distinct(every).as_py() != rows:
+            raise _WholeFile  # blank lines skipped, or duplicate ids across chunks: the whole-file path says which
+    return rows
+
+
+def _origin(path, header, expected, batches, position_crs, origin):
+    """The origin's geodetic (lat, lon, h) from every row's position (pass one)."""
+    cols = position_crs.position_columns
+    if not all(c in header for c in cols):
+        raise _WholeFile
+    index = [header.index(c) for c in cols]
+    lat, lon, h = (np.empty(expected) for _ in range(3))
+    start = 0
+    for batch in batches(index):
+        n = batch.num_rows
+        if start + n > expected:
+            raise _WholeFile
+        p = [batch.column(f"c{i}").to_numpy() for i in index]
+        with np.errstate(all="ignore"):
+            lat[start : start + n], lon[start : start + n], h[start : start + n] = position_crs.geodetic_from_positions(*p)
+        start += n
+    if start != expected:
+        raise _WholeFile
+    empty = np.empty(0)
+    light = InsRecords(ids=(), roll=empty, pitch=empty, heading=empty, lat=lat, lon=lon, height=h, positions=np.empty((0, 3)), position_crs=position_crs, source=path)
+    return resolve_origin(light, origin)
