@@ -602,3 +602,47 @@ def test_snooping_level_is_checked(tmp_path, capsys):
     assert "--snooping-level" in capsys.readouterr().err
     assert cli.main(["calibrate", str(PAPER / "project.toml"), "--snooping-level", "block", "-o", str(tmp_path / "R.json")]) == 1
     assert "--snooping-level" in capsys.readouterr().err and not (tmp_path / "R.json").exists()
+
+
+def _leftovers(*folders):
+    return [f for folder in folders for f in os.listdir(folder) if f.startswith(".dgeo-")]
+
+
+@pytest.mark.parametrize("command", ["calibrate", "convert"])
+def test_output_symlink_is_written_through(tmp_path, command):
+    """-o LINK, a symlink to a file in another folder: the new file replaces the link's
+    target (the temporary file is made beside the target), the link stays a link."""
+    here, there = tmp_path / "here", tmp_path / "there"
+    here.mkdir()
+    there.mkdir()
+    target = there / "OUT.real"
+    target.write_text("old\n")
+    link = here / "OUT"
+    link.symlink_to(target)
+    if command == "calibrate":
+        argv = ["calibrate", str(PAPER / "project.toml"), "-o", str(link)]
+    else:
+        argv = ["convert", str(PAPER / "table4_ins.csv"), "--crs", "EPSG:31466", "--system", "patb", "-o", str(link)]
+    assert cli.main(argv) == 0
+    assert link.is_symlink() and os.readlink(link) == str(target)
+    text = target.read_text()
+    assert text != "old\n" and (text.startswith("{") if command == "calibrate" else text.startswith("id,"))
+    assert not _leftovers(here, there)
+
+
+def test_dangling_output_symlink_creates_its_target(tmp_path):
+    target = tmp_path / "R.real.json"
+    link = tmp_path / "R.json"
+    link.symlink_to(target)
+    assert cli.main(["calibrate", str(PAPER / "project.toml"), "-o", str(link)]) == 0
+    assert link.is_symlink() and json.loads(target.read_text())["method"] == "linear"
+
+
+def test_output_symlink_to_an_input_is_refused(paper_copy, tmp_path, capsys):
+    ins, photo = paper_copy
+    link = tmp_path / "R.json"
+    link.symlink_to(photo)
+    before = photo.read_bytes()
+    assert cli.main([str(a) for a in calibrate_argv(ins, photo, link)]) == 1
+    assert "also an input" in capsys.readouterr().err
+    assert photo.read_bytes() == before and link.is_symlink()

@@ -434,7 +434,10 @@ class _AtomicWriter:
         self.mode = mode
 
     def __enter__(self):
-        folder = os.path.dirname(os.path.abspath(self.path))
+        # a symlink is written through: the temporary file goes beside its target and is
+        # renamed onto the target, so that the link stays and points to the new file
+        self.target = os.path.realpath(self.path)
+        folder = os.path.dirname(self.target)
         if not os.path.isdir(folder):
             raise InputError(f"{self.path}: the output folder {folder} does not exist", file=self.path)
         check_output_file(self.path)
@@ -459,7 +462,7 @@ class _AtomicWriter:
             self.fh.close()
             if exc_type is None:
                 try:
-                    os.replace(self.tmp, self.path)
+                    os.replace(self.tmp, self.target)
                 except OSError as err:  # (exc is __exit__'s argument)
                     raise InputError(f"{self.path}: cannot write the output file ({err.strerror or err})", file=self.path) from None
         finally:
