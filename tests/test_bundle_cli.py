@@ -276,3 +276,15 @@ def test_shipped_projects_are_the_writers_output(tmp_path):
     with open(DATA_DIR / "aerial_georef" / "calibration.json") as fh:
         cal = json.load(fh)
     assert cal["method"] == "bundle" and cal["settings"]["mounting_deg"] == 90
+
+
+def test_grid_frame_eo_agrees_with_convert(tmp_path):
+    """--frame grid: the adjusted EO's angles refer to the grid frame at each photo, as
+    `dgeo convert --frame grid --calibration BUNDLE.json` writes them (to the INS noise)."""
+    out, eo, eo2 = tmp_path / "B.json", tmp_path / "EO.csv", tmp_path / "EO2.csv"
+    assert cli.main(["bundle", str(LAB / "project.toml"), "--frame", "grid", "-o", str(out), "--eo", str(eo)]) == 0
+    assert json.loads(out.read_text())["eo"]["frame"] == "grid"
+    assert cli.main(["convert", str(LAB / "project.toml"), "--frame", "grid", "--calibration", str(out), "-o", str(eo2)]) == 0
+    a, b = (np.loadtxt(p, delimiter=",", skiprows=2, usecols=range(1, 7)) for p in (eo, eo2))
+    assert np.max(np.abs(a[:, :3] - b[:, :3])) < 0.02  # m: the adjusted reference points vs the measured ones
+    assert np.max(np.abs(a[:, 3:] - b[:, 3:])) < 0.1  # gon; the grid's convergence here is about 1 gon
