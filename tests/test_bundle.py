@@ -162,3 +162,212 @@ def test_redundancy_numbers_equal_the_dense_hat_matrix():
     padding = np.count_nonzero(~j.any(axis=1))  # the zero second row of each control point's z pseudo-observation
     assert np.trace(np.eye(len(hat)) - hat) - padding == pytest.approx(res.redundancy, abs=1e-6)
     assert res.normalised_residuals.shape == (res.n_observations, 2)
+
+
+# ---- with noise -------------------------------------------------------------------------------
+
+
+def _calibration_error(res, sim):
+    """(e, l) error (6,) and its reported covariance (6, 6)."""
+    err = np.concatenate([res.misalignment - sim.truth.misalignment, res.lever_arm - sim.truth.lever_arm_body])
+    cov = np.block([[res.misalignment_cov, res.cross_cov], [res.cross_cov.T, res.lever_arm_cov]])
+    return err, cov
+
+
+def _chi2_band(dof, alpha=1e-3):
+    return statistics.chi2_quantile(alpha / 2, dof), statistics.chi2_quantile(1 - alpha / 2, dof)
+
+
+@pytest.mark.parametrize("system,mounting", [("bluh", 0), ("patb", 90)])
+def test_noisy_lab_within_chi_square_bands(system, mounting):
+    """One noisy lab block: the Mahalanobis distance of (ê − e, l̂ − l) with the reported covariance
+    lies in the two-sided 0.1 % band of chi-square(6), s0² in the global test's 0.1 % interval."""
+    sim = simulate_lab_images(np.random.default_rng(21), system=system, mounting_deg=mounting)
+    res = adjust_bundle(problem_from_sim(sim))
+    err, cov = _calibration_error(res, sim)
+    lo, hi = _chi2_band(6)
+    assert lo <= err @ np.linalg.solve(cov, err) <= hi
+    lo, hi = _chi2_band(res.redundancy)
+    assert lo <= res.chi2 <= hi
+    assert res.global_test is not None and 0 < res.reprojection_rms_px < 1.0
+
+
+def test_noisy_aerial_within_chi_square_bands():
+    sim = simulate_aerial(np.random.default_rng(22), photos_per_strip=(8, 8, 8), n_points=300, n_control=8,
+                          check_points=False)
+    res = adjust_bundle(problem_from_sim(sim))
+    err, cov = _calibration_error(res, sim)
+    lo, hi = _chi2_band(6)
+    assert lo <= err @ np.linalg.solve(cov, err) <= hi
+    lo, hi = _chi2_band(res.redundancy)
+    assert lo <= res.chi2 <= hi
+
+
+def _monte_carlo(runs, seed0):
+    """Standardised (e, l) errors of ``runs`` lab blocks (a layout with a photo of < 3
+    observations is skipped: it is refused by design)."""
+    z, seed = [], seed0
+    while len(z) < runs:
+        sim = simulate_lab_images(np.random.default_rng(seed))
+        seed += 1
+        try:
+            res = adjust_bundle(problem_from_sim(sim), BundleOptions(snooping=False))
+        except DataError:
+            continue
+        err, cov = _calibration_error(res, sim)
+        z.append(err / np.sqrt(np.diag(cov)))
+    assert seed - seed0 < 1.2 * runs + 3
+    return np.array(z)
+
+
+def _assert_honest(z):
+    """The RMS of the standardised errors of each of the 6 components: RMS² ~ chi-square(n)/n
+    (unbiased estimator, honest sigma); two-sided 0.1 % band, Bonferroni over the components."""
+    n = len(z)
+    lo, hi = _chi2_band(n, 1e-3 / 6)
+    rms2 = np.mean(z * z, axis=0)
+    assert np.all((lo / n <= rms2) & (rms2 <= hi / n)), rms2
+    assert np.all(np.abs(z.mean(axis=0)) <= 3.9 / np.sqrt(n)), z.mean(axis=0)  # no bias (0.01 % per component)
+
+
+def test_monte_carlo_sigmas_of_e_and_l_are_honest():
+    _assert_honest(_monte_carlo(30, 1000))
+
+
+@pytest.mark.long
+def test_monte_carlo_sigmas_of_e_and_l_are_honest_long():
+    _assert_honest(_monte_carlo(300, 5000))
+
+
+# ---- the angle-level calibration of the bundle's own EO ----------------------------------------
+
+
+@pytest.mark.parametrize("system,mounting", [("bluh", 0), ("patb", 0), ("bluh", 90)])
+def test_angle_level_calibration_of_the_bundles_eo_gives_the_same_e(system, mounting):
+    """make_problem(INS records, the bundle's adjusted image_from_object as photo angles) +
+    calibrate_nonlinear (photo sigma 1e-8 rad, the INS sigmas the bundle used).
+
+    Bound: write the bundle's adjusted body attitude as Exp(δ_i)·A_i (A_i the INS's, δ_i its INS
+    residual). Its photo attitude is exactly T·R(ê)·Exp(δ_i)·A_i, so the angle-level misclosure
+    at ê is R(ê)·δ_i, and its normal equation is Σ W_i R(ê) δ_i = 0 to first order (W_i the INS
+    weights). The bundle is stationary along (δe = x, every body attitude turned by −x), which
+    changes only the INS priors and the centres X_ref + Rᵀl; the centre part is [l]×·Σ_i R_i ∇_C,i,
+    zero because the bundle is stationary in l too. So both normal equations agree to first order
+    and |ê_angle − ê_bundle| ≤ max_i |δ_i|² (the second-order remainder; (σ_photo/σ_INS)² ≈ 1e-8 of
+    the first-order terms from the photo sigma)."""
+    from dgeo_graph.estimate.angle_graph import calibrate_nonlinear
+    from dgeo_graph.estimate.options import NonlinearOptions
+    from dgeo_graph.estimate.problem import make_problem
+    from dgeo_graph.geometry.rotations import nav_from_body
+    from dgeo_graph.records import PhotoRecords
+
+    sim = simulate_lab_images(np.random.default_rng(11), system=system, mounting_deg=mounting)
+    prob = problem_from_sim(sim)
+    res = adjust_bundle(prob)
+    # the angle-level problem knows no mounting: its photo attitude is the nominal image frame's,
+    # rot_z(mounting)·image_from_object (georef.camera.image_from_body), with the same e
+    c, s = np.cos(np.radians(mounting)), np.sin(np.radians(mounting))
+    nominal = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]).round(15) @ res.image_from_object
+    phi, omega, kappa = conventions.get(system).angles(nominal)
+    photo = PhotoRecords(ids=tuple(sim.ins.ids), phi=phi, omega=omega, kappa=kappa, sigma=np.full((len(phi), 3), 1e-8))
+    problem = make_problem(sim.ins, photo, system, frame="tangent", origin=sim.origin)
+    angle = calibrate_nonlinear(problem, NonlinearOptions(ins_sigma=INS_SIGMA))
+    ins_body_from_object = np.swapaxes(prob.object_from_nav @ nav_from_body(prob.roll, prob.pitch, prob.heading), 1, 2)
+    delta = np.array([np.linalg.norm(gtsam.Rot3.Logmap(gtsam.Rot3(a @ b.T)))
+                      for a, b in zip(res.body_from_object, ins_body_from_object)])
+    bound = float(np.max(delta)) ** 2
+    assert 1e-5 < np.max(delta) < 2e-3  # a noisy block: the bound is not vacuous
+    np.testing.assert_allclose(angle.misalignment, res.misalignment, rtol=0, atol=bound)
+
+
+# ---- data snooping, robust kernel, check points --------------------------------------------------
+
+
+def test_snooping_flags_a_blunder_and_the_robust_kernel_resists_it():
+    sim = simulate_lab_images(np.random.default_rng(31))
+    clean = adjust_bundle(problem_from_sim(sim))
+    assert len(clean.blunders) <= 1
+    prob = problem_from_sim(sim)
+    pixels = prob.pixels.copy()
+    k = int(np.flatnonzero(np.asarray(prob.point_role)[prob.obs_point] == "tie")[5])
+    pixels[k, 0] += 8.0  # 36 sigma
+    bad = BundleProblem(**{**prob.__dict__, "pixels": pixels})
+    ls = adjust_bundle(bad)
+    worst = max(ls.blunders, key=lambda b: abs(b["w"]))
+    assert (worst["image_id"], worst["point_id"]) == (prob.photo_ids[prob.obs_image[k]], prob.point_ids[prob.obs_point[k]])
+    assert not ls.global_test.passed
+    assert np.all((ls.redundancy_numbers > 0) & (ls.redundancy_numbers < 1))
+    robust = adjust_bundle(BundleProblem(**{**bad.__dict__, "robust": "huber"}))
+    assert np.linalg.norm(robust.misalignment - clean.misalignment) < 0.25 * np.linalg.norm(ls.misalignment - clean.misalignment)
+    cauchy = adjust_bundle(BundleProblem(**{**bad.__dict__, "robust": "cauchy"}))
+    assert np.linalg.norm(cauchy.misalignment - clean.misalignment) < 0.25 * np.linalg.norm(ls.misalignment - clean.misalignment)
+
+
+def test_check_points_are_intersected_not_adjusted():
+    sim = simulate_lab_images(np.random.default_rng(41), n_check=10)
+    prob = problem_from_sim(sim)
+    res = adjust_bundle(prob)
+    check = np.asarray(prob.point_role)[prob.obs_point] == "check"
+    intersectable = np.count_nonzero(np.bincount(prob.obs_point[check]) >= 2)
+    assert 8 <= intersectable <= 10 and res.check_points.n == intersectable and res.check_points.warning
+    assert np.all(res.check_points.rmse_m < 0.005)
+    keep = np.asarray(prob.point_role)[prob.obs_point] != "check"
+    without = adjust_bundle(BundleProblem(**{**prob.__dict__, "obs_image": prob.obs_image[keep], "obs_point": prob.obs_point[keep],
+                                              "pixels": prob.pixels[keep], "pixel_sigma": prob.pixel_sigma[keep]}))
+    np.testing.assert_allclose(res.misalignment, without.misalignment, rtol=0, atol=1e-12)
+    assert without.check_points is None
+
+
+# ---- bad inputs -----------------------------------------------------------------------------------
+
+
+def _one_line(exc):
+    assert "\n" not in str(exc.value) and str(exc.value)
+
+
+def test_no_control_and_no_gnss_is_no_gauge():
+    sim = simulate_lab_images(np.random.default_rng(51), n_control=0, n_tie=60)
+    with pytest.raises(EstimationError, match="no gauge") as exc:
+        adjust_bundle(problem_from_sim(sim, gnss=False))
+    _one_line(exc)
+    assert exc.value.key == "points"
+
+
+def test_a_photo_with_fewer_than_three_points_is_named():
+    sim = simulate_lab_images(np.random.default_rng(52))
+    prob = problem_from_sim(sim)
+    mine = np.flatnonzero(prob.obs_image == 3)
+    keep = np.ones(len(prob.obs_image), bool)
+    keep[mine[2:]] = False
+    short = BundleProblem(**{**prob.__dict__, "obs_image": prob.obs_image[keep], "obs_point": prob.obs_point[keep],
+                             "pixels": prob.pixels[keep], "pixel_sigma": prob.pixel_sigma[keep]})
+    with pytest.raises(DataError, match=f"photo {prob.photo_ids[3]} has 2 ") as exc:
+        adjust_bundle(short)
+    _one_line(exc)
+    assert exc.value.photo_id == prob.photo_ids[3]
+
+
+def test_lever_arm_with_gnss_only_in_one_heading_is_undetermined():
+    """No control, GNSS only, every photo with the same attitude: X_ref + R·l shifts the whole
+    block (points too) by R·l, so l is not determined."""
+    sim = simulate_lab_images(np.random.default_rng(53), n_control=0, n_tie=60, attitude_spread_deg=0.0, **NOISE_FREE)
+    with pytest.raises(EstimationError, match="the lever arm") as exc:
+        adjust_bundle(problem_from_sim(sim, **_stated_lab()))
+    _one_line(exc)
+    assert all(f"the lever arm {c}" in str(exc.value) for c in "xyz") and "misalignment" not in str(exc.value)
+    res = adjust_bundle(problem_from_sim(sim, estimate=("misalignment",), lever_arm=sim.truth.lever_arm_body, **_stated_lab()))
+    np.testing.assert_allclose(res.misalignment, sim.truth.misalignment, rtol=0, atol=1e-8)
+
+
+def test_lever_arm_without_gnss_is_undetermined():
+    sim = simulate_lab_images(np.random.default_rng(54))
+    with pytest.raises(EstimationError, match="the lever arm") as exc:
+        adjust_bundle(problem_from_sim(sim, gnss=False))
+    _one_line(exc)
+
+
+def test_unknown_estimate_is_refused():
+    sim = simulate_lab_images(np.random.default_rng(55))
+    with pytest.raises(DataError, match="cannot estimate") as exc:
+        adjust_bundle(problem_from_sim(sim, estimate=("misalignment", "focal")))
+    assert exc.value.key == "estimate"

@@ -12,7 +12,7 @@ V = J_pᵀJ_p (block-diagonal 3×3), B = J_pᵀJ_r, the reduced system S = J_r�
   its cross terms −G·Q_rr, G = V⁻¹B, enter through a_j), and Q_vv·P = I − H_j in the
   whitened rows (whitened rows are the pixel components when L = diag(1/σ)·J_d).
 
-Determinacy: the correlation form D·S·D (D = diag(S)^-½) is factored; a relative eigenvalue
+Determinacy: D·S·D (D = diag(J_rᵀJ_r)^-½, the scale before elimination) is factored; a relative eigenvalue
 below :data:`RANK_TOLERANCE` (or a failed factorisation) is an undetermined direction and
 its largest components name the variables.
 """
@@ -120,8 +120,11 @@ class NormalSystem:
 
         ``variable_name(column) -> str`` names a reduced column."""
         s = self.reduced()
-        d = 1.0 / np.sqrt(np.maximum(s.diagonal(), 1e-300))
-        zero = np.flatnonzero(s.diagonal() <= 0)
+        # scaled by the diagonal of J_rᵀJ_r (before the points' elimination): an undetermined
+        # direction of S is a cancellation down to rounding there, which diag(S) would blow up
+        full = np.asarray(self.j_r.multiply(self.j_r).sum(axis=0)).ravel()
+        d = 1.0 / np.sqrt(np.maximum(full, 1e-300))
+        zero = np.flatnonzero(full <= 0)
         if zero.size:
             raise EstimationError(f"{variable_name(zero[0])} is not determined (no observation constrains it)")
         scaled = scipy.sparse.diags(d) @ s @ scipy.sparse.diags(d)
@@ -129,11 +132,12 @@ class NormalSystem:
         if self.size <= EIGEN_LIMIT:
             w, vec = np.linalg.eigh(scaled.toarray())
             if w[0] < RANK_TOLERANCE * w[-1]:
-                null = vec[:, 0]
-                big = np.flatnonzero(np.abs(null) > 0.3 * np.abs(null).max())
+                null = vec[:, w < RANK_TOLERANCE * w[-1]]
+                weight = np.linalg.norm(null, axis=1)
+                big = np.flatnonzero(weight > 0.3 * weight.max())
                 names = ", ".join(dict.fromkeys(variable_name(k) for k in big))
-                raise EstimationError(f"not determined by the observations: {names} (relative eigenvalue {w[0] / w[-1]:.1e} "
-                                      f"of the normal matrix)")
+                raise EstimationError(f"not determined by the observations: {names} ({null.shape[1]} direction(s); "
+                                      f"relative eigenvalue {w[0] / w[-1]:.1e} of the normal matrix)")
             self._dense_scaled = (w, vec, d)
         try:
             self._lu = scipy.sparse.linalg.splu(scaled.tocsc())

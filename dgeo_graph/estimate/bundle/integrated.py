@@ -33,6 +33,7 @@ from dgeo_graph.errors import DataError, EstimationError
 from dgeo_graph.estimate import statistics
 from dgeo_graph.estimate.accuracy import check_point_statistics
 from dgeo_graph.estimate.bundle import so3
+from dgeo_graph.estimate.bundle._blas import blas_threads
 from dgeo_graph.estimate.bundle.covariance import DENSE_LIMIT, NormalSystem
 from dgeo_graph.estimate.bundle.models import left_jacobian_inverse
 from dgeo_graph.estimate.bundle.priors import AttitudePrior, FixedPointObservations, IntegratedModel, PositionPrior
@@ -272,6 +273,11 @@ def adjust_bundle(problem: BundleProblem, options: BundleOptions = BundleOptions
     if unknown:
         raise DataError(f"cannot estimate {', '.join(sorted(unknown))}; choose from {', '.join(sorted(ESTIMABLE))}",
                         key="estimate")
+    with blas_threads(1):  # idle OpenBLAS workers steal the core from the element-wise work (see _blas)
+        return _adjust(problem, options)
+
+
+def _adjust(problem, options):
     sv = start_values(problem)
     graph = _Graph(problem, sv)
     point_names = [problem.point_ids[i] for i in sv.variable_points]

@@ -159,10 +159,12 @@ def start_values(problem) -> StartValues:
     free = sorted(({0, 1, 2} if "misalignment" in problem.estimate else set())
                   | ({3, 4, 5} if "lever-arm" in problem.estimate else set()))
     fx = float(problem.camera.focal)
+    with np.errstate(divide="ignore"):  # so3's unselected small-angle branch divides by w = 0 at 180 deg (PATB's M)
+        b0 = so3.vector_from_matrix(m @ misalignment_matrix(e0, "exact"))
     return StartValues(
         cameras=cameras, ins_body_from_object=r_bw, attitude_sqrt_info=_inverse_cholesky(att_cov, "INS attitude", "ins_sigma"),
         position_sqrt_info=pos, intrinsics=np.array([fx, fx, problem.camera.cx, problem.camera.cy], float), m=m,
-        globals_full=np.concatenate([so3.vector_from_matrix(m @ misalignment_matrix(e0, "exact")), l0]),
+        globals_full=np.concatenate([b0, l0]),
         free=np.asarray(free, dtype=np.int64), points=points, variable_points=variable, point_slot=slot, var_obs=var_obs,
         fixed_obs=fixed_obs, fixed_xyz=np.asarray(problem.point_object, float)[problem.obs_point[fixed_obs]],
         fixed_points=np.flatnonzero(fixed_pt), fixed_xyz_by_point=np.asarray(problem.point_object, float)[fixed_pt],
