@@ -8,17 +8,17 @@ import numpy as np
 import pycolmap
 import pytest
 
-from dgeo_graph.georef import chain
-from dgeo_graph.conventions import tools as tc
 from dgeo_graph.cli import main as dgeo
+from dgeo_graph.conventions import tools as tc
 from dgeo_graph.datasets.lab import simulate_lab
-from dgeo_graph.georef.eo import exterior_orientation
-from dgeo_graph.io.exports import TARGETS, misalignment_from_metashape_offset_ypr, write_export
+from dgeo_graph.errors import InputError
 from dgeo_graph.geometry.crs import PositionCRS
 from dgeo_graph.geometry.frames import GridFrame
-from dgeo_graph.errors import InputError
-from dgeo_graph.records import InsRecords
 from dgeo_graph.geometry.rotations import angle_between
+from dgeo_graph.georef import chain
+from dgeo_graph.georef.eo import exterior_orientation
+from dgeo_graph.io.exports import TARGETS, misalignment_from_metashape_offset_ypr, write_export
+from dgeo_graph.records import InsRecords
 
 E = np.radians([0.21, 0.31, -0.15])
 ATOL_DEG = 1e-9  # the files carry 1e-10 deg

@@ -47,15 +47,14 @@ import numpy as np
 
 from dgeo_graph import conventions as _conventions
 from dgeo_graph.conventions import tools as _tools
-from dgeo_graph.georef.eo import ExteriorOrientation
-from dgeo_graph.errors import GeodesyError
+from dgeo_graph.errors import GeodesyError, InputError
 from dgeo_graph.geometry.crs import angular_units
 from dgeo_graph.geometry.frames import GridFrame, TangentFrame
-from dgeo_graph.errors import InputError
+from dgeo_graph.geometry.rotations import log_so3
+from dgeo_graph.georef.eo import ExteriorOrientation
+from dgeo_graph.georef.misalignment import misalignment_matrix
 from dgeo_graph.io import opf as _opf
 from dgeo_graph.io.tables import apply_umask, atomic_writer
-from dgeo_graph.georef.misalignment import misalignment_matrix
-from dgeo_graph.geometry.rotations import log_so3
 from dgeo_graph.units import from_rad
 
 TARGETS = ("pix4d", "metashape", "opf", "colmap", "patb", "bluh")
