@@ -161,3 +161,20 @@ def test_signals_exit_cleanly_and_leave_no_temporary_file(tmp_path, signum, stat
     assert proc.returncode == status, stderr
     assert "Traceback" not in stderr and len(stderr.strip().splitlines()) == 1, stderr
     assert os.listdir(out_dir) == [], os.listdir(out_dir)
+
+
+def test_an_opf_export_may_go_into_an_existing_empty_folder(tmp_path):
+    """Like --to colmap: -o an empty folder is accepted (it was refused as 'is a folder')."""
+    out = tmp_path / "opf"
+    out.mkdir()
+    argv = ["convert", str(PAPER_DIR / "project.toml"), "--to", "opf", "--camera", "3060,2036,3111", "-o", str(out)]
+    assert dgeo(argv) == 0
+    assert (out / "project.opf").exists()
+
+
+def test_warnings_on_stderr_name_flags(tmp_path, capsys):
+    """The library's words ("setting 'method' = nonlinear") become the command line's."""
+    from dgeo_graph.cli.parser import emit_warnings
+
+    emit_warnings(["the linear method is unweighted; setting 'method' = nonlinear weights the photos"])
+    assert capsys.readouterr().err.strip() == "dgeo: warning: the linear method is unweighted; --method nonlinear weights the photos"

@@ -29,7 +29,10 @@ def run(argv, capsys):
 
 
 def warnings_of(path) -> list:
-    return json.loads(path.read_text(encoding="utf-8"))["warnings"]
+    """The result JSON's warnings as the command line shows them (settings as flags)."""
+    from dgeo_graph.cli.main import render_error
+
+    return [render_error(Exception(w)) for w in json.loads(path.read_text(encoding="utf-8"))["warnings"]]
 
 
 @pytest.fixture()

@@ -12,7 +12,7 @@ from dgeo_graph.values import finite_numbers
 
 def add_parser(sub):
     p = sub.add_parser("convert", help="INS roll/pitch/heading -> phi/omega/kappa of a bundle system")
-    P.add_common(p, positional="ins_or_project", output_help="EO CSV to write, or the export's file (a new or empty folder for --to colmap); required")
+    P.add_common(p, positional="ins_or_project", output_help="EO CSV to write, or the export's file (a new or empty folder for --to colmap and --to opf); required")
     p.add_argument("--misalignment", metavar="EX,EY,EZ", help="misalignment to apply (paper eq. 4 sign; default none)")
     p.add_argument("--misalignment-unit", choices=ANGLE_UNITS, help="unit of --misalignment (default deg)")
     p.add_argument("--misalignment-model", choices=MISALIGNMENT_MODELS, help="exact rotation exp(-[e]x) (default) or the paper's first-order matrix (1)")

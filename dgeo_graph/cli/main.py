@@ -17,7 +17,7 @@ import sys
 
 import numpy as np
 
-from dgeo_graph.cli import batch, bundle, calibrate, compare, convert, demo, detect, georef, interpolate
+from dgeo_graph.cli import batch, bundle, calibrate, compare, convert, demo, detect, georef, interpolate, report
 from dgeo_graph.cli.parser import Parser, flag_of, join_negative_lists, version_flag
 from dgeo_graph.errors import DgeoError
 from dgeo_graph.io.tables import remove_temporaries
@@ -26,7 +26,7 @@ from dgeo_graph.project.settings import SCHEMA
 #: what a user can cause and is told in one line (numpy's LinAlgError: a singular adjustment)
 USER_ERRORS = (DgeoError, np.linalg.LinAlgError)
 
-COMMANDS = (convert, calibrate, compare, interpolate, detect, bundle, georef, batch, demo)
+COMMANDS = (convert, calibrate, compare, interpolate, detect, bundle, georef, batch, report, demo)
 
 _SETTING = re.compile(r"setting '([a-z_]+)'(?: = (\S+))?")
 
@@ -77,6 +77,9 @@ def build_parser() -> Parser:
 
 
 def main(argv=None) -> int:
+    for stream in (sys.stdout, sys.stderr):  # an ASCII locale must not turn a "§" into a traceback
+        if hasattr(stream, "reconfigure"):
+            stream.reconfigure(errors="backslashreplace")
     argv = join_negative_lists(list(sys.argv[1:] if argv is None else argv))
     args = build_parser().parse_args(argv)
     previous = {s: signal.signal(s, _raise_terminated) for s in (signal.SIGTERM, signal.SIGHUP)}

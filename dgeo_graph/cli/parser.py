@@ -66,6 +66,11 @@ def add_common(p: argparse.ArgumentParser, *, positional: str, output_help: str 
     p.add_argument("--frame", choices=SCHEMA["frame"][1], help="object frame (default tangent; yaw/pitch/roll systems: local-level, their only one)")
     p.add_argument("--origin", metavar="E,N,H", help="tangent-plane origin in the position columns (default: block centre)")
     p.add_argument("--ins-angle-unit", choices=ANGLE_UNITS, help="unit of roll, pitch, heading (default deg)")
+    p.add_argument(
+        "--ins-system",
+        help="the INS file holds this system's angles (omega/phi/kappa with the nominal mounting: opk, patb, bluh) "
+        "in --ins-angle-unit, in the object frame of --frame, instead of roll/pitch/heading (default: roll/pitch/heading)",
+    )
     p.add_argument("--photo-angle-unit", choices=ANGLE_UNITS, help="unit of the photo angles (default gon; deg for ypr and dji-gimbal)")
     p.add_argument("-o", "--output", help=output_help)
 
@@ -150,11 +155,14 @@ def settings_from_args(args: argparse.Namespace, command: str, positional: str |
 
 
 def emit_warnings(warnings) -> None:
-    """Warnings go to stderr (and into the result JSON, where the pipeline puts them)."""
+    """Warnings go to stderr, one line each, in the command line's words (settings shown as
+    their flags; the result JSON keeps the library's wording, where the pipeline puts them)."""
     import sys
 
+    from dgeo_graph.cli.main import render_error
+
     for w in warnings:
-        print(f"dgeo: warning: {w}", file=sys.stderr)
+        print(f"dgeo: warning: {render_error(Exception(w))}", file=sys.stderr)
 
 
 def version_flag(parser: argparse.ArgumentParser):

@@ -444,7 +444,7 @@ class _AtomicWriter:
         fd, self.tmp = create_temporary(folder)
         try:
             apply_umask(self.tmp)
-            self.fh = os.fdopen(fd, self.mode, newline="" if "b" not in self.mode else None)
+            self.fh = os.fdopen(fd, self.mode, newline="" if "b" not in self.mode else None, encoding=None if "b" in self.mode else "utf-8")
         except BaseException:
             try:
                 os.close(fd)

@@ -253,7 +253,7 @@ def read_calibration(path: str) -> tuple:
     from dgeo_graph.units import to_rad
 
     try:
-        with open(path) as fh:
+        with open(path, encoding="utf-8") as fh:
             data = json.load(fh)
     except FileNotFoundError:
         raise InputError(f"{path}: no such calibration file", file=path) from None
@@ -326,7 +326,7 @@ def check_output(settings: Settings, required: bool = True, empty_folder_ok: boo
 def check_writable_folder(out: str) -> None:
     """The folder ``out`` is written into must exist and be writable (checked before the
     work, so that a long run does not end in an error; the message names ``out``)."""
-    folder = os.path.dirname(os.path.abspath(out))
+    folder = os.path.dirname(os.path.realpath(out))  # a symlinked output is written in its target's folder
     if not os.path.isdir(folder):
         raise InputError(f"{out}: the output folder {folder} does not exist", file=out)
     from dgeo_graph.io.tables import create_temporary, discard_temporary

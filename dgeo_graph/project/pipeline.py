@@ -233,10 +233,11 @@ def convert(settings: Settings, export_options: dict | None = None) -> Conversio
     with ``settings.to``, as the file that tool imports (``export_options``: ``camera``
     (W, H, F) and ``orientation`` for the exports)."""
     from dgeo_graph.georef.eo import exterior_orientation
+    from dgeo_graph.io.exports import FOLDER_TARGETS
     from dgeo_graph.io.files import write_eo_csv
 
     export_options = dict(export_options or {})
-    out = inputs.check_output(settings, empty_folder_ok=(settings.to or "").lower() == "colmap")
+    out = inputs.check_output(settings, empty_folder_ok=(settings.to or "").lower() in FOLDER_TARGETS)
     if settings.to is None:
         for key in ("camera", "orientation"):
             if export_options.get(key) is not None:
