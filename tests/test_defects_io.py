@@ -155,3 +155,55 @@ def test_sbet_times_next_to_the_bracket_are_checked_outside_the_search_window(tm
     traj = T.read_sbet(_moving_sbet(tmp_path / "m.out", t))
     with pytest.raises(InputError, match=r"m.out: epoch 302: time 1.505 s does not follow epoch 301's 1.505 s \(next to event 'P1'\); a trajectory's times must increase strictly"):
         interpolate(traj, ["P1"], [1.5012])
+
+
+# -- defect 9: what interpolate writes is what its help says ------------------------------------
+
+
+def _help(argv, capsys) -> str:
+    with pytest.raises(SystemExit):
+        dgeo(argv)
+    return " ".join(capsys.readouterr().out.split())  # argparse's line breaks undone
+
+
+@pytest.mark.parametrize("crs", ["EPSG:32632", "EPSG:25832", "EPSG:4979", "EPSG:4978"])
+def test_interpolate_writes_what_its_help_and_the_readme_say(tmp_path, capsys, crs):
+    """SBET -> lat,lon,height in EPSG:4979; CSV -> the columns of its --crs, in that CRS (before:
+    a CSV in a WGS 84 based projected CRS such as EPSG:32632 came out as lat,lon,height)."""
+    from pathlib import Path
+
+    from dgeo_graph.cli.interpolate import WRITES
+
+    top = _help(["--help"], capsys)
+    own = _help(["interpolate", "--help"], capsys)
+    assert "per-photo INS file (SBET: lat,lon,height EPSG:4979; CSV: the columns of its --crs)" in top
+    assert " ".join(WRITES.split()) in own
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    assert "from an SBET the INS file holds lat, lon, ellipsoidal height: EPSG:4979; from a CSV trajectory, the columns of its --crs" in readme
+
+    t = np.arange(600) * 0.005
+    sbet = _moving_sbet(tmp_path / "m.out", t)
+    events = tmp_path / "e.csv"
+    events.write_text("id,time\nP1,1.0\nP2,2.0\n")
+    out = tmp_path / "INS_sbet.csv"
+    assert dgeo(["interpolate", "--trajectory", str(sbet), "--events", str(events), "-o", str(out)]) == 0
+    assert out.read_text().splitlines()[0] == "id,time,lat,lon,height,roll,pitch,heading"
+    assert "EPSG:4979" in WRITES and "WGS 84" in capsys.readouterr().out
+    from_sbet = read_ins_csv(out, "EPSG:4979", "deg")
+
+    # the same flight as a CSV trajectory in ``crs``: written in that CRS's columns
+    pcrs = PositionCRS.from_user(crs)
+    rec = T.sbet_records(sbet)
+    p = np.stack(pcrs.positions_from_geodetic(np.array(rec["lat"]), np.array(rec["lon"]), np.array(rec["height"])), -1)
+    cols = pcrs.position_columns
+    rows = "".join(f"{float(t[i])!r},{float(p[i, 0])!r},{float(p[i, 1])!r},{float(p[i, 2])!r},0,0,45\n" for i in range(t.size))
+    traj = tmp_path / "traj.csv"
+    traj.write_text(f"time,{','.join(cols)},roll,pitch,heading\n" + rows)
+    out = tmp_path / "INS_csv.csv"
+    assert dgeo(["interpolate", "--trajectory", str(traj), "--crs", crs, "--events", str(events), "-o", str(out)]) == 0
+    assert out.read_text().splitlines()[0] == f"id,time,{','.join(cols)},roll,pitch,heading"
+    assert pcrs.name in capsys.readouterr().out
+    from_csv = read_ins_csv(out, crs, "deg")  # read back with the same --crs
+    np.testing.assert_allclose(from_csv.lat, from_sbet.lat, rtol=0, atol=1e-10)  # 0.6 mm
+    np.testing.assert_allclose(from_csv.lon, from_sbet.lon, rtol=0, atol=1e-10)
+    np.testing.assert_allclose(from_csv.height, from_sbet.height, rtol=0, atol=1e-3)

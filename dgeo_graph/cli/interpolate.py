@@ -7,12 +7,24 @@ from dgeo_graph.project import pipeline
 from dgeo_graph.units import ANGLE_UNITS
 
 
+#: what ``dgeo interpolate`` writes, for its help (tests/test_defects_io.py checks it against the files written)
+WRITES = (
+    "INS file id,time, positions, roll,pitch,heading [deg]: from an SBET lat,lon,height in EPSG:4979 (WGS 84, ellipsoidal "
+    "heights); from a CSV trajectory the position columns of its --crs, in that CRS (easting,northing,height for a projected "
+    "CRS, lat,lon,height for a geographic one, x,y,z for ECEF)"
+)
+
+
 def add_parser(sub):
-    p = sub.add_parser("interpolate", help="trajectory + exposure events -> per-photo INS file (id,time, positions, roll,pitch,heading)")
+    p = sub.add_parser(
+        "interpolate",
+        help="trajectory + exposure events -> per-photo INS file (SBET: lat,lon,height EPSG:4979; CSV: the columns of its --crs)",
+        description=f"Interpolate a trajectory at the exposure events and write one INS record per photo: {WRITES}.",
+    )
     P.add_trajectory_flags(p, required=True)
     p.add_argument("--crs", help="CRS of a CSV trajectory's position columns (CSV only; an SBET is WGS 84, and giving --crs with it is an error)")
     p.add_argument("--ins-angle-unit", choices=ANGLE_UNITS, help="unit of a CSV trajectory's angles (CSV only; default deg)")
-    p.add_argument("-o", "--output", required=True, help="INS.csv to write")
+    p.add_argument("-o", "--output", required=True, help="INS.csv to write (SBET: lat,lon,height in EPSG:4979; CSV: its --crs's columns)")
     p.set_defaults(func=run)
     return p
 

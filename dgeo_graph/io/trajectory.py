@@ -57,10 +57,11 @@ Readers
                     sigma_heading`` (same unit) and ``v_north, v_east, v_down`` [m/s].
 :func:`read_events_csv`  ``id, time``.
 
-A trajectory's ``position_crs`` (and so the interpolated records') is EPSG:4979 (WGS 84
-geographic 3D, ellipsoidal heights) when the trajectory is on the WGS 84 ellipsoid (SBET,
-or a CSV in a WGS 84 based CRS); a CSV trajectory on another ellipsoid keeps its own CRS
-(no datum shift is applied).
+A trajectory's ``position_crs`` (and so the interpolated records' and the INS file's
+position columns) is EPSG:4979 (WGS 84 geographic 3D: ``lat, lon, height``, ellipsoidal
+heights) for an SBET, and the CRS the CSV trajectory's positions were read in for a CSV
+(its position columns: ``easting, northing, height`` for a projected CRS, ``lat, lon,
+height`` for a geographic one, ``x, y, z`` for ECEF; no datum shift is applied).
 """
 
 from __future__ import annotations
@@ -74,7 +75,6 @@ import numpy as np
 
 from dgeo_graph.errors import InputError
 from dgeo_graph.geometry.crs import PositionCRS
-from dgeo_graph.geometry.geodesy import WGS84
 from dgeo_graph.georef.interpolate import DEFAULT_MAX_GAP, interpolate, sbet_velocity_ned, seconds_text
 from dgeo_graph.io.files import check_positions_in_area
 from dgeo_graph.io.tables import atomic_writer, id_column, number_column, read_table, require_columns
@@ -89,6 +89,7 @@ SBET_FIELDS = (
 SBET_DTYPE = np.dtype([(name, "<f8") for name in SBET_FIELDS])
 SBET_RECORD_BYTES = SBET_DTYPE.itemsize  # 136
 
+#: the CRS of an SBET's positions and of the INS file written from it (lat, lon, height)
 OUTPUT_CRS = "EPSG:4979"
 
 
@@ -402,13 +403,11 @@ def read_trajectory_csv(path, crs, angle_unit: str = "deg") -> Trajectory:
             if bad.size:
                 raise InputError(f"{table.path}: line {lines[int(bad[0])]}: column {n!r}: a standard deviation must be >= 0")
             data[n] = to_rad(values, angle_unit)
-    on_wgs84 = abs(pcrs.ellipsoid.a - WGS84.a) < 1e-6 and abs(pcrs.ellipsoid.rf - WGS84.rf) < 1e-9
-    out_crs = PositionCRS.from_user(OUTPUT_CRS) if on_wgs84 else pcrs
 
     def take(index):
         return {k: v[index] for k, v in data.items()}
 
-    return Trajectory(source=table.path, position_crs=out_crs, n=len(time), _take=take, has_velocity=has_velocity, has_sigma=has_sigma, time=time)
+    return Trajectory(source=table.path, position_crs=pcrs, n=len(time), _take=take, has_velocity=has_velocity, has_sigma=has_sigma, time=time)
 
 
 def read_events_csv(path):
