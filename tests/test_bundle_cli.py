@@ -288,3 +288,25 @@ def test_grid_frame_eo_agrees_with_convert(tmp_path):
     a, b = (np.loadtxt(p, delimiter=",", skiprows=2, usecols=range(1, 7)) for p in (eo, eo2))
     assert np.max(np.abs(a[:, :3] - b[:, :3])) < 0.02  # m: the adjusted reference points vs the measured ones
     assert np.max(np.abs(a[:, 3:] - b[:, 3:])) < 0.1  # gon; the grid's convergence here is about 1 gon
+
+
+def test_check_points_and_a_blunder_in_bundle_json(tmp_path, capsys):
+    """A lab block with 8 check points: BUNDLE.json's check_points (intersected from the
+    adjusted EO, mm here) with the ASPRS warning on stderr and in the file; a pixel moved by
+    8 px is among observations.blunders."""
+    from dgeo_graph.datasets.lab_images import write_lab_images_project
+
+    write_lab_images_project(tmp_path, n_check=8)
+    lines = (tmp_path / "observations.csv").read_text().splitlines(keepends=True)
+    cells = lines[10].split(",")
+    cells[2] = f"{float(cells[2]) + 8.0:.4f}"
+    lines[10] = ",".join(cells)
+    (tmp_path / "observations.csv").write_text("".join(lines))
+    assert cli.main(["bundle", str(tmp_path / "project.toml")]) == 0
+    report = json.loads((tmp_path / "BUNDLE.json").read_text())
+    cp = report["check_points"]
+    assert cp["n"] == 8 and max(cp["rmse_m"]) < 0.01 and "ASPRS" in capsys.readouterr().err
+    assert any("ASPRS" in w for w in report["warnings"])
+    blunders = report["observations"]["blunders"]
+    assert {"image_id": cells[0], "point_id": cells[1]} in [{k: b[k] for k in ("image_id", "point_id")} for b in blunders]
+    assert max(abs(b["w"]) for b in blunders) > 10

@@ -58,9 +58,10 @@ def _std_corr(cov):
     return std, corr
 
 
-def bundle_json(adjustment, eo: AdjustedEO, settings: dict) -> dict:
+def bundle_json(adjustment, eo: AdjustedEO, settings: dict, warnings=None) -> dict:
     """BUNDLE.json (module docstring) of a
-    :class:`~dgeo_graph.estimate.bundle.integrated.BundleAdjustment` and its :class:`AdjustedEO`."""
+    :class:`~dgeo_graph.estimate.bundle.integrated.BundleAdjustment` and its :class:`AdjustedEO`
+    (``warnings``: the run's, default the adjustment's)."""
     a = adjustment
     e_std, e_corr = _std_corr(a.misalignment_cov)
     l_std, _ = _std_corr(a.lever_arm_cov)
@@ -102,7 +103,7 @@ def bundle_json(adjustment, eo: AdjustedEO, settings: dict) -> dict:
             for pid, r, c, ang, ref in zip(eo.ids, r_gon, eo.centres, eo.angles, eo.references)
         ],
         "settings": _jsonable(settings),
-        "warnings": list(a.warnings),
+        "warnings": list(a.warnings if warnings is None else warnings),
     }
     if a.check_points is not None:
         out["check_points"] = a.check_points.as_dict()

@@ -87,16 +87,18 @@ def _points_of(block: Block) -> tuple:
 
 
 def _check_gauge(block: Block, obs_point, role) -> None:
-    counts = np.bincount(block.obs_image, minlength=len(block.ins))
-    few = np.flatnonzero(counts < MIN_POINTS_PER_PHOTO)
-    if few.size:
-        k = int(few[0])
-        raise DataError(f"photo {block.ins.ids[k]!r} sees {counts[k]} point(s) in {block.observations.source}; "
-                        f"a photo of the bundle needs at least {MIN_POINTS_PER_PHOTO}", photo_id=str(block.ins.ids[k]))
     if block.position_sigma is None and not np.any(role == "control"):
         raise DataError("no control points and no GNSS positions: the bundle has no datum; give control points (setting 'points', "
                         "role control) or position sigmas (setting 'position_sigma', or sigma_<column> columns in the INS file)",
                         key="position_sigma")
+    used = role[obs_point] != "check"  # check points never enter the adjustment
+    counts = np.bincount(block.obs_image[used], minlength=len(block.ins))
+    few = np.flatnonzero(counts < MIN_POINTS_PER_PHOTO)
+    if few.size:
+        k = int(few[0])
+        raise DataError(f"photo {block.ins.ids[k]!r} sees {counts[k]} tie or control point(s) in {block.observations.source}; "
+                        f"a photo of the bundle needs at least {MIN_POINTS_PER_PHOTO} (check points do not count)",
+                        photo_id=str(block.ins.ids[k]))
 
 
 def bundle_problem(block: Block):
@@ -138,11 +140,14 @@ def bundle(settings: Settings) -> BundleRun:
         raise InputError(f"setting 'blunder_threshold': must be > 0, got {settings.blunder_threshold:g}", key="blunder_threshold")
     adjustment = adjust_bundle(problem, BundleOptions(blunder_threshold=settings.blunder_threshold))
     eo = adjusted_eo(block, adjustment)
-    report = bundle_results.bundle_json(adjustment, eo, provenance(block))
+    warnings = tuple(block.warnings) + tuple(adjustment.warnings)
+    cp_warning = getattr(adjustment.check_points, "warning", None)
+    if cp_warning and cp_warning not in warnings:
+        warnings += (cp_warning,)
+    report = bundle_results.bundle_json(adjustment, eo, provenance(block), warnings)
     write_json_atomic(outs["output"], report)
     if "eo" in outs:
         bundle_results.write_eo_table(outs["eo"], eo)
-    warnings = tuple(block.warnings) + tuple(adjustment.warnings)
     return BundleRun(settings, block, problem, adjustment, report, outs["output"], outs.get("eo"),
                      bundle_results.bundle_summary(report), warnings)
 
