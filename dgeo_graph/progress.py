@@ -23,6 +23,7 @@ Example::
 
 from __future__ import annotations
 
+import io
 import json
 import math
 import os
@@ -47,6 +48,13 @@ def _plain(value):
         return _plain(value.item())  # numpy scalar
     except AttributeError:
         return str(value)
+
+
+def _columns(stream) -> int:
+    try:
+        return os.get_terminal_size(stream.fileno()).columns
+    except (AttributeError, OSError, ValueError, io.UnsupportedOperation):
+        return 0
 
 
 class Progress:
@@ -81,7 +89,11 @@ class Progress:
 
             self._close_bar()
             unit = "project" if kind == "batch" else "it"
-            self._bar = tqdm(total=total, desc=kind, unit=unit, file=self.stream, leave=True, dynamic_ncols=True)
+            # a terminal that reports no size (a fresh pseudo-terminal) is taken as 80 x 24:
+            # with 0 rows tqdm would hide the bar
+            sized = _columns(self.stream) >= 20
+            self._bar = tqdm(total=total, desc=kind, unit=unit, file=self.stream, leave=True, dynamic_ncols=sized,
+                             ncols=None if sized else 80, nrows=None if sized else 24)
 
     def iteration(self, iteration: int, cost: float, **fields) -> None:
         """An optimiser's accepted step: usable directly as an estimator's ``callback``."""

@@ -257,6 +257,9 @@ def test_compare_command(tmp_path):
     run = batch.run([root], "compare", workers=1, out_dir=str(tmp_path / "out"))
     for o in run:
         assert o.status == "ok" and os.path.basename(o.result_file) == "COMPARE.json"
+        single = tmp_path / f"{o.name}.json"
+        pipeline.compare(pipeline.settings_for(o.project, "compare", output=str(single)))
+        assert open(o.result_file, "rb").read() == single.read_bytes()
         report = json.loads(open(o.result_file).read())
         assert o.misalignment_deg == tuple(report["nonlinear"]["misalignment_deg"]) and o.blunders == len(report["nonlinear"]["blunders"])
 

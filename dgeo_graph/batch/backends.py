@@ -7,6 +7,11 @@ code on the same inputs, so the files are the same bytes on each (tested).
 
 - ``serial`` (1 worker): in this process, no pickling; the per-project overhead of the
   runner is measured on it.
+Pool and Dask workers get the projects in small groups (:func:`chunks`): a project of a
+few milliseconds costs less than the round trip to a worker otherwise. A group is reported
+when it is done, and an interruption loses the groups being run (not yet written: they are
+run again next time).
+
 - ``pool`` (N workers): :class:`concurrent.futures.ProcessPoolExecutor` on a fork server
   that imported the engine once (fork of a clean process: no threads of GTSAM or of the
   caller are copied), workers ignoring Ctrl-C (the client stops them).
@@ -16,16 +21,21 @@ code on the same inputs, so the files are the same bytes on each (tested).
 
 from __future__ import annotations
 
+import collections
 import multiprocessing
 import secrets
 
-from dgeo_graph.batch.worker import PRELOAD, TaskResult, init_pool_worker, one_line, run_task
+from dgeo_graph.batch.worker import PRELOAD, TaskResult, init_pool_worker, one_line, run_task, run_tasks
 from dgeo_graph.errors import InputError
 
 __all__ = ["serial", "pool", "dask", "CONNECT_TIMEOUT_S"]
 
 #: how long to wait for a Dask scheduler before saying it is unreachable
 CONNECT_TIMEOUT_S = 5.0
+#: projects are sent to pool and Dask workers in groups: about this many groups per
+#: worker (load balance), at most MAX_CHUNK projects in one (progress, loss on Ctrl-C)
+CHUNKS_PER_WORKER = 8
+MAX_CHUNK = 16
 
 
 def serial(tasks):
@@ -33,36 +43,87 @@ def serial(tasks):
         yield index, run_task(task)
 
 
+def chunks(tasks, workers: int) -> list:
+    """``tasks`` in consecutive groups, about :data:`CHUNKS_PER_WORKER` per worker and at
+    most :data:`MAX_CHUNK` projects each (one group is one round trip to a worker)."""
+    size = max(1, min(MAX_CHUNK, len(tasks) // (workers * CHUNKS_PER_WORKER)))
+    return [tasks[k:k + size] for k in range(0, len(tasks), size)]
+
+
+def _groups(tasks, workers: int, submit, first_done):
+    """Run ``tasks`` in groups on workers (``submit(tasks) -> future``; ``first_done(futures,
+    block) -> finished futures``, none when not blocking and none is done), keeping about
+    two groups per worker in flight. Until the first group comes back (the workers are
+    still starting: a fresh interpreter's imports take about a second) this process runs
+    groups itself, from the end of the queue and then those sent but not yet back (their
+    late results are dropped: the same bytes), so a batch of small projects does not wait
+    for the workers' start. Yields (index, TaskResult) as groups finish."""
+    queue = collections.deque(chunks(tasks, workers))
+    pending, started = {}, False
+    while queue or pending:
+        while queue and len(pending) < (2 if started else 1) * workers:
+            group = queue.popleft()
+            pending[submit([t for _, t in group])] = group
+        done = first_done(list(pending), block=started)
+        if not done and not started:
+            group = queue.pop() if queue else pending.pop(next(iter(pending)))
+            for index, task in group:
+                yield index, run_task(task)
+            continue
+        for future in done:
+            started = True
+            group = pending.pop(future)
+            yield from zip([i for i, _ in group], _results_of(future, len(group)))
+
+
 def pool(tasks, workers: int):
-    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+    from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, ThreadPoolExecutor, wait
 
     context = multiprocessing.get_context("forkserver")
     context.set_forkserver_preload(list(PRELOAD))
     executor = ProcessPoolExecutor(max_workers=workers, mp_context=context, initializer=init_pool_worker)
-    finished = False
+    # the first submit waits until the fork server has imported the engine: a thread of its
+    # own submits, so that this one can run projects meanwhile (see _groups)
+    submitter = ThreadPoolExecutor(max_workers=1, thread_name_prefix="dgeo-batch-submit")
+    futures = []
+
+    def forward(group, proxy):
+        try:
+            real = executor.submit(run_tasks, group)
+        except Exception as exc:  # noqa: BLE001 - the pool is shut down or broken
+            proxy.set_exception(exc)
+            return
+        real.add_done_callback(lambda done: proxy.set_exception(done.exception()) if done.exception() else proxy.set_result(done.result()))
+
+    def submit(group):
+        proxy = Future()
+        proxy.set_running_or_notify_cancel()
+        futures.append(proxy)
+        submitter.submit(forward, group, proxy)
+        return proxy
+
+    def first_done(pending, block):
+        return wait(pending, timeout=None if block else 0, return_when=FIRST_COMPLETED)[0]
+
     try:
-        pending = {executor.submit(run_task, task): index for index, task in tasks}
-        while pending:
-            done, _ = wait(pending, return_when=FIRST_COMPLETED)
-            for future in done:
-                index = pending.pop(future)
-                yield index, _result_of(future)
-        finished = True
+        yield from _groups(tasks, workers, submit, first_done)
     finally:
-        if not finished:  # interrupted: no new runs, and the running ones stopped
-            for future in pending:
-                future.cancel()
-            for process in list(getattr(executor, "_processes", {}).values()):
-                process.terminate()
-        executor.shutdown(wait=True, cancel_futures=True)
+        # done or interrupted: no new runs, and the workers (idle, running or still starting)
+        # stopped rather than waited for; a submit still waiting for the fork server is left
+        # to finish in its thread (the pool is shut down by then: it starts nothing)
+        booted = all(f.done() for f in futures)
+        submitter.shutdown(wait=booted, cancel_futures=True)
+        for process in list(getattr(executor, "_processes", {}).values()):
+            process.terminate()
+        executor.shutdown(wait=booted, cancel_futures=True)
 
 
-def _result_of(future) -> TaskResult:
-    """A future's TaskResult; a worker that died (or raised past run_task) is a failure."""
+def _results_of(future, n: int) -> list:
+    """A future's TaskResults; a worker that died (or raised past run_task) fails them all."""
     try:
         return future.result()
     except Exception as exc:  # noqa: BLE001 - BrokenProcessPool, KilledWorker, pickling errors
-        return TaskResult("failed", 0.0, error=f"the worker failed: {one_line(exc)}")
+        return [TaskResult("failed", 0.0, error=f"the worker failed: {one_line(exc)}")] * n
 
 
 def connect(address: str, timeout: float | None = None):
@@ -85,17 +146,25 @@ def connect(address: str, timeout: float | None = None):
 
 
 def dask(tasks, address: str):
-    from dask.distributed import as_completed
+    from dask.distributed import wait
 
     client = connect(address)
-    token, futures = secrets.token_hex(6), {}
+    token, futures = secrets.token_hex(6), []
+
+    def submit(group):
+        futures.append(client.submit(run_tasks, group, pure=False, key=f"dgeo-batch-{token}-{len(futures)}"))
+        return futures[-1]
+
+    def first_done(pending, block):
+        if block:
+            return wait(pending, return_when="FIRST_COMPLETED").done
+        return {f for f in pending if f.done()}
+
     try:
-        for index, task in tasks:
-            futures[client.submit(run_task, task, pure=False, key=f"dgeo-batch-{token}-{index}")] = index
-        for future in as_completed(list(futures)):
-            yield futures[future], _result_of(future)
+        threads = sum(w.get("nthreads", 1) for w in client.scheduler_info().get("workers", {}).values())
+        yield from _groups(tasks, max(1, threads), submit, first_done)
     finally:
-        pending = [f for f in futures if not f.done()]
-        if pending:
-            client.cancel(pending)
+        running = [f for f in futures if not f.done()]
+        if running:
+            client.cancel(running)
         client.close()

@@ -2,9 +2,9 @@
 
 The client (this process) finds the projects, names their folders, reads each one's
 settings and hashes its inputs (a run whose key matches the earlier successful run's is
-skipped), hands the rest to a backend, and writes each finished project's folder and the
-tables as results arrive, so that an interruption keeps every finished project and a
-summary that lists exactly those.
+skipped), hands the rest to a backend, and writes each finished project's folder as its
+result arrives and the tables now and then and on every way out, so that an interruption
+keeps every finished project and a summary that lists exactly those.
 """
 
 from __future__ import annotations
@@ -24,6 +24,10 @@ from dgeo_graph.errors import InputError
 __all__ = ["COMMANDS", "ProjectOutcome", "BatchRun", "run"]
 
 COMMANDS = tuple(RESULT_NAMES)
+
+#: the tables are rewritten at most this often while results arrive [s] (each rewrite is a
+#: rename, milliseconds on a busy disk), and always when the run ends or is interrupted
+TABLES_EVERY_S = 1.0
 
 
 @dataclass(frozen=True)
@@ -205,19 +209,21 @@ def run(projects, command: str = "calibrate", *, workers: int | None = None, sch
     _write_tables(paths, outcomes)
     interrupted = True
     stream = _backend([(i, job[0]) for i, job in pending.items()], workers, scheduler) if pending else iter(())
+    written = time.monotonic()
     try:
         for index, result in stream:
             task, base, inputs, path = pending[index]
             outcomes[index] = _commit(out_dir, command, base, inputs, path, result)
             progress.project(base["project"], result.status, seconds=result.seconds, error=result.error)
-            _write_tables(paths, outcomes)
+            if time.monotonic() - written > TABLES_EVERY_S:
+                _write_tables(paths, outcomes)
+                written = time.monotonic()
         interrupted = False
     finally:
         close = getattr(stream, "close", None)
         if close is not None:
             close()
-        if interrupted:
-            _write_tables(paths, outcomes)
+        _write_tables(paths, outcomes)  # on every way out: exactly the finished projects
         counts = {s: sum(o.status == s for o in outcomes.values()) for s in ("ok", "failed", "skipped")}
         progress.finish(**counts, seconds=time.perf_counter() - t0, interrupted=interrupted)
     return BatchRun(tuple(summary.order(outcomes.values())), out_dir, *paths)

@@ -1,7 +1,9 @@
 """One project's run where it is executed (this process, a pool worker or a Dask worker).
 
-:func:`run_task` calls the pipeline with the output in a private temporary folder, reads
-the file(s) written back as bytes and returns them with the summary's values: the client
+:func:`run_task` calls the pipeline and returns the bytes of the file(s) the command
+writes -- calibrate and compare: made in memory by the writer's own serialiser (no file
+system round trip); other commands: written into a private temporary folder and read
+back -- with the summary's values: the client
 writes them into OUT_DIR, so a worker needs the project's *inputs* at the same paths
 (a shared file system on a cluster) but no access to OUT_DIR. Every exception a project
 raises becomes a ``failed`` result with a one-line message; nothing here prints. The bytes
@@ -10,6 +12,7 @@ are the pipeline's own writer's, so a result is the same file wherever it was co
 
 from __future__ import annotations
 
+import dataclasses
 import importlib
 import json
 import math
@@ -19,14 +22,17 @@ import tempfile
 import time
 from dataclasses import dataclass, field
 
-__all__ = ["Task", "TaskResult", "run_task", "RESULT_NAMES", "PRELOAD", "init_pool_worker"]
+__all__ = ["Task", "TaskResult", "run_task", "run_tasks", "RESULT_NAMES", "PRELOAD", "init_pool_worker"]
 
 #: the file each command writes, as the single-project commands name it
 RESULT_NAMES = {"calibrate": "RESULT.json", "compare": "COMPARE.json", "bundle": "BUNDLE.json", "georef": "GEOREF.json"}
 
+#: commands whose file the worker makes in memory (the others write into a temporary folder)
+IN_MEMORY = ("calibrate", "compare")
+
 #: modules a pool's fork server imports once, so that each worker starts warm
 PRELOAD = ("numpy", "pyproj", "gtsam", "dgeo_graph.project.pipeline", "dgeo_graph.estimate.problem",
-           "dgeo_graph.estimate.angle_graph", "dgeo_graph.io.results")
+           "dgeo_graph.estimate.angle_graph", "dgeo_graph.io.results", "dgeo_graph.io.files", "dgeo_graph.io.fastcsv")
 
 #: the temporary folder of the task running in this process (removed on SIGTERM)
 _CURRENT: list = []
@@ -88,27 +94,52 @@ def run_task(task: Task) -> TaskResult:
     """Run ``task`` (module docstring); never raises for a project's own failure."""
     t0 = time.perf_counter()
     try:
+        if task.command in IN_MEMORY:
+            return _in_memory(task, t0)
         with tempfile.TemporaryDirectory(prefix="dgeo-batch-") as folder:
             _CURRENT.append(folder)
             try:
-                return _run(task, folder, t0)
+                return _in_folder(task, folder, t0)
             finally:
                 _CURRENT.remove(folder)
     except Exception as exc:  # noqa: BLE001 - every failure of a project is reported, not raised
         return TaskResult("failed", time.perf_counter() - t0, error=one_line(exc))
 
 
-def _run(task: Task, folder: str, t0: float) -> TaskResult:
+def run_tasks(tasks) -> list:
+    """[run_task(t) for t in tasks]: one round trip to a pool or Dask worker for several
+    small projects (their per-task overhead, not their work, dominates otherwise)."""
+    return [run_task(task) for task in tasks]
+
+
+def _in_memory(task: Task, t0: float) -> TaskResult:
+    """calibrate and compare: the pipeline's run without an output, its file's bytes made
+    here by the writer's own serialiser (tested equal to the single command's file)."""
+    from dgeo_graph.io.results import calibration_json, json_bytes
+    from dgeo_graph.project import pipeline
+
+    settings = dataclasses.replace(pipeline.settings_for(task.project, task.command), output=None)
+    run = getattr(pipeline, task.command)(settings)
+    payload = calibration_json(run.result) if task.command == "calibrate" else run.report
+    return _finished(task, {RESULT_NAMES[task.command]: json_bytes(payload)}, run, t0)
+
+
+def _in_folder(task: Task, folder: str, t0: float) -> TaskResult:
+    """Any other command: its output written into ``folder`` and read back."""
     from dgeo_graph.project.pipeline import settings_for
 
     function = _command_function(task.command)
-    name = RESULT_NAMES[task.command]
-    settings = settings_for(task.project, task.command, output=os.path.join(folder, name))
+    settings = settings_for(task.project, task.command, output=os.path.join(folder, RESULT_NAMES[task.command]))
     run = function(settings)
     files = {}
     for entry in sorted(os.listdir(folder)):
         with open(os.path.join(folder, entry), "rb") as fh:
             files[entry] = fh.read()
+    return _finished(task, files, run, t0)
+
+
+def _finished(task: Task, files: dict, run, t0: float) -> TaskResult:
+    name = RESULT_NAMES[task.command]
     seconds = time.perf_counter() - t0
     if name not in files:
         return TaskResult("failed", seconds, error=f"the {task.command} run wrote no {name}")
