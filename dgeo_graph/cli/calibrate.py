@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dgeo_graph.cli import parser as P
+from dgeo_graph.cli import report as R
 from dgeo_graph.project import pipeline
 
 
@@ -14,6 +15,7 @@ def add_parser(sub):
     P.add_method(p)
     P.add_nonlinear(p)
     P.add_trajectory_flags(p)
+    R.add_report_flag(p)
     p.set_defaults(func=run)
     return p
 
@@ -22,8 +24,10 @@ def run(args) -> int:
     settings = P.settings_from_args(args, "calibrate")
     if settings.output is None:
         pipeline.inputs.check_output(settings)  # the one-line "missing setting 'output'"
+    R.check(args, settings.output)
     result = pipeline.calibrate(settings)
     P.emit_warnings(result.warnings)
     print(result.summary)
     print(f"written {result.output}")
+    R.write(args, result.output)
     return 0

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dgeo_graph.cli import parser as P
+from dgeo_graph.cli import report as R
 from dgeo_graph.project import pipeline
 
 
@@ -13,15 +14,18 @@ def add_parser(sub):
     p.add_argument("--photo", help="photogrammetric angles (CSV); required without a project file")
     p.add_argument("--truth", help="truth.json of a simulated project (adds each estimate's error)")
     P.add_nonlinear(p)
+    R.add_report_flag(p)
     p.set_defaults(func=run)
     return p
 
 
 def run(args) -> int:
     settings = P.settings_from_args(args, "compare")
+    R.check(args, settings.output)
     result = pipeline.compare(settings)
     P.emit_warnings(result.warnings)
     print(result.table)
     if result.output is not None:
         print(f"written {result.output}")
+    R.write(args, result.output or "COMPARE.json (not written)", None if result.output else result.report)
     return 0

@@ -1,0 +1,44 @@
+"""``dgeo report``: an HTML page or Markdown text from a result file or a batch folder."""
+
+from __future__ import annotations
+
+
+def add_parser(sub):
+    p = sub.add_parser("report", help="HTML or Markdown report of RESULT.json, COMPARE.json, BUNDLE.json, GEOREF.json or a batch folder")
+    p.add_argument("source", help="RESULT.json, COMPARE.json, BUNDLE.json, GEOREF.json or a batch output folder (summary.csv)")
+    p.add_argument("-o", "--output", help="report.html (one self-contained page, plots embedded) or report.md; without it, Markdown on stdout")
+    p.set_defaults(func=run)
+    return p
+
+
+def add_report_flag(p):
+    """The ``--report`` option of the commands that write a result file."""
+    p.add_argument("--report", metavar="REPORT.html", help="also write a report of the result (.html with plots, or .md)")
+
+
+def check(args, *others) -> None:
+    """Check ``--report`` (when given) before the run: extension, folder, not the result file."""
+    if getattr(args, "report", None) is not None:
+        from dgeo_graph import report
+
+        report.check_output(args.report, *others)
+
+
+def write(args, result_path, payload=None) -> None:
+    """Write ``--report`` (when given) from the result file just written (or its ``payload``)."""
+    if getattr(args, "report", None) is not None:
+        from dgeo_graph import report
+
+        report.build(result_path or "(not written)", args.report, payload=payload)
+        print(f"written {args.report}")
+
+
+def run(args) -> int:
+    from dgeo_graph import report
+
+    built = report.build(args.source, args.output)
+    if args.output is None:
+        print(built.text, end="")
+    else:
+        print(f"written {args.output}" + (f" (and {len(built.project_reports)} project reports)" if built.project_reports else ""))
+    return 0

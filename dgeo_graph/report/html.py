@@ -1,0 +1,120 @@
+"""The HTML page: a Jinja2 template (``templates/``) filled from a
+:class:`~dgeo_graph.report.data.Report` and its plots.
+
+Autoescaping is on for every template, so each user string (photo ids, paths, CRS names,
+error messages) is data on the page, never markup; the page carries a Content Security
+Policy that allows no script and no network (images only as ``data:`` URIs), so it views
+the same offline as on a server.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from dgeo_graph.report.data import COMPONENTS, row_max_abs
+
+#: rows of the "largest residuals" table
+WORST_ROWS = 12
+
+#: per-method statistics rows of the estimate section: (Estimate field, label, format)
+STAT_ROWS = (
+    ("residual_std_gon", "residual std {angles} [gon]", "{:.5f}"),
+    ("residual_rms_gon", "residual RMS {angles} [gon]", "{:.5f}"),
+    ("residual_max_abs_gon", "residual max |δ| {angles} [gon]", "{:.5f}"),
+    ("error_deg", "error against the truth e_x, e_y, e_z [deg]", "{:+.2e}"),
+)
+
+
+@dataclass(frozen=True)
+class PhotoRow:
+    id: str
+    residual: tuple
+    w_photo: float | None
+    w_ins: float | None
+    blunder: bool
+
+
+def num(value, fmt: str = "{:g}") -> str:
+    """A number for the page; None or NaN as an en dash."""
+    if value is None or (isinstance(value, float) and not math.isfinite(value)):
+        return "–"
+    return fmt.format(value)
+
+
+def fmt(value, spec: str) -> str:
+    """Jinja filter form of :func:`num` (``values | map('fmt', '{:.5f}')``)."""
+    return num(value, spec)
+
+
+def corr_colour(value) -> str:
+    """A background for a correlation coefficient: white at 0, deeper blue/red towards ±1."""
+    if value is None or not math.isfinite(value):
+        return "transparent"
+    a = min(abs(float(value)), 1.0) * 0.55
+    return f"rgba(43, 87, 151, {a:.2f})" if value >= 0 else f"rgba(179, 38, 30, {a:.2f})"
+
+
+def worst_photos(res, n: int = WORST_ROWS) -> list:
+    """The photos to list: blunders first, then by max |w| (or |δ| over its angle's RMS)."""
+    if res is None or not len(res.ids):
+        return []
+    w_photo, w_ins = row_max_abs(res.w_photo), row_max_abs(res.w_ins)
+    if w_photo is not None:
+        score = w_photo
+    else:
+        r = np.where(np.isfinite(res.residual_gon), res.residual_gon, 0.0)
+        rms = np.sqrt(np.mean(r**2, axis=0))
+        score = row_max_abs(r / np.where(rms > 0, rms, 1.0))
+    blunders = set(res.blunders)
+    score = np.where(np.isfinite(score), score, -1.0)
+    order = sorted(range(len(res.ids)), key=lambda i: (res.ids[i] not in blunders, -score[i], i))
+    return [
+        PhotoRow(
+            res.ids[i],
+            tuple(float(v) for v in res.residual_gon[i]),
+            None if w_photo is None else float(w_photo[i]),
+            None if w_ins is None else float(w_ins[i]),
+            res.ids[i] in blunders,
+        )
+        for i in order[:n]
+    ]
+
+
+def software_versions() -> dict:
+    """The report's own software (shown in the footer)."""
+    import jinja2
+    import matplotlib
+
+    from dgeo_graph import __version__
+
+    return {"dgeo_graph": __version__, "matplotlib": matplotlib.__version__, "jinja2": jinja2.__version__}
+
+
+def environment():
+    """The Jinja2 environment: templates of this package, autoescape on for every template."""
+    import jinja2
+
+    env = jinja2.Environment(
+        loader=jinja2.PackageLoader("dgeo_graph.report", "templates"),
+        autoescape=True,
+        undefined=jinja2.StrictUndefined,
+        trim_blocks=True,
+        lstrip_blocks=True,
+    )
+    env.filters["fmt"] = fmt
+    env.globals.update(num=num, corr_colour=corr_colour, components=COMPONENTS)
+    return env
+
+
+def render(report, plots=(), links: dict | None = None) -> str:
+    """The page of ``report`` with ``plots`` (:class:`~dgeo_graph.report.figures.Plot`);
+    ``links``: {project: relative link} of a batch's per-project reports."""
+    template = environment().get_template("report.html.j2")
+    angles = ", ".join(report.angle_names)
+    stat_rows = tuple((key, label.format(angles=angles), f) for key, label, f in STAT_ROWS)
+    return template.render(
+        report=report, plots=plots, worst=worst_photos(report.residuals), software=software_versions(), links=links or {}, stat_rows=stat_rows
+    )

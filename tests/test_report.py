@@ -1,0 +1,434 @@
+"""Reports: the page shows the result file's own numbers, escapes every user string, embeds
+plots that decode and are not blank, and renders in a real browser (headless Chromium)
+without console errors."""
+
+import base64
+import copy
+import io
+import json
+import os
+import re
+import shutil
+import subprocess
+import tempfile
+from html.parser import HTMLParser
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("matplotlib", reason="the report extra (matplotlib) is not installed")
+pytest.importorskip("jinja2", reason="the report extra (jinja2) is not installed")
+
+from dgeo_graph import cli, report  # noqa: E402
+from dgeo_graph.datasets import DATA_DIR  # noqa: E402
+from dgeo_graph.errors import InputError  # noqa: E402
+from dgeo_graph.project import pipeline  # noqa: E402
+
+LAB = DATA_DIR / "lab_demo" / "project.toml"
+CHROMIUM = shutil.which("chromium") or ("/usr/bin/chromium" if os.path.exists("/usr/bin/chromium") else None)
+XSS = "<script>alert(1)</script>"
+
+
+@pytest.fixture(scope="module")
+def results(tmp_path_factory):
+    """RESULT.json (nonlinear and linear) and COMPARE.json of the shipped lab project."""
+    folder = tmp_path_factory.mktemp("results")
+    out = {}
+    for name, command, overrides in (("nonlinear", "calibrate", {"method": "nonlinear"}), ("linear", "calibrate", {}), ("compare", "compare", {})):
+        path = folder / f"{name}.json"
+        settings = pipeline.settings_for(LAB, command, output=str(path), **overrides)
+        getattr(pipeline, command)(settings)
+        out[name] = path
+    return out
+
+
+def load(path):
+    return json.loads(Path(path).read_text())
+
+
+def with_payload(tmp_path, payload, name="RESULT.json"):
+    path = tmp_path / name
+    path.write_text(json.dumps(payload))
+    return path
+
+
+class Page(HTMLParser):
+    """What a test reads off a page (or a browser's DOM dump): images, estimate cells, scripts, links."""
+
+    def __init__(self):
+        super().__init__()
+        self.images, self.values, self.scripts, self.external, self.text = [], [], 0, [], []
+        self._cell = None
+
+    def handle_starttag(self, tag, attrs):
+        a = dict(attrs)
+        if tag == "img":
+            self.images.append(a.get("src", ""))
+        if tag == "script":
+            self.scripts += 1
+        for key in ("src", "href"):
+            if a.get(key, "").startswith(("http:", "https:", "//")):
+                self.external.append(a[key])
+        if "data-value" in a and tag in ("td", "span"):
+            self._cell = {"class": a.get("class", ""), "method": a.get("data-method"), "component": a.get("data-component"), "value": a["data-value"], "text": ""}
+
+    def handle_endtag(self, tag):
+        if self._cell is not None and tag in ("td", "span"):
+            self.values.append(self._cell)
+            self._cell = None
+
+    def handle_data(self, data):
+        self.text.append(data)
+        if self._cell is not None:
+            self._cell["text"] += data
+
+
+def parse(text) -> Page:
+    page = Page()
+    page.feed(text)
+    return page
+
+
+def decoded_images(page: Page) -> list:
+    """Every embedded image decoded (matplotlib reads PNG) as an array."""
+    import matplotlib.image
+
+    out = []
+    for src in page.images:
+        assert src.startswith("data:image/png;base64,"), src[:40]
+        out.append(matplotlib.image.imread(io.BytesIO(base64.b64decode(src.split(",", 1)[1])), format="png"))
+    return out
+
+
+def assert_estimate_shown(page: Page, payload: dict, method: str):
+    """The page's estimate cells carry the file's numbers: the exact value and its rounding."""
+    cells = {c["component"]: c for c in page.values if "value" in c["class"].split() and c["method"] == method}
+    stds = {c["component"]: c for c in page.values if "std" in c["class"].split() and c["method"] == method}
+    assert sorted(cells) == ["e_x", "e_y", "e_z"]
+    for k, comp in enumerate(("e_x", "e_y", "e_z")):
+        assert json.loads(cells[comp]["value"]) == payload["misalignment_deg"][k]
+        assert cells[comp]["text"].strip() == f"{payload['misalignment_deg'][k]:+.6f}"
+        assert json.loads(stds[comp]["value"]) == payload["misalignment_std_deg"][k]
+        assert stds[comp]["text"].strip() == f"{payload['misalignment_std_deg'][k]:.6f}"
+    s0 = [c for c in page.values if "s0" in c["class"].split() and c["method"] == method]
+    assert s0 and json.loads(s0[0]["value"]) == payload["s0"]
+
+
+# --------------------------------------------------------------------------------------
+# the page's content
+# --------------------------------------------------------------------------------------
+
+
+def test_calibration_page_is_self_contained_and_shows_the_file(results, tmp_path):
+    out = tmp_path / "report.html"
+    report.build(results["nonlinear"], out)
+    text = out.read_text()
+    page = parse(text)
+    payload = load(results["nonlinear"])
+    assert page.scripts == 0 and page.external == []
+    assert "default-src 'none'" in text  # the page may load nothing from anywhere
+    assert_estimate_shown(page, payload, "nonlinear")
+    images = decoded_images(page)
+    assert len(images) == 3  # over the flight, normalised per photo, histograms (no positions: no plan view)
+    for im in images:
+        assert im.shape[0] > 200 and im.shape[1] > 400
+        assert float(np.var(im[..., :3])) > 1e-3  # not blank
+    body = " ".join(page.text)
+    assert "consistent" in body and "Global test" in body
+    assert "photos[].position_object_m" in body  # what the plan view needs, said on the page
+    assert str(DATA_DIR / "lab_demo" / "INS.csv") in body  # provenance: the input files
+
+
+def test_linear_page_has_no_global_test_and_says_why(results, tmp_path):
+    out = tmp_path / "linear.html"
+    run = report.build(results["linear"], out)
+    page = parse(out.read_text())
+    assert_estimate_shown(page, load(results["linear"]), "linear")
+    assert run.report.global_test is None
+    assert "unweighted" in " ".join(page.text)
+    assert len(decoded_images(page)) == 2  # over the flight and histograms (no w for the linear method)
+
+
+def test_comparison_page_shows_both_methods_side_by_side(results, tmp_path):
+    out = tmp_path / "compare.html"
+    report.build(results["compare"], out)
+    page = parse(out.read_text())
+    payload = load(results["compare"])
+    assert_estimate_shown(page, payload["linear"], "linear")
+    assert_estimate_shown(page, payload["nonlinear"], "nonlinear")
+    assert "Nonlinear minus linear" in " ".join(page.text)
+    assert len(decoded_images(page)) == 1
+
+
+def test_positions_and_times_add_the_plan_view_and_the_time_axis(results, tmp_path):
+    payload = load(results["nonlinear"])
+    for i, p in enumerate(payload["photos"]):
+        p["position_object_m"] = [10.0 * (i % 7), 25.0 * (i // 7), 1.5]
+        p["time_s"] = 1000.0 + 2.0 * i
+    old = payload["photos"][3]["id"]
+    payload["photos"][3]["id"] = "$x^$"  # mathtext would fail on this id: it is shown as typed
+    payload["blunders"] = ["$x^$"]
+    for w in payload["normalised_residuals"]:
+        w["id"] = "$x^$" if w["id"] == old else w["id"]
+    run = report.build(with_payload(tmp_path, payload), tmp_path / "r.html")
+    keys = [p.split("=")[1].strip('"') for p in re.findall(r'id="plot-[a-z_]+"', run.text)]
+    assert keys == ["plot-residuals_over_flight", "plot-normalised_per_photo", "plot-histograms", "plot-plan_view"]
+    assert run.report.residuals.time_s is not None
+    assert not any("position" in m or "time" in m for m in run.report.missing)
+    assert all(float(np.var(im[..., :3])) > 1e-3 for im in decoded_images(parse(run.text)))
+
+
+def test_photo_ids_paths_and_crs_are_escaped(results, tmp_path):
+    payload = load(results["nonlinear"])
+    payload["photos"][0]["id"] = XSS
+    payload["normalised_residuals"][0]["id"] = XSS
+    payload["blunders"] = [XSS]
+    payload["settings"]["crs"] = XSS
+    payload["settings"]["ins_file"] = f"/data/{XSS}.csv"
+    source = with_payload(tmp_path, payload)
+    html_text = report.build(source, tmp_path / "x.html").text
+    assert XSS not in html_text and "<script" not in html_text.lower()
+    assert "&lt;script&gt;alert(1)&lt;/script&gt;" in html_text
+    page = parse(html_text)
+    assert page.scripts == 0
+    assert XSS in " ".join(page.text)  # shown to the reader as the text it is
+    md = report.build(source, tmp_path / "x.md").text
+    assert XSS not in md and "<script" not in md.lower()
+
+
+def test_markdown_is_text_and_reproducible(results, tmp_path):
+    a = report.build(results["compare"], tmp_path / "a.md").text
+    b = report.build(results["compare"], tmp_path / "b.md").text
+    assert a == b == (tmp_path / "a.md").read_text()
+    payload = load(results["compare"])
+    for method in ("linear", "nonlinear"):
+        for v in payload[method]["misalignment_deg"]:
+            assert f"{v:+.6f}" in a
+    assert "data:image" not in a and "| e_x |" in a
+
+
+def test_html_of_the_same_file_is_the_same_bytes(results, tmp_path):
+    a = report.build(results["linear"], tmp_path / "a.html").text
+    b = report.build(results["linear"], tmp_path / "b.html").text
+    assert a == b
+
+
+@pytest.mark.parametrize(
+    "content, message",
+    [("not json", "not JSON"), ("[1, 2]", "expected a JSON object"), ('{"x": 1}', "not a dgeo result")],
+)
+def test_unreadable_sources_are_one_line(tmp_path, content, message):
+    source = tmp_path / "R.json"
+    source.write_text(content)
+    with pytest.raises(InputError, match=message):
+        report.build(source, tmp_path / "r.html")
+    assert not (tmp_path / "r.html").exists()
+
+
+# --------------------------------------------------------------------------------------
+# the command line
+# --------------------------------------------------------------------------------------
+
+
+def test_dgeo_report_command(results, tmp_path, capsys):
+    out = tmp_path / "r.html"
+    assert cli.main(["report", str(results["nonlinear"]), "-o", str(out)]) == 0
+    assert capsys.readouterr().out.strip() == f"written {out}"
+    assert cli.main(["report", str(results["compare"])]) == 0  # Markdown on stdout
+    assert capsys.readouterr().out.startswith("# Linear and nonlinear calibration")
+    assert cli.main(["report", str(results["nonlinear"]), "-o", str(tmp_path / "r.pdf")]) == 1
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("dgeo: error: ") and ".html or .md" in err and len(err.splitlines()) == 1
+    assert cli.main(["report", str(tmp_path), "-o", str(tmp_path / "x.html")]) == 1
+    assert "summary.csv" in capsys.readouterr().err
+
+
+def test_report_option_on_calibrate_and_compare(tmp_path, capsys):
+    out, page = tmp_path / "R.json", tmp_path / "R.html"
+    assert cli.main(["calibrate", str(LAB), "--method", "nonlinear", "-o", str(out), "--report", str(page)]) == 0
+    assert capsys.readouterr().out.strip().endswith(f"written {page}")
+    assert_estimate_shown(parse(page.read_text()), load(out), "nonlinear")
+    md = tmp_path / "C.md"
+    assert cli.main(["compare", str(LAB), "--report", str(md)]) == 0  # no COMPARE.json: from the run's dict
+    assert "not written" in md.read_text() and "| e_x |" in md.read_text()
+    capsys.readouterr()
+    # a report that cannot be written is refused before the run: no RESULT.json either
+    bad = tmp_path / "R2.json"
+    assert cli.main(["calibrate", str(LAB), "-o", str(bad), "--report", str(tmp_path / "nowhere" / "r.html")]) == 1
+    assert "does not exist" in capsys.readouterr().err and not bad.exists()
+    same = tmp_path / "R2.html"
+    assert cli.main(["calibrate", str(LAB), "-o", str(same), "--report", str(same)]) == 1
+    assert "overwrite" in capsys.readouterr().err and not same.exists()
+
+
+# --------------------------------------------------------------------------------------
+# a real browser
+# --------------------------------------------------------------------------------------
+
+CHROMIUM_FLAGS = (
+    "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run", "--disable-background-networking",
+    "--disable-component-update", "--disable-sync", "--hide-scrollbars", "--enable-logging=stderr", "--v=0",
+)  # fmt: skip
+CONSOLE = re.compile(r":CONSOLE[^\]]*\]\s*(.*)")
+
+needs_chromium = pytest.mark.skipif(CHROMIUM is None, reason="chromium is not installed (CI installs Debian's chromium: .ci/run)")
+
+
+def chromium(page: Path, *args) -> tuple:
+    """Run headless Chromium on ``page`` with a fresh profile: (stdout, console messages)."""
+    with tempfile.TemporaryDirectory() as profile:
+        proc = subprocess.run(
+            [CHROMIUM, *CHROMIUM_FLAGS, f"--user-data-dir={profile}", *args, page.resolve().as_uri()],
+            capture_output=True, text=True, timeout=120,
+        )  # fmt: skip
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    return proc.stdout, [m.group(1) for m in CONSOLE.finditer(proc.stderr)]
+
+
+@needs_chromium
+def test_the_console_check_sees_errors(tmp_path):
+    """Control: a page with a script error shows in the console messages the tests read."""
+    bad = tmp_path / "bad.html"
+    bad.write_text("<!DOCTYPE html><html><body><p>x</p><script>undefinedFunction();</script></body></html>")
+    _, console = chromium(bad, "--dump-dom")
+    assert any("undefinedFunction" in m for m in console), console
+
+
+@needs_chromium
+@pytest.mark.parametrize("name", ["nonlinear", "compare"])
+def test_page_in_headless_chromium(results, tmp_path, name):
+    out = tmp_path / f"{name}.html"
+    report.build(results[name], out)
+    payload = load(results[name])
+    dom, console = chromium(out, "--dump-dom")
+    assert console == [], console  # no console errors (nor any message)
+    page = parse(dom)
+    methods = ("linear", "nonlinear") if name == "compare" else ("nonlinear",)
+    for method in methods:
+        assert_estimate_shown(page, payload[method] if name == "compare" else payload, method)
+    for im in decoded_images(page):
+        assert float(np.var(im[..., :3])) > 1e-3
+    # the browser itself decodes every image: a copy of the page with a probe script
+    # (the page's own policy allows no script) writes what it found into the DOM
+    probe = tmp_path / f"{name}_probe.html"
+    text = re.sub(r'<meta http-equiv="Content-Security-Policy"[^>]*>', "", out.read_text())
+    script = (
+        "<script>window.addEventListener('load', () => { const im = [...document.images];"
+        " document.body.setAttribute('data-probe', im.length + ':' + im.filter(i => i.complete && i.naturalWidth > 100).length); });</script>"
+    )
+    probe.write_text(text.replace("</body>", script + "</body>"))
+    dom, console = chromium(probe, "--dump-dom", "--virtual-time-budget=5000")
+    assert console == []
+    found = re.search(r'data-probe="(\d+):(\d+)"', dom)
+    assert found and found.group(1) == found.group(2) == str(len(page.images)), found and found.group(0)
+    if name != "nonlinear":
+        return
+    # and a screenshot: the rendered page is not blank
+    shot = tmp_path / f"{name}.png"
+    chromium(out, f"--screenshot={shot}", "--window-size=1100,2400")
+    import matplotlib.image
+
+    pixels = matplotlib.image.imread(shot)
+    assert pixels.shape[:2] == (2400, 1100) and float(np.var(pixels[..., :3])) > 1e-3
+
+
+@needs_chromium
+def test_escaped_id_stays_text_in_the_browser(results, tmp_path):
+    payload = copy.deepcopy(load(results["nonlinear"]))
+    payload["blunders"] = [XSS]
+    payload["photos"][0]["id"] = XSS
+    out = tmp_path / "x.html"
+    report.build(with_payload(tmp_path, payload), out)
+    dom, console = chromium(out, "--dump-dom")
+    assert console == []
+    page = parse(dom)
+    assert page.scripts == 0 and XSS in " ".join(page.text)
+
+
+# --------------------------------------------------------------------------------------
+# batches
+# --------------------------------------------------------------------------------------
+
+
+def _lab_project(folder: Path, date=None, system_id=None, kappa_offset_gon=0.0) -> Path:
+    shutil.copytree(LAB.parent, folder)
+    project = folder / "project.toml"
+    keys = "".join(f'{k} = "{v}"\n' for k, v in (("date", date), ("system_id", system_id)) if v is not None)
+    project.write_text(keys + project.read_text())
+    if kappa_offset_gon:
+        lines = (folder / "PHOTO.csv").read_text().splitlines()
+        rows = [lines[0]] + [",".join(c[:3] + [f"{float(c[3]) + kappa_offset_gon:.9f}"]) for c in (line.split(",") for line in lines[1:])]
+        (folder / "PHOTO.csv").write_text("\n".join(rows) + "\n")
+    return project
+
+
+@pytest.fixture(scope="module")
+def batch_folder(tmp_path_factory):
+    """A batch of three calibrations of one system (the last one's kappa shifted: a change
+    beyond 3σ) and one project that fails."""
+    batch = pytest.importorskip("dgeo_graph.batch")
+    root = tmp_path_factory.mktemp("batch")
+    projects = [
+        _lab_project(root / "spring", "2026-03-01", "cam <1>"),
+        _lab_project(root / "summer", "2026-06-01", "cam <1>"),
+        _lab_project(root / "autumn", "2026-09-01", "cam <1>", kappa_offset_gon=0.02),
+        _lab_project(root / "broken", "2026-10-01", "cam <1>"),
+    ]
+    (root / "broken" / "PHOTO.csv").unlink()
+    out = root / "OUT"
+    batch.run([str(p) for p in projects], "calibrate", workers=1, out_dir=str(out))
+    return out
+
+
+@pytest.fixture(scope="module")
+def batch_page(batch_folder, tmp_path_factory):
+    out = tmp_path_factory.mktemp("batch_report") / "batch.html"
+    return out, report.build(batch_folder, out)
+
+
+def test_batch_report_links_each_project_and_plots_stability(batch_folder, batch_page):
+    out, run = batch_page
+    tmp_path = out.parent
+    rows = run.report.batch.rows
+    summary = (batch_folder / "summary.csv").read_text().splitlines()
+    assert [r.project for r in rows] == [line.split(",")[0] for line in summary[1:]]
+    assert [r.status for r in rows] == ["ok", "ok", "ok", "failed"]
+    page = parse(out.read_text())
+    links = re.findall(r'<a href="([^"]+)">', out.read_text())
+    assert len(links) == 3 and len(run.project_reports) == 3
+    for link, row in zip(links, rows):
+        target = (tmp_path / link).resolve()
+        assert target.exists() and target.parent.name == row.name
+        sub = target.read_text()
+        result = load(Path(row.result_path))
+        assert_estimate_shown(parse(sub), result, "linear")
+        assert re.search(r"[0-9a-f]{64}", sub)  # the inputs' SHA-256 from the batch record
+    flagged = [p for p in run.report.batch.stability if p.drift]
+    assert [p.project.split(os.sep)[-2] for p in flagged] == ["autumn"]
+    assert "cam &lt;1&gt;" in out.read_text() and "cam <1>" in " ".join(page.text)
+    images = decoded_images(page)
+    assert len(images) == 1 and float(np.var(images[0][..., :3])) > 1e-3
+    assert "broken" in " ".join(page.text) and "PHOTO.csv" in " ".join(page.text)  # the failure's line
+
+
+def test_batch_markdown_links_markdown_reports(batch_folder, tmp_path):
+    run = report.build(batch_folder, tmp_path / "batch.md")
+    links = re.findall(r"\]\(([^)]+)\)", run.text)
+    assert len(links) == 3 and all(link.endswith("report.md") and (tmp_path / link).exists() for link in links)
+    assert "Boresight changes beyond 3σ" in run.text
+
+
+@needs_chromium
+def test_batch_page_in_headless_chromium(batch_page):
+    out, _ = batch_page
+    dom, console = chromium(out, "--dump-dom")
+    assert console == []
+    assert len(parse(dom).images) == 1
+
+
+def test_stability_flags_follow_the_batch_rule():
+    DRIFT_SIGMAS = pytest.importorskip("dgeo_graph.batch.summary").DRIFT_SIGMAS
+    from dgeo_graph.report.batch_figures import FLAG_SIGMAS
+
+    assert FLAG_SIGMAS == DRIFT_SIGMAS
