@@ -38,6 +38,13 @@ def add_parser(sub):
     g.add_argument("--robust-threshold", type=float, metavar="K", help="robust kernel threshold (normalised residual)")
     g.add_argument("--blunder-threshold", type=float, metavar="W", help="critical normalised residual of data snooping (default 3.29)")
     p.add_argument("--eo", metavar="EO.csv", help="also write the adjusted EO (projection centres, angles) as an EO CSV")
+    g = p.add_argument_group("COLMAP model")
+    g.add_argument("--colmap", metavar="MODEL_DIR", help="a COLMAP sparse model (binary or text) instead of --observations/--camera: "
+                   "its camera, images (matched to INS records by file name or unique stem) and tracks")
+    g.add_argument("--colmap-out", metavar="DIR", help="also write the adjusted model (world: tangent plane ENU at the origin, "
+                   "dgeo_world.json) into a new or empty folder")
+    g.add_argument("--require-all-ins", action="store_true", default=None,
+                   help="refuse a model with an image that has no INS record (default: such images are left out, with a warning)")
     P.add_trajectory_flags(p)
     p.set_defaults(func=run)
     return p
@@ -48,5 +55,6 @@ def run(args) -> int:
     result = B.bundle(settings)
     P.emit_warnings(result.warnings)
     print(result.summary)
-    print(f"written {result.output}" + (f" and {result.eo_output}" if result.eo_output else ""))
+    written = [result.output] + [p for p in (result.eo_output, result.settings.colmap_out) if p]
+    print(f"written {' and '.join(written)}")
     return 0

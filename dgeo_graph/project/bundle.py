@@ -23,7 +23,8 @@ from dgeo_graph.project import inputs
 from dgeo_graph.project.block import Block, check_outputs, crs_positions, provenance, read_block
 from dgeo_graph.project.settings import Settings
 
-__all__ = ["Block", "BundleRun", "GeorefRun", "read_block", "bundle_problem", "bundle", "georef", "read_bundle_calibration"]
+__all__ = ["Block", "BundleRun", "GeorefRun", "read_block", "read_colmap_block", "bundle_problem", "bundle", "georef",
+           "read_bundle_calibration"]
 
 #: fewest points a photo of a bundle must see
 MIN_POINTS_PER_PHOTO = 3
@@ -134,7 +135,12 @@ def bundle(settings: Settings) -> BundleRun:
     from dgeo_graph.io.results import write_json_atomic
 
     outs = check_outputs(settings, ("eo",))
-    block = read_block(settings)
+    colmap = None
+    if settings.colmap is not None:
+        _check_colmap(settings)
+        block, colmap = read_colmap_block(settings)
+    else:
+        block = read_block(settings)
     problem = bundle_problem(block)
     if settings.blunder_threshold is not None and not settings.blunder_threshold > 0:
         raise InputError(f"setting 'blunder_threshold': must be > 0, got {settings.blunder_threshold:g}", key="blunder_threshold")
@@ -145,11 +151,82 @@ def bundle(settings: Settings) -> BundleRun:
     if cp_warning and cp_warning not in warnings:
         warnings += (cp_warning,)
     report = bundle_results.bundle_json(adjustment, eo, provenance(block), warnings)
+    summary = bundle_results.bundle_summary(report)
+    if colmap is not None:
+        report["colmap"] = colmap.as_dict()
+        summary += "\n" + colmap.summary()
     write_json_atomic(outs["output"], report)
     if "eo" in outs:
         bundle_results.write_eo_table(outs["eo"], eo)
-    return BundleRun(settings, block, problem, adjustment, report, outs["output"], outs.get("eo"),
-                     bundle_results.bundle_summary(report), warnings)
+    if colmap is not None and settings.colmap_out is not None:
+        colmap.write_adjusted(settings.colmap_out, adjustment, block.frame, block.ins.position_crs.ellipsoid.name)
+    return BundleRun(settings, block, problem, adjustment, report, outs["output"], outs.get("eo"), summary, warnings)
+
+
+def _check_colmap(settings: Settings) -> None:
+    out = settings.colmap_out
+    for key in ("observations", "camera"):
+        if getattr(settings, key) is not None:
+            raise InputError(f"give setting 'colmap' or setting {key!r}, not both (the model has the observations and the camera)",
+                             key=key)
+    if out is None:
+        return
+    if os.path.exists(out) and (not os.path.isdir(out) or os.listdir(out)):
+        raise InputError(f"{out}: exists; the COLMAP model is written into a new (or empty) folder", file=out, key="colmap_out")
+    inputs.check_writable_folder(out)
+
+
+def read_colmap_block(settings: Settings) -> tuple:
+    """(Block, :class:`~dgeo_graph.io.colmap_model.ColmapBlock`) of setting 'colmap': the model's images matched to the INS records
+    by name (the unmatched left out with a warning, or an error with setting
+    'require_all_ins'), its tracks as observations, its camera, and the similarity from the
+    model's frame to the tangent frame (image centres -> INS/GNSS reference points moved by
+    the start lever arm)."""
+    from dgeo_graph.estimate.similarity import similarity_from_points
+    from dgeo_graph.geometry.frames import TangentFrame, make_object_frame
+    from dgeo_graph.geometry.rotations import nav_from_body
+    from dgeo_graph.georef.origin import resolve_origin
+    from dgeo_graph.io import colmap_model as cm
+    from dgeo_graph.io.observations import read_points
+    from dgeo_graph.project.block import _object_points, _sigmas
+
+    inputs.require(settings, *inputs.ins_keys(settings), "colmap", "crs", "system")
+    conv = inputs.convention(settings)
+    if conv.object_frame is not None:
+        raise InputError(f"setting 'system' = {conv.name}: the bundle needs a photogrammetric system (bluh, patb, ...), "
+                         "not a yaw/pitch/roll convention", key="system")
+    model = cm.read_colmap_model(settings.colmap)
+    frame_name, origin = inputs.frame_and_origin(settings, conv)
+    all_ins = inputs.read_ins(settings)
+    index = cm.match_images(model, all_ins.ids)
+    warnings = ()
+    unmatched = cm.unmatched_message(model, index, all_ins.source)
+    if unmatched and settings.require_all_ins:
+        raise DataError(unmatched + "; every image needs one (setting 'require_all_ins')", key="require_all_ins")
+    if unmatched:
+        warnings = (unmatched + "; left out of the bundle",)
+    obs = cm.observation_records(model, index, all_ins.ids)
+    matched = np.flatnonzero(index >= 0)
+    ins_sigma, position_sigma = _sigmas(settings, all_ins)
+    ins = all_ins.take(index[matched])
+    ins_sigma = ins_sigma[index[matched]]
+    position_sigma = None if position_sigma is None else position_sigma[index[matched]]
+    origin_geodetic = resolve_origin(ins, origin)
+    tangent = TangentFrame(*origin_geodetic, ins.position_crs.ellipsoid)
+    photo = np.full(len(index), -1, dtype=np.int64)
+    photo[matched] = np.arange(matched.size)
+    obs_image = photo[model.obs_image[index[model.obs_image] >= 0]]
+    reference = tangent.object_coordinates(ins.lat, ins.lon, ins.height)
+    lever = np.zeros(3) if settings.lever_arm is None else np.asarray(settings.lever_arm, float)
+    centres = reference + tangent.object_from_nav(ins.lat, ins.lon) @ nav_from_body(ins.roll, ins.pitch, ins.heading) @ lever
+    sim = similarity_from_points(model.centres[matched], centres, what="image centres with an INS record")
+    points = None
+    if settings.points is not None:
+        points, more = _object_points(read_points(settings.points, ins.position_crs), tangent, set(map(str, obs.point_ids)))
+        warnings += more
+    block = Block(settings, ins, conv, tangent, make_object_frame(frame_name, ins.position_crs, origin_geodetic), frame_name,
+                  origin_geodetic, model.camera, obs, obs_image, points, ins_sigma, position_sigma, int(settings.mounting), warnings)
+    return block, cm.ColmapBlock(model, photo, sim)
 
 
 def output_image_from_object(block: Block, image_from_tangent, lat, lon):

@@ -93,6 +93,10 @@ class Settings:
     mounting: int = 0
     eo: str | None = None
     points_out: str | None = None
+    # the bundle on a COLMAP sparse model (instead of observations and camera), its output model
+    colmap: str | None = None
+    colmap_out: str | None = None
+    require_all_ins: bool = False
     # a project's metadata (batch stability tables): when (ISO 8601 text) and which system
     date: str | None = None
     system_id: str | None = None
@@ -147,6 +151,9 @@ SCHEMA = {
     "mounting": ("mounting", MOUNTINGS_DEG),
     "eo": ("path", None),
     "points_out": ("path", None),
+    "colmap": ("path", None),
+    "colmap_out": ("path", None),
+    "require_all_ins": ("bool", None),
     "date": ("date", None),
     "system_id": ("str", None),
 }
@@ -262,7 +269,7 @@ COMMAND_KEYS = {
     "convert": ("ins", "misalignment", "misalignment_unit", "misalignment_model", "calibration", *_COMMON, *_TRAJECTORY, "to"),
     "compare": ("ins", "photo", "truth", *_COMMON, *NONLINEAR_KEYS),
     "bundle": (*_IMAGES, *_COMMON, *_TRAJECTORY, "lever_arm", "misalignment", "misalignment_unit", "estimate", "eo", "robust",
-               "robust_threshold", "blunder_threshold"),
+               "robust_threshold", "blunder_threshold", "colmap", "colmap_out", "require_all_ins"),
     "georef": (*_IMAGES, *_COMMON, *_TRAJECTORY, "calibration", "points_out"),
 }
 COMMAND_KEYS["convert"] += ("lever_arm", "mounting")

@@ -1,0 +1,335 @@
+"""COLMAP sparse models in and out of the integrated bundle (``dgeo bundle`` with setting
+'colmap' / 'colmap_out'), read and written with pycolmap.
+
+* :func:`read_colmap_model`: a sparse model folder (binary ``cameras.bin, images.bin,
+  points3D.bin`` or the ``.txt`` files) -> :class:`ColmapModel`: the one camera of its
+  registered images mapped to :class:`~dgeo_graph.georef.camera.Camera` (:data:`CAMERA_MODELS`:
+  SIMPLE_PINHOLE, PINHOLE (fx = fy) -> pinhole; SIMPLE_RADIAL -> radial with k2 = 0; RADIAL
+  -> radial; OPENCV (fx = fy) -> opencv; any other model is refused by name), the registered
+  images (name, ``cam_from_world`` in the model's frame), the 3D points (the SfM start values)
+  and every track element as an observation (image, point, pixel). COLMAP's pixels are the
+  project's (:mod:`dgeo_graph.georef.camera`): nothing is converted.
+* :func:`match_images`: images to INS records by image name: the file name (the name's last
+  path component), or its stem (file name without extension) when no other image has that
+  stem; two images on one record are an error; the unmatched are returned.
+* :func:`observation_records`: the :class:`~dgeo_graph.io.observations.ObservationRecords`
+  of the matched images (image ids = the INS ids, point ids = the 3D point ids as text), as
+  the observations reader gives them.
+* :func:`write_colmap_model`: a model folder (binary) with the given poses and points in a
+  Cartesian world and ``dgeo_world.json`` beside it (the keys of the COLMAP export,
+  :mod:`dgeo_graph.io.exports`), written into a new or empty folder, atomically.
+
+Poses: ``x_cam = R @ X + t`` (COLMAP's cam_from_world); R = diag(1, -1, -1) @ image_from_object,
+t = -R @ C. pycolmap's quaternions are never touched here (rotation matrices only).
+"""
+
+from __future__ import annotations
+
+import json
+import ntpath
+import os
+from dataclasses import dataclass
+
+import numpy as np
+
+from dgeo_graph.errors import DataError, InputError
+from dgeo_graph.georef.camera import Camera
+from dgeo_graph.io.observations import ObservationRecords
+
+__all__ = ["CAMERA_MODELS", "ColmapModel", "ColmapBlock", "read_colmap_model", "match_images", "unmatched_message", "observation_records",
+           "colmap_camera", "write_colmap_model", "world_json"]
+
+#: COLMAP camera model -> the bundle's camera model
+CAMERA_MODELS = {"SIMPLE_PINHOLE": "pinhole", "PINHOLE": "pinhole", "SIMPLE_RADIAL": "radial", "RADIAL": "radial",
+                 "OPENCV": "opencv"}
+#: relative tolerance of fx = fy (the bundle's cameras have one focal length)
+FOCAL_RTOL = 1e-9
+#: how many names a message lists before "and n more"
+LISTED = 5
+
+
+@dataclass(frozen=True)
+class ColmapModel:
+    """A COLMAP sparse model (module docstring), registered images in ascending image id.
+
+    ``image_ids`` (K,) COLMAP ids; ``image_names`` (K,); ``rotation`` (K, 3, 3) and
+    ``translation`` (K, 3): cam_from_world in the model's frame; ``camera_id``, ``camera``
+    and ``camera_model`` (COLMAP's name); ``point_ids`` (P,) COLMAP ids and ``points``
+    (P, 3); per observation (M,): ``obs_image`` into the images, ``obs_point`` into the
+    points, ``pixels`` (M, 2) [px]."""
+
+    source: str
+    image_ids: np.ndarray
+    image_names: tuple
+    rotation: np.ndarray
+    translation: np.ndarray
+    camera_id: int
+    camera: Camera
+    camera_model: str
+    point_ids: np.ndarray
+    points: np.ndarray
+    obs_image: np.ndarray
+    obs_point: np.ndarray
+    pixels: np.ndarray
+
+    @property
+    def centres(self) -> np.ndarray:
+        """(K, 3) projection centres C = -Rᵀ t in the model's frame."""
+        return -np.einsum("nji,nj->ni", self.rotation, self.translation)
+
+
+def _camera(source: str, cam) -> tuple:
+    """(Camera, COLMAP model name) of a pycolmap camera, or an InputError naming the model."""
+    name = cam.model.name
+    if name not in CAMERA_MODELS:
+        raise InputError(f"{source}: camera {cam.camera_id} is a {name} camera; the bundle takes "
+                         f"{', '.join(CAMERA_MODELS)}", file=source)
+    p = [float(v) for v in cam.params]
+    if name in ("SIMPLE_PINHOLE", "SIMPLE_RADIAL", "RADIAL"):
+        f, cx, cy, dist = p[0], p[1], p[2], p[3:]
+    else:
+        fx, fy, cx, cy, dist = p[0], p[1], p[2], p[3], p[4:]
+        if abs(fx - fy) > FOCAL_RTOL * abs(fx):
+            raise InputError(f"{source}: camera {cam.camera_id} ({name}) has fx = {fx:g} and fy = {fy:g} px; the bundle's "
+                             "cameras have one focal length (fx = fy)", file=source)
+        f = fx
+    k = dict(zip(("k1", "k2", "p1", "p2"), dist))
+    try:
+        return Camera(float(cam.width), float(cam.height), f, cx, cy, model=CAMERA_MODELS[name], **k), name
+    except InputError as exc:
+        raise InputError(f"{source}: camera {cam.camera_id} ({name}): {exc}", file=source) from None
+
+
+def _load(path: str):
+    import pycolmap
+
+    if not os.path.isdir(path):
+        raise InputError(f"{path}: not a folder; expected a COLMAP sparse model folder (cameras, images, points3D)", file=path)
+    have = set(os.listdir(path))
+    if not any({f"cameras{x}", f"images{x}", f"points3D{x}"} <= have for x in (".bin", ".txt")):
+        raise InputError(f"{path}: no COLMAP model here (cameras, images and points3D .bin or .txt)", file=path)
+    try:
+        return pycolmap.Reconstruction(path)
+    except Exception as exc:  # pycolmap raises plain RuntimeError/ValueError with C++ text
+        text = " ".join(str(exc).split()) or type(exc).__name__
+        raise InputError(f"{path}: COLMAP model not readable ({text[:200]})", file=path) from None
+
+
+def read_colmap_model(path) -> ColmapModel:
+    """Read a COLMAP sparse model folder (module docstring); one-line InputErrors for a
+    folder that is no model, an unsupported camera, several cameras, no registered image."""
+    path = os.fspath(path)
+    rec = _load(path)
+    reg = sorted(int(i) for i in rec.reg_image_ids())
+    if not reg:
+        raise InputError(f"{path}: the COLMAP model has no registered image", file=path)
+    images = [rec.images[i] for i in reg]
+    cam_ids = sorted({int(im.camera_id) for im in images})
+    if len(cam_ids) > 1:
+        raise InputError(f"{path}: the registered images use {len(cam_ids)} cameras (ids {', '.join(map(str, cam_ids[:LISTED]))}); "
+                         "the bundle takes one camera", file=path)
+    camera, model_name = _camera(path, rec.cameras[cam_ids[0]])
+    poses = [im.cam_from_world() for im in images]
+    rotation = np.array([p.rotation.matrix() for p in poses], dtype=float).reshape(-1, 3, 3)
+    translation = np.array([p.translation for p in poses], dtype=float).reshape(-1, 3)
+    slot = {iid: k for k, iid in enumerate(reg)}
+    point_ids = np.array(sorted(int(i) for i in rec.points3D), dtype=np.int64)
+    points = np.array([rec.points3D[int(i)].xyz for i in point_ids], dtype=float).reshape(-1, 3)
+    obs_image, obs_point, pixels = [], [], []
+    for j, pid in enumerate(point_ids):
+        for el in rec.points3D[int(pid)].track.elements:
+            k = slot.get(int(el.image_id))
+            if k is None:
+                continue  # an observation in an unregistered image has no pose
+            obs_image.append(k)
+            obs_point.append(j)
+            pixels.append(images[k].points2D[int(el.point2D_idx)].xy)
+    if not obs_image:
+        raise InputError(f"{path}: the COLMAP model has no 3D point observed in a registered image", file=path)
+    order = np.lexsort((np.asarray(obs_point), np.asarray(obs_image)))  # image by image, as an observations file
+    return ColmapModel(path, np.asarray(reg, dtype=np.int64), tuple(str(im.name) for im in images), rotation, translation,
+                       cam_ids[0], camera, model_name, point_ids, points, np.asarray(obs_image, dtype=np.int64)[order],
+                       np.asarray(obs_point, dtype=np.int64)[order], np.asarray(pixels, dtype=float).reshape(-1, 2)[order])
+
+
+def _file_name(name: str) -> str:
+    return ntpath.basename(name.replace("\\", "/").rstrip("/").split("/")[-1])
+
+
+def match_images(model: ColmapModel, ins_ids) -> np.ndarray:
+    """(K,) index of each image's INS record in ``ins_ids``, -1 where none (module docstring);
+    an InputError when two images match one record."""
+    where = {str(i): k for k, i in enumerate(ins_ids)}
+    files = [_file_name(n) for n in model.image_names]
+    stems = [os.path.splitext(f)[0] for f in files]
+    stem_count = {}
+    for s in stems:
+        stem_count[s] = stem_count.get(s, 0) + 1
+    index = np.full(len(files), -1, dtype=np.int64)
+    for k, (f, s) in enumerate(zip(files, stems)):
+        if f in where:
+            index[k] = where[f]
+        elif stem_count[s] == 1 and s in where:
+            index[k] = where[s]
+    matched = index[index >= 0]
+    values, counts = np.unique(matched, return_counts=True)
+    if np.any(counts > 1):
+        rec = int(values[np.argmax(counts > 1)])
+        names = [model.image_names[k] for k in np.flatnonzero(index == rec)]
+        raise InputError(f"{model.source}: images {', '.join(map(repr, names[:LISTED]))} all match INS record "
+                         f"{ins_ids[rec]!r}; give the images distinct file names", file=model.source)
+    return index
+
+
+def unmatched_message(model: ColmapModel, index, ins_source: str) -> str | None:
+    """The one line naming the images without an INS record (the first few and the count), or None."""
+    missing = [model.image_names[k] for k in np.flatnonzero(np.asarray(index) < 0)]
+    if not missing:
+        return None
+    more = f" and {len(missing) - LISTED} more" if len(missing) > LISTED else ""
+    return (f"{model.source}: {len(missing)} of {len(model.image_names)} image(s) have no INS record in {ins_source} "
+            f"(by file name or unique stem): {', '.join(map(repr, missing[:LISTED]))}{more}")
+
+
+def observation_records(model: ColmapModel, index, ins_ids) -> ObservationRecords:
+    """The observations of the images with an INS record (``index`` from :func:`match_images`):
+    image ids = the INS ids, point ids = the 3D point ids as text."""
+    index = np.asarray(index)
+    keep = index[model.obs_image] >= 0
+    if not np.any(keep):
+        raise DataError(f"{model.source}: no image of the COLMAP model has an INS record", file=model.source)
+    ids = np.asarray([str(i) for i in ins_ids], dtype=object)
+    image_ids = ids[index[model.obs_image[keep]]]
+    point_ids = np.asarray([str(p) for p in model.point_ids], dtype=object)[model.obs_point[keep]]
+    return ObservationRecords(image_ids, point_ids, model.pixels[keep].copy(), None, None, model.source)
+
+
+def colmap_camera(camera: Camera, camera_id: int = 1, model_name: str | None = None):
+    """A pycolmap camera of ``camera`` (``model_name`` a COLMAP model of its kind; default
+    PINHOLE, RADIAL, OPENCV)."""
+    import pycolmap
+
+    name = model_name or {"pinhole": "PINHOLE", "radial": "RADIAL", "opencv": "OPENCV"}[camera.model]
+    if CAMERA_MODELS.get(name) != camera.model:
+        raise InputError(f"a {camera.model} camera is not a COLMAP {name} camera")
+    f, cx, cy = float(camera.focal), float(camera.cx), float(camera.cy)
+    params = {"SIMPLE_PINHOLE": [f, cx, cy], "PINHOLE": [f, f, cx, cy], "SIMPLE_RADIAL": [f, cx, cy, camera.k1],
+              "RADIAL": [f, cx, cy, camera.k1, camera.k2], "OPENCV": [f, f, cx, cy, *camera.distortion]}[name]
+    if name == "SIMPLE_RADIAL" and camera.k2:
+        raise InputError("a radial camera with k2 is not a COLMAP SIMPLE_RADIAL camera")
+    cam = pycolmap.Camera.create_from_model_name(int(camera_id), name, f, int(round(camera.width)), int(round(camera.height)))
+    cam.params = [float(v) for v in params]
+    return cam
+
+
+def world_json(frame, ellipsoid_name: str) -> dict:
+    """``dgeo_world.json`` of a model whose world is the tangent plane ``frame`` (the keys of
+    the COLMAP export)."""
+    return {"world": "tangent plane ENU [m]", "origin_lat_deg": float(np.degrees(frame.lat0)),
+            "origin_lon_deg": float(np.degrees(frame.lon0)), "origin_height_m": float(frame.h0), "ellipsoid": ellipsoid_name}
+
+
+def write_colmap_model(path, model: ColmapModel, rotation, translation, points, world: dict, *, camera: Camera | None = None,
+                       text: bool = False) -> None:
+    """Write ``model``'s images and tracks with the poses ``rotation`` (K, 3, 3),
+    ``translation`` (K, 3) (cam_from_world), the ``points`` (P, 3) and ``camera`` (default
+    the model's) into the new or empty folder ``path``, with ``world`` as dgeo_world.json."""
+    import pycolmap
+
+    from dgeo_graph.io.exports import _write_folder
+
+    rotation, translation = np.asarray(rotation, float), np.asarray(translation, float)
+    points = np.asarray(points, float)
+    rec = pycolmap.Reconstruction()
+    cam = camera or model.camera
+    name = model.camera_model if CAMERA_MODELS.get(model.camera_model) == cam.model and not (
+        model.camera_model == "SIMPLE_RADIAL" and cam.k2) else None
+    rec.add_camera_with_trivial_rig(colmap_camera(cam, model.camera_id, name))
+    slots = []  # per observation: its point2D index in its image
+    for k, iid in enumerate(model.image_ids):
+        rows = np.flatnonzero(model.obs_image == k)
+        idx = np.empty(len(rows), dtype=np.int64)
+        idx[:] = np.arange(len(rows))
+        slots.append((rows, idx))
+        image = pycolmap.Image(name=model.image_names[k], keypoints=model.pixels[rows].reshape(-1, 2),
+                               camera_id=int(model.camera_id), image_id=int(iid))
+        rec.add_image_with_trivial_frame(image, pycolmap.Rigid3d(pycolmap.Rotation3d(rotation[k]), translation[k]))
+    point2d = np.empty(len(model.obs_image), dtype=np.int64)
+    for rows, idx in slots:
+        point2d[rows] = idx
+    for j, pid in enumerate(model.point_ids):
+        rows = np.flatnonzero(model.obs_point == j)
+        if not rows.size or not np.all(np.isfinite(points[j])):
+            continue
+        track = pycolmap.Track()
+        for r in rows:
+            track.add_element(int(model.image_ids[model.obs_image[r]]), int(point2d[r]))
+        point = pycolmap.Point3D()
+        point.xyz = points[j]
+        point.track = track
+        rec.add_point3D_with_id(int(pid), point)
+
+    def fill(tmp):
+        (rec.write_text if text else rec.write)(tmp)
+        with open(os.path.join(tmp, "dgeo_world.json"), "w", encoding="utf-8") as fh:
+            json.dump(world, fh, indent=2)
+
+    _write_folder(path, "the COLMAP model", fill)
+
+
+@dataclass(frozen=True)
+class ColmapBlock:
+    """A COLMAP model's part of a bundle: the ``model``, each image's photo in the bundle
+    (``photo`` (K,), -1: no INS record, left out) and the ``similarity``
+    (:class:`~dgeo_graph.estimate.similarity.Similarity`) from the model's frame to the
+    tangent frame, fitted to the matched images' centres."""
+
+    model: ColmapModel
+    photo: np.ndarray
+    similarity: object
+
+    @property
+    def matched(self) -> np.ndarray:
+        """(K_matched,) images with a photo in the bundle."""
+        return np.flatnonzero(self.photo >= 0)
+
+    def as_dict(self) -> dict:
+        """BUNDLE.json 'colmap': the model, the images matched and not, the similarity and
+        its residual per image [m]."""
+        sim, m, matched = self.similarity, self.model, self.matched
+        return {"model": m.source, "camera_model": m.camera_model, "images": len(m.image_names), "matched": int(matched.size),
+                "unmatched": [m.image_names[k] for k in np.flatnonzero(self.photo < 0)],
+                "similarity": {"scale": float(sim.scale), "rotation": sim.rotation.tolist(),
+                               "translation_m": sim.translation.tolist(), "rms_m": sim.rms, "max_m": sim.max_residual,
+                               "max_image": m.image_names[matched[sim.worst]],
+                               "residuals_m": {m.image_names[k]: float(r) for k, r in zip(matched, sim.residual_norms)}}}
+
+    def summary(self) -> str:
+        sim, m = self.similarity, self.model
+        return (f"COLMAP {m.source}: {self.matched.size} of {len(m.image_names)} images on INS records; similarity scale "
+                f"{sim.scale:.6g}, residuals rms {sim.rms:.3f} m, max {sim.max_residual:.3f} m ({m.image_names[self.matched[sim.worst]]})")
+
+    def object_poses(self) -> tuple:
+        """(R (K, 3, 3), t (K, 3), points (P, 3)): the model taken to the tangent frame by the
+        similarity (C' = s·S·C + d, R' = R·Sᵀ, t' = −R'·C')."""
+        sim, m = self.similarity, self.model
+        rot = m.rotation @ sim.rotation.T
+        return rot, -np.einsum("nij,nj->ni", rot, sim.apply(m.centres)), sim.apply(m.points)
+
+    def write_adjusted(self, path, adjustment, frame, ellipsoid_name: str) -> None:
+        """The adjusted model (world = the tangent plane ``frame``, dgeo_world.json) from a
+        :class:`~dgeo_graph.estimate.bundle.integrated.BundleAdjustment`: adjusted poses and
+        points; images without an INS record and points the bundle left out (single rays)
+        taken over by the similarity."""
+        from dgeo_graph.conventions.tools import colmap_cam_from_world
+
+        rot, trans, points = self.object_poses()
+        k = self.matched
+        rot[k], trans[k] = colmap_cam_from_world(np.asarray(adjustment.image_from_object)[self.photo[k]],
+                                                 np.asarray(adjustment.projection_centres)[self.photo[k]])
+        where = {str(p): j for j, p in enumerate(adjustment.point_ids)}
+        for j, pid in enumerate(self.model.point_ids):
+            a = where.get(str(pid))
+            if a is not None and np.all(np.isfinite(adjustment.points[a])):
+                points[j] = adjustment.points[a]
+        write_colmap_model(path, self.model, rot, trans, points, world_json(frame, ellipsoid_name))

@@ -1,0 +1,306 @@
+"""COLMAP sparse models in and out of the integrated bundle (dgeo_graph.io.colmap_model,
+``dgeo bundle --colmap / --colmap-out``): camera models mapped or refused by name, images
+matched to INS records by file name or unique stem, tracks as the observations reader gives
+them; a simulated lab block exported as a model in an arbitrary similarity frame (rotated,
+scaled, shifted) gives the bundle of the same block given as observations (1e-6 noise-free,
+inside its noise band with noise); the written model reads back with the adjusted poses and
+points to 1e-9."""
+
+import json
+import os
+
+import numpy as np
+import pycolmap
+import pytest
+from scipy.spatial.transform import Rotation
+
+from dgeo_graph import cli
+from dgeo_graph.datasets.lab_images import write_lab_images_project
+from dgeo_graph.errors import InputError
+from dgeo_graph.georef.camera import Camera
+from dgeo_graph.io import colmap_model as cm
+from dgeo_graph.io.observations import read_observations
+from dgeo_graph.project import pipeline
+from dgeo_graph.project import bundle as B
+
+#: the SfM frame: object = SCALE * SFM_FROM... applied as X_o = s R X_s + t
+SCALE, SHIFT = 3.7, np.array([125.0, -48.0, 9.5])
+ROTATION = Rotation.from_rotvec([0.4, -1.1, 2.3]).as_matrix()
+
+
+def sfm_model(folder, sim, names=None, camera=None, camera_model=None) -> cm.ColmapModel:
+    """The simulated block as a COLMAP model (poses and points in the SfM frame X_s with
+    X_o = SCALE R X_s + SHIFT; the observations of the project's observations.csv)."""
+    obs = read_observations(os.path.join(folder, "observations.csv"))
+    photo_ids = list(sim.ins.ids)
+    rc, tc = sim.truth.cam_from_world
+    rot = rc @ ROTATION
+    trans = (np.einsum("nij,j->ni", rc, SHIFT) + tc) / SCALE
+    pids = sorted(set(map(str, obs.point_ids)), key=int)
+    where = {p: j for j, p in enumerate(sim.truth.point_ids)}
+    pts_o = np.array([sim.truth.points_object[where[p]] for p in pids])
+    pts_s = (pts_o - SHIFT) @ ROTATION / SCALE
+    obs_image = np.array([photo_ids.index(str(i)) for i in obs.image_ids])
+    obs_point = np.array([pids.index(str(p)) for p in obs.point_ids])
+    names = names or tuple(f"images/{p}.jpg" for p in photo_ids)
+    cam = camera or sim.camera
+    return cm.ColmapModel("<sim>", np.arange(1, len(photo_ids) + 1), tuple(names), rot, trans, 1, cam,
+                          camera_model or {"pinhole": "PINHOLE", "radial": "RADIAL", "opencv": "OPENCV"}[cam.model],
+                          np.array([int(p) for p in pids]), pts_s, obs_image, obs_point, obs.pixels)
+
+
+def write_sfm(folder, sim, out="sparse", **kwargs):
+    path = os.path.join(folder, out)
+    cm.write_colmap_model(path, sfm_model(folder, sim, **kwargs), *_poses(folder, sim, **kwargs), {"world": "sfm"})
+    return path
+
+
+def _poses(folder, sim, **kwargs):
+    m = sfm_model(folder, sim, **kwargs)
+    return m.rotation, m.translation, m.points
+
+
+def colmap_project(folder):
+    """The project file without observations and camera (the model has them)."""
+    text = open(os.path.join(folder, "project.toml")).read()
+    head, rest = text.split("[camera]", 1)
+    rest = rest[rest.index("[bundle]"):]
+    head = "\n".join(line for line in head.splitlines() if not line.startswith("observations"))
+    path = os.path.join(folder, "colmap.toml")
+    with open(path, "w") as fh:
+        fh.write(head + "\n" + rest)
+    return path
+
+
+@pytest.fixture(scope="module")
+def noise_free(tmp_path_factory):
+    folder = str(tmp_path_factory.mktemp("lab0"))
+    sim = write_lab_images_project(folder, seed=7, image_sigma_px=0.0, ins_sigma=(0.0, 0.0, 0.0), position_sigma=(0, 0, 0),
+                                   control_sigma=(0, 0, 0))
+    project = os.path.join(folder, "project.toml")
+    with open(project) as fh:
+        text = fh.read()
+    with open(project, "w") as fh:  # the GNSS weight that fixes the lever arm (noise-free files have no sigma columns)
+        fh.write("position_sigma = [0.002, 0.002, 0.002]\n" + text)
+    return folder, sim, write_sfm(folder, sim)
+
+
+@pytest.fixture(scope="module")
+def noisy(tmp_path_factory):
+    folder = str(tmp_path_factory.mktemp("lab1"))
+    sim = write_lab_images_project(folder, seed=11)
+    return folder, sim, write_sfm(folder, sim)
+
+
+def run_json(argv):
+    assert cli.main([str(a) for a in argv]) == 0
+    out = argv[argv.index("-o") + 1]
+    with open(out) as fh:
+        return json.load(fh)
+
+
+# --------------------------------------------------------------------------------------
+# reading: cameras, images, tracks
+# --------------------------------------------------------------------------------------
+
+
+def _tiny(tmp_path, model, params, text=False, fx_fy=None):
+    rec = pycolmap.Reconstruction()
+    cam = pycolmap.Camera.create_from_model_name(1, model, 1000.0, 640, 480)
+    if params is not None:
+        cam.params = params
+    rec.add_camera_with_trivial_rig(cam)
+    for k in range(2):
+        img = pycolmap.Image(name=f"{k}.jpg", keypoints=np.array([[100.5 + k, 200.25]]), camera_id=1, image_id=k + 1)
+        rec.add_image_with_trivial_frame(img, pycolmap.Rigid3d(pycolmap.Rotation3d(np.eye(3)), np.array([k, 0.0, 0.0])))
+    track = pycolmap.Track()
+    track.add_element(1, 0)
+    track.add_element(2, 0)
+    point = pycolmap.Point3D()
+    point.xyz, point.track = np.array([0.0, 0.0, 10.0]), track
+    rec.add_point3D_with_id(5, point)
+    folder = tmp_path / model / ("text" if text else "bin")
+    folder.mkdir(parents=True)
+    (rec.write_text if text else rec.write)(str(folder))
+    return folder
+
+
+@pytest.mark.parametrize("text", [False, True])
+@pytest.mark.parametrize(
+    "model, params, expected",
+    [
+        ("SIMPLE_PINHOLE", [900.0, 320.0, 240.0], Camera(640, 480, 900.0, 320.0, 240.0)),
+        ("PINHOLE", [900.0, 900.0, 321.0, 239.0], Camera(640, 480, 900.0, 321.0, 239.0)),
+        ("SIMPLE_RADIAL", [900.0, 320.0, 240.0, -0.05], Camera(640, 480, 900.0, 320.0, 240.0, "radial", k1=-0.05)),
+        ("RADIAL", [900.0, 320.0, 240.0, -0.05, 0.01], Camera(640, 480, 900.0, 320.0, 240.0, "radial", k1=-0.05, k2=0.01)),
+        ("OPENCV", [900.0, 900.0, 320.0, 240.0, -0.05, 0.01, 1e-4, -2e-4],
+         Camera(640, 480, 900.0, 320.0, 240.0, "opencv", k1=-0.05, k2=0.01, p1=1e-4, p2=-2e-4)),
+    ],
+)
+def test_camera_models_map_to_the_bundle_cameras(tmp_path, model, params, expected, text):
+    m = cm.read_colmap_model(_tiny(tmp_path, model, params, text))
+    assert m.camera == expected and m.camera_model == model
+    assert m.image_names == ("0.jpg", "1.jpg") and list(m.point_ids) == [5]
+    np.testing.assert_array_equal(m.pixels, [[100.5, 200.25], [101.5, 200.25]])  # COLMAP's pixels unchanged
+    np.testing.assert_allclose(m.centres, [[0, 0, 0], [-1, 0, 0]], atol=1e-15)
+    # and back: the writer's camera reads as the same Camera
+    assert cm.colmap_camera(m.camera, 1, model).params.tolist() == pytest.approx(params, rel=0, abs=0)
+
+
+@pytest.mark.parametrize("model, params, match", [
+    ("FULL_OPENCV", None, "FULL_OPENCV camera; the bundle takes SIMPLE_PINHOLE, PINHOLE"),
+    ("SIMPLE_RADIAL_FISHEYE", None, "SIMPLE_RADIAL_FISHEYE camera"),
+    ("PINHOLE", [900.0, 910.0, 320.0, 240.0], "fx = 900 and fy = 910"),
+])
+def test_other_cameras_are_refused_by_name(tmp_path, model, params, match):
+    with pytest.raises(InputError, match=match) as info:
+        cm.read_colmap_model(_tiny(tmp_path, model, params))
+    assert "\n" not in str(info.value)
+
+
+def test_a_folder_that_is_no_model_is_one_line(tmp_path):
+    with pytest.raises(InputError, match="no COLMAP model here"):
+        cm.read_colmap_model(tmp_path)
+    with pytest.raises(InputError, match="not a folder"):
+        cm.read_colmap_model(tmp_path / "missing")
+    (tmp_path / "cameras.bin").write_bytes(b"junk")
+    (tmp_path / "images.bin").write_bytes(b"junk")
+    (tmp_path / "points3D.bin").write_bytes(b"junk")
+    with pytest.raises(InputError, match="not readable") as info:
+        cm.read_colmap_model(tmp_path)
+    assert "\n" not in str(info.value)
+
+
+def test_images_match_by_file_name_or_unique_stem():
+    names = ("a/101.jpg", "b\\102.JPG", "103.jpg", "103.tif", "104.jpg", "x/105.png")
+    model = cm.ColmapModel("M", np.arange(6), names, np.zeros((6, 3, 3)), np.zeros((6, 3)), 1, Camera(10, 10, 10), "PINHOLE",
+                           np.zeros(0, int), np.zeros((0, 3)), np.zeros(0, int), np.zeros(0, int), np.zeros((0, 2)))
+    ins_ids = ("101", "102", "103", "104.jpg", "105.png", "999")
+    index = cm.match_images(model, ins_ids)
+    assert index.tolist() == [0, 1, -1, -1, 3, 4]  # 103 is the stem of two images: no match
+    message = cm.unmatched_message(model, index, "INS.csv")
+    assert message.startswith("M: 2 of 6 image(s) have no INS record in INS.csv") and "'103.jpg', '103.tif'" in message
+    same_stem = model.__class__(**{**model.__dict__, "image_names": ("a/101.jpg", "b/101.jpg", "c", "d", "e", "f")})
+    assert cm.match_images(same_stem, ins_ids).tolist()[:2] == [-1, -1]  # a stem of two images is no match
+    with pytest.raises(InputError, match="all match INS record '101.jpg'"):
+        cm.match_images(same_stem, ("101.jpg",))  # one file name in two folders
+
+
+def test_observations_are_those_of_the_observations_file(noise_free):
+    folder, sim, model_dir = noise_free
+    model = cm.read_colmap_model(model_dir)
+    index = cm.match_images(model, sim.ins.ids)
+    assert np.all(index >= 0)
+    rec = cm.observation_records(model, index, sim.ins.ids)
+    ref = read_observations(os.path.join(folder, "observations.csv"))
+    key = lambda o: sorted(zip(map(str, o.image_ids), map(str, o.point_ids), map(tuple, o.pixels)))  # noqa: E731
+    assert key(rec) == key(ref)
+    np.testing.assert_allclose(SCALE * model.points @ ROTATION.T + SHIFT,
+                               [sim.truth.points_object[list(sim.truth.point_ids).index(str(p))] for p in model.point_ids],
+                               atol=1e-9)
+
+
+# --------------------------------------------------------------------------------------
+# dgeo bundle --colmap: the same adjustment as the observations
+# --------------------------------------------------------------------------------------
+
+
+def _compare(folder, model_dir, tmp_path, extra=()):
+    ref = run_json(["bundle", os.path.join(folder, "project.toml"), "-o", tmp_path / "REF.json"])
+    got = run_json(["bundle", colmap_project(folder), "--colmap", model_dir, "-o", tmp_path / "COLMAP.json", *extra])
+    return ref, got
+
+
+def test_colmap_route_equals_the_observations_route_noise_free(noise_free, tmp_path):
+    folder, sim, model_dir = noise_free
+    ref, got = _compare(folder, model_dir, tmp_path)
+    np.testing.assert_allclose(got["misalignment_rad"], ref["misalignment_rad"], atol=1e-6 * 1e-3)
+    np.testing.assert_allclose(got["lever_arm_m"], ref["lever_arm_m"], atol=1e-6)
+    # the truth to the files' rounding (0.1 mm positions, 1e-9 deg angles): far inside sigma
+    assert np.all(np.abs(np.array(got["misalignment_rad"]) - sim.truth.misalignment) < 0.1 * np.radians(got["misalignment_std_deg"]))
+    sims = got["colmap"]["similarity"]
+    assert got["colmap"]["matched"] == len(sim.ins.ids) and got["colmap"]["unmatched"] == []
+    assert abs(sims["scale"] / SCALE - 1) < 1e-3  # the lever arm (not yet known) is all the misfit
+    angle = np.linalg.norm(Rotation.from_matrix(np.array(sims["rotation"]).T @ ROTATION).as_rotvec())
+    assert angle < 1e-3 and sims["max_m"] < 0.2 and set(sims["residuals_m"]) == {f"images/{p}.jpg" for p in sim.ins.ids}
+
+
+def test_colmap_route_is_inside_the_noise_band(noisy, tmp_path):
+    folder, sim, model_dir = noisy
+    ref, got = _compare(folder, model_dir, tmp_path)
+    se = np.radians(got["misalignment_std_deg"])
+    assert np.all(np.abs(np.array(got["misalignment_rad"]) - ref["misalignment_rad"]) < 0.05 * se)
+    assert np.all(np.abs(np.array(got["misalignment_rad"]) - sim.truth.misalignment) < 4.5 * se)
+    assert 0.7 < got["s0"] < 1.3 and got["converged"]
+
+
+def test_unmatched_images_are_left_out_or_refused(noisy, tmp_path, capsys):
+    folder, sim, _ = noisy
+    names = [f"images/{p}.jpg" for p in sim.ins.ids]
+    names[3] = "images/extra_3.jpg"
+    model_dir = write_sfm(folder, sim, out="renamed", names=names)
+    report = run_json(["bundle", colmap_project(folder), "--colmap", model_dir, "-o", tmp_path / "B.json"])
+    err = capsys.readouterr().err
+    assert "1 of 28 image(s) have no INS record" in err and "'images/extra_3.jpg'; left out of the bundle" in err
+    assert report["n_photos"] == 27 and report["colmap"]["unmatched"] == ["images/extra_3.jpg"]
+    out = tmp_path / "R.json"
+    assert cli.main(["bundle", colmap_project(folder), "--colmap", model_dir, "-o", str(out), "--require-all-ins"]) == 1
+    err = capsys.readouterr().err
+    assert err.startswith("dgeo: error: ") and len(err.strip().splitlines()) == 1 and "--require-all-ins" in err
+    assert not out.exists()
+
+
+def test_colmap_with_observations_is_refused(noisy, tmp_path, capsys):
+    folder, _, model_dir = noisy
+    out = tmp_path / "B.json"
+    assert cli.main(["bundle", os.path.join(folder, "project.toml"), "--colmap", model_dir, "-o", str(out)]) == 1
+    assert "not both" in capsys.readouterr().err and not out.exists()
+
+
+# --------------------------------------------------------------------------------------
+# --colmap-out: the adjusted model reads back
+# --------------------------------------------------------------------------------------
+
+
+def test_adjusted_model_round_trip(noisy, tmp_path):
+    folder, sim, model_dir = noisy
+    out = tmp_path / "adjusted"
+    settings = pipeline.settings_for(colmap_project(folder), "bundle", output=str(tmp_path / "B.json"), colmap=model_dir,
+                                     colmap_out=str(out))
+    run = B.bundle(settings)
+    adj = run.adjustment
+    rec = pycolmap.Reconstruction(str(out))
+    with open(out / "dgeo_world.json") as fh:
+        world = json.load(fh)
+    assert set(world) == {"world", "origin_lat_deg", "origin_lon_deg", "origin_height_m", "ellipsoid"}
+    assert world["world"] == "tangent plane ENU [m]"
+    np.testing.assert_allclose(np.radians([world["origin_lat_deg"], world["origin_lon_deg"]]),
+                               [run.block.frame.lat0, run.block.frame.lon0], atol=1e-15)
+    back = cm.read_colmap_model(out)
+    assert back.camera == sim.camera and back.image_names == tuple(f"images/{p}.jpg" for p in sim.ins.ids)
+    for k, pid in enumerate(sim.ins.ids):
+        j = adj.photo_ids.index(pid)
+        pose = rec.find_image_with_name(f"images/{pid}.jpg").cam_from_world()
+        np.testing.assert_allclose(pose.rotation.matrix(), np.diag([1.0, -1.0, -1.0]) @ adj.image_from_object[j], atol=1e-9)
+        np.testing.assert_allclose(back.centres[k], adj.projection_centres[j], atol=1e-9)
+    where = {p: j for j, p in enumerate(adj.point_ids)}
+    for j, pid in enumerate(back.point_ids):
+        np.testing.assert_allclose(back.points[j], adj.points[where[str(pid)]], atol=1e-9)
+    assert len(rec.points3D) == len(back.point_ids) and sum(len(p.track.elements) for p in rec.points3D.values()) == len(
+        read_observations(os.path.join(folder, "observations.csv")))
+    # a bundle of the adjusted model gives the same result
+    again = B.bundle(pipeline.settings_for(colmap_project(folder), "bundle", output=str(tmp_path / "B2.json"), colmap=str(out)))
+    np.testing.assert_allclose(again.adjustment.misalignment, adj.misalignment, atol=1e-9)
+    assert again.report["colmap"]["similarity"]["scale"] == pytest.approx(1.0, abs=1e-3)  # up to the lever arm
+
+
+def test_colmap_out_must_be_new_or_empty(noisy, tmp_path, capsys):
+    folder, _, model_dir = noisy
+    busy = tmp_path / "busy"
+    busy.mkdir()
+    (busy / "x").write_text("x")
+    out = tmp_path / "B.json"
+    assert cli.main(["bundle", colmap_project(folder), "--colmap", model_dir, "--colmap-out", str(busy), "-o", str(out)]) == 1
+    err = capsys.readouterr().err
+    assert "--colmap-out" in err or "busy: exists" in err
+    assert not out.exists()
