@@ -195,7 +195,7 @@ def write_points_table(path, ids, positions, position_columns, rays, sigma=None)
     """Intersected points: ``point_id``, the CRS's position columns, ``rays`` and, with
     ``sigma`` (P, 3) [m], ``sigma_x, sigma_y, sigma_z`` (object axes, from the image sigmas)."""
     columns = [("text", [str(i) for i in ids])]
-    columns += [("fixed", np.asarray(positions[:, j], float), 4) for j in range(3)]
+    columns += [("shortest", np.asarray(positions[:, j], float)) for j in range(3)]  # any CRS: degrees too
     columns += [("text", [str(int(r)) for r in rays])]
     header = ["point_id", *position_columns, "rays"]
     if sigma is not None:
