@@ -1,17 +1,19 @@
 """Big CSV tables fast: reading with pyarrow's multi-threaded C++ CSV reader, writing with
 numbers formatted by pyarrow's compute kernels, chunk by chunk.
 
-pyarrow rather than numpy's ``loadtxt``: on 1 M INS rows pyarrow reads every column as
-text in 0.2-0.3 s and converts the seven numbers in 0.15 s on two cores, where ``loadtxt``
-took 0.52 s for the numbers alone and 0.38 s more for the ids (one dtype per call, one
-thread, and no row of a bad cell).
+pyarrow rather than numpy's ``loadtxt``: on 1 M INS rows pyarrow read the ids as text
+and the seven numbers as float64 in 0.24 s on two cores, where ``loadtxt`` took 0.52 s for
+the numbers alone and 0.38 s more for the ids (one dtype per call, one thread, and no row
+of a bad cell). Writing, pyarrow's float-to-text cast gives repr's shortest digits (fixed
+up where repr differs) faster than choosing digits from integers in numpy.
 
 The reader serves only *plain* files and declines (returns None) everything else, which
 :mod:`dgeo_graph.io.tables` then reads with its exact line-by-line reader: so every
 message stays that reader's. Plain: UTF-8, a comma, semicolon or tab separator, no quote
 in the data rows, and every line after the header a data row of as many cells as the
-header (no blank lines, no short rows). Comment lines and rows whose cells are all blank
-are found afterwards (:func:`comment_rows`, and the tables' first error on a row, which
+header (no blank lines, no short rows). A column pyarrow cannot read as numbers is read
+again as text (its bad cell is then found by :func:`first_refused`). Comment lines and
+rows whose cells are all blank are found afterwards (:func:`comment_rows`, and the tables' first error on a row, which
 re-checks that row by the exact rules). A row with more cells than the header is located
 by a second, single-threaded read, so that its message comes without reading the file
 line by line.

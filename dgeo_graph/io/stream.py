@@ -34,8 +34,10 @@ try:
 except ImportError:  # pragma: no cover
     pa = pc = None
 
-#: bytes of the file read per chunk (about 400 000 rows of an INS file)
-CHUNK_BYTES = 1 << 25
+#: bytes of the file read per chunk (about 13 000 rows of an INS file; pyarrow reads some
+#: chunks ahead, so bigger chunks cost memory and gain no time: 1 M rows took 233 MB at 1 MiB,
+#: 312 MB at 4 MiB)
+CHUNK_BYTES = 1 << 20
 
 
 class _WholeFile(Exception):
