@@ -9,19 +9,19 @@ import numpy as np
 import pyproj
 import pytest
 
-from dgeo_graph.georef import chain
-from dgeo_graph.conventions import tools as tc
-from dgeo_graph.georef.origin import block_centre
 from dgeo_graph.cli import main as dgeo
+from dgeo_graph.conventions import tools as tc
+from dgeo_graph.datasets import PAPER_DIR, PAPER_ORIGIN
 from dgeo_graph.estimate.detect import AngleTable
 from dgeo_graph.estimate.detect import detect as detect_candidates
-from dgeo_graph.io.results import detection_json
-from dgeo_graph.project.detection import detect_files
 from dgeo_graph.geometry.crs import PositionCRS
 from dgeo_graph.geometry.frames import make_object_frame
+from dgeo_graph.georef import chain
+from dgeo_graph.georef.origin import block_centre
+from dgeo_graph.io.results import detection_json
+from dgeo_graph.project.detection import detect_files
 from dgeo_graph.records import InsRecords
 from dgeo_graph.units import from_rad
-from dgeo_graph.datasets import PAPER_DIR, PAPER_ORIGIN
 
 PAPER = str(PAPER_DIR)
 ORIGIN = PAPER_ORIGIN
@@ -33,9 +33,12 @@ def detect(*args, **kwargs):
     """DETECT.json's dict of the detection (the estimator's result through its writer)."""
     return detection_json(detect_candidates(*args, **kwargs))
 
-def simulate_block(rng, system, frame, crs, lat0_deg, lon0_deg, extent_m, *, ins_unit="deg", photo_unit="gon", pitch_deg=0.0, spread_deg=3.0, n_strips=4, per_strip=8, height=800.0):
-    """An aerial block: strips flown at headings 30 and 210 deg, roll and pitch varying by
-    +-spread_deg, INS noise 0.005/0.005/0.02 deg, photo noise 0.003 gon; truth misalignment TRUE_E."""
+def simulate_block(rng, system, frame, crs, lat0_deg, lon0_deg, extent_m, *, ins_unit="deg", photo_unit="gon", pitch_deg=0.0, spread_deg=3.0, n_strips=4, per_strip=8, height=800.0, headings=(30.0, 210.0), heading_jitter_deg=3.0, wrap_heading=False):
+    """An aerial block: strips flown at ``headings`` (alternating; default 30 and 210 deg, each
+    photo within +-heading_jitter_deg of its strip's), roll
+    and pitch varying by +-spread_deg, INS noise 0.005/0.005/0.02 deg, photo noise 0.003 gon;
+    truth misalignment TRUE_E. The photo angles are wrapped to a half turn either way; the
+    INS heading too with ``wrap_heading`` (else 0 .. 360 deg)."""
     pcrs = PositionCRS.from_user(crs)
     n = n_strips * per_strip
     geod = pyproj.Geod(ellps="WGS84")
@@ -45,7 +48,7 @@ def simulate_block(rng, system, frame, crs, lat0_deg, lon0_deg, extent_m, *, ins
     lon2, lat2, _ = geod.fwd(lon1, lat1, np.full(n, 120.0), across)
     lat, lon, h = np.radians(lat2), np.radians(lon2), height + rng.uniform(-20, 20, n)
     positions = np.stack(pcrs.positions_from_geodetic(lat, lon, h), axis=-1)
-    heading = np.radians(np.where(np.repeat(np.arange(n_strips) % 2, per_strip) == 0, 30.0, 210.0) + rng.uniform(-3, 3, n))
+    heading = np.radians(np.where(np.repeat(np.arange(n_strips) % 2, per_strip) == 0, headings[0], headings[1]) + rng.uniform(-heading_jitter_deg, heading_jitter_deg, n))
     roll = np.radians(rng.uniform(-spread_deg, spread_deg, n))
     pitch = np.radians(pitch_deg + rng.uniform(-spread_deg, spread_deg, n))
     ids = tuple(f"P{k:03d}" for k in range(n))
@@ -58,6 +61,8 @@ def simulate_block(rng, system, frame, crs, lat0_deg, lon0_deg, extent_m, *, ins
     m = conv.image_from_body @ chain.misalignment_matrix(TRUE_E, "exact") @ chain.body_from_object(roll, pitch, heading, object_frame.object_from_nav(lat, lon))
     photo = np.stack(conv.angles(m), -1) + rng.standard_normal((n, 3)) * np.radians(0.0027)
     ins_obs = np.stack([roll, pitch, heading], -1) + rng.standard_normal((n, 3)) * np.radians([0.005, 0.005, 0.02])
+    if wrap_heading:
+        ins_obs[:, 2] = np.angle(np.exp(1j * ins_obs[:, 2]))
     raw_ins = from_rad(ins_obs, ins_unit)
     raw_photo = from_rad(np.angle(np.exp(1j * photo)), photo_unit)
     return ins_true, AngleTable(ids, raw_photo, "<simulated>"), raw_ins
@@ -213,3 +218,62 @@ def test_a_crs_with_west_south_axes_is_detected_without_grid_candidates():
     best = report["best"]
     assert (best["system"], best["frame"]) == ("bluh", "tangent") and report["fits"] is True
     assert "grid frame not tried" in report["verdict"] and "EPSG:22275" in report["verdict"]
+
+
+UNIT_PAIRS = [(i, p) for i in ("deg", "gon", "rad") for p in ("deg", "gon", "rad")]
+
+
+def _unit_case(system, ins_unit, photo_unit, **geometry):
+    frame = "local-level" if system == "ypr" else "tangent"
+    rng = np.random.default_rng(zlib.crc32(f"units/{system}/{ins_unit}/{photo_unit}/{sorted(geometry.items())}".encode()))
+    ins, photo, raw_ins = simulate_block(rng, system, frame, "EPSG:4979", 50.0, 10.0, 2000.0, ins_unit=ins_unit, photo_unit=photo_unit, wrap_heading=True, **geometry)
+    # the true system only (the unit readings compete within it; CASES above run every system)
+    return detect_candidates(ins, photo, raw_ins, systems=(system,))
+
+
+@pytest.mark.parametrize("system", ["bluh", "ypr"])
+@pytest.mark.parametrize("ins_unit, photo_unit", UNIT_PAIRS)
+def test_the_true_units_win_in_every_pair_with_noise(system, ins_unit, photo_unit):
+    """Defect 7: every pair of INS and photo units, realistic noise (INS 0.005/0.005/0.02 deg,
+    photos 0.003 gon), the INS heading wrapped like the photo angles (a half turn either
+    way): the true pair wins with the true misalignment. Before, residuals were compared in
+    radians, so a reading in a smaller unit won by shrinking them: ypr in degrees came out
+    as gon/gon with 0.9 x the misalignment, ypr in rad as gon/gon with 1/64 of it.
+
+    On strips flown at 30 and 210 deg every pair is told apart but one: ypr read in gon on
+    both sides against degrees on both sides leaves residuals of the raw numbers within
+    about 2 % of each other (yaw, pitch, roll and heading, roll, pitch are the same numbers
+    up to the misalignment, so the scale cancels but for second-order terms): the data
+    cannot tell them apart, and ``ambiguous`` says so; its tools write degrees, and degrees
+    on both sides win. On strips flown north and south (headings within 1 deg of 0 and
+    180) a wrong unit's wrap point (+-200 instead of +-180) falls between INS heading and
+    yaw for some photos, and every pair wins by far."""
+    for geometry in ({}, {"headings": (0.0, 180.0), "heading_jitter_deg": 1.0}):
+        d = _unit_case(system, ins_unit, photo_unit, **geometry)
+        best = d.best
+        if (system, ins_unit, photo_unit, geometry) == ("ypr", "gon", "gon", {}):  # the one pair the data cannot tell
+            gon = next(c for c in d.candidates if (c.ins_angle_unit, c.photo_angle_unit, c.ins_variant) == ("gon", "gon", "as-given"))
+            assert d.ambiguous and (best.ins_angle_unit, best.photo_angle_unit) == ("deg", "deg")  # the tools' unit
+            assert abs(best.score / gon.score - 1) < 0.02
+            np.testing.assert_allclose(best.misalignment, gon.misalignment * 200 / 180, rtol=0.01)
+            continue
+        assert (best.ins_angle_unit, best.photo_angle_unit, best.ins_variant, best.mount_deg) == (ins_unit, photo_unit, "as-given", 0), geometry
+        np.testing.assert_allclose(np.degrees(best.misalignment), np.degrees(TRUE_E), atol=0.02)
+        assert best.residual_level < 5 * np.radians(0.02)  # at the injected noise, in radians
+        if (system, geometry) == ("ypr", {}) and ins_unit == photo_unit and ins_unit != "rad":
+            assert d.ambiguous  # degrees against gon on both sides: see the docstring
+        else:
+            assert not d.ambiguous and d.margin > 1.5, (geometry, d.margin)
+
+
+def test_a_unit_reading_cannot_win_by_shrinking_the_residuals():
+    """The score is the residual level in the raw numbers: the same data read in degrees and
+    in gon on both sides (ypr, the issue's case) have levels 0.9 apart in radians and
+    scores within 2 %, a tie the usual unit (degrees) decides, with the true misalignment."""
+    d = _unit_case("ypr", "deg", "deg")
+    gon = next(c for c in d.candidates if (c.ins_angle_unit, c.photo_angle_unit, c.ins_variant) == ("gon", "gon", "as-given"))
+    assert (d.best.ins_angle_unit, d.best.photo_angle_unit) == ("deg", "deg") and d.ambiguous
+    assert gon.residual_level < 0.95 * d.best.residual_level  # in radians the gon reading is lower
+    assert abs(gon.score / d.best.score - 1) < 0.02
+    np.testing.assert_allclose(gon.misalignment, 0.9 * d.best.misalignment, rtol=0.01)
+    np.testing.assert_allclose(np.degrees(d.best.misalignment), np.degrees(TRUE_E), atol=0.02)

@@ -27,19 +27,31 @@ Candidates (all combinations; implausible units are skipped)
 Ranking and verdicts
 --------------------
 The residual level = RMS of the three per-angle residual standard deviations of the
-linear fit (paper Table 5 style). Candidates whose levels lie within :data:`TIE_FACTOR` of
-the lowest cannot be separated by the residuals; among them the plainest reading wins
-(INS angles as given and the convention's own camera mounting before any variant), then
-the one with the smallest misalignment (a boresight is a small mounting error, paper §5:
-"normally < 3 deg"), and that choice is reported. ``fits`` is true when the winner's level
+linear fit (paper Table 5 style) [rad]. Candidates are compared by their *score*, the level
+in one unit whatever the candidate's unit reading (:func:`unit_scale`): the residuals of the
+raw numbers, i.e. the level divided by the scale the candidate's units apply to them.
+Reading degrees as gon multiplies every angle, its noise and so its residuals by 0.9, rad as
+gon by 1/64: compared in radians such a reading would win by shrinking the noise; compared
+in the raw numbers it cannot, and only the true units leave no systematic residual.
+Candidates whose scores lie within :data:`TIE_FACTOR` of the lowest cannot be separated by
+the residuals; among them the plainest reading wins (INS angles as given and the
+convention's own camera mounting before any variant), then the one with the smallest
+misalignment (a boresight is a small mounting error, paper §5: "normally < 3 deg"; sizes
+compared in the raw numbers too), and among sizes within TIE_FACTOR of each other the usual
+units (:attr:`Candidate.usual_units`: INS in degrees, BLUH/PATB photos in gon, the tools'
+in degrees), then the lower score; that choice is reported. ``fits`` is true when the winner's level
 is at most :data:`FIT_MULTIPLE` times the plausible noise ``noise`` (default
-:data:`PLAUSIBLE_NOISE`); ``ambiguous`` is true when the runner-up's level is within
+:data:`PLAUSIBLE_NOISE`); ``ambiguous`` is true when the runner-up's score is within
 :data:`AMBIGUITY_FACTOR` of the winner's -- the data cannot tell those two apart (e.g.
 tangent plane and grid on a small block flown level: the convergence is then an almost
 constant rotation that the misalignment absorbs; or, on nearly level photos, two Euler
 sequences of the same image axes, such as BLUH and omega-phi-kappa with the camera turned
-90 deg, which differ only to second order in the tilts). Roll and pitch that vary by
-degrees between photos, and strips flown in opposite directions, separate such pairs.
+90 deg, which differ only to second order in the tilts; or yaw/pitch/roll read in degrees
+on both sides against gon on both sides, when the photos' yaw and the INS heading are the
+same numbers up to a small misalignment: the scale then cancels but for second-order
+terms). Roll and pitch that vary by degrees between photos, and strips flown in opposite
+directions, separate such pairs; so do headings near +-180 deg, where a wrong unit's wrap
+point (+-200) falls elsewhere.
 """
 
 from __future__ import annotations
@@ -82,6 +94,10 @@ AMBIGUITY_FACTOR = 1.5
 TIE_FACTOR = 1.05
 #: absolute slack of a tie [rad] (1e-15 gon: noise-free data have a lowest level of 0)
 _TIE_SLACK = float(to_rad(1e-15, "gon"))
+#: the photogrammetric systems whose angles are usually written in gon (the paper's); the
+#: tools' conventions write degrees
+_GON_SYSTEMS = ("bluh", "patb")
+_DEG_SCALE = math.pi / 180  # unit_scale("deg", "deg"): the slack in raw numbers of about that size
 
 
 @dataclass(frozen=True)
@@ -124,6 +140,30 @@ class Candidate:
         return math.inf if self.misalignment is None else float(np.linalg.norm(self.misalignment))
 
     @property
+    def scale(self) -> float:
+        """:func:`unit_scale` of this candidate's units."""
+        return unit_scale(self.ins_angle_unit, self.photo_angle_unit)
+
+    @property
+    def score(self) -> float:
+        """The residual level in the raw numbers' units (level / scale; inf when the fit
+        failed): what candidates are ranked by (module docstring)."""
+        return self.residual_level / self.scale
+
+    @property
+    def usual_units(self) -> int:
+        """How many of the two units are the ones the files are usually written in: degrees
+        for INS angles; gon for BLUH and PATB photo angles, degrees for the others (the
+        tools' yaw/pitch/roll and omega/phi/kappa). Decides only between readings that the
+        residuals cannot tell apart (module docstring)."""
+        return (self.ins_angle_unit == "deg") + (self.photo_angle_unit == ("gon" if self.system in _GON_SYSTEMS else "deg"))
+
+    @property
+    def raw_size(self) -> float:
+        """|e| in the raw numbers' units (size / scale), for tie-breaking."""
+        return self.size / self.scale
+
+    @property
     def plainness(self) -> int:
         """How many departures from the plainest reading (INS as given, convention's mount)."""
         return (self.ins_variant != "as-given") + (self.mount_deg != 0)
@@ -157,11 +197,20 @@ class Detection:
 
     @property
     def margin(self) -> float | None:
-        """Runner-up's level / best's (None when undefined)."""
+        """Runner-up's score / best's (None when undefined): the levels compared in one unit."""
         runner = self.runner_up
-        if runner is not None and math.isfinite(runner.residual_level) and self.best.residual_level > 0:
-            return runner.residual_level / self.best.residual_level
+        if runner is not None and math.isfinite(runner.score) and self.best.score > 0:
+            return runner.score / self.best.score
         return None
+
+
+def unit_scale(ins_unit: str, photo_unit: str) -> float:
+    """The scale [rad per raw number] a reading of the INS numbers in ``ins_unit`` and the
+    photo numbers in ``photo_unit`` applies to the data: the RMS of the two units' sizes in
+    radians (a residual mixes a photo angle and INS angles). Reading the numbers in a unit
+    k times smaller shrinks the noise, and so the residuals, by k: residuals divided by this
+    scale are those of the raw numbers, the same quantity for every candidate."""
+    return math.sqrt(0.5 * (float(to_rad(1.0, ins_unit)) ** 2 + float(to_rad(1.0, photo_unit)) ** 2))
 
 
 def plausible_units(values) -> list:
@@ -250,15 +299,24 @@ def _candidates(bases: dict, jobs, raw_ins, raw_photo, ins_units, photo_units) -
 
 
 def _rank(candidates) -> tuple:
-    """(ranked candidates, how many tie with the lowest level): by level, the tied ones by
-    plainness, then size (module docstring)."""
-    candidates = sorted(candidates, key=lambda c: (c.residual_level, c.size))
-    lowest = candidates[0].residual_level
-    limit = lowest * TIE_FACTOR + _TIE_SLACK
-    tied = [c for c in candidates if c.residual_level <= limit]
-    rest = [c for c in candidates if not (c.residual_level <= limit)]
-    tied.sort(key=lambda c: (c.plainness, c.size, c.residual_level))
-    return tied + rest, len(tied)
+    """(ranked candidates, how many tie with the lowest score): by score, the tied ones by
+    plainness, then raw size, sizes within TIE_FACTOR of the smallest left decided by the
+    usual units, then the score (module docstring)."""
+    candidates = sorted(candidates, key=lambda c: (c.score, c.raw_size))
+    lowest = candidates[0].score
+    limit = lowest * TIE_FACTOR + _TIE_SLACK / _DEG_SCALE
+    tied = [c for c in candidates if c.score <= limit]
+    rest = [c for c in candidates if not (c.score <= limit)]
+    ordered = []
+    while tied:  # a handful of candidates: pick the next one by the rules above
+        plain = min(c.plainness for c in tied)
+        group = [c for c in tied if c.plainness == plain]
+        smallest = min(c.raw_size for c in group)
+        close = [c for c in group if c.raw_size <= smallest * TIE_FACTOR or c.raw_size == smallest]
+        pick = min(close, key=lambda c: (-c.usual_units, c.score, c.raw_size))
+        ordered.append(pick)
+        tied.remove(pick)
+    return ordered + rest, len(ordered)
 
 
 def detect(
@@ -300,7 +358,7 @@ def detect(
     best = ranked[0]
     runner = ranked[1] if len(ranked) > 1 else None
     fits = bool(math.isfinite(best.residual_level) and best.residual_level <= FIT_MULTIPLE * noise)
-    ambiguous = bool(runner is not None and math.isfinite(runner.residual_level) and runner.residual_level <= AMBIGUITY_FACTOR * max(best.residual_level, 1e-300))
+    ambiguous = bool(runner is not None and math.isfinite(runner.score) and runner.score <= AMBIGUITY_FACTOR * max(best.score, 1e-300))
     for i in range(min(2, len(ranked))):  # the tools that read their angles this way: best and runner-up
         ranked[i] = dataclasses.replace(ranked[i], tools=tuple(tools_of(ranked[i].system, ranked[i].frame, ins.position_crs)))
     return Detection(tuple(ranked), n_tied, fits, ambiguous, float(noise), int(len(bases["tangent"])), skipped_grid)
