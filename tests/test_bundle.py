@@ -145,23 +145,32 @@ def test_cost_and_marginals_equal_gtsam_on_the_lab_block():
     np.testing.assert_allclose(np.diag(normal.global_covariance()), np.diag(theirs), rtol=1e-6)
 
 
-def test_redundancy_numbers_equal_the_dense_hat_matrix():
-    """Q_vv·P from the Schur structure = I − J (JᵀJ)⁻¹ Jᵀ of the whole (dense) system, and all
-    redundancy numbers (images + priors) sum to the redundancy."""
-    sim, prob, graph, (cams, pts, glob), info = _solved_lab(seed=2)
+@pytest.mark.parametrize("control_sigma", [None, (0.0, 0.0, 0.0)])
+def test_redundancy_numbers_equal_the_dense_hat_matrix(control_sigma):
+    """Q_vv·P from the Schur structure = I − J (JᵀJ)⁻¹ Jᵀ of the whole (dense) system, for
+    observations of tie, weighted and fixed control points, and all redundancy numbers (images +
+    priors) sum to the redundancy."""
+    sim = simulate_lab_images(np.random.default_rng(2))
+    prob = problem_from_sim(sim, control_sigma=control_sigma)
+    res = adjust_bundle(prob)
+    graph = integrated._Graph(prob, start_values(prob))
+    cams, pts, glob, _ = integrated._solve(graph, prob, BundleOptions())
     normal = NormalSystem(graph.model, graph.observed().T, cams, pts, glob, graph.priors)
-    normal.check_points(list(prob.point_ids))
-    normal.check_determinacy(str)
-    rows = np.flatnonzero(~graph.is_pseudo)
-    h = normal.hat_blocks(rows, np.zeros(0, dtype=np.int64))
     j = np.hstack([normal.j_r.toarray(), normal.j_p.toarray()])
     hat = j @ np.linalg.solve(j.T @ j, j.T)
-    dense = np.stack([hat[np.ix_([2 * k, 2 * k + 1], [2 * k, 2 * k + 1])] for k in rows])
-    np.testing.assert_allclose(h, dense, rtol=0, atol=1e-9)
-    res = adjust_bundle(prob)
+    rows = np.flatnonzero(~graph.is_pseudo)
+    first = {int(graph.obs_of_row[k]): 2 * k for k in rows}
+    if graph.fixed is not None:
+        start = normal.prior_slices[-1][0]
+        first.update({int(o): start + 2 * k for k, o in enumerate(graph.sv.fixed_obs)})
+    order = sorted(first)
+    dense = np.array([[1 - hat[first[o], first[o]], 1 - hat[first[o] + 1, first[o] + 1]] for o in order])
+    assert len(order) == res.n_observations
+    np.testing.assert_allclose(res.redundancy_numbers, dense, rtol=0, atol=1e-9)
+    w = normal.residuals[[first[o] + c for o in order for c in (0, 1)]].reshape(-1, 2) / np.sqrt(dense)
+    np.testing.assert_allclose(res.normalised_residuals, w, rtol=1e-6, atol=1e-9)
     padding = np.count_nonzero(~j.any(axis=1))  # the zero second row of each control point's z pseudo-observation
     assert np.trace(np.eye(len(hat)) - hat) - padding == pytest.approx(res.redundancy, abs=1e-6)
-    assert res.normalised_residuals.shape == (res.n_observations, 2)
 
 
 # ---- with noise -------------------------------------------------------------------------------
@@ -301,6 +310,9 @@ def test_snooping_flags_a_blunder_and_the_robust_kernel_resists_it():
     assert np.linalg.norm(robust.misalignment - clean.misalignment) < 0.25 * np.linalg.norm(ls.misalignment - clean.misalignment)
     cauchy = adjust_bundle(BundleProblem(**{**bad.__dict__, "robust": "cauchy"}))
     assert np.linalg.norm(cauchy.misalignment - clean.misalignment) < 0.25 * np.linalg.norm(ls.misalignment - clean.misalignment)
+    for r in (robust, cauchy):  # residuals at the robust estimate, least-squares cofactors: the blunder stands out
+        top = max(r.blunders, key=lambda b: abs(b["w"]))
+        assert (top["image_id"], top["point_id"]) == (worst["image_id"], worst["point_id"]) and abs(top["w"]) > abs(worst["w"])
 
 
 def test_check_points_are_intersected_not_adjusted():
@@ -371,3 +383,10 @@ def test_unknown_estimate_is_refused():
     with pytest.raises(DataError, match="cannot estimate") as exc:
         adjust_bundle(problem_from_sim(sim, estimate=("misalignment", "focal")))
     assert exc.value.key == "estimate"
+
+
+def test_unknown_robust_kernel_is_refused():
+    sim = simulate_lab_images(np.random.default_rng(56))
+    with pytest.raises(DataError, match="unknown robust kernel") as exc:
+        adjust_bundle(problem_from_sim(sim, robust="tukey"))
+    assert exc.value.key == "robust"

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import numpy as np
 import scipy.linalg
+import scipy.linalg.lapack
 import scipy.sparse
 import scipy.sparse.linalg
 
@@ -167,26 +168,41 @@ class NormalSystem:
 
     def q_rr(self):
         """Q_rr = S⁻¹ dense (size ≤ DENSE_LIMIT)."""
-        if self._dense_scaled is None:
-            q = self.solve(np.eye(self.size))
-            return 0.5 * (q + q.T)
+        if self._dense_scaled is None:  # LAPACK potrf + potri of D·S·D (SuperLU's n solves were 8× slower)
+            d = self._d
+            scaled = (d[:, None] * self.s.toarray()) * d[None, :]
+            chol, info = scipy.linalg.lapack.dpotrf(scaled, lower=1)
+            inv, info2 = scipy.linalg.lapack.dpotri(chol, lower=1)
+            if info or info2:
+                raise EstimationError("the normal matrix is not positive definite at the solution")
+            inv = np.tril(inv) + np.tril(inv, -1).T
+            return d[:, None] * inv * d[None, :]
         w, vec, d = self._dense_scaled
         return (d[:, None] * vec) @ ((vec.T * d[None, :]) / w[:, None])
 
-    def hat_blocks(self, obs_rows, prior_rows):
+    def hat_blocks(self, obs_rows, prior_rows, group):
         """H_j (K, 2, 2) for model rows ``obs_rows`` (indices into the N observations) and for
-        2-row prior entries starting at J_r rows ``prior_rows`` (no point part)."""
+        2-row prior entries starting at J_r rows ``prior_rows`` (no point part).
+
+        ``group`` (K,): a key per entry (the point); the entries of one key share the reduced
+        columns their rows touch (the cameras seeing the point and the globals), so each
+        group needs only that sub-block of Q_rr: a_j·Q·a_jᵀ costs (6k + dg)² per observation,
+        not size²."""
         q = self.q_rr()
         n_obs = len(obs_rows)
         rows = np.concatenate([np.stack([2 * obs_rows, 2 * obs_rows + 1], 1).ravel(),
                                np.stack([prior_rows, prior_rows + 1], 1).ravel()])
+        a = (self.j_r[rows] - self.j_p[rows] @ self.g).tocsr()
+        a.eliminate_zeros()
         k = len(rows) // 2
         h = np.empty((k, 2, 2))
-        chunk = max(2, int(2e7 // max(self.size, 1)) // 2 * 2)  # rows per chunk: ~160 MB of dense rows
-        for lo in range(0, 2 * k, chunk):
-            sel = rows[lo:lo + chunk]
-            a = (self.j_r[sel] - self.j_p[sel] @ self.g).toarray().reshape(-1, 2, self.size)
-            h[lo // 2:lo // 2 + len(a)] = np.einsum("kis,kjs->kij", a @ q, a)
+        order = np.argsort(group, kind="stable")
+        bounds = np.flatnonzero(np.diff(np.asarray(group)[order])) + 1
+        for members in np.split(order, bounds):
+            sub = a[np.stack([2 * members, 2 * members + 1], 1).ravel()]
+            cols = np.unique(sub.indices)
+            dense = sub[:, cols].toarray().reshape(len(members), 2, len(cols))
+            h[members] = np.einsum("kis,st,kjt->kij", dense, q[np.ix_(cols, cols)], dense)
         e = self.e[obs_rows]
         h[:n_obs] += e @ self.v_inv[self.point_index[obs_rows]] @ np.swapaxes(e, 1, 2)
         return h

@@ -273,6 +273,10 @@ def adjust_bundle(problem: BundleProblem, options: BundleOptions = BundleOptions
     if unknown:
         raise DataError(f"cannot estimate {', '.join(sorted(unknown))}; choose from {', '.join(sorted(ESTIMABLE))}",
                         key="estimate")
+    if problem.robust not in (None, "huber", "cauchy"):
+        raise DataError(f"unknown robust kernel {problem.robust!r}; expected huber or cauchy", key="robust")
+    if problem.robust_threshold is not None and not problem.robust_threshold > 0:
+        raise DataError(f"the robust threshold must be positive, not {problem.robust_threshold!r}", key="robust_threshold")
     with blas_threads(1):  # idle OpenBLAS workers steal the core from the element-wise work (see _blas)
         return _adjust(problem, options)
 
@@ -288,7 +292,15 @@ def _adjust(problem, options):
     normal = NormalSystem(graph.model, graph.observed().T, cams, pts, glob, graph.priors)
     normal.check_points(point_names)
     normal.check_determinacy(lambda col: graph.variable_name(problem, col))
-    return _result(problem, options, graph, normal, cams, pts, glob, info)
+    snoop = normal
+    if problem.robust and options.snooping:
+        # residuals at the robust estimate, cofactors of least squares (as the angle-level
+        # snooping): a down-weighted blunder then stands out
+        graph.set_weights(np.ones(len(sv.var_obs) + len(sv.fixed_obs)))
+        snoop = NormalSystem(graph.model, graph.observed().T, cams, pts, glob, graph.priors)
+        snoop.check_points(point_names)
+        snoop.check_determinacy(lambda col: graph.variable_name(problem, col))
+    return _result(problem, options, graph, (normal, snoop), cams, pts, glob, info)
 
 
 def _calibration(sv, glob, q_gg, m, fixed_e):
@@ -307,8 +319,9 @@ def _calibration(sv, glob, q_gg, m, fixed_e):
     return e, full[3:], cov
 
 
-def _result(problem, options, graph, normal, cams, pts, glob, info):
+def _result(problem, options, graph, normals, cams, pts, glob, info):
     sv = graph.sv
+    normal, snoop = normals
     warnings = list(sv.warnings)
     e, lever, cov = _calibration(sv, glob, normal.global_covariance(), sv.m, problem.misalignment)
     chi2 = float(2.0 * info["cost"])
@@ -330,7 +343,7 @@ def _result(problem, options, graph, normal, cams, pts, glob, info):
     pix = project(world_to_camera(xyz[problem.obs_point[used]], cam_rot[problem.obs_image[used]],
                                   cam_t[problem.obs_image[used]]), problem.camera)
     rms = float(np.sqrt(np.mean((pix - problem.pixels[used]) ** 2)))
-    w_norm, r_num, blunders = _snooping(problem, options, graph, normal, used, warnings)
+    w_norm, r_num, blunders = _snooping(problem, options, graph, snoop, used, warnings)
     checks = _check_points(problem, sv, cam_rot, cam_t, xyz, warnings)
     return BundleAdjustment(
         misalignment=e, misalignment_cov=cov[:3, :3], lever_arm=lever, lever_arm_cov=cov[3:, 3:], cross_cov=cov[:3, 3:],
@@ -358,7 +371,8 @@ def _snooping(problem, options, graph, normal, used, warnings):
     if graph.fixed is not None:
         start = [s for s in normal.prior_slices if s[2] == 2][-1][0]
         fixed_rows = start + 2 * np.arange(len(graph.sv.fixed_obs))
-    h = normal.hat_blocks(model_rows, fixed_rows)
+    group = np.concatenate([graph.model.point_index[model_rows], -1 - problem.obs_point[graph.sv.fixed_obs]])
+    h = normal.hat_blocks(model_rows, fixed_rows, group)
     resid = np.concatenate([normal.residuals_obs[model_rows], normal.residuals[fixed_rows[:, None] + np.arange(2)]
                             if len(fixed_rows) else np.zeros((0, 2))])
     r_num = 1.0 - np.einsum("kii->ki", h)
