@@ -6,7 +6,7 @@ Prints one JSON line: ``projects``, ``serial_s``, ``pool2_s``, ``dask2_s``,
 ``speedup_pool2``, ``speedup_dask2`` (serial / parallel), ``overhead_ms`` (the runner's cost
 per project on 1 worker beyond the pipeline's own work, measured on trivial 3-photo
 projects: batch wall time minus the same pipeline calls made directly in a loop, divided
-by the number of projects), and the project size and method. Each mode writes into a
+by the number of projects; the least of 3 alternated runs of each), and the project size and method. Each mode writes into a
 fresh output folder (nothing skipped); the pool's start (fork server, imports) and the
 Dask workers' first imports are inside the timings, the Dask cluster's own start is not
 (a user's cluster is running before a batch is sent to it). The projects are the lab
@@ -31,6 +31,7 @@ from dgeo_graph.project import pipeline
 
 SEED = 20011001
 MISALIGNMENT_DEG = (0.5120, -0.3870, 1.2040)
+REPEATS = 3
 
 
 def make_projects(root: str, n: int, *, n_strips: int, per_strip: int, method: str) -> list:
@@ -65,13 +66,16 @@ def overhead_ms(root: str, n: int) -> float:
     paths = make_projects(os.path.join(root, "trivial"), n, n_strips=1, per_strip=3, method="linear")
     for p in paths[:3]:  # warm caches (pyproj) for both measurements
         pipeline.calibrate(pipeline.settings_for(p, "calibrate"))
-    t0 = time.perf_counter()
-    for k, p in enumerate(paths):
-        pipeline.calibrate(pipeline.settings_for(p, "calibrate", output=os.path.join(root, f"direct{k}.json")))
-    direct = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    batch.run(paths, workers=1, out_dir=os.path.join(root, "trivial_out"))
-    return (time.perf_counter() - t0 - direct) / n * 1e3
+    direct, runner = [], []
+    for repeat in range(REPEATS):  # alternated, the least of each: a busy machine's noise is one-sided
+        t0 = time.perf_counter()
+        for k, p in enumerate(paths):
+            pipeline.calibrate(pipeline.settings_for(p, "calibrate", output=os.path.join(root, f"direct{k}.json")))
+        direct.append(time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        batch.run(paths, workers=1, out_dir=os.path.join(root, f"trivial_out{repeat}"))
+        runner.append(time.perf_counter() - t0)
+    return (min(runner) - min(direct)) / n * 1e3
 
 
 def main() -> None:

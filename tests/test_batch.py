@@ -231,7 +231,7 @@ def test_interrupt_keeps_finished_projects(tmp_path):
 
 
 def test_ctrl_c_on_the_command_line_with_a_pool(tmp_path):
-    root = make_projects(str(tmp_path / "p"), n=24, broken=False, method="nonlinear")
+    root = make_projects(str(tmp_path / "p"), n=40, broken=False, method="nonlinear")
     out, log = str(tmp_path / "out"), str(tmp_path / "log.jsonl")
     proc = subprocess.Popen([sys.executable, "-m", "dgeo_graph", "batch", root, "-o", out, "--workers", "2", "--log-json", log],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -246,7 +246,7 @@ def test_ctrl_c_on_the_command_line_with_a_pool(tmp_path):
     assert "Traceback" not in stderr and "interrupted (Ctrl-C)" in stderr
     _, rows = read_summary(out)
     folders = sorted(e for e in os.listdir(out) if os.path.isdir(os.path.join(out, e)))
-    assert 1 <= len(rows) < 24 and len(folders) == len(rows) and hidden_leftovers(out) == []
+    assert 1 <= len(rows) < 40 and len(folders) == len(rows) and hidden_leftovers(out) == []
     assert all(sorted(os.listdir(os.path.join(out, f))) == ["BATCH.json", "RESULT.json"] for f in folders)
     for f in folders:
         json.loads(open(os.path.join(out, f, "RESULT.json")).read())

@@ -22,7 +22,6 @@ run again next time).
 from __future__ import annotations
 
 import collections
-import multiprocessing
 import secrets
 
 from dgeo_graph.batch.worker import PRELOAD, TaskResult, init_pool_worker, one_line, run_task, run_tasks
@@ -77,6 +76,7 @@ def _groups(tasks, workers: int, submit, first_done):
 
 
 def pool(tasks, workers: int):
+    import multiprocessing
     from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, ThreadPoolExecutor, wait
 
     context = multiprocessing.get_context("forkserver")

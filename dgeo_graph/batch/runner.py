@@ -9,8 +9,8 @@ keeps every finished project and a summary that lists exactly those.
 
 from __future__ import annotations
 
-import importlib
 import dataclasses
+import importlib
 import os
 import time
 from dataclasses import dataclass
@@ -101,8 +101,12 @@ def check_command(command: str) -> None:
             raise InputError(f"command {command!r} is not available yet (dgeo_graph.project.bundle.{command} is missing)", key="command")
 
 
+def _triple(value):
+    return None if value is None else tuple(value)
+
+
 def _values(outcome_fields: dict, values: dict) -> dict:
-    triple = (lambda v: None if v is None else tuple(v))
+    triple = _triple
     outcome_fields.update(
         misalignment_deg=triple(values.get("misalignment_deg")), misalignment_std_deg=triple(values.get("misalignment_std_deg")),
         s0=values.get("s0"), photos=values.get("photos"), blunders=values.get("blunders"),
