@@ -32,8 +32,8 @@ from dgeo_graph.geometry.frames import OBJECT_FRAMES
 from dgeo_graph.errors import InputError
 
 from dgeo_graph.factors import ROBUST_KERNELS
-from dgeo_graph.georef.camera import CAMERA_MODELS, MOUNTINGS_DEG
 from dgeo_graph.estimate.statistics import SNOOPING_LEVELS
+from dgeo_graph.georef.camera import CAMERA_MODELS, MOUNTINGS_DEG
 from dgeo_graph.georef.misalignment import MISALIGNMENT_MODELS
 from dgeo_graph.units import ANGLE_UNITS
 from dgeo_graph.values import finite_numbers
@@ -58,6 +58,7 @@ class Settings:
     origin: tuple | None = None
     method: str = "linear"
     ins_angle_unit: str = "deg"
+    ins_system: str | None = None  # the INS file holds this system's angles instead of roll/pitch/heading
     photo_angle_unit: str = "gon"
     misalignment: tuple | None = None
     misalignment_unit: str = "deg"
@@ -119,6 +120,7 @@ SCHEMA = {
     "origin": ("triple", None),
     "method": ("str", METHODS),
     "ins_angle_unit": ("str", UNITS),
+    "ins_system": ("str", None),
     "photo_angle_unit": ("str", UNITS),
     "misalignment": ("triple", None),
     "misalignment_unit": ("str", UNITS),
@@ -257,7 +259,7 @@ def camera_of(where: str, value):
         raise InputError(f"{where}: {exc}", key="camera") from None
 
 
-_COMMON = ("crs", "system", "frame", "origin", "ins_angle_unit", "photo_angle_unit", "output")
+_COMMON = ("crs", "system", "frame", "origin", "ins_angle_unit", "ins_system", "photo_angle_unit", "output")
 NONLINEAR_KEYS = ("ins_sigma", "ins_sigma_unit", "photo_sigma", "photo_sigma_unit", "robust", "robust_threshold", "exclude_blunders", "blunder_threshold",
                   "snooping_level")
 _TRAJECTORY = ("trajectory", "events", "format", "latency", "max_gap")
