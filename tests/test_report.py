@@ -432,3 +432,79 @@ def test_stability_flags_follow_the_batch_rule():
     from dgeo_graph.report.batch_figures import FLAG_SIGMAS
 
     assert FLAG_SIGMAS == DRIFT_SIGMAS
+
+
+# --------------------------------------------------------------------------------------
+# bundle and direct georeferencing
+# --------------------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def bundle_files(tmp_path_factory):
+    """BUNDLE.json of the shipped lab bundle and GEOREF.json of the shipped aerial block."""
+    folder = tmp_path_factory.mktemp("bundle")
+    bundle, georef = folder / "BUNDLE.json", folder / "GEOREF.json"
+    assert cli.main(["bundle", str(DATA_DIR / "lab_bundle" / "project.toml"), "-o", str(bundle), "--eo", str(folder / "EO.csv")]) == 0
+    project = DATA_DIR / "aerial_georef" / "project.toml"
+    assert cli.main(["georef", str(project), "-o", str(georef), "--points-out", str(folder / "P.csv")]) == 0
+    return bundle, georef
+
+
+def test_bundle_page_shows_estimate_lever_arm_and_centres(bundle_files, tmp_path):
+    source, _ = bundle_files
+    payload = load(source)
+    out = tmp_path / "b.html"
+    run = report.build(source, out)
+    page = parse(out.read_text())
+    assert run.report.kind == "bundle"
+    assert_estimate_shown(page, payload, "bundle")
+    lever = {c["component"]: c for c in page.values if "lever" in c["class"].split()}
+    for k, comp in enumerate(("l_x", "l_y", "l_z")):
+        assert json.loads(lever[comp]["value"]) == payload["lever_arm_m"][k]
+        assert lever[comp]["text"].strip() == f"{payload['lever_arm_m'][k]:+.4f}"
+    assert "plot-plan_view" in out.read_text()  # the adjusted projection centres
+    assert any("observations.residuals" in m for m in run.report.missing)
+    assert all(float(np.var(im[..., :3])) > 1e-3 for im in decoded_images(page))
+
+
+def test_bundle_residual_vectors_and_check_point_plan_when_the_file_has_them(bundle_files, tmp_path):
+    source, georef = bundle_files
+    payload = load(source)
+    rng = np.random.default_rng(1)
+    payload["observations"]["residuals"] = [
+        {"image_id": "101", "point_id": f"T{i}", "x_px": float(x), "y_px": float(y), "dx_px": float(dx), "dy_px": float(dy)}
+        for i, (x, y, dx, dy) in enumerate(zip(rng.uniform(0, 3000, 200), rng.uniform(0, 2000, 200), rng.normal(0, 0.3, 200), rng.normal(0, 0.3, 200)))
+    ]
+    cp = load(georef)["check_points"]
+    for i, p in enumerate(cp["points"]):
+        p["position_m"] = [378000.0 + 37.0 * (i % 23), 5701000.0 + 41.0 * (i // 23), 150.0]
+    payload["check_points"] = cp
+    run = report.build(with_payload(tmp_path, payload, "BUNDLE.json"), tmp_path / "b.html")
+    keys = re.findall(r'id="plot-([a-z_]+)"', run.text)
+    assert {"reprojection_vectors", "check_point_errors", "check_point_plan"} <= set(keys)
+    assert not any("observations.residuals" in m or "position_m" in m for m in run.report.missing)
+    assert all(float(np.var(im[..., :3])) > 1e-3 for im in decoded_images(parse(run.text)))
+
+
+def test_georef_page_has_the_asprs_table(bundle_files, tmp_path):
+    _, source = bundle_files
+    cp = load(source)["check_points"]
+    out = tmp_path / "g.html"
+    run = report.build(source, out)
+    assert run.report.kind == "georef" and run.report.estimates == ()
+    page = parse(out.read_text())
+    tested = [json.loads(c["value"]) for c in page.values if "rmse" in c["class"].split()]
+    assert tested == [cp["rmse_m"][0], cp["rmse_m"][1], cp["rmse_horizontal_m"], cp["rmse_m"][2]]
+    assert "RMSE_H (horizontal)" in " ".join(page.text)
+    assert len(decoded_images(page)) == 1
+    md = report.build(source, tmp_path / "g.md").text
+    assert f"| RMSE_V (vertical) | {cp['rmse_m'][2]:.3f} |" in md
+
+
+@needs_chromium
+def test_bundle_page_in_headless_chromium(bundle_files, tmp_path):
+    for source in bundle_files:
+        out = tmp_path / (source.stem + ".html")
+        report.build(source, out)
+        dom, console = chromium(out, "--dump-dom")
+        assert console == [] and parse(dom).scripts == 0

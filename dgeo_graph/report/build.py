@@ -74,8 +74,10 @@ def report_of(source: str, payload: dict | None = None) -> Report:
         from dgeo_graph.report.calibration import comparison_report
 
         return comparison_report(payload, source)
-    if kind == "georef":
-        raise InputError(f"{source}: GEOREF.json reports are not available yet", file=source)
+    if kind in ("bundle", "georef"):
+        from dgeo_graph.report.bundle import bundle_report
+
+        return bundle_report(payload, source, kind)
     from dgeo_graph.report.calibration import calibration_report
 
     return calibration_report(payload, source)

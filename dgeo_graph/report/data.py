@@ -159,9 +159,13 @@ def load_json(path: str) -> dict:
 
 
 def kind_of(payload: dict, path: str = "") -> str:
-    """calibration, comparison, bundle or georef: by the keys, else by the file's name."""
+    """calibration, comparison, bundle or georef: by the keys (``method``), else by the file's name."""
     if isinstance(payload.get("linear"), dict) and isinstance(payload.get("nonlinear"), dict):
         return "comparison"
+    if payload.get("method") == "direct georeferencing" or isinstance(payload.get("intersection"), dict):
+        return "georef"
+    if payload.get("method") == "bundle":
+        return "bundle"
     name_kind = KIND_OF_NAME.get(os.path.basename(path))
     if name_kind in ("bundle", "georef"):
         return name_kind
@@ -300,7 +304,9 @@ def provenance_of(payload: dict, extra_rows=()) -> Provenance:
 def missing_provenance(payload: dict, provenance: Provenance) -> list:
     """What the file would need for a complete provenance table (key names of the writer)."""
     out = []
-    if provenance.files and not all(f.sha256 for f in provenance.files):
+    if not provenance.files:
+        out.append("input files: the file has no 'inputs' list of {role, path, sha256, bytes} (nor settings '*_file' paths)")
+    elif not all(f.sha256 for f in provenance.files):
         out.append("input hashes: the file has no 'inputs' list of {role, path, sha256, bytes}")
     if not provenance.software:
         out.append("software versions: the file has no 'software' object ({package: version})")

@@ -143,8 +143,23 @@ def histograms(res) -> Plot | None:
             ax.set_xlabel(f"w {res.angle_names[k]}" if normalised else f"δ{res.angle_names[k]} [gon]")
         axes[0].set_ylabel("density")
         fig.suptitle("Normalised residuals against the standard normal" if normalised else "Residuals against a normal curve with their RMS")
-    caption = "Expected under the stochastic model: N(0, 1)." if normalised else "Unweighted adjustment: the curve has the residuals' own RMS as its σ."
+    caption = "Expected under the stochastic model: N(0, 1)." if normalised else "No normalised residuals in the file: the curve has the residuals' own RMS as its σ."
     return to_plot(fig, "histograms", "Residual histograms", caption)
+
+
+def plan_offset(xy, labels) -> tuple:
+    """Map coordinates (millions of metres) made readable: minus a round origin (a multiple
+    of 100), which the axis labels state; small coordinates as they are."""
+    xy = np.asarray(xy, dtype=float)
+    if not len(xy) or np.nanmax(np.abs(xy)) < 1e4:
+        return xy, tuple(labels)
+    origin = np.floor(np.nanmin(xy, axis=0) / 100.0) * 100.0
+
+    def shifted(label, o):
+        name, bracket, unit = label.partition(" [")
+        return f"{name} − {o:.0f}" + (f" [{unit}" if bracket else "")
+
+    return xy - origin, tuple(shifted(label, o) for label, o in zip(labels, origin))
 
 
 def plan_view(res) -> Plot | None:
@@ -156,7 +171,7 @@ def plan_view(res) -> Plot | None:
     else:
         colour, label = np.linalg.norm(res.residual_gon, axis=1), "|δ| [gon]"
     blunder = _is_blunder(res)
-    xy = res.position
+    xy, axes = plan_offset(res.position, res.position_axes)
     with _style():
         fig = _figure(7.0, 6.0)
         ax = fig.subplots()
@@ -168,8 +183,8 @@ def plan_view(res) -> Plot | None:
             for i in np.flatnonzero(blunder)[:20]:
                 ax.annotate(res.ids[i], xy[i], textcoords="offset points", xytext=(6, 6), fontsize=8, color=BLUNDER)
             ax.legend(loc="best", fontsize=8)
-        ax.set_xlabel(res.position_axes[0])
-        ax.set_ylabel(res.position_axes[1])
+        ax.set_xlabel(axes[0])
+        ax.set_ylabel(axes[1])
         ax.set_aspect("equal", adjustable="datalim")
         ax.ticklabel_format(useOffset=False, style="plain")
         fig.suptitle("Photo centres coloured by residual")
@@ -205,4 +220,8 @@ def report_plots(report) -> tuple:
         from dgeo_graph.report.batch_figures import stability_plot
 
         plots.append(stability_plot(report.batch))
+    if report.bundle is not None:
+        from dgeo_graph.report.bundle_figures import bundle_plots
+
+        plots.extend(bundle_plots(report.bundle))
     return tuple(p for p in plots if p is not None)

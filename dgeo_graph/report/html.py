@@ -105,7 +105,9 @@ def environment():
         lstrip_blocks=True,
     )
     env.filters["fmt"] = fmt
-    env.globals.update(num=num, corr_colour=corr_colour, components=COMPONENTS)
+    from dgeo_graph.report.bundle import ASPRS_MIN_CHECK_POINTS, asprs_rows
+
+    env.globals.update(num=num, corr_colour=corr_colour, components=COMPONENTS, asprs_rows=asprs_rows, asprs_min=ASPRS_MIN_CHECK_POINTS)
     return env
 
 
