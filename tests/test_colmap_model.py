@@ -20,8 +20,8 @@ from dgeo_graph.errors import InputError
 from dgeo_graph.georef.camera import Camera
 from dgeo_graph.io import colmap_model as cm
 from dgeo_graph.io.observations import read_observations
-from dgeo_graph.project import pipeline
 from dgeo_graph.project import bundle as B
+from dgeo_graph.project import pipeline
 
 #: the SfM frame: object = SCALE * SFM_FROM... applied as X_o = s R X_s + t
 SCALE, SHIFT = 3.7, np.array([125.0, -48.0, 9.5])
@@ -239,10 +239,19 @@ def test_unmatched_images_are_left_out_or_refused(noisy, tmp_path, capsys):
     names = [f"images/{p}.jpg" for p in sim.ins.ids]
     names[3] = "images/extra_3.jpg"
     model_dir = write_sfm(folder, sim, out="renamed", names=names)
-    report = run_json(["bundle", colmap_project(folder), "--colmap", model_dir, "-o", tmp_path / "B.json"])
+    out_model = tmp_path / "adjusted"
+    report = run_json(["bundle", colmap_project(folder), "--colmap", model_dir, "-o", tmp_path / "B.json", "--colmap-out", out_model])
     err = capsys.readouterr().err
     assert "1 of 28 image(s) have no INS record" in err and "'images/extra_3.jpg'; left out of the bundle" in err
     assert report["n_photos"] == 27 and report["colmap"]["unmatched"] == ["images/extra_3.jpg"]
+    assert "images/extra_3.jpg" not in report["colmap"]["similarity"]["residuals_m"]
+    # the image left out is written georeferenced by the similarity refitted to the adjusted
+    # centres: its centre and attitude at the truth, to the noise of the SfM-free model (~mm)
+    back = cm.read_colmap_model(out_model)
+    k = back.image_names.index("images/extra_3.jpg")
+    assert np.linalg.norm(back.centres[k] - sim.truth.centres[3]) < 0.01
+    turn = back.rotation[k].T @ (np.diag([1.0, -1.0, -1.0]) @ sim.truth.image_from_object[3])
+    assert np.linalg.norm(Rotation.from_matrix(turn).as_rotvec()) < 1e-3
     out = tmp_path / "R.json"
     assert cli.main(["bundle", colmap_project(folder), "--colmap", model_dir, "-o", str(out), "--require-all-ins"]) == 1
     err = capsys.readouterr().err
@@ -254,7 +263,9 @@ def test_colmap_with_observations_is_refused(noisy, tmp_path, capsys):
     folder, _, model_dir = noisy
     out = tmp_path / "B.json"
     assert cli.main(["bundle", os.path.join(folder, "project.toml"), "--colmap", model_dir, "-o", str(out)]) == 1
-    assert "not both" in capsys.readouterr().err and not out.exists()
+    assert "--colmap or --observations, not both" in capsys.readouterr().err and not out.exists()
+    assert cli.main(["bundle", os.path.join(folder, "project.toml"), "--colmap-out", str(tmp_path / "m"), "-o", str(out)]) == 1
+    assert "--colmap, which is not given" in capsys.readouterr().err and not out.exists()
 
 
 # --------------------------------------------------------------------------------------

@@ -36,7 +36,7 @@ from dgeo_graph.errors import DataError, InputError
 from dgeo_graph.georef.camera import Camera
 from dgeo_graph.io.observations import ObservationRecords
 
-__all__ = ["CAMERA_MODELS", "ColmapModel", "ColmapBlock", "read_colmap_model", "match_images", "unmatched_message", "observation_records",
+__all__ = ["CAMERA_MODELS", "ColmapModel", "ColmapBlock", "read_colmap_model", "match_images", "unmatched_message", "observation_records", "check_settings",
            "colmap_camera", "write_colmap_model", "world_json"]
 
 #: COLMAP camera model -> the bundle's camera model
@@ -204,6 +204,17 @@ def observation_records(model: ColmapModel, index, ins_ids) -> ObservationRecord
     return ObservationRecords(image_ids, point_ids, model.pixels[keep].copy(), None, None, model.source)
 
 
+def check_settings(observations, camera, out) -> None:
+    """Before any work: a model comes without observations and camera settings (it has both),
+    and its output folder ``out`` (or None) is new or empty."""
+    for key, value in (("observations", observations), ("camera", camera)):
+        if value is not None:
+            raise InputError(f"give setting 'colmap' or setting {key!r}, not both (the model has the observations and the camera)",
+                             key=key)
+    if out is not None and os.path.exists(out) and (not os.path.isdir(out) or os.listdir(out)):
+        raise InputError(f"{out}: exists; the COLMAP model is written into a new (or empty) folder", file=out, key="colmap_out")
+
+
 def colmap_camera(camera: Camera, camera_id: int = 1, model_name: str | None = None):
     """A pycolmap camera of ``camera`` (``model_name`` a COLMAP model of its kind; default
     PINHOLE, RADIAL, OPENCV)."""
@@ -288,6 +299,23 @@ class ColmapBlock:
     photo: np.ndarray
     similarity: object
 
+    @classmethod
+    def fit(cls, model: ColmapModel, index, centres) -> ColmapBlock:
+        """The block of the images with an INS record (``index`` from :func:`match_images`),
+        the similarity fitted from their centres to ``centres`` (K_matched, 3) [tangent frame]."""
+        from dgeo_graph.estimate.similarity import similarity_from_points
+
+        matched = np.flatnonzero(np.asarray(index) >= 0)
+        photo = np.full(len(index), -1, dtype=np.int64)
+        photo[matched] = np.arange(matched.size)
+        return cls(model, photo, similarity_from_points(model.centres[matched], centres, what="image centres with an INS record"))
+
+    @property
+    def obs_image(self) -> np.ndarray:
+        """(M_matched,) the photo of each observation in a matched image (the order of :func:`observation_records`)."""
+        photo = self.photo[self.model.obs_image]
+        return photo[photo >= 0]
+
     @property
     def matched(self) -> np.ndarray:
         """(K_matched,) images with a photo in the bundle."""
@@ -309,10 +337,10 @@ class ColmapBlock:
         return (f"COLMAP {m.source}: {self.matched.size} of {len(m.image_names)} images on INS records; similarity scale "
                 f"{sim.scale:.6g}, residuals rms {sim.rms:.3f} m, max {sim.max_residual:.3f} m ({m.image_names[self.matched[sim.worst]]})")
 
-    def object_poses(self) -> tuple:
-        """(R (K, 3, 3), t (K, 3), points (P, 3)): the model taken to the tangent frame by the
-        similarity (C' = s·S·C + d, R' = R·Sᵀ, t' = −R'·C')."""
-        sim, m = self.similarity, self.model
+    def object_poses(self, similarity=None) -> tuple:
+        """(R (K, 3, 3), t (K, 3), points (P, 3)): the model taken to the tangent frame by
+        ``similarity`` (default the block's): C' = s·S·C + d, R' = R·Sᵀ, t' = −R'·C'."""
+        sim, m = similarity or self.similarity, self.model
         rot = m.rotation @ sim.rotation.T
         return rot, -np.einsum("nij,nj->ni", rot, sim.apply(m.centres)), sim.apply(m.points)
 
@@ -320,13 +348,16 @@ class ColmapBlock:
         """The adjusted model (world = the tangent plane ``frame``, dgeo_world.json) from a
         :class:`~dgeo_graph.estimate.bundle.integrated.BundleAdjustment`: adjusted poses and
         points; images without an INS record and points the bundle left out (single rays)
-        taken over by the similarity."""
+        taken over by the similarity refitted to the adjusted projection centres (the INS
+        positions of the first fit are reference points, off the centres by the lever arm)."""
         from dgeo_graph.conventions.tools import colmap_cam_from_world
+        from dgeo_graph.estimate.similarity import similarity_from_points
 
-        rot, trans, points = self.object_poses()
         k = self.matched
-        rot[k], trans[k] = colmap_cam_from_world(np.asarray(adjustment.image_from_object)[self.photo[k]],
-                                                 np.asarray(adjustment.projection_centres)[self.photo[k]])
+        centres = np.asarray(adjustment.projection_centres)[self.photo[k]]
+        rot, trans, points = self.object_poses(similarity_from_points(self.model.centres[k], centres,
+                                                                      what="adjusted projection centres"))
+        rot[k], trans[k] = colmap_cam_from_world(np.asarray(adjustment.image_from_object)[self.photo[k]], centres)
         where = {str(p): j for j, p in enumerate(adjustment.point_ids)}
         for j, pid in enumerate(self.model.point_ids):
             a = where.get(str(pid))

@@ -135,12 +135,11 @@ def bundle(settings: Settings) -> BundleRun:
     from dgeo_graph.io.results import write_json_atomic
 
     outs = check_outputs(settings, ("eo",))
-    colmap = None
-    if settings.colmap is not None:
-        _check_colmap(settings)
-        block, colmap = read_colmap_block(settings)
-    else:
-        block = read_block(settings)
+    block, colmap = read_colmap_block(settings) if settings.colmap is not None else (read_block(settings), None)
+    if settings.colmap_out is not None:
+        if colmap is None:
+            raise InputError("setting 'colmap_out' writes the adjusted model of setting 'colmap', which is not given", key="colmap_out")
+        inputs.check_writable_folder(settings.colmap_out)
     problem = bundle_problem(block)
     if settings.blunder_threshold is not None and not settings.blunder_threshold > 0:
         raise InputError(f"setting 'blunder_threshold': must be > 0, got {settings.blunder_threshold:g}", key="blunder_threshold")
@@ -163,26 +162,12 @@ def bundle(settings: Settings) -> BundleRun:
     return BundleRun(settings, block, problem, adjustment, report, outs["output"], outs.get("eo"), summary, warnings)
 
 
-def _check_colmap(settings: Settings) -> None:
-    out = settings.colmap_out
-    for key in ("observations", "camera"):
-        if getattr(settings, key) is not None:
-            raise InputError(f"give setting 'colmap' or setting {key!r}, not both (the model has the observations and the camera)",
-                             key=key)
-    if out is None:
-        return
-    if os.path.exists(out) and (not os.path.isdir(out) or os.listdir(out)):
-        raise InputError(f"{out}: exists; the COLMAP model is written into a new (or empty) folder", file=out, key="colmap_out")
-    inputs.check_writable_folder(out)
-
-
 def read_colmap_block(settings: Settings) -> tuple:
-    """(Block, :class:`~dgeo_graph.io.colmap_model.ColmapBlock`) of setting 'colmap': the model's images matched to the INS records
-    by name (the unmatched left out with a warning, or an error with setting
-    'require_all_ins'), its tracks as observations, its camera, and the similarity from the
-    model's frame to the tangent frame (image centres -> INS/GNSS reference points moved by
-    the start lever arm)."""
-    from dgeo_graph.estimate.similarity import similarity_from_points
+    """(Block, :class:`~dgeo_graph.io.colmap_model.ColmapBlock`) of setting 'colmap': the
+    model's images matched to the INS records by name (the unmatched left out with a warning,
+    or an error with setting 'require_all_ins'), its tracks as observations, its camera, and
+    the similarity from the model's frame to the tangent frame (image centres -> INS/GNSS
+    reference points moved by the start lever arm)."""
     from dgeo_graph.geometry.frames import TangentFrame, make_object_frame
     from dgeo_graph.geometry.rotations import nav_from_body
     from dgeo_graph.georef.origin import resolve_origin
@@ -191,6 +176,7 @@ def read_colmap_block(settings: Settings) -> tuple:
     from dgeo_graph.project.block import _object_points, _sigmas
 
     inputs.require(settings, *inputs.ins_keys(settings), "colmap", "crs", "system")
+    cm.check_settings(settings.observations, settings.camera, settings.colmap_out)
     conv = inputs.convention(settings)
     if conv.object_frame is not None:
         raise InputError(f"setting 'system' = {conv.name}: the bundle needs a photogrammetric system (bluh, patb, ...), "
@@ -213,20 +199,18 @@ def read_colmap_block(settings: Settings) -> tuple:
     position_sigma = None if position_sigma is None else position_sigma[index[matched]]
     origin_geodetic = resolve_origin(ins, origin)
     tangent = TangentFrame(*origin_geodetic, ins.position_crs.ellipsoid)
-    photo = np.full(len(index), -1, dtype=np.int64)
-    photo[matched] = np.arange(matched.size)
-    obs_image = photo[model.obs_image[index[model.obs_image] >= 0]]
-    reference = tangent.object_coordinates(ins.lat, ins.lon, ins.height)
     lever = np.zeros(3) if settings.lever_arm is None else np.asarray(settings.lever_arm, float)
-    centres = reference + tangent.object_from_nav(ins.lat, ins.lon) @ nav_from_body(ins.roll, ins.pitch, ins.heading) @ lever
-    sim = similarity_from_points(model.centres[matched], centres, what="image centres with an INS record")
+    centres = tangent.object_coordinates(ins.lat, ins.lon, ins.height) + tangent.object_from_nav(ins.lat, ins.lon) @ nav_from_body(
+        ins.roll, ins.pitch, ins.heading) @ lever
+    colmap = cm.ColmapBlock.fit(model, index, centres)
     points = None
     if settings.points is not None:
         points, more = _object_points(read_points(settings.points, ins.position_crs), tangent, set(map(str, obs.point_ids)))
         warnings += more
     block = Block(settings, ins, conv, tangent, make_object_frame(frame_name, ins.position_crs, origin_geodetic), frame_name,
-                  origin_geodetic, model.camera, obs, obs_image, points, ins_sigma, position_sigma, int(settings.mounting), warnings)
-    return block, cm.ColmapBlock(model, photo, sim)
+                  origin_geodetic, model.camera, obs, colmap.obs_image, points, ins_sigma, position_sigma, int(settings.mounting),
+                  warnings)
+    return block, colmap
 
 
 def output_image_from_object(block: Block, image_from_tangent, lat, lon):
