@@ -1,15 +1,18 @@
 """Batch speed: simulated lab projects on 1 worker, a pool of 2, and a Dask LocalCluster of 2.
 
-    python scripts/bench_batch.py [--projects 200] [--strips 4] [--per-strip 7] [--method linear]
+    python scripts/bench_batch.py [--projects 200] [--strips 4] [--per-strip 7] [--method linear] [--repeats 3]
 
 Prints one JSON line: ``projects``, ``serial_s``, ``pool2_s``, ``dask2_s``,
 ``speedup_pool2``, ``speedup_dask2`` (serial / parallel), ``overhead_ms`` (the runner's cost
 per project on 1 worker beyond the pipeline's own work, measured on trivial 3-photo
 projects: batch wall time minus the same pipeline calls made directly in a loop, divided
-by the number of projects; the least of 3 alternated runs of each), and the project size and method. Each mode writes into a
-fresh output folder (nothing skipped); the pool's start (fork server, imports) and the
-Dask workers' first imports are inside the timings, the Dask cluster's own start is not
-(a user's cluster is running before a batch is sent to it). The projects are the lab
+by the number of projects), the project size and method. Each timing is one
+``batch.run`` into a fresh output folder (nothing skipped) in a fresh interpreter that has
+imported the engine, as ``dgeo batch`` has when it starts: the pool's start (its fork
+server's imports) and the Dask workers' first imports are inside the timings, the Dask
+cluster's own start is not (a user's cluster runs before a batch is sent to it). The
+modes are run ``--repeats`` times in turn and the least time of each counts (a busy
+machine's noise only adds time). The projects are the lab
 simulator's (:func:`dgeo_graph.datasets.lab.simulate_lab`, :func:`~dgeo_graph.datasets.lab.write_lab`,
 as in ``scripts/make_demo_data.py``), seeded.
 """
@@ -19,6 +22,8 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import subprocess
+import sys
 import tempfile
 import time
 
@@ -51,14 +56,29 @@ def make_projects(root: str, n: int, *, n_strips: int, per_strip: int, method: s
 
 
 def timed(projects, out, **kwargs) -> float:
+    """Seconds of one batch.run in this process (a bar when run on a terminal)."""
     t0 = time.perf_counter()
-    with Progress() as progress:  # a bar when run on a terminal
+    with Progress() as progress:
         run = batch.run(projects, out_dir=out, progress=progress, **kwargs)
     seconds = time.perf_counter() - t0
     bad = run.failed
     if bad:
         raise SystemExit(f"{len(bad)} projects failed: {bad[0].error}")
     return seconds
+
+
+def timed_fresh(mode: str, projects_dir: str, out: str, scheduler: str | None) -> float:
+    """Seconds of one batch.run in a fresh interpreter that has imported the engine (as
+    ``dgeo batch`` has when it starts running): no fork server or warm worker left over
+    from an earlier measurement."""
+    args = [sys.executable, os.path.abspath(__file__), "--time-one", mode, projects_dir, out, scheduler or ""]
+    result = subprocess.run(args, capture_output=True, text=True, check=True)
+    return float(result.stdout.split()[-1])
+
+
+def _time_one(mode: str, projects_dir: str, out: str, scheduler: str) -> None:
+    kwargs = {"serial": {"workers": 1}, "pool2": {"workers": 2}, "dask2": {"scheduler": scheduler}}[mode]
+    print(timed([projects_dir], out, **kwargs))
 
 
 def overhead_ms(root: str, n: int) -> float:
@@ -79,27 +99,32 @@ def overhead_ms(root: str, n: int) -> float:
 
 
 def main() -> None:
+    if len(sys.argv) > 1 and sys.argv[1] == "--time-one":
+        return _time_one(*sys.argv[2:6])
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--projects", type=int, default=200)
     parser.add_argument("--strips", type=int, default=4)
     parser.add_argument("--per-strip", type=int, default=7)
     parser.add_argument("--method", choices=("linear", "nonlinear"), default="linear")
+    parser.add_argument("--repeats", type=int, default=REPEATS, help="alternated runs of each mode; the least time counts")
     args = parser.parse_args()
     from dask.distributed import LocalCluster
 
     with tempfile.TemporaryDirectory(prefix="dgeo-bench-batch-") as root:
-        projects = make_projects(os.path.join(root, "projects"), args.projects, n_strips=args.strips, per_strip=args.per_strip,
-                                 method=args.method)
-        timed(projects[:2], os.path.join(root, "warm"), workers=1)  # this process's imports and caches
-        serial = timed(projects, os.path.join(root, "serial"), workers=1)
-        pool2 = timed(projects, os.path.join(root, "pool2"), workers=2)
+        folder = os.path.join(root, "projects")
+        make_projects(folder, args.projects, n_strips=args.strips, per_strip=args.per_strip, method=args.method)
+        best = {}
         with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=":0") as cluster:
-            dask2 = timed(projects, os.path.join(root, "dask2"), scheduler=cluster.scheduler_address)
+            for repeat in range(args.repeats):
+                for mode in ("serial", "pool2", "dask2"):
+                    seconds = timed_fresh(mode, folder, os.path.join(root, f"{mode}{repeat}"), cluster.scheduler_address)
+                    best[mode] = min(best.get(mode, seconds), seconds)
         overhead = overhead_ms(root, args.projects)
+    serial, pool2, dask2 = best["serial"], best["pool2"], best["dask2"]
     print(json.dumps({
         "projects": args.projects, "serial_s": round(serial, 3), "pool2_s": round(pool2, 3), "dask2_s": round(dask2, 3),
         "speedup_pool2": round(serial / pool2, 2), "speedup_dask2": round(serial / dask2, 2), "overhead_ms": round(overhead, 2),
-        "photos_per_project": args.strips * args.per_strip, "method": args.method, "cpus": os.cpu_count(),
+        "photos_per_project": args.strips * args.per_strip, "method": args.method, "cpus": os.cpu_count(), "repeats": args.repeats,
     }))
 
 

@@ -77,29 +77,44 @@ def _groups(tasks, workers: int, submit, first_done):
 
 def pool(tasks, workers: int):
     import multiprocessing
-    from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, ThreadPoolExecutor, wait
+    import queue
+    import threading
+    from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 
     context = multiprocessing.get_context("forkserver")
     context.set_forkserver_preload(list(PRELOAD))
     executor = ProcessPoolExecutor(max_workers=workers, mp_context=context, initializer=init_pool_worker)
     # the first submit waits until the fork server has imported the engine: a thread of its
-    # own submits, so that this one can run projects meanwhile (see _groups)
-    submitter = ThreadPoolExecutor(max_workers=1, thread_name_prefix="dgeo-batch-submit")
-    futures = []
+    # own submits (and in the end stops the pool), so that this one runs projects meanwhile
+    # (see _groups)
+    jobs, stopping = queue.SimpleQueue(), threading.Event()
 
-    def forward(group, proxy):
-        try:
-            real = executor.submit(run_tasks, group)
-        except Exception as exc:  # noqa: BLE001 - the pool is shut down or broken
-            proxy.set_exception(exc)
-            return
-        real.add_done_callback(lambda done: proxy.set_exception(done.exception()) if done.exception() else proxy.set_result(done.result()))
+    def copy(done, proxy):
+        if done.exception() is not None:
+            proxy.set_exception(done.exception())
+        else:
+            proxy.set_result(done.result())
+
+    def submitter():
+        while (job := jobs.get()) is not None:
+            group, proxy = job
+            if stopping.is_set():
+                continue
+            try:
+                executor.submit(run_tasks, group).add_done_callback(lambda done, proxy=proxy: copy(done, proxy))
+            except Exception as exc:  # noqa: BLE001 - the pool is shut down or broken
+                proxy.set_exception(exc)
+        for process in list(getattr(executor, "_processes", {}).values()):
+            process.terminate()  # idle, running or still starting: stopped, not waited for
+        executor.shutdown(wait=True, cancel_futures=True)
+
+    thread = threading.Thread(target=submitter, name="dgeo-batch-submit", daemon=True)
+    thread.start()
 
     def submit(group):
         proxy = Future()
         proxy.set_running_or_notify_cancel()
-        futures.append(proxy)
-        submitter.submit(forward, group, proxy)
+        jobs.put((group, proxy))
         return proxy
 
     def first_done(pending, block):
@@ -108,14 +123,11 @@ def pool(tasks, workers: int):
     try:
         yield from _groups(tasks, workers, submit, first_done)
     finally:
-        # done or interrupted: no new runs, and the workers (idle, running or still starting)
-        # stopped rather than waited for; a submit still waiting for the fork server is left
-        # to finish in its thread (the pool is shut down by then: it starts nothing)
-        booted = all(f.done() for f in futures)
-        submitter.shutdown(wait=booted, cancel_futures=True)
-        for process in list(getattr(executor, "_processes", {}).values()):
-            process.terminate()
-        executor.shutdown(wait=booted, cancel_futures=True)
+        stopping.set()
+        jobs.put(None)
+        # waited for even when this process ran every project: a worker still starting when
+        # its parent exits prints a traceback (its semaphores are gone)
+        thread.join()
 
 
 def _results_of(future, n: int) -> list:
