@@ -51,11 +51,12 @@ def edit(path, transform):
 
 def test_bundle_json_has_every_result_json_key(lab_run, tmp_path):
     _, report = lab_run
-    result = tmp_path / "RESULT.json"
-    assert cli.main(["calibrate", str(PAPER_DIR / "project.toml"), "-o", str(result)]) == 0
-    with open(result) as fh:
-        missing = set(json.load(fh)) - set(report)
-    assert not missing
+    for method in ("linear", "nonlinear"):
+        result = tmp_path / f"RESULT_{method}.json"
+        assert cli.main(["calibrate", str(PAPER_DIR / "project.toml"), "--method", method, "-o", str(result)]) == 0
+        with open(result) as fh:
+            missing = set(json.load(fh)) - set(report)
+        assert not missing, (method, missing)
     assert report["method"] == "bundle" and report["misalignment_model"] == "exact"
     for key in ("lever_arm_m", "lever_arm_std_m", "s0", "reprojection_rms_px", "iterations", "converged", "redundancy"):
         assert key in report
@@ -310,3 +311,5 @@ def test_check_points_and_a_blunder_in_bundle_json(tmp_path, capsys):
     blunders = report["observations"]["blunders"]
     assert {"image_id": cells[0], "point_id": cells[1]} in [{k: b[k] for k in ("image_id", "point_id")} for b in blunders]
     assert max(abs(b["w"]) for b in blunders) > 10
+    worst = report["normalised_residuals"][0]  # the largest |w| is the moved pixel's, in x
+    assert (worst["image_id"], worst["point_id"]) == (cells[0], cells[1]) and abs(worst["w"][0]) > 10

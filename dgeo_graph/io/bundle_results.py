@@ -29,6 +29,8 @@ __all__ = ["AdjustedEO", "bundle_json", "bundle_summary", "georef_json", "georef
 #: the first line of an EO CSV whose positions are projection centres
 CENTRES_COMMENT = "# positions: projection centres (INS/GNSS reference point + object_from_body @ lever arm {l} m)"
 CENTRES_ADJUSTED_COMMENT = "# positions: projection centres (adjusted by dgeo bundle)"
+#: how many of the largest normalised residuals BUNDLE.json lists
+MAX_RESIDUALS_LISTED = 50
 #: the order of ``calibration_covariance``
 CALIBRATION_ORDER = ("e_x [rad]", "e_y [rad]", "e_z [rad]", "l_x [m]", "l_y [m]", "l_z [m]")
 
@@ -58,10 +60,10 @@ def _std_corr(cov):
     return std, corr
 
 
-def bundle_json(adjustment, eo: AdjustedEO, settings: dict, warnings=None) -> dict:
+def bundle_json(adjustment, eo: AdjustedEO, settings: dict, warnings=None, diagnostics: dict | None = None) -> dict:
     """BUNDLE.json (module docstring) of a
     :class:`~dgeo_graph.estimate.bundle.integrated.BundleAdjustment` and its :class:`AdjustedEO`
-    (``warnings``: the run's, default the adjustment's)."""
+    (``warnings``: the run's, default the adjustment's; ``diagnostics``: see :func:`_diagnostics`)."""
     a = adjustment
     e_std, e_corr = _std_corr(a.misalignment_cov)
     l_std, _ = _std_corr(a.lever_arm_cov)
@@ -107,7 +109,42 @@ def bundle_json(adjustment, eo: AdjustedEO, settings: dict, warnings=None) -> di
     }
     if a.check_points is not None:
         out["check_points"] = a.check_points.as_dict()
+    out.update(_diagnostics(a, diagnostics or {}))
     return _jsonable(out)
+
+
+def _diagnostics(a, extra: dict) -> dict:
+    """RESULT.json's diagnostics keys, as they apply to the bundle: the scaled covariance,
+    the robust kernel, the snooping threshold and the largest normalised residuals (``extra``:
+    ``sigmas``, ``robust``, ``blunder_threshold``, ``observation_ids`` (image_id, point_id) of
+    the tested observations in the adjustment's order)."""
+    s2 = float(a.s0) ** 2
+    out = {
+        "covariance": "a priori (stated sigmas), from the bundle's normal equations; the *_scaled_* keys multiply it by s0^2",
+        "misalignment_std_scaled_deg": _lst(from_rad(np.sqrt(np.clip(np.diag(a.misalignment_cov), 0, None) * s2), "deg")),
+        "misalignment_cov_scaled_deg2": _mat(_deg2(np.asarray(a.misalignment_cov) * s2)),
+        "sigmas": extra.get("sigmas"),
+        "robust": extra.get("robust"),
+        "blunder_threshold": extra.get("blunder_threshold"),
+        "excluded": [],
+        "rounds": 1,
+        "iterations_total": int(a.iterations),
+        "optimizer": {"name": "integrated bundle (Schur-complement Levenberg-Marquardt)", "message": a.termination,
+                      "initial_error": float(a.cost_history[0]) if a.cost_history else None,
+                      "final_error": float(a.cost_history[-1]) if a.cost_history else None},
+        "snooping": None,
+        "normalised_residuals": [],
+    }
+    w, r, ids = a.normalised_residuals, a.redundancy_numbers, extra.get("observation_ids")
+    if w is not None:
+        worst = np.max(np.abs(w), axis=1)
+        out["snooping"] = {"tests": int(len(w)), "critical": extra.get("blunder_threshold"), "flagged": len(a.blunders),
+                           "max_abs_w": float(worst.max()) if len(worst) else None}
+        if ids is not None and len(ids) == len(w):
+            top = np.argsort(-worst)[:MAX_RESIDUALS_LISTED]
+            out["normalised_residuals"] = [{"image_id": ids[k][0], "point_id": ids[k][1], "w": _lst(w[k]),
+                                            "redundancy": None if r is None else _lst(r[k])} for k in top]
+    return out
 
 
 def bundle_summary(report: dict) -> str:

@@ -12,7 +12,6 @@ Conventions (pixels, camera frame, image_from_camera, mounting, misalignment, le
 
 from __future__ import annotations
 
-import dataclasses
 import os
 from dataclasses import dataclass, field
 
@@ -21,6 +20,14 @@ import numpy as np
 from dgeo_graph.errors import DataError, InputError
 from dgeo_graph.project import inputs
 from dgeo_graph.project.block import Block, check_outputs, crs_positions, provenance, read_block
+from dgeo_graph.project.calibration import (  # noqa: F401 (dgeo convert's helpers, re-exported)
+    Calibration,
+    convert_lever_arm_and_mounting,
+    eo_at_projection_centres,
+    mounted_eo,
+    read_bundle_calibration,
+    write_centres_eo_csv,
+)
 from dgeo_graph.project.settings import Settings
 
 __all__ = ["Block", "BundleRun", "GeorefRun", "read_block", "read_colmap_block", "bundle_problem", "bundle", "georef",
@@ -149,7 +156,7 @@ def bundle(settings: Settings) -> BundleRun:
     cp_warning = getattr(adjustment.check_points, "warning", None)
     if cp_warning and cp_warning not in warnings:
         warnings += (cp_warning,)
-    report = bundle_results.bundle_json(adjustment, eo, provenance(block), warnings)
+    report = bundle_results.bundle_json(adjustment, eo, provenance(block), warnings, bundle_diagnostics(block, problem, adjustment))
     summary = bundle_results.bundle_summary(report)
     if colmap is not None:
         report["colmap"] = colmap.as_dict()
@@ -211,6 +218,37 @@ def read_colmap_block(settings: Settings) -> tuple:
                   origin_geodetic, model.camera, obs, colmap.obs_image, points, ins_sigma, position_sigma, int(settings.mounting),
                   warnings)
     return block, colmap
+
+
+def bundle_diagnostics(block: Block, problem, adjustment) -> dict:
+    """What BUNDLE.json says of the stochastic model and the snooping: the sigmas and their
+    sources, the robust kernel, the critical |w| and the (image, point) ids of the tested
+    observations (tie and control, single-ray ties dropped; in the problem's order)."""
+    from dgeo_graph.estimate.statistics import BAARDA_THRESHOLD
+    from dgeo_graph.units import from_rad
+
+    s, ins = block.settings, block.ins
+
+    def summary(values):
+        v = np.asarray(values, float)
+        return [float(x) for x in v[0]] if np.all(v == v[0]) else {"min": v.min(0), "max": v.max(0)}
+
+    sigmas = {
+        "ins_sigma_deg": summary(from_rad(block.ins_sigma, "deg")),
+        "ins_sigma_source": "INS file columns" if ins.sigma is not None else ("setting 'ins_sigma'" if s.ins_sigma is not None else "default"),
+        "position_sigma_m": None if block.position_sigma is None else summary(block.position_sigma),
+        "image_sigma_px": summary(problem.pixel_sigma),
+        "image_sigma_source": "observation file columns" if block.observations.sigma is not None else "setting 'image_sigma'",
+    }
+    dropped = set(adjustment.dropped_single_ray)
+    role = np.asarray(problem.point_role)[problem.obs_point]
+    pid = np.asarray(problem.point_ids, dtype=object)[problem.obs_point]
+    used = np.flatnonzero((role != "check") & ~np.isin(pid.astype(str), list(dropped)))
+    ids = [(problem.photo_ids[problem.obs_image[k]], str(pid[k])) for k in used]
+    robust = None if s.robust is None else {"kernel": s.robust, "threshold": s.robust_threshold,
+                                            "applied_to": "norm of each image observation's whitened 2-vector"}
+    return {"sigmas": sigmas, "robust": robust, "blunder_threshold": s.blunder_threshold or BAARDA_THRESHOLD,
+            "observation_ids": ids}
 
 
 def output_image_from_object(block: Block, image_from_tangent, lat, lon):
@@ -297,54 +335,6 @@ def georef(settings: Settings) -> GeorefRun:
                      bundle_results.georef_summary(report), tuple(warnings))
 
 
-@dataclass(frozen=True)
-class Calibration:
-    """A calibration read from a BUNDLE.json or RESULT.json: e [rad] and its model, the lever
-    arm l [m] (zeros when the file has none), the 6 x 6 covariance of (e, l) (None when the
-    file has no sigmas) and the file's settings."""
-
-    path: str
-    misalignment: np.ndarray
-    model: str
-    lever_arm: np.ndarray
-    covariance: np.ndarray | None
-    settings: dict
-    raw_keys: frozenset = frozenset()
-
-    def as_dict(self) -> dict:
-        return {"file": self.path, "misalignment_deg": np.degrees(self.misalignment), "misalignment_model": self.model,
-                "lever_arm_m": self.lever_arm, "covariance_used": self.covariance is not None}
-
-
-def read_bundle_calibration(path: str) -> Calibration:
-    """:class:`Calibration` of a BUNDLE.json (or a RESULT.json: no lever arm; its
-    misalignment covariance alone)."""
-    import json
-
-    from dgeo_graph.values import finite_numbers
-
-    e, model = inputs.read_calibration(path)
-    with open(path) as fh:
-        data = json.load(fh)
-    lever = np.zeros(3)
-    if "lever_arm_m" in data:
-        lever = np.asarray(finite_numbers(data["lever_arm_m"], 3, what=f"{path}: key 'lever_arm_m'"))
-    cov = None
-    joint = data.get("calibration_covariance")
-    try:
-        if isinstance(joint, dict):
-            cov = np.asarray(joint["matrix"], dtype=float).reshape(6, 6)
-        elif "misalignment_cov_deg2" in data:
-            cov = np.zeros((6, 6))
-            cov[:3, :3] = np.radians(np.radians(np.asarray(data["misalignment_cov_deg2"], dtype=float).reshape(3, 3)))
-    except (TypeError, ValueError, KeyError):
-        raise InputError(f"{path}: key 'calibration_covariance' must hold a 6 x 6 'matrix' of numbers", file=path) from None
-    if cov is not None and not np.all(np.isfinite(cov)):
-        raise InputError(f"{path}: the calibration covariance has non-finite entries", file=path)
-    settings = data.get("settings") if isinstance(data.get("settings"), dict) else {}
-    return Calibration(path, np.asarray(e, float), model, lever, cov, settings, frozenset(data))
-
-
 def _check_selection(block: Block, inter):
     """(ids, intersected, reference, rays, reference sigma) of the intersected check points, or None."""
     if block.points is None:
@@ -370,71 +360,6 @@ def _check_calibration(block: Block, cal) -> list:
     if cal.model != "exact":
         return [f"{block.settings.calibration}: a {cal.model} misalignment, applied as the exact rotation (difference O(|e|^2))"]
     return []
-
-
-# --------------------------------------------------------------------------------------
-# dgeo convert with a lever arm and a mounting
-# --------------------------------------------------------------------------------------
-
-
-def convert_lever_arm_and_mounting(settings: Settings) -> tuple:
-    """(lever arm [m] or None, mounting [deg]) of ``dgeo convert``: from setting 'lever_arm'
-    or the calibration's ``lever_arm_m`` (not both), and from setting 'mounting' or the
-    calibration's ``settings.mounting_deg`` (they must agree)."""
-    lever, mounting = settings.lever_arm, int(settings.mounting)
-    if settings.calibration is None:
-        return (None if lever is None else np.asarray(lever, float)), mounting
-    cal = read_bundle_calibration(settings.calibration)
-    if "lever_arm_m" in cal.raw_keys:
-        if lever is not None:
-            raise InputError(f"give either setting 'lever_arm' or setting 'calibration' ({settings.calibration} has a lever arm), not both",
-                             key="lever_arm")
-        lever = cal.lever_arm
-    own = cal.settings.get("mounting_deg")
-    if own is not None:
-        if "mounting" in settings.given and int(own) != mounting:
-            raise InputError(f"{settings.calibration}: the calibration is for mounting {own}, setting 'mounting' is {mounting}",
-                             key="mounting")
-        mounting = int(own)
-    return (None if lever is None else np.asarray(lever, float)), mounting
-
-
-def mounted_eo(eo, mounting: int):
-    """``eo`` (:class:`~dgeo_graph.georef.eo.ExteriorOrientation`) for a camera turned by
-    ``mounting`` degrees: image_from_object = image_from_body(m) @ (T_b^B)^T @ image_from_object."""
-    from dgeo_graph.georef.camera import image_from_body
-
-    if not mounting:
-        return eo
-    t = np.asarray(eo.convention.image_from_body, float)
-    turn = image_from_body(t, mounting) @ t.T
-    phi, omega, kappa = eo.convention.angles(turn @ eo.image_from_object)
-    return dataclasses.replace(eo, phi=phi, omega=omega, kappa=kappa)
-
-
-def eo_at_projection_centres(eo, lever_arm):
-    """``eo`` with its positions moved from the INS/GNSS reference points to the projection
-    centres, X_pc = X_ref + object_from_body @ l (through ECEF: exact, any CRS)."""
-    from dgeo_graph.geometry.geodesy import apply_lever_arm
-    from dgeo_graph.geometry.rotations import nav_from_body
-
-    ins = eo.ins
-    pcrs = ins.position_crs
-    lat, lon, h = apply_lever_arm(ins.lat, ins.lon, ins.height, nav_from_body(ins.roll, ins.pitch, ins.heading), lever_arm,
-                                  pcrs.ellipsoid)
-    positions = np.stack(pcrs.positions_from_geodetic(lat, lon, h), axis=-1)
-    return dataclasses.replace(eo, ins=dataclasses.replace(ins, lat=np.asarray(lat), lon=np.asarray(lon), height=np.asarray(h),
-                                                           positions=positions))
-
-
-def write_centres_eo_csv(path, eo, angle_unit: str, lever_arm) -> None:
-    """The EO CSV of ``dgeo convert`` whose positions are projection centres (one comment line says so)."""
-    from dgeo_graph.io.bundle_results import AdjustedEO, write_eo_table
-
-    adj = AdjustedEO(tuple(eo.ids), np.asarray(eo.ins.positions, float), np.asarray(eo.ins.positions, float), eo.angles,
-                     np.zeros_like(eo.angles), eo.ins.position_crs.position_columns, tuple(eo.convention.angle_names),
-                     eo.frame_name, angle_unit)
-    write_eo_table(path, adj, lever_arm=lever_arm)
 
 
 # --------------------------------------------------------------------------------------
