@@ -16,6 +16,9 @@ radius, or too many consecutive invalid steps. Cost = ½Σr² (pixels², plus pr
 
 from __future__ import annotations
 
+import contextlib
+import ctypes
+import platform
 import time
 from dataclasses import dataclass, field
 
@@ -25,7 +28,47 @@ import scipy.sparse
 from ._blas import blas_threads
 from .reduced import Cholesky3, ReducedStructure, point_sums
 
-__all__ = ["SolverOptions", "BundleResult", "solve_bundle"]
+__all__ = ["SolverOptions", "BundleResult", "solve_bundle", "heap_reuse"]
+
+# glibc mallopt parameters (malloc.h)
+_M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD, _M_MMAP_MAX = -1, -3, -4
+
+
+def _glibc():
+    if platform.system() != "Linux" or platform.libc_ver()[0] != "glibc":
+        return None
+    try:
+        lib = ctypes.CDLL(None)
+    except OSError:
+        return None
+    return lib if hasattr(lib, "mallopt") and hasattr(lib, "malloc_trim") else None
+
+
+@contextlib.contextmanager
+def heap_reuse():
+    """Keep freed memory in the process (glibc) while the block runs, then give it back.
+
+    Why: each iteration allocates the same large temporaries (≈ 100 MB arrays at 480 000
+    observations); glibc serves blocks over 32 MB by a fresh mmap, so every iteration
+    faults in its pages again (kernel time, zeroing, transparent huge pages). Here, on the
+    1 608-photo block, that was 4.4 s of system time beside 6.4 s of user time, and 1.1 s
+    with this (mmap off, no trimming). Afterwards malloc_trim returns the free memory and
+    mmap is back on with the 32 MB threshold glibc's own dynamic rule ends at (any mallopt
+    call freezes that rule). No-op without glibc.
+    """
+    lib = _glibc()
+    if lib is None:
+        yield
+        return
+    lib.mallopt(_M_MMAP_MAX, 0)
+    lib.mallopt(_M_TRIM_THRESHOLD, 2 ** 30)
+    try:
+        yield
+    finally:
+        lib.mallopt(_M_MMAP_THRESHOLD, 32 * 2 ** 20)
+        lib.mallopt(_M_TRIM_THRESHOLD, 64 * 2 ** 20)
+        lib.mallopt(_M_MMAP_MAX, 65536)
+        lib.malloc_trim(0)
 
 
 @dataclass(frozen=True)
@@ -393,7 +436,7 @@ def solve_bundle(model, cameras, points, camera_index, point_index, observed, gl
     order = order[in_front[order]]
     solver = _Solver(model, camera_index[order], point_index[order], observed[order], priors, options,
                      len(cameras), len(points))
-    with blas_threads(options.blas_threads):
+    with blas_threads(options.blas_threads), heap_reuse():
         state = solver.evaluate(cameras, points, globals_)
         initial = state.cost
         state, history, (ok, bad, last), termination, message = _lm_loop(solver, state, callback)
