@@ -49,9 +49,9 @@ def sfm_model(folder, sim, names=None, camera=None, camera_model=None) -> cm.Col
                           np.array([int(p) for p in pids]), pts_s, obs_image, obs_point, obs.pixels)
 
 
-def write_sfm(folder, sim, out="sparse", **kwargs):
+def write_sfm(folder, sim, out="sparse", text=False, **kwargs):
     path = os.path.join(folder, out)
-    cm.write_colmap_model(path, sfm_model(folder, sim, **kwargs), *_poses(folder, sim, **kwargs), {"world": "sfm"})
+    cm.write_colmap_model(path, sfm_model(folder, sim, **kwargs), *_poses(folder, sim, **kwargs), {"world": "sfm"}, text=text)
     return path
 
 
@@ -89,7 +89,9 @@ def noise_free(tmp_path_factory):
 def noisy(tmp_path_factory):
     folder = str(tmp_path_factory.mktemp("lab1"))
     sim = write_lab_images_project(folder, seed=11)
-    return folder, sim, write_sfm(folder, sim)
+    model = write_sfm(folder, sim, text=True)  # the noise-free block's model is binary
+    assert os.path.exists(os.path.join(model, "images.txt"))
+    return folder, sim, model
 
 
 def run_json(argv):
@@ -156,6 +158,30 @@ def test_other_cameras_are_refused_by_name(tmp_path, model, params, match):
     with pytest.raises(InputError, match=match) as info:
         cm.read_colmap_model(_tiny(tmp_path, model, params))
     assert "\n" not in str(info.value)
+
+
+def _two_cameras(tmp_path, focal_b):
+    rec = pycolmap.Reconstruction()
+    for cid, f in ((1, 900.0), (2, focal_b)):
+        rec.add_camera_with_trivial_rig(pycolmap.Camera.create_from_model_name(cid, "SIMPLE_PINHOLE", f, 640, 480))
+        img = pycolmap.Image(name=f"{cid}.jpg", keypoints=np.array([[100.5, 200.25]]), camera_id=cid, image_id=cid)
+        rec.add_image_with_trivial_frame(img, pycolmap.Rigid3d(pycolmap.Rotation3d(np.eye(3)), np.array([cid, 0.0, 0.0])))
+    track = pycolmap.Track()
+    track.add_elements([pycolmap.TrackElement(1, 0), pycolmap.TrackElement(2, 0)])
+    point = pycolmap.Point3D()
+    point.xyz, point.track = np.array([0.0, 0.0, 10.0]), track
+    rec.add_point3D_with_id(5, point)
+    folder = tmp_path / f"two{focal_b:g}"
+    folder.mkdir()
+    rec.write(str(folder))
+    return folder
+
+
+def test_one_camera_per_image_with_equal_intrinsics_is_one_camera(tmp_path):
+    m = cm.read_colmap_model(_two_cameras(tmp_path, 900.0))
+    assert m.camera == Camera(640, 480, 900.0, 320.0, 240.0) and m.camera_id == 1
+    with pytest.raises(InputError, match="2 cameras with different intrinsics"):
+        cm.read_colmap_model(_two_cameras(tmp_path, 950.0))
 
 
 def test_a_folder_that_is_no_model_is_one_line(tmp_path):

@@ -3,7 +3,8 @@
 
 * :func:`read_colmap_model`: a sparse model folder (binary ``cameras.bin, images.bin,
   points3D.bin`` or the ``.txt`` files) -> :class:`ColmapModel`: the one camera of its
-  registered images mapped to :class:`~dgeo_graph.georef.camera.Camera` (:data:`CAMERA_MODELS`:
+  registered images (several cameras of equal intrinsics count as one, written back as the
+  first) mapped to :class:`~dgeo_graph.georef.camera.Camera` (:data:`CAMERA_MODELS`:
   SIMPLE_PINHOLE, PINHOLE (fx = fy) -> pinhole; SIMPLE_RADIAL -> radial with k2 = 0; RADIAL
   -> radial; OPENCV (fx = fy) -> opencv; any other model is refused by name), the registered
   images (name, ``cam_from_world`` in the model's frame), the 3D points (the SfM start values)
@@ -125,9 +126,10 @@ def read_colmap_model(path) -> ColmapModel:
         raise InputError(f"{path}: the COLMAP model has no registered image", file=path)
     images = [rec.images[i] for i in reg]
     cam_ids = sorted({int(im.camera_id) for im in images})
-    if len(cam_ids) > 1:
-        raise InputError(f"{path}: the registered images use {len(cam_ids)} cameras (ids {', '.join(map(str, cam_ids[:LISTED]))}); "
-                         "the bundle takes one camera", file=path)
+    kinds = {(rec.cameras[i].model.name, rec.cameras[i].width, rec.cameras[i].height, tuple(rec.cameras[i].params)) for i in cam_ids}
+    if len(kinds) > 1:  # one camera per image with equal intrinsics (COLMAP's default without single_camera) is one camera
+        raise InputError(f"{path}: the registered images use {len(cam_ids)} cameras with different intrinsics (ids "
+                         f"{', '.join(map(str, cam_ids[:LISTED]))}); the bundle takes one camera", file=path)
     camera, model_name = _camera(path, rec.cameras[cam_ids[0]])
     poses = [im.cam_from_world() for im in images]
     rotation = np.array([p.rotation.matrix() for p in poses], dtype=float).reshape(-1, 3, 3)
