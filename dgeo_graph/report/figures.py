@@ -22,6 +22,8 @@ STYLE = {"text.parse_math": False, "font.size": 9, "axes.grid": True, "grid.alph
 DPI = 100
 ANGLE_COLOURS = ("#1f77b4", "#2ca02c", "#9467bd")
 BLUNDER = "#d62728"
+#: above this many photos, points are drawn small and unjoined
+DENSE = 400
 
 
 @dataclass(frozen=True)
@@ -73,13 +75,17 @@ def residuals_over_flight(res) -> Plot | None:
         return None
     x, xlabel = _x_axis(res)
     blunder = _is_blunder(res)
+    dense = len(res.ids) > DENSE
     with _style():
         fig = _figure(9.0, 6.0)
         axes = fig.subplots(3, 1, sharex=True)
         for k, ax in enumerate(axes):
             r = res.residual_gon[:, k]
-            ax.plot(x, r, "-", color=ANGLE_COLOURS[k], alpha=0.35, lw=0.8)
-            ax.plot(x[~blunder], r[~blunder], "o", color=ANGLE_COLOURS[k], ms=3.5, label="photo")
+            if dense:
+                ax.plot(x[~blunder], r[~blunder], ".", color=ANGLE_COLOURS[k], ms=2, alpha=0.5, label="photo")
+            else:
+                ax.plot(x, r, "-", color=ANGLE_COLOURS[k], alpha=0.35, lw=0.8)
+                ax.plot(x[~blunder], r[~blunder], "o", color=ANGLE_COLOURS[k], ms=3.5, label="photo")
             if blunder.any():
                 ax.plot(x[blunder], r[blunder], "X", color=BLUNDER, ms=8, label="blunder (max |w| above threshold)")
             sigma = res.photo_sigma_gon[k] if res.photo_sigma_gon else None
@@ -103,10 +109,12 @@ def normalised_per_photo(res) -> Plot | None:
     with _style():
         fig = _figure(9.0, 3.2)
         ax = fig.subplots()
-        ax.vlines(x, 0, w_photo, color="#1f77b4", lw=1.2, alpha=0.7)
-        ax.plot(x, w_photo, "o", color="#1f77b4", ms=3.5, label="photo angles")
+        dense = len(res.ids) > DENSE
+        if not dense:
+            ax.vlines(x, 0, w_photo, color="#1f77b4", lw=1.2, alpha=0.7)
+        ax.plot(x, w_photo, ".", color="#1f77b4", ms=2 if dense else 7, alpha=0.6 if dense else 1, label="photo angles")
         if w_ins is not None:
-            ax.plot(x, w_ins, "s", mfc="none", color="#ff7f0e", ms=4, label="INS angles")
+            ax.plot(x, w_ins, "." if dense else "s", mfc="none" if not dense else None, color="#ff7f0e", ms=2 if dense else 4, alpha=0.6 if dense else 1, label="INS angles")
         if blunder.any():
             ax.plot(x[blunder], w_photo[blunder], "X", color=BLUNDER, ms=9, label="blunder")
         if res.blunder_threshold:
@@ -175,8 +183,10 @@ def plan_view(res) -> Plot | None:
     with _style():
         fig = _figure(7.0, 6.0)
         ax = fig.subplots()
-        ax.plot(xy[:, 0], xy[:, 1], "-", color="0.7", lw=0.6, zorder=1)
-        sc = ax.scatter(xy[:, 0], xy[:, 1], c=colour, cmap="viridis", s=28, zorder=2)
+        dense = len(res.ids) > DENSE
+        if not dense:
+            ax.plot(xy[:, 0], xy[:, 1], "-", color="0.7", lw=0.6, zorder=1)
+        sc = ax.scatter(xy[:, 0], xy[:, 1], c=colour, cmap="viridis", s=4 if dense else 28, zorder=2)
         fig.colorbar(sc, ax=ax, label=label)
         if blunder.any():
             ax.scatter(xy[blunder, 0], xy[blunder, 1], marker="X", s=110, color=BLUNDER, zorder=3, label="blunder")
