@@ -207,3 +207,19 @@ def test_interpolate_writes_what_its_help_and_the_readme_say(tmp_path, capsys, c
     np.testing.assert_allclose(from_csv.lat, from_sbet.lat, rtol=0, atol=1e-10)  # 0.6 mm
     np.testing.assert_allclose(from_csv.lon, from_sbet.lon, rtol=0, atol=1e-10)
     np.testing.assert_allclose(from_csv.height, from_sbet.height, rtol=0, atol=1e-3)
+
+
+def test_one_point_such_as_an_origin_is_checked_against_the_area_of_use():
+    """check_area_of_use on one point (what an origin check calls): swapped easting and
+    northing are named; a point inside passes."""
+    from dgeo_graph.errors import GeodesyError
+    from dgeo_graph.geometry.crs import check_area_of_use
+
+    pcrs = PositionCRS.from_user("EPSG:25832")
+    for p, fails in (((5600000.0, 500000.0, 1200.0), True), ((500000.0, 5600000.0, 1200.0), False)):
+        lat, lon, _ = pcrs.geodetic_from_positions(*p)
+        if fails:
+            with pytest.raises(GeodesyError, match=r"^the position falls outside the area of use of EPSG:25832 .*: \(easting 5600000, northing 500000 is lat 3.37\d+°, lon 50.6\d+°\); are easting and northing swapped\?$"):
+                check_area_of_use(pcrs, p, lat, lon)
+        else:
+            check_area_of_use(pcrs, p, lat, lon)

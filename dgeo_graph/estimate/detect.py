@@ -304,18 +304,21 @@ def _rank(candidates) -> tuple:
     usual units, then the score (module docstring)."""
     candidates = sorted(candidates, key=lambda c: (c.score, c.raw_size))
     lowest = candidates[0].score
+    if not math.isfinite(lowest):  # no fit at all: plainest first
+        return sorted(candidates, key=lambda c: c.plainness), len(candidates)
     limit = lowest * TIE_FACTOR + _TIE_SLACK / _DEG_SCALE
     tied = [c for c in candidates if c.score <= limit]
-    rest = [c for c in candidates if not (c.score <= limit)]
+    rest = candidates[len(tied) :]
+    keyed = [(c.plainness, c.raw_size, -c.usual_units, c.score, i) for i, c in enumerate(tied)]
     ordered = []
-    while tied:  # a handful of candidates: pick the next one by the rules above
-        plain = min(c.plainness for c in tied)
-        group = [c for c in tied if c.plainness == plain]
-        smallest = min(c.raw_size for c in group)
-        close = [c for c in group if c.raw_size <= smallest * TIE_FACTOR or c.raw_size == smallest]
-        pick = min(close, key=lambda c: (-c.usual_units, c.score, c.raw_size))
-        ordered.append(pick)
-        tied.remove(pick)
+    for plain in sorted({k[0] for k in keyed}):
+        group = sorted((k for k in keyed if k[0] == plain), key=lambda k: k[1])
+        while group:  # the next one among the sizes close to the smallest left (a sorted prefix)
+            end = 1
+            while end < len(group) and group[end][1] <= group[0][1] * TIE_FACTOR:
+                end += 1
+            j = min(range(end), key=lambda m: (group[m][2], group[m][3], group[m][1]))
+            ordered.append(tied[group.pop(j)[4]])
     return ordered + rest, len(ordered)
 
 

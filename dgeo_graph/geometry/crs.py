@@ -367,7 +367,7 @@ def check_area_of_use(position_crs: PositionCRS, positions, lat, lon, where=None
         except (GeodesyError, pyproj.exceptions.ProjError):
             swapped_fit = False
         if swapped_fit:
-            hint = f"are {c1} and {c2} swapped (in the header or the data)?"
+            hint = f"are {c1} and {c2} swapped{' (in the header or the data)' if where is not None else ''}?"
     at = f"first at {where(k)} " if where is not None else ""
     count = f"{int(out.sum())} of {out.size} positions fall" if out.size > 1 else "the position falls"
     raise GeodesyError(
