@@ -208,7 +208,8 @@ def test_real_entry_point_prints_no_traceback(tmp_path):
 def test_convert_writes_enough_digits(tmp_path):
     out = tmp_path / "EO.csv"
     assert cli.main(["convert", str(PAPER / "table4_ins.csv"), "--crs", "EPSG:31466", "--system", "patb", "--frame", "grid", "-o", str(out)]) == 0
-    text = out.read_text().splitlines()
+    comment, *text = out.read_text().splitlines()
+    assert comment == "# angles phi, omega, kappa [gon] (PATB, grid frame); positions easting, northing, height as read (DHDN / 3-degree Gauss-Kruger zone 2)"
     assert text[0] == "id,easting,northing,height,phi,omega,kappa"
     # positions are written back exactly as read; angles to 1e-10 gon
     assert text[1].split(",")[1:4] == ["2580117.1066", "5700088.2209", "107.2483"]
@@ -626,7 +627,7 @@ def test_output_symlink_is_written_through(tmp_path, command):
     assert cli.main(argv) == 0
     assert link.is_symlink() and os.readlink(link) == str(target)
     text = target.read_text()
-    assert text != "old\n" and (text.startswith("{") if command == "calibrate" else text.startswith("id,"))
+    assert text != "old\n" and (text.startswith("{") if command == "calibrate" else text.split("\n")[1].startswith("id,"))
     assert not _leftovers(here, there)
 
 

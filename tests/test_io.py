@@ -86,7 +86,7 @@ def test_eo_written_and_read_back_exactly(tmp_path):
         back = read_photo_csv(path, unit)
         assert back.ids == eo.ids
         np.testing.assert_allclose(back.angles, eo.angles, atol=to_rad(tol, unit), rtol=0)
-        table = np.genfromtxt(path, delimiter=",", names=True, dtype=None, encoding="utf-8")
+        table = np.genfromtxt(path, delimiter=",", names=True, dtype=None, encoding="utf-8", skip_header=1)  # the units' comment
         np.testing.assert_array_equal(np.stack([table["easting"], table["northing"], table["height"]], -1), ins.positions)
 
 

@@ -140,6 +140,10 @@ def reference_eo_csv(eo, angle_unit):
     columns += [[repr(float(v)) for v in col.tolist()] for col in np.asarray(eo.ins.positions, float).T]
     columns += [[f"{v:.{digits}f}" for v in col.tolist()] for col in angles.T]
     buf = io.StringIO()
+    buf.write(
+        f"# angles {', '.join(eo.convention.angle_names)} [{angle_unit}] ({eo.convention.name.upper()}, {eo.frame_name} frame); "
+        f"positions {', '.join(eo.ins.position_crs.position_columns)} as read ({eo.ins.position_crs.name})\n"
+    )
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(("id", *eo.ins.position_crs.position_columns, *eo.convention.angle_names))
     w.writerows(zip(*columns))

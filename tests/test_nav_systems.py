@@ -38,7 +38,7 @@ def test_convert_to_ypr_is_the_chain_in_the_local_level_frame(tmp_path, capsys):
     assert dgeo(["convert", str(PAPER / "table4_ins.csv"), "--crs", "EPSG:31466", "--system", "ypr", "--misalignment", ",".join(map(str, e_deg)),
                  "--photo-angle-unit", "deg", "-o", str(out)]) == 0, capsys.readouterr().err
     assert "YPR (local-level frame, deg)" in capsys.readouterr().out
-    lines = out.read_text().splitlines()
+    lines = out.read_text().splitlines()[1:]  # after the comment line with the units
     assert lines[0] == "id,easting,northing,height,yaw,pitch,roll"
     got = np.radians(np.array([[float(v) for v in ln.split(",")[4:]] for ln in lines[1:]]))
     ins = read_ins_csv(PAPER / "table4_ins.csv", "EPSG:31466", "deg")
@@ -103,7 +103,7 @@ def test_a_system_flag_sets_aside_the_projects_frame_and_origin(tmp_path, capsys
     line replaces them (flags win) instead of failing on the project's tangent frame."""
     out = tmp_path / "EO.csv"
     assert dgeo(["convert", str(PAPER / "project.toml"), "--system", "ypr", "-o", str(out)]) == 0, capsys.readouterr().err
-    assert out.read_text().splitlines()[0].endswith("yaw,pitch,roll")
+    assert out.read_text().splitlines()[1].endswith("yaw,pitch,roll")
 
 
 def test_dji_gimbal_angles_of_nadir_photos_are_singular_and_named(tmp_path, capsys):

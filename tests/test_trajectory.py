@@ -812,7 +812,7 @@ def test_convert_from_an_sbet_to_etrs89_utm_applies_no_datum_shift(small_flight,
     out = d / "EO.csv"
     rc = dgeo(["convert", "--trajectory", str(d / "m.out"), "--events", str(d / "events.csv"), "--crs", "EPSG:25832", "--system", "bluh", "-o", str(out)])
     assert rc == 0, capsys.readouterr().err
-    lines = out.read_text().splitlines()
+    lines = out.read_text().splitlines()[1:]  # after the comment line with the units
     assert lines[0] == "id,easting,northing,height,phi,omega,kappa"
     got = np.array([[float(v) for v in line.split(",")[1:4]] for line in lines[1:]])
     ins = T.ins_from_trajectory(d / "m.out", d / "events.csv")

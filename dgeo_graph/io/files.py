@@ -262,7 +262,21 @@ def write_eo_csv(path, eo, angle_unit: str = "gon") -> None:
     check_unit(angle_unit)
     header, columns = eo_csv_columns(eo, angle_unit)
     with atomic_writer(path, "wb") as fh:
+        fh.write(eo_comment(eo, angle_unit))
         fastcsv.write_csv(fh, header, columns)
+
+
+def eo_comment(eo, angle_unit: str) -> bytes:
+    """The EO file's first line: a comment (readers skip it) stating each column's unit,
+    the system and the frame, e.g. ``# angles phi, omega, kappa [gon] (BLUH, tangent frame);
+    positions easting, northing, height as read (DHDN / 3-degree Gauss-Kruger zone 2)``."""
+    cols = ", ".join(eo.ins.position_crs.position_columns)
+    names = ", ".join(eo.convention.angle_names)
+    text = (
+        f"# angles {names} [{angle_unit}] ({eo.convention.name.upper()}, {eo.frame_name} frame); "
+        f"positions {cols} as read ({eo.ins.position_crs.name})"
+    )
+    return (" ".join(text.split()) + "\n").encode("utf-8")
 
 
 def eo_csv_columns(eo, angle_unit: str) -> tuple:

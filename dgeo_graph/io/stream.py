@@ -24,7 +24,7 @@ from dgeo_graph.georef import chain
 from dgeo_graph.georef.eo import ExteriorOrientation, exterior_orientation
 from dgeo_graph.georef.origin import check_frame, default_frame, resolve_origin
 from dgeo_graph.io import fastcsv, tables
-from dgeo_graph.io.files import eo_csv_columns, ins_from_table, position_crs_from_user, read_ins_csv, write_eo_csv
+from dgeo_graph.io.files import eo_comment, eo_csv_columns, ins_from_table, position_crs_from_user, read_ins_csv, write_eo_csv
 from dgeo_graph.records import InsRecords
 from dgeo_graph.units import check_unit
 
@@ -90,7 +90,9 @@ def _streamed(path, position_crs, angle_unit, conv, frame, origin, misalignment,
                 phi, omega, kappa = chain.photo_angles_from_ins(ins.roll, ins.pitch, ins.heading, ins.lat, ins.lon, object_frame, conv, e, model)
                 eo = ExteriorOrientation(ins, conv, frame, object_frame, origin_geodetic, phi, omega, kappa, e, model)
                 names, columns = eo_csv_columns(eo, photo_angle_unit)
-                writer = writer or fastcsv.CsvWriter(fh, names)
+                if writer is None:
+                    fh.write(eo_comment(eo, photo_angle_unit))
+                    writer = fastcsv.CsvWriter(fh, names)
                 writer.write(columns)
                 column = plain.column(header.index("id"))
                 if not fastcsv.stripped_unique(column):
