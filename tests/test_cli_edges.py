@@ -178,3 +178,21 @@ def test_warnings_on_stderr_name_flags(tmp_path, capsys):
 
     emit_warnings(["the linear method is unweighted; setting 'method' = nonlinear weights the photos"])
     assert capsys.readouterr().err.strip() == "dgeo: warning: the linear method is unweighted; --method nonlinear weights the photos"
+
+
+def test_an_sbet_put_into_the_wrong_utm_zone_is_refused(tmp_path, capsys):
+    """A trajectory at 10 deg E converts into UTM zone 34N (18-24 deg E) without complaint
+    from pyproj, with angles off by the convergence there: refused, naming the CRS's area."""
+    from dgeo_graph.io import trajectory as T
+
+    t = np.arange(0.0, 4.0, 0.01)
+    n = t.size
+    T.write_sbet(tmp_path / "m.out", dict(time=t, lat=np.full(n, np.radians(50.0)), lon=np.radians(10.0) + 1e-7 * t, height=np.full(n, 800.0)))
+    (tmp_path / "events.csv").write_text("id,time\nP0,1.0\nP1,2.0\n")
+    base = ["convert", "--trajectory", str(tmp_path / "m.out"), "--events", str(tmp_path / "events.csv"), "--system", "bluh"]
+    assert dgeo([*base, "--crs", "EPSG:25832", "-o", str(tmp_path / "ok.csv")]) == 0
+    capsys.readouterr()
+    assert dgeo([*base, "--crs", "EPSG:25834", "-o", str(tmp_path / "EO.csv")]) == 1
+    err = capsys.readouterr().err
+    assert "--crs" in err and "area of use" in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "EO.csv").exists()

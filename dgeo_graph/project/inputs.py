@@ -194,7 +194,8 @@ def _semi_minor(ellipsoid) -> float:
 
 
 def reproject_ins(ins, position_crs):
-    """Express interpolated records (EPSG:4979, WGS 84) in ``position_crs``'s columns.
+    """Express interpolated records (an SBET's: EPSG:4979, WGS 84; a CSV trajectory's: its
+    own CRS) in ``position_crs``'s columns, inside that CRS's area of use.
 
     No datum shift is applied: the trajectory's lat, lon and ellipsoidal height are taken
     to be in the target CRS's datum as they stand (an SBET processed against ETRS89 base
@@ -220,6 +221,13 @@ def reproject_ins(ins, position_crs):
     if position_crs.has_vertical:
         raise InputError(f"setting 'crs' = {position_crs.name}: gravity-related heights are not produced from a trajectory; give a CRS with ellipsoidal heights", key="crs")
     p = np.stack(position_crs.positions_from_geodetic(ins.lat, ins.lon, ins.height), axis=-1)
+    from dgeo_graph.errors import GeodesyError
+    from dgeo_graph.geometry.crs import check_area_of_use
+
+    try:  # an SBET put into the wrong UTM zone converts, but its angles would be off by the convergence
+        check_area_of_use(position_crs, p, ins.lat, ins.lon, where=lambda k: f"event {ins.ids[k]!r}")
+    except GeodesyError as exc:
+        raise InputError(f"setting 'crs' = {position_crs.name}: the trajectory's {exc}", key="crs") from None
     return dataclasses.replace(ins, positions=p, position_crs=position_crs)
 
 
