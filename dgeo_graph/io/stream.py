@@ -19,6 +19,7 @@ import numpy as np
 from dgeo_graph import conventions as _conventions
 from dgeo_graph.errors import DgeoError
 from dgeo_graph.geometry.crs import PositionCRS
+from dgeo_graph.geometry.geodesy import ecef_from_geodetic, geodetic_from_ecef
 from dgeo_graph.geometry.frames import make_object_frame
 from dgeo_graph.georef import chain
 from dgeo_graph.georef.eo import ExteriorOrientation, exterior_orientation
@@ -97,24 +98,49 @@ def _streamed(path, position_crs, angle_unit, conv, frame, origin, misalignment,
                 column = plain.column(header.index("id"))
                 if not fastcsv.stripped_unique(column):
                     raise _WholeFile  # (ids with blanks at an end: their stripped text is what must be unique)
-                ids.append(column)
+                ids.append(_compact_ids(column))
                 rows += plain.num_rows
         finally:
             if writer is not None:
                 writer.close()
-        every = pa.chunked_array([c for col in ids for c in col.chunks], pa.string())
-        if writer is None or rows != expected or pc.count_distinct(every).as_py() != rows:
+        if writer is None or rows != expected or not _unique(ids):
             raise _WholeFile  # blank lines skipped, or duplicate ids across chunks: the whole-file path says which
     return rows
 
 
+def _compact_ids(column):
+    """A chunk's ids kept for the check across chunks, without the chunk's other columns:
+    whole numbers written plainly (1, 2, ... : most INS files) as int64, others as a copy
+    of their text."""
+    plain_numbers = pc.all(pc.match_substring_regex(column, "^[1-9][0-9]{0,17}$")).as_py()
+    if plain_numbers:
+        return pc.cast(column, pa.int64()).to_numpy()
+    return pa.concat_arrays([pa.array([], pa.string()), *column.chunks])
+
+
+def _unique(ids: list) -> bool:
+    """No id twice across the chunks (sorted, neighbours compared: less memory than a hash
+    table of all of them)."""
+    if all(isinstance(c, np.ndarray) for c in ids):
+        every = np.sort(np.concatenate(ids))
+        return not np.any(every[1:] == every[:-1])
+    text = pa.chunked_array([pa.array(c.astype(str)) if isinstance(c, np.ndarray) else c for c in ids], pa.string())
+    text = text.take(pc.array_sort_indices(text))
+    return len(text) < 2 or not pc.any(pc.equal(text.slice(1), text.slice(0, len(text) - 1))).as_py()
+
+
 def _origin(path, header, expected, batches, position_crs, origin):
-    """The origin's geodetic (lat, lon, h) from every row's position (pass one)."""
+    """The origin's geodetic (lat, lon, h) from every row's position (pass one): the block
+    centre as :func:`~dgeo_graph.georef.origin.block_centre` computes it (the mean of the
+    ECEF positions, computed here chunk by chunk into whole arrays: the same numbers, in
+    less memory than holding latitudes and longitudes too), or a given origin checked by
+    :func:`~dgeo_graph.georef.origin.resolve_origin` against every photo."""
     cols = position_crs.position_columns
     if not all(c in header for c in cols):
         raise _WholeFile
     index = [header.index(c) for c in cols]
-    lat, lon, h = (np.empty(expected) for _ in range(3))
+    ell = position_crs.ellipsoid
+    keep = [np.empty(expected) for _ in range(4 if origin is None else 2)]
     start = 0
     for batch in batches(index):
         n = batch.num_rows
@@ -122,10 +148,18 @@ def _origin(path, header, expected, batches, position_crs, origin):
             raise _WholeFile
         p = [batch.column(f"c{i}").to_numpy() for i in index]
         with np.errstate(all="ignore"):
-            lat[start : start + n], lon[start : start + n], h[start : start + n] = position_crs.geodetic_from_positions(*p)
+            lat, lon, h = position_crs.geodetic_from_positions(*p)
+            values = (*ecef_from_geodetic(lat, lon, h, ell), h) if origin is None else (lat, lon)
+        for whole, part in zip(keep, values):
+            whole[start : start + n] = part
         start += n
     if start != expected:
         raise _WholeFile
+    if origin is None:
+        x, y, z, h = keep
+        with np.errstate(all="ignore"):
+            lat0, lon0, _ = geodetic_from_ecef(np.mean(x), np.mean(y), np.mean(z), ell)
+        return float(lat0), float(lon0), float(np.mean(h))
     empty = np.empty(0)
-    light = InsRecords(ids=(), roll=empty, pitch=empty, heading=empty, lat=lat, lon=lon, height=h, positions=np.empty((0, 3)), position_crs=position_crs, source=path)
+    light = InsRecords(ids=(), roll=empty, pitch=empty, heading=empty, lat=keep[0], lon=keep[1], height=empty, positions=np.empty((0, 3)), position_crs=position_crs, source=path)
     return resolve_origin(light, origin)
