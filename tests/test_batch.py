@@ -350,3 +350,23 @@ def test_out_dir_checks(projects, tmp_path):
     with pytest.raises(InputError, match="parent folder"):
         batch.run([projects], out_dir=str(tmp_path / "no" / "out"))
     shutil.rmtree(tmp_path / "file", ignore_errors=True)
+
+
+def test_other_commands_write_their_usual_file(monkeypatch, projects, tmp_path):
+    """bundle/georef run through their pipeline function, whose output file (and any other
+    file it writes beside it) becomes the project's folder."""
+    from dgeo_graph.project import bundle as module
+
+    def fake_georef(settings):
+        with open(settings.output, "w") as fh:
+            json.dump({"misalignment_deg": [0.1, 0.2, 0.3], "misalignment_std_deg": [0.01, 0.01, 0.02], "s0": 1.5, "n_photos": 28,
+                       "blunders": ["a", "b"]}, fh)
+        with open(os.path.join(os.path.dirname(settings.output), "POINTS.csv"), "w") as fh:
+            fh.write("id,x\n")
+
+    monkeypatch.setattr(module, "georef", fake_georef)
+    run = batch.run([os.path.join(projects, "f0", "project.toml")], "georef", workers=1, out_dir=str(tmp_path / "out"))
+    o = run.outcomes[0]
+    assert o.status == "ok" and os.path.basename(o.result_file) == "GEOREF.json"
+    assert sorted(os.listdir(o.folder)) == ["BATCH.json", "GEOREF.json", "POINTS.csv"]
+    assert (o.misalignment_deg, o.s0, o.photos, o.blunders) == ((0.1, 0.2, 0.3), 1.5, 28, 2)
