@@ -153,3 +153,19 @@ def test_heap_reuse_leaves_results_and_later_allocations_alone():
     assert float(big.sum()) == 16_000_000.0 and not after.any()
     assert second.final_cost == first.final_cost and second.iterations == first.iterations
     np.testing.assert_array_equal(second.cameras, first.cameras)
+
+
+def test_factor_symmetric_solves_like_dense_and_refuses_singular():
+    import scipy.sparse
+
+    from dgeo_graph.estimate.bundle.reduced import factor_symmetric
+
+    rng = np.random.default_rng(9)
+    a = scipy.sparse.random(60, 60, density=0.05, random_state=1) + scipy.sparse.eye(60)
+    s = (a @ a.T).tocsr()
+    rhs = rng.normal(size=60)
+    np.testing.assert_allclose(factor_symmetric(s).solve(rhs), np.linalg.solve(s.toarray(), rhs), rtol=1e-10, atol=1e-12)
+    singular = s.tolil()
+    singular[5, :] = 0.0
+    singular[:, 5] = 0.0
+    assert factor_symmetric(singular.tocsr()) is None

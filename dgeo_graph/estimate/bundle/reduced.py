@@ -23,7 +23,7 @@ import scipy.linalg
 import scipy.sparse
 import scipy.sparse.linalg
 
-__all__ = ["ReducedStructure", "Cholesky3", "point_sums"]
+__all__ = ["ReducedStructure", "Cholesky3", "point_sums", "factor_symmetric"]
 
 
 def point_sums(point_index: np.ndarray, values: np.ndarray, num_points: int) -> np.ndarray:
@@ -235,23 +235,37 @@ class ReducedStructure:
     def solve(self, s, rhs: np.ndarray):
         """Solve S·x = rhs; returns None when S is not numerically positive definite.
 
-        Dense: LAPACK Cholesky (cho_factor). Sparse (scipy has no sparse Cholesky): SuperLU
-        with the symmetric MMD_AT_PLUS_A ordering and diagonal pivots. Measured on a synthetic
-        2 000-camera strip (12 000 reduced variables, 0.75 M non-zeros, 1 thread): splu
-        0.05–0.07 s per solve, spsolve 0.08 s, block-Jacobi preconditioned CG 0.34 s (rtol
-        1e-6, 237 iterations) and 0.7–0.8 s (rtol 1e-10) — so splu.
-        """
+        Dense: LAPACK Cholesky (cho_factor). Sparse: :func:`factor_symmetric` (SuperLU)."""
         if self.linear_solver == "dense":
             return _dense_cholesky_solve(s, rhs)
-        try:
-            lu = scipy.sparse.linalg.splu(s.tocsc(), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
-                                          options=dict(SymmetricMode=True))
-        except RuntimeError:  # exactly singular
+        lu = factor_symmetric(s)
+        if lu is None:
             return None
         x = lu.solve(rhs)
         if not np.all(np.isfinite(x)) or np.any(lu.U.diagonal() <= 0):
             return None
         return x
+
+
+def factor_symmetric(s):
+    """SuperLU factor of a symmetric positive definite sparse S, or None if exactly singular.
+
+    scipy has no sparse Cholesky: SuperLU in its symmetric mode (the MMD ordering of S + Sᵀ,
+    diagonal pivots), about half an LDLᵀ's speed. Measured (CPU seconds, one thread, a loaded
+    machine) on the 1 608-photo aerial block's S (9 648 variables, 0.83 M non-zeros): this
+    0.20–0.21 s per factorisation, 4.2 M non-zeros in L+U; COLAMD 7.4 M and 0.55 s; MMD_ATA
+    5.6 M and 0.46 s; scipy's default (COLAMD, partial pivoting) 1 s and more; a camera-level
+    ordering computed once (MMD, gtsam's COLAMD or METIS) 0.19–0.21 s, reverse Cuthill–McKee
+    6.6 M; SuperLU's relax / panel_size 0.21–0.23 s; block-Jacobi preconditioned CG 0.27 s
+    (322 iterations) at the first LM step and 1.8–2.6 s (2 200–3 600 iterations) at later ones
+    for rtol 1e-6, symmetric Gauss–Seidel PCG 5.8 s. Earlier, on a 2 000-camera strip: splu
+    0.05–0.07 s, spsolve 0.08 s, block-Jacobi CG 0.34 s (rtol 1e-6) — so splu.
+    """
+    try:
+        return scipy.sparse.linalg.splu(scipy.sparse.csc_matrix(s), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+                                        options=dict(SymmetricMode=True))
+    except RuntimeError:  # exactly singular
+        return None
 
 
 def _dense_cholesky_solve(s: np.ndarray, rhs: np.ndarray):
