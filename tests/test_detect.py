@@ -277,3 +277,13 @@ def test_a_unit_reading_cannot_win_by_shrinking_the_residuals():
     assert abs(gon.score / d.best.score - 1) < 0.02
     np.testing.assert_allclose(gon.misalignment, 0.9 * d.best.misalignment, rtol=0.01)
     np.testing.assert_allclose(np.degrees(d.best.misalignment), np.degrees(TRUE_E), atol=0.02)
+
+
+def test_detect_json_and_verdict_carry_the_score_they_rank_by(tmp_path):
+    """DETECT.json gives each candidate's score (the level in the raw numbers' units), the
+    candidates are in score order, and the verdict states the margin in those numbers."""
+    report = detect_files(os.path.join(PAPER, "table4_ins.csv"), os.path.join(PAPER, "table5_photo.csv"), "EPSG:31466", ORIGIN)
+    scores = [c["score"] for c in report["candidates"] if c["score"] is not None]
+    assert report["best"]["score"] == scores[0] and all(s >= scores[0] for s in scores)
+    if not report["ambiguous"] and report["runner_up"] is not None:
+        assert "in the files' own numbers" in report["verdict"]

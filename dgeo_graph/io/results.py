@@ -379,6 +379,9 @@ def _candidate_json(c, with_tools: bool = False) -> dict:
         "ins_variant": c.ins_variant,
         "mount_deg": c.mount_deg,
         "residual_level_gon": level if math.isfinite(level) else None,
+        # what the candidates are ranked by: the level in the raw numbers' units (a unit
+        # mix-up cannot win by shrinking its residuals); see dgeo_graph.estimate.detect
+        "score": float(c.score) if math.isfinite(c.score) else None,
     }
     if with_tools:
         out["tools"] = list(c.tools or ())
@@ -413,7 +416,9 @@ def detection_verdict(detection) -> str:
         if detection.n_tied > 1:
             verdict += "; the plainest reading with the smallest misalignment is reported first"
     elif runner is not None:
-        verdict = f"{_describe_candidate(best)} ({level:.4g} gon; runner-up {runner_level:.4g} gon)"
+        margin = detection.margin
+        compared = f", {margin:.3g} x worse in the files' own numbers" if margin is not None else ""
+        verdict = f"{_describe_candidate(best)} ({level:.4g} gon; runner-up {runner_level:.4g} gon{compared})"
     else:
         verdict = _describe_candidate(best)
     return verdict + (f" (grid frame not tried: {detection.skipped_grid})" if detection.skipped_grid else "")
