@@ -166,6 +166,7 @@ def test_redundancy_numbers_equal_the_dense_hat_matrix(control_sigma):
     order = sorted(first)
     dense = np.array([[1 - hat[first[o], first[o]], 1 - hat[first[o] + 1, first[o] + 1]] for o in order])
     assert len(order) == res.n_observations
+    np.testing.assert_array_equal(res.observation_index, order)
     np.testing.assert_allclose(res.redundancy_numbers, dense, rtol=0, atol=1e-9)
     w = normal.residuals[[first[o] + c for o in order for c in (0, 1)]].reshape(-1, 2) / np.sqrt(dense)
     np.testing.assert_allclose(res.normalised_residuals, w, rtol=1e-6, atol=1e-9)
@@ -390,3 +391,17 @@ def test_unknown_robust_kernel_is_refused():
     with pytest.raises(DataError, match="unknown robust kernel") as exc:
         adjust_bundle(problem_from_sim(sim, robust="tukey"))
     assert exc.value.key == "robust"
+
+
+def test_big_block_path_names_an_undetermined_lever_arm(monkeypatch):
+    """Beyond covariance.EIGEN_LIMIT the determinacy comes from the sparse LU and the globals'
+    variance inflation (forced here on the lab block)."""
+    from dgeo_graph.estimate.bundle import covariance
+
+    monkeypatch.setattr(covariance, "EIGEN_LIMIT", 0)
+    sim = simulate_lab_images(np.random.default_rng(53), n_control=0, n_tie=60, attitude_spread_deg=0.0, **NOISE_FREE)
+    with pytest.raises(EstimationError, match="the lever arm") as exc:
+        adjust_bundle(problem_from_sim(sim, **_stated_lab()))
+    _one_line(exc)
+    sim = simulate_lab_images(np.random.default_rng(3), control_sigma=(0.0, 0.0, 0.0), **NOISE_FREE)
+    _assert_recovered(adjust_bundle(problem_from_sim(sim, **_stated_lab())), sim)

@@ -146,10 +146,17 @@ class NormalSystem:
             raise EstimationError("the normal matrix is singular: some photo poses, points or the calibration are not "
                                   "determined by the observations") from None
         self._d = d
-        pivots = np.abs(self._lu.U.diagonal())
-        if not np.all(pivots > RANK_TOLERANCE * pivots.max()):
-            col = self._lu.perm_c[int(np.argmin(pivots))]
-            raise EstimationError(f"not determined by the observations: {variable_name(col)} (tiny pivot of the normal matrix)")
+        if self._dense_scaled is None:
+            # big blocks: the LU succeeded (no exact singularity); the globals are checked by
+            # their variance inflation Q_kk·(J_rᵀJ_r)_kk, which an undetermined one blows up
+            # to ~1/rounding (extracting SuperLU's U for its pivots cost more than the LU)
+            g = 6 * self.num_cameras + np.arange(self.dg)
+            inflation = np.diag(self.global_covariance()) * full[g] if self.dg else np.zeros(0)
+            bad = np.flatnonzero(~(inflation < 1.0 / RANK_TOLERANCE))
+            if bad.size:
+                names = ", ".join(dict.fromkeys(variable_name(int(g[k])) for k in bad))
+                raise EstimationError(f"not determined by the observations: {names} (variance inflation "
+                                      f"{np.max(inflation[bad]):.1e})")
 
     # ---- covariances ----------------------------------------------------------------------
     def solve(self, rhs):

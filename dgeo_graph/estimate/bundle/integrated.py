@@ -34,7 +34,7 @@ from dgeo_graph.estimate import statistics
 from dgeo_graph.estimate.accuracy import check_point_statistics
 from dgeo_graph.estimate.bundle import so3
 from dgeo_graph.estimate.bundle._blas import blas_threads
-from dgeo_graph.estimate.bundle.covariance import DENSE_LIMIT, NormalSystem
+from dgeo_graph.estimate.bundle.covariance import DENSE_LIMIT, EIGEN_LIMIT, NormalSystem
 from dgeo_graph.estimate.bundle.models import left_jacobian_inverse
 from dgeo_graph.estimate.bundle.priors import AttitudePrior, FixedPointObservations, IntegratedModel, PositionPrior
 from dgeo_graph.estimate.bundle.schur import SolverOptions, solve_bundle
@@ -127,6 +127,10 @@ class BundleAdjustment:
     check_points: object | None
     warnings: tuple
     settings: dict
+    #: (M_used,) indices into the problem's observations of the image observations in the
+    #: adjustment, ascending: the rows of normalised_residuals / redundancy_numbers (an addition
+    #: to the contract, so that a writer need not re-derive which observations were used)
+    observation_index: np.ndarray | None = None
 
 
 def _sqrt_information(cov):
@@ -285,9 +289,13 @@ def _adjust(problem, options):
     sv = start_values(problem)
     graph = _Graph(problem, sv)
     point_names = [problem.point_ids[i] for i in sv.variable_points]
-    check = NormalSystem(graph.model, graph.observed().T, sv.cameras, sv.points, sv.globals_full[sv.free], graph.priors)
-    check.check_points(point_names)
-    check.check_determinacy(lambda col: graph.variable_name(problem, col))
+    if 6 * len(sv.cameras) + len(sv.free) <= EIGEN_LIMIT:
+        # an undetermined variable is named before the LM runs (for big blocks only after it:
+        # the check builds and factors the reduced system, as much as two LM iterations)
+        check = NormalSystem(graph.model, graph.observed().T, sv.cameras, sv.points, sv.globals_full[sv.free],
+                             graph.priors)
+        check.check_points(point_names)
+        check.check_determinacy(lambda col: graph.variable_name(problem, col))
     cams, pts, glob, info = _solve(graph, problem, options)
     normal = NormalSystem(graph.model, graph.observed().T, cams, pts, glob, graph.priors)
     normal.check_points(point_names)
@@ -355,7 +363,7 @@ def _result(problem, options, graph, normals, cams, pts, glob, info):
         dropped_single_ray=tuple(sv.dropped_single_ray), blunders=blunders, normalised_residuals=w_norm,
         redundancy_numbers=r_num, iterations=int(info["iterations"]), converged=bool(info["converged"]),
         termination=info["termination"], cost_history=info["history"], check_points=checks, warnings=tuple(warnings),
-        settings=dict(problem.settings))
+        settings=dict(problem.settings), observation_index=np.sort(used))
 
 
 def _snooping(problem, options, graph, normal, used, warnings):

@@ -105,11 +105,33 @@ class IntegratedModel:
         self.point_index = np.asarray(point_index, dtype=np.int64)
         self.sqrt_information = np.asarray(sqrt_information, dtype=np.float64)  # (N, 2, 2); pseudo rows ignored
         self.pseudo = np.asarray(pseudo, dtype=bool)  # (N,)
+        self.pseudo_index = np.flatnonzero(self.pseudo)
         self.pseudo_rows = np.zeros((len(self.camera_index), 2, 3))  # L_X rows of pseudo-observations
         self.pseudo_target = np.zeros((len(self.camera_index), 2))  # L_X rows · X₀
         self.fixed_globals = np.asarray(fixed_globals, dtype=np.float64)
         self.free = np.asarray(sorted(free), dtype=np.int64)
         self.global_dim = len(self.free)
+
+    @property
+    def sqrt_information(self) -> np.ndarray:
+        """L (N, 2, 2) of the image rows (setting it also refreshes the row-wise copies)."""
+        return self._sqrt_information
+
+    @sqrt_information.setter
+    def sqrt_information(self, value):
+        self._sqrt_information = np.asarray(value, dtype=np.float64)
+        w = self._sqrt_information
+        # contiguous (N,) rows; the off-diagonal ones are None for a pinhole camera (L diagonal)
+        self._w = [[np.ascontiguousarray(w[:, i, j]) for j in range(2)] for i in range(2)]
+        self._diagonal = not (np.any(w[:, 0, 1]) or np.any(w[:, 1, 0]))
+
+    def _whiten(self, rows):
+        """L·rows for rows (2, ..., N): rows 0 and 1 mixed per observation (element-wise; an
+        einsum over (N, 2, 2) × (2, k, N) was 10× slower at 480 000 observations)."""
+        (w00, w01), (w10, w11) = self._w
+        if self._diagonal:
+            return np.stack([rows[0] * w00, rows[1] * w11])
+        return np.stack([rows[0] * w00 + rows[1] * w01, rows[0] * w10 + rows[1] * w11])
 
     def full_globals(self, globals_) -> np.ndarray:
         """[b, l] (6,) from the free part."""
@@ -124,20 +146,21 @@ class IntegratedModel:
 
     def observed(self, pixels) -> np.ndarray:
         """The solver's 'observed' rows (N, 2): whitened pixels, pseudo targets where pseudo."""
-        out = np.einsum("nij,nj->ni", self.sqrt_information, np.asarray(pixels, float))
-        out[self.pseudo] = self.pseudo_target[self.pseudo]
+        out = self._whiten(np.asarray(pixels, float).T).T.copy()
+        out[self.pseudo_index] = self.pseudo_target[self.pseudo_index]
         return out
 
     def _pseudo_values(self, points, point_index):
-        x = points[point_index[self.pseudo]]
-        return np.einsum("nij,nj->in", self.pseudo_rows[self.pseudo], x)
+        x = points[point_index[self.pseudo_index]]
+        return np.einsum("nij,nj->in", self.pseudo_rows[self.pseudo_index], x)
 
     def project(self, cameras, points, globals_, camera_index, point_index):
         """Whitened predictions (2, N) and depths (N,)."""
         self._check(camera_index, point_index)
         pixels, depth = self.base.project(cameras, points, self.full_globals(globals_), camera_index, point_index)
-        out = np.einsum("nij,jn->in", self.sqrt_information, pixels)
-        out[:, self.pseudo] = self._pseudo_values(points, point_index)
+        out = self._whiten(pixels)
+        if self.pseudo_index.size:
+            out[:, self.pseudo_index] = self._pseudo_values(points, point_index)
         return out, depth
 
     def linearize(self, cameras, points, globals_, camera_index, point_index):
@@ -145,16 +168,15 @@ class IntegratedModel:
         self._check(camera_index, point_index)
         pixels, depth, jc, jp, jg = self.base.linearize(cameras, points, self.full_globals(globals_),
                                                         camera_index, point_index)
-        w = self.sqrt_information
-        out = np.einsum("nij,jn->in", w, pixels)
-        jc = np.einsum("nij,jkn->ikn", w, jc)
-        jp = np.einsum("nij,jkn->ikn", w, jp)
-        jg = np.einsum("nij,jkn->ikn", w, jg[:, self.free]) if self.global_dim else None
-        out[:, self.pseudo] = self._pseudo_values(points, point_index)
-        jc[:, :, self.pseudo] = 0.0
-        jp[:, :, self.pseudo] = self.pseudo_rows[self.pseudo].transpose(1, 2, 0)
-        if jg is not None:
-            jg[:, :, self.pseudo] = 0.0
+        out, jc, jp = self._whiten(pixels), self._whiten(jc), self._whiten(jp)
+        jg = self._whiten(jg[:, self.free]) if self.global_dim else None
+        p = self.pseudo_index
+        if p.size:
+            out[:, p] = self._pseudo_values(points, point_index)
+            jc[:, :, p] = 0.0
+            jp[:, :, p] = self.pseudo_rows[p].transpose(1, 2, 0)
+            if jg is not None:
+                jg[:, :, p] = 0.0
         return out, depth, jc, jp, jg
 
     def retract_cameras(self, cameras, delta):

@@ -121,7 +121,7 @@ def start_values(problem) -> StartValues:
 
     cov = np.asarray(problem.point_cov, float)
     fixed_pt = (role == "control") & np.all(cov.reshape(n_points, -1) == 0, axis=1)
-    weighted_pt = (role == "control") & ~fixed_pt
+    weighted_pt = (role == "control") & ~fixed_pt & (np.bincount(problem.obs_point, minlength=n_points) > 0)
     tie_obs = np.flatnonzero(observed_role == "tie")
     rays = np.bincount(problem.obs_point[tie_obs], minlength=n_points)
     single = (role == "tie") & (rays == 1)
