@@ -197,6 +197,13 @@ def test_photo_ids_paths_and_crs_are_escaped(results, tmp_path):
     assert XSS not in md and "<script" not in md.lower()
 
 
+def test_warnings_of_the_run_are_on_the_page(results, tmp_path):
+    payload = load(results["nonlinear"])
+    payload["warnings"] = ["residual std up to 0.9 gon: check setting 'system'"]
+    run = report.build(with_payload(tmp_path, payload), tmp_path / "w.md")
+    assert "warning: residual std up to 0.9 gon" in run.text
+
+
 def test_markdown_is_text_and_reproducible(results, tmp_path):
     a = report.build(results["compare"], tmp_path / "a.md").text
     b = report.build(results["compare"], tmp_path / "b.md").text

@@ -178,7 +178,7 @@ def georef_report(payload: dict, source: str) -> Report:
                             camera=(payload.get("settings") or {}).get("camera") if isinstance(payload.get("settings"), dict) else None)
     provenance = provenance_of(payload)
     missing = missing_provenance(payload, provenance) + _check_point_missing(section.check_points)
-    notes = [str(w) for w in payload.get("warnings") or ()]
+    notes = [f"warning: {w}" for w in payload.get("warnings") or () if isinstance(w, str)]
     if section.check_points is None:
         notes.append("no check points: accuracy is not tested (give points with role check)")
     return Report(

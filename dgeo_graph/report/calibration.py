@@ -144,7 +144,7 @@ def calibration_report(payload: dict, source: str) -> Report:
         missing.append("photo times: photos[].time_s (the residuals are plotted over the photo index)")
     if residuals is not None and residuals.position is None:
         missing.append("photo positions: photos[].position_object_m [x east, y north, z up, m] for the plan view of the photo centres")
-    notes = []
+    notes = [f"warning: {w}" for w in payload.get("warnings") or () if isinstance(w, str)]
     if payload.get("covariance"):
         notes.append(f"covariance: {payload['covariance']}")
     if estimate.method == "linear":
@@ -187,7 +187,8 @@ def comparison_report(payload: dict, source: str) -> Report:
     ]
     with_sigmas = dict(payload, sigmas=nl.get("sigmas"))
     provenance = provenance_of(with_sigmas, extra)
-    notes = [str(payload[k]) for k in ("difference_explained", "difference_expected_std_note") if payload.get(k)]
+    notes = [f"warning: {w}" for w in payload.get("warnings") or () if isinstance(w, str)]
+    notes += [str(payload[k]) for k in ("difference_explained", "difference_expected_std_note") if payload.get(k)]
     blunders = nl.get("blunders") or []
     excluded = nl.get("excluded") or []
     notes.append("nonlinear blunders: " + (", ".join(str(b) for b in blunders) or "none") + (f"; excluded: {', '.join(str(b) for b in excluded)}" if excluded else ""))
