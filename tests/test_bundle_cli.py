@@ -83,7 +83,7 @@ def test_lab_bundle_recovers_the_truth_within_its_sigmas(lab_run):
 def test_eo_csv_is_the_adjusted_eo(lab_run):
     folder, report = lab_run
     lines = (folder / "EO.csv").read_text().splitlines()
-    assert lines[0].startswith("# positions: projection centres")
+    assert lines[0].startswith("# angles phi, omega, kappa [gon] (BLUH, tangent frame); positions easting, northing, height: projection centres")
     assert lines[1] == "id,easting,northing,height,phi,omega,kappa"
     rows = [line.split(",") for line in lines[2:]]
     assert [r[0] for r in rows] == [p["id"] for p in report["photos"]]
@@ -100,7 +100,7 @@ def test_convert_with_a_bundle_calibration_writes_projection_centres(lab_run, tm
     out = tmp_path / "EO.csv"
     assert cli.main(["convert", str(LAB / "project.toml"), "--calibration", str(folder / "BUNDLE.json"), "-o", str(out)]) == 0
     lines = out.read_text().splitlines()
-    assert lines[0].startswith("# positions: projection centres") and "lever arm" in lines[0]
+    assert lines[0].startswith("# angles phi, omega, kappa [gon]") and "projection centres" in lines[0] and "lever arm" in lines[0]
     values = np.array([[float(v) for v in line.split(",")[1:]] for line in lines[2:]])
     ins = np.loadtxt(LAB / "INS.csv", delimiter=",", skiprows=1, usecols=(1, 2, 3))
     # grid distances: the Gauss-Krueger scale there is 1 + 3e-5

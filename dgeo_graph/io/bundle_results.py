@@ -26,9 +26,9 @@ from dgeo_graph.units import from_rad
 
 __all__ = ["AdjustedEO", "bundle_json", "bundle_summary", "georef_json", "georef_summary", "write_eo_table", "write_points_table"]
 
-#: the first line of an EO CSV whose positions are projection centres
-CENTRES_COMMENT = "# positions: projection centres (INS/GNSS reference point + object_from_body @ lever arm {l} m)"
-CENTRES_ADJUSTED_COMMENT = "# positions: projection centres (adjusted by dgeo bundle)"
+#: what the first line of an EO CSV says of projection centres (after the angles' units)
+CENTRES_FROM_LEVER_ARM = "reference point + object_from_body @ lever arm {l} m"
+CENTRES_ADJUSTED = "adjusted by dgeo bundle"
 #: how many of the largest normalised residuals BUNDLE.json lists
 MAX_RESIDUALS_LISTED = 50
 #: the order of ``calibration_covariance``
@@ -39,7 +39,8 @@ CALIBRATION_ORDER = ("e_x [rad]", "e_y [rad]", "e_z [rad]", "l_x [m]", "l_y [m]"
 class AdjustedEO:
     """The adjusted EO, ready to write: ``ids``; ``centres`` and ``references`` (N, 3) in
     the CRS's ``position_columns``; ``angles`` (N, 3) [rad] of ``angle_names`` in frame
-    ``frame``; ``residuals`` (N, 3) [rad]; ``angle_unit`` the unit to write."""
+    ``frame``; ``residuals`` (N, 3) [rad]; ``angle_unit`` the unit to write; ``system`` and
+    ``crs_name`` for the file's first line."""
 
     ids: tuple
     centres: np.ndarray
@@ -50,6 +51,8 @@ class AdjustedEO:
     angle_names: tuple
     frame: str
     angle_unit: str
+    system: str = ""
+    crs_name: str = ""
 
 
 def _std_corr(cov):
@@ -182,7 +185,7 @@ def georef_json(calibration: dict, intersection: dict, check_points, predicted, 
     predicted_rmse_horizontal_m, predicted_band_99_m, predicted_components_m, points} or None,
     ``settings``, ``warnings``."""
     out = {"method": "direct georeferencing", "calibration": calibration, "intersection": intersection, "check_points": None,
-           "settings": settings, "warnings": list(warnings)}
+           "axes": "x east, y north, z up of the tangent plane at settings.origin [m]", "settings": settings, "warnings": list(warnings)}
     if check_points is not None:
         cp = check_points.as_dict()
         cp.pop("warning", None)
@@ -212,19 +215,19 @@ def georef_summary(report: dict) -> str:
 
 def write_eo_table(path, eo: AdjustedEO, lever_arm=None) -> None:
     """``id``, the position columns (projection centres) and the angles in ``eo.angle_unit``,
-    as ``dgeo convert`` writes an EO CSV, after one comment line saying that the positions are
-    projection centres (with ``lever_arm`` [m] when given)."""
+    as ``dgeo convert`` writes an EO CSV, after a first comment line that states the angles'
+    unit, system and frame (as :func:`dgeo_graph.io.files.eo_comment` does) and that the
+    positions are projection centres (with ``lever_arm`` [m] when given)."""
     digits = 12 if eo.angle_unit == "rad" else 10
     angles = from_rad(eo.angles, eo.angle_unit)
     columns = [("text", list(eo.ids))]
     columns += [("shortest", np.asarray(eo.centres[:, j], float)) for j in range(3)]
     columns += [("fixed", np.asarray(angles[:, j], float), digits) for j in range(3)]
-    if lever_arm is None:
-        comment = CENTRES_ADJUSTED_COMMENT
-    else:
-        comment = CENTRES_COMMENT.format(l=",".join(f"{v:g}" for v in lever_arm))
+    how = CENTRES_ADJUSTED if lever_arm is None else CENTRES_FROM_LEVER_ARM.format(l=",".join(f"{v:g}" for v in lever_arm))
+    comment = (f"# angles {', '.join(eo.angle_names)} [{eo.angle_unit}] ({eo.system.upper()}, {eo.frame} frame); "
+               f"positions {', '.join(eo.position_columns)}: projection centres ({how}; {eo.crs_name})")
     with atomic_writer(path, "wb") as fh:
-        fh.write((comment + "\n").encode())
+        fh.write((" ".join(comment.split()) + "\n").encode("utf-8"))
         fastcsv.write_csv(fh, ("id", *eo.position_columns, *eo.angle_names), columns)
 
 

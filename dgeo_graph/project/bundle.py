@@ -277,7 +277,7 @@ def adjusted_eo(block: Block, adjustment):
     ins_angles = np.stack(conv.angles(output_image_from_object(block, chain.image_from_object, ins.lat, ins.lon)), axis=-1)
     unit = inputs.photo_angle_unit(block.settings, conv)
     return AdjustedEO(tuple(str(i) for i in ins.ids), centres, refs, angles, wrap(angles - ins_angles), pcrs.position_columns,
-                      tuple(conv.angle_names), block.output_frame_name, unit)
+                      tuple(conv.angle_names), block.output_frame_name, unit, conv.name, pcrs.name)
 
 
 # --------------------------------------------------------------------------------------

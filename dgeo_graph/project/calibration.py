@@ -122,5 +122,5 @@ def write_centres_eo_csv(path, eo, angle_unit: str, lever_arm) -> None:
 
     adj = AdjustedEO(tuple(eo.ids), np.asarray(eo.ins.positions, float), np.asarray(eo.ins.positions, float), eo.angles,
                      np.zeros_like(eo.angles), eo.ins.position_crs.position_columns, tuple(eo.convention.angle_names),
-                     eo.frame_name, angle_unit)
+                     eo.frame_name, angle_unit, eo.convention.name, eo.ins.position_crs.name)
     write_eo_table(path, adj, lever_arm=lever_arm)
