@@ -130,13 +130,13 @@ def test_calibration_page_is_self_contained_and_shows_the_file(results, tmp_path
     assert "default-src 'none'" in text  # the page may load nothing from anywhere
     assert_estimate_shown(page, payload, "nonlinear")
     images = decoded_images(page)
-    assert len(images) == 3  # over the flight, normalised per photo, histograms (no positions: no plan view)
+    assert len(images) == 4  # over the flight, normalised per photo, histograms, plan view (RESULT.json has positions)
     for im in images:
         assert im.shape[0] > 200 and im.shape[1] > 400
         assert float(np.var(im[..., :3])) > 1e-3  # not blank
     body = " ".join(page.text)
     assert "consistent" in body and "Global test" in body
-    assert "photos[].position_object_m" in body  # what the plan view needs, said on the page
+    assert "photos[].position_object_m" not in body  # the plan view's data is there: no note that it is missing
     assert str(DATA_DIR / "lab_demo" / "INS.csv") in body  # provenance: the input files
 
 
@@ -147,7 +147,7 @@ def test_linear_page_has_no_global_test_and_says_why(results, tmp_path):
     assert_estimate_shown(page, load(results["linear"]), "linear")
     assert run.report.global_test is None
     assert "unweighted" in " ".join(page.text)
-    assert len(decoded_images(page)) == 2  # over the flight and histograms (no w for the linear method)
+    assert len(decoded_images(page)) == 3  # over the flight, histograms, plan view (no w for the linear method)
 
 
 def test_comparison_page_shows_both_methods_side_by_side(results, tmp_path):

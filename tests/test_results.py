@@ -79,3 +79,27 @@ def test_result_json_is_utf8_whatever_the_locale(tmp_path):
     assert run.returncode == 0, run.stderr
     data = (tmp_path / "R.json").read_bytes()
     assert UMLAUT_ID.encode("utf-8") in data and b"\\u" not in data
+
+
+def test_result_json_holds_the_inputs_hashes_software_and_photo_context(tmp_path):
+    """RESULT.json states its inputs' provenance (path, SHA-256 checked against hashlib here,
+    size), the software versions, and per photo its object-frame position (for reports)."""
+    import hashlib
+    import json
+
+    from dgeo_graph.cli import main as dgeo
+    from dgeo_graph.datasets import PAPER_DIR
+
+    out = tmp_path / "R.json"
+    assert dgeo(["calibrate", str(PAPER_DIR / "project.toml"), "-o", str(out)]) == 0
+    data = json.loads(out.read_text())
+    roles = {i["role"]: i for i in data["inputs"]}
+    assert set(roles) == {"ins", "photo", "project"}
+    for entry in roles.values():
+        raw = open(entry["path"], "rb").read()
+        assert entry["sha256"] == hashlib.sha256(raw).hexdigest() and entry["bytes"] == len(raw)
+    assert data["software"]["dgeo_graph"] and data["software"]["gtsam"] and data["software"]["proj"]
+    positions = [p["position_object_m"] for p in data["photos"]]
+    assert len(positions) == 9 and all(len(p) == 3 for p in positions)
+    # tangent plane at the paper's origin: the photos are metres from it, about 3-7 m above
+    assert all(abs(p[0]) < 50 and abs(p[1]) < 50 and 0 < p[2] < 20 for p in positions)

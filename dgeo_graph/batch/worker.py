@@ -116,12 +116,12 @@ def run_tasks(tasks) -> list:
 def _in_memory(task: Task, t0: float) -> TaskResult:
     """calibrate and compare: the pipeline's run without an output, its file's bytes made
     here by the writer's own serialiser (tested equal to the single command's file)."""
-    from dgeo_graph.io.results import calibration_json, json_bytes
+    from dgeo_graph.io.results import json_bytes
     from dgeo_graph.project import pipeline
 
     settings = dataclasses.replace(pipeline.settings_for(task.project, task.command), output=None)
     run = getattr(pipeline, task.command)(settings)
-    payload = calibration_json(run.result) if task.command == "calibrate" else run.report
+    payload = pipeline.calibration_payload(settings, run.problem, run.result) if task.command == "calibrate" else run.report
     return _finished(task, {RESULT_NAMES[task.command]: json_bytes(payload)}, run, t0)
 
 

@@ -176,8 +176,25 @@ def calibrate(settings: Settings) -> CalibrationRun:
     problem = problem_from_settings(settings)
     result = with_warnings(_estimate(settings, problem), problem)
     if out is not None:
-        write_json_atomic(out, calibration_json(result))
+        write_json_atomic(out, calibration_payload(settings, problem, result))
     return CalibrationRun(settings, problem, result, out, summary(result, problem), result.warnings)
+
+
+def calibration_payload(settings: Settings, problem, result) -> dict:
+    """RESULT.json: the result's keys, the inputs (paths, SHA-256, sizes), the software
+    versions, and per photo its INS time and object-frame position (for reports)."""
+    from dgeo_graph.io.results import calibration_json, input_files_json, photo_context_json, software_json, with_context
+
+    payload = with_context(calibration_json(result), photo_context_json(problem, result.photo_ids))
+    payload["inputs"] = input_files_json(input_roles(settings))
+    payload["software"] = software_json()
+    return payload
+
+
+def input_roles(settings: Settings) -> list:
+    """(role, path) of every input file of ``settings``."""
+    keys = ("ins", "photo", "calibration", "trajectory", "events", "truth", "observations", "points")
+    return [(key, getattr(settings, key, None)) for key in keys] + [("project", settings.project)]
 
 
 def summary(result, problem) -> str:
