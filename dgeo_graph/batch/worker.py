@@ -108,9 +108,16 @@ def run_task(task: Task) -> TaskResult:
 
 
 def run_tasks(tasks) -> list:
-    """[run_task(t) for t in tasks]: one round trip to a pool or Dask worker for several
-    small projects (their per-task overhead, not their work, dominates otherwise)."""
-    return [run_task(task) for task in tasks]
+    """[run_task(t) for t in tasks] with one OpenBLAS thread: one round trip to a pool or
+    Dask worker for several small projects (their per-task overhead, not their work,
+    dominates otherwise). A worker is one of several processes on the machine's cores:
+    BLAS threads of its own would only spin and take the others' cores
+    (:mod:`dgeo_graph.estimate.bundle._blas`; OpenBLAS splits no sum across threads, so the
+    numbers are the same)."""
+    from dgeo_graph.estimate.bundle._blas import blas_threads
+
+    with blas_threads(1):
+        return [run_task(task) for task in tasks]
 
 
 def _in_memory(task: Task, t0: float) -> TaskResult:
