@@ -129,3 +129,27 @@ def test_negative_expected_variance_of_the_difference_is_reported_not_clipped(tm
     row = next(line for line in table.splitlines() if "expected std of difference" in line)
     assert "n/a (var < 0)" in row and f"{std[0]:.2e}" in row
     assert "note: Var(e_lin) - Var(e_nl) is negative for e_y" in table
+
+
+def test_compare_json_has_each_methods_per_photo_residuals(tmp_path):
+    """COMPARE.json: linear.photos and nonlinear.photos ({id, residual_gon}) and the
+    nonlinear normalised residuals, equal to what RESULT.json of each method holds."""
+    import json
+
+    from dgeo_graph.cli import main as dgeo
+    from dgeo_graph.datasets import PAPER_DIR
+
+    out, lin, nl = tmp_path / "C.json", tmp_path / "L.json", tmp_path / "N.json"
+    assert dgeo(["compare", str(PAPER_DIR / "project.toml"), "-o", str(out)]) == 0
+    assert dgeo(["calibrate", str(PAPER_DIR / "project.toml"), "-o", str(lin)]) == 0
+    assert dgeo(["calibrate", str(PAPER_DIR / "project.toml"), "--method", "nonlinear", "-o", str(nl)]) == 0
+    c = json.loads(out.read_text())
+    for key, path in (("linear", lin), ("nonlinear", nl)):
+        r = json.loads(path.read_text())
+        assert [p["id"] for p in c[key]["photos"]] == [p["id"] for p in r["photos"]]
+        np.testing.assert_allclose([p["residual_gon"] for p in c[key]["photos"]], [p["residual_gon"] for p in r["photos"]], atol=1e-12)
+    w = {e["id"]: e["w_photo"] for e in c["nonlinear"]["normalised_residuals"]}
+    w_ref = {e["id"]: e["w_photo"] for e in json.loads(nl.read_text())["normalised_residuals"]}
+    assert w.keys() == w_ref.keys()
+    for k in w:
+        np.testing.assert_allclose(w[k], w_ref[k], atol=1e-9)

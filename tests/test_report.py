@@ -158,7 +158,10 @@ def test_comparison_page_shows_both_methods_side_by_side(results, tmp_path):
     assert_estimate_shown(page, payload["linear"], "linear")
     assert_estimate_shown(page, payload["nonlinear"], "nonlinear")
     assert "Nonlinear minus linear" in " ".join(page.text)
-    assert len(decoded_images(page)) == 1
+    # the estimates side by side, and (COMPARE.json has each method's per-photo residuals)
+    # the residual plots of both methods
+    images = decoded_images(page)
+    assert len(images) == 4 and all(float(np.var(im[..., :3])) > 1e-3 for im in images)
 
 
 def test_positions_and_times_add_the_plan_view_and_the_time_axis(results, tmp_path):

@@ -208,6 +208,7 @@ def _stats(result) -> dict:
         "misalignment_corr": result.misalignment_corr,
         "s0": result.s0,
         "residual_std_gon": from_rad(result.residual_std, "gon"),
+        "photos": [{"id": pid, "residual_gon": _lst(from_rad(r, "gon"))} for pid, r in zip(result.photo_ids, result.residuals)],
         "residual_rms_gon": np.sqrt(np.mean(r_gon**2, axis=0)) if len(r_gon) else [None] * 3,
         "residual_max_abs_gon": np.max(np.abs(r_gon), axis=0) if len(r_gon) else [None] * 3,
     }
@@ -224,6 +225,12 @@ def _nonlinear_stats(nl) -> dict:
         "sigmas": None if d is None else sigmas_json(d.stochastic),
         "snooping": None if d is None else snooping_level_json(d.snooping_level, len(nl.blunders)),
         "global_test": None if d is None else global_test_json(d.global_test),
+        "normalised_residuals": None
+        if d is None or d.snooping is None
+        else [
+            {"id": pid, "w_photo": wp, "w_ins": wi}
+            for pid, wp, wi in zip(nl.photo_ids, d.snooping.w_a, d.snooping.w_b)
+        ],
     }
 
 
