@@ -17,8 +17,8 @@ GNSS + lever arm, INS attitude, boresight, weighted control). One JSON line.
 --bal FILE: the file's problem (poses, points, every camera's f, k1, k2) by both, pycolmap with
 DENSE_SCHUR or SPARSE_SCHUR as our solver picks dense or sparse, one thread; on the observations
 in front of their camera at the start (pycolmap's cost functor zeroes the others, ours drops
-them). --bal-synthetic writes two seeded BAL files (a random ring scene and one from the aerial
-block, both with Snavely's radial model) and benches each: one JSON line per file.
+them). --bal-synthetic writes three seeded BAL files (a random ring scene and two from the aerial
+block, all with Snavely's radial model) and benches each: one JSON line per file.
 
 Tolerances everywhere (Ceres' defaults): function 1e-6, gradient 1e-10, parameter 1e-8, at most
 100 iterations. Times are wall seconds in this process of the solve alone (ours: solve_bundle
@@ -401,10 +401,12 @@ def bench_bal(path: Path, max_iterations: int = 100) -> dict:
 
 
 def synthetic_bal_files(folder, seed=2010) -> list:
-    """Write the two generated BAL problems into ``folder``; returns their paths."""
+    """Write the generated BAL problems into ``folder`` (a ring scene, the aerial block with 48
+    and with 200 photos: the last on the sparse path); returns their paths."""
     rng = np.random.default_rng(seed)
     paths = []
-    for name, make in (("ring", ring_scene_bal), ("aerial", aerial_bal)):
+    large = lambda rng: aerial_bal(rng, photos_per_strip=(25,) * 8, n_points=20_000)  # noqa: E731
+    for name, make in (("ring", ring_scene_bal), ("aerial", aerial_bal), ("aerial", large)):
         cameras, points, cam, pt, observed = make(rng)
         path = Path(folder) / f"synthetic-{name}-{len(cameras)}-{len(points)}.txt"
         write_bal(path, cameras, points, cam, pt, observed)
@@ -415,7 +417,7 @@ def synthetic_bal_files(folder, seed=2010) -> list:
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--bal", type=Path, default=None, help="BAL problem file (e.g. the test data's Ladybug-49)")
-    parser.add_argument("--bal-synthetic", action="store_true", help="generate two BAL problems and bench them")
+    parser.add_argument("--bal-synthetic", action="store_true", help="generate three BAL problems and bench them")
     parser.add_argument("--photos", type=int, default=1600)
     parser.add_argument("--observations", type=int, default=480_000)
     parser.add_argument("--seed", type=int, default=None)
