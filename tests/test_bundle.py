@@ -405,3 +405,17 @@ def test_big_block_path_names_an_undetermined_lever_arm(monkeypatch):
     _one_line(exc)
     sim = simulate_lab_images(np.random.default_rng(3), control_sigma=(0.0, 0.0, 0.0), **NOISE_FREE)
     _assert_recovered(adjust_bundle(problem_from_sim(sim, **_stated_lab())), sim)
+
+
+def test_points_behind_the_start_cameras_are_one_line_errors():
+    """An attitude turned upside down (pitch + 180 deg) puts the points behind the cameras: refused,
+    naming a photo, with fixed control too."""
+    sim = simulate_lab_images(np.random.default_rng(57))
+    prob = problem_from_sim(sim)
+    for control_sigma in (None, (0.0, 0.0, 0.0)):
+        prob = problem_from_sim(sim, control_sigma=control_sigma)
+        flipped = BundleProblem(**{**prob.__dict__, "pitch": prob.pitch + np.pi})
+        with pytest.raises(EstimationError, match="behind their camera") as exc:
+            adjust_bundle(flipped)
+        _one_line(exc)
+        assert exc.value.photo_id in prob.photo_ids

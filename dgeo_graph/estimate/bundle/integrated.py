@@ -246,11 +246,20 @@ def _solve(graph: _Graph, problem: BundleProblem, options: BundleOptions):
     history, iterations, weights = [], 0, None
     kernel = problem.robust
     k = problem.robust_threshold or ROBUST_THRESHOLD
+    _, depth = graph.model.base.project(cams, pts, graph.model.full_globals(glob), graph.model.camera_index,
+                                        graph.model.point_index)
+    photo_of = graph.model.camera_index
+    if graph.fixed is not None:
+        depth = np.concatenate([depth, graph.fixed.raw_residuals(cams, glob)[1]])
+        photo_of = np.concatenate([photo_of, graph.fixed.camera_index])
+    behind = np.flatnonzero(~(depth > 0))
+    if behind.size:
+        pid = problem.photo_ids[photo_of[behind[0]]]
+        raise EstimationError(f"{behind.size} image observation(s) lie behind their camera at the start values (first "
+                              f"in photo {pid}): check the INS attitude, mounting and system", photo_id=str(pid))
     for _ in range(IRLS_MAX if kernel else 1):
         result = solve_bundle(graph.model, cams, pts, graph.model.camera_index, graph.model.point_index,
                               graph.observed(), glob, graph.priors, solver_options)
-        if result.num_observations_dropped:
-            raise EstimationError(f"{result.num_observations_dropped} observations are behind their camera at the start")
         cams, pts, glob = result.cameras, result.points, result.globals_
         history += list(result.cost_history)
         iterations += result.iterations
