@@ -7,10 +7,10 @@ from __future__ import annotations
 import gtsam
 import numpy as np
 import pytest
-from dgeo_graph.datasets.aerial import simulate_aerial
-from dgeo_graph.datasets.lab_images import simulate_lab_images
 
 from dgeo_graph import conventions
+from dgeo_graph.datasets.aerial import simulate_aerial
+from dgeo_graph.datasets.lab_images import simulate_lab_images
 from dgeo_graph.errors import DataError, EstimationError
 from dgeo_graph.estimate import statistics
 from dgeo_graph.estimate.bundle import integrated
