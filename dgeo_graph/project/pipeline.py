@@ -163,7 +163,7 @@ def _estimate(settings: Settings, problem):
 def calibrate(settings: Settings) -> CalibrationRun:
     """Calibrate the misalignment as ``settings`` say; RESULT.json written to ``settings.output``
     (checked before any work) when it is set."""
-    from dgeo_graph.io.results import calibration_json, write_json_atomic
+    from dgeo_graph.io.results import write_json_atomic
 
     if settings.method == "linear":
         # a project file may hold sigmas for compare; a setting given for this run would be ignored
@@ -183,7 +183,8 @@ def calibrate(settings: Settings) -> CalibrationRun:
 def calibration_payload(settings: Settings, problem, result) -> dict:
     """RESULT.json: the result's keys, the inputs (paths, SHA-256, sizes), the software
     versions, and per photo its INS time and object-frame position (for reports)."""
-    from dgeo_graph.io.results import calibration_json, input_files_json, photo_context_json, software_json, with_context
+    from dgeo_graph.io.provenance import input_files_json, photo_context_json, software_json, with_context
+    from dgeo_graph.io.results import calibration_json
 
     payload = with_context(calibration_json(result), photo_context_json(problem, result.photo_ids))
     payload["inputs"] = input_files_json(input_roles(settings))
