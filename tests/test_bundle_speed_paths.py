@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 from dgeo_graph.estimate.bundle.models import BalModel
+from dgeo_graph.estimate.bundle import schur
 from dgeo_graph.estimate.bundle.schur import SolverOptions, heap_reuse, solve_bundle
 from dgeo_graph.io.bal import read_bal
 
@@ -145,10 +146,12 @@ def test_heap_reuse_leaves_results_and_later_allocations_alone():
     arrays = bench.ring_scene_bal(rng, n_cameras=8, n_points=150)
     first = solve_bundle(BalModel(), *arrays)
     with heap_reuse():
-        with heap_reuse():  # nested: the inner exit restores, the outer still works
+        with heap_reuse():  # nested: only the outermost sets and restores
             big = np.ones((8_000_000,))
+        assert schur._HEAP["depth"] == 1
         big += 1.0
         second = solve_bundle(BalModel(), *arrays)
+    assert schur._HEAP["depth"] == 0
     after = np.zeros((8_000_000,))
     assert float(big.sum()) == 16_000_000.0 and not after.any()
     assert second.final_cost == first.final_cost and second.iterations == first.iterations

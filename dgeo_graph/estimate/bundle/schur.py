@@ -19,6 +19,7 @@ from __future__ import annotations
 import contextlib
 import ctypes
 import platform
+import threading
 import time
 from dataclasses import dataclass, field
 
@@ -44,6 +45,9 @@ def _glibc():
     return lib if hasattr(lib, "mallopt") and hasattr(lib, "malloc_trim") else None
 
 
+_HEAP = {"depth": 0, "lock": threading.Lock()}
+
+
 @contextlib.contextmanager
 def heap_reuse():
     """Keep freed memory in the process (glibc) while the block runs, then give it back.
@@ -54,21 +58,28 @@ def heap_reuse():
     1 608-photo block, that was 4.4 s of system time beside 6.4 s of user time, and 1.1 s
     with this (mmap off, no trimming). Afterwards malloc_trim returns the free memory and
     mmap is back on with the 32 MB threshold glibc's own dynamic rule ends at (any mallopt
-    call freezes that rule). No-op without glibc.
+    call freezes that rule). Re-entrant: only the outermost block sets and restores (so a
+    caller may hold it around several solves). No-op without glibc.
     """
     lib = _glibc()
     if lib is None:
         yield
         return
-    lib.mallopt(_M_MMAP_MAX, 0)
-    lib.mallopt(_M_TRIM_THRESHOLD, 2 ** 30)
+    with _HEAP["lock"]:
+        _HEAP["depth"] += 1
+        if _HEAP["depth"] == 1:
+            lib.mallopt(_M_MMAP_MAX, 0)
+            lib.mallopt(_M_TRIM_THRESHOLD, 2 ** 30)
     try:
         yield
     finally:
-        lib.mallopt(_M_MMAP_THRESHOLD, 32 * 2 ** 20)
-        lib.mallopt(_M_TRIM_THRESHOLD, 64 * 2 ** 20)
-        lib.mallopt(_M_MMAP_MAX, 65536)
-        lib.malloc_trim(0)
+        with _HEAP["lock"]:
+            _HEAP["depth"] -= 1
+            if _HEAP["depth"] == 0:
+                lib.mallopt(_M_MMAP_THRESHOLD, 32 * 2 ** 20)
+                lib.mallopt(_M_TRIM_THRESHOLD, 64 * 2 ** 20)
+                lib.mallopt(_M_MMAP_MAX, 65536)
+                lib.malloc_trim(0)
 
 
 @dataclass(frozen=True)
