@@ -7,6 +7,8 @@ Layout of OUT_DIR: :mod:`dgeo_graph.batch`.
 
 from __future__ import annotations
 
+from dgeo_graph.cli import parser as P
+
 import sys
 
 from dgeo_graph import batch
@@ -21,14 +23,9 @@ def add_parser(sub):
     p.add_argument("--workers", type=int, metavar="N", help="local worker processes (default: the CPU count; 1: in this process)")
     p.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="run on this Dask scheduler instead (needs the 'dask' extra)")
     p.add_argument("--force", action="store_true", help="re-run projects whose inputs and settings have not changed")
-    add_progress_flags(p)
+    P.add_progress_flags(p)
     p.set_defaults(func=run)
     return p
-
-
-def add_progress_flags(p):
-    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar (there is none when stderr is not a terminal)")
-    p.add_argument("--log-json", metavar="FILE", help="write one JSON object per event (start, iteration, project, finish) to FILE")
 
 
 def _line(o) -> str:

@@ -16,6 +16,7 @@ def add_parser(sub):
     P.add_nonlinear(p)
     P.add_trajectory_flags(p)
     R.add_report_flag(p)
+    P.add_progress_flags(p)
     p.set_defaults(func=run)
     return p
 
@@ -25,7 +26,12 @@ def run(args) -> int:
     if settings.output is None:
         pipeline.inputs.check_output(settings)  # the one-line "missing setting 'output'"
     R.check(args, settings.output)
-    result = pipeline.calibrate(settings)
+    progress = P.progress_of(args, "calibrate")
+    try:
+        result = pipeline.calibrate(settings, callback=progress.iteration)
+    finally:
+        progress.finish()
+        progress.close()
     P.emit_warnings(result.warnings)
     print(result.summary)
     print(f"written {result.output}")

@@ -15,6 +15,7 @@ def add_parser(sub):
     p.add_argument("--truth", help="truth.json of a simulated project (adds each estimate's error)")
     P.add_nonlinear(p)
     R.add_report_flag(p)
+    P.add_progress_flags(p)
     p.set_defaults(func=run)
     return p
 
@@ -22,7 +23,12 @@ def add_parser(sub):
 def run(args) -> int:
     settings = P.settings_from_args(args, "compare")
     R.check(args, settings.output)
-    result = pipeline.compare(settings)
+    progress = P.progress_of(args, "compare")
+    try:
+        result = pipeline.compare(settings, callback=progress.iteration)
+    finally:
+        progress.finish()
+        progress.close()
     P.emit_warnings(result.warnings)
     print(result.table)
     if result.output is not None:

@@ -167,3 +167,19 @@ def emit_warnings(warnings) -> None:
 
 def version_flag(parser: argparse.ArgumentParser):
     parser.add_argument("--version", action="version", version=f"dgeo {__version__}")
+
+
+def add_progress_flags(p) -> None:
+    """-q/--quiet and --log-json: the progress bar (on stderr when it is a terminal) and the
+    machine-readable event log of :mod:`dgeo_graph.progress`."""
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar (there is none when stderr is not a terminal)")
+    p.add_argument("--log-json", metavar="FILE", help="write one JSON object per event (start, iteration, project, finish) to FILE")
+
+
+def progress_of(args, kind: str):
+    """The :class:`dgeo_graph.progress.Progress` of a command's run, started as ``kind``."""
+    from dgeo_graph.progress import Progress
+
+    progress = Progress(quiet=getattr(args, "quiet", False), log_json=getattr(args, "log_json", None))
+    progress.start(kind)
+    return progress

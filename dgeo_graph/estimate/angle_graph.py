@@ -293,19 +293,19 @@ def _first_line(exc: BaseException) -> str:
     return lines[0] if lines else type(exc).__name__
 
 
-def _adjust(problem: CalibrationProblem, model: StochasticModel, initial, options: NonlinearOptions) -> _Adjustment:
+def _adjust(problem: CalibrationProblem, model: StochasticModel, initial, options: NonlinearOptions, callback=None) -> _Adjustment:
     """The adjustment on arrays (:mod:`dgeo_graph.estimate.angle_solver`); where its linear
     systems are singular, on the GTSAM graph, whose failure is reported."""
     try:
-        return _adjust_arrays(problem, model, initial, options)
+        return _adjust_arrays(problem, model, initial, options, callback)
     except EstimationError:
-        return _adjust_gtsam(problem, model, initial, options)
+        return _adjust_gtsam(problem, model, initial, options, callback)
 
 
-def _adjust_arrays(problem: CalibrationProblem, model: StochasticModel, initial, options: NonlinearOptions) -> _Adjustment:
+def _adjust_arrays(problem: CalibrationProblem, model: StochasticModel, initial, options: NonlinearOptions, callback=None) -> _Adjustment:
     sol = angle_solver.solve(
         graph_arrays(problem, model), initial, robust=options.robust, threshold=options.kernel_threshold,
-        max_iterations=int(options.max_iterations), step_tol=options.step_tol,
+        max_iterations=int(options.max_iterations), step_tol=options.step_tol, callback=callback,
     )  # fmt: skip
     e = -log_so3(sol.misalignment_rotation)
     # the marginal of R's tangent xi (R(e) exp(xi)); e = -log(R) gives de = -J_r(-e)^-1 xi
@@ -316,11 +316,11 @@ def _adjust_arrays(problem: CalibrationProblem, model: StochasticModel, initial,
     )
 
 
-def _adjust_gtsam(problem: CalibrationProblem, model: StochasticModel, initial, options: NonlinearOptions) -> _Adjustment:
+def _adjust_gtsam(problem: CalibrationProblem, model: StochasticModel, initial, options: NonlinearOptions, callback=None) -> _Adjustment:
     # GTSAM reports an unsolvable graph (indeterminate or ill-posed linear system) as a
     # RuntimeError with a many-line explanation: one line for the user instead
     try:
-        return _adjust_graph(problem, model, initial, options)
+        return _adjust_graph(problem, model, initial, options, callback)
     except RuntimeError as exc:
         raise EstimationError(
             f"{problem.photo.source}: the nonlinear calibration graph of {len(problem)} photo(s) could not be solved "
@@ -330,7 +330,7 @@ def _adjust_gtsam(problem: CalibrationProblem, model: StochasticModel, initial, 
         ) from None
 
 
-def _adjust_graph(problem: CalibrationProblem, model: StochasticModel, initial, options: NonlinearOptions) -> _Adjustment:
+def _adjust_graph(problem: CalibrationProblem, model: StochasticModel, initial, options: NonlinearOptions, callback=None) -> _Adjustment:
     bg = build_graph(problem, model, options.robust, options.kernel_threshold)
     lm = levenberg_marquardt(
         bg.graph,
@@ -340,6 +340,7 @@ def _adjust_graph(problem: CalibrationProblem, model: StochasticModel, initial, 
         project=bg.project,
         max_iterations=int(options.max_iterations),
         step_tol=options.step_tol,
+        callback=callback,
     )
     r = lm.values.atRot3(MISALIGNMENT_KEY).matrix()
     e = -log_so3(r)
@@ -378,7 +379,7 @@ def _blunders_to_remove(sub: CalibrationProblem, adj: _Adjustment, model: Stocha
     return flagged[: max(len(sub) - MIN_PHOTOS, 0)]
 
 
-def _adjust_and_snoop(problem: CalibrationProblem, model_all: StochasticModel, initial, options: NonlinearOptions) -> _Rounds:
+def _adjust_and_snoop(problem: CalibrationProblem, model_all: StochasticModel, initial, options: NonlinearOptions, callback=None) -> _Rounds:
     """Adjust, snoop and (``exclude_blunders``) re-adjust without the flagged photos until
     none is flagged."""
     n_all = len(problem)
@@ -389,7 +390,7 @@ def _adjust_and_snoop(problem: CalibrationProblem, model_all: StochasticModel, i
     while True:
         sub = problem if len(active) == n_all else problem.subset(active)
         model = model_all if len(active) == n_all else model_all.take(active)
-        adj = _adjust(sub, model, initial, options)
+        adj = _adjust(sub, model, initial, options, callback)
         iterations_total += adj.iterations
         rounds += 1
         snoop = data_snooping(sub, adj.misalignment, model)
@@ -438,7 +439,7 @@ def _diagnostics(problem: CalibrationProblem, run: _Rounds, model_all: Stochasti
     )
 
 
-def calibrate_nonlinear(problem: CalibrationProblem, options: NonlinearOptions = NonlinearOptions()) -> CalibrationResult:
+def calibrate_nonlinear(problem: CalibrationProblem, options: NonlinearOptions = NonlinearOptions(), callback=None) -> CalibrationResult:
     """The rigorous misalignment calibration (module docstring); model ``exact``.
 
     Initialised from :func:`~dgeo_graph.estimate.problem.calibrate_linear`. Returns a
@@ -446,13 +447,14 @@ def calibrate_nonlinear(problem: CalibrationProblem, options: NonlinearOptions =
     :class:`~dgeo_graph.estimate.result.NonlinearDiagnostics`: the sigmas used, the robust
     settings, chi^2 and the global test, the s0-scaled covariance, the normalised residuals
     and redundancy numbers of every photo, the excluded photos (with their residuals) and
-    the LM's messages.
+    the LM's messages. ``callback(iteration, error)``, if given, is called after every accepted
+    step of each adjustment (a progress display).
     """
     if len(problem) < 1:
         raise EstimationError("the nonlinear calibration needs at least one photo")
     check_not_singular(problem)
     model_all = stochastic_model(problem, options)
-    run = _adjust_and_snoop(problem, model_all, calibrate_linear(problem).misalignment, options)
+    run = _adjust_and_snoop(problem, model_all, calibrate_linear(problem).misalignment, options, callback)
     adj, sub = run.adjustment, run.adjusted
     redundancy = statistics.redundancy(3 * len(sub), 3)
     s0 = statistics.unit_weight_std(adj.chi2, redundancy)

@@ -121,7 +121,7 @@ class Comparison:
         return self.nonlinear.misalignment - self.linear_compared.misalignment
 
 
-def compare(problem: CalibrationProblem, options: NonlinearOptions = NonlinearOptions(), truth: dict | None = None) -> Comparison:
+def compare(problem: CalibrationProblem, options: NonlinearOptions = NonlinearOptions(), truth: dict | None = None, callback=None) -> Comparison:
     """Run the linear and the nonlinear calibration on ``problem``: a :class:`Comparison`.
 
     ``truth``: e.g. a simulated project's truth.json, with ``misalignment_deg`` (or _gon,
@@ -131,7 +131,7 @@ def compare(problem: CalibrationProblem, options: NonlinearOptions = NonlinearOp
     """
     e_true = None if truth is None else truth_misalignment(truth)
     lin = calibrate_linear(problem)
-    nl = calibrate_nonlinear(problem, options)
+    nl = calibrate_nonlinear(problem, options, callback)
     same, lin_same = problem, None
     if len(nl.photo_ids) != len(problem):
         where = {pid: i for i, pid in enumerate(problem.ids)}

@@ -150,17 +150,17 @@ def nonlinear_options(settings: Settings):
         raise InputError(f"nonlinear settings: {exc}") from None
 
 
-def _estimate(settings: Settings, problem):
+def _estimate(settings: Settings, problem, callback=None):
     from dgeo_graph.estimate.problem import calibrate_linear
 
     if settings.method == "linear":
         return calibrate_linear(problem)
     from dgeo_graph.estimate.angle_graph import calibrate_nonlinear
 
-    return calibrate_nonlinear(problem, nonlinear_options(settings))
+    return calibrate_nonlinear(problem, nonlinear_options(settings), callback)
 
 
-def calibrate(settings: Settings) -> CalibrationRun:
+def calibrate(settings: Settings, callback=None) -> CalibrationRun:
     """Calibrate the misalignment as ``settings`` say; RESULT.json written to ``settings.output``
     (checked before any work) when it is set."""
     from dgeo_graph.io.results import write_json_atomic
@@ -174,7 +174,7 @@ def calibrate(settings: Settings) -> CalibrationRun:
     from dgeo_graph.estimate.result import with_warnings
 
     problem = problem_from_settings(settings)
-    result = with_warnings(_estimate(settings, problem), problem)
+    result = with_warnings(_estimate(settings, problem, callback), problem)
     if out is not None:
         write_json_atomic(out, calibration_payload(settings, problem, result))
     return CalibrationRun(settings, problem, result, out, summary(result, problem), result.warnings)
@@ -310,7 +310,7 @@ def conversion_warnings(eo, target: str | None) -> tuple:
 # --------------------------------------------------------------------------------------
 
 
-def compare(settings: Settings) -> ComparisonRun:
+def compare(settings: Settings, callback=None) -> ComparisonRun:
     """The linear and the nonlinear calibration side by side (with the truth of a simulated
     project when ``settings.truth`` is set); COMPARE.json written when ``settings.output`` is."""
     from dgeo_graph.estimate.compare import compare as compare_methods
@@ -320,7 +320,7 @@ def compare(settings: Settings) -> ComparisonRun:
     out = inputs.check_output(settings, required=False)
     problem = problem_from_settings(settings)
     truth = read_truth(settings.truth) if settings.truth is not None else None
-    comparison = compare_methods(problem, nonlinear_options(settings), truth)
+    comparison = compare_methods(problem, nonlinear_options(settings), truth, callback)
     report = comparison_json(comparison)
     if out is not None:
         write_json_atomic(out, report)
