@@ -419,7 +419,7 @@ def test_lo15_positions_are_read_and_the_tangent_frame_works(tmp_path, capsys):
     out = tmp_path / "EO.csv"
     argv = ["convert", str(lo15_ins_csv(tmp_path)), "--crs", "EPSG:22275", "--system", "bluh", "--frame", "tangent", "--ins-angle-unit", "deg", "--origin", "51300,2533300,1000", "-o", str(out)]
     assert dgeo(argv) == 0, capsys.readouterr().err
-    rows = np.genfromtxt(out, delimiter=",", names=True)
+    rows = np.genfromtxt(out, delimiter=",", names=True, skip_header=1)  # after the units' comment
     assert rows["kappa"][0] == pytest.approx(100.0, abs=1e-6)  # at the origin
     # photo 2 is 100 m east (Y 100 m less): in P0's tangent plane its true north has the bearing
     # -(lon_2 - lon_0) sin(lat) (meridians converge to the pole), so kappa = 100 gon - bearing

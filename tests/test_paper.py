@@ -103,7 +103,7 @@ def test_paper_through_the_project_file_and_convert_with_calibration(tmp_path):
         "--photo-angle-unit", "gon", "-o", str(eo_path),
     ]  # fmt: skip
     assert cli.main(argv) == 0
-    eo = np.genfromtxt(eo_path, delimiter=",", names=True, dtype=None, encoding="utf-8")
+    eo = np.genfromtxt(eo_path, delimiter=",", names=True, dtype=None, encoding="utf-8", skip_header=1)  # the units' comment
     photo = np.genfromtxt(PAPER / "table5_photo.csv", delimiter=",", names=True, dtype=None, encoding="utf-8")
     assert list(eo.dtype.names) == ["id", "easting", "northing", "height", "phi", "omega", "kappa"]
     for row_eo, row_photo in zip(eo, photo):
@@ -118,7 +118,7 @@ def test_paper_through_the_project_file_and_convert_with_calibration(tmp_path):
         "convert", str(PAPER / "project.toml"), "--calibration", str(result_path), "-o", str(eo2_path),
     ]  # fmt: skip
     assert cli.main(argv) == 0
-    eo2 = np.genfromtxt(eo2_path, delimiter=",", names=True, dtype=None, encoding="utf-8")
+    eo2 = np.genfromtxt(eo2_path, delimiter=",", names=True, dtype=None, encoding="utf-8", skip_header=1)
     result = json.loads(result_path.read_text())
     for row_eo, rec in zip(eo2, result["photos"]):
         observed = photo[photo["id"] == row_eo["id"]][0]

@@ -411,8 +411,8 @@ def test_dgeo_interpolate_writes_the_ins_file_convert_reads(tmp_path, capsys):
     common = ["--crs", "EPSG:4979", "--system", "bluh"]
     assert dgeo(["convert", str(out), *common, "-o", str(a)]) == 0
     assert dgeo(["convert", "--trajectory", str(tmp_path / "m.out"), "--events", str(tmp_path / "events.csv"), "--latency", "0.01", *common, "-o", str(b)]) == 0
-    ra = np.loadtxt(a, delimiter=",", skiprows=1, usecols=(4, 5, 6))
-    rb = np.loadtxt(b, delimiter=",", skiprows=1, usecols=(4, 5, 6))
+    ra = np.loadtxt(a, delimiter=",", skiprows=2, usecols=(4, 5, 6))
+    rb = np.loadtxt(b, delimiter=",", skiprows=2, usecols=(4, 5, 6))
     np.testing.assert_allclose(ra, rb, atol=1e-8)
 
 
