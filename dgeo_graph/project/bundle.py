@@ -161,6 +161,7 @@ def bundle(settings: Settings) -> BundleRun:
     if colmap is not None:
         report["colmap"] = colmap.as_dict()
         summary += "\n" + colmap.summary()
+    report.update(provenance_json(settings))
     write_json_atomic(outs["output"], report)
     if "eo" in outs:
         bundle_results.write_eo_table(outs["eo"], eo)
@@ -218,6 +219,16 @@ def read_colmap_block(settings: Settings) -> tuple:
                   origin_geodetic, model.camera, obs, colmap.obs_image, points, ins_sigma, position_sigma, int(settings.mounting),
                   warnings)
     return block, colmap
+
+
+def provenance_json(settings: Settings) -> dict:
+    """``inputs`` (role, path, SHA-256, bytes of every input file) and ``software`` (versions),
+    as RESULT.json carries them."""
+    from dgeo_graph.io.provenance import input_files_json, software_json
+
+    keys = ("ins", "observations", "points", "calibration", "trajectory", "events", "truth")
+    return {"inputs": input_files_json([(k, getattr(settings, k)) for k in keys] + [("project", settings.project)]),
+            "software": software_json()}
 
 
 def bundle_diagnostics(block: Block, problem, adjustment) -> dict:
@@ -325,6 +336,7 @@ def georef(settings: Settings) -> GeorefRun:
     counts = {"n_photos": len(block.ins), "n_observations": len(obs), "points": len(inter), "dropped": len(inter.dropped_ids),
               "dropped_ids": [str(i) for i in inter.dropped_ids[:100]]}
     report = bundle_results.georef_json(cal.as_dict(), counts, stats, predicted, provenance(block), warnings)
+    report.update(provenance_json(settings))
     write_json_atomic(outs["output"], report)
     if "points_out" in outs:
         positions = crs_positions(block.frame, block.ins.position_crs, inter.xyz)
