@@ -99,15 +99,24 @@ class PlainTable:
 _WHITESPACE = "[\\t\\n\\x0b\\x0c\\r\\x1c-\\x1f \\x{85}\\x{a0}\\x{1680}\\x{2000}-\\x{200a}\\x{2028}\\x{2029}\\x{202f}\\x{205f}\\x{3000}]"
 
 
-def stripped_unique(column) -> bool:
-    """Whether every cell of the text ``column`` is non-empty, unique and has no blank at
-    either end (then its cells are the ids as read)."""
-    pool = pa.system_memory_pool()  # the hash table of count_distinct is given back
-    if len(column) == 0 or pc.min(pc.utf8_length(column, memory_pool=pool)).as_py() == 0:
+def _may_hold_whitespace(column) -> bool:
+    """Whether a byte of the column's text could belong to a whitespace character: one
+    below '!' or a lead byte of the non-ASCII ones (0xC2: U+0085, U+00A0; 0xE1-0xE3); the
+    regular expression runs only then (it costs 0.3 s on 1 M ids, this 10 ms)."""
+    for chunk in column.chunks:
+        offsets = np.frombuffer(chunk.buffers()[1], dtype=np.int32, count=len(chunk) + 1, offset=chunk.offset * 4)
+        data = np.frombuffer(chunk.buffers()[2], dtype=np.uint8)[offsets[0] : offsets[-1]]
+        if np.any((data <= 0x20) | (data == 0xC2) | ((data >= 0xE1) & (data <= 0xE3))):
+            return True
+    return False
+
+
+def stripped_nonempty(column) -> bool:
+    """Whether every cell of the text ``column`` is non-empty with no blank at either end
+    (then its cells are the ids as read; whether they are unique the caller checks)."""
+    if len(column) == 0 or pc.min(pc.utf8_length(column)).as_py() == 0:
         return False
-    if pc.any(pc.match_substring_regex(column, f"^{_WHITESPACE}|{_WHITESPACE}$", memory_pool=pool)).as_py():
-        return False
-    return pc.count_distinct(column, memory_pool=pool).as_py() == len(column)
+    return not (_may_hold_whitespace(column) and pc.any(pc.match_substring_regex(column, f"^{_WHITESPACE}|{_WHITESPACE}$")).as_py())
 
 
 def _read(path: str, offset: int, names: list, separator: str, types: dict, threads: bool = True, handler=None, include=None):
@@ -116,7 +125,9 @@ def _read(path: str, offset: int, names: list, separator: str, types: dict, thre
         return pa_csv.read_csv(
             fh,
             read_options=pa_csv.ReadOptions(column_names=names, use_threads=threads),
-            parse_options=pa_csv.ParseOptions(delimiter=separator, quote_char=False, newlines_in_values=False, ignore_empty_lines=True, invalid_row_handler=handler),
+            parse_options=pa_csv.ParseOptions(
+                delimiter=separator, quote_char=False, newlines_in_values=False, ignore_empty_lines=True, invalid_row_handler=handler
+            ),
             convert_options=pa_csv.ConvertOptions(column_types=types, null_values=[], strings_can_be_null=False, include_columns=include),
             memory_pool=pa.system_memory_pool(),  # freed columns go back to malloc, for numpy to reuse
         )
@@ -407,11 +418,6 @@ def _lines(columns):
         lines = lines.combine_chunks()
     offsets = np.frombuffer(lines.buffers()[1], dtype=np.int32, count=len(lines) + 1, offset=lines.offset * 4)
     return memoryview(lines.buffers()[2])[offsets[0] : offsets[-1]]
-
-
-def write_rows(fh, columns) -> None:
-    """Write the rows of pyarrow string ``columns`` (already CSV cells) to the binary ``fh``."""
-    fh.write(_lines(columns))
 
 
 def _cells(column, start: int, stop: int):

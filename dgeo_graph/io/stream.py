@@ -19,8 +19,8 @@ import numpy as np
 from dgeo_graph import conventions as _conventions
 from dgeo_graph.errors import DgeoError
 from dgeo_graph.geometry.crs import PositionCRS
-from dgeo_graph.geometry.geodesy import ecef_from_geodetic, geodetic_from_ecef
 from dgeo_graph.geometry.frames import make_object_frame
+from dgeo_graph.geometry.geodesy import ecef_from_geodetic, geodetic_from_ecef
 from dgeo_graph.georef import chain
 from dgeo_graph.georef.eo import ExteriorOrientation, exterior_orientation
 from dgeo_graph.georef.origin import check_frame, default_frame, resolve_origin
@@ -45,7 +45,9 @@ class _WholeFile(Exception):
     """Something only the whole-file path reports (or reads) right."""
 
 
-def convert_ins_csv(path, crs, ins_angle_unit, system, frame, origin, misalignment, misalignment_model, out, photo_angle_unit, chunk_bytes: int = CHUNK_BYTES) -> int:
+def convert_ins_csv(
+    path, crs, ins_angle_unit, system, frame, origin, misalignment, misalignment_model, out, photo_angle_unit, chunk_bytes: int = CHUNK_BYTES
+) -> int:
     """Read the INS file ``path``, compute the exterior orientation of ``system`` in
     ``frame`` (``origin`` in the position columns, None: the block centre; ``misalignment``
     [rad] or None, with its model) and write the EO file ``out`` in ``photo_angle_unit``;
@@ -96,7 +98,7 @@ def _streamed(path, position_crs, angle_unit, conv, frame, origin, misalignment,
                     writer = fastcsv.CsvWriter(fh, names)
                 writer.write(columns)
                 column = plain.column(header.index("id"))
-                if not fastcsv.stripped_unique(column):
+                if not fastcsv.stripped_nonempty(column):
                     raise _WholeFile  # (ids with blanks at an end: their stripped text is what must be unique)
                 ids.append(_compact_ids(column))
                 rows += plain.num_rows
@@ -161,5 +163,16 @@ def _origin(path, header, expected, batches, position_crs, origin):
             lat0, lon0, _ = geodetic_from_ecef(np.mean(x), np.mean(y), np.mean(z), ell)
         return float(lat0), float(lon0), float(np.mean(h))
     empty = np.empty(0)
-    light = InsRecords(ids=(), roll=empty, pitch=empty, heading=empty, lat=keep[0], lon=keep[1], height=empty, positions=np.empty((0, 3)), position_crs=position_crs, source=path)
+    light = InsRecords(
+        ids=(),
+        roll=empty,
+        pitch=empty,
+        heading=empty,
+        lat=keep[0],
+        lon=keep[1],
+        height=empty,
+        positions=np.empty((0, 3)),
+        position_crs=position_crs,
+        source=path,
+    )
     return resolve_origin(light, origin)

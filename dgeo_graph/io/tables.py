@@ -17,7 +17,6 @@ import os
 import re
 import secrets
 import stat
-import tempfile
 
 import numpy as np
 
@@ -150,7 +149,7 @@ def read_table(path) -> Table:
             row = text.split(plain.separator)  # a plain file has no quotes
             if not (text.strip() and not text.lstrip().startswith("#") and any(c.strip() for c in row)):
                 continue  # no data row (the exact reader drops it)
-            if any(c.strip() for c in row[len(header):]):
+            if any(c.strip() for c in row[len(header) :]):
                 raise InputError(_too_long_message(path, too_long, count, len(header)))
             break
         else:
@@ -234,8 +233,7 @@ def _split_lines(path: str, text: str) -> list:
                 break
             done = lines_read.line_num
         raise InputError(
-            f"{path}: line {keep[min(done, len(keep) - 1)][0]}: a quote (\") opened in a cell is not closed on that line "
-            f"(cells may not span lines)"
+            f'{path}: line {keep[min(done, len(keep) - 1)][0]}: a quote (") opened in a cell is not closed on that line (cells may not span lines)'
         )
     return [(line, row) for (line, _), row in zip(keep, rows) if any(c.strip() for c in row)]
 
@@ -334,8 +332,10 @@ def id_column(table: Table, name: str = "id") -> tuple:
 
 def _id_column(table: Table, name: str) -> tuple:
     i = table.column(name)
-    if table._plain is not None and table._plain.is_text(i) and fastcsv.stripped_unique(table._plain.column(i)):
-        return tuple(table._plain.column(i).to_pylist())
+    if table._plain is not None and table._plain.is_text(i) and fastcsv.stripped_nonempty(table._plain.column(i)):
+        ids = tuple(table._plain.column(i).to_pylist())
+        if len(set(ids)) == len(ids):  # (a Python set: faster here than pyarrow's count_distinct)
+            return ids
     cells = table._cells(i)
     try:
         ids = tuple(map(str.strip, cells))
@@ -473,8 +473,6 @@ class _AtomicWriter:
 def format_float(value: float) -> str:
     """Shortest text that reads back as exactly the same double."""
     return repr(float(value))
-
-
 
 
 _MOVED_TO_FILES = ("read_ins_csv", "read_photo_csv", "write_eo_csv", "position_crs_from_user")
