@@ -86,8 +86,7 @@ def _layout(photos_per_strip, camera, flying_height):
     return np.concatenate(xs), np.concatenate(ys), np.concatenate(strip), base, spacing
 
 
-def scaled_aerial_parameters(n_photos: int = 1600, n_observations: int = 480_000, camera: Camera = DCS460,
-                             flying_height: float = FLYING_HEIGHT_M) -> dict:
+def scaled_aerial_parameters(n_photos: int = 1600, n_observations: int = 480_000, camera: Camera = DCS460, flying_height: float = FLYING_HEIGHT_M) -> dict:
     """Keyword arguments for :func:`simulate_aerial` giving about ``n_photos`` photos (a
     block about as long as wide) and ``n_observations`` observations (the number of points
     that puts ``n_observations / n_photos`` of them in each footprint)."""
@@ -134,6 +133,8 @@ def simulate_aerial(
     mean terrain; roll and pitch spread uniformly by ``attitude_spread_deg``, the heading
     by ``crab_spread_deg`` about the strip direction. ``origin`` in the CRS's columns
     (default: :data:`ORIGIN_GEODETIC_DEG` converted).
+
+    Long because the flight, the terrain, the points, the observations and the noise are drawn in one pass in a fixed order: the seeded data (and the shipped projects made from them) must stay the same.
     """
     conv = _conventions.get(system)
     pcrs = PositionCRS.from_user(crs)
@@ -164,11 +165,29 @@ def simulate_aerial(
     point_sigma = np.where((roles == "control")[:, None], np.asarray(control_sigma, float), np.asarray(check_sigma, float))
     radius = float(np.hypot(across, along) / 2 * (1 + relief_m / flying_height) + 0.05 * flying_height)
     return assemble(
-        "aerial", frame=frame, pcrs=pcrs, origin=origin, photo_ids=ids, reference_object=reference, roll=roll,
-        pitch=pitch, heading=heading, convention=conv, mounting_deg=mounting_deg, misalignment=misalignment,
-        lever_arm_body=lever_arm_body, point_ids=point_ids, points_object=points, roles=roles,
-        point_sigma=point_sigma, camera=camera, image_sigma_px=image_sigma_px, attitude_sigma=ins_sigma,
-        position_sigma=position_sigma, search_radius=radius, rng=rng,
+        "aerial",
+        frame=frame,
+        pcrs=pcrs,
+        origin=origin,
+        photo_ids=ids,
+        reference_object=reference,
+        roll=roll,
+        pitch=pitch,
+        heading=heading,
+        convention=conv,
+        mounting_deg=mounting_deg,
+        misalignment=misalignment,
+        lever_arm_body=lever_arm_body,
+        point_ids=point_ids,
+        points_object=points,
+        roles=roles,
+        point_sigma=point_sigma,
+        camera=camera,
+        image_sigma_px=image_sigma_px,
+        attitude_sigma=ins_sigma,
+        position_sigma=position_sigma,
+        search_radius=radius,
+        rng=rng,
     )
 
 
@@ -190,8 +209,7 @@ def _spread_pick(xy, k: int):
     return np.array(chosen, dtype=int)
 
 
-def write_aerial_project(folder, seed: int = 2001, *, check_sigma=CHECK_SIGMA_M, calibration: str | None = None,
-                         **kwargs) -> BundleSimulation:
+def write_aerial_project(folder, seed: int = 2001, *, check_sigma=CHECK_SIGMA_M, calibration: str | None = None, **kwargs) -> BundleSimulation:
     """Simulate the paper's flight (with the paper's reference accuracy of the check points
     by default) and write it as a project into ``folder``
     (:func:`dgeo_graph.datasets.bundle_sim.write_bundle_project`; ``calibration``: the file

@@ -146,16 +146,48 @@ def make_ins_records(frame, pcrs, ids, reference_object, roll, pitch, heading, a
     lat, lon, h = geodetic_from_object(frame, measured)
     positions = np.stack(pcrs.positions_from_geodetic(lat, lon, h), axis=-1)
     ins = InsRecords(
-        ids=tuple(ids), roll=roll + noise[:, 0], pitch=pitch + noise[:, 1], heading=heading + noise[:, 2],
-        lat=np.asarray(lat), lon=np.asarray(lon), height=np.asarray(h), positions=positions,
-        position_crs=pcrs, source=source, sigma=np.array(s_att),
+        ids=tuple(ids),
+        roll=roll + noise[:, 0],
+        pitch=pitch + noise[:, 1],
+        heading=heading + noise[:, 2],
+        lat=np.asarray(lat),
+        lon=np.asarray(lon),
+        height=np.asarray(h),
+        positions=positions,
+        position_crs=pcrs,
+        source=source,
+        sigma=np.array(s_att),
     )
     return ins, np.array(s_pos)
 
 
-def assemble(name, *, frame, pcrs, origin, photo_ids, reference_object, roll, pitch, heading, convention, mounting_deg,
-             misalignment, lever_arm_body, point_ids, points_object, roles, point_sigma, camera, image_sigma_px,
-             attitude_sigma, position_sigma, search_radius, rng, min_rays: int = 2) -> BundleSimulation:
+def assemble(
+    name,
+    *,
+    frame,
+    pcrs,
+    origin,
+    photo_ids,
+    reference_object,
+    roll,
+    pitch,
+    heading,
+    convention,
+    mounting_deg,
+    misalignment,
+    lever_arm_body,
+    point_ids,
+    points_object,
+    roles,
+    point_sigma,
+    camera,
+    image_sigma_px,
+    attitude_sigma,
+    position_sigma,
+    search_radius,
+    rng,
+    min_rays: int = 2,
+) -> BundleSimulation:
     """Image the points, add the noise, and pack a :class:`BundleSimulation`.
 
     ``roles`` (Q,): ``control``, ``check`` or ``tie``; ``point_sigma`` (Q, 3) [m] the
@@ -163,9 +195,12 @@ def assemble(name, *, frame, pcrs, origin, photo_ids, reference_object, roll, pi
     noise is added to the written coordinates). Points other than control seen in fewer
     than ``min_rays`` photos are dropped (observations and rows). The argument list is
     long because it is the whole state of a simulated block; both simulators call it once.
+
+    Long because it assembles every record of a simulation (INS, observations, points, camera, truth) in one place, where their ids must agree.
     """
-    centres, image_from_object = true_poses(frame, reference_object, roll, pitch, heading, convention.image_from_body,
-                                            mounting_deg, misalignment, lever_arm_body)
+    centres, image_from_object = true_poses(
+        frame, reference_object, roll, pitch, heading, convention.image_from_body, mounting_deg, misalignment, lever_arm_body
+    )
     rot, trans = cam_from_world(image_from_object, centres)
     img, pts, uv = image_points(rot, trans, points_object, camera, search_radius, margin_px=max(2.0, 6.0 * image_sigma_px))
     rays = np.bincount(pts, minlength=len(point_ids))
@@ -174,28 +209,53 @@ def assemble(name, *, frame, pcrs, origin, photo_ids, reference_object, roll, pi
     img, pts, uv = img[keep], pts[keep], uv[keep]
     noisy = uv + rng.standard_normal(uv.shape) * image_sigma_px
     observations = ObservationRecords(
-        image_ids=np.asarray(photo_ids, dtype=object)[img], point_ids=np.asarray(point_ids, dtype=object)[pts],
-        pixels=noisy, sigma=np.full(uv.shape, float(image_sigma_px)),
+        image_ids=np.asarray(photo_ids, dtype=object)[img],
+        point_ids=np.asarray(point_ids, dtype=object)[pts],
+        pixels=noisy,
+        sigma=np.full(uv.shape, float(image_sigma_px)),
     )
     rows = np.flatnonzero(keep_point & (roles != "tie"))
     measured = points_object[rows] + rng.standard_normal((rows.size, 3)) * point_sigma[rows]
     points = PointRecords(
-        ids=np.asarray(point_ids, dtype=object)[rows], positions=positions_from_object(frame, pcrs, measured),
-        object=measured, sigma=np.array(point_sigma[rows]), role=np.asarray(roles, dtype=object)[rows], position_crs=pcrs,
+        ids=np.asarray(point_ids, dtype=object)[rows],
+        positions=positions_from_object(frame, pcrs, measured),
+        object=measured,
+        sigma=np.array(point_sigma[rows]),
+        role=np.asarray(roles, dtype=object)[rows],
+        position_crs=pcrs,
     )
-    ins, s_pos = make_ins_records(frame, pcrs, photo_ids, reference_object, roll, pitch, heading, attitude_sigma,
-                                  position_sigma, rng, f"<simulated INS: {name}>")
+    ins, s_pos = make_ins_records(
+        frame, pcrs, photo_ids, reference_object, roll, pitch, heading, attitude_sigma, position_sigma, rng, f"<simulated INS: {name}>"
+    )
     used = np.flatnonzero(keep_point)
     truth = BundleTruth(
-        reference_object=reference_object, centres=centres, roll=roll, pitch=pitch, heading=heading,
-        image_from_object=image_from_object, cam_from_world=(rot, trans), misalignment=np.asarray(misalignment, float),
-        lever_arm_body=np.asarray(lever_arm_body, float), point_ids=np.asarray(point_ids, dtype=object)[used],
-        points_object=points_object[used], pixels=uv,
+        reference_object=reference_object,
+        centres=centres,
+        roll=roll,
+        pitch=pitch,
+        heading=heading,
+        image_from_object=image_from_object,
+        cam_from_world=(rot, trans),
+        misalignment=np.asarray(misalignment, float),
+        lever_arm_body=np.asarray(lever_arm_body, float),
+        point_ids=np.asarray(point_ids, dtype=object)[used],
+        points_object=points_object[used],
+        pixels=uv,
     )
-    return BundleSimulation(name=name, ins=ins, position_sigma=s_pos, observations=observations, points=points,
-                            camera=camera, system=convention.name, mounting_deg=int(mounting_deg),
-                            image_sigma_px=float(image_sigma_px), object_frame=frame, origin=tuple(float(v) for v in origin),
-                            truth=truth)
+    return BundleSimulation(
+        name=name,
+        ins=ins,
+        position_sigma=s_pos,
+        observations=observations,
+        points=points,
+        camera=camera,
+        system=convention.name,
+        mounting_deg=int(mounting_deg),
+        image_sigma_px=float(image_sigma_px),
+        object_frame=frame,
+        origin=tuple(float(v) for v in origin),
+        truth=truth,
+    )
 
 
 # --------------------------------------------------------------------------------------
@@ -209,8 +269,7 @@ def _write_csv(path, header, rows):
         fh.writelines(",".join(row) + "\n" for row in rows)
 
 
-def write_bundle_project(sim: BundleSimulation, folder, *, ins_angle_unit: str = "deg", write_sigmas: bool = True,
-                         calibration: str | None = None) -> dict:
+def write_bundle_project(sim: BundleSimulation, folder, *, ins_angle_unit: str = "deg", write_sigmas: bool = True, calibration: str | None = None) -> dict:
     """Write ``INS.csv``, ``observations.csv``, ``points.csv``, ``truth.json`` and
     ``project.toml`` into ``folder``; return the truth dict written.
 
@@ -238,8 +297,7 @@ def write_bundle_project(sim: BundleSimulation, folder, *, ins_angle_unit: str =
 
     pts, cols = sim.points, sim.ins.position_crs.position_columns
     header = ["point_id", *cols, *(f"sigma_{c}" for c in cols), "role"]
-    rows = [[str(pid), *(f"{v:.4f}" for v in pts.positions[k]), *(f"{v:.4f}" for v in pts.sigma[k]), str(pts.role[k])]
-            for k, pid in enumerate(pts.ids)]
+    rows = [[str(pid), *(f"{v:.4f}" for v in pts.positions[k]), *(f"{v:.4f}" for v in pts.sigma[k]), str(pts.role[k])] for k, pid in enumerate(pts.ids)]
     _write_csv(os.path.join(folder, "points.csv"), header, rows)
     truth = _truth_json(sim)
     with open(os.path.join(folder, "truth.json"), "w") as fh:
@@ -284,15 +342,22 @@ def _truth_json(sim: BundleSimulation) -> dict:
         "origin": list(sim.origin),
         "n_images": len(ins),
         "n_observations": len(sim.observations),
-        "points": {str(pid): [float(v) for v in positions_from_object(sim.object_frame, ins.position_crs, t.points_object[k])]
-                   for k, pid in enumerate(t.point_ids)},
+        "points": {
+            str(pid): [float(v) for v in positions_from_object(sim.object_frame, ins.position_crs, t.points_object[k])] for k, pid in enumerate(t.point_ids)
+        },
     }
 
 
 def _project_toml(sim: BundleSimulation, ins_angle_unit: str, calibration: str | None) -> str:
     cam = sim.camera
-    cam_lines = [f"width = {cam.width!r}", f"height = {cam.height!r}", f"focal = {float(cam.focal)!r}",
-                 f"cx = {float(cam.cx)!r}", f"cy = {float(cam.cy)!r}", f'model = "{cam.model}"']
+    cam_lines = [
+        f"width = {cam.width!r}",
+        f"height = {cam.height!r}",
+        f"focal = {float(cam.focal)!r}",
+        f"cx = {float(cam.cx)!r}",
+        f"cy = {float(cam.cy)!r}",
+        f'model = "{cam.model}"',
+    ]
     if cam.model != "pinhole":
         cam_lines += [f"k1 = {cam.k1!r}", f"k2 = {cam.k2!r}"] + ([f"p1 = {cam.p1!r}", f"p2 = {cam.p2!r}"] if cam.model == "opencv" else [])
     georef_lines = ['output = "GEOREF.json"', 'points_out = "POINTS_DG.csv"'] + ([f'calibration = "{calibration}"'] if calibration else [])

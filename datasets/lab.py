@@ -21,13 +21,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from dgeo_graph.georef import chain
 from dgeo_graph import conventions as _conventions
+from dgeo_graph.datasets import PAPER_ORIGIN  # noqa: F401  (the paper's point 0; re-exported)
 from dgeo_graph.geometry.crs import PositionCRS
 from dgeo_graph.geometry.frames import make_object_frame
-from dgeo_graph.records import InsRecords, PhotoRecords
 from dgeo_graph.geometry.rotations import nav_from_body, roll_pitch_heading_from_nav_from_body
-from dgeo_graph.datasets import PAPER_ORIGIN  # noqa: F401  (the paper's point 0; re-exported)
+from dgeo_graph.georef import chain
+from dgeo_graph.records import InsRecords, PhotoRecords
 from dgeo_graph.units import from_rad, to_rad
 
 #: the paper's §6 sensor accuracies
@@ -109,6 +109,8 @@ def simulate_lab(
     ``heading_spread_deg`` set how much the true attitude varies between photos (the
     paper's crane held roll/pitch within about 1.5 deg and heading within 1 deg; more
     spread is allowed so that tests can vary the geometry).
+
+    Long because the scene, the attitudes and the noise are drawn in one pass in a fixed order: the seeded data (and the shipped demo project) must stay the same.
     """
     pcrs = PositionCRS.from_user(crs)
     east, north = strip_layout(n_strips, per_strip)
@@ -124,8 +126,10 @@ def simulate_lab(
 
     conv = _conventions.get(system)
     e = np.asarray(misalignment, dtype=float)
-    image_from_object = conv.image_from_body @ chain.misalignment_matrix(e, misalignment_model) @ chain.body_from_object(
-        roll_t, pitch_t, heading_t, object_frame.object_from_nav(lat, lon)
+    image_from_object = (
+        conv.image_from_body
+        @ chain.misalignment_matrix(e, misalignment_model)
+        @ chain.body_from_object(roll_t, pitch_t, heading_t, object_frame.object_from_nav(lat, lon))
     )
     if misalignment_model == "first-order":
         # the first-order matrix is not a rotation; a camera attitude must be one
@@ -157,8 +161,18 @@ def simulate_lab(
         source="<simulated photos>",
         sigma=np.tile(np.asarray(photo_sigma, float), (n, 1)),
     )
-    truth = dict(misalignment=e, misalignment_model=misalignment_model, roll=roll_t, pitch=pitch_t, heading=heading_t,
-                 phi=phi_t, omega=omega_t, kappa=kappa_t, ins_sigma=np.asarray(ins_sigma, float), photo_sigma=np.asarray(photo_sigma, float))
+    truth = dict(
+        misalignment=e,
+        misalignment_model=misalignment_model,
+        roll=roll_t,
+        pitch=pitch_t,
+        heading=heading_t,
+        phi=phi_t,
+        omega=omega_t,
+        kappa=kappa_t,
+        ins_sigma=np.asarray(ins_sigma, float),
+        photo_sigma=np.asarray(photo_sigma, float),
+    )
     return LabSimulation(ins=ins, photo=photo, system=conv.name, frame=frame, origin=tuple(origin), truth=truth)
 
 

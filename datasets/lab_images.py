@@ -112,10 +112,29 @@ def simulate_lab_images(
     # a generous radius: the widest footprint (7 m up, low points) plus the tilt
     radius = float(np.hypot(camera.width, camera.height) / camera.focal * heights[1] / 2 + 1.0)
     return assemble(
-        "lab", frame=frame, pcrs=pcrs, origin=origin, photo_ids=ids, reference_object=reference, roll=roll, pitch=pitch,
-        heading=heading, convention=conv, mounting_deg=mounting_deg, misalignment=misalignment, lever_arm_body=lever_arm_body,
-        point_ids=point_ids, points_object=points, roles=roles, point_sigma=point_sigma, camera=camera,
-        image_sigma_px=image_sigma_px, attitude_sigma=ins_sigma, position_sigma=position_sigma, search_radius=radius, rng=rng,
+        "lab",
+        frame=frame,
+        pcrs=pcrs,
+        origin=origin,
+        photo_ids=ids,
+        reference_object=reference,
+        roll=roll,
+        pitch=pitch,
+        heading=heading,
+        convention=conv,
+        mounting_deg=mounting_deg,
+        misalignment=misalignment,
+        lever_arm_body=lever_arm_body,
+        point_ids=point_ids,
+        points_object=points,
+        roles=roles,
+        point_sigma=point_sigma,
+        camera=camera,
+        image_sigma_px=image_sigma_px,
+        attitude_sigma=ins_sigma,
+        position_sigma=position_sigma,
+        search_radius=radius,
+        rng=rng,
     )
 
 

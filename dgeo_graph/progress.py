@@ -92,8 +92,9 @@ class Progress:
             # a terminal that reports no size (a fresh pseudo-terminal) is taken as 80 x 24:
             # with 0 rows tqdm would hide the bar
             sized = _columns(self.stream) >= 20
-            self._bar = tqdm(total=total, desc=kind, unit=unit, file=self.stream, leave=True, dynamic_ncols=sized,
-                             ncols=None if sized else 80, nrows=None if sized else 24)
+            self._bar = tqdm(
+                total=total, desc=kind, unit=unit, file=self.stream, leave=True, dynamic_ncols=sized, ncols=None if sized else 80, nrows=None if sized else 24
+            )
 
     def iteration(self, iteration: int, cost: float, **fields) -> None:
         """An optimiser's accepted step: usable directly as an estimator's ``callback``."""

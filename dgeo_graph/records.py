@@ -12,7 +12,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from dgeo_graph.errors import DataError
-
 from dgeo_graph.geometry.crs import PositionCRS
 
 
@@ -45,7 +44,7 @@ class InsRecords:
     def __len__(self) -> int:
         return len(self.ids)
 
-    def take(self, index) -> "InsRecords":
+    def take(self, index) -> InsRecords:
         index = np.asarray(index, dtype=int)
 
         def pick(a):
@@ -92,7 +91,7 @@ class PhotoRecords:
     def angles(self) -> np.ndarray:
         return np.stack([self.phi, self.omega, self.kappa], axis=-1)
 
-    def take(self, index) -> "PhotoRecords":
+    def take(self, index) -> PhotoRecords:
         index = np.asarray(index, dtype=int)
         return PhotoRecords(
             ids=tuple(self.ids[i] for i in index),

@@ -84,7 +84,8 @@ def image_from_object_tangent_from_angles(convention, phi, omega, kappa):
     r0t = np.swapaxes(conv.image_from_object(a[..., 0], a[..., 1], a[..., 2]), -1, -2)
     columns = []
     for k in range(3):
-        def xi(step):
+
+        def xi(step, k=k):  # k bound now: the difference is taken inside this iteration
             b = a.copy()
             b[..., k] += step
             return log_so3(r0t @ conv.image_from_object(b[..., 0], b[..., 1], b[..., 2]))

@@ -121,11 +121,23 @@ def main() -> None:
                     best[mode] = min(best.get(mode, seconds), seconds)
         overhead = overhead_ms(root, args.projects)
     serial, pool2, dask2 = best["serial"], best["pool2"], best["dask2"]
-    print(json.dumps({
-        "projects": args.projects, "serial_s": round(serial, 3), "pool2_s": round(pool2, 3), "dask2_s": round(dask2, 3),
-        "speedup_pool2": round(serial / pool2, 2), "speedup_dask2": round(serial / dask2, 2), "overhead_ms": round(overhead, 2),
-        "photos_per_project": args.strips * args.per_strip, "method": args.method, "cpus": os.cpu_count(), "repeats": args.repeats,
-    }))
+    print(
+        json.dumps(
+            {
+                "projects": args.projects,
+                "serial_s": round(serial, 3),
+                "pool2_s": round(pool2, 3),
+                "dask2_s": round(dask2, 3),
+                "speedup_pool2": round(serial / pool2, 2),
+                "speedup_dask2": round(serial / dask2, 2),
+                "overhead_ms": round(overhead, 2),
+                "photos_per_project": args.strips * args.per_strip,
+                "method": args.method,
+                "cpus": os.cpu_count(),
+                "repeats": args.repeats,
+            }
+        )
+    )
 
 
 if __name__ == "__main__":

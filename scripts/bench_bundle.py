@@ -66,6 +66,7 @@ def _relative(a: float, b: float) -> float:
 
 # ---- pycolmap ----------------------------------------------------------------------------
 
+
 def ceres_solve(rec, config, linear_solver="SPARSE_SCHUR", threads=1, max_iterations=100, refine_intrinsics=False):
     """pycolmap's Ceres bundle adjuster on ``rec`` (edited in place) with explicit options:
     no loss, auto_select_solver_type off, ``linear_solver`` on ``threads`` threads, the module's
@@ -90,8 +91,7 @@ def ceres_solve(rec, config, linear_solver="SPARSE_SCHUR", threads=1, max_iterat
     solver.minimizer_progress_to_stdout = False
     ceres.solver_options = solver
     options.ceres = ceres
-    summary, wall, cpu = _timed(lambda: pycolmap.create_default_ceres_bundle_adjuster(options, config, rec)
-                                .solve().ceres_summary)
+    summary, wall, cpu = _timed(lambda: pycolmap.create_default_ceres_bundle_adjuster(options, config, rec).solve().ceres_summary)
     return summary, wall, cpu
 
 
@@ -100,6 +100,7 @@ def _steps(summary) -> int:
 
 
 # ---- the aerial block --------------------------------------------------------------------
+
 
 def aerial_problem(sim):
     """The integrated bundle's BundleProblem of an aerial simulation (GNSS and INS sigmas as
@@ -118,16 +119,30 @@ def aerial_problem(sim):
         q = slot[str(p)]
         role[q], xyz[q], cov[q] = sim.points.role[k], sim.points.object[k], np.diag(sim.points.sigma[k] ** 2)
     return BundleProblem(
-        photo_ids=photo_ids, convention=conventions.get(sim.system), mounting_deg=sim.mounting_deg, camera=sim.camera,
-        frame=frame, reference_object=frame.object_coordinates(ins.lat, ins.lon, ins.height),
-        roll=np.asarray(ins.roll), pitch=np.asarray(ins.pitch), heading=np.asarray(ins.heading),
+        photo_ids=photo_ids,
+        convention=conventions.get(sim.system),
+        mounting_deg=sim.mounting_deg,
+        camera=sim.camera,
+        frame=frame,
+        reference_object=frame.object_coordinates(ins.lat, ins.lon, ins.height),
+        roll=np.asarray(ins.roll),
+        pitch=np.asarray(ins.pitch),
+        heading=np.asarray(ins.heading),
         object_from_nav=frame.object_from_nav(ins.lat, ins.lon),
         ins_angle_cov=np.einsum("ni,ij->nij", np.asarray(ins.sigma) ** 2, np.eye(3)),
-        position_cov=np.einsum("ni,ij->nij", sim.position_sigma ** 2, np.eye(3)),
-        obs_image=np.array([where[str(i)] for i in obs.image_ids]), obs_point=obs_point.ravel(),
-        pixels=np.asarray(obs.pixels, float), pixel_sigma=np.asarray(obs.sigma, float), point_ids=tuple(ids),
-        point_role=role, point_object=xyz, point_cov=cov, misalignment=np.zeros(3), lever_arm=np.zeros(3),
-        estimate=frozenset({"misalignment", "lever-arm"}))
+        position_cov=np.einsum("ni,ij->nij", sim.position_sigma**2, np.eye(3)),
+        obs_image=np.array([where[str(i)] for i in obs.image_ids]),
+        obs_point=obs_point.ravel(),
+        pixels=np.asarray(obs.pixels, float),
+        pixel_sigma=np.asarray(obs.sigma, float),
+        point_ids=tuple(ids),
+        point_role=role,
+        point_object=xyz,
+        point_cov=cov,
+        misalignment=np.zeros(3),
+        lever_arm=np.zeros(3),
+        estimate=frozenset({"misalignment", "lever-arm"}),
+    )
 
 
 @dataclass(frozen=True)
@@ -172,11 +187,19 @@ def plain_block(problem) -> PlainBlock:
     where[control] = np.arange(len(control))
     fixed = np.flatnonzero(role[problem.obs_point] == "control")
     return PlainBlock(
-        cameras=cameras, intrinsics=sv.intrinsics, points=sv.points[tie_slots], camera_index=problem.obs_image[keep],
-        point_index=renumber[sv.point_slot[problem.obs_point[keep]]], pixels=problem.pixels[keep],
-        control=np.asarray(problem.point_object, float)[control], control_camera=problem.obs_image[fixed],
-        control_index=where[problem.obs_point[fixed]], control_pixels=problem.pixels[fixed],
-        width=int(problem.camera.width), height=int(problem.camera.height))
+        cameras=cameras,
+        intrinsics=sv.intrinsics,
+        points=sv.points[tie_slots],
+        camera_index=problem.obs_image[keep],
+        point_index=renumber[sv.point_slot[problem.obs_point[keep]]],
+        pixels=problem.pixels[keep],
+        control=np.asarray(problem.point_object, float)[control],
+        control_camera=problem.obs_image[fixed],
+        control_index=where[problem.obs_point[fixed]],
+        control_pixels=problem.pixels[fixed],
+        width=int(problem.camera.width),
+        height=int(problem.camera.height),
+    )
 
 
 class FixedPointObservations:
@@ -200,8 +223,9 @@ def solve_plain(block: PlainBlock, max_iterations=100):
     model = PinholePoseModel(block.intrinsics)
     prior = FixedPointObservations(model, block.control_camera, block.control[block.control_index], block.control_pixels)
     options = SolverOptions(max_iterations=max_iterations, **TOLERANCES)
-    return _timed(lambda: solve_bundle(model, block.cameras, block.points, block.camera_index, block.point_index,
-                                       block.pixels, priors=[prior], options=options))
+    return _timed(
+        lambda: solve_bundle(model, block.cameras, block.points, block.camera_index, block.point_index, block.pixels, priors=[prior], options=options)
+    )
 
 
 def plain_reconstruction(block: PlainBlock):
@@ -210,8 +234,7 @@ def plain_reconstruction(block: PlainBlock):
     import pycolmap
 
     rec = pycolmap.Reconstruction()
-    rec.add_camera_with_trivial_rig(pycolmap.Camera(model="PINHOLE", width=block.width, height=block.height,
-                                                    params=list(block.intrinsics), camera_id=1))
+    rec.add_camera_with_trivial_rig(pycolmap.Camera(model="PINHOLE", width=block.width, height=block.height, params=list(block.intrinsics), camera_id=1))
     cams = np.concatenate([block.camera_index, block.control_camera])
     pts = np.concatenate([block.point_index, len(block.points) + block.control_index])
     pixels = np.concatenate([block.pixels, block.control_pixels])
@@ -220,7 +243,7 @@ def plain_reconstruction(block: PlainBlock):
     slot = np.empty(len(cams), dtype=np.int64)
     rotation = so3.matrix_from_vector(block.cameras[:, :3])
     for i in range(len(block.cameras)):
-        rows = order[starts[i]:starts[i + 1]]
+        rows = order[starts[i] : starts[i + 1]]
         slot[rows] = np.arange(len(rows))
         image = pycolmap.Image(name=f"photo_{i}", keypoints=pixels[rows], camera_id=1, image_id=i + 1)
         rec.add_image_with_trivial_frame(image, pycolmap.Rigid3d(pycolmap.Rotation3d(rotation[i]), block.cameras[i, 3:6]))
@@ -229,7 +252,7 @@ def plain_reconstruction(block: PlainBlock):
     bounds = np.searchsorted(pts[by_point], np.arange(len(xyz) + 1))
     config = pycolmap.BundleAdjustmentConfig()
     for j in range(len(xyz)):
-        rows = by_point[bounds[j]:bounds[j + 1]].tolist()
+        rows = by_point[bounds[j] : bounds[j + 1]].tolist()
         track = pycolmap.Track([pycolmap.TrackElement(int(cams[k]) + 1, int(slot[k])) for k in rows])
         point_id = rec.add_point3D(xyz[j], track)
         if j >= len(block.points):
@@ -242,8 +265,7 @@ def plain_reconstruction(block: PlainBlock):
 def aerial_simulation(n_photos=1600, n_observations=480_000, seed=1600):
     from dgeo_graph.datasets.aerial import scaled_aerial_parameters, simulate_aerial
 
-    return simulate_aerial(np.random.default_rng(seed), check_points=False,
-                           **scaled_aerial_parameters(n_photos, n_observations))
+    return simulate_aerial(np.random.default_rng(seed), check_points=False, **scaled_aerial_parameters(n_photos, n_observations))
 
 
 def bench_aerial(n_photos=1600, n_observations=480_000, seed=1600, threads=(1, 2), integrated=True) -> dict:
@@ -253,8 +275,13 @@ def bench_aerial(n_photos=1600, n_observations=480_000, seed=1600, threads=(1, 2
     problem = aerial_problem(aerial_simulation(n_photos, n_observations, seed))
     block = plain_block(problem)
     ours, ours_s, ours_cpu = solve_plain(block)
-    record = dict(n_images=len(block.cameras), n_observations=block.num_observations, n_points=len(block.points),
-                  n_control=len(block.control), load_average_1min=round(os.getloadavg()[0], 2))
+    record = dict(
+        n_images=len(block.cameras),
+        n_observations=block.num_observations,
+        n_points=len(block.points),
+        n_control=len(block.control),
+        load_average_1min=round(os.getloadavg()[0], 2),
+    )
     rec, config = plain_reconstruction(block)
     peers = {}
     for count in threads:
@@ -263,15 +290,24 @@ def bench_aerial(n_photos=1600, n_observations=480_000, seed=1600, threads=(1, 2
     best = min(peers, key=lambda k: peers[k][1])
     summary, peer_s, peer_cpu = peers[best]
     record.update(
-        ours_plain_s=round(ours_s, 3), ours_plain_cpu_s=round(ours_cpu, 3), pycolmap_s=round(peer_s, 3),
-        pycolmap_cpu_s=round(peer_cpu, 3), pycolmap_threads=best, ratio_plain=round(ours_s / peer_s, 4),
+        ours_plain_s=round(ours_s, 3),
+        ours_plain_cpu_s=round(ours_cpu, 3),
+        pycolmap_s=round(peer_s, 3),
+        pycolmap_cpu_s=round(peer_cpu, 3),
+        pycolmap_threads=best,
+        ratio_plain=round(ours_s / peer_s, 4),
         ratio_plain_cpu=round(ours_cpu / peer_cpu, 4),
         pycolmap_s_by_threads={str(k): round(v[1], 3) for k, v in peers.items()},
-        iterations_ours_plain=ours.iterations, iterations_pycolmap=_steps(summary),
-        ours_plain_initial_cost=ours.initial_cost, pycolmap_initial_cost=float(summary.initial_cost),
-        ours_plain_final_cost=ours.final_cost, pycolmap_final_cost=float(summary.final_cost),
+        iterations_ours_plain=ours.iterations,
+        iterations_pycolmap=_steps(summary),
+        ours_plain_initial_cost=ours.initial_cost,
+        pycolmap_initial_cost=float(summary.initial_cost),
+        ours_plain_final_cost=ours.final_cost,
+        pycolmap_final_cost=float(summary.final_cost),
         plain_costs_equal=_relative(ours.final_cost, float(summary.final_cost)) <= 1e-6,
-        ours_plain_dropped=ours.num_observations_dropped, ours_plain_phases={k: round(v, 3) for k, v in ours.timings.items()})
+        ours_plain_dropped=ours.num_observations_dropped,
+        ours_plain_phases={k: round(v, 3) for k, v in ours.timings.items()},
+    )
     if integrated:
         record.update(bench_integrated(problem, ours_s))
     return record
@@ -282,13 +318,20 @@ def bench_integrated(problem, plain_s: float) -> dict:
     from dgeo_graph.estimate.bundle.integrated import BundleOptions, adjust_bundle
 
     result, wall, cpu = _timed(lambda: adjust_bundle(problem, BundleOptions()))
-    return dict(ours_integrated_s=round(wall, 3), ours_integrated_cpu_s=round(cpu, 3),
-                integrated_overhead=round(wall / plain_s - 1.0, 4), iterations_ours_integrated=result.iterations,
-                ours_integrated_final_cost=float(result.cost_history[-1]), integrated_termination=result.termination,
-                integrated_s0=round(float(result.s0), 4), integrated_warnings=list(result.warnings))
+    return dict(
+        ours_integrated_s=round(wall, 3),
+        ours_integrated_cpu_s=round(cpu, 3),
+        integrated_overhead=round(wall / plain_s - 1.0, 4),
+        iterations_ours_integrated=result.iterations,
+        ours_integrated_final_cost=float(result.cost_history[-1]),
+        integrated_termination=result.termination,
+        integrated_s0=round(float(result.s0), 4),
+        integrated_warnings=list(result.warnings),
+    )
 
 
 # ---- BAL ---------------------------------------------------------------------------------
+
 
 def write_bal(path, cameras, points, camera_index, point_index, observed) -> None:
     """Write a BAL file: header, observations ``camera point x y``, 9 numbers per camera and
@@ -296,8 +339,7 @@ def write_bal(path, cameras, points, camera_index, point_index, observed) -> Non
     cameras, points, observed = (np.asarray(a, dtype=np.float64) for a in (cameras, points, observed))
     with open(path, "w") as out:
         out.write(f"{len(cameras)} {len(points)} {len(observed)}\n")
-        out.writelines(f"{int(c)} {int(p)} {x:.17g} {y:.17g}\n"
-                       for c, p, x, y in zip(camera_index.tolist(), point_index.tolist(), *observed.T.tolist()))
+        out.writelines(f"{int(c)} {int(p)} {x:.17g} {y:.17g}\n" for c, p, x, y in zip(camera_index.tolist(), point_index.tolist(), *observed.T.tolist()))
         out.writelines(f"{v:.17g}\n" for v in np.concatenate([cameras.ravel(), points.ravel()]).tolist())
 
 
@@ -331,9 +373,13 @@ def ring_scene_bal(rng, n_cameras=40, n_points=4000, focal=800.0, sigma_px=0.5):
     right = np.cross(forward, [0.0, 0.0, 1.0])
     right /= np.linalg.norm(right, axis=1)[:, None]
     rotation = np.stack([right, np.cross(-forward, right), -forward], axis=1)  # rows x, y, z (z = -forward)
-    cameras = np.hstack([so3.vector_from_matrix(rotation), -np.einsum("nij,nj->ni", rotation, centres),
-                         np.column_stack([focal * (1 + rng.normal(0, 0.01, n_cameras)), rng.normal(-0.08, 0.01, n_cameras),
-                                          rng.normal(0.01, 0.002, n_cameras)])])
+    cameras = np.hstack(
+        [
+            so3.vector_from_matrix(rotation),
+            -np.einsum("nij,nj->ni", rotation, centres),
+            np.column_stack([focal * (1 + rng.normal(0, 0.01, n_cameras)), rng.normal(-0.08, 0.01, n_cameras), rng.normal(0.01, 0.002, n_cameras)]),
+        ]
+    )
     direction = rng.normal(size=(n_points, 3))
     points = direction / np.linalg.norm(direction, axis=1)[:, None] * 5.0 * rng.uniform(0, 1, (n_points, 1)) ** (1 / 3)
     rel = points[None, :, :] - centres[:, None, :]
@@ -366,8 +412,13 @@ def aerial_bal(rng, photos_per_strip=(12,) * 4, n_points=3000, sigma_px=0.5):
     keep = seen[pt]
     cam, pt, points = cam[keep], (np.cumsum(seen) - 1)[pt[keep]], points[seen]
     n = len(rot)
-    cameras = np.hstack([so3.vector_from_matrix(_FLIP @ rot), np.einsum("ij,nj->ni", _FLIP, trans),
-                         np.column_stack([np.full(n, sim.camera.focal), np.full(n, -0.02), np.full(n, 0.001)])])
+    cameras = np.hstack(
+        [
+            so3.vector_from_matrix(_FLIP @ rot),
+            np.einsum("ij,nj->ni", _FLIP, trans),
+            np.column_stack([np.full(n, sim.camera.focal), np.full(n, -0.02), np.full(n, 0.001)]),
+        ]
+    )
     observed = _bal_observe(rng, cameras, points, cam, pt, sigma_px)
     return (*_bal_start(rng, cameras, points, rotation=2e-4, translation=0.5, point=0.5), cam, pt, observed)
 
@@ -378,26 +429,43 @@ def bench_bal(path: Path, max_iterations: int = 100) -> dict:
     options = SolverOptions(max_iterations=max_iterations, **TOLERANCES)
     args = (problem.camera_parameters(), problem.points, problem.camera_index, problem.point_index, problem.observed)
     ours, ours_s, ours_cpu = _timed(lambda: solve_bundle(BalModel(), *args, options=options))
-    solver = ReducedStructure(np.sort(problem.camera_index[ours.used]), problem.point_index[ours.used][
-        np.argsort(problem.camera_index[ours.used], kind="stable")], problem.num_cameras, problem.num_points, 9, 0).linear_solver
+    solver = ReducedStructure(
+        np.sort(problem.camera_index[ours.used]),
+        problem.point_index[ours.used][np.argsort(problem.camera_index[ours.used], kind="stable")],
+        problem.num_cameras,
+        problem.num_points,
+        9,
+        0,
+    ).linear_solver
     rec, _ = colmap_reconstruction(problem, observations=ours.used)
     import pycolmap
 
     config = pycolmap.BundleAdjustmentConfig()
     for image_id in rec.reg_image_ids():
         config.add_image(image_id)
-    summary, peer_s, peer_cpu = ceres_solve(rec, config, "DENSE_SCHUR" if solver == "dense" else "SPARSE_SCHUR", 1,
-                                            max_iterations, refine_intrinsics=True)
+    summary, peer_s, peer_cpu = ceres_solve(rec, config, "DENSE_SCHUR" if solver == "dense" else "SPARSE_SCHUR", 1, max_iterations, refine_intrinsics=True)
     return dict(
-        problem=path.name, n_cameras=problem.num_cameras, n_points=problem.num_points,
-        n_observations=problem.num_observations, initial_cost=ours.initial_cost,
-        pycolmap_initial_cost=float(summary.initial_cost), ours_final_cost=ours.final_cost,
+        problem=path.name,
+        n_cameras=problem.num_cameras,
+        n_points=problem.num_points,
+        n_observations=problem.num_observations,
+        initial_cost=ours.initial_cost,
+        pycolmap_initial_cost=float(summary.initial_cost),
+        ours_final_cost=ours.final_cost,
         pycolmap_final_cost=float(summary.final_cost),
-        costs_equal=_relative(ours.final_cost, float(summary.final_cost)) <= 1e-6, linear_solver=solver,
-        ours_s=round(ours_s, 4), pycolmap_s=round(peer_s, 4), ratio=round(ours_s / peer_s, 4),
-        ours_cpu_s=round(ours_cpu, 4), pycolmap_cpu_s=round(peer_cpu, 4), ratio_cpu=round(ours_cpu / peer_cpu, 4),
-        iterations_ours=ours.iterations, iterations_pycolmap=_steps(summary),
-        dropped_observations=ours.num_observations_dropped, load_average_1min=round(os.getloadavg()[0], 2))
+        costs_equal=_relative(ours.final_cost, float(summary.final_cost)) <= 1e-6,
+        linear_solver=solver,
+        ours_s=round(ours_s, 4),
+        pycolmap_s=round(peer_s, 4),
+        ratio=round(ours_s / peer_s, 4),
+        ours_cpu_s=round(ours_cpu, 4),
+        pycolmap_cpu_s=round(peer_cpu, 4),
+        ratio_cpu=round(ours_cpu / peer_cpu, 4),
+        iterations_ours=ours.iterations,
+        iterations_pycolmap=_steps(summary),
+        dropped_observations=ours.num_observations_dropped,
+        load_average_1min=round(os.getloadavg()[0], 2),
+    )
 
 
 def synthetic_bal_files(folder, seed=2010) -> list:

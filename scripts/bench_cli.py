@@ -71,16 +71,18 @@ def make_ins_csv(path: str, rows: int, bad_last: bool = False, seed: int = 1, ch
         for start in range(0, rows, chunk):
             n = min(chunk, rows - start)
             k = np.arange(start, start + n)
-            table = pa.table({
-                "id": pa.array(k + 1).cast(pa.string()),
-                "time": np.round(400000.0 + 0.5 * k, 3),
-                "easting": np.round(480000 + rng.uniform(0, 40000, n), 3),
-                "northing": np.round(5500000 + rng.uniform(0, 40000, n), 3),
-                "height": np.round(1000 + rng.normal(0, 20, n), 3),
-                "roll": np.round(rng.normal(0, 1.5, n), 6),
-                "pitch": np.round(rng.normal(0, 1.5, n), 6),
-                "heading": np.round(rng.uniform(0, 360, n), 6),
-            })
+            table = pa.table(
+                {
+                    "id": pa.array(k + 1).cast(pa.string()),
+                    "time": np.round(400000.0 + 0.5 * k, 3),
+                    "easting": np.round(480000 + rng.uniform(0, 40000, n), 3),
+                    "northing": np.round(5500000 + rng.uniform(0, 40000, n), 3),
+                    "height": np.round(1000 + rng.normal(0, 20, n), 3),
+                    "roll": np.round(rng.normal(0, 1.5, n), 6),
+                    "pitch": np.round(rng.normal(0, 1.5, n), 6),
+                    "heading": np.round(rng.uniform(0, 360, n), 6),
+                }
+            )
             pc.write_csv(table, fh, pc.WriteOptions(include_header=False, quoting_style="none"))
         if bad_last:  # one more line, whose heading is no number
             fh.write(f"{rows + 1},{400000.0 + 0.5 * rows},500000.0,5520000.0,1000.0,0.5,-0.5,x\n".encode())

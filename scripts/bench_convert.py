@@ -24,9 +24,9 @@ import tracemalloc
 
 import numpy as np
 
-from dgeo_graph.georef import chain
 from dgeo_graph.geometry.crs import PositionCRS
 from dgeo_graph.geometry.frames import TangentFrame
+from dgeo_graph.georef import chain
 
 CRS = "EPSG:31466"
 ORIGIN_EN = (2580116.0, 5700085.0)
@@ -52,9 +52,7 @@ def peer_chain(roll, pitch, heading, lat, lon, lat0, lon0, misalignment):
     nav_from_object = Rotation.from_matrix([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])  # (T_n^E)^T
     image_from_body = Rotation.from_matrix(np.diag([1.0, -1.0, -1.0]))
     cam_from_body = Rotation.from_rotvec(-np.asarray(misalignment))
-    image_from_object = (
-        image_from_body * cam_from_body * nav_from_body.inv() * ecef_from_nav.inv() * ecef_from_nav0 * nav_from_object
-    )
+    image_from_object = image_from_body * cam_from_body * nav_from_body.inv() * ecef_from_nav.inv() * ecef_from_nav0 * nav_from_object
     # BLUH: C_E^B = Rz(-kappa) Rx(-omega) Ry(-phi) = intrinsic ZXY with (-kappa, -omega, -phi)
     zxy = image_from_object.as_euler("ZXY")
     return -zxy[:, 2], -zxy[:, 1], -zxy[:, 0]
@@ -135,9 +133,7 @@ def main() -> None:
         _, _, _, r10, p10, h10 = make_inputs(big, rng)
         la10 = lat0 + rng.uniform(-0.003, 0.003, big)
         lo10 = lon0 + rng.uniform(-0.005, 0.005, big)
-        out["peak_mib_10m"] = round(
-            traced_peak_mib(lambda: chain.photo_angles_from_ins(r10, p10, h10, la10, lo10, frame, "bluh", e, "exact")), 1
-        )
+        out["peak_mib_10m"] = round(traced_peak_mib(lambda: chain.photo_angles_from_ins(r10, p10, h10, la10, lo10, frame, "bluh", e, "exact")), 1)
     print(json.dumps(out))
 
 

@@ -24,12 +24,12 @@ import time
 import gtsam
 import numpy as np
 
-from dgeo_graph.estimate.problem import calibrate_linear, make_problem
 from dgeo_graph.datasets.lab import simulate_lab
 from dgeo_graph.estimate import angle_solver
 from dgeo_graph.estimate.angle_graph import MISALIGNMENT_KEY, build_graph, calibrate_nonlinear, data_snooping, graph_arrays
 from dgeo_graph.estimate.lm import levenberg_marquardt
 from dgeo_graph.estimate.options import NonlinearOptions
+from dgeo_graph.estimate.problem import calibrate_linear, make_problem
 from dgeo_graph.estimate.stochastic import stochastic_model
 
 

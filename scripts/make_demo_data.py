@@ -23,14 +23,14 @@ def main() -> None:
     folder = os.path.join(DATA_DIR, "lab_demo")
     write_lab(sim, folder)
     with open(os.path.join(folder, "README.md"), "w") as fh:
+        e_text = ", ".join(f"{v:+.4f}" for v in MISALIGNMENT_DEG)
         fh.write(
             "# Simulated lab calibration (demo project)\n\n"
-            "Made by `scripts/make_demo_data.py` (seed %d) with `dgeo_graph.datasets.lab.simulate_lab`:\n"
+            f"Made by `scripts/make_demo_data.py` (seed {SEED}) with `dgeo_graph.datasets.lab.simulate_lab`:\n"
             "28 photos over a 10 m x 6 m test field, crane at 3.5-7 m, EPSG:31466 around the paper's point 0,\n"
             "INS noise 0.005/0.005/0.025 deg (roll/pitch/heading), photogrammetric noise 0.003/0.003/0.011 gon,\n"
-            "BLUH angles in a tangent plane at the origin, misalignment (exact model) %s deg.\n"
+            f"BLUH angles in a tangent plane at the origin, misalignment (exact model) {e_text} deg.\n"
             "The truth is in `truth.json`. Run it with `dgeo demo` or `dgeo calibrate project.toml -o RESULT.json`.\n"
-            % (SEED, ", ".join(f"{v:+.4f}" for v in MISALIGNMENT_DEG))
         )
     print(f"written {folder}")
 

@@ -67,9 +67,25 @@ def test_layout_summary_and_bytes_of_the_single_command(projects, tmp_path):
     run = batch.run([projects], workers=1, out_dir=out)
     assert all(isinstance(o, ProjectOutcome) for o in run)
     header, rows = read_summary(out)
-    assert tuple(header) == batch.SUMMARY_COLUMNS == (
-        "project", "status", "misalignment_deg_x", "misalignment_deg_y", "misalignment_deg_z",
-        "misalignment_std_deg_x", "misalignment_std_deg_y", "misalignment_std_deg_z", "s0", "photos", "blunders", "seconds", "error")
+    assert (
+        tuple(header)
+        == batch.SUMMARY_COLUMNS
+        == (
+            "project",
+            "status",
+            "misalignment_deg_x",
+            "misalignment_deg_y",
+            "misalignment_deg_z",
+            "misalignment_std_deg_x",
+            "misalignment_std_deg_y",
+            "misalignment_std_deg_z",
+            "s0",
+            "photos",
+            "blunders",
+            "seconds",
+            "error",
+        )
+    )
     assert sorted(r["status"] for r in rows) == ["failed", "ok", "ok", "ok", "ok"]
     bad = next(r for r in rows if r["status"] == "failed")
     assert bad["project"] == os.path.join(projects, "bad", "project.toml") and "no data rows" in bad["error"] and "\n" not in bad["error"]
@@ -158,7 +174,11 @@ def test_reruns_skip_unchanged_and_rerun_changed(tmp_path):
 
 
 def _results(out):
-    return {name: open(os.path.join(out, name, "RESULT.json"), "rb").read() for name in sorted(os.listdir(out)) if os.path.isfile(os.path.join(out, name, "RESULT.json"))}
+    return {
+        name: open(os.path.join(out, name, "RESULT.json"), "rb").read()
+        for name in sorted(os.listdir(out))
+        if os.path.isfile(os.path.join(out, name, "RESULT.json"))
+    }
 
 
 def _numbers(out):
@@ -233,8 +253,12 @@ def test_interrupt_keeps_finished_projects(tmp_path):
 def test_ctrl_c_on_the_command_line_with_a_pool(tmp_path):
     root = make_projects(str(tmp_path / "p"), n=40, broken=False, method="nonlinear")
     out, log = str(tmp_path / "out"), str(tmp_path / "log.jsonl")
-    proc = subprocess.Popen([sys.executable, "-m", "dgeo_graph", "batch", root, "-o", out, "--workers", "2", "--log-json", log],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "dgeo_graph", "batch", root, "-o", out, "--workers", "2", "--log-json", log],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     deadline = time.time() + 60
     while time.time() < deadline:  # wait for the first finished project, then Ctrl-C
         if os.path.exists(log) and '"event": "project"' in open(log).read():
@@ -292,8 +316,11 @@ def _outcome(project, e, std=0.004, **kw):
 
 def test_order_by_date_then_ins_time():
     outcomes = [
-        _outcome("c", (0, 0, 0), ins_time=5.0), _outcome("d", (0, 0, 0)), _outcome("b", (0, 0, 0), ins_time=2.0),
-        _outcome("a2", (0, 0, 0), date="2024-03-01T00:00:00+01:00"), _outcome("a1", (0, 0, 0), date="2024-02-29T23:30:00"),
+        _outcome("c", (0, 0, 0), ins_time=5.0),
+        _outcome("d", (0, 0, 0)),
+        _outcome("b", (0, 0, 0), ins_time=2.0),
+        _outcome("a2", (0, 0, 0), date="2024-03-01T00:00:00+01:00"),
+        _outcome("a1", (0, 0, 0), date="2024-02-29T23:30:00"),
     ]
     assert [o.project for o in summary.order(outcomes)] == ["a2", "a1", "b", "c", "d"]  # 23:00Z before 23:30Z
 
@@ -315,7 +342,11 @@ def test_drift_between_consecutive_calibrations(tmp_path):
         drift = list(csv.DictReader(fh))
     assert tuple(drift[0]) == batch.DRIFT_COLUMNS
     assert [(r["system_id"], r["project"].split(os.sep)[-2], r["drift"]) for r in drift] == [
-        ("cam-1", "f1", ""), ("cam-1", "f2", "yes"), ("cam-1", "f0", "yes"), ("other", "f3", "")]
+        ("cam-1", "f1", ""),
+        ("cam-1", "f2", "yes"),
+        ("cam-1", "f0", "yes"),
+        ("other", "f3", ""),
+    ]
     jump = drift[1]
     assert jump["previous"] == drift[0]["project"] and float(jump["change_ratio_y"]) > 3 > float(jump["change_ratio_x"])
     assert abs(float(jump["change_deg_y"]) - 0.05) < 0.02
@@ -325,9 +356,13 @@ def test_drift_between_consecutive_calibrations(tmp_path):
 
 
 def test_no_drift_within_noise():
-    rows = summary.drift_rows([_outcome("a", (0.5, -0.3, 1.2), system_id="s", date="2024-01-01"),
-                               _outcome("b", (0.505, -0.3, 1.2), system_id="s", date="2024-01-02"),
-                               _outcome("c", (0.5, -0.3, 1.2), system_id="s", date="2024-01-03", status="failed")])
+    rows = summary.drift_rows(
+        [
+            _outcome("a", (0.5, -0.3, 1.2), system_id="s", date="2024-01-01"),
+            _outcome("b", (0.505, -0.3, 1.2), system_id="s", date="2024-01-02"),
+            _outcome("c", (0.5, -0.3, 1.2), system_id="s", date="2024-01-03", status="failed"),
+        ]
+    )
     assert [r[-1] for r in rows] == ["", "no"]  # 0.005 / (0.004 sqrt 2) = 0.9 sigma; failures are left out
 
 
@@ -359,8 +394,7 @@ def test_other_commands_write_their_usual_file(monkeypatch, projects, tmp_path):
 
     def fake_georef(settings):
         with open(settings.output, "w") as fh:
-            json.dump({"misalignment_deg": [0.1, 0.2, 0.3], "misalignment_std_deg": [0.01, 0.01, 0.02], "s0": 1.5, "n_photos": 28,
-                       "blunders": ["a", "b"]}, fh)
+            json.dump({"misalignment_deg": [0.1, 0.2, 0.3], "misalignment_std_deg": [0.01, 0.01, 0.02], "s0": 1.5, "n_photos": 28, "blunders": ["a", "b"]}, fh)
         with open(os.path.join(os.path.dirname(settings.output), "POINTS.csv"), "w") as fh:
             fh.write("id,x\n")
 

@@ -24,8 +24,18 @@ INS_SIGMA = tuple(np.radians([0.005, 0.005, 0.025]))
 NOISE_FREE = dict(image_sigma_px=0.0, ins_sigma=(0.0, 0.0, 0.0), position_sigma=(0.0, 0.0, 0.0))
 
 
-def problem_from_sim(sim, estimate=("misalignment", "lever-arm"), misalignment=(0, 0, 0), lever_arm=(0, 0, 0), gnss=True,
-                     ins_sigma=None, position_sigma=None, pixel_sigma=None, control_sigma=None, **kw) -> BundleProblem:
+def problem_from_sim(
+    sim,
+    estimate=("misalignment", "lever-arm"),
+    misalignment=(0, 0, 0),
+    lever_arm=(0, 0, 0),
+    gnss=True,
+    ins_sigma=None,
+    position_sigma=None,
+    pixel_sigma=None,
+    control_sigma=None,
+    **kw,
+) -> BundleProblem:
     """A BundleProblem of a simulation; the stated sigmas default to the simulated ones (give
     them for noise-free data)."""
     frame, ins = sim.object_frame, sim.ins
@@ -45,16 +55,31 @@ def problem_from_sim(sim, estimate=("misalignment", "lever-arm"), misalignment=(
         role[q], xyz[q] = sim.points.role[k], sim.points.object[k]
         cov[q] = np.diag((sim.points.sigma[k] if control_sigma is None else np.asarray(control_sigma, float)) ** 2)
     return BundleProblem(
-        photo_ids=photo_ids, convention=conventions.get(sim.system), mounting_deg=sim.mounting_deg, camera=sim.camera,
-        frame=frame, reference_object=frame.object_coordinates(ins.lat, ins.lon, ins.height), roll=np.asarray(ins.roll),
-        pitch=np.asarray(ins.pitch), heading=np.asarray(ins.heading), object_from_nav=frame.object_from_nav(ins.lat, ins.lon),
-        ins_angle_cov=np.einsum("ni,ij->nij", s_ins ** 2, np.eye(3)),
-        position_cov=np.einsum("ni,ij->nij", s_pos ** 2, np.eye(3)) if gnss else None,
-        obs_image=np.array([where[str(i)] for i in obs.image_ids]), obs_point=np.array([qidx[str(p)] for p in obs.point_ids]),
+        photo_ids=photo_ids,
+        convention=conventions.get(sim.system),
+        mounting_deg=sim.mounting_deg,
+        camera=sim.camera,
+        frame=frame,
+        reference_object=frame.object_coordinates(ins.lat, ins.lon, ins.height),
+        roll=np.asarray(ins.roll),
+        pitch=np.asarray(ins.pitch),
+        heading=np.asarray(ins.heading),
+        object_from_nav=frame.object_from_nav(ins.lat, ins.lon),
+        ins_angle_cov=np.einsum("ni,ij->nij", s_ins**2, np.eye(3)),
+        position_cov=np.einsum("ni,ij->nij", s_pos**2, np.eye(3)) if gnss else None,
+        obs_image=np.array([where[str(i)] for i in obs.image_ids]),
+        obs_point=np.array([qidx[str(p)] for p in obs.point_ids]),
         pixels=np.asarray(obs.pixels, float),
         pixel_sigma=np.asarray(obs.sigma, float) if pixel_sigma is None else np.full((len(obs), 2), float(pixel_sigma)),
-        point_ids=tuple(ids), point_role=role, point_object=xyz, point_cov=cov, misalignment=np.asarray(misalignment, float),
-        lever_arm=np.asarray(lever_arm, float), estimate=frozenset(estimate), **kw)
+        point_ids=tuple(ids),
+        point_role=role,
+        point_object=xyz,
+        point_cov=cov,
+        misalignment=np.asarray(misalignment, float),
+        lever_arm=np.asarray(lever_arm, float),
+        estimate=frozenset(estimate),
+        **kw,
+    )
 
 
 def _stated_lab(**kw):
@@ -72,8 +97,7 @@ def _assert_recovered(res, sim, rad=1e-8, m=1e-6):
 
 @pytest.mark.parametrize("system,mounting", [("bluh", 0), ("patb", 0), ("bluh", 90), ("patb", 270)])
 def test_noise_free_lab_recovers_calibration_and_poses(system, mounting):
-    sim = simulate_lab_images(np.random.default_rng(3), system=system, mounting_deg=mounting,
-                              control_sigma=(0.0, 0.0, 0.0), **NOISE_FREE)
+    sim = simulate_lab_images(np.random.default_rng(3), system=system, mounting_deg=mounting, control_sigma=(0.0, 0.0, 0.0), **NOISE_FREE)
     res = adjust_bundle(problem_from_sim(sim, **_stated_lab()))
     assert res.converged, res.termination
     _assert_recovered(res, sim)
@@ -82,8 +106,16 @@ def test_noise_free_lab_recovers_calibration_and_poses(system, mounting):
 
 @pytest.mark.parametrize("system", ["bluh", "patb"])
 def test_noise_free_aerial_recovers_calibration_and_poses(system):
-    sim = simulate_aerial(np.random.default_rng(4), system=system, photos_per_strip=(6, 6), n_points=150, n_control=6,
-                          check_points=False, control_sigma=(0.0, 0.0, 0.0), **NOISE_FREE)
+    sim = simulate_aerial(
+        np.random.default_rng(4),
+        system=system,
+        photos_per_strip=(6, 6),
+        n_points=150,
+        n_control=6,
+        check_points=False,
+        control_sigma=(0.0, 0.0, 0.0),
+        **NOISE_FREE,
+    )
     res = adjust_bundle(problem_from_sim(sim, ins_sigma=INS_SIGMA, position_sigma=0.3, pixel_sigma=0.5))
     assert res.converged, res.termination
     _assert_recovered(res, sim)
@@ -134,7 +166,7 @@ def test_cost_and_marginals_equal_gtsam_on_the_lab_block():
     for values in ((sv.cameras, sv.points, sv.globals_full[sv.free]), (cams, pts, glob)):
         normal = NormalSystem(graph.model, graph.observed().T, *values, graph.priors)
         g, v = gtsam_graph(graph, prob, *values)
-        ours = 0.5 * float(np.sum(normal.residuals ** 2))
+        ours = 0.5 * float(np.sum(normal.residuals**2))
         assert g.error(v) == pytest.approx(ours, rel=1e-9)
     assert ours == pytest.approx(info["cost"], rel=1e-12)
     normal.check_points(list(prob.point_ids))
@@ -203,8 +235,7 @@ def test_noisy_lab_within_chi_square_bands(system, mounting):
 
 
 def test_noisy_aerial_within_chi_square_bands():
-    sim = simulate_aerial(np.random.default_rng(22), photos_per_strip=(8, 8, 8), n_points=300, n_control=8,
-                          check_points=False)
+    sim = simulate_aerial(np.random.default_rng(22), photos_per_strip=(8, 8, 8), n_points=300, n_control=8, check_points=False)
     res = adjust_bundle(problem_from_sim(sim))
     err, cov = _calibration_error(res, sim)
     lo, hi = _chi2_band(6)
@@ -283,8 +314,7 @@ def test_angle_level_calibration_of_the_bundles_eo_gives_the_same_e(system, moun
     problem = make_problem(sim.ins, photo, system, frame="tangent", origin=sim.origin)
     angle = calibrate_nonlinear(problem, NonlinearOptions(ins_sigma=INS_SIGMA))
     ins_body_from_object = np.swapaxes(prob.object_from_nav @ nav_from_body(prob.roll, prob.pitch, prob.heading), 1, 2)
-    delta = np.array([np.linalg.norm(gtsam.Rot3.Logmap(gtsam.Rot3(a @ b.T)))
-                      for a, b in zip(res.body_from_object, ins_body_from_object)])
+    delta = np.array([np.linalg.norm(gtsam.Rot3.Logmap(gtsam.Rot3(a @ b.T))) for a, b in zip(res.body_from_object, ins_body_from_object)])
     bound = float(np.max(delta)) ** 2
     assert 1e-5 < np.max(delta) < 2e-3  # a noisy block: the bound is not vacuous
     np.testing.assert_allclose(angle.misalignment, res.misalignment, rtol=0, atol=bound)
@@ -325,8 +355,17 @@ def test_check_points_are_intersected_not_adjusted():
     assert 8 <= intersectable <= 10 and res.check_points.n == intersectable and res.check_points.warning
     assert np.all(res.check_points.rmse_m < 0.005)
     keep = np.asarray(prob.point_role)[prob.obs_point] != "check"
-    without = adjust_bundle(BundleProblem(**{**prob.__dict__, "obs_image": prob.obs_image[keep], "obs_point": prob.obs_point[keep],
-                                              "pixels": prob.pixels[keep], "pixel_sigma": prob.pixel_sigma[keep]}))
+    without = adjust_bundle(
+        BundleProblem(
+            **{
+                **prob.__dict__,
+                "obs_image": prob.obs_image[keep],
+                "obs_point": prob.obs_point[keep],
+                "pixels": prob.pixels[keep],
+                "pixel_sigma": prob.pixel_sigma[keep],
+            }
+        )
+    )
     np.testing.assert_allclose(res.misalignment, without.misalignment, rtol=0, atol=1e-12)
     assert without.check_points is None
 
@@ -352,8 +391,15 @@ def test_a_photo_with_fewer_than_three_points_is_named():
     mine = np.flatnonzero(prob.obs_image == 3)
     keep = np.ones(len(prob.obs_image), bool)
     keep[mine[2:]] = False
-    short = BundleProblem(**{**prob.__dict__, "obs_image": prob.obs_image[keep], "obs_point": prob.obs_point[keep],
-                             "pixels": prob.pixels[keep], "pixel_sigma": prob.pixel_sigma[keep]})
+    short = BundleProblem(
+        **{
+            **prob.__dict__,
+            "obs_image": prob.obs_image[keep],
+            "obs_point": prob.obs_point[keep],
+            "pixels": prob.pixels[keep],
+            "pixel_sigma": prob.pixel_sigma[keep],
+        }
+    )
     with pytest.raises(DataError, match=f"photo {prob.photo_ids[3]} has 2 ") as exc:
         adjust_bundle(short)
     _one_line(exc)

@@ -128,9 +128,20 @@ def test_fixed_calibration_and_flags(lab_copy, tmp_path):
     with open(lab_copy / "truth.json") as fh:
         truth = json.load(fh)
     out = tmp_path / "B.json"
-    argv = ["bundle", str(lab_copy / "project.toml"), "-o", str(out), "--estimate", "none",
-            "--misalignment", ",".join(repr(v) for v in truth["misalignment_rad"]), "--misalignment-unit", "rad",
-            "--lever-arm", ",".join(repr(v) for v in truth["lever_arm_m"])]
+    argv = [
+        "bundle",
+        str(lab_copy / "project.toml"),
+        "-o",
+        str(out),
+        "--estimate",
+        "none",
+        "--misalignment",
+        ",".join(repr(v) for v in truth["misalignment_rad"]),
+        "--misalignment-unit",
+        "rad",
+        "--lever-arm",
+        ",".join(repr(v) for v in truth["lever_arm_m"]),
+    ]
     assert cli.main(argv) == 0
     report = json.loads(out.read_text())
     np.testing.assert_allclose(report["misalignment_rad"], truth["misalignment_rad"], atol=1e-15)
@@ -148,8 +159,14 @@ def test_camera_settings():
     cam = check_value("command line", "camera", "3000,2000,3043.5,1490,1010")
     assert (cam.cx, cam.cy, cam.model) == (1490, 1010, "pinhole")
     assert check_value("x", "camera", [100, 50, 80]).cy == 25
-    for bad in ({"width": 3000, "height": 2000}, {"width": 3000, "height": 2000, "focal": 1, "lens": 1}, "3000,2000", "3000.5,2000,100",
-                {"width": 3000, "height": 2000, "focal": 1, "model": "fisheye"}, {"width": 3000, "height": 2000, "focal": -1}):
+    for bad in (
+        {"width": 3000, "height": 2000},
+        {"width": 3000, "height": 2000, "focal": 1, "lens": 1},
+        "3000,2000",
+        "3000.5,2000,100",
+        {"width": 3000, "height": 2000, "focal": 1, "model": "fisheye"},
+        {"width": 3000, "height": 2000, "focal": -1},
+    ):
         with pytest.raises(InputError):
             check_value("x", "camera", bad)
 

@@ -11,6 +11,8 @@ import numpy as np
 import pytest
 import scipy.stats
 import tomllib
+
+from dgeo_graph import conventions
 from dgeo_graph.datasets.aerial import (
     CHECK_SIGMA_M,
     DCS460,
@@ -24,8 +26,6 @@ from dgeo_graph.datasets.lab_images import (
     LAB_CAMERA,
     simulate_lab_images,
 )
-
-from dgeo_graph import conventions
 from dgeo_graph.estimate.accuracy import check_point_statistics, predicted_rmse
 from dgeo_graph.estimate.intersection import intersect_observations
 from dgeo_graph.estimate.linear import adjust
@@ -175,8 +175,7 @@ def test_write_bundle_project(tmp_path):
 
 
 def _direct_georeferencing(sim, reference_sigma):
-    eo = ins_exterior_orientation(sim.ins, sim.object_frame, conventions.get(sim.system), sim.truth.misalignment,
-                                  sim.truth.lever_arm_body, sim.mounting_deg)
+    eo = ins_exterior_orientation(sim.ins, sim.object_frame, conventions.get(sim.system), sim.truth.misalignment, sim.truth.lever_arm_body, sim.mounting_deg)
     o = sim.observations
     rot, trans = eo.cam_from_world()
     inter = intersect_observations(o.image_ids, o.point_ids, o.pixels, sim.ins.ids, rot, trans, sim.camera, sigma_px=sim.image_sigma_px)
@@ -185,8 +184,7 @@ def _direct_georeferencing(sim, reference_sigma):
     k = np.array([i for i, pid in enumerate(inter.point_ids) if pid in ref])
     ids = inter.point_ids[k]
     stats = check_point_statistics(inter.xyz[k], np.array([ref[i] for i in ids]), ids, inter.rays[k])
-    budget = predicted_rmse(inter, eo, attitude_sigma=sim.ins.sigma, position_sigma=sim.position_sigma,
-                            reference_sigma=reference_sigma, points=ids)
+    budget = predicted_rmse(inter, eo, attitude_sigma=sim.ins.sigma, position_sigma=sim.position_sigma, reference_sigma=reference_sigma, points=ids)
     return stats, budget
 
 
@@ -226,8 +224,9 @@ def test_budget_counts_the_calibration_and_is_honest_for_it():
         rng = np.random.default_rng(300 + seed)
         sim = simulate_aerial(rng, ins_sigma=(0.0, 0.0, 0.0), position_sigma=(0.0, 0.0, 0.0), image_sigma_px=0.05)
         err = rng.multivariate_normal(np.zeros(6), cov)
-        eo = ins_exterior_orientation(sim.ins, sim.object_frame, conventions.get(sim.system), sim.truth.misalignment + err[:3],
-                                      sim.truth.lever_arm_body + err[3:], sim.mounting_deg)
+        eo = ins_exterior_orientation(
+            sim.ins, sim.object_frame, conventions.get(sim.system), sim.truth.misalignment + err[:3], sim.truth.lever_arm_body + err[3:], sim.mounting_deg
+        )
         o = sim.observations
         rot, trans = eo.cam_from_world()
         inter = intersect_observations(o.image_ids, o.point_ids, o.pixels, sim.ins.ids, rot, trans, sim.camera, sigma_px=0.05)

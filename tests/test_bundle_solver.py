@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 from dgeo_graph.estimate.bundle import so3
-from dgeo_graph.io.bal import BalFormatError, read_bal
 from dgeo_graph.estimate.bundle.models import BalModel, GlobalPrior, PinholePoseModel, PosePrior
 from dgeo_graph.estimate.bundle.schur import SolverOptions, solve_bundle
+from dgeo_graph.io.bal import BalFormatError, read_bal
 
 LADYBUG = Path(__file__).parent / "data" / "bal" / "problem-49-7776-pre.txt"
 
@@ -29,6 +29,7 @@ def _cost_and_depth(model, cameras, points, globals_, camera_index, point_index,
 
 # ---- reader ----------------------------------------------------------------------------------
 
+
 def test_reader_counts_and_arrays(ladybug):
     assert (ladybug.num_cameras, ladybug.num_points, ladybug.num_observations) == (49, 7776, 31843)
     assert ladybug.camera_index.dtype == np.int32 and ladybug.point_index.dtype == np.int32
@@ -41,8 +42,7 @@ def test_reader_counts_and_arrays(ladybug):
 
 def test_initial_cost_matches_published_figure(ladybug):
     """Published ½Σr² = 8.5091e+05 counts all observations, the 31 behind a camera included."""
-    per_obs, depth = _cost_and_depth(BalModel(), ladybug.camera_parameters(), ladybug.points, None,
-                                     ladybug.camera_index, ladybug.point_index, ladybug.observed)
+    per_obs, depth = _cost_and_depth(BalModel(), ladybug.camera_parameters(), ladybug.points, None, ladybug.camera_index, ladybug.point_index, ladybug.observed)
     assert float(f"{per_obs.sum():.4e}") == 8.5091e5
     assert int(np.sum(depth <= 0)) == 31
     assert per_obs[depth > 0].sum() == pytest.approx(850802.0903411808, rel=1e-12)
@@ -57,18 +57,21 @@ def _write(tmp_path, text):
 GOOD = "2 1 2\n0 0 1.0 2.0\n1 0 3.0 4.0\n" + "0.1\n" * 18 + "1\n2\n3\n"
 
 
-@pytest.mark.parametrize("text, line, words", [
-    (GOOD.rsplit("\n", 3)[0] + "\n", 22, "file ends after 30 numbers"),  # truncated in the points
-    ("2 1 2\n0 0 1.0 2.0\n", 2, "truncated in the observations"),
-    (GOOD.replace("3.0 4.0", "3.0 x4"), 3, "expected a number, found 'x4'"),
-    (GOOD.replace("1 0 3.0", "2 0 3.0"), 3, "observation 1: camera index 2 is not an integer in [0, 2)"),
-    (GOOD.replace("1 0 3.0", "1 5 3.0"), 3, "point index 5 is not"),
-    (GOOD.replace("1 0 3.0", "1 0.5 3.0"), 3, "point index 0.5"),
-    (GOOD + "7\n", 25, "expected end of file"),
-    ("2 1\n", 1, "expected a header"),
-    ("2 -1 2\n" + GOOD.split("\n", 1)[1], 1, "non-negative integer counts"),
-    (GOOD.replace("0 0 1.0 2.0", "0 0 nan 2.0"), 2, "expected a finite number, found nan"),
-])
+@pytest.mark.parametrize(
+    "text, line, words",
+    [
+        (GOOD.rsplit("\n", 3)[0] + "\n", 22, "file ends after 30 numbers"),  # truncated in the points
+        ("2 1 2\n0 0 1.0 2.0\n", 2, "truncated in the observations"),
+        (GOOD.replace("3.0 4.0", "3.0 x4"), 3, "expected a number, found 'x4'"),
+        (GOOD.replace("1 0 3.0", "2 0 3.0"), 3, "observation 1: camera index 2 is not an integer in [0, 2)"),
+        (GOOD.replace("1 0 3.0", "1 5 3.0"), 3, "point index 5 is not"),
+        (GOOD.replace("1 0 3.0", "1 0.5 3.0"), 3, "point index 0.5"),
+        (GOOD + "7\n", 25, "expected end of file"),
+        ("2 1\n", 1, "expected a header"),
+        ("2 -1 2\n" + GOOD.split("\n", 1)[1], 1, "non-negative integer counts"),
+        (GOOD.replace("0 0 1.0 2.0", "0 0 nan 2.0"), 2, "expected a finite number, found nan"),
+    ],
+)
 def test_bad_files_are_one_line_errors(tmp_path, text, line, words):
     path = _write(tmp_path, text)
     with pytest.raises(BalFormatError) as caught:
@@ -85,6 +88,7 @@ def test_good_small_file_reads(tmp_path):
 
 
 # ---- Jacobians --------------------------------------------------------------------------------
+
 
 def _check_jacobians(model, cameras, points, globals_, camera_index, point_index, h=1e-6):
     """Central differences of model.project through the model's own retractions, rel 1e-6."""
@@ -120,8 +124,7 @@ def test_bal_jacobians_match_central_differences(ladybug):
     cameras = ladybug.camera_parameters()
     cameras[:, 6] *= 1.0 + 0.01 * rng.standard_normal(len(cameras))
     cameras[:, 7:9] = rng.normal(0, [0.05, 0.01], size=(len(cameras), 2))  # exercise the k1, k2 terms
-    _check_jacobians(BalModel(), cameras, np.array(ladybug.points), None,
-                     ladybug.camera_index[sel], ladybug.point_index[sel])
+    _check_jacobians(BalModel(), cameras, np.array(ladybug.points), None, ladybug.camera_index[sel], ladybug.point_index[sel])
 
 
 @pytest.mark.parametrize("rig", [False, True])
@@ -141,8 +144,7 @@ def test_prior_jacobians_match_central_differences():
     for k in range(6):
         delta = np.zeros((4, 6))
         delta[:, k] = 1e-6
-        numeric = (prior.residuals(model.retract_cameras(cameras, delta), None)
-                   - prior.residuals(model.retract_cameras(cameras, -delta), None)) / 2e-6
+        numeric = (prior.residuals(model.retract_cameras(cameras, delta), None) - prior.residuals(model.retract_cameras(cameras, -delta), None)) / 2e-6
         assert np.allclose(numeric, jac[:, :, k], rtol=1e-6, atol=1e-8)
     g = np.array([0.3, -0.2, 0.1, 1.0, 2.0, 3.0])
     gprior = GlobalPrior(g + 0.05, np.eye(6) * 3.0)
@@ -151,8 +153,7 @@ def test_prior_jacobians_match_central_differences():
     for k in range(6):
         delta = np.zeros(6)
         delta[k] = 1e-6
-        numeric = (gprior.residuals(None, rig.retract_globals(g, delta))
-                   - gprior.residuals(None, rig.retract_globals(g, -delta))) / 2e-6
+        numeric = (gprior.residuals(None, rig.retract_globals(g, delta)) - gprior.residuals(None, rig.retract_globals(g, -delta))) / 2e-6
         assert np.allclose(numeric[0], jg[0, :, k], rtol=1e-6, atol=1e-8)
 
 
@@ -167,6 +168,7 @@ def test_rotation_round_trips():
 
 # ---- peers on Ladybug ---------------------------------------------------------------------------
 
+
 def test_cost_equals_gtsam_graph_error(ladybug):
     from dgeo_graph.estimate.bundle.peers import gtsam_bal_error
 
@@ -174,8 +176,7 @@ def test_cost_equals_gtsam_graph_error(ladybug):
     cameras = ladybug.camera_parameters()
     cameras[:, :6] += rng.normal(0, 1e-3, (len(cameras), 6))
     points = ladybug.points + rng.normal(0, 1e-3, ladybug.points.shape)
-    per_obs, depth = _cost_and_depth(BalModel(), cameras, points, None, ladybug.camera_index,
-                                     ladybug.point_index, ladybug.observed)
+    per_obs, depth = _cost_and_depth(BalModel(), cameras, points, None, ladybug.camera_index, ladybug.point_index, ladybug.observed)
     front = depth > 0
     ours = per_obs[front].sum()
     assert gtsam_bal_error(ladybug, cameras, points, observations=front) == pytest.approx(ours, rel=1e-12)
@@ -190,8 +191,7 @@ def test_our_gtsam_conversion_agrees_with_gtsam_read_bal(ladybug):
 
     sfm = gtsam.readBal(str(LADYBUG))
     theirs = sfm.generalSfmFactors().error(gtsam.initialCamerasAndPointsEstimate(sfm))
-    per_obs, depth = _cost_and_depth(BalModel(), ladybug.camera_parameters(), ladybug.points, None,
-                                     ladybug.camera_index, ladybug.point_index, ladybug.observed)
+    per_obs, depth = _cost_and_depth(BalModel(), ladybug.camera_parameters(), ladybug.points, None, ladybug.camera_index, ladybug.point_index, ladybug.observed)
     assert theirs == pytest.approx(per_obs[depth > 0].sum(), rel=1e-12)
     assert gtsam_bal_error(ladybug) == pytest.approx(theirs, rel=1e-12)
 
@@ -201,8 +201,7 @@ def test_ladybug_reaches_the_ceres_final_cost(ladybug):
     drop them at the start), same final cost; published Ceres figure 1.330848e+04."""
     from dgeo_graph.estimate.bundle.peers import gtsam_bal_error, run_pycolmap
 
-    result = solve_bundle(BalModel(), ladybug.camera_parameters(), ladybug.points, ladybug.camera_index,
-                          ladybug.point_index, ladybug.observed)
+    result = solve_bundle(BalModel(), ladybug.camera_parameters(), ladybug.points, ladybug.camera_index, ladybug.point_index, ladybug.observed)
     peer = run_pycolmap(ladybug)
     assert result.num_observations_dropped == 31 and result.num_observations_used == 31843 - 31
     assert peer.initial_cost == pytest.approx(result.initial_cost, rel=1e-12)
@@ -213,13 +212,13 @@ def test_ladybug_reaches_the_ceres_final_cost(ladybug):
     # the accepted parameters, re-evaluated by GTSAM; pycolmap's, re-evaluated by us
     gtsam_final = gtsam_bal_error(ladybug, result.cameras, result.points, result.used)
     assert gtsam_final == pytest.approx(result.final_cost, rel=1e-12)
-    per_obs, _ = _cost_and_depth(BalModel(), peer.cameras, peer.points, None, ladybug.camera_index,
-                                 ladybug.point_index, ladybug.observed)
+    per_obs, _ = _cost_and_depth(BalModel(), peer.cameras, peer.points, None, ladybug.camera_index, ladybug.point_index, ladybug.observed)
     assert per_obs[result.used].sum() == pytest.approx(peer.final_cost, rel=1e-9)
     assert set(result.timings) >= {"jacobians", "schur", "solve", "back_substitution"}
 
 
 # ---- synthetic pinhole blocks ---------------------------------------------------------------
+
 
 def _synthetic_block(rng, num_cameras=10, num_points=500, width=1000, height=800):
     """Cameras on a strip looking along +z at points 8–14 m away; every in-image point observed,
@@ -240,13 +239,13 @@ def _synthetic_block(rng, num_cameras=10, num_points=500, width=1000, height=800
     keep = np.bincount(pi[inside], minlength=num_points) >= 2  # points seen at least twice
     inside &= keep[pi]
     new_index = np.cumsum(keep) - 1
-    return dict(cameras=cameras, points=points[keep], intrinsics=intrinsics, camera_index=ci[inside],
-                point_index=new_index[pi[inside]], observed=pixels[:, inside].T)
+    return dict(
+        cameras=cameras, points=points[keep], intrinsics=intrinsics, camera_index=ci[inside], point_index=new_index[pi[inside]], observed=pixels[:, inside].T
+    )
 
 
 def _perturbed(rng, cameras, points):
-    return (cameras + np.hstack([rng.normal(0, 0.01, (len(cameras), 3)), rng.normal(0, 0.05, (len(cameras), 3))]),
-            points + rng.normal(0, 0.05, points.shape))
+    return (cameras + np.hstack([rng.normal(0, 0.01, (len(cameras), 3)), rng.normal(0, 0.05, (len(cameras), 3))]), points + rng.normal(0, 0.05, points.shape))
 
 
 def _perturbed_about_centres(rng, cameras, points):
@@ -273,9 +272,16 @@ def test_noise_free_block_recovers_truth(linear_solver):
     block = _synthetic_block(rng)
     cameras0, points0 = _perturbed(rng, block["cameras"], block["points"])
     options = SolverOptions(**{**TIGHT.__dict__, "linear_solver": linear_solver})
-    result = solve_bundle(PinholePoseModel(block["intrinsics"]), cameras0, points0, block["camera_index"],
-                          block["point_index"], block["observed"], priors=_gauge_priors(block["cameras"]),
-                          options=options)
+    result = solve_bundle(
+        PinholePoseModel(block["intrinsics"]),
+        cameras0,
+        points0,
+        block["camera_index"],
+        block["point_index"],
+        block["observed"],
+        priors=_gauge_priors(block["cameras"]),
+        options=options,
+    )
     assert result.final_cost < 1e-12
     assert np.max(np.abs(result.cameras - block["cameras"])) < 1e-8
     assert np.max(np.abs(result.points - block["points"])) < 1e-8
@@ -294,14 +300,21 @@ def test_noise_free_rig_recovers_boresight_and_lever_arm(linear_solver):
     t_body = np.einsum("ij,nj->ni", r_b.T, block["cameras"][:, 3:6]) + lever
     body = np.hstack([so3.vector_from_matrix(r_body), t_body])
     model = PinholePoseModel(block["intrinsics"], rig=True)
-    pixels, _ = model.project(body, block["points"], np.concatenate([boresight, lever]),
-                              block["camera_index"], block["point_index"])
+    pixels, _ = model.project(body, block["points"], np.concatenate([boresight, lever]), block["camera_index"], block["point_index"])
     assert np.allclose(pixels.T, block["observed"], atol=1e-9)
     priors = [PosePrior(np.arange(len(body)), body, np.eye(6) * 1e3)]
     _, points0 = _perturbed(rng, block["cameras"], block["points"])
-    result = solve_bundle(model, body, points0, block["camera_index"], block["point_index"], block["observed"],
-                          globals_=np.zeros(6), priors=priors,
-                          options=SolverOptions(**{**TIGHT.__dict__, "linear_solver": linear_solver}))
+    result = solve_bundle(
+        model,
+        body,
+        points0,
+        block["camera_index"],
+        block["point_index"],
+        block["observed"],
+        globals_=np.zeros(6),
+        priors=priors,
+        options=SolverOptions(**{**TIGHT.__dict__, "linear_solver": linear_solver}),
+    )
     assert np.max(np.abs(result.globals_ - np.concatenate([boresight, lever]))) < 1e-8
     assert np.max(np.abs(result.points - block["points"])) < 1e-8
 
@@ -315,10 +328,8 @@ def test_noisy_block_rms_matches_sigma():
     observed = block["observed"] + rng.normal(0, sigma, block["observed"].shape)
     cameras0, points0 = _perturbed(rng, block["cameras"], block["points"])
     model = PinholePoseModel(block["intrinsics"])
-    result = solve_bundle(model, cameras0, points0, block["camera_index"], block["point_index"], observed,
-                          priors=_gauge_priors(block["cameras"]))
-    per_obs, _ = _cost_and_depth(model, result.cameras, result.points, None, block["camera_index"],
-                                 block["point_index"], observed)
+    result = solve_bundle(model, cameras0, points0, block["camera_index"], block["point_index"], observed, priors=_gauge_priors(block["cameras"]))
+    per_obs, _ = _cost_and_depth(model, result.cameras, result.points, None, block["camera_index"], block["point_index"], observed)
     n = 2 * len(observed)
     redundancy = n - (6 * len(block["cameras"]) + 3 * len(block["points"]) - 12)
     rms = np.sqrt(2 * per_obs.sum() / n)
@@ -344,12 +355,12 @@ def test_bad_inputs_are_one_line_errors():
 def _strip(rng, num_cameras, spacing=3.0):
     """A long strip of cameras 3 m apart (each point seen by ~4): a sparse reduced system."""
     intrinsics = np.array([800.0, 800.0, 500.0, 400.0])
-    centres = np.column_stack([np.arange(num_cameras) * spacing, rng.uniform(-1, 1, num_cameras),
-                               np.zeros(num_cameras)])
+    centres = np.column_stack([np.arange(num_cameras) * spacing, rng.uniform(-1, 1, num_cameras), np.zeros(num_cameras)])
     rotations = rng.normal(0, 0.05, (num_cameras, 3))
     cameras = np.hstack([rotations, -np.einsum("nij,nj->ni", so3.matrix_from_vector(rotations), centres)])
-    points = np.column_stack([rng.uniform(-6, spacing * num_cameras + 6, 10 * num_cameras),
-                              rng.uniform(-5, 5, 10 * num_cameras), rng.uniform(8, 14, 10 * num_cameras)])
+    points = np.column_stack(
+        [rng.uniform(-6, spacing * num_cameras + 6, 10 * num_cameras), rng.uniform(-5, 5, 10 * num_cameras), rng.uniform(8, 14, 10 * num_cameras)]
+    )
     near = np.clip(np.round(points[:, 0] / spacing).astype(int)[:, None] + np.arange(-4, 5), 0, num_cameras - 1)
     key = np.unique(near.ravel() * len(points) + np.repeat(np.arange(len(points)), 9))
     ci, pi = key // len(points), key % len(points)
@@ -367,9 +378,10 @@ def test_sparse_and_dense_paths_take_the_same_steps():
     cameras, points, intrinsics, ci, pi, observed = _strip(rng, 150)
     cameras0, points0 = _perturbed_about_centres(rng, cameras, points)
     priors = _gauge_priors(cameras, sigma=1e-3)
-    dense, sparse = (solve_bundle(PinholePoseModel(intrinsics), cameras0, points0, ci, pi, observed,
-                                  priors=priors, options=SolverOptions(linear_solver=solver))
-                     for solver in ("dense", "sparse"))
+    dense, sparse = (
+        solve_bundle(PinholePoseModel(intrinsics), cameras0, points0, ci, pi, observed, priors=priors, options=SolverOptions(linear_solver=solver))
+        for solver in ("dense", "sparse")
+    )
     assert dense.iterations == sparse.iterations and dense.termination == sparse.termination
     assert sparse.final_cost == pytest.approx(dense.final_cost, rel=1e-10)
     assert np.allclose(sparse.cost_history, dense.cost_history, rtol=1e-9)
@@ -382,8 +394,7 @@ def test_two_thousand_camera_strip_on_the_sparse_path():
     rng = np.random.default_rng(12)
     cameras, points, intrinsics, ci, pi, observed = _strip(rng, 2000)
     cameras0, points0 = _perturbed_about_centres(rng, cameras, points)
-    result = solve_bundle(PinholePoseModel(intrinsics), cameras0, points0, ci, pi, observed,
-                          priors=_gauge_priors(cameras, sigma=1e-3))
+    result = solve_bundle(PinholePoseModel(intrinsics), cameras0, points0, ci, pi, observed, priors=_gauge_priors(cameras, sigma=1e-3))
     n = 2 * len(observed)
     redundancy = n - (6 * len(cameras) + 3 * len(points) - 12)
     rms = np.sqrt(2 * result.final_cost / n)

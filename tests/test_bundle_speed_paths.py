@@ -13,8 +13,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from dgeo_graph.estimate.bundle.models import BalModel
 from dgeo_graph.estimate.bundle import schur
+from dgeo_graph.estimate.bundle.models import BalModel
 from dgeo_graph.estimate.bundle.schur import SolverOptions, heap_reuse, solve_bundle
 from dgeo_graph.io.bal import read_bal
 
@@ -58,9 +58,15 @@ def test_generated_bal_observations_follow_snavelys_model():
     cameras, points, cam, pt, observed = bench.ring_scene_bal(rng, n_cameras=10, n_points=200, sigma_px=0.0)
     # the start is perturbed: re-solve to the truth is the solver's job; here check the model at the start
     # differs and the noise-free observations are reached by a tight solve (cost -> 0)
-    result = solve_bundle(BalModel(), cameras, points, cam, pt, observed,
-                          options=SolverOptions(function_tolerance=1e-14, parameter_tolerance=1e-14,
-                                                gradient_tolerance=1e-16, max_iterations=200))
+    result = solve_bundle(
+        BalModel(),
+        cameras,
+        points,
+        cam,
+        pt,
+        observed,
+        options=SolverOptions(function_tolerance=1e-14, parameter_tolerance=1e-14, gradient_tolerance=1e-16, max_iterations=200),
+    )
     assert result.initial_cost > 1.0 and result.final_cost < 1e-8 * result.initial_cost
 
 
@@ -93,10 +99,8 @@ def test_plain_block_is_the_integrated_problems_block(small_block):
     role = np.asarray(problem.point_role).astype(str)
     assert len(block.cameras) == len(problem.photo_ids) == len(sim.ins)
     assert block.num_observations == len(problem.obs_image) == len(sim.observations)  # nothing dropped
-    assert len(block.control) == int(np.sum(role == "control")) and len(block.control_camera) == \
-        int(np.sum(role[problem.obs_point] == "control"))
-    np.testing.assert_array_equal(np.sort(np.concatenate([block.pixels, block.control_pixels]), axis=0),
-                                  np.sort(problem.pixels, axis=0))
+    assert len(block.control) == int(np.sum(role == "control")) and len(block.control_camera) == int(np.sum(role[problem.obs_point] == "control"))
+    np.testing.assert_array_equal(np.sort(np.concatenate([block.pixels, block.control_pixels]), axis=0), np.sort(problem.pixels, axis=0))
     # the start poses are the INS chain's: projecting the true points lands within a few tens of pixels
     truth = dict(zip(sim.truth.point_ids.astype(str), sim.truth.points_object))
     model = bench.PinholePoseModel(block.intrinsics)
@@ -118,7 +122,7 @@ def test_plain_bundle_final_cost_equals_pycolmaps_with_control_fixed(small_block
     assert ours.num_observations_dropped == 0
     assert ours.initial_cost == pytest.approx(float(summary.initial_cost), rel=1e-9)
     assert ours.final_cost == pytest.approx(float(summary.final_cost), rel=1e-6)
-    assert ours.final_cost < 0.5 * 0.5 ** 2 * 2 * block.num_observations  # about sigma² per observation left
+    assert ours.final_cost < 0.5 * 0.5**2 * 2 * block.num_observations  # about sigma² per observation left
     # the same poses: projection centres within a millimetre
     from dgeo_graph.estimate.bundle import so3
 
@@ -131,13 +135,27 @@ def test_plain_bundle_final_cost_equals_pycolmaps_with_control_fixed(small_block
 def test_aerial_record_has_the_issue_keys(small_block, monkeypatch):
     monkeypatch.setattr(bench, "aerial_simulation", lambda *a, **k: small_block[0])
     record = bench.bench_aerial(40, 12_000, 11, threads=(1,), integrated=True)
-    for key in ("n_images", "n_observations", "ours_plain_s", "pycolmap_s", "ratio_plain", "ours_integrated_s",
-                "integrated_overhead", "iterations_ours_plain", "iterations_pycolmap", "iterations_ours_integrated",
-                "ours_plain_final_cost", "pycolmap_final_cost", "ours_integrated_final_cost"):
+    for key in (
+        "n_images",
+        "n_observations",
+        "ours_plain_s",
+        "pycolmap_s",
+        "ratio_plain",
+        "ours_integrated_s",
+        "integrated_overhead",
+        "iterations_ours_plain",
+        "iterations_pycolmap",
+        "iterations_ours_integrated",
+        "ours_plain_final_cost",
+        "pycolmap_final_cost",
+        "ours_integrated_final_cost",
+    ):
         assert key in record, key
     assert record["plain_costs_equal"]
-    assert record["integrated_overhead"] == pytest.approx(record["ours_integrated_s"] / record["ours_plain_s"] - 1,
-                                                          rel=1e-2)  # of rounded times
+    # of times rounded to 1 ms: the ratio of the rounded times is within their rounding of it
+    ratio = record["ours_integrated_s"] / record["ours_plain_s"]
+    bound = 0.0005 * (1 + ratio) / (record["ours_plain_s"] - 0.0005) + 1e-4
+    assert record["integrated_overhead"] == pytest.approx(ratio - 1, abs=bound)
     json.dumps(record)
 
 

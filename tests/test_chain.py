@@ -11,16 +11,16 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from dgeo_graph.georef import chain
 from dgeo_graph import conventions
 from dgeo_graph.conventions import BLUH, PATB, PhotoConvention
+from dgeo_graph.datasets import PAPER_ORIGIN
+from dgeo_graph.errors import SingularAttitudeError
 from dgeo_graph.geometry.crs import PositionCRS
 from dgeo_graph.geometry.frames import OBJECT_FROM_NAV_AXES, make_object_frame
 from dgeo_graph.geometry.geodesy import nav_from_ecef
-from dgeo_graph.errors import SingularAttitudeError
 from dgeo_graph.geometry.rotations import angle_between, nav_from_body, orthonormality_error, rot_z
+from dgeo_graph.georef import chain
 from dgeo_graph.units import from_rad, to_rad, wrap
-from dgeo_graph.datasets import PAPER_ORIGIN
 
 ATOL_RAD = 1e-12  # [rad] the same chain evaluated two ways
 ATOL = 1e-13  # matrix elements

@@ -196,7 +196,21 @@ def test_bad_calibration_file(tmp_path, capsys):
 def test_real_entry_point_prints_no_traceback(tmp_path):
     out = tmp_path / "EO.csv"
     proc = subprocess.run(
-        [sys.executable, "-m", "dgeo_graph.cli", "convert", str(PAPER / "table4_ins.csv"), "--crs", "EPSG:31466", "--system", "bluh", "--ins-angle-unit", "rad", "-o", str(out)],
+        [
+            sys.executable,
+            "-m",
+            "dgeo_graph.cli",
+            "convert",
+            str(PAPER / "table4_ins.csv"),
+            "--crs",
+            "EPSG:31466",
+            "--system",
+            "bluh",
+            "--ins-angle-unit",
+            "rad",
+            "-o",
+            str(out),
+        ],
         capture_output=True,
         text=True,
     )
@@ -426,7 +440,7 @@ def test_a_quote_in_a_comment_or_an_open_quote_loses_no_rows(paper_copy, tmp_pat
     assert len(json.loads(out.read_text())["photos"]) == 9
     edit(ins, lambda ls: ls[:6] + [ls[6].replace(" ", ' "', 1)] + ls[7:])
     err = run_failing(calibrate_argv(ins, photo, tmp_path / "S.json"), capsys, tmp_path / "S.json")
-    assert "line 7: a quote (\") opened in a cell is not closed on that line" in err
+    assert 'line 7: a quote (") opened in a cell is not closed on that line' in err
 
 
 def test_tabs_in_a_blank_separated_file(paper_copy, tmp_path):
@@ -475,13 +489,24 @@ def test_a_system_flag_does_not_reuse_a_projects_photo_sigma_of_other_angles(tmp
     for name in ("table4_ins.csv", "table5_photo.csv"):
         shutil.copy(PAPER / name, tmp_path)
     project = tmp_path / "p.toml"
-    project.write_text((PAPER / "project.toml").read_text().replace('system = "bluh"', 'system = "ypr"').replace('frame = "tangent"\n', "").replace("origin = [2580116.0, 5700085.0, 107.0]\n", "")
-                       + "photo_sigma = [0.011, 0.003, 0.003]\n")
+    project.write_text(
+        (PAPER / "project.toml")
+        .read_text()
+        .replace('system = "bluh"', 'system = "ypr"')
+        .replace('frame = "tangent"\n', "")
+        .replace("origin = [2580116.0, 5700085.0, 107.0]\n", "")
+        + "photo_sigma = [0.011, 0.003, 0.003]\n"
+    )
     out = tmp_path / "R.json"
     err = run_failing(["calibrate", project, "--system", "bluh", "--method", "nonlinear", "-o", out], capsys, out)
     assert "'photo_sigma' in the project file is in the order of its system ypr (yaw, pitch, roll)" in err
     assert cli.main(["calibrate", str(project), "--system", "bluh", "--method", "nonlinear", "--photo-sigma", "0.003,0.003,0.011", "-o", str(out)]) == 0
-    assert cli.main(["calibrate", str(project), "--system", "patb", "--frame", "tangent", "--photo-sigma", "0.003,0.003,0.011", "--method", "nonlinear", "-o", str(out)]) == 0
+    assert (
+        cli.main(
+            ["calibrate", str(project), "--system", "patb", "--frame", "tangent", "--photo-sigma", "0.003,0.003,0.011", "--method", "nonlinear", "-o", str(out)]
+        )
+        == 0
+    )
 
 
 def test_a_project_file_that_is_not_utf8_text(tmp_path, capsys):
@@ -495,9 +520,18 @@ def test_a_project_file_that_is_not_utf8_text(tmp_path, capsys):
     "doc, message",
     [
         ('{"misalignment_deg": [NaN, 0, 0], "misalignment_model": "exact"}', "'misalignment_deg' must be a list of 3 finite numbers"),
-        ('{"misalignment_deg": [0.5, -0.4, 1.2], "misalignment_model": "exact", "misalignment_rad": [1e400, 0, 0]}', "'misalignment_rad' must be a list of 3 finite numbers"),
-        ('{"misalignment_deg": [0.5, -0.4, 1.2], "misalignment_model": "exact", "misalignment_rad": [[1], 0, 0]}', "'misalignment_rad' must be a list of 3 finite numbers"),
-        ('{"misalignment_deg": [0.5, -0.4, 1.2], "misalignment_model": "exact", "misalignment_rad": [0.1, 0, 0]}', "keys 'misalignment_rad' and 'misalignment_deg' disagree"),
+        (
+            '{"misalignment_deg": [0.5, -0.4, 1.2], "misalignment_model": "exact", "misalignment_rad": [1e400, 0, 0]}',
+            "'misalignment_rad' must be a list of 3 finite numbers",
+        ),
+        (
+            '{"misalignment_deg": [0.5, -0.4, 1.2], "misalignment_model": "exact", "misalignment_rad": [[1], 0, 0]}',
+            "'misalignment_rad' must be a list of 3 finite numbers",
+        ),
+        (
+            '{"misalignment_deg": [0.5, -0.4, 1.2], "misalignment_model": "exact", "misalignment_rad": [0.1, 0, 0]}',
+            "keys 'misalignment_rad' and 'misalignment_deg' disagree",
+        ),
     ],
 )
 def test_a_calibration_file_with_impossible_values(tmp_path, capsys, doc, message):
@@ -592,7 +626,12 @@ def test_snooping_level_flag_and_project_key(tmp_path, capsys, level, critical):
     assert snoop["expected_false_alarms"] == pytest.approx(54 * snoop["alpha_test"])
     assert f"data snooping       {level} level, |w| > {critical:.3g} on 54 tests" in stdout and "false alarm(s) expected, 0 photo(s) flagged" in stdout
     project = tmp_path / "p.toml"
-    project.write_text((PAPER / "project.toml").read_text().replace('method = "linear"', f'method = "nonlinear"\nsnooping_level = "{level}"').replace('"table', f'"{PAPER}/table'))
+    project.write_text(
+        (PAPER / "project.toml")
+        .read_text()
+        .replace('method = "linear"', f'method = "nonlinear"\nsnooping_level = "{level}"')
+        .replace('"table', f'"{PAPER}/table')
+    )
     assert cli.main(["calibrate", str(project), "-o", str(out)]) == 0
     assert json.loads(out.read_text())["snooping"]["level"] == level
 

@@ -134,7 +134,12 @@ def _big_ins(path: Path, rows: int) -> None:
     n = 5600000 + rng.normal(0, 1, rows)
     with open(path, "w") as fh:
         fh.write("id,easting,northing,height,roll,pitch,heading\n")
-        np.savetxt(fh, np.column_stack([np.arange(rows), e, n, np.full(rows, 1000.0), rng.normal(0, 1, rows), rng.normal(0, 1, rows), rng.uniform(0, 360, rows)]), fmt=["%d", "%.3f", "%.3f", "%.1f", "%.5f", "%.5f", "%.5f"], delimiter=",")
+        np.savetxt(
+            fh,
+            np.column_stack([np.arange(rows), e, n, np.full(rows, 1000.0), rng.normal(0, 1, rows), rng.normal(0, 1, rows), rng.uniform(0, 360, rows)]),
+            fmt=["%d", "%.3f", "%.3f", "%.1f", "%.5f", "%.5f", "%.5f"],
+            delimiter=",",
+        )
 
 
 @pytest.mark.parametrize("signum, status", [(signal.SIGINT, 130), (signal.SIGTERM, 143), (signal.SIGHUP, 129)])

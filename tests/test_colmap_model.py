@@ -44,9 +44,21 @@ def sfm_model(folder, sim, names=None, camera=None, camera_model=None) -> cm.Col
     obs_point = np.array([pids.index(str(p)) for p in obs.point_ids])
     names = names or tuple(f"images/{p}.jpg" for p in photo_ids)
     cam = camera or sim.camera
-    return cm.ColmapModel("<sim>", np.arange(1, len(photo_ids) + 1), tuple(names), rot, trans, 1, cam,
-                          camera_model or {"pinhole": "PINHOLE", "radial": "RADIAL", "opencv": "OPENCV"}[cam.model],
-                          np.array([int(p) for p in pids]), pts_s, obs_image, obs_point, obs.pixels)
+    return cm.ColmapModel(
+        "<sim>",
+        np.arange(1, len(photo_ids) + 1),
+        tuple(names),
+        rot,
+        trans,
+        1,
+        cam,
+        camera_model or {"pinhole": "PINHOLE", "radial": "RADIAL", "opencv": "OPENCV"}[cam.model],
+        np.array([int(p) for p in pids]),
+        pts_s,
+        obs_image,
+        obs_point,
+        obs.pixels,
+    )
 
 
 def write_sfm(folder, sim, out="sparse", text=False, **kwargs):
@@ -64,7 +76,7 @@ def colmap_project(folder):
     """The project file without observations and camera (the model has them)."""
     text = open(os.path.join(folder, "project.toml")).read()
     head, rest = text.split("[camera]", 1)
-    rest = rest[rest.index("[bundle]"):]
+    rest = rest[rest.index("[bundle]") :]
     head = "\n".join(line for line in head.splitlines() if not line.startswith("observations"))
     path = os.path.join(folder, "colmap.toml")
     with open(path, "w") as fh:
@@ -75,8 +87,7 @@ def colmap_project(folder):
 @pytest.fixture(scope="module")
 def noise_free(tmp_path_factory):
     folder = str(tmp_path_factory.mktemp("lab0"))
-    sim = write_lab_images_project(folder, seed=7, image_sigma_px=0.0, ins_sigma=(0.0, 0.0, 0.0), position_sigma=(0, 0, 0),
-                                   control_sigma=(0, 0, 0))
+    sim = write_lab_images_project(folder, seed=7, image_sigma_px=0.0, ins_sigma=(0.0, 0.0, 0.0), position_sigma=(0, 0, 0), control_sigma=(0, 0, 0))
     project = os.path.join(folder, "project.toml")
     with open(project) as fh:
         text = fh.read()
@@ -135,8 +146,11 @@ def _tiny(tmp_path, model, params, text=False, fx_fy=None):
         ("PINHOLE", [900.0, 900.0, 321.0, 239.0], Camera(640, 480, 900.0, 321.0, 239.0)),
         ("SIMPLE_RADIAL", [900.0, 320.0, 240.0, -0.05], Camera(640, 480, 900.0, 320.0, 240.0, "radial", k1=-0.05)),
         ("RADIAL", [900.0, 320.0, 240.0, -0.05, 0.01], Camera(640, 480, 900.0, 320.0, 240.0, "radial", k1=-0.05, k2=0.01)),
-        ("OPENCV", [900.0, 900.0, 320.0, 240.0, -0.05, 0.01, 1e-4, -2e-4],
-         Camera(640, 480, 900.0, 320.0, 240.0, "opencv", k1=-0.05, k2=0.01, p1=1e-4, p2=-2e-4)),
+        (
+            "OPENCV",
+            [900.0, 900.0, 320.0, 240.0, -0.05, 0.01, 1e-4, -2e-4],
+            Camera(640, 480, 900.0, 320.0, 240.0, "opencv", k1=-0.05, k2=0.01, p1=1e-4, p2=-2e-4),
+        ),
     ],
 )
 def test_camera_models_map_to_the_bundle_cameras(tmp_path, model, params, expected, text):
@@ -149,11 +163,14 @@ def test_camera_models_map_to_the_bundle_cameras(tmp_path, model, params, expect
     assert cm.colmap_camera(m.camera, 1, model).params.tolist() == pytest.approx(params, rel=0, abs=0)
 
 
-@pytest.mark.parametrize("model, params, match", [
-    ("FULL_OPENCV", None, "FULL_OPENCV camera; the bundle takes SIMPLE_PINHOLE, PINHOLE"),
-    ("SIMPLE_RADIAL_FISHEYE", None, "SIMPLE_RADIAL_FISHEYE camera"),
-    ("PINHOLE", [900.0, 910.0, 320.0, 240.0], "fx = 900 and fy = 910"),
-])
+@pytest.mark.parametrize(
+    "model, params, match",
+    [
+        ("FULL_OPENCV", None, "FULL_OPENCV camera; the bundle takes SIMPLE_PINHOLE, PINHOLE"),
+        ("SIMPLE_RADIAL_FISHEYE", None, "SIMPLE_RADIAL_FISHEYE camera"),
+        ("PINHOLE", [900.0, 910.0, 320.0, 240.0], "fx = 900 and fy = 910"),
+    ],
+)
 def test_other_cameras_are_refused_by_name(tmp_path, model, params, match):
     with pytest.raises(InputError, match=match) as info:
         cm.read_colmap_model(_tiny(tmp_path, model, params))
@@ -199,8 +216,21 @@ def test_a_folder_that_is_no_model_is_one_line(tmp_path):
 
 def test_images_match_by_file_name_or_unique_stem():
     names = ("a/101.jpg", "b\\102.JPG", "103.jpg", "103.tif", "104.jpg", "x/105.png")
-    model = cm.ColmapModel("M", np.arange(6), names, np.zeros((6, 3, 3)), np.zeros((6, 3)), 1, Camera(10, 10, 10), "PINHOLE",
-                           np.zeros(0, int), np.zeros((0, 3)), np.zeros(0, int), np.zeros(0, int), np.zeros((0, 2)))
+    model = cm.ColmapModel(
+        "M",
+        np.arange(6),
+        names,
+        np.zeros((6, 3, 3)),
+        np.zeros((6, 3)),
+        1,
+        Camera(10, 10, 10),
+        "PINHOLE",
+        np.zeros(0, int),
+        np.zeros((0, 3)),
+        np.zeros(0, int),
+        np.zeros(0, int),
+        np.zeros((0, 2)),
+    )
     ins_ids = ("101", "102", "103", "104.jpg", "105.png", "999")
     index = cm.match_images(model, ins_ids)
     assert index.tolist() == [0, 1, -1, -1, 3, 4]  # 103 is the stem of two images: no match
@@ -221,9 +251,9 @@ def test_observations_are_those_of_the_observations_file(noise_free):
     ref = read_observations(os.path.join(folder, "observations.csv"))
     key = lambda o: sorted(zip(map(str, o.image_ids), map(str, o.point_ids), map(tuple, o.pixels)))  # noqa: E731
     assert key(rec) == key(ref)
-    np.testing.assert_allclose(SCALE * model.points @ ROTATION.T + SHIFT,
-                               [sim.truth.points_object[list(sim.truth.point_ids).index(str(p))] for p in model.point_ids],
-                               atol=1e-9)
+    np.testing.assert_allclose(
+        SCALE * model.points @ ROTATION.T + SHIFT, [sim.truth.points_object[list(sim.truth.point_ids).index(str(p))] for p in model.point_ids], atol=1e-9
+    )
 
 
 # --------------------------------------------------------------------------------------
@@ -302,8 +332,7 @@ def test_colmap_with_observations_is_refused(noisy, tmp_path, capsys):
 def test_adjusted_model_round_trip(noisy, tmp_path):
     folder, sim, model_dir = noisy
     out = tmp_path / "adjusted"
-    settings = pipeline.settings_for(colmap_project(folder), "bundle", output=str(tmp_path / "B.json"), colmap=model_dir,
-                                     colmap_out=str(out))
+    settings = pipeline.settings_for(colmap_project(folder), "bundle", output=str(tmp_path / "B.json"), colmap=model_dir, colmap_out=str(out))
     run = B.bundle(settings)
     adj = run.adjustment
     rec = pycolmap.Reconstruction(str(out))
@@ -311,8 +340,7 @@ def test_adjusted_model_round_trip(noisy, tmp_path):
         world = json.load(fh)
     assert set(world) == {"world", "origin_lat_deg", "origin_lon_deg", "origin_height_m", "ellipsoid"}
     assert world["world"] == "tangent plane ENU [m]"
-    np.testing.assert_allclose(np.radians([world["origin_lat_deg"], world["origin_lon_deg"]]),
-                               [run.block.frame.lat0, run.block.frame.lon0], atol=1e-15)
+    np.testing.assert_allclose(np.radians([world["origin_lat_deg"], world["origin_lon_deg"]]), [run.block.frame.lat0, run.block.frame.lon0], atol=1e-15)
     back = cm.read_colmap_model(out)
     assert back.camera == sim.camera and back.image_names == tuple(f"images/{p}.jpg" for p in sim.ins.ids)
     for k, pid in enumerate(sim.ins.ids):
@@ -324,7 +352,8 @@ def test_adjusted_model_round_trip(noisy, tmp_path):
     for j, pid in enumerate(back.point_ids):
         np.testing.assert_allclose(back.points[j], adj.points[where[str(pid)]], atol=1e-9)
     assert len(rec.points3D) == len(back.point_ids) and sum(len(p.track.elements) for p in rec.points3D.values()) == len(
-        read_observations(os.path.join(folder, "observations.csv")))
+        read_observations(os.path.join(folder, "observations.csv"))
+    )
     # a bundle of the adjusted model gives the same result
     again = B.bundle(pipeline.settings_for(colmap_project(folder), "bundle", output=str(tmp_path / "B2.json"), colmap=str(out)))
     np.testing.assert_allclose(again.adjustment.misalignment, adj.misalignment, atol=1e-9)

@@ -8,11 +8,12 @@ import json
 import numpy as np
 import pytest
 
-from dgeo_graph.estimate.problem import make_problem
-from dgeo_graph.estimate.compare import compare as compare_methods
-from dgeo_graph.io.results import comparison_json, comparison_table as format_table
 from dgeo_graph.datasets.lab import simulate_lab
+from dgeo_graph.estimate.compare import compare as compare_methods
 from dgeo_graph.estimate.options import NonlinearOptions
+from dgeo_graph.estimate.problem import make_problem
+from dgeo_graph.io.results import comparison_json
+from dgeo_graph.io.results import comparison_table as format_table
 from dgeo_graph.units import from_rad, to_rad
 
 

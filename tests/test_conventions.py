@@ -10,8 +10,8 @@ from hypothesis import strategies as st
 
 from dgeo_graph import conventions
 from dgeo_graph.conventions import BLUH, PATB
-from dgeo_graph.geometry.rotations import SINGULAR_SIN, angle_between, orthonormality_error
 from dgeo_graph.errors import SingularAttitudeError
+from dgeo_graph.geometry.rotations import SINGULAR_SIN, angle_between, orthonormality_error
 from dgeo_graph.units import to_rad, wrap
 
 ATOL = 1e-12  # matrix elements (dimensionless)
@@ -217,9 +217,7 @@ def test_registry_lookup_is_case_insensitive_and_unknown_names_fail_helpfully():
 
 
 def test_registering_a_taken_name_is_refused():
-    clone = conventions.PhotoConvention(
-        name="bluh", description="", image_from_body=np.eye(3), image_from_object=BLUH.image_from_object, angles=BLUH.angles
-    )
+    clone = conventions.PhotoConvention(name="bluh", description="", image_from_body=np.eye(3), image_from_object=BLUH.image_from_object, angles=BLUH.angles)
     with pytest.raises(ValueError, match="registered already"):
         conventions.register(clone)
     assert conventions.get("bluh") is BLUH

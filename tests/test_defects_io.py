@@ -83,7 +83,10 @@ def test_margin_beyond_the_area_of_use(tmp_path):
     header = "id,easting,northing,height,roll,pitch,heading"
     rows = [(f"P{i}", repr(float(e[i])), repr(float(n[i])), 900, 0, 0, 0) for i in range(3)]
     read_ins_csv(_ins_csv(tmp_path / "in.csv", header, rows[:2]), "EPSG:25832", "deg")
-    with pytest.raises(InputError, match=r"1 of 3 positions fall outside .* first at line 4 \(easting .* is lat 50°, lon 3.8°\); is CRS EPSG:25832 \(ETRS89 / UTM zone 32N\) the CRS of these positions\?"):
+    with pytest.raises(
+        InputError,
+        match=r"1 of 3 positions fall outside .* first at line 4 \(easting .* is lat 50°, lon 3.8°\); is CRS EPSG:25832 \(ETRS89 / UTM zone 32N\) the CRS of these positions\?",
+    ):
         read_ins_csv(_ins_csv(tmp_path / "out.csv", header, rows), "EPSG:25832", "deg")
 
 
@@ -105,7 +108,9 @@ def test_csv_trajectory_with_swapped_columns_is_refused(tmp_path):
     e, n = _utm32(50.0 + 1e-5 * t, np.full(t.size, 9.0))
     rows = [(repr(float(t[i])), repr(float(n[i])), repr(float(e[i])), 900, 0, 0, 0) for i in range(t.size)]
     path = _ins_csv(tmp_path / "traj.csv", "time,easting,northing,height,roll,pitch,heading", rows)
-    with pytest.raises(InputError, match=r"traj.csv: 4 of 4 positions fall outside the area of use of EPSG:25832 .* first at line 2 .* are easting and northing swapped"):
+    with pytest.raises(
+        InputError, match=r"traj.csv: 4 of 4 positions fall outside the area of use of EPSG:25832 .* first at line 2 .* are easting and northing swapped"
+    ):
         T.read_trajectory_csv(path, "EPSG:25832")
     rows = [(repr(float(t[i])), repr(float(e[i])), repr(float(n[i])), 900, 0, 0, 0) for i in range(t.size)]
     T.read_trajectory_csv(_ins_csv(tmp_path / "ok.csv", "time,easting,northing,height,roll,pitch,heading", rows), "EPSG:25832")
@@ -134,7 +139,9 @@ def test_sbet_with_a_repeated_or_decreasing_time_next_to_an_event_is_refused(tmp
     path = _moving_sbet(tmp_path / "m.out", t)
     traj = T.read_sbet(path)
     interpolate(traj, ["far"], [2.5])  # the damaged record is not near this event: fine
-    pattern = rf"m.out: record 301: time {re.escape(seconds_text(1.5 + shift))} s {word} the time of record 300 \(1.5 s\); an SBET's times must increase strictly"
+    pattern = (
+        rf"m.out: record 301: time {re.escape(seconds_text(1.5 + shift))} s {word} the time of record 300 \(1.5 s\); an SBET's times must increase strictly"
+    )
     with pytest.raises(InputError, match=pattern):
         interpolate(traj, ["P1"], [1.503])
     out = tmp_path / "INS.csv"
@@ -153,7 +160,10 @@ def test_sbet_times_next_to_the_bracket_are_checked_outside_the_search_window(tm
     t = np.arange(600) * 0.005
     t[302] = t[301]
     traj = T.read_sbet(_moving_sbet(tmp_path / "m.out", t))
-    with pytest.raises(InputError, match=r"m.out: epoch 302: time 1.505 s does not follow epoch 301's 1.505 s \(next to event 'P1'\); a trajectory's times must increase strictly"):
+    with pytest.raises(
+        InputError,
+        match=r"m.out: epoch 302: time 1.505 s does not follow epoch 301's 1.505 s \(next to event 'P1'\); a trajectory's times must increase strictly",
+    ):
         interpolate(traj, ["P1"], [1.5012])
 
 
@@ -219,7 +229,10 @@ def test_one_point_such_as_an_origin_is_checked_against_the_area_of_use():
     for p, fails in (((5600000.0, 500000.0, 1200.0), True), ((500000.0, 5600000.0, 1200.0), False)):
         lat, lon, _ = pcrs.geodetic_from_positions(*p)
         if fails:
-            with pytest.raises(GeodesyError, match=r"^the position falls outside the area of use of EPSG:25832 .*: \(easting 5600000, northing 500000 is lat 3.37\d+°, lon 50.6\d+°\); are easting and northing swapped\?$"):
+            with pytest.raises(
+                GeodesyError,
+                match=r"^the position falls outside the area of use of EPSG:25832 .*: \(easting 5600000, northing 500000 is lat 3.37\d+°, lon 50.6\d+°\); are easting and northing swapped\?$",
+            ):
                 check_area_of_use(pcrs, p, lat, lon)
         else:
             check_area_of_use(pcrs, p, lat, lon)

@@ -33,7 +33,27 @@ def detect(*args, **kwargs):
     """DETECT.json's dict of the detection (the estimator's result through its writer)."""
     return detection_json(detect_candidates(*args, **kwargs))
 
-def simulate_block(rng, system, frame, crs, lat0_deg, lon0_deg, extent_m, *, ins_unit="deg", photo_unit="gon", pitch_deg=0.0, spread_deg=3.0, n_strips=4, per_strip=8, height=800.0, headings=(30.0, 210.0), heading_jitter_deg=3.0, wrap_heading=False):
+
+def simulate_block(
+    rng,
+    system,
+    frame,
+    crs,
+    lat0_deg,
+    lon0_deg,
+    extent_m,
+    *,
+    ins_unit="deg",
+    photo_unit="gon",
+    pitch_deg=0.0,
+    spread_deg=3.0,
+    n_strips=4,
+    per_strip=8,
+    height=800.0,
+    headings=(30.0, 210.0),
+    heading_jitter_deg=3.0,
+    wrap_heading=False,
+):
     """An aerial block: strips flown at ``headings`` (alternating; default 30 and 210 deg, each
     photo within +-heading_jitter_deg of its strip's), roll
     and pitch varying by +-spread_deg, INS noise 0.005/0.005/0.02 deg, photo noise 0.003 gon;
@@ -48,7 +68,9 @@ def simulate_block(rng, system, frame, crs, lat0_deg, lon0_deg, extent_m, *, ins
     lon2, lat2, _ = geod.fwd(lon1, lat1, np.full(n, 120.0), across)
     lat, lon, h = np.radians(lat2), np.radians(lon2), height + rng.uniform(-20, 20, n)
     positions = np.stack(pcrs.positions_from_geodetic(lat, lon, h), axis=-1)
-    heading = np.radians(np.where(np.repeat(np.arange(n_strips) % 2, per_strip) == 0, headings[0], headings[1]) + rng.uniform(-heading_jitter_deg, heading_jitter_deg, n))
+    heading = np.radians(
+        np.where(np.repeat(np.arange(n_strips) % 2, per_strip) == 0, headings[0], headings[1]) + rng.uniform(-heading_jitter_deg, heading_jitter_deg, n)
+    )
     roll = np.radians(rng.uniform(-spread_deg, spread_deg, n))
     pitch = np.radians(pitch_deg + rng.uniform(-spread_deg, spread_deg, n))
     ids = tuple(f"P{k:03d}" for k in range(n))
@@ -153,7 +175,21 @@ def test_nothing_fits_unrelated_angles():
 
 def test_cli_detect_writes_detect_json(tmp_path, capsys):
     out = tmp_path / "DETECT.json"
-    rc = dgeo(["detect", "--ins", os.path.join(PAPER, "table4_ins.csv"), "--photo", os.path.join(PAPER, "table5_photo.csv"), "--crs", "EPSG:31466", "--origin", "2580116,5700085,107", "-o", str(out)])
+    rc = dgeo(
+        [
+            "detect",
+            "--ins",
+            os.path.join(PAPER, "table4_ins.csv"),
+            "--photo",
+            os.path.join(PAPER, "table5_photo.csv"),
+            "--crs",
+            "EPSG:31466",
+            "--origin",
+            "2580116,5700085,107",
+            "-o",
+            str(out),
+        ]
+    )
     assert rc == 0
     doc = json.loads(out.read_text())
     assert doc["best"]["system"] == "bluh" and doc["best"]["frame"] == "tangent"
@@ -185,8 +221,21 @@ def test_a_mangled_ins_export_is_recognised(variant):
 @pytest.mark.parametrize("noise", ["0", "-0.01", "nan", "inf"])
 def test_cli_detect_refuses_a_noise_level_that_cannot_be_right(tmp_path, capsys, noise):
     out = tmp_path / "DETECT.json"
-    rc = dgeo(["detect", "--ins", os.path.join(PAPER, "table4_ins.csv"), "--photo", os.path.join(PAPER, "table5_photo.csv"),
-               "--crs", "EPSG:31466", "--noise", noise, "-o", str(out)])
+    rc = dgeo(
+        [
+            "detect",
+            "--ins",
+            os.path.join(PAPER, "table4_ins.csv"),
+            "--photo",
+            os.path.join(PAPER, "table5_photo.csv"),
+            "--crs",
+            "EPSG:31466",
+            "--noise",
+            noise,
+            "-o",
+            str(out),
+        ]
+    )
     err = capsys.readouterr().err
     assert rc == 1 and "--noise: expected a positive angle noise in gon" in err and len(err.strip().splitlines()) == 1, err
     assert not out.exists()
@@ -198,8 +247,10 @@ def test_cli_detect_reads_a_yaw_pitch_roll_export_by_its_own_column_names(tmp_pa
     rng = np.random.default_rng(77)
     ins, photo, raw_ins = simulate_block(rng, "ypr", "local-level", "EPSG:32632", 50.0, 8.0, 3000.0, ins_unit="deg", photo_unit="deg", pitch_deg=0.0)
     ins_csv, photo_csv = tmp_path / "INS.csv", tmp_path / "YPR.csv"
-    ins_csv.write_text("id,easting,northing,height,roll,pitch,heading\n" + "".join(
-        f"{i},{p[0]!r},{p[1]!r},{p[2]!r},{a[0]!r},{a[1]!r},{a[2]!r}\n" for i, p, a in zip(ins.ids, ins.positions.tolist(), raw_ins.tolist())))
+    ins_csv.write_text(
+        "id,easting,northing,height,roll,pitch,heading\n"
+        + "".join(f"{i},{p[0]!r},{p[1]!r},{p[2]!r},{a[0]!r},{a[1]!r},{a[2]!r}\n" for i, p, a in zip(ins.ids, ins.positions.tolist(), raw_ins.tolist()))
+    )
     photo_csv.write_text("id,yaw,pitch,roll\n" + "".join(f"{i},{a[0]!r},{a[1]!r},{a[2]!r}\n" for i, a in zip(photo.ids, photo.values.tolist())))
     out = tmp_path / "DETECT.json"
     assert dgeo(["detect", "--ins", str(ins_csv), "--photo", str(photo_csv), "--crs", "EPSG:32632", "-o", str(out)]) == 0, capsys.readouterr().err
@@ -226,7 +277,9 @@ UNIT_PAIRS = [(i, p) for i in ("deg", "gon", "rad") for p in ("deg", "gon", "rad
 def _unit_case(system, ins_unit, photo_unit, **geometry):
     frame = "local-level" if system == "ypr" else "tangent"
     rng = np.random.default_rng(zlib.crc32(f"units/{system}/{ins_unit}/{photo_unit}/{sorted(geometry.items())}".encode()))
-    ins, photo, raw_ins = simulate_block(rng, system, frame, "EPSG:4979", 50.0, 10.0, 2000.0, ins_unit=ins_unit, photo_unit=photo_unit, wrap_heading=True, **geometry)
+    ins, photo, raw_ins = simulate_block(
+        rng, system, frame, "EPSG:4979", 50.0, 10.0, 2000.0, ins_unit=ins_unit, photo_unit=photo_unit, wrap_heading=True, **geometry
+    )
     # the true system only (the unit readings compete within it; CASES above run every system)
     return detect_candidates(ins, photo, raw_ins, systems=(system,))
 

@@ -37,7 +37,11 @@ def eo(sim):
 def _truth(ins, system, frame):
     """image_from_object of ``system`` in ``frame`` straight from the INS (the chain)."""
     conv = tc.get_any(system)
-    return conv.image_from_body @ chain.misalignment_matrix(E, "exact") @ chain.body_from_object(ins.roll, ins.pitch, ins.heading, frame.object_from_nav(ins.lat, ins.lon))
+    return (
+        conv.image_from_body
+        @ chain.misalignment_matrix(E, "exact")
+        @ chain.body_from_object(ins.roll, ins.pitch, ins.heading, frame.object_from_nav(ins.lat, ins.lon))
+    )
 
 
 def _rows(path, skip_comments=True):
@@ -74,7 +78,9 @@ def test_pix4d_opk_is_against_grid_north(tmp_path, sim, eo):
 
 def test_pix4d_and_metashape_with_geographic_positions_write_true_north_ypr(tmp_path, sim):
     lat, lon, h = sim.ins.lat, sim.ins.lon, sim.ins.height
-    geo = InsRecords(**{**sim.ins.__dict__, "positions": np.stack([np.degrees(lat), np.degrees(lon), h], -1), "position_crs": PositionCRS.from_user("EPSG:4979")})
+    geo = InsRecords(
+        **{**sim.ins.__dict__, "positions": np.stack([np.degrees(lat), np.degrees(lon), h], -1), "position_crs": PositionCRS.from_user("EPSG:4979")}
+    )
     eo_geo = exterior_orientation(geo, "bluh", "tangent", None, E, "exact")
     write_export("metashape", tmp_path / "m.txt", eo_geo)
     text = open(tmp_path / "m.txt").read()
@@ -265,7 +271,9 @@ def test_opf_camera_ids_stay_distinct_when_some_photo_ids_are_numbers(tmp_path, 
 
 def test_opf_from_geographic_positions_says_what_to_do(tmp_path, sim):
     lat, lon, h = sim.ins.lat, sim.ins.lon, sim.ins.height
-    geo = InsRecords(**{**sim.ins.__dict__, "positions": np.stack([np.degrees(lat), np.degrees(lon), h], -1), "position_crs": PositionCRS.from_user("EPSG:4979")})
+    geo = InsRecords(
+        **{**sim.ins.__dict__, "positions": np.stack([np.degrees(lat), np.degrees(lon), h], -1), "position_crs": PositionCRS.from_user("EPSG:4979")}
+    )
     eo_geo = exterior_orientation(geo, "bluh", "tangent", None, E, "exact")
     with pytest.raises(InputError, match=r"export opf: OPF cameras are positioned in a projected CRS.*give --crs a projected CRS"):
         write_export("opf", tmp_path / "c", eo_geo, camera=(6000, 4000, 5000))

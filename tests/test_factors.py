@@ -6,14 +6,13 @@ definition of the observed quantities (angle errors)."""
 import gtsam
 import numpy as np
 import pytest
-from gtsam.utils.numerical_derivative import numericalDerivative31, numericalDerivative32, numericalDerivative33, numericalDerivative11
+from gtsam.utils.numerical_derivative import numericalDerivative11, numericalDerivative31, numericalDerivative32, numericalDerivative33
 
-from dgeo_graph.georef import chain
-from dgeo_graph import conventions
-from dgeo_graph import factors
+from dgeo_graph import conventions, factors
 from dgeo_graph.factors import boresight as boresight_module
 from dgeo_graph.factors.so3 import right_jacobian_inverse_1
 from dgeo_graph.geometry.rotations import exp_so3, log_so3, nav_from_body
+from dgeo_graph.georef import chain
 
 JAC_ATOL = 1e-7  # numerical derivatives (central differences, step 1e-5) agree to ~1e-9
 KA, KN, KM = gtsam.symbol("c", 0), gtsam.symbol("n", 0), gtsam.symbol("m", 0)
@@ -295,7 +294,7 @@ def test_boresight_error_skips_jacobians(monkeypatch):
     graph = gtsam.NonlinearFactorGraph()
     graph.add(f)
     assert graph.error(values) >= 0.0
-    with pytest.raises(Exception):
+    with pytest.raises(Exception):  # noqa: B017  (GTSAM wraps the callback's error in its own type)
         graph.linearize(values)
 
 

@@ -47,9 +47,7 @@ def topocentric(lat0, lon0, h0, ellps="WGS84"):
 
 def enu_from_ecef_pyproj(lat0, lon0, ellps="WGS84"):
     """object (ENU) from ECEF rotation at a point, read off pyproj's +proj=topocentric."""
-    t = pyproj.Transformer.from_pipeline(
-        f"+proj=topocentric +ellps={ellps} +lat_0={float(np.degrees(lat0))!r} +lon_0={float(np.degrees(lon0))!r} +h_0=0"
-    )
+    t = pyproj.Transformer.from_pipeline(f"+proj=topocentric +ellps={ellps} +lat_0={float(np.degrees(lat0))!r} +lon_0={float(np.degrees(lon0))!r} +h_0=0")
     s = 1e5  # m; differences of large offsets keep the rounding at 1e-15
     base = np.array(t.transform(0.0, 0.0, 0.0))
     cols = [(np.array(t.transform(*(s * u))) - base) / s for u in np.eye(3)]
@@ -206,7 +204,9 @@ def test_tangent_object_from_nav_matches_pyproj_and_is_t_n_e_at_the_origin():
 
 # EPSG:27572 NTF (Paris) / Lambert zone II: its base geographic CRS counts grads from the
 # Paris meridian; EPSG:4275 is NTF in degrees from Greenwich (the same datum)
-@pytest.mark.parametrize("code, geographic", [("EPSG:31466", "EPSG:4314"), ("EPSG:32632", "EPSG:4326"), ("EPSG:32733", "EPSG:4326"), ("EPSG:27572", "EPSG:4275")])
+@pytest.mark.parametrize(
+    "code, geographic", [("EPSG:31466", "EPSG:4314"), ("EPSG:32632", "EPSG:4326"), ("EPSG:32733", "EPSG:4326"), ("EPSG:27572", "EPSG:4275")]
+)
 def test_projected_crs_positions_match_pyproj(code, geographic):
     pcrs = PositionCRS.from_user(code)
     assert pcrs.kind == "projected" and not pcrs.has_vertical
@@ -417,7 +417,22 @@ def test_lo15_positions_are_read_and_the_tangent_frame_works(tmp_path, capsys):
     np.testing.assert_allclose(np.degrees(lat), lat_ref, atol=1e-10)
     np.testing.assert_allclose(np.degrees(lon), lon_ref, atol=1e-10)
     out = tmp_path / "EO.csv"
-    argv = ["convert", str(lo15_ins_csv(tmp_path)), "--crs", "EPSG:22275", "--system", "bluh", "--frame", "tangent", "--ins-angle-unit", "deg", "--origin", "51300,2533300,1000", "-o", str(out)]
+    argv = [
+        "convert",
+        str(lo15_ins_csv(tmp_path)),
+        "--crs",
+        "EPSG:22275",
+        "--system",
+        "bluh",
+        "--frame",
+        "tangent",
+        "--ins-angle-unit",
+        "deg",
+        "--origin",
+        "51300,2533300,1000",
+        "-o",
+        str(out),
+    ]
     assert dgeo(argv) == 0, capsys.readouterr().err
     rows = np.genfromtxt(out, delimiter=",", names=True, skip_header=1)  # after the units' comment
     assert rows["kappa"][0] == pytest.approx(100.0, abs=1e-6)  # at the origin
@@ -510,7 +525,10 @@ def vee(m):
     return np.array([m[2, 1] - m[1, 2], m[0, 2] - m[2, 0], m[1, 0] - m[0, 1]]) / 2.0
 
 
-@pytest.mark.parametrize("lat0_deg, h0, rates", [(51.4, 700.0, (3e-5, 4e-5, 2.0)), (-33.0, 11000.0, (-2e-5, 6e-5, -5.0)), (80.0, 0.0, (1e-6, 2e-4, 0.0)), (0.0, 300.0, (1e-5, -1e-5, 1.0))])
+@pytest.mark.parametrize(
+    "lat0_deg, h0, rates",
+    [(51.4, 700.0, (3e-5, 4e-5, 2.0)), (-33.0, 11000.0, (-2e-5, 6e-5, -5.0)), (80.0, 0.0, (1e-6, 2e-4, 0.0)), (0.0, 300.0, (1e-5, -1e-5, 1.0))],
+)
 def test_transport_rate_is_the_rotation_rate_of_the_nav_frame(lat0_deg, h0, rates):
     """Along a path lat(t), lon(t), h(t): d/dt C_n^e = C_n^e [omega_en^n]x; the velocity is taken
     from pyproj's ECEF positions by central differences and rotated into the nav frame."""

@@ -71,11 +71,17 @@ def test_noise_free_flight_is_recovered(tmp_path):
     read too."""
     from dgeo_graph.datasets.aerial import write_aerial_project
 
-    sim = write_aerial_project(tmp_path, seed=5, check_sigma=(0, 0, 0), ins_sigma=(0, 0, 0), position_sigma=(0, 0, 0),
-                               image_sigma_px=0.0, photos_per_strip=(6, 6), n_points=150)
+    sim = write_aerial_project(
+        tmp_path, seed=5, check_sigma=(0, 0, 0), ins_sigma=(0, 0, 0), position_sigma=(0, 0, 0), image_sigma_px=0.0, photos_per_strip=(6, 6), n_points=150
+    )
     t = sim.truth
-    cal = {"misalignment_deg": list(np.degrees(t.misalignment)), "misalignment_rad": list(t.misalignment), "misalignment_model": "exact",
-           "lever_arm_m": list(t.lever_arm_body), "settings": {"system": "bluh", "mounting_deg": 90}}
+    cal = {
+        "misalignment_deg": list(np.degrees(t.misalignment)),
+        "misalignment_rad": list(t.misalignment),
+        "misalignment_model": "exact",
+        "lever_arm_m": list(t.lever_arm_body),
+        "settings": {"system": "bluh", "mounting_deg": 90},
+    }
     (tmp_path / "cal.json").write_text(json.dumps(cal))
     out = tmp_path / "G.json"
     argv = ["georef", str(tmp_path / "project.toml"), "--calibration", str(tmp_path / "cal.json"), "-o", str(out)]

@@ -46,8 +46,20 @@ def test_an_ins_orientation_file_calibrates_like_roll_pitch_heading(tmp_path, in
             fh.write(",".join((pid, *(repr(float(v)) for v in p), *(repr(float(v)) for v in a))) + "\n")
     opk = tmp_path / "INS_opk.csv"
     _write_orientation(sim, opk, ins_system, frame, sim.origin)
-    common = ["--photo", str(tmp_path / "PHOTO.csv"), "--crs", "EPSG:31466", "--system", "bluh", "--frame", frame,
-              "--origin", ",".join(repr(v) for v in sim.origin), "--method", method]
+    common = [
+        "--photo",
+        str(tmp_path / "PHOTO.csv"),
+        "--crs",
+        "EPSG:31466",
+        "--system",
+        "bluh",
+        "--frame",
+        frame,
+        "--origin",
+        ",".join(repr(v) for v in sim.origin),
+        "--method",
+        method,
+    ]
     if method == "nonlinear":
         common += ["--ins-sigma", "0.005,0.005,0.025"]
     assert dgeo(["calibrate", "--ins", str(rph), *common, "-o", str(tmp_path / "A.json")]) == 0

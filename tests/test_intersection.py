@@ -7,10 +7,10 @@ import gtsam
 import numpy as np
 import pytest
 import scipy.optimize
-from dgeo_graph.datasets.lab_images import simulate_lab_images
 
 from dgeo_graph import conventions
 from dgeo_graph.conventions.tools import colmap_cam_from_world
+from dgeo_graph.datasets.lab_images import simulate_lab_images
 from dgeo_graph.errors import DataError, InputError
 from dgeo_graph.estimate.accuracy import check_point_statistics
 from dgeo_graph.estimate.intersection import intersect, intersect_observations
@@ -121,9 +121,14 @@ def test_misalignment_keeps_the_sign_of_eq4():
     e = np.radians([0.2, -0.3, 0.1])
     onav = exp_so3(rng.normal(0, 0.01, (n, 3))) @ np.array([[0, 1, 0], [1, 0, 0], [0, 0, -1.0]])
     eo = InsExteriorOrientation(
-        reference_object=rng.normal(0, 10, (n, 3)), roll=rng.normal(0, 0.02, n), pitch=rng.normal(0, 0.02, n),
-        heading=rng.uniform(-3, 3, n), object_from_nav=onav, image_from_body=image_from_body(conv.image_from_body, 0),
-        misalignment=e, lever_arm_body=np.zeros(3),
+        reference_object=rng.normal(0, 10, (n, 3)),
+        roll=rng.normal(0, 0.02, n),
+        pitch=rng.normal(0, 0.02, n),
+        heading=rng.uniform(-3, 3, n),
+        object_from_nav=onav,
+        image_from_body=image_from_body(conv.image_from_body, 0),
+        misalignment=e,
+        lever_arm_body=np.zeros(3),
     )
     d = chain.body_from_object(eo.roll, eo.pitch, eo.heading, onav)
     b = conv.image_from_body.T @ eo.image_from_object
@@ -136,8 +141,14 @@ def test_lever_arm_sign_and_frame():
     """l = 1 m forward with heading 90 deg (east) moves the projection centre 1 m east."""
     onav = np.array([[0, 1, 0], [1, 0, 0], [0, 0, -1.0]])[None]  # T_n^E: ENU from NED
     eo = InsExteriorOrientation(
-        reference_object=np.array([[10.0, 20.0, 30.0]]), roll=np.zeros(1), pitch=np.zeros(1), heading=np.array([np.pi / 2]),
-        object_from_nav=onav, image_from_body=np.eye(3), misalignment=np.zeros(3), lever_arm_body=np.array([1.0, 0.0, 0.5]),
+        reference_object=np.array([[10.0, 20.0, 30.0]]),
+        roll=np.zeros(1),
+        pitch=np.zeros(1),
+        heading=np.array([np.pi / 2]),
+        object_from_nav=onav,
+        image_from_body=np.eye(3),
+        misalignment=np.zeros(3),
+        lever_arm_body=np.array([1.0, 0.0, 0.5]),
     )
     np.testing.assert_allclose(eo.centres, [[11.0, 20.0, 29.5]], atol=1e-12)  # body z down: 0.5 m lower
     np.testing.assert_allclose(eo.object_from_body, onav @ nav_from_body(0.0, 0.0, np.pi / 2))
@@ -200,8 +211,9 @@ def test_undistort_inverts_distort_and_jacobian_is_the_derivative():
     xy = rng.uniform(-0.5, 0.5, (200, 2))
     np.testing.assert_allclose(undistort(distort(xy, cam), cam), xy, atol=1e-14)
     h = 1e-6
-    num = np.stack([(distort(xy + [h, 0], cam) - distort(xy - [h, 0], cam)) / (2 * h),
-                    (distort(xy + [0, h], cam) - distort(xy - [0, h], cam)) / (2 * h)], axis=-1)
+    num = np.stack(
+        [(distort(xy + [h, 0], cam) - distort(xy - [h, 0], cam)) / (2 * h), (distort(xy + [0, h], cam) - distort(xy - [0, h], cam)) / (2 * h)], axis=-1
+    )
     np.testing.assert_allclose(distortion_jacobian(xy, cam), num, atol=1e-8)
     d = rays_camera(project(np.column_stack([xy, np.ones(len(xy))]), cam), cam)
     np.testing.assert_allclose(d[:, :2] / d[:, 2:], xy, atol=1e-12)
@@ -278,8 +290,16 @@ def test_single_rays_and_parallel_rays_are_dropped_and_unknown_images_named():
     x = np.array([[0.5, 0.2, 10.0]])
     uv = [project(world_to_camera(x[0], rot[i], trans[i]), cam) for i in range(3)]
     # point a: photos 0, 1 (good); point b: photo 0 only; point c: photos 1, 2 (parallel rays)
-    res = intersect(np.array([0, 1, 0, 1, 2]), np.array([0, 0, 1, 2, 2]), np.array([uv[0], uv[1], uv[0], uv[1], uv[2]]),
-                    rot, trans, cam, sigma_px=1.0, point_ids=np.array(["a", "b", "c"], dtype=object))
+    res = intersect(
+        np.array([0, 1, 0, 1, 2]),
+        np.array([0, 0, 1, 2, 2]),
+        np.array([uv[0], uv[1], uv[0], uv[1], uv[2]]),
+        rot,
+        trans,
+        cam,
+        sigma_px=1.0,
+        point_ids=np.array(["a", "b", "c"], dtype=object),
+    )
     assert list(res.point_ids) == ["a"] and sorted(res.dropped_ids) == ["b", "c"]
     np.testing.assert_allclose(res.xyz[0], x[0], atol=ATOL_M)
     with pytest.raises(DataError, match="'9'"):

@@ -6,8 +6,8 @@ import pytest
 
 from dgeo_graph import cli
 from dgeo_graph.datasets import DATA_DIR
-from dgeo_graph.georef.eo import exterior_orientation
 from dgeo_graph.errors import InputError
+from dgeo_graph.georef.eo import exterior_orientation
 from dgeo_graph.io.files import read_ins_csv, read_photo_csv, write_eo_csv
 from dgeo_graph.project.toml import load_project
 from dgeo_graph.units import to_rad
@@ -150,11 +150,14 @@ def test_blanks_around_cells_and_short_rows(tmp_path):
         read_photo_csv(path, "gon")
 
 
-@pytest.mark.parametrize("crs,header,row", [
-    ("EPSG:25832", "id,easting,northing,height,roll,pitch,heading", "2,500010,5500000,1e7,0,0,0"),
-    ("EPSG:4979", "id,lat,lon,height,roll,pitch,heading", "2,50,10,-2e5,0,0,0"),
-    ("EPSG:4978", "id,x,y,z,roll,pitch,heading", "2,4e7,7e5,4.9e6,0,0,0"),
-])
+@pytest.mark.parametrize(
+    "crs,header,row",
+    [
+        ("EPSG:25832", "id,easting,northing,height,roll,pitch,heading", "2,500010,5500000,1e7,0,0,0"),
+        ("EPSG:4979", "id,lat,lon,height,roll,pitch,heading", "2,50,10,-2e5,0,0,0"),
+        ("EPSG:4978", "id,x,y,z,roll,pitch,heading", "2,4e7,7e5,4.9e6,0,0,0"),
+    ],
+)
 def test_a_height_no_survey_flight_has_is_refused(tmp_path, crs, header, row):
     """Defect 10: a height of 1e7 m (the trajectory readers' limit is 100 km) was accepted."""
     ok = {"EPSG:25832": "1,500000,5500000,1000,0,0,0", "EPSG:4979": "1,50,10,1000,0,0,0", "EPSG:4978": "1,4e6,7e5,4.9e6,0,0,0"}[crs]

@@ -168,7 +168,7 @@ def test_eo_bytes_for_awkward_ids_and_values(tmp_path):
     n = 200_003  # several chunks and a short last one
     rng = np.random.default_rng(7)
     ids = [f"p{k}" for k in range(n)]
-    ids[:5] = ['a,b', 'say "x"', "ü", " pad ", "semi;colon"]
+    ids[:5] = ["a,b", 'say "x"', "ü", " pad ", "semi;colon"]
     scale = 10.0 ** rng.integers(0, 5, n)
     e = np.rint(rng.uniform(4e5, 6e5, n) * scale) / scale
     e[:8] = [0.0, -0.0, 1e-5, 123456789012345.6, 1e16, 5e-324, 2.0**53, 500000.0]
@@ -181,7 +181,9 @@ def test_eo_bytes_for_awkward_ids_and_values(tmp_path):
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(("id", "easting", "northing", "height", "phi", "omega", "kappa"))
-    w.writerows(zip(ids, *([repr(float(v)) for v in positions[:, j].tolist()] for j in range(3)), *([f"{v:.10f}" for v in angles[:, j].tolist()] for j in range(3))))
+    w.writerows(
+        zip(ids, *([repr(float(v)) for v in positions[:, j].tolist()] for j in range(3)), *([f"{v:.10f}" for v in angles[:, j].tolist()] for j in range(3)))
+    )
     assert out.getvalue() == buf.getvalue().encode()
 
 
@@ -194,7 +196,9 @@ def big_ins(tmp_path, n=120_000, seed=3, name="big.csv"):
     north = np.round(5500000 + rng.uniform(0, 40000, n), 3)
     h = np.round(1000 + rng.normal(0, 20, n), 3)
     r, p, hd = np.round(rng.normal(0, 1.5, (2, n)), 6).tolist() + [np.round(rng.uniform(0, 360, n), 6).tolist()]
-    lines = [HEADER] + [f"{k + 1},{400000 + 0.5 * k},{a},{b},{c},{x},{y},{z}" for k, (a, b, c, x, y, z) in enumerate(zip(e.tolist(), north.tolist(), h.tolist(), r, p, hd))]
+    lines = [HEADER] + [
+        f"{k + 1},{400000 + 0.5 * k},{a},{b},{c},{x},{y},{z}" for k, (a, b, c, x, y, z) in enumerate(zip(e.tolist(), north.tolist(), h.tolist(), r, p, hd))
+    ]
     return write(tmp_path, lines, name)
 
 

@@ -10,10 +10,11 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from dgeo_graph.estimate import problem as calibration, linear
-from dgeo_graph.georef import chain
 from dgeo_graph.datasets import lab
+from dgeo_graph.estimate import linear
+from dgeo_graph.estimate import problem as calibration
 from dgeo_graph.geometry.rotations import exp_so3, log_so3, nav_from_body
+from dgeo_graph.georef import chain
 
 ATOL_RAD = 1e-12  # [rad]
 DEG = np.pi / 180.0

@@ -9,15 +9,14 @@ import zlib
 
 import numpy as np
 import pytest
+from test_detect import TRUE_E, simulate_block
 
-from dgeo_graph.georef import chain
-from dgeo_graph.conventions import tools as tc
 from dgeo_graph.cli import main as dgeo
+from dgeo_graph.conventions import tools as tc
 from dgeo_graph.datasets import DATA_DIR
 from dgeo_graph.geometry.frames import OBJECT_FROM_NAV_AXES
+from dgeo_graph.georef import chain
 from dgeo_graph.io.files import read_ins_csv
-
-from test_detect import TRUE_E, simulate_block
 
 PAPER = DATA_DIR / "paper"
 
@@ -26,8 +25,10 @@ def _write_block(tmp_path, system, pitch_deg=0.0, seed=0):
     rng = np.random.default_rng(zlib.crc32(f"{system}/{seed}".encode()))
     ins, photo, raw_ins = simulate_block(rng, system, "local-level", "EPSG:32632", 50.0, 8.0, 3000.0, ins_unit="deg", photo_unit="deg", pitch_deg=pitch_deg)
     ins_csv, photo_csv = tmp_path / "INS.csv", tmp_path / "PHOTO.csv"
-    ins_csv.write_text("id,easting,northing,height,roll,pitch,heading\n" + "".join(
-        f"{i},{p[0]!r},{p[1]!r},{p[2]!r},{a[0]!r},{a[1]!r},{a[2]!r}\n" for i, p, a in zip(ins.ids, ins.positions.tolist(), raw_ins.tolist())))
+    ins_csv.write_text(
+        "id,easting,northing,height,roll,pitch,heading\n"
+        + "".join(f"{i},{p[0]!r},{p[1]!r},{p[2]!r},{a[0]!r},{a[1]!r},{a[2]!r}\n" for i, p, a in zip(ins.ids, ins.positions.tolist(), raw_ins.tolist()))
+    )
     photo_csv.write_text("id,yaw,pitch,roll\n" + "".join(f"{i},{a[0]!r},{a[1]!r},{a[2]!r}\n" for i, a in zip(photo.ids, photo.values.tolist())))
     return ins_csv, photo_csv
 
@@ -35,8 +36,25 @@ def _write_block(tmp_path, system, pitch_deg=0.0, seed=0):
 def test_convert_to_ypr_is_the_chain_in_the_local_level_frame(tmp_path, capsys):
     out = tmp_path / "EO.csv"
     e_deg = (0.2, -0.3, 0.5)
-    assert dgeo(["convert", str(PAPER / "table4_ins.csv"), "--crs", "EPSG:31466", "--system", "ypr", "--misalignment", ",".join(map(str, e_deg)),
-                 "--photo-angle-unit", "deg", "-o", str(out)]) == 0, capsys.readouterr().err
+    assert (
+        dgeo(
+            [
+                "convert",
+                str(PAPER / "table4_ins.csv"),
+                "--crs",
+                "EPSG:31466",
+                "--system",
+                "ypr",
+                "--misalignment",
+                ",".join(map(str, e_deg)),
+                "--photo-angle-unit",
+                "deg",
+                "-o",
+                str(out),
+            ]
+        )
+        == 0
+    ), capsys.readouterr().err
     assert "YPR (local-level frame, deg)" in capsys.readouterr().out
     lines = out.read_text().splitlines()[1:]  # after the comment line with the units
     assert lines[0] == "id,easting,northing,height,yaw,pitch,roll"
@@ -44,12 +62,34 @@ def test_convert_to_ypr_is_the_chain_in_the_local_level_frame(tmp_path, capsys):
     ins = read_ins_csv(PAPER / "table4_ins.csv", "EPSG:31466", "deg")
     n = len(ins)
     object_from_nav = np.broadcast_to(OBJECT_FROM_NAV_AXES, (n, 3, 3))  # ENU at each photo
-    m = tc.YPR.image_from_body @ chain.misalignment_matrix(np.radians(e_deg), "exact") @ chain.body_from_object(ins.roll, ins.pitch, ins.heading, object_from_nav)
+    m = (
+        tc.YPR.image_from_body
+        @ chain.misalignment_matrix(np.radians(e_deg), "exact")
+        @ chain.body_from_object(ins.roll, ins.pitch, ins.heading, object_from_nav)
+    )
     want = np.stack(tc.ypr_angles(m), -1)
     np.testing.assert_allclose(np.angle(np.exp(1j * (got - want))), 0.0, atol=1e-11)
     # the same numbers as the Pix4D yaw/pitch/roll export
     pix = tmp_path / "p.csv"
-    assert dgeo(["convert", str(PAPER / "table4_ins.csv"), "--crs", "EPSG:31466", "--system", "bluh", "--misalignment", ",".join(map(str, e_deg)), "--to", "pix4d", "-o", str(pix)]) == 0
+    assert (
+        dgeo(
+            [
+                "convert",
+                str(PAPER / "table4_ins.csv"),
+                "--crs",
+                "EPSG:31466",
+                "--system",
+                "bluh",
+                "--misalignment",
+                ",".join(map(str, e_deg)),
+                "--to",
+                "pix4d",
+                "-o",
+                str(pix),
+            ]
+        )
+        == 0
+    )
     rows = np.array([[float(v) for v in ln.split(",")[4:]] for ln in pix.read_text().splitlines()[1:]])
     np.testing.assert_allclose(rows, np.degrees(got), atol=1e-9)
 
@@ -58,8 +98,23 @@ def test_convert_to_ypr_is_the_chain_in_the_local_level_frame(tmp_path, capsys):
 def test_calibrate_from_yaw_pitch_roll_recovers_the_misalignment(tmp_path, capsys, method):
     ins_csv, photo_csv = _write_block(tmp_path, "ypr")
     out = tmp_path / "R.json"
-    argv = ["calibrate", "--ins", str(ins_csv), "--photo", str(photo_csv), "--crs", "EPSG:32632", "--system", "ypr",
-            "--photo-angle-unit", "deg", "--method", method, "-o", str(out)]
+    argv = [
+        "calibrate",
+        "--ins",
+        str(ins_csv),
+        "--photo",
+        str(photo_csv),
+        "--crs",
+        "EPSG:32632",
+        "--system",
+        "ypr",
+        "--photo-angle-unit",
+        "deg",
+        "--method",
+        method,
+        "-o",
+        str(out),
+    ]
     assert dgeo(argv) == 0, capsys.readouterr().err
     summary = capsys.readouterr().out
     assert "residual std [gon]  yaw " in summary and "local-level frame" in summary
@@ -121,8 +176,28 @@ def test_dji_gimbal_angles_of_nadir_photos_are_singular_and_named(tmp_path, caps
 def test_calibrate_from_oblique_dji_gimbal_angles(tmp_path, capsys):
     ins_csv, photo_csv = _write_block(tmp_path, "dji-gimbal", pitch_deg=-60.0)
     out = tmp_path / "R.json"
-    assert dgeo(["calibrate", "--ins", str(ins_csv), "--photo", str(photo_csv), "--crs", "EPSG:32632", "--system", "dji",
-                 "--photo-angle-unit", "deg", "--method", "nonlinear", "-o", str(out)]) == 0, capsys.readouterr().err
+    assert (
+        dgeo(
+            [
+                "calibrate",
+                "--ins",
+                str(ins_csv),
+                "--photo",
+                str(photo_csv),
+                "--crs",
+                "EPSG:32632",
+                "--system",
+                "dji",
+                "--photo-angle-unit",
+                "deg",
+                "--method",
+                "nonlinear",
+                "-o",
+                str(out),
+            ]
+        )
+        == 0
+    ), capsys.readouterr().err
     err = np.array(json.loads(out.read_text())["misalignment_deg"]) - np.degrees(TRUE_E)
     assert np.all(np.abs(err) < 0.02), err
 
@@ -130,7 +205,12 @@ def test_calibrate_from_oblique_dji_gimbal_angles(tmp_path, capsys):
 def test_compare_labels_the_angles_of_the_convention(tmp_path, capsys):
     ins_csv, photo_csv = _write_block(tmp_path, "ypr")
     out = tmp_path / "C.json"
-    assert dgeo(["compare", "--ins", str(ins_csv), "--photo", str(photo_csv), "--crs", "EPSG:32632", "--system", "ypr", "--photo-angle-unit", "deg", "-o", str(out)]) == 0
+    assert (
+        dgeo(
+            ["compare", "--ins", str(ins_csv), "--photo", str(photo_csv), "--crs", "EPSG:32632", "--system", "ypr", "--photo-angle-unit", "deg", "-o", str(out)]
+        )
+        == 0
+    )
     table = capsys.readouterr().out
     assert "dyaw" in table and "dphi" not in table and "photo sigma yaw, pitch, roll: (0.011, 0.003, 0.003) gon" in table
     assert json.loads(out.read_text())["angle_names"] == ["yaw", "pitch", "roll"]
@@ -151,7 +231,25 @@ def test_tool_exports_of_a_ypr_eo_equal_those_of_a_bluh_eo(tmp_path, target):
     change the file (with first-order it does, to ~|e|^2: README)."""
     a, b = tmp_path / "a", tmp_path / "b"
     for system, out in (("ypr", a), ("bluh", b)):
-        assert dgeo(["convert", str(PAPER / "table4_ins.csv"), "--crs", "EPSG:31466", "--system", system, "--misalignment", "0.3,-0.2,0.5", "--to", target, "-o", str(out)]) == 0
+        assert (
+            dgeo(
+                [
+                    "convert",
+                    str(PAPER / "table4_ins.csv"),
+                    "--crs",
+                    "EPSG:31466",
+                    "--system",
+                    system,
+                    "--misalignment",
+                    "0.3,-0.2,0.5",
+                    "--to",
+                    target,
+                    "-o",
+                    str(out),
+                ]
+            )
+            == 0
+        )
     assert a.read_text() == b.read_text()
 
 
@@ -167,7 +265,23 @@ def test_ypr_photo_files_read_their_own_sigma_and_correlation_columns(tmp_path, 
     ins_csv, photo_csv = _write_block(tmp_path, "ypr")
     _with_columns(photo_csv, sigma_yaw=0.02, sigma_pitch=0.004, sigma_roll=0.004, corr_yaw_pitch=0.3, corr_yaw_roll=0.0, corr_pitch_roll=-0.2, sigma_x=0.05)
     out = tmp_path / "R.json"
-    argv = ["calibrate", "--ins", str(ins_csv), "--photo", str(photo_csv), "--crs", "EPSG:32632", "--system", "ypr", "--photo-angle-unit", "deg", "--method", "nonlinear", "-o", str(out)]
+    argv = [
+        "calibrate",
+        "--ins",
+        str(ins_csv),
+        "--photo",
+        str(photo_csv),
+        "--crs",
+        "EPSG:32632",
+        "--system",
+        "ypr",
+        "--photo-angle-unit",
+        "deg",
+        "--method",
+        "nonlinear",
+        "-o",
+        str(out),
+    ]
     assert dgeo(argv) == 0, capsys.readouterr().err
     summary = capsys.readouterr().out
     # 0.02 / 0.004 deg = 0.0222 / 0.00444 gon, in yaw/pitch/roll order, with the correlations
@@ -180,7 +294,25 @@ def test_ypr_photo_files_refuse_sigma_columns_of_other_angles(tmp_path, capsys):
     ins_csv, photo_csv = _write_block(tmp_path, "ypr")
     _with_columns(photo_csv, sigma_phi=0.003, sigma_omega=0.003, sigma_kappa=0.011)
     out = tmp_path / "R.json"
-    rc = dgeo(["calibrate", "--ins", str(ins_csv), "--photo", str(photo_csv), "--crs", "EPSG:32632", "--system", "ypr", "--photo-angle-unit", "deg", "--method", "nonlinear", "-o", str(out)])
+    rc = dgeo(
+        [
+            "calibrate",
+            "--ins",
+            str(ins_csv),
+            "--photo",
+            str(photo_csv),
+            "--crs",
+            "EPSG:32632",
+            "--system",
+            "ypr",
+            "--photo-angle-unit",
+            "deg",
+            "--method",
+            "nonlinear",
+            "-o",
+            str(out),
+        ]
+    )
     err = capsys.readouterr().err
     assert rc == 1 and "'sigma_phi', 'sigma_omega', 'sigma_kappa' name other angles than yaw, pitch, roll" in err and not out.exists(), err
 
@@ -193,7 +325,24 @@ def test_a_system_flag_sets_aside_a_ypr_projects_local_level_frame(tmp_path, cap
     project.write_text('ins = "table4_ins.csv"\nphoto = "table5_photo.csv"\ncrs = "EPSG:31466"\nsystem = "ypr"\nframe = "local-level"\n')
     out, ref = tmp_path / "R.json", tmp_path / "ref.json"
     assert dgeo(["calibrate", str(project), "--system", "bluh", "-o", str(out)]) == 0, capsys.readouterr().err
-    assert dgeo(["calibrate", "--ins", str(tmp_path / "table4_ins.csv"), "--photo", str(tmp_path / "table5_photo.csv"), "--crs", "EPSG:31466", "--system", "bluh", "-o", str(ref)]) == 0
+    assert (
+        dgeo(
+            [
+                "calibrate",
+                "--ins",
+                str(tmp_path / "table4_ins.csv"),
+                "--photo",
+                str(tmp_path / "table5_photo.csv"),
+                "--crs",
+                "EPSG:31466",
+                "--system",
+                "bluh",
+                "-o",
+                str(ref),
+            ]
+        )
+        == 0
+    )
     assert json.loads(out.read_text())["misalignment_deg"] == json.loads(ref.read_text())["misalignment_deg"]
 
 

@@ -10,15 +10,15 @@ import json
 import numpy as np
 import pytest
 
-from dgeo_graph.estimate.problem import calibrate_linear, make_problem
-from dgeo_graph.estimate.compare import linear_covariance_under_model
 from dgeo_graph.datasets import DATA_DIR
 from dgeo_graph.datasets.lab import simulate_lab
+from dgeo_graph.estimate.angle_graph import angle_jacobians, build_graph, calibrate_nonlinear, data_snooping
+from dgeo_graph.estimate.compare import linear_covariance_under_model
+from dgeo_graph.estimate.options import DEFAULT_INS_SIGMA, DEFAULT_PHOTO_SIGMA, NonlinearOptions
+from dgeo_graph.estimate.problem import calibrate_linear, make_problem
+from dgeo_graph.estimate.stochastic import stochastic_model
 from dgeo_graph.io.files import read_ins_csv, read_photo_csv
 from dgeo_graph.io.results import calibration_json, sigmas_json
-from dgeo_graph.estimate.angle_graph import angle_jacobians, build_graph, calibrate_nonlinear, data_snooping
-from dgeo_graph.estimate.options import DEFAULT_INS_SIGMA, DEFAULT_PHOTO_SIGMA, NonlinearOptions
-from dgeo_graph.estimate.stochastic import stochastic_model
 from dgeo_graph.units import to_rad
 
 EXACT_RAD = 1e-9
@@ -664,8 +664,8 @@ def test_patb_phi_and_ins_pitch_at_their_singularities_are_refused():
 def test_a_gtsam_runtime_error_is_one_line(tmp_path, capsys, monkeypatch):
     """Without the singularity check GTSAM itself meets the gimbal-lock photo ("Indeterminate
     linear system"): whatever GTSAM raises comes out as one line with its first line."""
-    from dgeo_graph.estimate import angle_graph as nonlinear
     from dgeo_graph.cli import main as dgeo
+    from dgeo_graph.estimate import angle_graph as nonlinear
 
     monkeypatch.setattr(nonlinear, "check_not_singular", lambda problem: None)
     out = tmp_path / "RESULT.json"

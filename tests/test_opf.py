@@ -207,8 +207,10 @@ def test_orientation_deg_is_omega_phi_kappa_to_the_processing_axes(tmp_path, sim
         write_export("opf", tmp_path / code.replace(":", "_"), eo, camera=CAMERA)
         doc = load_project(tmp_path / code.replace(":", "_"))
         ins = eo.ins
-        truth = tc.OPK.image_from_body @ chain.misalignment_matrix(E, "exact") @ chain.body_from_object(
-            ins.roll, ins.pitch, ins.heading, GridFrame(ins.position_crs).object_from_nav(ins.lat, ins.lon)
+        truth = (
+            tc.OPK.image_from_body
+            @ chain.misalignment_matrix(E, "exact")
+            @ chain.body_from_object(ins.roll, ins.pitch, ins.heading, GridFrame(ins.position_crs).object_from_nav(ins.lat, ins.lon))
         )
         omega, phi, kappa = np.radians([c["orientation_deg"] for c in doc["calibration"]["cameras"]]).T
         got = np.swapaxes(tc.opk_object_from_image(omega, phi, kappa), -1, -2)
@@ -279,9 +281,7 @@ def test_camera_ids_are_distinct_uint64_and_the_camera_list_keeps_every_photo_id
 def test_json_is_utf8_without_escapes(tmp_path, sim):
     eo = _eo_in("EPSG:25832", sim)
     write_export("opf", tmp_path / "p", eo, camera=CAMERA)
-    documents = opf.project_documents(
-        opf.OpfCameras(("Bild_ä",), eo.ins.positions[:1], np.zeros((1, 3)), eo.ins.position_crs.crs, CAMERA), "Übung"
-    )
+    documents = opf.project_documents(opf.OpfCameras(("Bild_ä",), eo.ins.positions[:1], np.zeros((1, 3)), eo.ins.position_crs.crs, CAMERA), "Übung")
     opf.write_documents(tmp_path, {"x.json": documents[opf.PROJECT_FILE]})
     text = (tmp_path / "x.json").read_bytes().decode("utf-8")
     assert '"name": "Übung"' in text and "\\u" not in text

@@ -14,8 +14,7 @@ import pyproj
 import pytest
 
 from dgeo_graph.cli import main as dgeo
-from dgeo_graph.datasets import DATA_DIR
-from dgeo_graph.datasets import PAPER_ORIGIN
+from dgeo_graph.datasets import DATA_DIR, PAPER_ORIGIN
 
 PAPER = DATA_DIR / "paper"
 PROJECT = str(PAPER / "project.toml")

@@ -14,8 +14,8 @@ import numpy as np
 import pytest
 
 from dgeo_graph import cli
-from dgeo_graph.estimate.problem import calibrate_linear, make_problem
 from dgeo_graph.datasets import DATA_DIR
+from dgeo_graph.estimate.problem import calibrate_linear, make_problem
 from dgeo_graph.io.files import read_ins_csv, read_photo_csv
 from dgeo_graph.units import from_rad, to_rad
 

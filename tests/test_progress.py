@@ -30,8 +30,13 @@ def _batch_under_pty(args, tmp_path):
     """``dgeo batch ARGS`` with stderr on a pseudo-terminal and stdout on a pipe:
     (exit status, stdout, what the terminal showed)."""
     master, slave = pty.openpty()
-    proc = subprocess.Popen([sys.executable, "-m", "dgeo_graph", "batch", *args, "--workers", "1", "--force"],
-                            stdout=subprocess.PIPE, stderr=slave, stdin=subprocess.DEVNULL, cwd=tmp_path)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "dgeo_graph", "batch", *args, "--workers", "1", "--force"],
+        stdout=subprocess.PIPE,
+        stderr=slave,
+        stdin=subprocess.DEVNULL,
+        cwd=tmp_path,
+    )
     os.close(slave)
     shown = b""
     while True:
@@ -66,8 +71,9 @@ def test_quiet_on_a_terminal(projects, tmp_path):
 
 
 def test_nothing_but_results_without_a_terminal(projects, tmp_path):
-    proc = subprocess.run([sys.executable, "-m", "dgeo_graph", "batch", projects, "-o", str(tmp_path / "out"), "--workers", "1"],
-                          capture_output=True, text=True, timeout=120)
+    proc = subprocess.run(
+        [sys.executable, "-m", "dgeo_graph", "batch", projects, "-o", str(tmp_path / "out"), "--workers", "1"], capture_output=True, text=True, timeout=120
+    )
     assert proc.returncode == 0 and proc.stderr == ""
     lines = proc.stdout.splitlines()
     assert len(lines) == 4 and all(line.startswith("ok ") for line in lines[:3]) and lines[3].startswith("3 projects: 3 ok")
@@ -129,8 +135,9 @@ def test_lm_loops_call_back_each_accepted_step():
     assert [e["iteration"] for e in events] == sorted(e["iteration"] for e in events)
     seen = []
     bg = angle_graph.build_graph(problem, model)
-    report = levenberg_marquardt(bg.graph, bg.initial_values(np.zeros(3)), bg.ordering, bg.damping, project=bg.project,
-                                 callback=lambda i, cost: seen.append((i, cost)))
+    report = levenberg_marquardt(
+        bg.graph, bg.initial_values(np.zeros(3)), bg.ordering, bg.damping, project=bg.project, callback=lambda i, cost: seen.append((i, cost))
+    )
     assert seen and seen[-1][1] == pytest.approx(report.final_error if hasattr(report, "final_error") else seen[-1][1])
     assert all(b[1] <= a[1] for a, b in zip(seen, seen[1:]))  # accepted steps never increase the error
 
@@ -142,6 +149,14 @@ def test_bundle_solver_calls_back():
 
     bal = read_bal(Path(__file__).parent / "data" / "bal" / "problem-49-7776-pre.txt")
     seen = []
-    result = solve_bundle(BalModel(), bal.camera_parameters(), bal.points, bal.camera_index, bal.point_index, bal.observed,
-                          options=SolverOptions(max_iterations=3), callback=lambda i, cost: seen.append((i, cost)))
+    result = solve_bundle(
+        BalModel(),
+        bal.camera_parameters(),
+        bal.points,
+        bal.camera_index,
+        bal.point_index,
+        bal.observed,
+        options=SolverOptions(max_iterations=3),
+        callback=lambda i, cost: seen.append((i, cost)),
+    )
     assert [c for _, c in seen] == result.cost_history[1:] and len(seen) >= 1

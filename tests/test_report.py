@@ -71,7 +71,13 @@ class Page(HTMLParser):
             if a.get(key, "").startswith(("http:", "https:", "//")):
                 self.external.append(a[key])
         if "data-value" in a and tag in ("td", "span"):
-            self._cell = {"class": a.get("class", ""), "method": a.get("data-method"), "component": a.get("data-component"), "value": a["data-value"], "text": ""}
+            self._cell = {
+                "class": a.get("class", ""),
+                "method": a.get("data-method"),
+                "component": a.get("data-component"),
+                "value": a["data-value"],
+                "text": "",
+            }
 
     def handle_endtag(self, tag):
         if self._cell is not None and tag in ("td", "span"):

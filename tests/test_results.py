@@ -4,8 +4,8 @@ import json
 
 import numpy as np
 
-from dgeo_graph.estimate.problem import calibrate_linear, make_problem
 from dgeo_graph.datasets.lab import simulate_lab
+from dgeo_graph.estimate.problem import calibrate_linear, make_problem
 from dgeo_graph.io.results import calibration_json
 
 
@@ -55,7 +55,7 @@ def test_result_json_is_utf8_without_escapes(tmp_path):
         out = tmp_path / f"{command}.json"
         assert cli.main([str(a) for a in [command, *inputs, *extra, "-o", out]]) == 0
         data = out.read_bytes()
-        assert b"\\u" not in data and "Flug_Ü".encode("utf-8") in data
+        assert b"\\u" not in data and "Flug_Ü".encode() in data
         assert command == "compare" or UMLAUT_ID.encode("utf-8") in data  # COMPARE.json names no photo here
     assert any(p["id"] == UMLAUT_ID for p in json.loads((tmp_path / "calibrate.json").read_bytes())["normalised_residuals"])
 

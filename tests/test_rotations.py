@@ -11,9 +11,20 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
-from dgeo_graph.geometry import rotations
 from dgeo_graph.errors import SingularAttitudeError
-from dgeo_graph.geometry.rotations import angle_between, exp_so3, log_so3, nav_from_body, orthonormality_error, roll_pitch_heading_from_nav_from_body, rot_x, rot_y, rot_z, skew
+from dgeo_graph.geometry import rotations
+from dgeo_graph.geometry.rotations import (
+    angle_between,
+    exp_so3,
+    log_so3,
+    nav_from_body,
+    orthonormality_error,
+    roll_pitch_heading_from_nav_from_body,
+    rot_x,
+    rot_y,
+    rot_z,
+    skew,
+)
 
 ATOL = 1e-12  # matrix elements / unit vectors (dimensionless)
 ATOL_RAD = 1e-9  # round trips through atan2/asin near the singular band [rad]

@@ -75,7 +75,7 @@ def test_no_import_cycle():
         stack.append(n)
         for m in sorted(graph[n]):
             if state.get(m) == 1:
-                cycle = stack[stack.index(m):] + [m]
+                cycle = stack[stack.index(m) :] + [m]
                 pytest.fail("import cycle: " + " -> ".join(cycle))
             if m not in state:
                 visit(m)
@@ -87,7 +87,17 @@ def test_no_import_cycle():
             visit(n)
 
 
-LOWER_LAYERS = ("dgeo_graph.geometry", "dgeo_graph.conventions", "dgeo_graph.georef", "dgeo_graph.estimate", "dgeo_graph.factors", "dgeo_graph.errors", "dgeo_graph.units", "dgeo_graph.records", "dgeo_graph.values")
+LOWER_LAYERS = (
+    "dgeo_graph.geometry",
+    "dgeo_graph.conventions",
+    "dgeo_graph.georef",
+    "dgeo_graph.estimate",
+    "dgeo_graph.factors",
+    "dgeo_graph.errors",
+    "dgeo_graph.units",
+    "dgeo_graph.records",
+    "dgeo_graph.values",
+)
 FORBIDDEN = ("dgeo_graph.cli", "dgeo_graph.project")
 
 

@@ -5,14 +5,14 @@ import numpy as np
 import pyproj
 import pytest
 
-from dgeo_graph.georef import chain
 from dgeo_graph import conventions as C
 from dgeo_graph.conventions import tools as tc
+from dgeo_graph.errors import SingularAttitudeError
 from dgeo_graph.geometry.crs import PositionCRS
 from dgeo_graph.geometry.frames import OBJECT_FROM_NAV_AXES, TangentFrame, make_object_frame
 from dgeo_graph.geometry.geodesy import ecef_from_geodetic
-from dgeo_graph.errors import SingularAttitudeError
 from dgeo_graph.geometry.rotations import angle_between, exp_so3, nav_from_body
+from dgeo_graph.georef import chain
 from dgeo_graph.io.exports import metashape_offset_ypr_from_misalignment, misalignment_from_metashape_offset_ypr
 
 ATOL = 1e-12

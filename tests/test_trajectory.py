@@ -63,8 +63,19 @@ def _write_motion_sbet(path, m, t, wander, along_track=False, sign=1.0):
     c, w = np.cos(sign * wander), np.sin(sign * wander)
     vn, ve, vd = s["v_ned"].T
     # wander frame: x axis at azimuth -sign*wander, so v_x = vn cos w - ve sin w, v_y = vn sin w + ve cos w
-    cols = dict(time=t, lat=s["lat"], lon=s["lon"], height=s["height"], roll=s["roll"], pitch=s["pitch"],
-                platform_heading=s["heading"] + sign * wander, wander=wander, v_x=vn * c - ve * w, v_y=vn * w + ve * c, v_z=vd)
+    cols = dict(
+        time=t,
+        lat=s["lat"],
+        lon=s["lon"],
+        height=s["height"],
+        roll=s["roll"],
+        pitch=s["pitch"],
+        platform_heading=s["heading"] + sign * wander,
+        wander=wander,
+        v_x=vn * c - ve * w,
+        v_y=vn * w + ve * c,
+        v_z=vd,
+    )
     T.write_sbet(path, cols)
     return s
 
@@ -466,8 +477,13 @@ def test_conflicting_or_ignored_options_are_errors_not_silence(small_flight, cap
     assert not out.exists()
 
 
-@pytest.mark.parametrize("flag, value, message", [("--max-gap", "-1", "--max-gap: expected a positive number of seconds, got -1.0"),
-                                                  ("--latency", "nan", "--latency: expected a finite number of seconds, got nan")])
+@pytest.mark.parametrize(
+    "flag, value, message",
+    [
+        ("--max-gap", "-1", "--max-gap: expected a positive number of seconds, got -1.0"),
+        ("--latency", "nan", "--latency: expected a finite number of seconds, got nan"),
+    ],
+)
 def test_dgeo_interpolate_refuses_impossible_seconds(small_flight, capsys, flag, value, message):
     d = small_flight
     rc = dgeo(["interpolate", "--trajectory", str(d / "m.out"), "--events", str(d / "events.csv"), flag, value, "-o", str(d / "o.csv")])
@@ -498,15 +514,47 @@ def test_dgeo_calibrate_straight_from_trajectory_and_events(tmp_path, capsys):
     gon = from_rad(np.stack([phi, omega, kappa], -1), "gon")
     (tmp_path / "photo.csv").write_text("id,phi,omega,kappa\n" + "".join(f"P{i},{a!r},{b!r},{c!r}\n" for i, (a, b, c) in enumerate(gon.tolist())))
     out = tmp_path / "R.json"
-    rc = dgeo(["calibrate", "--trajectory", str(tmp_path / "m.out"), "--events", str(tmp_path / "events.csv"), "--latency", str(latency),
-               "--photo", str(tmp_path / "photo.csv"), "--crs", "EPSG:4979", "--system", "bluh", "-o", str(out)])
+    rc = dgeo(
+        [
+            "calibrate",
+            "--trajectory",
+            str(tmp_path / "m.out"),
+            "--events",
+            str(tmp_path / "events.csv"),
+            "--latency",
+            str(latency),
+            "--photo",
+            str(tmp_path / "photo.csv"),
+            "--crs",
+            "EPSG:4979",
+            "--system",
+            "bluh",
+            "-o",
+            str(out),
+        ]
+    )
     assert rc == 0, capsys.readouterr().err
     got = np.array(json.loads(out.read_text())["misalignment_deg"])
     np.testing.assert_allclose(got, np.degrees(e), atol=2e-4)  # first-order model vs exact data
     assert json.loads(out.read_text())["settings"]["ins_angle_unit"] == "rad"  # the SBET's, not the INS-file default
     # without the latency the 20 deg/s turn leaves a heading error of 0.08 deg in every photo
-    rc = dgeo(["calibrate", "--trajectory", str(tmp_path / "m.out"), "--events", str(tmp_path / "events.csv"),
-               "--photo", str(tmp_path / "photo.csv"), "--crs", "EPSG:4979", "--system", "bluh", "-o", str(out)])
+    rc = dgeo(
+        [
+            "calibrate",
+            "--trajectory",
+            str(tmp_path / "m.out"),
+            "--events",
+            str(tmp_path / "events.csv"),
+            "--photo",
+            str(tmp_path / "photo.csv"),
+            "--crs",
+            "EPSG:4979",
+            "--system",
+            "bluh",
+            "-o",
+            str(out),
+        ]
+    )
     assert rc == 0
     assert abs(json.loads(out.read_text())["misalignment_deg"][2] - np.degrees(e[2])) > 0.05
 
@@ -585,7 +633,7 @@ def test_messages_show_times_without_float_noise(tmp_path):
     traj = T.read_sbet(tmp_path / "m.out")
     with pytest.raises(InputError) as exc:
         interpolate(traj, ["IMG_9"], [1059.985], latency=0.01)
-    assert str(exc.value) == "event 'IMG_9': exposure time 1059.995 s is outside the trajectory " f"{tmp_path / 'm.out'} (1000.0 .. 1004.995 s)"
+    assert str(exc.value) == f"event 'IMG_9': exposure time 1059.995 s is outside the trajectory {tmp_path / 'm.out'} (1000.0 .. 1004.995 s)"
     assert seconds_text(1004.9999999999955) == "1005.0" and seconds_text(345678.123456789) == "345678.123456789"
     assert seconds_text(-1e-13) == "0.0" and seconds_text(float("nan")) == "nan"
 
@@ -645,7 +693,9 @@ def test_sbet_with_non_finite_records_is_refused_naming_the_epoch(tmp_path, caps
 def test_sbet_whose_times_do_not_increase_from_first_to_last_is_refused(tmp_path):
     t = np.arange(0.0, 3.0, 0.005)[::-1]
     T.write_sbet(tmp_path / "rev.out", dict(time=t, lat=np.full(t.size, LAT0), lon=np.full(t.size, LON0)))
-    with pytest.raises(InputError, match=r"rev.out: the times do not increase from the first epoch to the last \(2.995 .. 0.0 s\) \(a damaged SBET file, or not an SBET file\)"):
+    with pytest.raises(
+        InputError, match=r"rev.out: the times do not increase from the first epoch to the last \(2.995 .. 0.0 s\) \(a damaged SBET file, or not an SBET file\)"
+    ):
         interpolate(T.read_sbet(tmp_path / "rev.out"), ["P0"], [1.5])
 
 
@@ -684,7 +734,16 @@ def test_interpolated_sigmas_are_written_and_calibrate_uses_them_from_the_file(t
     sig = sigma_deg(t)
     rows = ["time,lat,lon,height,roll,pitch,heading,sigma_roll,sigma_pitch,sigma_heading"]
     for k in range(t.size):
-        vals = (t[k], np.degrees(s["lat"][k]), np.degrees(s["lon"][k]), s["height"][k], np.degrees(s["roll"][k]), np.degrees(s["pitch"][k]), np.degrees(s["heading"][k]), *sig[k])
+        vals = (
+            t[k],
+            np.degrees(s["lat"][k]),
+            np.degrees(s["lon"][k]),
+            s["height"][k],
+            np.degrees(s["roll"][k]),
+            np.degrees(s["pitch"][k]),
+            np.degrees(s["heading"][k]),
+            *sig[k],
+        )
         rows.append(",".join(repr(float(v)) for v in vals))
     traj = tmp_path / "traj.csv"
     traj.write_text("\n".join(rows) + "\n")
@@ -695,7 +754,9 @@ def test_interpolated_sigmas_are_written_and_calibrate_uses_them_from_the_file(t
     x, y, z = (np.mean(c) for c in _ecef(truth["lat"], truth["lon"], truth["height"]).T)
     lat0, lon0, _ = geodetic_from_ecef(x, y, z)
     frame = TangentFrame(float(lat0), float(lon0), float(np.mean(truth["height"])))
-    phi, omega, kappa = chain.photo_angles_from_ins(truth["roll"], truth["pitch"], truth["heading"], truth["lat"], truth["lon"], frame, "bluh", np.radians([0.3, -0.2, 0.5]), "exact")
+    phi, omega, kappa = chain.photo_angles_from_ins(
+        truth["roll"], truth["pitch"], truth["heading"], truth["lat"], truth["lon"], frame, "bluh", np.radians([0.3, -0.2, 0.5]), "exact"
+    )
     gon = from_rad(np.stack([phi, omega, kappa], -1), "gon") + np.random.default_rng(2).normal(0, 0.01, (te.size, 3))
     photo = tmp_path / "photo.csv"
     photo.write_text("id,phi,omega,kappa\n" + "".join(f"P{i},{a!r},{b!r},{c!r}\n" for i, (a, b, c) in enumerate(gon.tolist())))
@@ -727,7 +788,9 @@ def test_csv_trajectory_sigma_must_be_positive_at_the_events(tmp_path):
     (tmp_path / "n.csv").write_text(head + "0,50,10,100,0,0,0,0.01,0.01,0.02\n1,50,10,100,0,0,0,0.01,-0.01,0.02\n")
     with pytest.raises(InputError, match=r"n.csv: line 3: column 'sigma_pitch': a standard deviation must be >= 0"):
         T.read_trajectory_csv(tmp_path / "n.csv", "EPSG:4979")
-    (tmp_path / "s.csv").write_text(head + "0,50,10,100,0,0,0,0,0,0\n1,50,10,100,0,0,0,0.01,0.01,0.02\n2,50,10,100,0,0,0,0.01,0.01,0.02\n3,50,10,100,0,0,0,0,0,0\n")
+    (tmp_path / "s.csv").write_text(
+        head + "0,50,10,100,0,0,0,0,0,0\n1,50,10,100,0,0,0,0.01,0.01,0.02\n2,50,10,100,0,0,0,0.01,0.01,0.02\n3,50,10,100,0,0,0,0,0,0\n"
+    )
     traj = T.read_trajectory_csv(tmp_path / "s.csv", "EPSG:4979")
     ins = interpolate(traj, ["a"], [1.5], max_gap=2.0)  # far from the zeros: fine
     np.testing.assert_allclose(np.degrees(ins.sigma), [[0.01, 0.01, 0.02]])
@@ -793,7 +856,24 @@ def test_ins_angle_unit_still_applies_to_a_csv_trajectory(tmp_path):
     (tmp_path / "t.csv").write_text("\n".join(rows) + "\n")
     (tmp_path / "e.csv").write_text("id,time\na,0.7777\nb,2.5\n")
     out = tmp_path / "INS.csv"
-    assert dgeo(["interpolate", "--trajectory", str(tmp_path / "t.csv"), "--events", str(tmp_path / "e.csv"), "--crs", "EPSG:4979", "--ins-angle-unit", "gon", "-o", str(out)]) == 0
+    assert (
+        dgeo(
+            [
+                "interpolate",
+                "--trajectory",
+                str(tmp_path / "t.csv"),
+                "--events",
+                str(tmp_path / "e.csv"),
+                "--crs",
+                "EPSG:4979",
+                "--ins-angle-unit",
+                "gon",
+                "-o",
+                str(out),
+            ]
+        )
+        == 0
+    )
     ins = read_ins_csv(out, "EPSG:4979", "deg")
     assert _att_err(ins, m.at(np.array([0.7777, 2.5]))) < ATOL_RAD
 

@@ -34,8 +34,18 @@ def test_unknown_unit_is_an_error_that_names_it():
 
 @pytest.mark.parametrize(
     "value, expected",
-    [(200.0, 200.0), (-200.0, 200.0), (600.0, 200.0), (-600.0, 200.0), (0.0, 0.0), (399.0, -1.0), (-399.0, 1.0),
-     (199.5, 199.5), (-199.5, -199.5), (200.5, -199.5)],
+    [
+        (200.0, 200.0),
+        (-200.0, 200.0),
+        (600.0, 200.0),
+        (-600.0, 200.0),
+        (0.0, 0.0),
+        (399.0, -1.0),
+        (-399.0, 1.0),
+        (199.5, 199.5),
+        (-199.5, -199.5),
+        (200.5, -199.5),
+    ],
 )
 def test_wrap_gon_half_open_interval(value, expected):
     assert float(units.wrap(value, "gon")) == pytest.approx(expected, abs=ATOL_GON)

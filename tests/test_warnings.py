@@ -8,11 +8,10 @@ import shutil
 import numpy as np
 import pytest
 
-from dgeo_graph import cli
+from dgeo_graph import cli, conventions
 from dgeo_graph.datasets import DATA_DIR
 from dgeo_graph.datasets.lab import simulate_lab, write_lab
 from dgeo_graph.estimate.result import NEAR_SINGULAR_COS, near_singular_warning
-from dgeo_graph import conventions
 
 PAPER = DATA_DIR / "paper"
 PREFIX = "dgeo: warning: "
@@ -25,7 +24,7 @@ def run(argv, capsys):
     assert "warning" not in captured.out
     err = captured.err.splitlines()
     assert all(line.startswith(PREFIX) for line in err), err
-    return captured.out, [line[len(PREFIX):] for line in err]
+    return captured.out, [line[len(PREFIX) :] for line in err]
 
 
 def warnings_of(path) -> list:
@@ -177,5 +176,8 @@ def test_first_order_calibration_result_in_an_export_warns(tmp_path, capsys):
     """A linear RESULT.json carries the model first-order: exporting with it is warned."""
     result = tmp_path / "R.json"
     run(["calibrate", PAPER / "project.toml", "-o", result], capsys)
-    _, err = run(["convert", PAPER / "table4_ins.csv", "--crs", "EPSG:31466", "--system", "bluh", "--calibration", result, "--to", "bluh", "-o", tmp_path / "E.txt"], capsys)
+    _, err = run(
+        ["convert", PAPER / "table4_ins.csv", "--crs", "EPSG:31466", "--system", "bluh", "--calibration", result, "--to", "bluh", "-o", tmp_path / "E.txt"],
+        capsys,
+    )
     assert len(err) == 1 and "first-order" in err[0]

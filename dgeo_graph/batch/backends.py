@@ -46,7 +46,7 @@ def chunks(tasks, workers: int) -> list:
     """``tasks`` in consecutive groups, about :data:`CHUNKS_PER_WORKER` per worker and at
     most :data:`MAX_CHUNK` projects each (one group is one round trip to a worker)."""
     size = max(1, min(MAX_CHUNK, len(tasks) // (workers * CHUNKS_PER_WORKER)))
-    return [tasks[k:k + size] for k in range(0, len(tasks), size)]
+    return [tasks[k : k + size] for k in range(0, len(tasks), size)]
 
 
 def _groups(tasks, workers: int, submit, first_done):

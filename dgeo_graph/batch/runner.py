@@ -108,18 +108,33 @@ def _triple(value):
 def _values(outcome_fields: dict, values: dict) -> dict:
     triple = _triple
     outcome_fields.update(
-        misalignment_deg=triple(values.get("misalignment_deg")), misalignment_std_deg=triple(values.get("misalignment_std_deg")),
-        s0=values.get("s0"), photos=values.get("photos"), blunders=values.get("blunders"),
+        misalignment_deg=triple(values.get("misalignment_deg")),
+        misalignment_std_deg=triple(values.get("misalignment_std_deg")),
+        s0=values.get("s0"),
+        photos=values.get("photos"),
+        blunders=values.get("blunders"),
     )
     return outcome_fields
 
 
 def _record(outcome: ProjectOutcome, command: str, project_file: str, inputs, values: dict, result_name) -> dict:
     return {
-        "format": "dgeo-batch-project 1", "project": outcome.project, "project_file": project_file, "name": outcome.name,
-        "command": command, "status": outcome.status, "error": outcome.error, "seconds": outcome.seconds,
-        "result_file": result_name, "key": outcome.key, "dgeo_version": __version__, "inputs": inputs,
-        "date": outcome.date, "system_id": outcome.system_id, "ins_time": outcome.ins_time, "values": values,
+        "format": "dgeo-batch-project 1",
+        "project": outcome.project,
+        "project_file": project_file,
+        "name": outcome.name,
+        "command": command,
+        "status": outcome.status,
+        "error": outcome.error,
+        "seconds": outcome.seconds,
+        "result_file": result_name,
+        "key": outcome.key,
+        "dgeo_version": __version__,
+        "inputs": inputs,
+        "date": outcome.date,
+        "system_id": outcome.system_id,
+        "ins_time": outcome.ins_time,
+        "values": values,
     }
 
 
@@ -141,8 +156,9 @@ def _prepare(given: str, path: str, name: str, command: str, out_dir: str, force
     previous = None if force else store.read_record(folder)
     result = os.path.join(folder, RESULT_NAMES[command])
     if previous and previous.get("key") == key and previous.get("status") == "ok" and os.path.isfile(result):
-        fields = dict(base, status="skipped", folder=folder, result_file=result, seconds=float(previous.get("seconds") or 0.0),
-                      ins_time=previous.get("ins_time"))
+        fields = dict(
+            base, status="skipped", folder=folder, result_file=result, seconds=float(previous.get("seconds") or 0.0), ins_time=previous.get("ins_time")
+        )
         return ProjectOutcome(**_values(fields, previous.get("values") or {})), None
     return None, (Task(path, command), base, inputs)
 
@@ -151,8 +167,15 @@ def _commit(out_dir: str, command: str, base: dict, inputs, path: str, result: T
     """Write a finished run's folder; its outcome."""
     name = base["name"]
     result_name = RESULT_NAMES[command] if result.status == "ok" else None
-    fields = dict(base, status=result.status, seconds=result.seconds, error=result.error, ins_time=result.ins_time,
-                  folder=os.path.join(out_dir, name), result_file=os.path.join(out_dir, name, result_name) if result_name else None)
+    fields = dict(
+        base,
+        status=result.status,
+        seconds=result.seconds,
+        error=result.error,
+        ins_time=result.ins_time,
+        folder=os.path.join(out_dir, name),
+        result_file=os.path.join(out_dir, name, result_name) if result_name else None,
+    )
     outcome = ProjectOutcome(**_values(fields, result.values))
     store.write_project_folder(out_dir, name, result.files, _record(outcome, command, path, inputs, result.values, result_name))
     return outcome
@@ -178,8 +201,9 @@ def _out_dir(out_dir) -> str:
     return out_dir
 
 
-def run(projects, command: str = "calibrate", *, workers: int | None = None, scheduler: str | None = None,
-        out_dir="BATCH", force: bool = False, progress=None) -> BatchRun:
+def run(
+    projects, command: str = "calibrate", *, workers: int | None = None, scheduler: str | None = None, out_dir="BATCH", force: bool = False, progress=None
+) -> BatchRun:
     """Run ``command`` on every project of ``projects`` (files or folders, searched
     recursively) into ``out_dir``; see :mod:`dgeo_graph.batch`. ``workers``: local
     processes (default the CPU count; 1 runs in this process); ``scheduler``: a Dask

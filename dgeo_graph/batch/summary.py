@@ -23,15 +23,28 @@ __all__ = ["SUMMARY_COLUMNS", "DRIFT_COLUMNS", "DRIFT_SIGMAS", "order", "summary
 
 AXES = ("x", "y", "z")
 SUMMARY_COLUMNS = (
-    "project", "status",
-    *(f"misalignment_deg_{a}" for a in AXES), *(f"misalignment_std_deg_{a}" for a in AXES),
-    "s0", "photos", "blunders", "seconds", "error",
+    "project",
+    "status",
+    *(f"misalignment_deg_{a}" for a in AXES),
+    *(f"misalignment_std_deg_{a}" for a in AXES),
+    "s0",
+    "photos",
+    "blunders",
+    "seconds",
+    "error",
 )
 DRIFT_COLUMNS = (
-    "system_id", "project", "date", "ins_time_s",
-    *(f"misalignment_deg_{a}" for a in AXES), *(f"misalignment_std_deg_{a}" for a in AXES),
-    "previous", *(f"change_deg_{a}" for a in AXES), *(f"change_std_deg_{a}" for a in AXES),
-    *(f"change_ratio_{a}" for a in AXES), "drift",
+    "system_id",
+    "project",
+    "date",
+    "ins_time_s",
+    *(f"misalignment_deg_{a}" for a in AXES),
+    *(f"misalignment_std_deg_{a}" for a in AXES),
+    "previous",
+    *(f"change_deg_{a}" for a in AXES),
+    *(f"change_std_deg_{a}" for a in AXES),
+    *(f"change_ratio_{a}" for a in AXES),
+    "drift",
 )
 #: a change beyond this many standard deviations of the difference is flagged
 DRIFT_SIGMAS = 3.0
@@ -73,8 +86,7 @@ def summary_rows(outcomes) -> list:
     """The rows of summary.csv (lists of text) for ``outcomes`` in time order."""
     rows = []
     for o in order(outcomes):
-        values = [o.project, o.status, *_triple(o.misalignment_deg), *_triple(o.misalignment_std_deg), o.s0, o.photos, o.blunders,
-                  round(o.seconds, 3), o.error]
+        values = [o.project, o.status, *_triple(o.misalignment_deg), *_triple(o.misalignment_std_deg), o.s0, o.photos, o.blunders, round(o.seconds, 3), o.error]
         rows.append([_cell(v) for v in values])
     return rows
 

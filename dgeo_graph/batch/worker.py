@@ -31,9 +31,19 @@ RESULT_NAMES = {"calibrate": "RESULT.json", "compare": "COMPARE.json", "bundle":
 IN_MEMORY = ("calibrate", "compare")
 
 #: modules a pool's fork server imports once, so that each worker starts warm
-PRELOAD = ("numpy", "scipy.special", "pyproj", "gtsam", "dgeo_graph.project.pipeline", "dgeo_graph.estimate.problem",
-           "dgeo_graph.estimate.angle_graph", "dgeo_graph.estimate.compare", "dgeo_graph.io.results", "dgeo_graph.io.files",
-           "dgeo_graph.io.fastcsv")
+PRELOAD = (
+    "numpy",
+    "scipy.special",
+    "pyproj",
+    "gtsam",
+    "dgeo_graph.project.pipeline",
+    "dgeo_graph.estimate.problem",
+    "dgeo_graph.estimate.angle_graph",
+    "dgeo_graph.estimate.compare",
+    "dgeo_graph.io.results",
+    "dgeo_graph.io.files",
+    "dgeo_graph.io.fastcsv",
+)
 
 #: the temporary folder of the task running in this process (removed on SIGTERM)
 _CURRENT: list = []

@@ -7,11 +7,10 @@ Layout of OUT_DIR: :mod:`dgeo_graph.batch`.
 
 from __future__ import annotations
 
-from dgeo_graph.cli import parser as P
-
 import sys
 
 from dgeo_graph import batch
+from dgeo_graph.cli import parser as P
 from dgeo_graph.progress import Progress
 
 
@@ -19,7 +18,9 @@ def add_parser(sub):
     p = sub.add_parser("batch", help="run a command on many projects (process pool or Dask)")
     p.add_argument("projects", nargs="+", metavar="PROJECT", help="PROJECT.toml files, or folders searched recursively for them")
     p.add_argument("--command", choices=batch.COMMANDS, default="calibrate", help="what to run on each project (default calibrate)")
-    p.add_argument("-o", "--output", default="BATCH", metavar="OUT_DIR", help="output folder: OUT_DIR/<name>/RESULT.json ..., OUT_DIR/summary.csv (default BATCH)")
+    p.add_argument(
+        "-o", "--output", default="BATCH", metavar="OUT_DIR", help="output folder: OUT_DIR/<name>/RESULT.json ..., OUT_DIR/summary.csv (default BATCH)"
+    )
     p.add_argument("--workers", type=int, metavar="N", help="local worker processes (default: the CPU count; 1: in this process)")
     p.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="run on this Dask scheduler instead (needs the 'dask' extra)")
     p.add_argument("--force", action="store_true", help="re-run projects whose inputs and settings have not changed")
@@ -40,8 +41,9 @@ def run(args) -> int:
 
     with Progress(quiet=args.quiet, log_json=args.log_json) as progress:
         try:
-            result = batch.run(args.projects, args.command, workers=args.workers, scheduler=args.scheduler, out_dir=args.output,
-                               force=args.force, progress=progress)
+            result = batch.run(
+                args.projects, args.command, workers=args.workers, scheduler=args.scheduler, out_dir=args.output, force=args.force, progress=progress
+            )
         except (KeyboardInterrupt, Terminated) as exc:
             progress.close()
             how = "interrupted (Ctrl-C)" if isinstance(exc, KeyboardInterrupt) else "stopped by a signal"

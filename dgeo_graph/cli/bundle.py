@@ -15,7 +15,9 @@ def add_block_flags(p):
     g.add_argument("--ins", help="INS file (CSV): id, positions, roll, pitch, heading [, sigma_roll.. and sigma_<position column> [m]]")
     g.add_argument("--observations", metavar="OBS.csv", help="image observations: image_id, point_id, x, y [px, COLMAP pixels] [, sigma_x, sigma_y]")
     g.add_argument("--points", metavar="POINTS.csv", help="control/check points: point_id, positions [, sigma_<column> [m]], role (control|check)")
-    g.add_argument("--camera", metavar="W,H,F[,CX,CY]", help="camera width, height, focal length and principal point [px] (or a [camera] table in the project file)")
+    g.add_argument(
+        "--camera", metavar="W,H,F[,CX,CY]", help="camera width, height, focal length and principal point [px] (or a [camera] table in the project file)"
+    )
     g.add_argument("--image-sigma", type=float, metavar="PX", help="image measurement sigma [px] (default 0.5; sigma_x, sigma_y columns win)")
     g.add_argument("--ins-sigma", metavar="R,P,H", help="INS roll, pitch, heading sigmas (default 0.005,0.005,0.025 deg; per-photo columns win)")
     g.add_argument("--ins-sigma-unit", choices=ANGLE_UNITS, help="unit of --ins-sigma (default deg)")
@@ -28,7 +30,9 @@ def add_parser(sub):
     P.add_common(p, positional="project", output_help="BUNDLE.json to write (required; '[bundle] output' in a project file)")
     add_block_flags(p)
     g = p.add_argument_group("calibration")
-    g.add_argument("--lever-arm", metavar="X,Y,Z", help="lever arm [m] in the INS body frame, reference point -> projection centre (start or fixed value; default 0)")
+    g.add_argument(
+        "--lever-arm", metavar="X,Y,Z", help="lever arm [m] in the INS body frame, reference point -> projection centre (start or fixed value; default 0)"
+    )
     g.add_argument("--misalignment", metavar="EX,EY,EZ", help="misalignment start (or fixed) value (paper eq. 4 sign; default 0)")
     g.add_argument("--misalignment-unit", choices=ANGLE_UNITS, help="unit of --misalignment (default deg)")
     g.add_argument("--estimate", metavar="LIST", help="what to estimate: comma list of misalignment, lever-arm, or none (default both)")
@@ -39,12 +43,21 @@ def add_parser(sub):
     g.add_argument("--blunder-threshold", type=float, metavar="W", help="critical normalised residual of data snooping (default 3.29)")
     p.add_argument("--eo", metavar="EO.csv", help="also write the adjusted EO (projection centres, angles) as an EO CSV")
     g = p.add_argument_group("COLMAP model")
-    g.add_argument("--colmap", metavar="MODEL_DIR", help="a COLMAP sparse model (binary or text) instead of --observations/--camera: "
-                   "its camera, images (matched to INS records by file name or unique stem) and tracks")
-    g.add_argument("--colmap-out", metavar="DIR", help="also write the adjusted model (world: tangent plane ENU at the origin, "
-                   "dgeo_world.json) into a new or empty folder")
-    g.add_argument("--require-all-ins", action="store_true", default=None,
-                   help="refuse a model with an image that has no INS record (default: such images are left out, with a warning)")
+    g.add_argument(
+        "--colmap",
+        metavar="MODEL_DIR",
+        help="a COLMAP sparse model (binary or text) instead of --observations/--camera: "
+        "its camera, images (matched to INS records by file name or unique stem) and tracks",
+    )
+    g.add_argument(
+        "--colmap-out", metavar="DIR", help="also write the adjusted model (world: tangent plane ENU at the origin, dgeo_world.json) into a new or empty folder"
+    )
+    g.add_argument(
+        "--require-all-ins",
+        action="store_true",
+        default=None,
+        help="refuse a model with an image that has no INS record (default: such images are left out, with a warning)",
+    )
     P.add_trajectory_flags(p)
     p.set_defaults(func=run)
     return p

@@ -12,12 +12,18 @@ from dgeo_graph.values import finite_numbers
 
 def add_parser(sub):
     p = sub.add_parser("convert", help="INS roll/pitch/heading -> phi/omega/kappa of a bundle system")
-    P.add_common(p, positional="ins_or_project", output_help="EO CSV to write, or the export's file (a new or empty folder for --to colmap and --to opf); required")
+    P.add_common(
+        p, positional="ins_or_project", output_help="EO CSV to write, or the export's file (a new or empty folder for --to colmap and --to opf); required"
+    )
     p.add_argument("--misalignment", metavar="EX,EY,EZ", help="misalignment to apply (paper eq. 4 sign; default none)")
     p.add_argument("--misalignment-unit", choices=ANGLE_UNITS, help="unit of --misalignment (default deg)")
     p.add_argument("--misalignment-model", choices=MISALIGNMENT_MODELS, help="exact rotation exp(-[e]x) (default) or the paper's first-order matrix (1)")
     p.add_argument("--calibration", metavar="RESULT.json", help="take the misalignment and its model from a calibration result")
-    p.add_argument("--lever-arm", metavar="X,Y,Z", help="lever arm [m], INS body frame, reference point -> projection centre: write projection centres (default: a BUNDLE.json's)")
+    p.add_argument(
+        "--lever-arm",
+        metavar="X,Y,Z",
+        help="lever arm [m], INS body frame, reference point -> projection centre: write projection centres (default: a BUNDLE.json's)",
+    )
     from dgeo_graph.georef.camera import MOUNTINGS_DEG
 
     p.add_argument("--mounting", type=int, choices=MOUNTINGS_DEG, help="camera turned about its axis by 0|90|180|270 deg (default 0, or a BUNDLE.json's)")

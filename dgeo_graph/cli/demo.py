@@ -32,8 +32,12 @@ def run(args) -> int:
     print(run_b.summary)
     truth = pipeline.read_truth(run_b.settings.truth) if run_b.settings.truth else None
     if truth is not None and "lever_arm_m" in truth:
-        print("truth               " + "  ".join(f"e_{a} = {v:+.4f}" for a, v in zip("xyz", truth["misalignment_deg"]))
-              + "   " + "  ".join(f"l_{a} = {v:+.4f}" for a, v in zip("xyz", truth["lever_arm_m"])))
+        print(
+            "truth               "
+            + "  ".join(f"e_{a} = {v:+.4f}" for a, v in zip("xyz", truth["misalignment_deg"]))
+            + "   "
+            + "  ".join(f"l_{a} = {v:+.4f}" for a, v in zip("xyz", truth["lever_arm_m"]))
+        )
     print()
     print(f"direct georeferencing of the aerial flight with the lab calibration alone ({aerial})")
     print(run_g.summary)

@@ -6,7 +6,6 @@ from dgeo_graph.cli import parser as P
 from dgeo_graph.project import pipeline
 from dgeo_graph.units import ANGLE_UNITS
 
-
 #: what ``dgeo interpolate`` writes, for its help (tests/test_defects_io.py checks it against the files written)
 WRITES = (
     "INS file id,time, positions, roll,pitch,heading [deg]: from an SBET lat,lon,height in EPSG:4979 (WGS 84, ellipsoidal "

@@ -54,7 +54,7 @@ def render_error(exc: BaseException) -> str:
     message = " ".join(str(exc).split())
     key = getattr(exc, "key", None)
     if key and message.startswith(f"{key}: "):
-        message = f"{flag_of(key)}: {message[len(key) + 2:]}"
+        message = f"{flag_of(key)}: {message[len(key) + 2 :]}"
 
     def flag(m):
         if m.group(1) not in SCHEMA and m.group(1) not in ("camera", "orientation", "noise"):

@@ -101,7 +101,9 @@ def add_nonlinear(p: argparse.ArgumentParser):
         help="level of the data-snooping tests: block (default; Sidak, 0.1 %% for the whole block: critical |w| 4.3 on 9 photos, 5.6 on 10 000) "
         "or per-test (Baarda, alpha0 = 0.1 %% per test, |w| > 3.29: earlier results)",
     )  # fmt: skip
-    g.add_argument("--blunder-threshold", type=float, metavar="W", help="critical normalised residual |w|; overrides --snooping-level (default: from the level)")
+    g.add_argument(
+        "--blunder-threshold", type=float, metavar="W", help="critical normalised residual |w|; overrides --snooping-level (default: from the level)"
+    )
 
 
 def add_trajectory_flags(p: argparse.ArgumentParser, *, required: bool = False):

@@ -5,6 +5,8 @@ Importing this package registers every convention (no lazy import): ``get``, ``g
 ``names`` and ``all_names`` see them all.
 """
 
+from dgeo_graph.conventions import tools  # noqa: F401  (registers the tools' conventions)
+from dgeo_graph.conventions.photogrammetric import BLUH, PATB
 from dgeo_graph.conventions.registry import (
     NAV_CONVENTIONS,
     PhotoConvention,
@@ -17,8 +19,6 @@ from dgeo_graph.conventions.registry import (
     register,
     register_nav,
 )
-from dgeo_graph.conventions.photogrammetric import BLUH, PATB
-from dgeo_graph.conventions import tools  # noqa: F401  (registers the tools' conventions)
 
 __all__ = [
     "NAV_CONVENTIONS",

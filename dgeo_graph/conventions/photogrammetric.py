@@ -24,7 +24,6 @@ import numpy as np
 from dgeo_graph.conventions.registry import PhotoConvention, _norm2, register
 from dgeo_graph.geometry.rotations import _raise_if_singular, rot_x, rot_y, rot_z
 
-
 # -- BLUH ------------------------------------------------------------------------------
 
 

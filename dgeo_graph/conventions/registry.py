@@ -13,11 +13,10 @@ package ``dgeo_graph.conventions`` imports both, so every look-up sees all of th
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Callable
 
 import numpy as np
-
 
 
 @dataclass(frozen=True)

@@ -224,7 +224,9 @@ TOOLS = {
     "metashape-ypr": ToolProfile("metashape-ypr", "ypr", "local-level", "true north at the photo", "Metashape Utils.ypr2mat; CoordinateSystem.localframe"),
     "opensfm": ToolProfile("opensfm", "opk", "tangent", "true north at the topocentric origin", "OpenSfM geo.TopocentricConverter, geometry.rotation_from_opk"),
     "odm": ToolProfile("odm", "opk", "tangent", "true north at the topocentric origin", "OpenSfM (ODM uses its reconstruction)"),
-    "colmap": ToolProfile("colmap", "cam_from_world", "tangent", "true north at the origin of the ENU world written here", "COLMAP docs: x_cam = R X_world + t"),
+    "colmap": ToolProfile(
+        "colmap", "cam_from_world", "tangent", "true north at the origin of the ENU world written here", "COLMAP docs: x_cam = R X_world + t"
+    ),
     "dji": ToolProfile("dji", "dji-gimbal", "local-level", "north as the drone reports it (no declination applied here)", "DJI XMP gimbal angles"),
 }
 
@@ -245,8 +247,6 @@ def colmap_cam_from_world(image_from_world, centre_world):
     r = CV_FROM_IMAGE @ np.asarray(image_from_world, float)
     t = -np.einsum("...ij,...j->...i", r, np.asarray(centre_world, float))
     return r, t
-
-
 
 
 __all__ = [

@@ -62,9 +62,14 @@ class CheckPointStatistics:
 
     def as_dict(self) -> dict:
         """JSON-ready: lists of floats, ``points`` as [{id, error_m, rays}]."""
-        out = {"n": self.n, "rmse_m": [float(v) for v in self.rmse_m], "rmse_horizontal_m": float(self.rmse_horizontal_m),
-               "mean_m": [float(v) for v in self.mean_m], "max_abs_m": [float(v) for v in self.max_abs_m],
-               "points": [{"id": p.id, "error_m": list(p.error_m), "rays": p.rays} for p in self.points]}
+        out = {
+            "n": self.n,
+            "rmse_m": [float(v) for v in self.rmse_m],
+            "rmse_horizontal_m": float(self.rmse_horizontal_m),
+            "mean_m": [float(v) for v in self.mean_m],
+            "max_abs_m": [float(v) for v in self.max_abs_m],
+            "points": [{"id": p.id, "error_m": list(p.error_m), "rays": p.rays} for p in self.points],
+        }
         if self.warning:
             out["warning"] = self.warning
         return out
@@ -86,8 +91,15 @@ def check_point_statistics(estimated, truth, ids, rays) -> CheckPointStatistics:
     if n < ASPRS_MIN_CHECK_POINTS:
         warning = f"{n} check points; the ASPRS standards (Ed. 2) ask for at least {ASPRS_MIN_CHECK_POINTS}"
     points = tuple(CheckPointError(str(i), tuple(float(v) for v in e), int(r)) for i, e, r in zip(ids, err, rays))
-    return CheckPointStatistics(n=n, rmse_m=rmse, rmse_horizontal_m=float(np.hypot(rmse[0], rmse[1])),
-                                mean_m=err.mean(axis=0), max_abs_m=np.abs(err).max(axis=0), points=points, warning=warning)
+    return CheckPointStatistics(
+        n=n,
+        rmse_m=rmse,
+        rmse_horizontal_m=float(np.hypot(rmse[0], rmse[1])),
+        mean_m=err.mean(axis=0),
+        max_abs_m=np.abs(err).max(axis=0),
+        points=points,
+        warning=warning,
+    )
 
 
 @dataclass(frozen=True)
@@ -203,8 +215,7 @@ def _effective_n(g_photo, cal_scaled, diag, pidx, img, sel, n_photos, n_points, 
     blocks = []
     for axis in range(3):
         vals = g_photo[obs, axis, :]  # entries at columns 6 photo + k
-        b = scipy.sparse.csr_matrix((vals.ravel(), (np.repeat(rows, 6), (6 * cols[:, None] + np.arange(6)).ravel())),
-                                    shape=(len(sel), 6 * n_photos))
+        b = scipy.sparse.csr_matrix((vals.ravel(), (np.repeat(rows, 6), (6 * cols[:, None] + np.arange(6)).ravel())), shape=(len(sel), 6 * n_photos))
         blocks.append(scipy.sparse.hstack([b, scipy.sparse.csr_matrix(cal_scaled[sel, axis, :])]).tocsr())
     eff = np.empty(3)
     for axis in range(3):
@@ -216,8 +227,9 @@ def _effective_n(g_photo, cal_scaled, diag, pidx, img, sel, n_photos, n_points, 
     return eff, float(eff_h)
 
 
-def predicted_rmse(intersection: Intersection, eo: InsExteriorOrientation, *, attitude_sigma, position_sigma,
-                   calibration_covariance=None, reference_sigma=None, points=None) -> PredictedAccuracy:
+def predicted_rmse(
+    intersection: Intersection, eo: InsExteriorOrientation, *, attitude_sigma, position_sigma, calibration_covariance=None, reference_sigma=None, points=None
+) -> PredictedAccuracy:
     """The error budget of the module docstring over the points ``points`` (ids; default all
     of ``intersection``).
 
@@ -230,8 +242,7 @@ def predicted_rmse(intersection: Intersection, eo: InsExteriorOrientation, *, at
     sel = _selection(inter, points)
     m, p = len(eo), len(inter)
     img, pidx = inter.image_index, inter.point_index
-    s_photo = np.concatenate([np.broadcast_to(np.asarray(position_sigma, float), (m, 3)),
-                              np.broadcast_to(np.asarray(attitude_sigma, float), (m, 3))], axis=1)
+    s_photo = np.concatenate([np.broadcast_to(np.asarray(position_sigma, float), (m, 3)), np.broadcast_to(np.asarray(attitude_sigma, float), (m, 3))], axis=1)
     g = _sensitivities(inter, eo)
     g_photo = g[:, :, :6] * s_photo[img][:, None, :]  # per unit-variance photo parameter
     cal = np.zeros((p, 3, 6))
@@ -253,10 +264,16 @@ def predicted_rmse(intersection: Intersection, eo: InsExteriorOrientation, *, at
 
     cov_photo = np.zeros((p, 3, 3))
     np.add.at(cov_photo, pidx, np.einsum("nik,njk->nij", g_photo, g_photo))
-    cov = (cov_photo + np.einsum("pik,pjk->pij", cal_scaled, cal_scaled) + inter.covariance
-           + ref[:, :, None] ** 2 * np.eye(3))[sel]
+    cov = (cov_photo + np.einsum("pik,pjk->pij", cal_scaled, cal_scaled) + inter.covariance + ref[:, :, None] ** 2 * np.eye(3))[sel]
     var = np.einsum("pii->pi", cov)
     rmse = np.sqrt(var.mean(axis=0))
     eff, eff_h = _effective_n(g_photo, cal_scaled, var_parts["image"] + var_parts["reference"], pidx, img, sel, m, p, var)
-    return PredictedAccuracy(rmse_m=rmse, rmse_horizontal_m=float(np.hypot(rmse[0], rmse[1])), components=components,
-                             covariance=cov, effective_n=eff, effective_n_horizontal=eff_h, point_ids=inter.point_ids[sel])
+    return PredictedAccuracy(
+        rmse_m=rmse,
+        rmse_horizontal_m=float(np.hypot(rmse[0], rmse[1])),
+        components=components,
+        covariance=cov,
+        effective_n=eff,
+        effective_n_horizontal=eff_h,
+        point_ids=inter.point_ids[sel],
+    )

@@ -53,8 +53,7 @@ import numpy as np
 
 from dgeo_graph import factors
 from dgeo_graph.errors import EstimationError
-from dgeo_graph.estimate import statistics
-from dgeo_graph.estimate import angle_solver
+from dgeo_graph.estimate import angle_solver, statistics
 from dgeo_graph.estimate.angle_solver import AngleArrays
 from dgeo_graph.estimate.lm import levenberg_marquardt
 from dgeo_graph.estimate.options import BAARDA_THRESHOLD, MIN_PHOTOS, NonlinearOptions
@@ -62,8 +61,6 @@ from dgeo_graph.estimate.problem import CalibrationProblem, calibrate_linear
 from dgeo_graph.estimate.result import CalibrationResult, NonlinearDiagnostics, with_warnings
 from dgeo_graph.estimate.stochastic import StochasticModel, check_not_singular, stochastic_model
 from dgeo_graph.geometry.rotations import exp_so3, log_so3, orthonormality_error
-
-
 
 # --------------------------------------------------------------------------------------
 # The graph
@@ -240,7 +237,6 @@ def angle_jacobians(problem: CalibrationProblem, misalignment):
     return g, h
 
 
-
 def snooping_terms(problem: CalibrationProblem, misalignment, model: StochasticModel) -> statistics.GaussHelmertTerms:
     """The reduced model's per-photo arrays at ``misalignment`` [rad]: the misclosure
     d = a - f(b, e) of the photo angles a (covariance Q_a) against those computed from the
@@ -263,7 +259,9 @@ def data_snooping(problem: CalibrationProblem, misalignment, model: StochasticMo
     return statistics.snoop(snooping_terms(problem, misalignment, model))
 
 
-def iterative_data_snooping(problem: CalibrationProblem, misalignment, model: StochasticModel, threshold: float = BAARDA_THRESHOLD, min_photos: int = MIN_PHOTOS) -> list:
+def iterative_data_snooping(
+    problem: CalibrationProblem, misalignment, model: StochasticModel, threshold: float = BAARDA_THRESHOLD, min_photos: int = MIN_PHOTOS
+) -> list:
     """Baarda's iterative data snooping on the model linearised at ``misalignment``
     (:func:`dgeo_graph.estimate.statistics.iterative_snooping`): the removed photos'
     indices, worst first."""
@@ -311,9 +309,7 @@ def _adjust_arrays(problem: CalibrationProblem, model: StochasticModel, initial,
     # the marginal of R's tangent xi (R(e) exp(xi)); e = -log(R) gives de = -J_r(-e)^-1 xi
     jac = factors.right_jacobian_inverse(-e)
     cov_e = jac @ sol.cov_tangent @ jac.T
-    return _Adjustment(
-        e, 0.5 * (cov_e + cov_e.T), sol.chi2, sol.iterations, sol.converged, sol.message, sol.initial_error, sol.error, angle_solver.NAME
-    )
+    return _Adjustment(e, 0.5 * (cov_e + cov_e.T), sol.chi2, sol.iterations, sol.converged, sol.message, sol.initial_error, sol.error, angle_solver.NAME)
 
 
 def _adjust_gtsam(problem: CalibrationProblem, model: StochasticModel, initial, options: NonlinearOptions, callback=None) -> _Adjustment:
@@ -414,7 +410,9 @@ def frame_orthonormality_error(problem: CalibrationProblem) -> float:
     return float(np.max(orthonormality_error(problem.object_from_nav), initial=0.0))
 
 
-def _diagnostics(problem: CalibrationProblem, run: _Rounds, model_all: StochasticModel, options: NonlinearOptions, redundancy: int, s0: float) -> NonlinearDiagnostics:
+def _diagnostics(
+    problem: CalibrationProblem, run: _Rounds, model_all: StochasticModel, options: NonlinearOptions, redundancy: int, s0: float
+) -> NonlinearDiagnostics:
     adj = run.adjustment
     excluded = problem.subset(run.excluded)
     return NonlinearDiagnostics(

@@ -85,7 +85,7 @@ def _kernel(norm, robust: str | None, k: float | None):
 class _Linearised:
     """Whitened (and kernel-weighted) residuals and Jacobians of every photo at (R, n)."""
 
-    def __init__(self, s: "AngleArrays", w_c, w_n, r_mat, n, robust, k):
+    def __init__(self, s: AngleArrays, w_c, w_n, r_mat, n, robust, k):
         c = (s.image_from_body @ r_mat) @ np.swapaxes(n, -1, -2) @ s.nav_from_object
         r_c = log_so3(np.swapaxes(s.photo_measured, -1, -2) @ c)
         r_n = log_so3(np.swapaxes(s.ins_measured, -1, -2) @ n)
@@ -132,22 +132,34 @@ def _covariance(lin: _Linearised) -> np.ndarray:
     return 0.5 * (cov + cov.T)
 
 
-def solve(s: AngleArrays, misalignment, *, robust=None, threshold=None, max_iterations=100, step_tol=1e-6, relative_tol=1e-12,
-          lambda_initial=1e-5, lambda_factor=10.0, lambda_max=1e8, callback=None) -> AngleSolution:
+def solve(
+    s: AngleArrays,
+    misalignment,
+    *,
+    robust=None,
+    threshold=None,
+    max_iterations=100,
+    step_tol=1e-6,
+    relative_tol=1e-12,
+    lambda_initial=1e-5,
+    lambda_factor=10.0,
+    lambda_max=1e8,
+    callback=None,
+) -> AngleSolution:
     """Levenberg-Marquardt from the observed INS attitudes and ``misalignment`` e [rad]
     (module docstring). Raises :class:`~dgeo_graph.errors.EstimationError` when a linear
     system is singular or not finite (the caller may retry on the GTSAM graph).
     ``callback(iteration, error)``, if given, is called after each accepted step."""
     try:
         with np.errstate(divide="raise", invalid="raise", over="raise"):
-            return _solve(s, misalignment, robust, threshold, max_iterations, step_tol, relative_tol, lambda_initial, lambda_factor, lambda_max,
-                          callback)
+            return _solve(s, misalignment, robust, threshold, max_iterations, step_tol, relative_tol, lambda_initial, lambda_factor, lambda_max, callback)
     except (np.linalg.LinAlgError, FloatingPointError) as exc:
         raise EstimationError(f"singular or non-finite linear system ({exc})") from None
 
 
-def _solve(s, misalignment, robust, threshold, max_iterations, step_tol, relative_tol, lambda_initial, lambda_factor, lambda_max,
-           callback=None) -> AngleSolution:
+def _solve(
+    s, misalignment, robust, threshold, max_iterations, step_tol, relative_tol, lambda_initial, lambda_factor, lambda_max, callback=None
+) -> AngleSolution:
     w_c, w_n = _whitening(s.photo_tangent_cov), _whitening(s.ins_tangent_cov)
     d_n = np.diagonal(np.linalg.inv(s.ins_tangent_cov), axis1=-2, axis2=-1).copy()
     d_m = np.diagonal(np.linalg.inv(s.photo_tangent_cov).sum(axis=0)).copy()

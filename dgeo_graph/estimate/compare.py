@@ -27,16 +27,15 @@ from dataclasses import dataclass
 import numpy as np
 
 from dgeo_graph import factors
+from dgeo_graph.errors import InputError
 from dgeo_graph.estimate import linear
-from dgeo_graph.estimate.problem import CalibrationProblem, calibrate_linear
 from dgeo_graph.estimate.angle_graph import calibrate_nonlinear
 from dgeo_graph.estimate.options import NonlinearOptions
-from dgeo_graph.estimate.stochastic import stochastic_model
+from dgeo_graph.estimate.problem import CalibrationProblem, calibrate_linear
 from dgeo_graph.estimate.result import CalibrationResult
+from dgeo_graph.estimate.stochastic import stochastic_model
 from dgeo_graph.geometry.rotations import exp_so3, skew
-from dgeo_graph.errors import InputError
 from dgeo_graph.units import to_rad
-
 
 
 def linear_covariance_under_model(problem: CalibrationProblem, ins_angle_cov, photo_angle_cov, misalignment=None) -> np.ndarray:

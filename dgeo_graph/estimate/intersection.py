@@ -99,13 +99,17 @@ def observation_weights(normalised, camera: Camera, sigma_px):
     return np.einsum("nki,nk,nkj->nij", fj, s_inv, fj)
 
 
-def intersect(image_index, point_index, pixels, rotation, translation, camera: Camera, *, sigma_px=0.5, point_ids=None,
-              min_rays: int = 2, iterations: int = 3) -> Intersection:
+def intersect(
+    image_index, point_index, pixels, rotation, translation, camera: Camera, *, sigma_px=0.5, point_ids=None, min_rays: int = 2, iterations: int = 3
+) -> Intersection:
     """Intersect the points of observations given by index; see the module docstring.
 
     ``image_index`` (N,) into the poses ``rotation`` (M, 3, 3), ``translation`` (M, 3);
     ``point_index`` (N,) in 0..Q-1 (``point_ids`` (Q,) names them, default the index);
     ``pixels`` (N, 2) [px]; ``sigma_px`` scalar, (2,) or (N, 2) [px].
+
+    Long because the plain ray solution, the weighted one and the Gauss-Newton passes share
+    the same grouped arrays; split, a dozen arrays would be passed between the pieces.
     """
     img = np.asarray(image_index, dtype=int)
     pix = np.asarray(pixels, dtype=float)
@@ -168,14 +172,22 @@ def intersect(image_index, point_index, pixels, rotation, translation, camera: C
     keep = ok[pidx]
     renum = np.cumsum(ok) - 1
     return Intersection(
-        point_ids=ids_used[ok], xyz=xyz[ok], covariance=cov[ok], rays=rays[good][ok], reprojection_rms_px=rms[ok],
-        dropped_ids=dropped, image_index=img[keep], point_index=renum[pidx[keep]], normalised=normalised[keep],
+        point_ids=ids_used[ok],
+        xyz=xyz[ok],
+        covariance=cov[ok],
+        rays=rays[good][ok],
+        reprojection_rms_px=rms[ok],
+        dropped_ids=dropped,
+        image_index=img[keep],
+        point_index=renum[pidx[keep]],
+        normalised=normalised[keep],
         weight=weight[keep],
     )
 
 
-def intersect_observations(image_ids, point_ids, pixels, photo_ids, rotation, translation, camera: Camera, *, sigma_px=0.5,
-                           min_rays: int = 2, iterations: int = 3) -> Intersection:
+def intersect_observations(
+    image_ids, point_ids, pixels, photo_ids, rotation, translation, camera: Camera, *, sigma_px=0.5, min_rays: int = 2, iterations: int = 3
+) -> Intersection:
     """:func:`intersect` of observations named by ids: ``image_ids``, ``point_ids`` (N,);
     ``photo_ids`` (M,) name the poses. An observation of an unknown photo is an error
     naming it."""
@@ -187,5 +199,6 @@ def intersect_observations(image_ids, point_ids, pixels, photo_ids, rotation, tr
     names, pidx = np.unique(np.asarray(point_ids, dtype=str), return_inverse=True)
     if len(names) == 0:
         raise EstimationError("no observations to intersect")
-    return intersect(img, pidx, pixels, rotation, translation, camera, sigma_px=sigma_px, point_ids=names.astype(object),
-                     min_rays=min_rays, iterations=iterations)
+    return intersect(
+        img, pidx, pixels, rotation, translation, camera, sigma_px=sigma_px, point_ids=names.astype(object), min_rays=min_rays, iterations=iterations
+    )

@@ -14,16 +14,15 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from dgeo_graph.georef import chain
-from dgeo_graph.estimate import linear
 from dgeo_graph import conventions as _conventions
-from dgeo_graph.geometry.frames import make_object_frame
-from dgeo_graph.errors import InputError
-from dgeo_graph.records import InsRecords, PhotoRecords, match_ids
+from dgeo_graph.errors import InputError, SingularAttitudeError
+from dgeo_graph.estimate import linear
 from dgeo_graph.estimate.result import CalibrationResult
-from dgeo_graph.errors import SingularAttitudeError
+from dgeo_graph.geometry.frames import make_object_frame
 from dgeo_graph.geometry.rotations import nav_from_body
+from dgeo_graph.georef import chain
 from dgeo_graph.georef.origin import block_centre, check_frame, default_frame, resolve_origin  # noqa: F401  (re-exported)
+from dgeo_graph.records import InsRecords, PhotoRecords, match_ids
 from dgeo_graph.units import wrap
 
 
@@ -78,7 +77,7 @@ class CalibrationProblem:
         """delta = photogrammetric - computed, wrapped to (-pi, pi] (paper Table 5 sign); (N, 3)."""
         return wrap(self.photo_angles - self.computed_angles(misalignment, model), "rad")
 
-    def subset(self, index) -> "CalibrationProblem":
+    def subset(self, index) -> CalibrationProblem:
         index = np.asarray(index, dtype=int)
         return CalibrationProblem(
             ids=tuple(self.ids[i] for i in index),
@@ -106,8 +105,7 @@ def make_problem(ins: InsRecords, photo: PhotoRecords, system: str, frame: str |
     ins_index, photo_index = match_ids(ins, photo)
     if len(photo_index) < 2:  # one photo determines e exactly: no residual, no precision, no check
         raise InputError(
-            f"{photo.source}: {len(photo_index)} photo in common with {ins.source}; a calibration needs at least 2 "
-            f"(the paper used 28)",
+            f"{photo.source}: {len(photo_index)} photo in common with {ins.source}; a calibration needs at least 2 (the paper used 28)",
             file=photo.source,
         )
     ins_m = ins.take(ins_index)
@@ -120,7 +118,9 @@ def make_problem(ins: InsRecords, photo: PhotoRecords, system: str, frame: str |
         "crs": ins.position_crs.crs.to_string(),
         "angle_names": list(conv.angle_names),
         # the local level frame is at each photo: no origin
-        "origin_geodetic_deg": None if frame == "local-level" else [float(np.degrees(origin_geodetic[0])), float(np.degrees(origin_geodetic[1])), origin_geodetic[2]],
+        "origin_geodetic_deg": None
+        if frame == "local-level"
+        else [float(np.degrees(origin_geodetic[0])), float(np.degrees(origin_geodetic[1])), origin_geodetic[2]],
         "origin": None if origin is None else [float(v) for v in np.asarray(origin, float).reshape(3)],
         "ins_file": ins.source,
         "photo_file": photo.source,

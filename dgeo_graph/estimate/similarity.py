@@ -71,8 +71,9 @@ def _spread_check(xyz, what: str, ratio: float) -> None:
     if not s[0] > 0:
         raise DataError(f"the {what} coincide: a similarity needs {MIN_POINTS} non-collinear positions")
     if s[1] <= ratio * s[0]:
-        raise DataError(f"the {what} lie on a line (spread across it {s[1] / s[0]:.1e} of the spread along it): "
-                        f"a similarity needs {MIN_POINTS} non-collinear positions")
+        raise DataError(
+            f"the {what} lie on a line (spread across it {s[1] / s[0]:.1e} of the spread along it): a similarity needs {MIN_POINTS} non-collinear positions"
+        )
 
 
 def similarity_from_points(source, target, *, what: str = "positions", collinear_ratio: float = COLLINEAR_RATIO) -> Similarity:

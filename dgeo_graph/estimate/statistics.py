@@ -94,7 +94,7 @@ def snooping_level(level: str, tests: int, alpha_block: float = BLOCK_ALPHA, thr
     raise ValueError(f"unknown snooping level {level!r}; expected one of {', '.join(SNOOPING_LEVELS)}")
 
 
-def tests_of(snooping: "Snooping") -> int:
+def tests_of(snooping: Snooping) -> int:
     """m: the observations data snooping tested (finite normalised residuals)."""
     return int(np.count_nonzero(np.isfinite(snooping.w_a)) + np.count_nonzero(np.isfinite(snooping.w_b)))
 

@@ -29,7 +29,7 @@ class StochasticModel:
     ins_source: str
     photo_source: str
 
-    def take(self, index) -> "StochasticModel":
+    def take(self, index) -> StochasticModel:
         index = np.asarray(index, dtype=int)
         return StochasticModel(self.ins_angle_cov[index], self.photo_angle_cov[index], self.ins_source, self.photo_source)
 
@@ -150,7 +150,18 @@ def check_not_singular(problem) -> None:
         conv.angles(conv.image_from_object(a[:, 0], a[:, 1], a[:, 2]))
     except SingularAttitudeError as exc:
         raise InputError(
-            _singular_message(f"{'/'.join(conv.angle_names)}", problem.photo.source, problem.ids, exc.indices, conv.name.upper(), conv.angle_names, a, band, "+-100 gon", conv.middle_angle),
+            _singular_message(
+                f"{'/'.join(conv.angle_names)}",
+                problem.photo.source,
+                problem.ids,
+                exc.indices,
+                conv.name.upper(),
+                conv.angle_names,
+                a,
+                band,
+                "+-100 gon",
+                conv.middle_angle,
+            ),
             file=problem.photo.source,
             photo_id=problem.ids[int(exc.indices[0])],
             key="method",

@@ -44,7 +44,6 @@ def ellipsoid_of(crs) -> Ellipsoid:
     return Ellipsoid(float(ell.semi_major_metre), float(rf), ell.name)
 
 
-
 def _is_ballpark(description: str) -> bool:
     return "ballpark" in description.lower()
 
@@ -321,8 +320,10 @@ def area_of_use_text(position_crs: PositionCRS) -> str:
     if bounds is None:
         return name
     west, south, east, north = bounds
-    span = (f"{_degrees_text(west, 'E', 'W')}\N{EN DASH}{_degrees_text(east, 'E', 'W')}, "
-            f"{_degrees_text(south, 'N', 'S')}\N{EN DASH}{_degrees_text(north, 'N', 'S')}")
+    span = (
+        f"{_degrees_text(west, 'E', 'W')}\N{EN DASH}{_degrees_text(east, 'E', 'W')}, "
+        f"{_degrees_text(south, 'N', 'S')}\N{EN DASH}{_degrees_text(north, 'N', 'S')}"
+    )
     return f"{name[:-1]}: {span})" if name.endswith(")") else f"{name} ({span})"
 
 

@@ -176,8 +176,7 @@ def photo_angles_from_ins(roll, pitch, heading, lat, lon, frame, system, misalig
     if singular:
         bad = np.concatenate(singular)
         raise SingularAttitudeError(
-            f"{conv.name} angles are singular (gimbal lock) at epoch index "
-            f"{', '.join(str(i) for i in bad[:5])}{' ...' if bad.size > 5 else ''}",
+            f"{conv.name} angles are singular (gimbal lock) at epoch index {', '.join(str(i) for i in bad[:5])}{' ...' if bad.size > 5 else ''}",
             bad,
         )
     return out[0].reshape(shape), out[1].reshape(shape), out[2].reshape(shape)

@@ -11,12 +11,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from dgeo_graph.georef import chain
 from dgeo_graph import conventions as _conventions
-from dgeo_graph.georef.origin import check_frame, default_frame, resolve_origin
-from dgeo_graph.geometry.frames import ObjectFrame, make_object_frame
-from dgeo_graph.records import InsRecords
 from dgeo_graph.errors import SingularAttitudeError
+from dgeo_graph.geometry.frames import ObjectFrame, make_object_frame
+from dgeo_graph.georef import chain
+from dgeo_graph.georef.origin import check_frame, default_frame, resolve_origin
+from dgeo_graph.records import InsRecords
 
 
 def _ids_at(ids, indices, limit: int = 5) -> str:
@@ -90,9 +90,7 @@ def exterior_orientation(
     object_frame = make_object_frame(frame, ins.position_crs, origin_geodetic)
     e = None if misalignment is None else np.asarray(misalignment, dtype=float).reshape(3)
     try:
-        phi, omega, kappa = chain.photo_angles_from_ins(
-            ins.roll, ins.pitch, ins.heading, ins.lat, ins.lon, object_frame, conv, e, misalignment_model
-        )
+        phi, omega, kappa = chain.photo_angles_from_ins(ins.roll, ins.pitch, ins.heading, ins.lat, ins.lon, object_frame, conv, e, misalignment_model)
     except SingularAttitudeError as exc:
         raise SingularAttitudeError(
             f"{ins.source}: {conv.name} angles are singular (gimbal lock) for photo id(s) {_ids_at(ins.ids, exc.indices)}",

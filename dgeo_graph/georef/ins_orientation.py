@@ -19,8 +19,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from dgeo_graph.georef.chain import nav_from_body_from_photo
 from dgeo_graph.geometry.rotations import roll_pitch_heading_from_nav_from_body
+from dgeo_graph.georef.chain import nav_from_body_from_photo
 
 
 def nav_from_body_of_orientation(angles, object_from_nav, convention):

@@ -143,9 +143,7 @@ def _check_epochs(trajectory: TrajectorySource, index, epochs: dict, ids=None) -
         if bad.any():
             j = int(np.flatnonzero(bad)[0])
             near = f" (next to event {ids[j % len(ids)]!r})" if ids else ""
-            raise InputError(
-                f"{trajectory.source}: epoch {int(index[j])}: {key} {float(values[j]):.6g} {what}{near}{_not_sbet_hint(trajectory)}"
-            )
+            raise InputError(f"{trajectory.source}: epoch {int(index[j])}: {key} {float(values[j]):.6g} {what}{near}{_not_sbet_hint(trajectory)}")
 
 
 def _check_neighbour_times(trajectory: TrajectorySource, ids, index, times) -> None:
@@ -203,7 +201,9 @@ def _brackets(trajectory: TrajectorySource, ids, t, max_gap: float):
     hint = _not_sbet_hint(trajectory)
     for j, pid in enumerate(ids):
         if not (t1[j] > t0[j]):
-            raise InputError(f"{trajectory.source}: time does not increase at epoch {int(k[j])} (next to event {pid!r}); a trajectory must be sorted by time{hint}")
+            raise InputError(
+                f"{trajectory.source}: time does not increase at epoch {int(k[j])} (next to event {pid!r}); a trajectory must be sorted by time{hint}"
+            )
         if not (t0[j] <= t[j] <= t1[j]):
             raise InputError(f"{trajectory.source}: time is not sorted around epoch {int(k[j])} (next to event {pid!r}){hint}")
         if t1[j] - t0[j] > max_gap:

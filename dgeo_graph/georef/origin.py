@@ -82,7 +82,9 @@ def resolve_origin(ins: InsRecords, origin=None):
     with np.errstate(all="ignore"):
         lat0, lon0, h0 = (float(v) for v in pcrs.geodetic_from_positions(p[0], p[1], p[2]))
     if not (math.isfinite(lat0) and math.isfinite(lon0) and math.isfinite(h0) and abs(lat0) <= math.pi / 2):
-        raise InputError(f"{given}: does not convert to a point on the ellipsoid in CRS {crs_name}; expected a point near the block (default: its centre)", key="origin")
+        raise InputError(
+            f"{given}: does not convert to a point on the ellipsoid in CRS {crs_name}; expected a point near the block (default: its centre)", key="origin"
+        )
     if abs(h0) > MAX_ORIGIN_HEIGHT_M:
         raise InputError(
             f"{given}: its ellipsoidal height {h0:.0f} m is more than {MAX_ORIGIN_HEIGHT_M / 1e3:.0f} km from the ellipsoid; "

@@ -85,8 +85,7 @@ def _header(path: str, data: bytes, values: np.ndarray) -> tuple[int, int, int]:
         raise BalFormatError(path, 1, "expected a header 'num_cameras num_points num_observations'")
     head = values[:3]
     if not np.all(np.isfinite(head)) or np.any(head != np.round(head)) or np.any(head < 0):
-        raise BalFormatError(path, _line_of_token(data, 0),
-                             f"expected three non-negative integer counts, found {head.tolist()}")
+        raise BalFormatError(path, _line_of_token(data, 0), f"expected three non-negative integer counts, found {head.tolist()}")
     num_cameras, num_points, num_obs = (int(v) for v in head)
     if num_obs > 0 and (num_cameras == 0 or num_points == 0):
         raise BalFormatError(path, 1, f"{num_obs} observations of {num_cameras} cameras and {num_points} points")
@@ -99,8 +98,7 @@ def _check_indices(path: str, data: bytes, column: np.ndarray, limit: int, offse
     if bad.any():
         row = int(np.flatnonzero(bad)[0])
         line = _line_of_token(data, offset + 4 * row)
-        raise BalFormatError(path, line, f"observation {row}: {what} index {float(column[row]):g} "
-                                         f"is not an integer in [0, {limit})")
+        raise BalFormatError(path, line, f"observation {row}: {what} index {float(column[row]):g} is not an integer in [0, {limit})")
 
 
 def read_bal(path: str | os.PathLike) -> BalProblem:
@@ -119,29 +117,36 @@ def read_bal(path: str | os.PathLike) -> BalProblem:
     if values.size < expected:
         section = _section_of(values.size, num_obs, num_cameras)
         raise BalFormatError(
-            path, _line_of_token(data, max(values.size - 1, 0)),
+            path,
+            _line_of_token(data, max(values.size - 1, 0)),
             f"file ends after {values.size} numbers; the header ({num_cameras} cameras, {num_points} points, "
-            f"{num_obs} observations) needs {expected} (truncated in the {section})")
+            f"{num_obs} observations) needs {expected} (truncated in the {section})",
+        )
     if values.size > expected:
         raise BalFormatError(
-            path, _line_of_token(data, expected),
+            path,
+            _line_of_token(data, expected),
             f"expected end of file after {expected} numbers for {num_cameras} cameras, {num_points} points and "
-            f"{num_obs} observations; found {values.size - expected} more")
+            f"{num_obs} observations; found {values.size - expected} more",
+        )
     if not np.all(np.isfinite(values)):
         token = int(np.flatnonzero(~np.isfinite(values))[0])
-        raise BalFormatError(path, _line_of_token(data, token),
-                             f"expected a finite number, found {float(values[token]):g}")
-    obs = values[3:3 + 4 * num_obs].reshape(num_obs, 4)
+        raise BalFormatError(path, _line_of_token(data, token), f"expected a finite number, found {float(values[token]):g}")
+    obs = values[3 : 3 + 4 * num_obs].reshape(num_obs, 4)
     _check_indices(path, data, obs[:, 0], num_cameras, 3, "camera")
     _check_indices(path, data, obs[:, 1], num_points, 4, "point")
     start = 3 + 4 * num_obs
-    cameras = values[start:start + 9 * num_cameras].reshape(num_cameras, 9)
-    points = values[start + 9 * num_cameras:].reshape(num_points, 3)
+    cameras = values[start : start + 9 * num_cameras].reshape(num_cameras, 9)
+    points = values[start + 9 * num_cameras :].reshape(num_points, 3)
     arrays = dict(
-        camera_index=obs[:, 0].astype(np.int32), point_index=obs[:, 1].astype(np.int32),
-        observed=np.ascontiguousarray(obs[:, 2:4]), rotation_vectors=np.ascontiguousarray(cameras[:, 0:3]),
-        translations=np.ascontiguousarray(cameras[:, 3:6]), intrinsics=np.ascontiguousarray(cameras[:, 6:9]),
-        points=np.ascontiguousarray(points))
+        camera_index=obs[:, 0].astype(np.int32),
+        point_index=obs[:, 1].astype(np.int32),
+        observed=np.ascontiguousarray(obs[:, 2:4]),
+        rotation_vectors=np.ascontiguousarray(cameras[:, 0:3]),
+        translations=np.ascontiguousarray(cameras[:, 3:6]),
+        intrinsics=np.ascontiguousarray(cameras[:, 6:9]),
+        points=np.ascontiguousarray(points),
+    )
     for array in arrays.values():
         array.setflags(write=False)
     return BalProblem(path=path, **arrays)

@@ -94,17 +94,20 @@ def bundle_json(adjustment, eo: AdjustedEO, settings: dict, warnings=None, diagn
         "reprojection_rms_px": float(a.reprojection_rms_px),
         "residual_std_gon": _lst(np.std(r_gon, axis=0, ddof=1) if len(r_gon) > 1 else np.zeros(3)),
         "n_photos": len(eo.ids),
-        "observations": {"n": int(a.n_observations), "tie_points": int(a.tie_points),
-                         "dropped_single_ray": list(a.dropped_single_ray), "blunders": blunders},
+        "observations": {"n": int(a.n_observations), "tie_points": int(a.tie_points), "dropped_single_ray": list(a.dropped_single_ray), "blunders": blunders},
         "blunders": sorted({str(b["image_id"]) for b in blunders}),
         "iterations": int(a.iterations),
         "converged": bool(a.converged),
         "termination": a.termination,
-        "eo": {"positions": "projection centres", "position_columns": list(eo.position_columns), "angle_names": list(eo.angle_names),
-               "angle_unit": eo.angle_unit, "frame": eo.frame},
+        "eo": {
+            "positions": "projection centres",
+            "position_columns": list(eo.position_columns),
+            "angle_names": list(eo.angle_names),
+            "angle_unit": eo.angle_unit,
+            "frame": eo.frame,
+        },
         "photos": [
-            {"id": pid, "residual_gon": _lst(r), "projection_centre": _lst(c), "angles": _lst(from_rad(ang, eo.angle_unit)),
-             "reference_point": _lst(ref)}
+            {"id": pid, "residual_gon": _lst(r), "projection_centre": _lst(c), "angles": _lst(from_rad(ang, eo.angle_unit)), "reference_point": _lst(ref)}
             for pid, r, c, ang, ref in zip(eo.ids, r_gon, eo.centres, eo.angles, eo.references)
         ],
         "settings": _jsonable(settings),
@@ -132,21 +135,29 @@ def _diagnostics(a, extra: dict) -> dict:
         "excluded": [],
         "rounds": 1,
         "iterations_total": int(a.iterations),
-        "optimizer": {"name": "integrated bundle (Schur-complement Levenberg-Marquardt)", "message": a.termination,
-                      "initial_error": float(a.cost_history[0]) if a.cost_history else None,
-                      "final_error": float(a.cost_history[-1]) if a.cost_history else None},
+        "optimizer": {
+            "name": "integrated bundle (Schur-complement Levenberg-Marquardt)",
+            "message": a.termination,
+            "initial_error": float(a.cost_history[0]) if a.cost_history else None,
+            "final_error": float(a.cost_history[-1]) if a.cost_history else None,
+        },
         "snooping": None,
         "normalised_residuals": [],
     }
     w, r, ids = a.normalised_residuals, a.redundancy_numbers, extra.get("observation_ids")
     if w is not None:
         worst = np.max(np.abs(w), axis=1)
-        out["snooping"] = {"tests": int(len(w)), "critical": extra.get("blunder_threshold"), "flagged": len(a.blunders),
-                           "max_abs_w": float(worst.max()) if len(worst) else None}
+        out["snooping"] = {
+            "tests": int(len(w)),
+            "critical": extra.get("blunder_threshold"),
+            "flagged": len(a.blunders),
+            "max_abs_w": float(worst.max()) if len(worst) else None,
+        }
         if ids is not None and len(ids) == len(w):
             top = np.argsort(-worst)[:MAX_RESIDUALS_LISTED]
-            out["normalised_residuals"] = [{"image_id": ids[k][0], "point_id": ids[k][1], "w": _lst(w[k]),
-                                            "redundancy": None if r is None else _lst(r[k])} for k in top]
+            out["normalised_residuals"] = [
+                {"image_id": ids[k][0], "point_id": ids[k][1], "w": _lst(w[k]), "redundancy": None if r is None else _lst(r[k])} for k in top
+            ]
     return out
 
 
@@ -160,8 +171,7 @@ def bundle_summary(report: dict) -> str:
         f"({len(o['dropped_single_ray'])} seen once, dropped), {report['settings'].get('system', '').upper()}",
         "misalignment [deg]  " + "  ".join(f"e_{c} = {v:+.4f} +- {sd:.4f}" for c, v, sd in zip("xyz", e, s)),
         "lever arm [m]       " + "  ".join(f"l_{c} = {v:+.4f} +- {sd:.4f}" for c, v, sd in zip("xyz", lv, ls)),
-        f"s0 = {report['s0']:.3g}, reprojection rms {report['reprojection_rms_px']:.3g} px, "
-        f"{report['iterations']} iterations, converged {report['converged']}",
+        f"s0 = {report['s0']:.3g}, reprojection rms {report['reprojection_rms_px']:.3g} px, {report['iterations']} iterations, converged {report['converged']}",
     ]
     if o["blunders"]:
         lines.append(f"blunders: {len(o['blunders'])} observations (photos {', '.join(report['blunders'][:8])})")
@@ -184,8 +194,15 @@ def georef_json(calibration: dict, intersection: dict, check_points, predicted, 
     ``check_points`` {n, rmse_m, rmse_horizontal_m, mean_m, max_abs_m, predicted_rmse_m,
     predicted_rmse_horizontal_m, predicted_band_99_m, predicted_components_m, points} or None,
     ``settings``, ``warnings``."""
-    out = {"method": "direct georeferencing", "calibration": calibration, "intersection": intersection, "check_points": None,
-           "axes": "x east, y north, z up of the tangent plane at settings.origin [m]", "settings": settings, "warnings": list(warnings)}
+    out = {
+        "method": "direct georeferencing",
+        "calibration": calibration,
+        "intersection": intersection,
+        "check_points": None,
+        "axes": "x east, y north, z up of the tangent plane at settings.origin [m]",
+        "settings": settings,
+        "warnings": list(warnings),
+    }
     if check_points is not None:
         cp = check_points.as_dict()
         cp.pop("warning", None)
@@ -193,12 +210,15 @@ def georef_json(calibration: dict, intersection: dict, check_points, predicted, 
         if predicted is not None:
             lo, hi = predicted.band(0.99)
             h_lo, h_hi = predicted.band_horizontal(0.99)
-            cp.update({
-                "predicted_rmse_m": _lst(predicted.rmse_m), "predicted_rmse_horizontal_m": float(predicted.rmse_horizontal_m),
-                "predicted_band_99_m": {"low": _lst(lo), "high": _lst(hi), "horizontal": [float(h_lo), float(h_hi)]},
-                "predicted_components_m": {k: _lst(v) for k, v in predicted.components.items()},
-                "effective_n": _lst(predicted.effective_n),
-            })
+            cp.update(
+                {
+                    "predicted_rmse_m": _lst(predicted.rmse_m),
+                    "predicted_rmse_horizontal_m": float(predicted.rmse_horizontal_m),
+                    "predicted_band_99_m": {"low": _lst(lo), "high": _lst(hi), "horizontal": [float(h_lo), float(h_hi)]},
+                    "predicted_components_m": {k: _lst(v) for k, v in predicted.components.items()},
+                    "effective_n": _lst(predicted.effective_n),
+                }
+            )
         out["check_points"] = cp
     return _jsonable(out)
 
@@ -206,8 +226,7 @@ def georef_json(calibration: dict, intersection: dict, check_points, predicted, 
 def georef_summary(report: dict) -> str:
     """A few lines of GEOREF.json for the terminal."""
     i = report["intersection"]
-    lines = [f"{i['n_photos']} photos, {i['n_observations']} observations; {i['points']} points intersected "
-             f"({i['dropped']} with fewer than 2 usable rays)"]
+    lines = [f"{i['n_photos']} photos, {i['n_observations']} observations; {i['points']} points intersected ({i['dropped']} with fewer than 2 usable rays)"]
     if report["check_points"] is not None:
         lines.append(_check_line(report["check_points"]))
     return "\n".join(lines)
@@ -224,8 +243,10 @@ def write_eo_table(path, eo: AdjustedEO, lever_arm=None) -> None:
     columns += [("shortest", np.asarray(eo.centres[:, j], float)) for j in range(3)]
     columns += [("fixed", np.asarray(angles[:, j], float), digits) for j in range(3)]
     how = CENTRES_ADJUSTED if lever_arm is None else CENTRES_FROM_LEVER_ARM.format(l=",".join(f"{v:g}" for v in lever_arm))
-    comment = (f"# angles {', '.join(eo.angle_names)} [{eo.angle_unit}] ({eo.system.upper()}, {eo.frame} frame); "
-               f"positions {', '.join(eo.position_columns)}: projection centres ({how}; {eo.crs_name})")
+    comment = (
+        f"# angles {', '.join(eo.angle_names)} [{eo.angle_unit}] ({eo.system.upper()}, {eo.frame} frame); "
+        f"positions {', '.join(eo.position_columns)}: projection centres ({how}; {eo.crs_name})"
+    )
     with atomic_writer(path, "wb") as fh:
         fh.write((" ".join(comment.split()) + "\n").encode("utf-8"))
         fastcsv.write_csv(fh, ("id", *eo.position_columns, *eo.angle_names), columns)

@@ -37,12 +37,22 @@ from dgeo_graph.errors import DataError, InputError
 from dgeo_graph.georef.camera import Camera
 from dgeo_graph.io.observations import ObservationRecords
 
-__all__ = ["CAMERA_MODELS", "ColmapModel", "ColmapBlock", "read_colmap_model", "match_images", "unmatched_message", "observation_records", "check_settings",
-           "colmap_camera", "write_colmap_model", "world_json"]
+__all__ = [
+    "CAMERA_MODELS",
+    "ColmapModel",
+    "ColmapBlock",
+    "read_colmap_model",
+    "match_images",
+    "unmatched_message",
+    "observation_records",
+    "check_settings",
+    "colmap_camera",
+    "write_colmap_model",
+    "world_json",
+]
 
 #: COLMAP camera model -> the bundle's camera model
-CAMERA_MODELS = {"SIMPLE_PINHOLE": "pinhole", "PINHOLE": "pinhole", "SIMPLE_RADIAL": "radial", "RADIAL": "radial",
-                 "OPENCV": "opencv"}
+CAMERA_MODELS = {"SIMPLE_PINHOLE": "pinhole", "PINHOLE": "pinhole", "SIMPLE_RADIAL": "radial", "RADIAL": "radial", "OPENCV": "opencv"}
 #: relative tolerance of fx = fy (the bundle's cameras have one focal length)
 FOCAL_RTOL = 1e-9
 #: how many names a message lists before "and n more"
@@ -83,16 +93,17 @@ def _camera(source: str, cam) -> tuple:
     """(Camera, COLMAP model name) of a pycolmap camera, or an InputError naming the model."""
     name = cam.model.name
     if name not in CAMERA_MODELS:
-        raise InputError(f"{source}: camera {cam.camera_id} is a {name} camera; the bundle takes "
-                         f"{', '.join(CAMERA_MODELS)}", file=source)
+        raise InputError(f"{source}: camera {cam.camera_id} is a {name} camera; the bundle takes {', '.join(CAMERA_MODELS)}", file=source)
     p = [float(v) for v in cam.params]
     if name in ("SIMPLE_PINHOLE", "SIMPLE_RADIAL", "RADIAL"):
         f, cx, cy, dist = p[0], p[1], p[2], p[3:]
     else:
         fx, fy, cx, cy, dist = p[0], p[1], p[2], p[3], p[4:]
         if abs(fx - fy) > FOCAL_RTOL * abs(fx):
-            raise InputError(f"{source}: camera {cam.camera_id} ({name}) has fx = {fx:g} and fy = {fy:g} px; the bundle's "
-                             "cameras have one focal length (fx = fy)", file=source)
+            raise InputError(
+                f"{source}: camera {cam.camera_id} ({name}) has fx = {fx:g} and fy = {fy:g} px; the bundle's cameras have one focal length (fx = fy)",
+                file=source,
+            )
         f = fx
     k = dict(zip(("k1", "k2", "p1", "p2"), dist))
     try:
@@ -128,8 +139,11 @@ def read_colmap_model(path) -> ColmapModel:
     cam_ids = sorted({int(im.camera_id) for im in images})
     kinds = {(rec.cameras[i].model.name, rec.cameras[i].width, rec.cameras[i].height, tuple(rec.cameras[i].params)) for i in cam_ids}
     if len(kinds) > 1:  # one camera per image with equal intrinsics (COLMAP's default without single_camera) is one camera
-        raise InputError(f"{path}: the registered images use {len(cam_ids)} cameras with different intrinsics (ids "
-                         f"{', '.join(map(str, cam_ids[:LISTED]))}); the bundle takes one camera", file=path)
+        raise InputError(
+            f"{path}: the registered images use {len(cam_ids)} cameras with different intrinsics (ids "
+            f"{', '.join(map(str, cam_ids[:LISTED]))}); the bundle takes one camera",
+            file=path,
+        )
     camera, model_name = _camera(path, rec.cameras[cam_ids[0]])
     poses = [im.cam_from_world() for im in images]
     rotation = np.array([p.rotation.matrix() for p in poses], dtype=float).reshape(-1, 3, 3)
@@ -149,9 +163,21 @@ def read_colmap_model(path) -> ColmapModel:
     if not obs_image:
         raise InputError(f"{path}: the COLMAP model has no 3D point observed in a registered image", file=path)
     order = np.lexsort((np.asarray(obs_point), np.asarray(obs_image)))  # image by image, as an observations file
-    return ColmapModel(path, np.asarray(reg, dtype=np.int64), tuple(str(im.name) for im in images), rotation, translation,
-                       cam_ids[0], camera, model_name, point_ids, points, np.asarray(obs_image, dtype=np.int64)[order],
-                       np.asarray(obs_point, dtype=np.int64)[order], np.asarray(pixels, dtype=float).reshape(-1, 2)[order])
+    return ColmapModel(
+        path,
+        np.asarray(reg, dtype=np.int64),
+        tuple(str(im.name) for im in images),
+        rotation,
+        translation,
+        cam_ids[0],
+        camera,
+        model_name,
+        point_ids,
+        points,
+        np.asarray(obs_image, dtype=np.int64)[order],
+        np.asarray(obs_point, dtype=np.int64)[order],
+        np.asarray(pixels, dtype=float).reshape(-1, 2)[order],
+    )
 
 
 def _file_name(name: str) -> str:
@@ -178,8 +204,10 @@ def match_images(model: ColmapModel, ins_ids) -> np.ndarray:
     if np.any(counts > 1):
         rec = int(values[np.argmax(counts > 1)])
         names = [model.image_names[k] for k in np.flatnonzero(index == rec)]
-        raise InputError(f"{model.source}: images {', '.join(map(repr, names[:LISTED]))} all match INS record "
-                         f"{ins_ids[rec]!r}; give the images distinct file names", file=model.source)
+        raise InputError(
+            f"{model.source}: images {', '.join(map(repr, names[:LISTED]))} all match INS record {ins_ids[rec]!r}; give the images distinct file names",
+            file=model.source,
+        )
     return index
 
 
@@ -189,8 +217,10 @@ def unmatched_message(model: ColmapModel, index, ins_source: str) -> str | None:
     if not missing:
         return None
     more = f" and {len(missing) - LISTED} more" if len(missing) > LISTED else ""
-    return (f"{model.source}: {len(missing)} of {len(model.image_names)} image(s) have no INS record in {ins_source} "
-            f"(by file name or unique stem): {', '.join(map(repr, missing[:LISTED]))}{more}")
+    return (
+        f"{model.source}: {len(missing)} of {len(model.image_names)} image(s) have no INS record in {ins_source} "
+        f"(by file name or unique stem): {', '.join(map(repr, missing[:LISTED]))}{more}"
+    )
 
 
 def observation_records(model: ColmapModel, index, ins_ids) -> ObservationRecords:
@@ -211,8 +241,7 @@ def check_settings(observations, camera, out) -> None:
     and its output folder ``out`` (or None) is new or empty."""
     for key, value in (("observations", observations), ("camera", camera)):
         if value is not None:
-            raise InputError(f"give setting 'colmap' or setting {key!r}, not both (the model has the observations and the camera)",
-                             key=key)
+            raise InputError(f"give setting 'colmap' or setting {key!r}, not both (the model has the observations and the camera)", key=key)
     if out is not None and os.path.exists(out) and (not os.path.isdir(out) or os.listdir(out)):
         raise InputError(f"{out}: exists; the COLMAP model is written into a new (or empty) folder", file=out, key="colmap_out")
 
@@ -226,8 +255,13 @@ def colmap_camera(camera: Camera, camera_id: int = 1, model_name: str | None = N
     if CAMERA_MODELS.get(name) != camera.model:
         raise InputError(f"a {camera.model} camera is not a COLMAP {name} camera")
     f, cx, cy = float(camera.focal), float(camera.cx), float(camera.cy)
-    params = {"SIMPLE_PINHOLE": [f, cx, cy], "PINHOLE": [f, f, cx, cy], "SIMPLE_RADIAL": [f, cx, cy, camera.k1],
-              "RADIAL": [f, cx, cy, camera.k1, camera.k2], "OPENCV": [f, f, cx, cy, *camera.distortion]}[name]
+    params = {
+        "SIMPLE_PINHOLE": [f, cx, cy],
+        "PINHOLE": [f, f, cx, cy],
+        "SIMPLE_RADIAL": [f, cx, cy, camera.k1],
+        "RADIAL": [f, cx, cy, camera.k1, camera.k2],
+        "OPENCV": [f, f, cx, cy, *camera.distortion],
+    }[name]
     if name == "SIMPLE_RADIAL" and camera.k2:
         raise InputError("a radial camera with k2 is not a COLMAP SIMPLE_RADIAL camera")
     cam = pycolmap.Camera.create_from_model_name(int(camera_id), name, f, int(round(camera.width)), int(round(camera.height)))
@@ -238,12 +272,16 @@ def colmap_camera(camera: Camera, camera_id: int = 1, model_name: str | None = N
 def world_json(frame, ellipsoid_name: str) -> dict:
     """``dgeo_world.json`` of a model whose world is the tangent plane ``frame`` (the keys of
     the COLMAP export)."""
-    return {"world": "tangent plane ENU [m]", "origin_lat_deg": float(np.degrees(frame.lat0)),
-            "origin_lon_deg": float(np.degrees(frame.lon0)), "origin_height_m": float(frame.h0), "ellipsoid": ellipsoid_name}
+    return {
+        "world": "tangent plane ENU [m]",
+        "origin_lat_deg": float(np.degrees(frame.lat0)),
+        "origin_lon_deg": float(np.degrees(frame.lon0)),
+        "origin_height_m": float(frame.h0),
+        "ellipsoid": ellipsoid_name,
+    }
 
 
-def write_colmap_model(path, model: ColmapModel, rotation, translation, points, world: dict, *, camera: Camera | None = None,
-                       text: bool = False) -> None:
+def write_colmap_model(path, model: ColmapModel, rotation, translation, points, world: dict, *, camera: Camera | None = None, text: bool = False) -> None:
     """Write ``model``'s images and tracks with the poses ``rotation`` (K, 3, 3),
     ``translation`` (K, 3) (cam_from_world), the ``points`` (P, 3) and ``camera`` (default
     the model's) into the new or empty folder ``path``, with ``world`` as dgeo_world.json."""
@@ -255,8 +293,7 @@ def write_colmap_model(path, model: ColmapModel, rotation, translation, points, 
     points = np.asarray(points, float)
     rec = pycolmap.Reconstruction()
     cam = camera or model.camera
-    name = model.camera_model if CAMERA_MODELS.get(model.camera_model) == cam.model and not (
-        model.camera_model == "SIMPLE_RADIAL" and cam.k2) else None
+    name = model.camera_model if CAMERA_MODELS.get(model.camera_model) == cam.model and not (model.camera_model == "SIMPLE_RADIAL" and cam.k2) else None
     rec.add_camera_with_trivial_rig(colmap_camera(cam, model.camera_id, name))
     slots = []  # per observation: its point2D index in its image
     for k, iid in enumerate(model.image_ids):
@@ -264,8 +301,7 @@ def write_colmap_model(path, model: ColmapModel, rotation, translation, points, 
         idx = np.empty(len(rows), dtype=np.int64)
         idx[:] = np.arange(len(rows))
         slots.append((rows, idx))
-        image = pycolmap.Image(name=model.image_names[k], keypoints=model.pixels[rows].reshape(-1, 2),
-                               camera_id=int(model.camera_id), image_id=int(iid))
+        image = pycolmap.Image(name=model.image_names[k], keypoints=model.pixels[rows].reshape(-1, 2), camera_id=int(model.camera_id), image_id=int(iid))
         rec.add_image_with_trivial_frame(image, pycolmap.Rigid3d(pycolmap.Rotation3d(rotation[k]), translation[k]))
     point2d = np.empty(len(model.obs_image), dtype=np.int64)
     for rows, idx in slots:
@@ -327,17 +363,29 @@ class ColmapBlock:
         """BUNDLE.json 'colmap': the model, the images matched and not, the similarity and
         its residual per image [m]."""
         sim, m, matched = self.similarity, self.model, self.matched
-        return {"model": m.source, "camera_model": m.camera_model, "images": len(m.image_names), "matched": int(matched.size),
-                "unmatched": [m.image_names[k] for k in np.flatnonzero(self.photo < 0)],
-                "similarity": {"scale": float(sim.scale), "rotation": sim.rotation.tolist(),
-                               "translation_m": sim.translation.tolist(), "rms_m": sim.rms, "max_m": sim.max_residual,
-                               "max_image": m.image_names[matched[sim.worst]],
-                               "residuals_m": {m.image_names[k]: float(r) for k, r in zip(matched, sim.residual_norms)}}}
+        return {
+            "model": m.source,
+            "camera_model": m.camera_model,
+            "images": len(m.image_names),
+            "matched": int(matched.size),
+            "unmatched": [m.image_names[k] for k in np.flatnonzero(self.photo < 0)],
+            "similarity": {
+                "scale": float(sim.scale),
+                "rotation": sim.rotation.tolist(),
+                "translation_m": sim.translation.tolist(),
+                "rms_m": sim.rms,
+                "max_m": sim.max_residual,
+                "max_image": m.image_names[matched[sim.worst]],
+                "residuals_m": {m.image_names[k]: float(r) for k, r in zip(matched, sim.residual_norms)},
+            },
+        }
 
     def summary(self) -> str:
         sim, m = self.similarity, self.model
-        return (f"COLMAP {m.source}: {self.matched.size} of {len(m.image_names)} images on INS records; similarity scale "
-                f"{sim.scale:.6g}, residuals rms {sim.rms:.3f} m, max {sim.max_residual:.3f} m ({m.image_names[self.matched[sim.worst]]})")
+        return (
+            f"COLMAP {m.source}: {self.matched.size} of {len(m.image_names)} images on INS records; similarity scale "
+            f"{sim.scale:.6g}, residuals rms {sim.rms:.3f} m, max {sim.max_residual:.3f} m ({m.image_names[self.matched[sim.worst]]})"
+        )
 
     def object_poses(self, similarity=None) -> tuple:
         """(R (K, 3, 3), t (K, 3), points (P, 3)): the model taken to the tangent frame by
@@ -357,8 +405,7 @@ class ColmapBlock:
 
         k = self.matched
         centres = np.asarray(adjustment.projection_centres)[self.photo[k]]
-        rot, trans, points = self.object_poses(similarity_from_points(self.model.centres[k], centres,
-                                                                      what="adjusted projection centres"))
+        rot, trans, points = self.object_poses(similarity_from_points(self.model.centres[k], centres, what="adjusted projection centres"))
         rot[k], trans[k] = colmap_cam_from_world(np.asarray(adjustment.image_from_object)[self.photo[k]], centres)
         where = {str(p): j for j, p in enumerate(adjustment.point_ids)}
         for j, pid in enumerate(self.model.point_ids):

@@ -108,8 +108,7 @@ def _require_metres(eo: ExteriorOrientation, target: str) -> None:
         if axis.unit_name not in ("metre", "degree"):
             raise InputError(
                 f"export {target}: {crs.name} has its {axis.name.lower()} in {axis.unit_name}; this export writes "
-                f"positions in metres -- give the positions in a metre-based CRS"
-                + (" or use the tangent frame" if target in ("patb", "bluh") else "")
+                f"positions in metres -- give the positions in a metre-based CRS" + (" or use the tangent frame" if target in ("patb", "bluh") else "")
             )
 
 
@@ -124,7 +123,9 @@ def _orientation_for(eo: ExteriorOrientation, orientation):
         orientation = "opk" if crs.kind == "projected" else "ypr"
     if orientation == "opk":
         if crs.kind != "projected":
-            raise InputError(f"omega-phi-kappa refer to a projected processing CRS; the positions are in {crs.name} ({crs.kind}); use orientation ypr or a projected CRS")
+            raise InputError(
+                f"omega-phi-kappa refer to a projected processing CRS; the positions are in {crs.name} ({crs.kind}); use orientation ypr or a projected CRS"
+            )
         try:
             grid = GridFrame(crs)
         except GeodesyError as exc:  # axes not east/north (EPSG:22275, Krovak): no grid north to refer to
@@ -180,7 +181,9 @@ def _write_pix4d(path, eo, orientation=None):
     names = ("omega", "phi", "kappa") if kind == "opk" else ("yaw", "pitch", "roll")
     north = "grid north" if kind == "opk" else "true north"
     with atomic_writer(path) as fh:
-        fh.write(f"#imagename,{labels[0]},{labels[1]},z [m],{names[0]} [deg],{names[1]} [deg],{names[2]} [deg]; CRS {crs.crs.to_string()}; angles against {north}\n")
+        fh.write(
+            f"#imagename,{labels[0]},{labels[1]},z [m],{names[0]} [deg],{names[1]} [deg],{names[2]} [deg]; CRS {crs.crs.to_string()}; angles against {north}\n"
+        )
         w = csv.writer(fh, lineterminator="\n")
         for pid, p, zz, a in zip(eo.ids, hv, z, ang):
             if kind == "opk":
@@ -254,8 +257,7 @@ def _camera(options, target):
         raise InputError(f"export {target}: camera must be width,height,focal_px numbers, got {cam!r}") from None
     if not (0 < w <= 1e6 and 0 < h <= 1e6 and 0 < f <= 1e9):
         raise InputError(
-            f"export {target}: camera width and height must be 1..1000000 px and the focal length 0..1e9 px, "
-            f"got {', '.join(f'{float(v):g}' for v in cam)}"
+            f"export {target}: camera width and height must be 1..1000000 px and the focal length 0..1e9 px, got {', '.join(f'{float(v):g}' for v in cam)}"
         )
     return int(round(w)), int(round(h)), f
 
@@ -294,7 +296,12 @@ def _write_opf(path, eo, **options):
     _, conv, frame = _orientation_for(eo, "opk")
     ang = _angles_deg(conv, image_from_frame(eo, conv, frame))  # registry order: phi, omega, kappa
     cameras = _opf.OpfCameras(
-        ids=tuple(eo.ids), positions=np.asarray(eo.ins.positions, float), opk_deg=ang[:, [1, 0, 2]], crs=eo.ins.position_crs.crs, camera=camera, time=eo.ins.time
+        ids=tuple(eo.ids),
+        positions=np.asarray(eo.ins.positions, float),
+        opk_deg=ang[:, [1, 0, 2]],
+        crs=eo.ins.position_crs.crs,
+        camera=camera,
+        time=eo.ins.time,
     )
     name = os.path.basename(os.path.abspath(os.fspath(path))) or "dgeo-graph export"
     documents = _opf.project_documents(cameras, name)
@@ -390,6 +397,7 @@ def write_export(target: str, path, eo: ExteriorOrientation, **options) -> None:
         _write_colmap(path, eo, **options)
     else:
         _write_records(path, eo, target)
+
 
 def metashape_offset_ypr_from_misalignment(misalignment, model: str = "exact"):
     """Metashape's GNSS/INS offset angles (yaw, pitch, roll) [rad] for our misalignment e.

@@ -12,11 +12,10 @@ The reader serves only *plain* files and declines (returns None) everything else
 message stays that reader's. Plain: UTF-8, a comma, semicolon or tab separator, no quote
 in the data rows, and every line after the header a data row of as many cells as the
 header (no blank lines, no short rows). A column pyarrow cannot read as numbers is read
-again as text (its bad cell is then found by :func:`first_refused`). Comment lines and
-rows whose cells are all blank are found afterwards (:func:`comment_rows`, and the tables' first error on a row, which
-re-checks that row by the exact rules). A row with more cells than the header is located
-by a second, single-threaded read, so that its message comes without reading the file
-line by line.
+again as text (its bad cell then found by :func:`first_refused`). Comment lines and blank
+rows are found afterwards (:func:`comment_rows`; the tables re-check a row by the exact
+rules). A row with more cells than the header is located by a second, single-threaded
+read: its message comes without reading the file line by line.
 """
 
 from __future__ import annotations

@@ -29,13 +29,16 @@ from dgeo_graph.io.tables import Table, atomic_writer, id_column, number_column,
 from dgeo_graph.records import InsRecords, PhotoRecords
 from dgeo_graph.units import check_unit, from_rad, to_rad
 
-
 #: largest plausible magnitude of each angle, in half turns (1 = 180 deg)
 _INS_LIMITS = {"roll": 1.0, "pitch": 0.5, "heading": 2.0}
 _HALF_TURN_NAME = {"rad": "pi", "deg": "180", "gon": "200"}
 
 
-_POSITION_KINDS = {("easting", "northing", "height"): "a projected CRS", ("lat", "lon", "height"): "a geographic CRS (EPSG:4979, as dgeo interpolate writes)", ("x", "y", "z"): "ECEF (EPSG:4978)"}
+_POSITION_KINDS = {
+    ("easting", "northing", "height"): "a projected CRS",
+    ("lat", "lon", "height"): "a geographic CRS (EPSG:4979, as dgeo interpolate writes)",
+    ("x", "y", "z"): "ECEF (EPSG:4978)",
+}
 
 
 def _hint_other_positions(table: Table, cols, position_crs) -> None:
@@ -167,8 +170,7 @@ def _check_heights(table: Table, positions: np.ndarray, h: np.ndarray, cols) -> 
         if "height" in cols:
             raise InputError(f"{table.path}: line {table.line(k)}: column 'height': {float(positions[k, 2]):g} m is {limit}")
         raise InputError(
-            f"{table.path}: line {table.line(k)}: position {tuple(float(v) for v in positions[k])} is {float(h[k]):.6g} m "
-            f"from the ellipsoid, {limit}"
+            f"{table.path}: line {table.line(k)}: position {tuple(float(v) for v in positions[k])} is {float(h[k]):.6g} m from the ellipsoid, {limit}"
         )
 
 
@@ -272,10 +274,7 @@ def eo_comment(eo, angle_unit: str) -> bytes:
     positions easting, northing, height as read (DHDN / 3-degree Gauss-Kruger zone 2)``."""
     cols = ", ".join(eo.ins.position_crs.position_columns)
     names = ", ".join(eo.convention.angle_names)
-    text = (
-        f"# angles {names} [{angle_unit}] ({eo.convention.name.upper()}, {eo.frame_name} frame); "
-        f"positions {cols} as read ({eo.ins.position_crs.name})"
-    )
+    text = f"# angles {names} [{angle_unit}] ({eo.convention.name.upper()}, {eo.frame_name} frame); positions {cols} as read ({eo.ins.position_crs.name})"
     return (" ".join(text.split()) + "\n").encode("utf-8")
 
 

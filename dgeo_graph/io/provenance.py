@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 
+
 def file_sha256(path, chunk: int = 1 << 20) -> str:
     """The SHA-256 of a file's bytes (hex)."""
     import hashlib

@@ -137,7 +137,12 @@ def diagnostics_json(result) -> dict:
         "excluded": list(d.excluded),
         "rounds": d.rounds,
         "iterations_total": d.iterations_total,
-        "optimizer": {"name": d.optimizer_name, "message": d.optimizer_message, "initial_error": d.optimizer_initial_error, "final_error": d.optimizer_final_error},
+        "optimizer": {
+            "name": d.optimizer_name,
+            "message": d.optimizer_message,
+            "initial_error": d.optimizer_initial_error,
+            "final_error": d.optimizer_final_error,
+        },
     }
     if d.frame_orthonormality_error > 1e-13:
         out["object_from_nav_orthonormalised"] = {
@@ -227,10 +232,7 @@ def _nonlinear_stats(nl) -> dict:
         "global_test": None if d is None else global_test_json(d.global_test),
         "normalised_residuals": None
         if d is None or d.snooping is None
-        else [
-            {"id": pid, "w_photo": wp, "w_ins": wi}
-            for pid, wp, wi in zip(nl.photo_ids, d.snooping.w_a, d.snooping.w_b)
-        ],
+        else [{"id": pid, "w_photo": wp, "w_ins": wi} for pid, wp, wi in zip(nl.photo_ids, d.snooping.w_a, d.snooping.w_b)],
     }
 
 
@@ -417,8 +419,7 @@ def detection_verdict(detection) -> str:
         )
     elif detection.ambiguous:
         verdict = (
-            f"ambiguous: {_describe_candidate(best)} and {_describe_candidate(runner)} fit equally well on this data "
-            f"({level:.4g} vs {runner_level:.4g} gon)"
+            f"ambiguous: {_describe_candidate(best)} and {_describe_candidate(runner)} fit equally well on this data ({level:.4g} vs {runner_level:.4g} gon)"
         )
         if detection.n_tied > 1:
             verdict += "; the plainest reading with the smallest misalignment is reported first"

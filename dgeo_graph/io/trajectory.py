@@ -356,7 +356,9 @@ def _check_increasing(path, time, lines):
     bad = np.flatnonzero(np.diff(time) <= 0)
     if bad.size:
         k = int(bad[0]) + 1
-        raise InputError(f"{path}: line {lines[k]}: time {seconds_text(time[k])} does not increase (previous {seconds_text(time[k - 1])}); a trajectory must be sorted by time")
+        raise InputError(
+            f"{path}: line {lines[k]}: time {seconds_text(time[k])} does not increase (previous {seconds_text(time[k - 1])}); a trajectory must be sorted by time"
+        )
 
 
 def read_trajectory_csv(path, crs, angle_unit: str = "deg") -> Trajectory:
@@ -444,7 +446,9 @@ def read_trajectory(path, fmt: str | None = None, crs=None, angle_unit: str = "d
     raise InputError(f"unknown trajectory format {fmt!r}; expected sbet or csv")
 
 
-def ins_from_trajectory(trajectory_path, events_path, fmt=None, crs=None, angle_unit: str = "deg", latency: float = 0.0, max_gap: float | None = None) -> InsRecords:
+def ins_from_trajectory(
+    trajectory_path, events_path, fmt=None, crs=None, angle_unit: str = "deg", latency: float = 0.0, max_gap: float | None = None
+) -> InsRecords:
     """Read a trajectory and an events file and interpolate (the ``trajectory`` and ``events`` settings)."""
     traj = read_trajectory(trajectory_path, fmt, crs, angle_unit)
     ids, times = read_events_csv(events_path)

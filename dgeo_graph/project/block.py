@@ -108,8 +108,9 @@ def _photo_index(ins, obs) -> np.ndarray:
     unknown = np.flatnonzero(index < 0)
     if unknown.size:
         k = int(unknown[0])
-        raise DataError(f"{obs.where(k)}: observation in image {obs.image_ids[k]!r}, which the INS data ({ins.source}) do not have",
-                        photo_id=str(obs.image_ids[k]))
+        raise DataError(
+            f"{obs.where(k)}: observation in image {obs.image_ids[k]!r}, which the INS data ({ins.source}) do not have", photo_id=str(obs.image_ids[k])
+        )
     return index
 
 
@@ -122,8 +123,10 @@ def _object_points(points, frame, observed) -> tuple:
     unseen = [k for k, pid in enumerate(points.ids) if str(pid) not in observed]
     control = [points.ids[k] for k in unseen if points.role[k] == "control"]
     if control:
-        raise DataError(f"{points.source}: control point {control[0]!r} is observed in no image of the observations"
-                        + (f" (and {len(control) - 1} more)" if len(control) > 1 else ""))
+        raise DataError(
+            f"{points.source}: control point {control[0]!r} is observed in no image of the observations"
+            + (f" (and {len(control) - 1} more)" if len(control) > 1 else "")
+        )
     warnings = ()
     if unseen:
         warnings = (f"{points.source}: {len(unseen)} check point(s) observed in no image ({', '.join(map(str, points.ids[unseen][:5]))}); not evaluated",)
@@ -140,8 +143,9 @@ def read_block(settings: Settings) -> Block:
     inputs.require(settings, *inputs.ins_keys(settings), "observations", "camera", "crs", "system")
     conv = inputs.convention(settings)
     if conv.object_frame is not None:
-        raise InputError(f"setting 'system' = {conv.name}: the bundle needs a photogrammetric system (bluh, patb, ...), "
-                         "not a yaw/pitch/roll convention", key="system")
+        raise InputError(
+            f"setting 'system' = {conv.name}: the bundle needs a photogrammetric system (bluh, patb, ...), not a yaw/pitch/roll convention", key="system"
+        )
     frame_name, origin = inputs.frame_and_origin(settings, conv)
     ins = inputs.read_ins(settings)
     origin_geodetic = resolve_origin(ins, origin)
@@ -153,8 +157,23 @@ def read_block(settings: Settings) -> Block:
     points, warnings = None, ()
     if settings.points is not None:
         points, warnings = _object_points(read_points(settings.points, ins.position_crs), tangent, set(map(str, obs.point_ids)))
-    return Block(settings, ins, conv, tangent, output_frame, frame_name, origin_geodetic, settings.camera, obs, obs_image,
-                 points, ins_sigma, position_sigma, int(settings.mounting), warnings)
+    return Block(
+        settings,
+        ins,
+        conv,
+        tangent,
+        output_frame,
+        frame_name,
+        origin_geodetic,
+        settings.camera,
+        obs,
+        obs_image,
+        points,
+        ins_sigma,
+        position_sigma,
+        int(settings.mounting),
+        warnings,
+    )
 
 
 def crs_positions(frame, position_crs, xyz) -> np.ndarray:
@@ -172,9 +191,16 @@ def provenance(block: Block) -> dict:
     s, cam = block.settings, block.camera
     lat0, lon0, h0 = block.origin_geodetic
     origin = crs_positions(block.frame, block.ins.position_crs, np.zeros(3))
-    return {"system": block.convention.name, "frame": block.output_frame_name, "adjustment_frame": "tangent",
-            "crs": block.ins.position_crs.crs.to_string(), "origin": [float(v) for v in origin],
-            "origin_geodetic_deg": [float(np.degrees(lat0)), float(np.degrees(lon0)), float(h0)],
-            "mounting_deg": block.mounting, "ins_angle_unit": s.ins_angle_unit, "image_sigma_px": float(s.image_sigma),
-            "camera": {k: getattr(cam, k) for k in ("width", "height", "focal", "cx", "cy", "model", "k1", "k2", "p1", "p2")},
-            "estimate": list(s.estimate)}
+    return {
+        "system": block.convention.name,
+        "frame": block.output_frame_name,
+        "adjustment_frame": "tangent",
+        "crs": block.ins.position_crs.crs.to_string(),
+        "origin": [float(v) for v in origin],
+        "origin_geodetic_deg": [float(np.degrees(lat0)), float(np.degrees(lon0)), float(h0)],
+        "mounting_deg": block.mounting,
+        "ins_angle_unit": s.ins_angle_unit,
+        "image_sigma_px": float(s.image_sigma),
+        "camera": {k: getattr(cam, k) for k in ("width", "height", "focal", "cx", "cy", "model", "k1", "k2", "p1", "p2")},
+        "estimate": list(s.estimate),
+    }

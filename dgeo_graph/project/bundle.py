@@ -30,8 +30,7 @@ from dgeo_graph.project.calibration import (  # noqa: F401 (dgeo convert's helpe
 )
 from dgeo_graph.project.settings import Settings
 
-__all__ = ["Block", "BundleRun", "GeorefRun", "read_block", "read_colmap_block", "bundle_problem", "bundle", "georef",
-           "read_bundle_calibration"]
+__all__ = ["Block", "BundleRun", "GeorefRun", "read_block", "read_colmap_block", "bundle_problem", "bundle", "georef", "read_bundle_calibration"]
 
 #: fewest points a photo of a bundle must see
 MIN_POINTS_PER_PHOTO = 3
@@ -96,17 +95,21 @@ def _points_of(block: Block) -> tuple:
 
 def _check_gauge(block: Block, obs_point, role) -> None:
     if block.position_sigma is None and not np.any(role == "control"):
-        raise DataError("no control points and no GNSS positions: the bundle has no datum; give control points (setting 'points', "
-                        "role control) or position sigmas (setting 'position_sigma', or sigma_<column> columns in the INS file)",
-                        key="position_sigma")
+        raise DataError(
+            "no control points and no GNSS positions: the bundle has no datum; give control points (setting 'points', "
+            "role control) or position sigmas (setting 'position_sigma', or sigma_<column> columns in the INS file)",
+            key="position_sigma",
+        )
     used = role[obs_point] != "check"  # check points never enter the adjustment
     counts = np.bincount(block.obs_image[used], minlength=len(block.ins))
     few = np.flatnonzero(counts < MIN_POINTS_PER_PHOTO)
     if few.size:
         k = int(few[0])
-        raise DataError(f"photo {block.ins.ids[k]!r} sees {counts[k]} tie or control point(s) in {block.observations.source}; "
-                        f"a photo of the bundle needs at least {MIN_POINTS_PER_PHOTO} (check points do not count)",
-                        photo_id=str(block.ins.ids[k]))
+        raise DataError(
+            f"photo {block.ins.ids[k]!r} sees {counts[k]} tie or control point(s) in {block.observations.source}; "
+            f"a photo of the bundle needs at least {MIN_POINTS_PER_PHOTO} (check points do not count)",
+            photo_id=str(block.ins.ids[k]),
+        )
 
 
 def bundle_problem(block: Block):
@@ -122,15 +125,32 @@ def bundle_problem(block: Block):
     e0 = np.zeros(3) if s.misalignment is None else np.asarray(to_rad(s.misalignment, s.misalignment_unit), float)
     l0 = np.zeros(3) if s.lever_arm is None else np.asarray(s.lever_arm, float)
     return BundleProblem(
-        photo_ids=tuple(str(i) for i in ins.ids), convention=block.convention, mounting_deg=block.mounting, camera=block.camera,
-        frame=frame, reference_object=frame.object_coordinates(ins.lat, ins.lon, ins.height),
-        roll=np.asarray(ins.roll, float), pitch=np.asarray(ins.pitch, float), heading=np.asarray(ins.heading, float),
+        photo_ids=tuple(str(i) for i in ins.ids),
+        convention=block.convention,
+        mounting_deg=block.mounting,
+        camera=block.camera,
+        frame=frame,
+        reference_object=frame.object_coordinates(ins.lat, ins.lon, ins.height),
+        roll=np.asarray(ins.roll, float),
+        pitch=np.asarray(ins.pitch, float),
+        heading=np.asarray(ins.heading, float),
         object_from_nav=frame.object_from_nav(ins.lat, ins.lon),
         ins_angle_cov=np.einsum("ni,ij->nij", block.ins_sigma**2, np.eye(3)),
         position_cov=None if block.position_sigma is None else np.einsum("ni,ij->nij", block.position_sigma**2, np.eye(3)),
-        obs_image=block.obs_image, obs_point=obs_point, pixels=obs.pixels, pixel_sigma=sigma, point_ids=point_ids,
-        point_role=role, point_object=xyz, point_cov=cov, misalignment=e0, lever_arm=l0, estimate=frozenset(s.estimate),
-        robust=s.robust, robust_threshold=s.robust_threshold, settings=provenance(block),
+        obs_image=block.obs_image,
+        obs_point=obs_point,
+        pixels=obs.pixels,
+        pixel_sigma=sigma,
+        point_ids=point_ids,
+        point_role=role,
+        point_object=xyz,
+        point_cov=cov,
+        misalignment=e0,
+        lever_arm=l0,
+        estimate=frozenset(s.estimate),
+        robust=s.robust,
+        robust_threshold=s.robust_threshold,
+        settings=provenance(block),
     )
 
 
@@ -187,8 +207,9 @@ def read_colmap_block(settings: Settings) -> tuple:
     cm.check_settings(settings.observations, settings.camera, settings.colmap_out)
     conv = inputs.convention(settings)
     if conv.object_frame is not None:
-        raise InputError(f"setting 'system' = {conv.name}: the bundle needs a photogrammetric system (bluh, patb, ...), "
-                         "not a yaw/pitch/roll convention", key="system")
+        raise InputError(
+            f"setting 'system' = {conv.name}: the bundle needs a photogrammetric system (bluh, patb, ...), not a yaw/pitch/roll convention", key="system"
+        )
     model = cm.read_colmap_model(settings.colmap)
     frame_name, origin = inputs.frame_and_origin(settings, conv)
     all_ins = inputs.read_ins(settings)
@@ -208,16 +229,32 @@ def read_colmap_block(settings: Settings) -> tuple:
     origin_geodetic = resolve_origin(ins, origin)
     tangent = TangentFrame(*origin_geodetic, ins.position_crs.ellipsoid)
     lever = np.zeros(3) if settings.lever_arm is None else np.asarray(settings.lever_arm, float)
-    centres = tangent.object_coordinates(ins.lat, ins.lon, ins.height) + tangent.object_from_nav(ins.lat, ins.lon) @ nav_from_body(
-        ins.roll, ins.pitch, ins.heading) @ lever
+    centres = (
+        tangent.object_coordinates(ins.lat, ins.lon, ins.height)
+        + tangent.object_from_nav(ins.lat, ins.lon) @ nav_from_body(ins.roll, ins.pitch, ins.heading) @ lever
+    )
     colmap = cm.ColmapBlock.fit(model, index, centres)
     points = None
     if settings.points is not None:
         points, more = _object_points(read_points(settings.points, ins.position_crs), tangent, set(map(str, obs.point_ids)))
         warnings += more
-    block = Block(settings, ins, conv, tangent, make_object_frame(frame_name, ins.position_crs, origin_geodetic), frame_name,
-                  origin_geodetic, model.camera, obs, colmap.obs_image, points, ins_sigma, position_sigma, int(settings.mounting),
-                  warnings)
+    block = Block(
+        settings,
+        ins,
+        conv,
+        tangent,
+        make_object_frame(frame_name, ins.position_crs, origin_geodetic),
+        frame_name,
+        origin_geodetic,
+        model.camera,
+        obs,
+        colmap.obs_image,
+        points,
+        ins_sigma,
+        position_sigma,
+        int(settings.mounting),
+        warnings,
+    )
     return block, colmap
 
 
@@ -227,8 +264,7 @@ def provenance_json(settings: Settings) -> dict:
     from dgeo_graph.io.provenance import input_files_json, software_json
 
     keys = ("ins", "observations", "points", "calibration", "trajectory", "events", "truth")
-    return {"inputs": input_files_json([(k, getattr(settings, k)) for k in keys] + [("project", settings.project)]),
-            "software": software_json()}
+    return {"inputs": input_files_json([(k, getattr(settings, k)) for k in keys] + [("project", settings.project)]), "software": software_json()}
 
 
 def bundle_diagnostics(block: Block, problem, adjustment) -> dict:
@@ -256,10 +292,10 @@ def bundle_diagnostics(block: Block, problem, adjustment) -> dict:
     pid = np.asarray(problem.point_ids, dtype=object)[problem.obs_point]
     used = np.flatnonzero((role != "check") & ~np.isin(pid.astype(str), list(dropped)))
     ids = [(problem.photo_ids[problem.obs_image[k]], str(pid[k])) for k in used]
-    robust = None if s.robust is None else {"kernel": s.robust, "threshold": s.robust_threshold,
-                                            "applied_to": "norm of each image observation's whitened 2-vector"}
-    return {"sigmas": sigmas, "robust": robust, "blunder_threshold": s.blunder_threshold or BAARDA_THRESHOLD,
-            "observation_ids": ids}
+    robust = (
+        None if s.robust is None else {"kernel": s.robust, "threshold": s.robust_threshold, "applied_to": "norm of each image observation's whitened 2-vector"}
+    )
+    return {"sigmas": sigmas, "robust": robust, "blunder_threshold": s.blunder_threshold or BAARDA_THRESHOLD, "observation_ids": ids}
 
 
 def output_image_from_object(block: Block, image_from_tangent, lat, lon):
@@ -287,8 +323,19 @@ def adjusted_eo(block: Block, adjustment):
     chain = ins_exterior_orientation(ins, block.frame, conv, adjustment.misalignment, adjustment.lever_arm, block.mounting)
     ins_angles = np.stack(conv.angles(output_image_from_object(block, chain.image_from_object, ins.lat, ins.lon)), axis=-1)
     unit = inputs.photo_angle_unit(block.settings, conv)
-    return AdjustedEO(tuple(str(i) for i in ins.ids), centres, refs, angles, wrap(angles - ins_angles), pcrs.position_columns,
-                      tuple(conv.angle_names), block.output_frame_name, unit, conv.name, pcrs.name)
+    return AdjustedEO(
+        tuple(str(i) for i in ins.ids),
+        centres,
+        refs,
+        angles,
+        wrap(angles - ins_angles),
+        pcrs.position_columns,
+        tuple(conv.angle_names),
+        block.output_frame_name,
+        unit,
+        conv.name,
+        pcrs.name,
+    )
 
 
 # --------------------------------------------------------------------------------------
@@ -317,8 +364,7 @@ def georef(settings: Settings) -> GeorefRun:
     names, pidx = np.unique(obs.point_ids.astype(str), return_inverse=True)
     sigma = obs.sigma if obs.sigma is not None else np.full((len(obs), 2), float(settings.image_sigma))
     rot, trans = eo.cam_from_world()
-    inter = intersect(block.obs_image, pidx.ravel(), obs.pixels, rot, trans, block.camera, sigma_px=sigma,
-                      point_ids=names.astype(object))
+    inter = intersect(block.obs_image, pidx.ravel(), obs.pixels, rot, trans, block.camera, sigma_px=sigma, point_ids=names.astype(object))
     stats = predicted = None
     check = _check_selection(block, inter)
     if check is not None:
@@ -329,22 +375,34 @@ def georef(settings: Settings) -> GeorefRun:
         if block.position_sigma is None:
             warnings.append("no position sigmas (setting 'position_sigma' or the INS file's sigma columns): no predicted RMSE")
         else:
-            predicted = predicted_rmse(inter, eo, attitude_sigma=block.ins_sigma, position_sigma=block.position_sigma,
-                                       calibration_covariance=cal.covariance, reference_sigma=ref_sigma, points=ids)
+            predicted = predicted_rmse(
+                inter,
+                eo,
+                attitude_sigma=block.ins_sigma,
+                position_sigma=block.position_sigma,
+                calibration_covariance=cal.covariance,
+                reference_sigma=ref_sigma,
+                points=ids,
+            )
     else:
         warnings.append("no check point was intersected (role check, seen in >= 2 photos): no accuracy statistics")
-    counts = {"n_photos": len(block.ins), "n_observations": len(obs), "points": len(inter), "dropped": len(inter.dropped_ids),
-              "dropped_ids": [str(i) for i in inter.dropped_ids[:100]]}
+    counts = {
+        "n_photos": len(block.ins),
+        "n_observations": len(obs),
+        "points": len(inter),
+        "dropped": len(inter.dropped_ids),
+        "dropped_ids": [str(i) for i in inter.dropped_ids[:100]],
+    }
     report = bundle_results.georef_json(cal.as_dict(), counts, stats, predicted, provenance(block), warnings)
     report.update(provenance_json(settings))
     write_json_atomic(outs["output"], report)
     if "points_out" in outs:
         positions = crs_positions(block.frame, block.ins.position_crs, inter.xyz)
         sig = np.sqrt(np.einsum("pii->pi", inter.covariance))
-        bundle_results.write_points_table(outs["points_out"], inter.point_ids, positions, block.ins.position_crs.position_columns,
-                                          inter.rays, sig)
-    return GeorefRun(settings, block, eo, inter, stats, predicted, report, outs["output"], outs.get("points_out"),
-                     bundle_results.georef_summary(report), tuple(warnings))
+        bundle_results.write_points_table(outs["points_out"], inter.point_ids, positions, block.ins.position_crs.position_columns, inter.rays, sig)
+    return GeorefRun(
+        settings, block, eo, inter, stats, predicted, report, outs["output"], outs.get("points_out"), bundle_results.georef_summary(report), tuple(warnings)
+    )
 
 
 def _check_selection(block: Block, inter):
@@ -367,8 +425,9 @@ def _check_calibration(block: Block, cal) -> list:
     for key, ours in (("system", block.convention.name), ("mounting_deg", block.mounting)):
         if key in s and s[key] is not None and s[key] != ours:
             name = "system" if key == "system" else "mounting"
-            raise InputError(f"{block.settings.calibration}: the calibration is for {key.split('_')[0]} {s[key]!r}, this block's "
-                             f"setting {name!r} is {ours!r}", key=name)
+            raise InputError(
+                f"{block.settings.calibration}: the calibration is for {key.split('_')[0]} {s[key]!r}, this block's setting {name!r} is {ours!r}", key=name
+            )
     if cal.model != "exact":
         return [f"{block.settings.calibration}: a {cal.model} misalignment, applied as the exact rotation (difference O(|e|^2))"]
     return []
@@ -395,6 +454,7 @@ def demo(folder: str) -> tuple:
     lab, aerial = demo_projects()
     calibration = os.path.join(folder, "BUNDLE.json")
     run_b = bundle(settings_for(lab, "bundle", output=calibration, eo=os.path.join(folder, "EO.csv")))
-    run_g = georef(settings_for(aerial, "georef", calibration=calibration, output=os.path.join(folder, "GEOREF.json"),
-                                points_out=os.path.join(folder, "POINTS_DG.csv")))
+    run_g = georef(
+        settings_for(aerial, "georef", calibration=calibration, output=os.path.join(folder, "GEOREF.json"), points_out=os.path.join(folder, "POINTS_DG.csv"))
+    )
     return run_b, run_g

@@ -14,8 +14,7 @@ from dgeo_graph.errors import InputError
 from dgeo_graph.project import inputs
 from dgeo_graph.project.settings import Settings
 
-__all__ = ["Calibration", "read_bundle_calibration", "convert_lever_arm_and_mounting", "mounted_eo", "eo_at_projection_centres",
-           "write_centres_eo_csv"]
+__all__ = ["Calibration", "read_bundle_calibration", "convert_lever_arm_and_mounting", "mounted_eo", "eo_at_projection_centres", "write_centres_eo_csv"]
 
 
 @dataclass(frozen=True)
@@ -33,8 +32,13 @@ class Calibration:
     raw_keys: frozenset = frozenset()
 
     def as_dict(self) -> dict:
-        return {"file": self.path, "misalignment_deg": np.degrees(self.misalignment), "misalignment_model": self.model,
-                "lever_arm_m": self.lever_arm, "covariance_used": self.covariance is not None}
+        return {
+            "file": self.path,
+            "misalignment_deg": np.degrees(self.misalignment),
+            "misalignment_model": self.model,
+            "lever_arm_m": self.lever_arm,
+            "covariance_used": self.covariance is not None,
+        }
 
 
 def read_bundle_calibration(path: str) -> Calibration:
@@ -76,14 +80,12 @@ def convert_lever_arm_and_mounting(settings: Settings) -> tuple:
     cal = read_bundle_calibration(settings.calibration)
     if "lever_arm_m" in cal.raw_keys:
         if lever is not None:
-            raise InputError(f"give either setting 'lever_arm' or setting 'calibration' ({settings.calibration} has a lever arm), not both",
-                             key="lever_arm")
+            raise InputError(f"give either setting 'lever_arm' or setting 'calibration' ({settings.calibration} has a lever arm), not both", key="lever_arm")
         lever = cal.lever_arm
     own = cal.settings.get("mounting_deg")
     if own is not None:
         if "mounting" in settings.given and int(own) != mounting:
-            raise InputError(f"{settings.calibration}: the calibration is for mounting {own}, setting 'mounting' is {mounting}",
-                             key="mounting")
+            raise InputError(f"{settings.calibration}: the calibration is for mounting {own}, setting 'mounting' is {mounting}", key="mounting")
         mounting = int(own)
     return (None if lever is None else np.asarray(lever, float)), mounting
 
@@ -109,18 +111,26 @@ def eo_at_projection_centres(eo, lever_arm):
 
     ins = eo.ins
     pcrs = ins.position_crs
-    lat, lon, h = apply_lever_arm(ins.lat, ins.lon, ins.height, nav_from_body(ins.roll, ins.pitch, ins.heading), lever_arm,
-                                  pcrs.ellipsoid)
+    lat, lon, h = apply_lever_arm(ins.lat, ins.lon, ins.height, nav_from_body(ins.roll, ins.pitch, ins.heading), lever_arm, pcrs.ellipsoid)
     positions = np.stack(pcrs.positions_from_geodetic(lat, lon, h), axis=-1)
-    return dataclasses.replace(eo, ins=dataclasses.replace(ins, lat=np.asarray(lat), lon=np.asarray(lon), height=np.asarray(h),
-                                                           positions=positions))
+    return dataclasses.replace(eo, ins=dataclasses.replace(ins, lat=np.asarray(lat), lon=np.asarray(lon), height=np.asarray(h), positions=positions))
 
 
 def write_centres_eo_csv(path, eo, angle_unit: str, lever_arm) -> None:
     """The EO CSV of ``dgeo convert`` whose positions are projection centres (one comment line says so)."""
     from dgeo_graph.io.bundle_results import AdjustedEO, write_eo_table
 
-    adj = AdjustedEO(tuple(eo.ids), np.asarray(eo.ins.positions, float), np.asarray(eo.ins.positions, float), eo.angles,
-                     np.zeros_like(eo.angles), eo.ins.position_crs.position_columns, tuple(eo.convention.angle_names),
-                     eo.frame_name, angle_unit, eo.convention.name, eo.ins.position_crs.name)
+    adj = AdjustedEO(
+        tuple(eo.ids),
+        np.asarray(eo.ins.positions, float),
+        np.asarray(eo.ins.positions, float),
+        eo.angles,
+        np.zeros_like(eo.angles),
+        eo.ins.position_crs.position_columns,
+        tuple(eo.convention.angle_names),
+        eo.frame_name,
+        angle_unit,
+        eo.convention.name,
+        eo.ins.position_crs.name,
+    )
     write_eo_table(path, adj, lever_arm=lever_arm)

@@ -7,8 +7,8 @@ import numpy as np
 
 from dgeo_graph.estimate.detect import PLAUSIBLE_NOISE_GON, AngleTable, detect
 from dgeo_graph.io.files import read_ins_csv, read_photo_csv
-from dgeo_graph.io.tables import read_table
 from dgeo_graph.io.results import detection_json
+from dgeo_graph.io.tables import read_table
 from dgeo_graph.units import from_rad, to_rad
 
 

@@ -174,7 +174,10 @@ def ins_from_settings(settings: Settings):
 
     for key in ("trajectory", "events"):
         if getattr(settings, key) is None:
-            raise InputError(f"missing setting {key!r}: give setting {key!r} (or {key!r} in the project file); setting 'trajectory' and setting 'events' go together", key=key)
+            raise InputError(
+                f"missing setting {key!r}: give setting {key!r} (or {key!r} in the project file); setting 'trajectory' and setting 'events' go together",
+                key=key,
+            )
     crs = position_crs_from_user(settings.crs) if settings.crs else None
     fmt = trajectory_kind(settings)
     if fmt == "sbet" and ("ins_angle_unit" in settings.given or settings.ins_angle_unit != "deg"):
@@ -219,7 +222,9 @@ def reproject_ins(ins, position_crs):
             key="crs",
         )
     if position_crs.has_vertical:
-        raise InputError(f"setting 'crs' = {position_crs.name}: gravity-related heights are not produced from a trajectory; give a CRS with ellipsoidal heights", key="crs")
+        raise InputError(
+            f"setting 'crs' = {position_crs.name}: gravity-related heights are not produced from a trajectory; give a CRS with ellipsoidal heights", key="crs"
+        )
     p = np.stack(position_crs.positions_from_geodetic(ins.lat, ins.lon, ins.height), axis=-1)
     from dgeo_graph.errors import GeodesyError
     from dgeo_graph.geometry.crs import check_area_of_use

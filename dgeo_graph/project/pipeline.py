@@ -130,7 +130,9 @@ def nonlinear_options(settings: Settings):
     for key, unit in (("ins_sigma", settings.ins_sigma_unit), ("photo_sigma", settings.photo_sigma_unit)):
         value = getattr(settings, key)
         if value is not None and not all(v > 0 for v in value):
-            raise InputError(f"setting {key!r} ({key!r} in a project file): standard deviations must be > 0, got {','.join(f'{v:g}' for v in value)} {unit}", key=key)
+            raise InputError(
+                f"setting {key!r} ({key!r} in a project file): standard deviations must be > 0, got {','.join(f'{v:g}' for v in value)} {unit}", key=key
+            )
     for key in ("robust_threshold", "blunder_threshold"):
         value = getattr(settings, key)
         if value is not None and not value > 0:
@@ -314,8 +316,7 @@ def compare(settings: Settings, callback=None) -> ComparisonRun:
     """The linear and the nonlinear calibration side by side (with the truth of a simulated
     project when ``settings.truth`` is set); COMPARE.json written when ``settings.output`` is."""
     from dgeo_graph.estimate.compare import compare as compare_methods
-    from dgeo_graph.io.results import comparison_json, comparison_table
-    from dgeo_graph.io.results import write_json_atomic
+    from dgeo_graph.io.results import comparison_json, comparison_table, write_json_atomic
 
     out = inputs.check_output(settings, required=False)
     problem = problem_from_settings(settings)
@@ -365,7 +366,6 @@ def demo() -> tuple:
     return problem, true_e, [(r, from_rad(r.misalignment, "deg") - true_e) for r in results]
 
 
-
 # --------------------------------------------------------------------------------------
 # interpolate, detect
 # --------------------------------------------------------------------------------------
@@ -398,7 +398,10 @@ def interpolate(trajectory: str, events: str, output: str, *, fmt=None, crs=None
                 key="crs",
             )
         if ins_angle_unit is not None:
-            raise InputError(f"setting 'ins_angle_unit' = {ins_angle_unit}: applies to CSV trajectories only; the angles of the SBET {trajectory} are radians by definition", key="ins_angle_unit")
+            raise InputError(
+                f"setting 'ins_angle_unit' = {ins_angle_unit}: applies to CSV trajectories only; the angles of the SBET {trajectory} are radians by definition",
+                key="ins_angle_unit",
+            )
     position_crs = position_crs_from_user(crs) if crs else None
     ins = ins_from_trajectory(trajectory, events, kind, position_crs, ins_angle_unit or "deg", latency or 0.0, max_gap)
     write_ins_csv(output, ins)

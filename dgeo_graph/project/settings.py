@@ -28,11 +28,10 @@ import math
 import os
 from dataclasses import dataclass
 
-from dgeo_graph.geometry.frames import OBJECT_FRAMES
 from dgeo_graph.errors import InputError
-
-from dgeo_graph.factors import ROBUST_KERNELS
 from dgeo_graph.estimate.statistics import SNOOPING_LEVELS
+from dgeo_graph.factors import ROBUST_KERNELS
+from dgeo_graph.geometry.frames import OBJECT_FRAMES
 from dgeo_graph.georef.camera import CAMERA_MODELS, MOUNTINGS_DEG
 from dgeo_graph.georef.misalignment import MISALIGNMENT_MODELS
 from dgeo_graph.units import ANGLE_UNITS
@@ -187,7 +186,9 @@ def _check(where: str, key: str, value, *, base_dir: str | None = None):
         try:
             datetime.datetime.fromisoformat(text)
         except (TypeError, ValueError):
-            raise InputError(f"{where}: key {key!r} must be an ISO 8601 date or date-time (2001-06-14, 2001-06-14T10:30:00+00:00), got {value!r}", key=key) from None
+            raise InputError(
+                f"{where}: key {key!r} must be an ISO 8601 date or date-time (2001-06-14, 2001-06-14T10:30:00+00:00), got {value!r}", key=key
+            ) from None
         return text
     if kind == "positive":
         if isinstance(value, bool) or not isinstance(value, (int, float)) or not (math.isfinite(value) and value > 0):
@@ -260,8 +261,17 @@ def camera_of(where: str, value):
 
 
 _COMMON = ("crs", "system", "frame", "origin", "ins_angle_unit", "ins_system", "photo_angle_unit", "output")
-NONLINEAR_KEYS = ("ins_sigma", "ins_sigma_unit", "photo_sigma", "photo_sigma_unit", "robust", "robust_threshold", "exclude_blunders", "blunder_threshold",
-                  "snooping_level")
+NONLINEAR_KEYS = (
+    "ins_sigma",
+    "ins_sigma_unit",
+    "photo_sigma",
+    "photo_sigma_unit",
+    "robust",
+    "robust_threshold",
+    "exclude_blunders",
+    "blunder_threshold",
+    "snooping_level",
+)
 _TRAJECTORY = ("trajectory", "events", "format", "latency", "max_gap")
 _IMAGES = ("ins", "observations", "points", "camera", "image_sigma", "ins_sigma", "ins_sigma_unit", "position_sigma", "mounting")
 
@@ -270,8 +280,22 @@ COMMAND_KEYS = {
     "calibrate": ("ins", "photo", "method", *_COMMON, *NONLINEAR_KEYS, *_TRAJECTORY),
     "convert": ("ins", "misalignment", "misalignment_unit", "misalignment_model", "calibration", *_COMMON, *_TRAJECTORY, "to"),
     "compare": ("ins", "photo", "truth", *_COMMON, *NONLINEAR_KEYS),
-    "bundle": (*_IMAGES, *_COMMON, *_TRAJECTORY, "lever_arm", "misalignment", "misalignment_unit", "estimate", "eo", "robust",
-               "robust_threshold", "blunder_threshold", "colmap", "colmap_out", "require_all_ins"),
+    "bundle": (
+        *_IMAGES,
+        *_COMMON,
+        *_TRAJECTORY,
+        "lever_arm",
+        "misalignment",
+        "misalignment_unit",
+        "estimate",
+        "eo",
+        "robust",
+        "robust_threshold",
+        "blunder_threshold",
+        "colmap",
+        "colmap_out",
+        "require_all_ins",
+    ),
     "georef": (*_IMAGES, *_COMMON, *_TRAJECTORY, "calibration", "points_out"),
 }
 COMMAND_KEYS["convert"] += ("lever_arm", "mounting")

@@ -156,7 +156,9 @@ def bundle_report(payload: dict, source: str, kind: str) -> Report:
     section = _bundle_section(payload)
     missing = [m for m in base.missing if not m.startswith("photo positions")]
     if section.residual_vectors is None:
-        missing.append("reprojection residuals: observations.residuals [{image_id, point_id, x_px, y_px, dx_px, dy_px}] for the residual vectors on the image format")
+        missing.append(
+            "reprojection residuals: observations.residuals [{image_id, point_id, x_px, y_px, dx_px, dy_px}] for the residual vectors on the image format"
+        )
     missing += _check_point_missing(section.check_points)
     n = base.estimates[0].n_photos
     title = f"Integrated bundle: {n} photos, misalignment and lever arm"
@@ -167,15 +169,27 @@ def georef_report(payload: dict, source: str) -> Report:
     """The :class:`Report` of a GEOREF.json dict: the calibration applied, the intersection
     and the check points against the error budget."""
     cal = payload.get("calibration") if isinstance(payload.get("calibration"), dict) else {}
-    applied = [("calibration file", text_of(cal.get("file"))), ("misalignment [deg]", text_of(cal.get("misalignment_deg"))),
-               ("misalignment model", text_of(cal.get("misalignment_model"))), ("lever arm [m]", text_of(cal.get("lever_arm_m"))),
-               ("its covariance in the error budget", text_of(cal.get("covariance_used")))]
+    applied = [
+        ("calibration file", text_of(cal.get("file"))),
+        ("misalignment [deg]", text_of(cal.get("misalignment_deg"))),
+        ("misalignment model", text_of(cal.get("misalignment_model"))),
+        ("lever arm [m]", text_of(cal.get("lever_arm_m"))),
+        ("its covariance in the error budget", text_of(cal.get("covariance_used"))),
+    ]
     inter = payload.get("intersection") if isinstance(payload.get("intersection"), dict) else {}
-    counts = [("photos", text_of(inter.get("n_photos"))), ("image observations", text_of(inter.get("n_observations"))),
-              ("points intersected", text_of(inter.get("points"))), ("points with fewer than 2 usable rays", text_of(inter.get("dropped")))]
-    section = BundleSection(kind="georef", calibration_applied=tuple(applied), intersection=tuple(counts),
-                            check_points=check_points_of(payload.get("check_points")),
-                            camera=(payload.get("settings") or {}).get("camera") if isinstance(payload.get("settings"), dict) else None)
+    counts = [
+        ("photos", text_of(inter.get("n_photos"))),
+        ("image observations", text_of(inter.get("n_observations"))),
+        ("points intersected", text_of(inter.get("points"))),
+        ("points with fewer than 2 usable rays", text_of(inter.get("dropped"))),
+    ]
+    section = BundleSection(
+        kind="georef",
+        calibration_applied=tuple(applied),
+        intersection=tuple(counts),
+        check_points=check_points_of(payload.get("check_points")),
+        camera=(payload.get("settings") or {}).get("camera") if isinstance(payload.get("settings"), dict) else None,
+    )
     provenance = provenance_of(payload)
     missing = missing_provenance(payload, provenance) + _check_point_missing(section.check_points)
     notes = [f"warning: {w}" for w in payload.get("warnings") or () if isinstance(w, str)]
@@ -195,6 +209,7 @@ def georef_report(payload: dict, source: str) -> Report:
 
 def asprs_rows(cp: CheckPoints) -> list:
     """(label, tested, predicted, 99 % band) rows of the ASPRS-style accuracy table [m]."""
+
     def band(k):
         if cp.band_low_m is None or cp.band_high_m is None:
             return None
@@ -217,16 +232,30 @@ def markdown_lines(section: BundleSection) -> list:
     lines = []
     if section.lever_arm_m:
         std = section.lever_arm_std_m or (None,) * 3
-        lines += ["## Lever arm", ""] + table(["component", "l [m]", "σ [m]"], [[f"l_{a}", num(v, "{:+.4f}"), num(s, "{:.4f}")] for a, v, s in zip("xyz", section.lever_arm_m, std)])
+        lines += ["## Lever arm", ""] + table(
+            ["component", "l [m]", "σ [m]"], [[f"l_{a}", num(v, "{:+.4f}"), num(s, "{:.4f}")] for a, v, s in zip("xyz", section.lever_arm_m, std)]
+        )
     if section.observations:
-        lines += ["## Image observations", "", f"- reprojection RMS: {num(section.reprojection_rms_px, '{:.3f}')} px (image σ {num(section.image_sigma_px, '{:.3g}')} px)"]
+        lines += [
+            "## Image observations",
+            "",
+            f"- reprojection RMS: {num(section.reprojection_rms_px, '{:.3f}')} px (image σ {num(section.image_sigma_px, '{:.3g}')} px)",
+        ]
         lines += [f"- {escape(k)}: {escape(v)}" for k, v in section.observations] + [""]
     for title, rows in (("Calibration applied", section.calibration_applied), ("Intersection", section.intersection)):
         if rows:
             lines += [f"## {title}", ""] + [f"- {escape(k)}: {escape(v)}" for k, v in rows] + [""]
     cp = section.check_points
     if cp is not None:
-        body = [[label, num(t, "{:.3f}"), num(p, "{:.3f}"), "–" if b is None else f"{num(b[0], '{:.3f}')} – {num(b[1], '{:.3f}')}"] for label, t, p, b in asprs_rows(cp)]
-        lines += ["## Check points (ASPRS Edition 2)", "", f"{cp.n} check points" + (f" (the standard asks for at least {ASPRS_MIN_CHECK_POINTS})" if cp.n < ASPRS_MIN_CHECK_POINTS else "") + ":", ""]
+        body = [
+            [label, num(t, "{:.3f}"), num(p, "{:.3f}"), "–" if b is None else f"{num(b[0], '{:.3f}')} – {num(b[1], '{:.3f}')}"]
+            for label, t, p, b in asprs_rows(cp)
+        ]
+        lines += [
+            "## Check points (ASPRS Edition 2)",
+            "",
+            f"{cp.n} check points" + (f" (the standard asks for at least {ASPRS_MIN_CHECK_POINTS})" if cp.n < ASPRS_MIN_CHECK_POINTS else "") + ":",
+            "",
+        ]
         lines += table(["statistic", "tested [m]", "predicted [m]", "99 % band [m]"], body)
     return lines

@@ -65,7 +65,9 @@ def global_test_of(d: dict) -> GlobalTestView | None:
     interval = _floats(test.get("interval"), 2) or (float("nan"), float("nan"))
     redundancy = d.get("redundancy") if isinstance(d.get("redundancy"), int) else None
     passed = test.get("passed") if isinstance(test.get("passed"), bool) else None
-    return GlobalTestView(_number(test.get("s0_squared")), _number(test.get("alpha")), interval, passed, str(test.get("verdict", "")), _number(d.get("chi2")), redundancy)
+    return GlobalTestView(
+        _number(test.get("s0_squared")), _number(test.get("alpha")), interval, passed, str(test.get("verdict", "")), _number(d.get("chi2")), redundancy
+    )
 
 
 def _per_photo(rows, ids: tuple, key: str) -> np.ndarray | None:
@@ -191,7 +193,9 @@ def comparison_report(payload: dict, source: str) -> Report:
     notes += [str(payload[k]) for k in ("difference_explained", "difference_expected_std_note") if payload.get(k)]
     blunders = nl.get("blunders") or []
     excluded = nl.get("excluded") or []
-    notes.append("nonlinear blunders: " + (", ".join(str(b) for b in blunders) or "none") + (f"; excluded: {', '.join(str(b) for b in excluded)}" if excluded else ""))
+    notes.append(
+        "nonlinear blunders: " + (", ".join(str(b) for b in blunders) or "none") + (f"; excluded: {', '.join(str(b) for b in excluded)}" if excluded else "")
+    )
     missing = missing_provenance(payload, provenance)
     missing.append("per-photo residuals: linear.photos and nonlinear.photos ({id, residual_gon}, as in RESULT.json) for the residual plots")
     return Report(

@@ -254,7 +254,9 @@ def _input_files(payload: dict, settings: dict) -> tuple:
         for item in listed:
             if isinstance(item, dict) and item.get("path") is not None:
                 size = item.get("bytes", item.get("size"))
-                out.append(InputFile(str(item.get("role", item.get("key", "input"))), str(item["path"]), item.get("sha256"), size if isinstance(size, int) else None))
+                out.append(
+                    InputFile(str(item.get("role", item.get("key", "input"))), str(item["path"]), item.get("sha256"), size if isinstance(size, int) else None)
+                )
         return tuple(out)
     out = []
     for key, value in settings.items():

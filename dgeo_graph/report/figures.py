@@ -114,7 +114,16 @@ def normalised_per_photo(res) -> Plot | None:
             ax.vlines(x, 0, w_photo, color="#1f77b4", lw=1.2, alpha=0.7)
         ax.plot(x, w_photo, ".", color="#1f77b4", ms=2 if dense else 7, alpha=0.6 if dense else 1, label="photo angles")
         if w_ins is not None:
-            ax.plot(x, w_ins, "." if dense else "s", mfc="none" if not dense else None, color="#ff7f0e", ms=2 if dense else 4, alpha=0.6 if dense else 1, label="INS angles")
+            ax.plot(
+                x,
+                w_ins,
+                "." if dense else "s",
+                mfc="none" if not dense else None,
+                color="#ff7f0e",
+                ms=2 if dense else 4,
+                alpha=0.6 if dense else 1,
+                label="INS angles",
+            )
         if blunder.any():
             ax.plot(x[blunder], w_photo[blunder], "X", color=BLUNDER, ms=9, label="blunder")
         if res.blunder_threshold:
@@ -151,7 +160,9 @@ def histograms(res) -> Plot | None:
             ax.set_xlabel(f"w {res.angle_names[k]}" if normalised else f"δ{res.angle_names[k]} [gon]")
         axes[0].set_ylabel("density")
         fig.suptitle("Normalised residuals against the standard normal" if normalised else "Residuals against a normal curve with their RMS")
-    caption = "Expected under the stochastic model: N(0, 1)." if normalised else "No normalised residuals in the file: the curve has the residuals' own RMS as its σ."
+    caption = (
+        "Expected under the stochastic model: N(0, 1)." if normalised else "No normalised residuals in the file: the curve has the residuals' own RMS as its σ."
+    )
     return to_plot(fig, "histograms", "Residual histograms", caption)
 
 
@@ -225,7 +236,13 @@ def comparison_estimates(estimates, truth_deg=None) -> Plot | None:
 def report_plots(report) -> tuple:
     """Every plot the report's data allows, in page order."""
     res = report.residuals
-    plots = [comparison_estimates(report.estimates, report.truth_deg) if report.kind == "comparison" else None, residuals_over_flight(res), normalised_per_photo(res), histograms(res), plan_view(res)]
+    plots = [
+        comparison_estimates(report.estimates, report.truth_deg) if report.kind == "comparison" else None,
+        residuals_over_flight(res),
+        normalised_per_photo(res),
+        histograms(res),
+        plan_view(res),
+    ]
     if report.batch is not None:
         from dgeo_graph.report.batch_figures import stability_plot
 

@@ -113,7 +113,10 @@ def _provenance_lines(report) -> list:
     prov = report.provenance
     lines = ["## Inputs and provenance", ""]
     if prov.files:
-        lines += table(["role", "path", "SHA-256", "bytes"], [[escape(f.role), code(f.path, True), code(f.sha256, True) if f.sha256 else "not recorded", "" if f.size is None else f.size] for f in prov.files])
+        lines += table(
+            ["role", "path", "SHA-256", "bytes"],
+            [[escape(f.role), code(f.path, True), code(f.sha256, True) if f.sha256 else "not recorded", "" if f.size is None else f.size] for f in prov.files],
+        )
     lines += [f"- {escape(label)}: {escape(value)}" for label, value in prov.settings]
     if prov.software:
         lines.append("- software of the run: " + ", ".join(f"{escape(n)} {escape(v)}" for n, v in prov.software))

@@ -9,9 +9,8 @@
 * :mod:`.peers` — the same BAL problem in GTSAM (cost check) and pycolmap/Ceres (reference).
 """
 
-from .problems import BalProblem
 from .models import BalModel, GlobalPrior, PinholePoseModel, PosePrior
+from .problems import BalProblem
 from .schur import BundleResult, SolverOptions, solve_bundle
 
-__all__ = ["BalProblem", "BalModel", "GlobalPrior", "PinholePoseModel", "PosePrior",
-           "BundleResult", "SolverOptions", "solve_bundle"]
+__all__ = ["BalProblem", "BalModel", "GlobalPrior", "PinholePoseModel", "PosePrior", "BundleResult", "SolverOptions", "solve_bundle"]

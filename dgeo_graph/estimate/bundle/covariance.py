@@ -90,8 +90,7 @@ class NormalSystem:
         ones = np.ones((n, 2, 3))
         rows = np.repeat(np.arange(2 * n).reshape(n, 2), 3, axis=1).reshape(n, 2, 3)
         pcol = (self.point_index[:, None, None] * 3 + np.arange(3)[None, None, :]) * ones
-        self.j_p = scipy.sparse.csr_matrix((self.e.ravel(), (rows.ravel(), pcol.ravel().astype(np.int64))),
-                                           shape=(self.j_r.shape[0], 3 * p))
+        self.j_p = scipy.sparse.csr_matrix((self.e.ravel(), (rows.ravel(), pcol.ravel().astype(np.int64))), shape=(self.j_r.shape[0], 3 * p))
         del ones
 
     # ---- determinacy --------------------------------------------------------------------
@@ -101,8 +100,7 @@ class NormalSystem:
         eig = np.linalg.eigvalsh(self.v * scale[:, :, None] * scale[:, None, :])
         bad = np.flatnonzero(eig[:, 0] < RANK_TOLERANCE * np.maximum(eig[:, 2], 1e-300))
         if bad.size:
-            raise EstimationError(f"point {point_names[bad[0]]} is not determined by its observations "
-                                  f"({len(bad)} point(s) in all)")
+            raise EstimationError(f"point {point_names[bad[0]]} is not determined by its observations ({len(bad)} point(s) in all)")
         self.v_inv = np.linalg.inv(self.v)
 
     def reduced(self):
@@ -137,14 +135,14 @@ class NormalSystem:
                 weight = np.linalg.norm(null, axis=1)
                 big = np.flatnonzero(weight > 0.3 * weight.max())
                 names = ", ".join(dict.fromkeys(variable_name(k) for k in big))
-                raise EstimationError(f"not determined by the observations: {names} ({null.shape[1]} direction(s); "
-                                      f"relative eigenvalue {w[0] / w[-1]:.1e} of the normal matrix)")
+                raise EstimationError(
+                    f"not determined by the observations: {names} ({null.shape[1]} direction(s); relative eigenvalue {w[0] / w[-1]:.1e} of the normal matrix)"
+                )
             self._dense_scaled = (w, vec, d)
         try:
             self._lu = scipy.sparse.linalg.splu(scaled.tocsc())
         except RuntimeError:
-            raise EstimationError("the normal matrix is singular: some photo poses, points or the calibration are not "
-                                  "determined by the observations") from None
+            raise EstimationError("the normal matrix is singular: some photo poses, points or the calibration are not determined by the observations") from None
         self._d = d
         if self._dense_scaled is None:
             # big blocks: the LU succeeded (no exact singularity); the globals are checked by
@@ -155,8 +153,7 @@ class NormalSystem:
             bad = np.flatnonzero(~(inflation < 1.0 / RANK_TOLERANCE))
             if bad.size:
                 names = ", ".join(dict.fromkeys(variable_name(int(g[k])) for k in bad))
-                raise EstimationError(f"not determined by the observations: {names} (variance inflation "
-                                      f"{np.max(inflation[bad]):.1e})")
+                raise EstimationError(f"not determined by the observations: {names} (variance inflation {np.max(inflation[bad]):.1e})")
 
     # ---- covariances ----------------------------------------------------------------------
     def solve(self, rhs):
@@ -170,7 +167,7 @@ class NormalSystem:
             return np.zeros((0, 0))
         e = np.zeros((self.size, self.dg))
         e[6 * self.num_cameras + np.arange(self.dg), np.arange(self.dg)] = 1.0
-        q = self.solve(e)[6 * self.num_cameras:]
+        q = self.solve(e)[6 * self.num_cameras :]
         return 0.5 * (q + q.T)
 
     def q_rr(self):
@@ -197,8 +194,7 @@ class NormalSystem:
         not size²."""
         q = self.q_rr()
         n_obs = len(obs_rows)
-        rows = np.concatenate([np.stack([2 * obs_rows, 2 * obs_rows + 1], 1).ravel(),
-                               np.stack([prior_rows, prior_rows + 1], 1).ravel()])
+        rows = np.concatenate([np.stack([2 * obs_rows, 2 * obs_rows + 1], 1).ravel(), np.stack([prior_rows, prior_rows + 1], 1).ravel()])
         a = (self.j_r[rows] - self.j_p[rows] @ self.g).tocsr()
         a.eliminate_zeros()
         k = len(rows) // 2

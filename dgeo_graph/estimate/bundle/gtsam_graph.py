@@ -63,17 +63,14 @@ def gtsam_graph(graph, problem, cameras, points, globals_):
     rows = np.flatnonzero(~graph.is_pseudo)
     for j in rows:
         noise = gtsam.noiseModel.Gaussian.SqrtInformation(model.sqrt_information[j], False)
-        g.add(gtsam_unstable.ProjectionFactorPPPCal3_S2(graph.ideal[j], noise, pose_key(model.camera_index[j]), OFFSET_KEY,
-                                                        point_key(model.point_index[j]), k))
+        g.add(gtsam_unstable.ProjectionFactorPPPCal3_S2(graph.ideal[j], noise, pose_key(model.camera_index[j]), OFFSET_KEY, point_key(model.point_index[j]), k))
     att_cov = np.linalg.inv(np.swapaxes(sv.attitude_sqrt_info, 1, 2) @ sv.attitude_sqrt_info)
     for c in range(len(cameras)):
-        g.add(gtsam.PoseRotationPrior3D(pose_key(c), gtsam.Rot3(sv.ins_body_from_object[c].T),
-                                        gtsam.noiseModel.Gaussian.Covariance(att_cov[c], False)))
+        g.add(gtsam.PoseRotationPrior3D(pose_key(c), gtsam.Rot3(sv.ins_body_from_object[c].T), gtsam.noiseModel.Gaussian.Covariance(att_cov[c], False)))
     if sv.position_sqrt_info is not None:
         pos_cov = np.linalg.inv(np.swapaxes(sv.position_sqrt_info, 1, 2) @ sv.position_sqrt_info)
         for c in range(len(cameras)):
-            g.add(gtsam.GPSFactor(pose_key(c), np.asarray(problem.reference_object[c], float),
-                                  gtsam.noiseModel.Gaussian.Covariance(pos_cov[c], False)))
+            g.add(gtsam.GPSFactor(pose_key(c), np.asarray(problem.reference_object[c], float), gtsam.noiseModel.Gaussian.Covariance(pos_cov[c], False)))
     for slot, cov in zip(sv.weighted_slots, sv.weighted_cov):
         x0 = problem.point_object[sv.variable_points[slot]]
         g.add(gtsam.PriorFactorPoint3(point_key(slot), np.asarray(x0, float), gtsam.noiseModel.Gaussian.Covariance(cov, False)))

@@ -187,8 +187,7 @@ class _Graph:
         self.ideal = np.zeros((n, 2))
         self.ideal[~self.is_pseudo] = sv.ideal[self.obs_of_row[~self.is_pseudo]]
         cam = np.asarray(cam[order], dtype=np.int64)
-        self.model = IntegratedModel(sv.intrinsics, cam, pt[order], self.l0.copy(), self.is_pseudo,
-                                     sv.globals_full, sv.free)
+        self.model = IntegratedModel(sv.intrinsics, cam, pt[order], self.l0.copy(), self.is_pseudo, sv.globals_full, sv.free)
         pl = np.zeros((n, 2, 3))
         pt_target = np.zeros((n, 2))
         pl[is_pseudo[order]] = np.asarray(pseudo_l).reshape(-1, 2, 3)[order[is_pseudo[order]] - len(rows)]
@@ -197,8 +196,7 @@ class _Graph:
         self.fixed = None
         if len(sv.fixed_obs):
             f = sv.fixed_obs
-            self.fixed = FixedPointObservations(self.model, problem.obs_image[f], sv.fixed_xyz, sv.ideal[f],
-                                                sv.whitening[f].copy())
+            self.fixed = FixedPointObservations(self.model, problem.obs_image[f], sv.fixed_xyz, sv.ideal[f], sv.whitening[f].copy())
         self.priors = [AttitudePrior(np.arange(len(sv.cameras)), sv.ins_body_from_object, sv.attitude_sqrt_info)]
         if sv.position_sqrt_info is not None:
             self.priors.append(PositionPrior(np.arange(len(sv.cameras)), problem.reference_object, sv.position_sqrt_info))
@@ -211,8 +209,7 @@ class _Graph:
 
     def image_residual_norms(self, cameras, points, globals_):
         """Unweighted whitened norms of the image rows (model rows without pseudo, then fixed)."""
-        pred, _ = self.model.base.project(cameras, points, self.model.full_globals(globals_), self.model.camera_index,
-                                          self.model.point_index)
+        pred, _ = self.model.base.project(cameras, points, self.model.full_globals(globals_), self.model.camera_index, self.model.point_index)
         v = pred.T - self.ideal
         norms = [np.linalg.norm(np.einsum("nij,nj->ni", self.l0, v), axis=1)[~self.is_pseudo]]
         if self.fixed is not None:
@@ -240,14 +237,12 @@ class _Graph:
 def _solve(graph: _Graph, problem: BundleProblem, options: BundleOptions):
     """LM (and IRLS rounds for a robust kernel); returns (cameras, points, globals, info)."""
     sv = graph.sv
-    solver_options = SolverOptions(max_iterations=options.max_iterations, function_tolerance=1e-12,
-                                   parameter_tolerance=1e-12, gradient_tolerance=1e-14)
+    solver_options = SolverOptions(max_iterations=options.max_iterations, function_tolerance=1e-12, parameter_tolerance=1e-12, gradient_tolerance=1e-14)
     cams, pts, glob = sv.cameras, sv.points, sv.globals_full[sv.free]
     history, iterations, weights = [], 0, None
     kernel = problem.robust
     k = problem.robust_threshold or ROBUST_THRESHOLD
-    _, depth = graph.model.base.project(cams, pts, graph.model.full_globals(glob), graph.model.camera_index,
-                                        graph.model.point_index)
+    _, depth = graph.model.base.project(cams, pts, graph.model.full_globals(glob), graph.model.camera_index, graph.model.point_index)
     photo_of = graph.model.camera_index
     if graph.fixed is not None:
         depth = np.concatenate([depth, graph.fixed.raw_residuals(cams, glob)[1]])
@@ -255,11 +250,13 @@ def _solve(graph: _Graph, problem: BundleProblem, options: BundleOptions):
     behind = np.flatnonzero(~(depth > 0))
     if behind.size:
         pid = problem.photo_ids[photo_of[behind[0]]]
-        raise EstimationError(f"{behind.size} image observation(s) lie behind their camera at the start values (first "
-                              f"in photo {pid}): check the INS attitude, mounting and system", photo_id=str(pid))
+        raise EstimationError(
+            f"{behind.size} image observation(s) lie behind their camera at the start values (first "
+            f"in photo {pid}): check the INS attitude, mounting and system",
+            photo_id=str(pid),
+        )
     for _ in range(IRLS_MAX if kernel else 1):
-        result = solve_bundle(graph.model, cams, pts, graph.model.camera_index, graph.model.point_index,
-                              graph.observed(), glob, graph.priors, solver_options)
+        result = solve_bundle(graph.model, cams, pts, graph.model.camera_index, graph.model.point_index, graph.observed(), glob, graph.priors, solver_options)
         cams, pts, glob = result.cameras, result.points, result.globals_
         history += list(result.cost_history)
         iterations += result.iterations
@@ -272,8 +269,7 @@ def _solve(graph: _Graph, problem: BundleProblem, options: BundleOptions):
         if change < IRLS_TOLERANCE:
             break
     converged = result.termination in ("function_tolerance", "parameter_tolerance", "gradient_tolerance")
-    return cams, pts, glob, dict(history=history, iterations=iterations, termination=result.termination,
-                                 converged=converged, cost=result.final_cost)
+    return cams, pts, glob, dict(history=history, iterations=iterations, termination=result.termination, converged=converged, cost=result.final_cost)
 
 
 def adjust_bundle(problem: BundleProblem, options: BundleOptions = BundleOptions()) -> BundleAdjustment:
@@ -284,8 +280,7 @@ def adjust_bundle(problem: BundleProblem, options: BundleOptions = BundleOptions
     (EstimationError naming it)."""
     unknown = set(problem.estimate) - ESTIMABLE
     if unknown:
-        raise DataError(f"cannot estimate {', '.join(sorted(unknown))}; choose from {', '.join(sorted(ESTIMABLE))}",
-                        key="estimate")
+        raise DataError(f"cannot estimate {', '.join(sorted(unknown))}; choose from {', '.join(sorted(ESTIMABLE))}", key="estimate")
     if problem.robust not in (None, "huber", "cauchy"):
         raise DataError(f"unknown robust kernel {problem.robust!r}; expected huber or cauchy", key="robust")
     if problem.robust_threshold is not None and not problem.robust_threshold > 0:
@@ -301,8 +296,7 @@ def _adjust(problem, options):
     if 6 * len(sv.cameras) + len(sv.free) <= EIGEN_LIMIT:
         # an undetermined variable is named before the LM runs (for big blocks only after it:
         # the check builds and factors the reduced system, as much as two LM iterations)
-        check = NormalSystem(graph.model, graph.observed().T, sv.cameras, sv.points, sv.globals_full[sv.free],
-                             graph.priors)
+        check = NormalSystem(graph.model, graph.observed().T, sv.cameras, sv.points, sv.globals_full[sv.free], graph.priors)
         check.check_points(point_names)
         check.check_determinacy(lambda col: graph.variable_name(problem, col))
     cams, pts, glob, info = _solve(graph, problem, options)
@@ -357,22 +351,44 @@ def _result(problem, options, graph, normals, cams, pts, glob, info):
     xyz = np.full((len(problem.point_ids), 3), np.nan)
     xyz[sv.variable_points] = pts
     xyz[sv.fixed_points] = sv.fixed_xyz_by_point
-    pix = project(world_to_camera(xyz[problem.obs_point[used]], cam_rot[problem.obs_image[used]],
-                                  cam_t[problem.obs_image[used]]), problem.camera)
+    pix = project(world_to_camera(xyz[problem.obs_point[used]], cam_rot[problem.obs_image[used]], cam_t[problem.obs_image[used]]), problem.camera)
     rms = float(np.sqrt(np.mean((pix - problem.pixels[used]) ** 2)))
     w_norm, r_num, blunders = _snooping(problem, options, graph, snoop, used, warnings)
     checks = _check_points(problem, sv, cam_rot, cam_t, xyz, warnings)
     return BundleAdjustment(
-        misalignment=e, misalignment_cov=cov[:3, :3], lever_arm=lever, lever_arm_cov=cov[3:, 3:], cross_cov=cov[:3, 3:],
-        s0=statistics.unit_weight_std(chi2, redundancy), redundancy=int(redundancy), chi2=chi2,
-        global_test=statistics.global_test(chi2, redundancy), reprojection_rms_px=rms, photo_ids=tuple(problem.photo_ids),
-        image_from_object=image_from_object, projection_centres=centres, body_from_object=body_from_object,
-        reference_object=reference, point_ids=tuple(problem.point_ids), points=xyz,
-        point_role=np.asarray(problem.point_role), n_observations=int(n_image), tie_points=int(sv.n_tie),
-        dropped_single_ray=tuple(sv.dropped_single_ray), blunders=blunders, normalised_residuals=w_norm,
-        redundancy_numbers=r_num, iterations=int(info["iterations"]), converged=bool(info["converged"]),
-        termination=info["termination"], cost_history=info["history"], check_points=checks, warnings=tuple(warnings),
-        settings=dict(problem.settings), observation_index=np.sort(used))
+        misalignment=e,
+        misalignment_cov=cov[:3, :3],
+        lever_arm=lever,
+        lever_arm_cov=cov[3:, 3:],
+        cross_cov=cov[:3, 3:],
+        s0=statistics.unit_weight_std(chi2, redundancy),
+        redundancy=int(redundancy),
+        chi2=chi2,
+        global_test=statistics.global_test(chi2, redundancy),
+        reprojection_rms_px=rms,
+        photo_ids=tuple(problem.photo_ids),
+        image_from_object=image_from_object,
+        projection_centres=centres,
+        body_from_object=body_from_object,
+        reference_object=reference,
+        point_ids=tuple(problem.point_ids),
+        points=xyz,
+        point_role=np.asarray(problem.point_role),
+        n_observations=int(n_image),
+        tie_points=int(sv.n_tie),
+        dropped_single_ray=tuple(sv.dropped_single_ray),
+        blunders=blunders,
+        normalised_residuals=w_norm,
+        redundancy_numbers=r_num,
+        iterations=int(info["iterations"]),
+        converged=bool(info["converged"]),
+        termination=info["termination"],
+        cost_history=info["history"],
+        check_points=checks,
+        warnings=tuple(warnings),
+        settings=dict(problem.settings),
+        observation_index=np.sort(used),
+    )
 
 
 def _snooping(problem, options, graph, normal, used, warnings):
@@ -390,8 +406,7 @@ def _snooping(problem, options, graph, normal, used, warnings):
         fixed_rows = start + 2 * np.arange(len(graph.sv.fixed_obs))
     group = np.concatenate([graph.model.point_index[model_rows], -1 - problem.obs_point[graph.sv.fixed_obs]])
     h = normal.hat_blocks(model_rows, fixed_rows, group)
-    resid = np.concatenate([normal.residuals_obs[model_rows], normal.residuals[fixed_rows[:, None] + np.arange(2)]
-                            if len(fixed_rows) else np.zeros((0, 2))])
+    resid = np.concatenate([normal.residuals_obs[model_rows], normal.residuals[fixed_rows[:, None] + np.arange(2)] if len(fixed_rows) else np.zeros((0, 2))])
     r_num = 1.0 - np.einsum("kii->ki", h)
     with np.errstate(invalid="ignore", divide="ignore"):
         w = resid / np.sqrt(np.maximum(r_num, 1e-300))
@@ -401,10 +416,14 @@ def _snooping(problem, options, graph, normal, used, warnings):
     out_w, out_r, order = w[by_index], r_num[by_index], obs[by_index]
     threshold = options.blunder_threshold or statistics.BAARDA_THRESHOLD
     worst = np.max(np.abs(out_w), axis=1)
-    blunders = tuple({"image_id": str(problem.photo_ids[problem.obs_image[order[k]]]),
-                      "point_id": str(problem.point_ids[problem.obs_point[order[k]]]),
-                      "w": float(out_w[k][np.argmax(np.abs(out_w[k]))])}
-                     for k in np.flatnonzero(worst > threshold))
+    blunders = tuple(
+        {
+            "image_id": str(problem.photo_ids[problem.obs_image[order[k]]]),
+            "point_id": str(problem.point_ids[problem.obs_point[order[k]]]),
+            "w": float(out_w[k][np.argmax(np.abs(out_w[k]))]),
+        }
+        for k in np.flatnonzero(worst > threshold)
+    )
     return out_w, out_r, blunders
 
 
@@ -415,12 +434,10 @@ def _check_points(problem, sv, cam_rot, cam_t, xyz, warnings):
     obs = sv.check_obs
     ids, pidx = np.unique(problem.obs_point[obs], return_inverse=True)
     try:
-        inter = intersect(problem.obs_image[obs], pidx, problem.pixels[obs], cam_rot, cam_t, problem.camera,
-                          sigma_px=problem.pixel_sigma[obs], point_ids=ids)
+        inter = intersect(problem.obs_image[obs], pidx, problem.pixels[obs], cam_rot, cam_t, problem.camera, sigma_px=problem.pixel_sigma[obs], point_ids=ids)
         where = np.asarray(inter.point_ids, dtype=np.int64)
         xyz[where] = inter.xyz
-        return check_point_statistics(inter.xyz, problem.point_object[where],
-                                      [problem.point_ids[i] for i in where], inter.rays)
+        return check_point_statistics(inter.xyz, problem.point_object[where], [problem.point_ids[i] for i in where], inter.rays)
     except (DataError, EstimationError) as exc:
         warnings.append(f"check points: {exc}")
         return None

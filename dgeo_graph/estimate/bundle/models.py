@@ -175,8 +175,10 @@ class PinholePoseModel:
         n = len(camera_index)
         zero = np.zeros(n)
         fx_z, fy_z = k[0] * inv_z, k[1] * inv_z
-        dpix_dp = (np.stack([fx_z + zero, zero, -fx_z * p_cam[0] * inv_z]),  # rows of d pixel / d P
-                   np.stack([zero, fy_z + zero, -fy_z * p_cam[1] * inv_z]))
+        dpix_dp = (
+            np.stack([fx_z + zero, zero, -fx_z * p_cam[0] * inv_z]),  # rows of d pixel / d P
+            np.stack([zero, fy_z + zero, -fy_z * p_cam[1] * inv_z]),
+        )
         j_camera = np.empty((2, 6, n))
         j_point = np.empty((2, 3, n))
         j_global = None if boresight is None else np.empty((2, 6, n))
@@ -208,8 +210,7 @@ def left_jacobian_inverse(phi: np.ndarray) -> np.ndarray:
     theta = np.sqrt(theta2)
     small = theta < 1e-4
     safe = np.where(small, 1.0, theta)
-    coeff = np.where(small, 1.0 / 12.0 + theta2 / 720.0,
-                     1.0 / (safe * safe) - (1.0 + np.cos(safe)) / (2.0 * safe * np.sin(safe)))
+    coeff = np.where(small, 1.0 / 12.0 + theta2 / 720.0, 1.0 / (safe * safe) - (1.0 + np.cos(safe)) / (2.0 * safe * np.sin(safe)))
     k = skew_phi = so3.skew(phi)
     eye = np.broadcast_to(np.eye(3), k.shape)
     return eye - 0.5 * skew_phi + coeff[..., None, None] * (k @ k)
@@ -266,8 +267,7 @@ class GlobalPrior:
     def _error(self, globals_):
         error = np.asarray(globals_, dtype=np.float64) - self.prior
         if self.rotation_first:
-            q = so3.quaternion_multiply(so3.quaternion_from_vector(globals_[:3]),
-                                        so3.quaternion_from_vector(-self.prior[:3]))
+            q = so3.quaternion_multiply(so3.quaternion_from_vector(globals_[:3]), so3.quaternion_from_vector(-self.prior[:3]))
             error[:3] = so3.vector_from_quaternion(q)
         return error
 

@@ -59,8 +59,7 @@ def gtsam_bal_graph(problem: BalProblem, cameras=None, points=None, observations
         values.insert(P(j), np.asarray(points[j], dtype=np.float64))
     observed = problem.observed * np.array([1.0, -1.0])
     for k in _selection(problem, observations).tolist():
-        graph.add(gtsam.GeneralSFMFactorCal3Bundler(
-            observed[k], noise, C(int(problem.camera_index[k])), P(int(problem.point_index[k]))))
+        graph.add(gtsam.GeneralSFMFactorCal3Bundler(observed[k], noise, C(int(problem.camera_index[k])), P(int(problem.point_index[k]))))
     return graph, values
 
 
@@ -92,9 +91,8 @@ def colmap_reconstruction(problem: BalProblem, cameras=None, points=None, observ
     slot = np.empty(len(selected), dtype=np.int64)  # point2D index of each observation in its image
     for i in range(len(cameras)):
         f, k1, k2 = cameras[i, 6:9]
-        rec.add_camera_with_trivial_rig(pycolmap.Camera(
-            model="RADIAL", width=extent, height=extent, params=[f, 0.0, 0.0, k1, k2], camera_id=i + 1))
-        rows = order[starts[i]:starts[i + 1]]
+        rec.add_camera_with_trivial_rig(pycolmap.Camera(model="RADIAL", width=extent, height=extent, params=[f, 0.0, 0.0, k1, k2], camera_id=i + 1))
+        rows = order[starts[i] : starts[i + 1]]
         slot[rows] = np.arange(len(rows))
         image = pycolmap.Image(name=f"camera_{i}", keypoints=keypoints[rows], camera_id=i + 1, image_id=i + 1)
         pose = pycolmap.Rigid3d(pycolmap.Rotation3d(_FLIP @ rotations[i]), _FLIP @ cameras[i, 3:6])
@@ -102,7 +100,7 @@ def colmap_reconstruction(problem: BalProblem, cameras=None, points=None, observ
     by_point = np.argsort(pt_index, kind="stable")
     point_starts = np.searchsorted(pt_index[by_point], np.arange(len(points) + 1))
     for j in range(len(points)):
-        rows = by_point[point_starts[j]:point_starts[j + 1]]
+        rows = by_point[point_starts[j] : point_starts[j + 1]]
         if rows.size == 0:
             continue
         track = pycolmap.Track()
@@ -143,8 +141,16 @@ def _solver_options(options, function_tolerance, gradient_tolerance, parameter_t
     options.ceres = ceres
 
 
-def run_pycolmap(problem: BalProblem, cameras=None, points=None, observations=None, function_tolerance=1e-6,
-                 gradient_tolerance=1e-10, parameter_tolerance=1e-8, max_iterations=100) -> PycolmapRun:
+def run_pycolmap(
+    problem: BalProblem,
+    cameras=None,
+    points=None,
+    observations=None,
+    function_tolerance=1e-6,
+    gradient_tolerance=1e-10,
+    parameter_tolerance=1e-8,
+    max_iterations=100,
+) -> PycolmapRun:
     """Bundle-adjust the BAL problem with pycolmap's Ceres adjuster: DENSE_SCHUR, one thread,
     no loss, focal length and k1, k2 refined, principal point fixed, no camera or gauge fixed.
     Returns the final parameters in BAL conventions ((C, 9) cameras, (P, 3) points)."""
@@ -176,6 +182,11 @@ def run_pycolmap(problem: BalProblem, cameras=None, points=None, observations=No
     for point_id, point in rec.points3D.items():
         final_points[point_ids[point_id]] = point.xyz
     return PycolmapRun(
-        initial_cost=float(summary.initial_cost), final_cost=float(summary.final_cost),
-        iterations=int(summary.num_successful_steps + summary.num_unsuccessful_steps), seconds=seconds,
-        termination=str(summary.termination_type), cameras=final_cameras, points=final_points)
+        initial_cost=float(summary.initial_cost),
+        final_cost=float(summary.final_cost),
+        iterations=int(summary.num_successful_steps + summary.num_unsuccessful_steps),
+        seconds=seconds,
+        termination=str(summary.termination_type),
+        cameras=final_cameras,
+        points=final_points,
+    )

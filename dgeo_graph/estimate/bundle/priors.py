@@ -48,8 +48,7 @@ class AttitudePrior:
         error = self._error(cameras)
         jac = np.zeros((len(error), 3, cameras.shape[1]))
         jac[:, :, :3] = left_jacobian_inverse(error)
-        return self.camera_index, np.einsum("mij,mj->mi", self.sqrt_information, error), \
-            self.sqrt_information @ jac, None
+        return self.camera_index, np.einsum("mij,mj->mi", self.sqrt_information, error), self.sqrt_information @ jac, None
 
 
 class PositionPrior:
@@ -79,8 +78,7 @@ class PositionPrior:
         jac = np.zeros((len(error), 3, cameras.shape[1]))
         jac[:, :, :3] = -rt @ so3.skew(t)
         jac[:, :, 3:6] = -rt
-        return self.camera_index, np.einsum("mij,mj->mi", self.sqrt_information, error), \
-            self.sqrt_information @ jac, None
+        return self.camera_index, np.einsum("mij,mj->mi", self.sqrt_information, error), self.sqrt_information @ jac, None
 
 
 class IntegratedModel:
@@ -140,8 +138,7 @@ class IntegratedModel:
         return full
 
     def _check(self, camera_index, point_index):
-        if not (camera_index is self.camera_index or np.array_equal(camera_index, self.camera_index)) \
-                or not np.array_equal(point_index, self.point_index):
+        if not (camera_index is self.camera_index or np.array_equal(camera_index, self.camera_index)) or not np.array_equal(point_index, self.point_index):
             raise ValueError("IntegratedModel: the observations must be passed in the model's order")
 
     def observed(self, pixels) -> np.ndarray:
@@ -166,8 +163,7 @@ class IntegratedModel:
     def linearize(self, cameras, points, globals_, camera_index, point_index):
         """Whitened predictions and Jacobians (2, 6, N), (2, 3, N), (2, dg, N) | None."""
         self._check(camera_index, point_index)
-        pixels, depth, jc, jp, jg = self.base.linearize(cameras, points, self.full_globals(globals_),
-                                                        camera_index, point_index)
+        pixels, depth, jc, jp, jg = self.base.linearize(cameras, points, self.full_globals(globals_), camera_index, point_index)
         out, jc, jp = self._whiten(pixels), self._whiten(jc), self._whiten(jp)
         jg = self._whiten(jg[:, self.free]) if self.global_dim else None
         p = self.pseudo_index
@@ -206,8 +202,7 @@ class FixedPointObservations:
 
     def raw_residuals(self, cameras, globals_):
         """Unwhitened pixel residuals (M, 2) and depths (M,)."""
-        pixels, depth = self.model.base.project(cameras, self.points, self.model.full_globals(globals_),
-                                                self.camera_index, self._point_index)
+        pixels, depth = self.model.base.project(cameras, self.points, self.model.full_globals(globals_), self.camera_index, self._point_index)
         return pixels.T - self.pixels, depth
 
     def residuals(self, cameras, globals_):
@@ -217,8 +212,7 @@ class FixedPointObservations:
     def linearize(self, cameras, globals_):
         """(camera_index, r (M, 2), J_camera (M, 2, 6), J_global (M, 2, dg) | None)."""
         m = self.model
-        pixels, _, jc, _, jg = m.base.linearize(cameras, self.points, m.full_globals(globals_),
-                                                self.camera_index, self._point_index)
+        pixels, _, jc, _, jg = m.base.linearize(cameras, self.points, m.full_globals(globals_), self.camera_index, self._point_index)
         w = self.sqrt_information
         r = np.einsum("mij,mj->mi", w, pixels.T - self.pixels)
         j_camera = w @ jc.transpose(2, 0, 1)

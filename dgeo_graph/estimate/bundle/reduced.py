@@ -87,8 +87,7 @@ class ReducedStructure:
     (900 / 3 000 variables, ~6 % / 2 %) dense 10 / 270 ms, SuperLU 3 / 10 ms.
     """
 
-    def __init__(self, camera_index, point_index, num_cameras, num_points, camera_dim, global_dim,
-                 linear_solver: str = "auto"):
+    def __init__(self, camera_index, point_index, num_cameras, num_points, camera_dim, global_dim, linear_solver: str = "auto"):
         self.camera_index = np.asarray(camera_index, dtype=np.int64)
         self.point_index = np.asarray(point_index, dtype=np.int64)
         if np.any(np.diff(self.camera_index) < 0):
@@ -207,10 +206,10 @@ class ReducedStructure:
         m = rows.shape[1] // w
         out = np.zeros((rows.shape[0], m))
         a2, o1 = rows.reshape(-1, w), out.reshape(-1)
-        glob = x[self.num_cameras * self.dc:]
+        glob = x[self.num_cameras * self.dc :]
         for c in self.observed_cameras.tolist():
             s, e = m * int(self.camera_starts[c]), m * int(self.camera_starts[c + 1])
-            ext = x[c * self.dc:(c + 1) * self.dc]
+            ext = x[c * self.dc : (c + 1) * self.dc]
             if self.dg:
                 ext = np.concatenate([ext, glob])
             np.dot(a2[s:e], ext, out=o1[s:e])
@@ -220,10 +219,10 @@ class ReducedStructure:
         """(K, w) sums over each observed camera's observations -> the reduced vector (size,)."""
         out = np.zeros(self.size)
         block = np.zeros((self.num_cameras, self.dc))
-        block[self.observed_cameras] = per_camera[:, :self.dc]
-        out[:self.num_cameras * self.dc] = block.ravel()
+        block[self.observed_cameras] = per_camera[:, : self.dc]
+        out[: self.num_cameras * self.dc] = block.ravel()
         if self.dg:
-            out[self.num_cameras * self.dc:] = per_camera[:, self.dc:].sum(axis=0)
+            out[self.num_cameras * self.dc :] = per_camera[:, self.dc :].sum(axis=0)
         return out
 
     def camera_sums(self, values: np.ndarray) -> np.ndarray:
@@ -262,8 +261,7 @@ def factor_symmetric(s):
     0.05–0.07 s, spsolve 0.08 s, block-Jacobi CG 0.34 s (rtol 1e-6) — so splu.
     """
     try:
-        return scipy.sparse.linalg.splu(scipy.sparse.csc_matrix(s), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
-                                        options=dict(SymmetricMode=True))
+        return scipy.sparse.linalg.splu(scipy.sparse.csc_matrix(s), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options=dict(SymmetricMode=True))
     except RuntimeError:  # exactly singular
         return None
 

@@ -69,15 +69,15 @@ def heap_reuse():
         _HEAP["depth"] += 1
         if _HEAP["depth"] == 1:
             lib.mallopt(_M_MMAP_MAX, 0)
-            lib.mallopt(_M_TRIM_THRESHOLD, 2 ** 30)
+            lib.mallopt(_M_TRIM_THRESHOLD, 2**30)
     try:
         yield
     finally:
         with _HEAP["lock"]:
             _HEAP["depth"] -= 1
             if _HEAP["depth"] == 0:
-                lib.mallopt(_M_MMAP_THRESHOLD, 32 * 2 ** 20)
-                lib.mallopt(_M_TRIM_THRESHOLD, 64 * 2 ** 20)
+                lib.mallopt(_M_MMAP_THRESHOLD, 32 * 2**20)
+                lib.mallopt(_M_TRIM_THRESHOLD, 64 * 2**20)
                 lib.mallopt(_M_MMAP_MAX, 65536)
                 lib.malloc_trim(0)
 
@@ -144,8 +144,10 @@ class BundleResult:
     @property
     def cost_scope(self) -> str:
         """What the cost sums (so it can be compared with another solver's)."""
-        return (f"1/2 sum of squared residuals (px^2) over the {self.used.size} observations in front of their camera "
-                f"at the start ({self.dropped.size} behind a camera excluded throughout), plus prior terms")
+        return (
+            f"1/2 sum of squared residuals (px^2) over the {self.used.size} observations in front of their camera "
+            f"at the start ({self.dropped.size} behind a camera excluded throughout), plus prior terms"
+        )
 
 
 class _State:
@@ -189,8 +191,7 @@ class _Solver:
         self.camera_index, self.point_index = camera_index, point_index
         self.observed = np.ascontiguousarray(observed.T)  # (2, N)
         self.num_points = num_points
-        self.structure = ReducedStructure(camera_index, point_index, num_cameras, num_points,
-                                          model.camera_dim, model.global_dim, options.linear_solver)
+        self.structure = ReducedStructure(camera_index, point_index, num_cameras, num_points, model.camera_dim, model.global_dim, options.linear_solver)
         self.timings = dict(jacobians=0.0, schur=0.0, solve=0.0, back_substitution=0.0, evaluate=0.0)
         self.scale = None  # (reduced scales (size,), point scales (3, P)) from the first linearisation
         self.ext_obs = np.ascontiguousarray(self.structure.ext_columns(camera_index).T)  # (w, N) reduced columns
@@ -219,8 +220,7 @@ class _Solver:
         """Everything of the step that does not depend on the trust-region radius."""
         t0 = time.perf_counter()
         st = self.structure
-        _, _, jc, jp, jg = self.model.linearize(state.cameras, state.points, state.globals_,
-                                                self.camera_index, self.point_index)
+        _, _, jc, jp, jg = self.model.linearize(state.cameras, state.points, state.globals_, self.camera_index, self.point_index)
         f = jc if not st.dg else np.concatenate([jc, jg], axis=1)
         priors = [self._prior_rows(p, state) for p in self.priors]
         if self.scale is None:
@@ -240,9 +240,16 @@ class _Solver:
             np.add.at(grad_r, cols, np.einsum("mki,mk->mi", jac, rp))
             np.add.at(norm_r, cols, np.einsum("mki,mki->mi", jac, jac))
         lin = _Linearization(
-            f_rows=f_rows, e=e, priors=priors, grad_r=grad_r, grad_p=self.point_sums(e[0] * r[0] + e[1] * r[1]),
-            norm_r=norm_r, ftf=ftf, prior_normal=self._prior_normal(priors) if priors else None,
-            ee=self.point_sums(np.stack([e[0, a] * e[0, b] + e[1, a] * e[1, b] for a, b in _PAIRS3])))
+            f_rows=f_rows,
+            e=e,
+            priors=priors,
+            grad_r=grad_r,
+            grad_p=self.point_sums(e[0] * r[0] + e[1] * r[1]),
+            norm_r=norm_r,
+            ftf=ftf,
+            prior_normal=self._prior_normal(priors) if priors else None,
+            ee=self.point_sums(np.stack([e[0, a] * e[0, b] + e[1, a] * e[1, b] for a, b in _PAIRS3])),
+        )
         self.timings["jacobians"] += time.perf_counter() - t0
         return lin
 
@@ -332,19 +339,18 @@ class _Solver:
         st = self.structure
         scale_r, scale_p = self.scale
         delta_r, delta_p = y_r * scale_r, (y_p * scale_p).T
-        delta_c = delta_r[:st.num_cameras * st.dc].reshape(st.num_cameras, st.dc)
+        delta_c = delta_r[: st.num_cameras * st.dc].reshape(st.num_cameras, st.dc)
         cams = self.model.retract_cameras(state.cameras, delta_c)
         glob = state.globals_
         if st.dg:
-            glob = self.model.retract_globals(state.globals_, delta_r[st.num_cameras * st.dc:])
+            glob = self.model.retract_globals(state.globals_, delta_r[st.num_cameras * st.dc :])
         norm = float(np.sqrt(np.dot(delta_r, delta_r) + np.sum(delta_p * delta_p)))
         return cams, state.points + delta_p, glob, norm
 
     def gradient_max_norm(self, lin) -> float:
         """max |g| of the unscaled gradient (Ceres' gradient_max_norm for Euclidean blocks)."""
         scale_r, scale_p = self.scale
-        return max(float(np.max(np.abs(lin.grad_r / scale_r), initial=0.0)),
-                   float(np.max(np.abs(lin.grad_p / scale_p), initial=0.0)))
+        return max(float(np.max(np.abs(lin.grad_r / scale_r), initial=0.0)), float(np.max(np.abs(lin.grad_p / scale_p), initial=0.0)))
 
 
 _PAIRS3 = ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))  # unique entries of a symmetric 3×3
@@ -371,23 +377,25 @@ def _lm_loop(solver: _Solver, state: _State, callback=None):
             bad_steps += 1
             invalid_run += 1
             if invalid_run > o.max_consecutive_invalid_steps:
-                return state, history, (ok_steps, bad_steps, 0), "invalid_steps", \
-                    f"{invalid_run} consecutive invalid steps"
+                return state, history, (ok_steps, bad_steps, 0), "invalid_steps", f"{invalid_run} consecutive invalid steps"
             radius, decrease = radius / decrease, decrease * 2.0
             continue
         invalid_run = 0
         y_r, y_p, model_change = stepped
         cams, pts, glob, step_norm = solver.retract(state, y_r, y_p)
-        x_norm = float(np.sqrt(np.sum(state.cameras ** 2) + np.sum(state.points ** 2)
-                               + np.sum(np.asarray(state.globals_) ** 2)))
+        x_norm = float(np.sqrt(np.sum(state.cameras**2) + np.sum(state.points**2) + np.sum(np.asarray(state.globals_) ** 2)))
         if step_norm <= o.parameter_tolerance * (x_norm + o.parameter_tolerance):
-            return state, history, (ok_steps, bad_steps, 1), "parameter_tolerance", \
-                f"|step| {step_norm:.3g} <= {o.parameter_tolerance:g} (|x| + tol)"
+            return state, history, (ok_steps, bad_steps, 1), "parameter_tolerance", f"|step| {step_norm:.3g} <= {o.parameter_tolerance:g} (|x| + tol)"
         candidate = solver.evaluate(cams, pts, glob)
         cost_change = state.cost - candidate.cost
         if abs(cost_change) <= o.function_tolerance * state.cost:
-            return state, history, (ok_steps, bad_steps, 1), "function_tolerance", \
-                f"|cost change|/cost {abs(cost_change) / state.cost:.3g} <= {o.function_tolerance:g}"
+            return (
+                state,
+                history,
+                (ok_steps, bad_steps, 1),
+                "function_tolerance",
+                f"|cost change|/cost {abs(cost_change) / state.cost:.3g} <= {o.function_tolerance:g}",
+            )
         rho = cost_change / model_change
         if rho > o.min_relative_decrease:
             ok_steps += 1
@@ -411,17 +419,18 @@ def _check_inputs(model, cameras, points, camera_index, point_index, observed, g
     if cameras.ndim != 2 or points.ndim != 2 or points.shape[1] != 3:
         raise ValueError(f"cameras must be (C, k) and points (P, 3), got {cameras.shape} and {points.shape}")
     if len(point_index) != n or observed.shape != (n, 2) or n == 0:
-        raise ValueError(f"need N > 0 observations with camera_index, point_index (N,) and observed (N, 2); got "
-                         f"{camera_index.shape}, {point_index.shape}, {observed.shape}")
-    if camera_index.min() < 0 or camera_index.max() >= len(cameras) or point_index.min() < 0 \
-            or point_index.max() >= len(points):
+        raise ValueError(
+            f"need N > 0 observations with camera_index, point_index (N,) and observed (N, 2); got {camera_index.shape}, {point_index.shape}, {observed.shape}"
+        )
+    if camera_index.min() < 0 or camera_index.max() >= len(cameras) or point_index.min() < 0 or point_index.max() >= len(points):
         raise ValueError(f"observation indices out of range for {len(cameras)} cameras and {len(points)} points")
     if len(globals_) != model.global_dim:
         raise ValueError(f"the model has {model.global_dim} global parameters, got {len(globals_)}")
 
 
-def solve_bundle(model, cameras, points, camera_index, point_index, observed, globals_=None,
-                 priors=(), options: SolverOptions | None = None, callback=None) -> BundleResult:
+def solve_bundle(
+    model, cameras, points, camera_index, point_index, observed, globals_=None, priors=(), options: SolverOptions | None = None, callback=None
+) -> BundleResult:
     """Bundle adjustment of ``model`` (see :mod:`.models`) by Levenberg–Marquardt.
 
     cameras: (C, k) camera blocks as the model reads them; points: (P, 3); camera_index,
@@ -445,15 +454,25 @@ def solve_bundle(model, cameras, points, camera_index, point_index, observed, gl
         raise ValueError(f"none of the {len(depth)} observations is in front of its camera")
     order = np.argsort(camera_index, kind="stable")
     order = order[in_front[order]]
-    solver = _Solver(model, camera_index[order], point_index[order], observed[order], priors, options,
-                     len(cameras), len(points))
+    solver = _Solver(model, camera_index[order], point_index[order], observed[order], priors, options, len(cameras), len(points))
     with blas_threads(options.blas_threads), heap_reuse():
         state = solver.evaluate(cameras, points, globals_)
         initial = state.cost
         state, history, (ok, bad, last), termination, message = _lm_loop(solver, state, callback)
     timings = dict(solver.timings, total=time.perf_counter() - t_start)
     return BundleResult(
-        cameras=state.cameras, points=state.points, globals_=state.globals_, initial_cost=initial,
-        final_cost=state.cost, cost_history=history, iterations=ok + bad + last, successful_steps=ok,
-        unsuccessful_steps=bad, termination=termination, message=message,
-        used=np.sort(order), dropped=np.flatnonzero(~in_front), timings=timings)
+        cameras=state.cameras,
+        points=state.points,
+        globals_=state.globals_,
+        initial_cost=initial,
+        final_cost=state.cost,
+        cost_history=history,
+        iterations=ok + bad + last,
+        successful_steps=ok,
+        unsuccessful_steps=bad,
+        termination=termination,
+        message=message,
+        used=np.sort(order),
+        dropped=np.flatnonzero(~in_front),
+        timings=timings,
+    )

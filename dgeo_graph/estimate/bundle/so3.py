@@ -11,8 +11,13 @@ from __future__ import annotations
 import numpy as np
 
 __all__ = [
-    "skew", "matrix_from_vector", "quaternion_from_vector", "vector_from_quaternion",
-    "quaternion_multiply", "vector_from_matrix", "compose_left",
+    "skew",
+    "matrix_from_vector",
+    "quaternion_from_vector",
+    "vector_from_quaternion",
+    "quaternion_multiply",
+    "vector_from_matrix",
+    "compose_left",
 ]
 
 _SMALL = 1e-8  # below this angle (rad) the series forms are exact to double precision
@@ -70,12 +75,15 @@ def quaternion_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Hamilton product a ⊗ b of (..., 4) quaternions (the rotation b first, then a)."""
     aw, ax, ay, az = np.moveaxis(np.asarray(a, dtype=np.float64), -1, 0)
     bw, bx, by, bz = np.moveaxis(np.asarray(b, dtype=np.float64), -1, 0)
-    return np.stack([
-        aw * bw - ax * bx - ay * by - az * bz,
-        aw * bx + ax * bw + ay * bz - az * by,
-        aw * by - ax * bz + ay * bw + az * bx,
-        aw * bz + ax * by - ay * bx + az * bw,
-    ], axis=-1)
+    return np.stack(
+        [
+            aw * bw - ax * bx - ay * by - az * bz,
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw,
+        ],
+        axis=-1,
+    )
 
 
 def vector_from_matrix(r: np.ndarray) -> np.ndarray:
@@ -85,12 +93,15 @@ def vector_from_matrix(r: np.ndarray) -> np.ndarray:
     diag = np.stack([r[..., 0, 0], r[..., 1, 1], r[..., 2, 2]], axis=-1)
     d21, d02, d10 = r[..., 2, 1] - r[..., 1, 2], r[..., 0, 2] - r[..., 2, 0], r[..., 1, 0] - r[..., 0, 1]
     s01, s02, s12 = r[..., 0, 1] + r[..., 1, 0], r[..., 0, 2] + r[..., 2, 0], r[..., 1, 2] + r[..., 2, 1]
-    candidates = np.stack([  # 4·q·q_k for each choice of the largest component k (w, x, y, z)
-        np.stack([1.0 + trace, d21, d02, d10], -1),
-        np.stack([d21, 1.0 + 2 * diag[..., 0] - trace, s01, s02], -1),
-        np.stack([d02, s01, 1.0 + 2 * diag[..., 1] - trace, s12], -1),
-        np.stack([d10, s02, s12, 1.0 + 2 * diag[..., 2] - trace], -1),
-    ], axis=-2)
+    candidates = np.stack(
+        [  # 4·q·q_k for each choice of the largest component k (w, x, y, z)
+            np.stack([1.0 + trace, d21, d02, d10], -1),
+            np.stack([d21, 1.0 + 2 * diag[..., 0] - trace, s01, s02], -1),
+            np.stack([d02, s01, 1.0 + 2 * diag[..., 1] - trace, s12], -1),
+            np.stack([d10, s02, s12, 1.0 + 2 * diag[..., 2] - trace], -1),
+        ],
+        axis=-2,
+    )
     pivot = np.argmax(np.concatenate([trace[..., None], diag], axis=-1), axis=-1)
     q = np.take_along_axis(candidates, pivot[..., None, None], axis=-2)[..., 0, :]
     return vector_from_quaternion(q)

@@ -104,12 +104,17 @@ def _photo_counts(problem, used):
     low = np.flatnonzero(counts < MIN_PHOTO_OBSERVATIONS)
     if low.size:
         pid = problem.photo_ids[low[0]]
-        raise DataError(f"photo {pid} has {counts[low[0]]} usable image observations; it needs at least "
-                        f"{MIN_PHOTO_OBSERVATIONS} ({low.size} photo(s) in all)", photo_id=str(pid))
+        raise DataError(
+            f"photo {pid} has {counts[low[0]]} usable image observations; it needs at least {MIN_PHOTO_OBSERVATIONS} ({low.size} photo(s) in all)",
+            photo_id=str(pid),
+        )
 
 
 def start_values(problem) -> StartValues:
-    """Start values (see the module docstring)."""
+    """Start values (see the module docstring).
+
+    Long because the start poses, the undistorted and whitened pixels and the triangulated tie points are built from one another in sequence, each step's arrays feeding the next.
+    """
     warnings = []
     role, observed_role = _roles(problem)
     m = IMAGE_FROM_CAMERA @ image_from_body(problem.convention.image_from_body, problem.mounting_deg)
@@ -129,13 +134,22 @@ def start_values(problem) -> StartValues:
     tie_obs = tie_obs[rays[problem.obs_point[tie_obs]] >= 2]
     tie_xyz = {}
     if tie_obs.size:
-        inter = intersect(problem.obs_image[tie_obs], problem.obs_point[tie_obs], problem.pixels[tie_obs], cam_rot, cam_t,
-                          problem.camera, sigma_px=problem.pixel_sigma[tie_obs], point_ids=np.arange(n_points))
+        inter = intersect(
+            problem.obs_image[tie_obs],
+            problem.obs_point[tie_obs],
+            problem.pixels[tie_obs],
+            cam_rot,
+            cam_t,
+            problem.camera,
+            sigma_px=problem.pixel_sigma[tie_obs],
+            point_ids=np.arange(n_points),
+        )
         tie_xyz = {int(i): x for i, x in zip(inter.point_ids, inter.xyz)}
         bad = [int(i) for i in inter.dropped_ids if rays[int(i)] >= 2]
         if bad:
-            warnings.append(f"{len(bad)} tie point(s) dropped: rays too close to parallel at the start "
-                            f"({', '.join(str(problem.point_ids[i]) for i in bad[:5])})")
+            warnings.append(
+                f"{len(bad)} tie point(s) dropped: rays too close to parallel at the start ({', '.join(str(problem.point_ids[i]) for i in bad[:5])})"
+            )
         tie_obs = tie_obs[np.isin(problem.obs_point[tie_obs], list(tie_xyz))]
     variable = np.array(sorted(set(tie_xyz) | set(np.flatnonzero(weighted_pt).tolist())), dtype=np.int64)
     slot = np.full(n_points, -1, dtype=np.int64)
@@ -154,20 +168,35 @@ def start_values(problem) -> StartValues:
         first_camera[int(problem.obs_point[k])] = int(problem.obs_image[k])
     jac = nav_from_body_tangent_from_angles(problem.roll, problem.pitch, problem.heading)
     att_cov = tangent_covariance(jac, problem.ins_angle_cov)
-    pos = None if problem.position_cov is None else _inverse_cholesky(np.asarray(problem.position_cov, float),
-                                                                        "GNSS position", "position_sigma")
-    free = sorted(({0, 1, 2} if "misalignment" in problem.estimate else set())
-                  | ({3, 4, 5} if "lever-arm" in problem.estimate else set()))
+    pos = None if problem.position_cov is None else _inverse_cholesky(np.asarray(problem.position_cov, float), "GNSS position", "position_sigma")
+    free = sorted(({0, 1, 2} if "misalignment" in problem.estimate else set()) | ({3, 4, 5} if "lever-arm" in problem.estimate else set()))
     fx = float(problem.camera.focal)
     with np.errstate(divide="ignore"):  # so3's unselected small-angle branch divides by w = 0 at 180 deg (PATB's M)
         b0 = so3.vector_from_matrix(m @ misalignment_matrix(e0, "exact"))
     return StartValues(
-        cameras=cameras, ins_body_from_object=r_bw, attitude_sqrt_info=_inverse_cholesky(att_cov, "INS attitude", "ins_sigma"),
-        position_sqrt_info=pos, intrinsics=np.array([fx, fx, problem.camera.cx, problem.camera.cy], float), m=m,
+        cameras=cameras,
+        ins_body_from_object=r_bw,
+        attitude_sqrt_info=_inverse_cholesky(att_cov, "INS attitude", "ins_sigma"),
+        position_sqrt_info=pos,
+        intrinsics=np.array([fx, fx, problem.camera.cx, problem.camera.cy], float),
+        m=m,
         globals_full=np.concatenate([b0, l0]),
-        free=np.asarray(free, dtype=np.int64), points=points, variable_points=variable, point_slot=slot, var_obs=var_obs,
-        fixed_obs=fixed_obs, fixed_xyz=np.asarray(problem.point_object, float)[problem.obs_point[fixed_obs]],
-        fixed_points=np.flatnonzero(fixed_pt), fixed_xyz_by_point=np.asarray(problem.point_object, float)[fixed_pt],
-        check_obs=check_obs, weighted_slots=slot[w_points], weighted_cov=cov[w_points],
-        weighted_camera=np.array([first_camera[int(i)] for i in w_points], dtype=np.int64), ideal=ideal,
-        whitening=whitening, dropped_single_ray=dropped_single, n_tie=len(tie_xyz), warnings=warnings)
+        free=np.asarray(free, dtype=np.int64),
+        points=points,
+        variable_points=variable,
+        point_slot=slot,
+        var_obs=var_obs,
+        fixed_obs=fixed_obs,
+        fixed_xyz=np.asarray(problem.point_object, float)[problem.obs_point[fixed_obs]],
+        fixed_points=np.flatnonzero(fixed_pt),
+        fixed_xyz_by_point=np.asarray(problem.point_object, float)[fixed_pt],
+        check_obs=check_obs,
+        weighted_slots=slot[w_points],
+        weighted_cov=cov[w_points],
+        weighted_camera=np.array([first_camera[int(i)] for i in w_points], dtype=np.int64),
+        ideal=ideal,
+        whitening=whitening,
+        dropped_single_ray=dropped_single,
+        n_tie=len(tie_xyz),
+        warnings=warnings,
+    )
