@@ -164,3 +164,11 @@ def test_every_package_is_installed():
     listed = set(config["tool"]["setuptools"]["packages"])
     found = {name for name, path in modules().items() if path.name == "__init__.py"}
     assert found == listed, f"missing: {sorted(found - listed)}; listed but absent: {sorted(listed - found)}"
+
+
+def test_the_settings_robust_kernels_are_the_factors():
+    """project.settings names the kernels without importing gtsam; they are factors' own."""
+    from dgeo_graph.factors import ROBUST_KERNELS
+    from dgeo_graph.project.settings import ROBUST_KERNELS as NAMES
+
+    assert tuple(ROBUST_KERNELS) == NAMES

@@ -46,18 +46,23 @@ class _WholeFile(Exception):
 
 
 def convert_ins_csv(
-    path, crs, ins_angle_unit, system, frame, origin, misalignment, misalignment_model, out, photo_angle_unit, chunk_bytes: int = CHUNK_BYTES
+    path, crs, ins_angle_unit, system, frame, origin, misalignment, misalignment_model, out, photo_angle_unit, chunk_bytes: int = CHUNK_BYTES, on_chunk=None
 ) -> int:
     """Read the INS file ``path``, compute the exterior orientation of ``system`` in
     ``frame`` (``origin`` in the position columns, None: the block centre; ``misalignment``
     [rad] or None, with its model) and write the EO file ``out`` in ``photo_angle_unit``;
-    the number of photos. Same arguments, bytes and messages as the three calls."""
+    the number of photos. Same arguments, bytes and messages as the three calls.
+    ``on_chunk(eo)``, if given, sees the exterior orientation of every chunk written, e.g. to
+    collect warnings; where the streamed pass gives up part-way and the whole file is read
+    instead, ``on_chunk(None)`` says "start again" before the whole file's ``eo``."""
     check_unit(ins_angle_unit)
     check_unit(photo_angle_unit)
     position_crs = crs if isinstance(crs, PositionCRS) else position_crs_from_user(crs)
     conv = _conventions.get_any(system) if isinstance(system, str) else system
     try:
-        return _streamed(str(path), position_crs, ins_angle_unit, conv, frame, origin, misalignment, misalignment_model, out, photo_angle_unit, chunk_bytes)
+        return _streamed(
+            str(path), position_crs, ins_angle_unit, conv, frame, origin, misalignment, misalignment_model, out, photo_angle_unit, chunk_bytes, on_chunk
+        )
     except (_WholeFile, DgeoError):
         pass
     except Exception as exc:  # pyarrow's errors (a row of another cell count, a cell it cannot read)
@@ -66,10 +71,13 @@ def convert_ins_csv(
     ins = read_ins_csv(path, position_crs, ins_angle_unit)
     eo = exterior_orientation(ins, conv, frame, origin, misalignment, misalignment_model)
     write_eo_csv(out, eo, photo_angle_unit)
+    if on_chunk is not None:
+        on_chunk(None)
+        on_chunk(eo)
     return len(eo.ids)
 
 
-def _streamed(path, position_crs, angle_unit, conv, frame, origin, misalignment, model, out, photo_angle_unit, chunk_bytes) -> int:
+def _streamed(path, position_crs, angle_unit, conv, frame, origin, misalignment, model, out, photo_angle_unit, chunk_bytes, on_chunk=None) -> int:
     if pa is None:
         raise _WholeFile
     frame = default_frame(conv, frame)
@@ -97,6 +105,8 @@ def _streamed(path, position_crs, angle_unit, conv, frame, origin, misalignment,
                     fh.write(eo_comment(eo, photo_angle_unit))
                     writer = fastcsv.CsvWriter(fh, names)
                 writer.write(columns)
+                if on_chunk is not None:
+                    on_chunk(eo)
                 column = plain.column(header.index("id"))
                 if not fastcsv.stripped_nonempty(column):
                     raise _WholeFile  # (ids with blanks at an end: their stripped text is what must be unique)

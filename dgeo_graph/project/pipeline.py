@@ -264,12 +264,14 @@ def convert(settings: Settings, export_options: dict | None = None) -> Conversio
                 raise InputError(f"setting {key!r} applies to an export (setting 'to' = pix4d|metashape|opf|colmap|patb|bluh), and none was asked for", key=key)
     inputs.require(settings, *inputs.ins_keys(settings), "crs", "system")
     e, model = inputs.misalignment_of(settings)
-    ins = inputs.read_ins(settings)
     conv = inputs.convention(settings)
     frame, origin = inputs.frame_and_origin(settings, conv)
     from dgeo_graph.project import bundle as image_blocks  # a lever arm and a mounting (BUNDLE.json)
 
     lever, mounting = image_blocks.convert_lever_arm_and_mounting(settings)
+    if settings.to is None and lever is None and not mounting and settings.ins_system is None and inputs.ins_keys(settings) == ("ins",):
+        return _convert_streamed(settings, conv, frame, origin, e, model, out)
+    ins = inputs.read_ins(settings)
     eo = image_blocks.mounted_eo(exterior_orientation(ins, conv, frame, origin, e, model), mounting)
     if lever is not None:
         eo = image_blocks.eo_at_projection_centres(eo, lever)
@@ -288,6 +290,49 @@ def convert(settings: Settings, export_options: dict | None = None) -> Conversio
     where = "" if lever is None else ", positions: projection centres"
     message = f"{len(eo.ids)} photos converted to {eo.convention.name.upper()} ({eo.frame_name} frame, {unit}{where}); written {out}"
     return ConversionRun(settings, eo, out, message, warnings)
+
+
+def _convert_streamed(settings: Settings, conv, frame, origin, e, model, out) -> ConversionRun:
+    """An INS file to an EO CSV chunk by chunk (:func:`dgeo_graph.io.stream.convert_ins_csv`:
+    the same bytes and messages as reading it whole; memory bounded whatever the file's
+    size). The run's ``eo`` is None; the warnings are collected chunk by chunk."""
+    from dgeo_graph.georef.origin import default_frame
+    from dgeo_graph.io.stream import convert_ins_csv
+
+    inputs.check_ins_source(settings)
+    unit = inputs.photo_angle_unit(settings, conv)
+    near = _NearSingular()
+    n = convert_ins_csv(settings.ins, settings.crs, settings.ins_angle_unit, conv, frame, origin, e, model, out, unit, on_chunk=near.add)
+    message = f"{n} photos converted to {conv.name.upper()} ({default_frame(conv, frame)} frame, {unit}); written {out}"
+    return ConversionRun(settings, None, out, message, near.warnings(conv))
+
+
+class _NearSingular:
+    """The photos of a streamed conversion near their convention's singularity (kept: only
+    those few, chunk by chunk) and their warning."""
+
+    def __init__(self):
+        self.angles, self.ids, self.source = [], [], None
+
+    def add(self, eo) -> None:
+        from dgeo_graph.estimate.result import NEAR_SINGULAR_COS
+
+        if eo is None:  # the streamed pass gave up: the whole file follows
+            self.angles, self.ids = [], []
+            return
+        a = np.stack([eo.phi, eo.omega, eo.kappa], axis=-1)
+        keep = np.flatnonzero(np.abs(np.cos(a[:, eo.convention.middle_angle])) < NEAR_SINGULAR_COS)
+        self.source = f"{eo.ins.source}, as {eo.convention.name}"
+        if keep.size:
+            self.angles.append(a[keep])
+            self.ids.extend(eo.ids[int(i)] for i in keep)
+
+    def warnings(self, conv) -> tuple:
+        from dgeo_graph.estimate.result import near_singular_warning
+
+        if not self.ids:
+            return ()
+        return (near_singular_warning(conv, np.concatenate(self.angles), self.ids, self.source),)
 
 
 def conversion_warnings(eo, target: str | None) -> tuple:
