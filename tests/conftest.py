@@ -27,3 +27,39 @@ def paper_crs():
 def lab_demo_dir():
     """The shipped simulated lab project (``project.toml``, ``truth.json``)."""
     return DATA_DIR / "lab_demo"
+
+
+def run_under_pty(argv, cwd, timeout: float = 60):
+    """``python -m dgeo_graph ARGV`` with stderr on a pseudo-terminal and stdout on a pipe:
+    (exit status, stdout, what the terminal showed)."""
+    import os
+    import pty
+    import select
+    import subprocess
+    import sys
+
+    master, slave = pty.openpty()
+    proc = subprocess.Popen([sys.executable, "-m", "dgeo_graph", *argv], stdout=subprocess.PIPE, stderr=slave, stdin=subprocess.DEVNULL, cwd=cwd)
+    os.close(slave)
+    shown = b""
+    while True:
+        ready, _, _ = select.select([master], [], [], timeout)
+        if not ready:
+            break
+        try:
+            chunk = os.read(master, 4096)
+        except OSError:  # the child closed the terminal (EIO)
+            break
+        if not chunk:
+            break
+        shown += chunk
+    os.close(master)
+    stdout = proc.stdout.read().decode()
+    proc.wait(timeout=timeout)
+    return proc.returncode, stdout, shown.decode(errors="replace")
+
+
+@pytest.fixture
+def under_pty():
+    """:func:`run_under_pty`, for tests of what a terminal shows."""
+    return run_under_pty

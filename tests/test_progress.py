@@ -6,8 +6,6 @@ from __future__ import annotations
 import io
 import json
 import os
-import pty
-import select
 import subprocess
 import sys
 from pathlib import Path
@@ -27,33 +25,10 @@ def projects(tmp_path_factory):
 
 
 def _batch_under_pty(args, tmp_path):
-    """``dgeo batch ARGS`` with stderr on a pseudo-terminal and stdout on a pipe:
-    (exit status, stdout, what the terminal showed)."""
-    master, slave = pty.openpty()
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "dgeo_graph", "batch", *args, "--workers", "1", "--force"],
-        stdout=subprocess.PIPE,
-        stderr=slave,
-        stdin=subprocess.DEVNULL,
-        cwd=tmp_path,
-    )
-    os.close(slave)
-    shown = b""
-    while True:
-        ready, _, _ = select.select([master], [], [], 60)
-        if not ready:
-            break
-        try:
-            chunk = os.read(master, 4096)
-        except OSError:  # the child closed the terminal (EIO)
-            break
-        if not chunk:
-            break
-        shown += chunk
-    os.close(master)
-    stdout = proc.stdout.read().decode()
-    proc.wait(timeout=60)
-    return proc.returncode, stdout, shown.decode(errors="replace")
+    """``dgeo batch ARGS`` with stderr on a pseudo-terminal (:func:`conftest.run_under_pty`)."""
+    from conftest import run_under_pty
+
+    return run_under_pty(["batch", *args, "--workers", "1", "--force"], tmp_path)
 
 
 def test_bar_on_a_terminal(projects, tmp_path):

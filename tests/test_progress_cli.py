@@ -2,11 +2,6 @@
 one JSON event per accepted LM step with --log-json."""
 
 import json
-import os
-import pty
-import select
-import subprocess
-import sys
 
 from dgeo_graph.cli import main as dgeo
 from dgeo_graph.datasets import DATA_DIR
@@ -14,36 +9,14 @@ from dgeo_graph.datasets import DATA_DIR
 LAB = DATA_DIR / "lab_demo" / "project.toml"
 
 
-def _under_pty(argv, cwd):
-    master, slave = pty.openpty()
-    proc = subprocess.Popen([sys.executable, "-m", "dgeo_graph", *argv], stdout=subprocess.PIPE, stderr=slave, stdin=subprocess.DEVNULL, cwd=cwd)
-    os.close(slave)
-    shown = b""
-    while True:
-        ready, _, _ = select.select([master], [], [], 60)
-        if not ready:
-            break
-        try:
-            chunk = os.read(master, 4096)
-        except OSError:
-            break
-        if not chunk:
-            break
-        shown += chunk
-    os.close(master)
-    out = proc.stdout.read().decode()
-    proc.wait(timeout=60)
-    return proc.returncode, out, shown.decode(errors="replace")
-
-
-def test_calibrate_shows_its_iterations_on_a_terminal(tmp_path):
-    rc, out, shown = _under_pty(["calibrate", str(LAB), "--method", "nonlinear", "-o", str(tmp_path / "R.json")], tmp_path)
+def test_calibrate_shows_its_iterations_on_a_terminal(tmp_path, under_pty):
+    rc, out, shown = under_pty(["calibrate", str(LAB), "--method", "nonlinear", "-o", str(tmp_path / "R.json")], tmp_path)
     assert rc == 0 and "misalignment [deg]" in out
     assert "calibrate" in shown and "iteration" in shown and "cost" in shown
 
 
-def test_quiet_and_no_terminal_show_nothing(tmp_path, capsys):
-    rc, out, shown = _under_pty(["calibrate", str(LAB), "--method", "nonlinear", "--quiet", "-o", str(tmp_path / "R.json")], tmp_path)
+def test_quiet_and_no_terminal_show_nothing(tmp_path, capsys, under_pty):
+    rc, out, shown = under_pty(["calibrate", str(LAB), "--method", "nonlinear", "--quiet", "-o", str(tmp_path / "R.json")], tmp_path)
     assert rc == 0 and "iteration" not in shown
     assert dgeo(["calibrate", str(LAB), "--method", "nonlinear", "-o", str(tmp_path / "R2.json")]) == 0
     assert capsys.readouterr().err == ""
