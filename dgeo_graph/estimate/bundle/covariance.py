@@ -26,6 +26,7 @@ import scipy.sparse
 import scipy.sparse.linalg
 
 from dgeo_graph.errors import EstimationError
+from dgeo_graph.estimate.bundle.reduced import factor_symmetric
 
 #: largest reduced system inverted densely (for the redundancy numbers); beyond it snooping is
 #: skipped with a warning (S⁻¹ of 3 000 variables is 72 MB and ~1 s here)
@@ -139,10 +140,11 @@ class NormalSystem:
                     f"not determined by the observations: {names} ({null.shape[1]} direction(s); relative eigenvalue {w[0] / w[-1]:.1e} of the normal matrix)"
                 )
             self._dense_scaled = (w, vec, d)
-        try:
-            self._lu = scipy.sparse.linalg.splu(scaled.tocsc())
-        except RuntimeError:
-            raise EstimationError("the normal matrix is singular: some photo poses, points or the calibration are not determined by the observations") from None
+        # the LM's own symmetric-mode SuperLU (reduced.factor_symmetric): 0.2 s on the 1 608-photo
+        # block's S where scipy's default splu (COLAMD, partial pivoting) took ~7 s
+        self._lu = factor_symmetric(scaled)
+        if self._lu is None:
+            raise EstimationError("the normal matrix is singular: some photo poses, points or the calibration are not determined by the observations")
         self._d = d
         if self._dense_scaled is None:
             # big blocks: the LU succeeded (no exact singularity); the globals are checked by
