@@ -473,17 +473,3 @@ class _AtomicWriter:
 def format_float(value: float) -> str:
     """Shortest text that reads back as exactly the same double."""
     return repr(float(value))
-
-
-_MOVED_TO_FILES = ("read_ins_csv", "read_photo_csv", "write_eo_csv", "position_crs_from_user")
-
-
-def __getattr__(name):
-    """The INS/photo/EO file functions live in :mod:`dgeo_graph.io.files`; this keeps
-    ``from dgeo_graph.io.tables import read_ins_csv`` working for code written before the
-    split (a lazy import: files imports this module)."""
-    if name in _MOVED_TO_FILES:
-        from dgeo_graph.io import files
-
-        return getattr(files, name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
