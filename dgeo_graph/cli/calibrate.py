@@ -26,12 +26,7 @@ def run(args) -> int:
     if settings.output is None:
         pipeline.inputs.check_output(settings)  # the one-line "missing setting 'output'"
     R.check(args, settings.output)
-    progress = P.progress_of(args, "calibrate")
-    try:
-        result = pipeline.calibrate(settings, callback=progress.iteration)
-    finally:
-        progress.finish()
-        progress.close()
+    result = P.with_progress(args, "calibrate", pipeline.calibrate, settings)
     P.emit_warnings(result.warnings)
     print(result.summary)
     print(f"written {result.output}")

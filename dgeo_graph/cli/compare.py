@@ -23,12 +23,7 @@ def add_parser(sub):
 def run(args) -> int:
     settings = P.settings_from_args(args, "compare")
     R.check(args, settings.output)
-    progress = P.progress_of(args, "compare")
-    try:
-        result = pipeline.compare(settings, callback=progress.iteration)
-    finally:
-        progress.finish()
-        progress.close()
+    result = P.with_progress(args, "compare", pipeline.compare, settings)
     P.emit_warnings(result.warnings)
     print(result.table)
     if result.output is not None:

@@ -185,3 +185,14 @@ def progress_of(args, kind: str):
     progress = Progress(quiet=getattr(args, "quiet", False), log_json=getattr(args, "log_json", None))
     progress.start(kind)
     return progress
+
+
+def with_progress(args, kind: str, run, settings):
+    """``run(settings, callback=...)`` with its LM steps shown by :func:`progress_of` (the
+    bar and the log closed on every way out)."""
+    progress = progress_of(args, kind)
+    try:
+        return run(settings, callback=progress.iteration)
+    finally:
+        progress.finish()
+        progress.close()

@@ -156,11 +156,17 @@ def _ids(ids, limit: int = 10) -> str:
     return ", ".join(ids[:limit]) + (f" and {len(ids) - limit} more" if len(ids) > limit else "")
 
 
+def near_singular_rows(convention, angles) -> np.ndarray:
+    """Indices of the rows of ``angles`` (N, 3) [rad] whose middle angle lies within 5.7 deg
+    of +-90 deg (:data:`NEAR_SINGULAR_COS`)."""
+    middle = np.asarray(angles, dtype=float).reshape(-1, 3)[:, convention.middle_angle]
+    return np.flatnonzero(np.abs(np.cos(middle)) < NEAR_SINGULAR_COS)
+
+
 def near_singular_warning(convention, angles, ids, source: str) -> str | None:
     """Photos whose angles (N, 3) [rad] of ``convention`` lie near its singularity (the
     middle angle within 5.7 deg of +-90 deg; :data:`NEAR_SINGULAR_COS`), or None."""
-    middle = np.asarray(angles, dtype=float).reshape(-1, 3)[:, convention.middle_angle]
-    near = np.flatnonzero(np.abs(np.cos(middle)) < NEAR_SINGULAR_COS)
+    near = near_singular_rows(convention, angles)
     if near.size == 0:
         return None
     names = convention.angle_names

@@ -315,13 +315,13 @@ class _NearSingular:
         self.angles, self.ids, self.source = [], [], None
 
     def add(self, eo) -> None:
-        from dgeo_graph.estimate.result import NEAR_SINGULAR_COS
+        from dgeo_graph.estimate.result import near_singular_rows
 
         if eo is None:  # the streamed pass gave up: the whole file follows
             self.angles, self.ids = [], []
             return
         a = np.stack([eo.phi, eo.omega, eo.kappa], axis=-1)
-        keep = np.flatnonzero(np.abs(np.cos(a[:, eo.convention.middle_angle])) < NEAR_SINGULAR_COS)
+        keep = near_singular_rows(eo.convention, a)
         self.source = f"{eo.ins.source}, as {eo.convention.name}"
         if keep.size:
             self.angles.append(a[keep])
