@@ -3,14 +3,16 @@
 With the whitened Jacobian J = [J_r | J_p] (J_r: reduced columns [cameras, free globals],
 J_p: points) the normal matrix is N = JᵀJ. The points are eliminated in closed form:
 V = J_pᵀJ_p (block-diagonal 3×3), B = J_pᵀJ_r, the reduced system S = J_rᵀJ_r − BᵀV⁻¹B
-(sparse). Then (Schur structure, no inverse of N):
+(sparse), built as the LM builds it (:meth:`.reduced.ReducedStructure.eliminate`, undamped,
+unscaled). Then (Schur structure, no inverse of N):
 
 * Q_gg = (S⁻¹)_gg: ``dg`` sparse solves with S (a-priori covariance of the free globals);
 * Q_rr = S⁻¹ dense, only where snooping needs it (size ≤ :data:`DENSE_LIMIT`);
 * per observation j of point p: with the reduced row a_j = J_r,j − E_j·V_p⁻¹·B_p the hat
   block is H_j = a_j·Q_rr·a_jᵀ + E_j·V_p⁻¹·E_jᵀ (the point's covariance V_p⁻¹ + G·Q_rr·Gᵀ and
   its cross terms −G·Q_rr, G = V⁻¹B, enter through a_j), and Q_vv·P = I − H_j in the
-  whitened rows (whitened rows are the pixel components when L = diag(1/σ)·J_d).
+  whitened rows (whitened rows are the pixel components when L = diag(1/σ)·J_d). The sparse
+  J_r, J_p and G this needs are built only then.
 
 Determinacy: D·S·D (D = diag(J_rᵀJ_r)^-½, the scale before elimination) is factored; a relative eigenvalue
 below :data:`RANK_TOLERANCE` (or a failed factorisation) is an undetermined direction and
@@ -26,7 +28,7 @@ import scipy.sparse
 import scipy.sparse.linalg
 
 from dgeo_graph.errors import EstimationError
-from dgeo_graph.estimate.bundle.reduced import factor_symmetric
+from dgeo_graph.estimate.bundle.reduced import Cholesky3, ReducedStructure, factor_symmetric, point_sums
 
 #: largest reduced system inverted densely (for the redundancy numbers); beyond it snooping is
 #: skipped with a warning (S⁻¹ of 3 000 variables is 72 MB and ~1 s here)
@@ -36,6 +38,8 @@ RANK_TOLERANCE = 1e-10
 #: largest reduced system whose determinacy is checked by a full eigen-decomposition (it names
 #: the undetermined combination); larger ones by the pivots of a sparse LU
 EIGEN_LIMIT = 1200
+
+_PAIRS3 = ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))  # unique entries of a symmetric 3×3
 
 
 def _row_matrix(rows_jac, cols, n_cols):
@@ -49,70 +53,115 @@ def _row_matrix(rows_jac, cols, n_cols):
 class NormalSystem:
     """The normal system of one linearisation (see the module docstring).
 
-    ``obs_rows``: image rows (2N) of the model; ``prior_blocks``: [(rows start, count)] of the
-    prior blocks stacked after them in J_r.
+    ``residuals``: the image rows (2N) of the model, then the prior blocks; ``prior_slices``:
+    [(row start, count, rows per entry)] of the prior blocks stacked after them in J_r.
     """
 
     def __init__(self, model, observed, cameras, points, globals_, priors):
-        c, p, dg = len(cameras), len(points), model.global_dim
-        self.num_cameras, self.num_points, self.dg = c, p, dg
-        self.size = 6 * c + dg
+        c, p, dg, dc = len(cameras), len(points), model.global_dim, model.camera_dim
+        self.num_cameras, self.num_points, self.dg, self.dc = c, p, dg, dc
+        self.size = dc * c + dg
         pred, _, jc, jp, jg = model.linearize(cameras, points, globals_, model.camera_index, model.point_index)
-        n = pred.shape[1]
         self.residuals_obs = (pred - observed).T  # (N, 2)
-        cam_cols = model.camera_index[:, None] * 6 + np.arange(6)
-        f = jc.transpose(2, 0, 1)
-        cols = cam_cols
-        if dg:
-            f = np.concatenate([f, jg.transpose(2, 0, 1)], axis=2)
-            cols = np.hstack([cam_cols, np.broadcast_to(6 * c + np.arange(dg), (n, dg))])
-        blocks, self.prior_slices, residuals = [_row_matrix(f, cols, self.size)], [], [self.residuals_obs.ravel()]
-        start = 2 * n
+        self.camera_index, self.point_index = model.camera_index, model.point_index
+        self._jacobians = (jc, jp, jg)
+        order = np.argsort(self.camera_index, kind="stable")  # the structure wants them by camera
+        st = self.structure = ReducedStructure(self.camera_index[order], self.point_index[order], c, p, dc, dg, "sparse")
+        self._fc = np.ascontiguousarray(jc.transpose(2, 0, 1)[order])
+        self._fg = np.ascontiguousarray(jg.transpose(2, 0, 1)[order]) if dg else None
+        self._e = np.ascontiguousarray(jp[:, :, order])
+        self._normal = st.normal(self._fc, self._fg)
+        self.full = st.reduced_vector(np.diagonal(self._normal.cc, axis1=1, axis2=2), np.diagonal(self._normal.gg))  # diag(J_rᵀJ_r)
+        self.prior_blocks, self.prior_slices, residuals = [], [], [self.residuals_obs.ravel()]
+        start = 2 * len(order)
         for prior in priors:
             cams, r, jcam, jglob = prior.linearize(cameras, globals_)
-            parts, pcols = [], []
+            parts, cols = [], []
             if cams is not None:
                 parts.append(jcam)
-                pcols.append(np.asarray(cams)[:, None] * 6 + np.arange(6))
+                cols.append(st.camera_columns(np.asarray(cams, dtype=np.int64)))
             if jglob is not None:
                 parts.append(jglob)
-                pcols.append(np.broadcast_to(6 * c + np.arange(dg), (len(r), dg)))
-            blocks.append(_row_matrix(np.concatenate(parts, axis=2), np.hstack(pcols), self.size))
+                cols.append(np.broadcast_to(st.global_columns, (len(r), dg)))
+            jac, cols = np.concatenate(parts, axis=2), np.hstack(cols)
+            self.prior_blocks.append((jac, cols))
+            np.add.at(self.full, cols, np.einsum("mki,mki->mi", jac, jac))
             self.prior_slices.append((start, r.size, r.shape[1]))
             residuals.append(r.ravel())
             start += r.size
-        self.j_r = scipy.sparse.vstack(blocks).tocsr()
         self.residuals = np.concatenate(residuals)
-        self.point_index = model.point_index
-        self.e = jp.transpose(2, 0, 1)  # (N, 2, 3)
-        v = np.zeros((p, 3, 3))
-        np.add.at(v, self.point_index, np.einsum("nki,nkj->nij", self.e, self.e))
-        self.v = v
-        ones = np.ones((n, 2, 3))
-        rows = np.repeat(np.arange(2 * n).reshape(n, 2), 3, axis=1).reshape(n, 2, 3)
-        pcol = (self.point_index[:, None, None] * 3 + np.arange(3)[None, None, :]) * ones
-        self.j_p = scipy.sparse.csr_matrix((self.e.ravel(), (rows.ravel(), pcol.ravel().astype(np.int64))), shape=(self.j_r.shape[0], 3 * p))
-        del ones
+        e = self._e
+        self._ee = point_sums(st.point_index, np.stack([e[0, a] * e[0, b] + e[1, a] * e[1, b] for a, b in _PAIRS3]), p)  # (6, P)
+        self._sparse = None
+
+    # ---- the sparse Jacobians (only for the hat blocks and tests) -----------------------------
+    def _sparse_jacobians(self):
+        """(J_r, J_p) as sparse matrices, rows as :attr:`residuals`."""
+        if self._sparse is None:
+            jc, jp, jg = self._jacobians
+            n, c, dc, dg = jc.shape[2], self.num_cameras, self.dc, self.dg
+            f, cols = jc.transpose(2, 0, 1), self.structure.camera_columns(self.camera_index)
+            if dg:
+                f = np.concatenate([f, jg.transpose(2, 0, 1)], axis=2)
+                cols = np.hstack([cols, np.broadcast_to(dc * c + np.arange(dg), (n, dg))])
+            blocks = [_row_matrix(f, cols, self.size)] + [_row_matrix(jac, pc, self.size) for jac, pc in self.prior_blocks]
+            j_r = scipy.sparse.vstack(blocks).tocsr()
+            e = jp.transpose(2, 0, 1)  # (N, 2, 3)
+            rows = np.repeat(np.arange(2 * n).reshape(n, 2), 3, axis=1).reshape(n, 2, 3)
+            pcol = np.broadcast_to(self.point_index[:, None, None] * 3 + np.arange(3)[None, None, :], (n, 2, 3))
+            j_p = scipy.sparse.csr_matrix((e.ravel(), (rows.ravel(), pcol.ravel())), shape=(j_r.shape[0], 3 * self.num_points))
+            self._sparse = (j_r, j_p)
+        return self._sparse
+
+    @property
+    def j_r(self):
+        return self._sparse_jacobians()[0]
+
+    @property
+    def j_p(self):
+        return self._sparse_jacobians()[1]
+
+    @property
+    def v_inv(self):
+        """V_p⁻¹ (P, 3, 3)."""
+        return np.linalg.inv(self._v())
+
+    def _v(self):
+        v = np.empty((self.num_points, 3, 3))
+        for k, (a, b) in enumerate(_PAIRS3):
+            v[:, a, b] = v[:, b, a] = self._ee[k]
+        return v
 
     # ---- determinacy --------------------------------------------------------------------
     def check_points(self, point_names):
         """EstimationError naming a point whose 3×3 block is not positive definite."""
-        scale = 1.0 / np.sqrt(np.maximum(np.einsum("pii->pi", self.v), 1e-300))
-        eig = np.linalg.eigvalsh(self.v * scale[:, :, None] * scale[:, None, :])
-        bad = np.flatnonzero(eig[:, 0] < RANK_TOLERANCE * np.maximum(eig[:, 2], 1e-300))
+        ee = self._ee
+        diag = np.maximum(ee[[0, 3, 5]], 1e-300)
+        scale = 1.0 / np.sqrt(diag)
+        c01, c02, c12 = ee[1] * scale[0] * scale[1], ee[2] * scale[0] * scale[2], ee[4] * scale[1] * scale[2]
+        # correlation form (unit diagonal): λmax ≤ 3 and λmin ≥ det/9, so det > 27·tol is determined;
+        # the eigenvalues only of the others
+        det = 1.0 + 2.0 * c01 * c02 * c12 - c01 * c01 - c02 * c02 - c12 * c12
+        doubtful = np.flatnonzero(~(det > 27.0 * RANK_TOLERANCE))
+        v = self._v()[doubtful]
+        eig = np.linalg.eigvalsh(v * scale.T[doubtful][:, :, None] * scale.T[doubtful][:, None, :])
+        bad = doubtful[eig[:, 0] < RANK_TOLERANCE * np.maximum(eig[:, 2], 1e-300)]
         if bad.size:
             raise EstimationError(f"point {point_names[bad[0]]} is not determined by its observations ({len(bad)} point(s) in all)")
-        self.v_inv = np.linalg.inv(self.v)
 
     def reduced(self):
-        """S (sparse) and B = J_pᵀJ_r; needs :meth:`check_points` first."""
-        b = (self.j_p.T @ self.j_r).tocsr()
-        p = self.num_points
-        rows = np.repeat(np.arange(3 * p).reshape(p, 3), 3, axis=1).ravel()
-        cols = np.tile(np.arange(3 * p).reshape(p, 3), (1, 3)).ravel()
-        vinv = scipy.sparse.csr_matrix((self.v_inv.ravel(), (rows, cols)), shape=(3 * p, 3 * p))
-        self.g = (vinv @ b).tocsr()
-        self.s = (self.j_r.T @ self.j_r - b.T @ self.g).tocsc()
+        """S (sparse CSC), by the LM's elimination without damping; needs :meth:`check_points` first."""
+        st, ee = self.structure, self._ee
+        v = Cholesky3(ee[0], ee[1], ee[2], ee[3], ee[4], ee[5])
+        if not v.ok:
+            raise EstimationError("the normal matrix is singular: a point is not determined by its observations")
+        ztz, pairs, _ = st.eliminate(v, self._e, self._fc, self._fg)
+        prior_rows = [np.repeat(cols, cols.shape[1], axis=1).ravel() for _, cols in self.prior_blocks]
+        prior_cols = [np.tile(cols, (1, cols.shape[1])).ravel() for _, cols in self.prior_blocks]
+        values = [np.einsum("mki,mkj->mij", jac, jac).ravel() for jac, _ in self.prior_blocks]
+        if values:
+            st.set_extra(np.concatenate(prior_rows), np.concatenate(prior_cols))
+        self.s = st.assemble(self._normal - ztz, pairs, np.zeros(self.size), np.concatenate(values) if values else None)
         return self.s
 
     def check_determinacy(self, variable_name):
@@ -122,12 +171,13 @@ class NormalSystem:
         s = self.reduced()
         # scaled by the diagonal of J_rᵀJ_r (before the points' elimination): an undetermined
         # direction of S is a cancellation down to rounding there, which diag(S) would blow up
-        full = np.asarray(self.j_r.multiply(self.j_r).sum(axis=0)).ravel()
+        full = self.full
         d = 1.0 / np.sqrt(np.maximum(full, 1e-300))
         zero = np.flatnonzero(full <= 0)
         if zero.size:
             raise EstimationError(f"{variable_name(zero[0])} is not determined (no observation constrains it)")
-        scaled = scipy.sparse.diags(d) @ s @ scipy.sparse.diags(d)
+        scaled = s.copy()
+        scaled.data *= d[s.indices] * np.repeat(d, np.diff(s.indptr))  # D·S·D of the CSC S
         self._dense_scaled = None
         if self.size <= EIGEN_LIMIT:
             w, vec = np.linalg.eigh(scaled.toarray())
@@ -150,7 +200,7 @@ class NormalSystem:
             # big blocks: the LU succeeded (no exact singularity); the globals are checked by
             # their variance inflation Q_kk·(J_rᵀJ_r)_kk, which an undetermined one blows up
             # to ~1/rounding (extracting SuperLU's U for its pivots cost more than the LU)
-            g = 6 * self.num_cameras + np.arange(self.dg)
+            g = self.dc * self.num_cameras + np.arange(self.dg)
             inflation = np.diag(self.global_covariance()) * full[g] if self.dg else np.zeros(0)
             bad = np.flatnonzero(~(inflation < 1.0 / RANK_TOLERANCE))
             if bad.size:
@@ -168,8 +218,8 @@ class NormalSystem:
         if not self.dg:
             return np.zeros((0, 0))
         e = np.zeros((self.size, self.dg))
-        e[6 * self.num_cameras + np.arange(self.dg), np.arange(self.dg)] = 1.0
-        q = self.solve(e)[6 * self.num_cameras :]
+        e[self.dc * self.num_cameras + np.arange(self.dg), np.arange(self.dg)] = 1.0
+        q = self.solve(e)[self.dc * self.num_cameras :]
         return 0.5 * (q + q.T)
 
     def q_rr(self):
@@ -192,12 +242,19 @@ class NormalSystem:
 
         ``group`` (K,): a key per entry (the point); the entries of one key share the reduced
         columns their rows touch (the cameras seeing the point and the globals), so each
-        group needs only that sub-block of Q_rr: a_j·Q·a_jᵀ costs (6k + dg)² per observation,
+        group needs only that sub-block of Q_rr: a_j·Q·a_jᵀ costs (dc·k + dg)² per observation,
         not size²."""
         q = self.q_rr()
         n_obs = len(obs_rows)
         rows = np.concatenate([np.stack([2 * obs_rows, 2 * obs_rows + 1], 1).ravel(), np.stack([prior_rows, prior_rows + 1], 1).ravel()])
-        a = (self.j_r[rows] - self.j_p[rows] @ self.g).tocsr()
+        j_r, j_p = self._sparse_jacobians()
+        v_inv = self.v_inv
+        p = self.num_points
+        block_rows = np.repeat(np.arange(3 * p).reshape(p, 3), 3, axis=1).ravel()
+        block_cols = np.tile(np.arange(3 * p).reshape(p, 3), (1, 3)).ravel()
+        v_inv_sparse = scipy.sparse.csr_matrix((v_inv.ravel(), (block_rows, block_cols)), shape=(3 * p, 3 * p))
+        g = (v_inv_sparse @ (j_p.T @ j_r)).tocsr()  # G = V⁻¹·B
+        a = (j_r[rows] - j_p[rows] @ g).tocsr()
         a.eliminate_zeros()
         k = len(rows) // 2
         h = np.empty((k, 2, 2))
@@ -208,6 +265,6 @@ class NormalSystem:
             cols = np.unique(sub.indices)
             dense = sub[:, cols].toarray().reshape(len(members), 2, len(cols))
             h[members] = np.einsum("kis,st,kjt->kij", dense, q[np.ix_(cols, cols)], dense)
-        e = self.e[obs_rows]
-        h[:n_obs] += e @ self.v_inv[self.point_index[obs_rows]] @ np.swapaxes(e, 1, 2)
+        e = self._jacobians[1].transpose(2, 0, 1)[obs_rows]  # (K, 2, 3)
+        h[:n_obs] += e @ v_inv[self.point_index[obs_rows]] @ np.swapaxes(e, 1, 2)
         return h

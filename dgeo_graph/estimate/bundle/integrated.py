@@ -37,7 +37,7 @@ from dgeo_graph.estimate.bundle._blas import blas_threads
 from dgeo_graph.estimate.bundle.covariance import DENSE_LIMIT, EIGEN_LIMIT, NormalSystem
 from dgeo_graph.estimate.bundle.models import left_jacobian_inverse
 from dgeo_graph.estimate.bundle.priors import AttitudePrior, FixedPointObservations, IntegratedModel, PositionPrior
-from dgeo_graph.estimate.bundle.schur import SolverOptions, solve_bundle
+from dgeo_graph.estimate.bundle.schur import SolverOptions, heap_reuse, solve_bundle
 from dgeo_graph.estimate.bundle.start import StartValues, start_values
 from dgeo_graph.estimate.intersection import intersect
 from dgeo_graph.georef.camera import IMAGE_FROM_CAMERA, project, world_to_camera
@@ -285,7 +285,9 @@ def adjust_bundle(problem: BundleProblem, options: BundleOptions = BundleOptions
         raise DataError(f"unknown robust kernel {problem.robust!r}; expected huber or cauchy", key="robust")
     if problem.robust_threshold is not None and not problem.robust_threshold > 0:
         raise DataError(f"the robust threshold must be positive, not {problem.robust_threshold!r}", key="robust_threshold")
-    with blas_threads(1):  # idle OpenBLAS workers steal the core from the element-wise work (see _blas)
+    # idle OpenBLAS workers steal the core from the element-wise work (see _blas); the heap
+    # setting keeps the large temporaries of start values, LM and covariances mapped (see schur)
+    with blas_threads(1), heap_reuse():
         return _adjust(problem, options)
 
 

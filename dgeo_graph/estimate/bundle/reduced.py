@@ -2,28 +2,34 @@
 
 Unknowns (in the solver's Jacobi-scaled coordinates): C camera blocks of ``dc`` parameters,
 an optional global block of ``dg`` parameters shared by every observation, and P points of 3.
-The reduced variables are ``[camera 0 … camera C−1, global]`` (size C·dc + dg); each
-observation j touches the *extended* block ext(c_j) = camera c_j's columns plus the global
-columns, of width w = dc + dg, through F_j = [J_camera | J_global] (2 × w).
+The reduced variables are ``[camera 0 … camera C−1, global]`` (size C·dc + dg). Observation
+j (camera c_j, point p_j) has the Jacobian blocks Fc_j (2 × dc), Fg_j (2 × dg) and E_j (2 × 3).
 
-Points are eliminated in closed form: V_p = Σ_j Jp_jᵀJp_j + D_p² = L_p·L_pᵀ (batched 3×3
-Cholesky), Z_j = L_p⁻¹·(F_jᵀ Jp_j)ᵀ (3 × w), and
+Points are eliminated in closed form: V_p = Σ_j E_jᵀE_j + D_p² = L_p·L_pᵀ (batched 3×3
+Cholesky). The global block is kept out of the per-observation products:
+Zc_j = L_p⁻¹·E_jᵀ·Fc_j (3 × dc) per observation and Zg_p = L_p⁻¹·Σ_{j∈p} E_jᵀ·Fg_j (3 × dg)
+per point, so that with A = Σ_j [Fc_j | Fg_j]ᵀ[Fc_j | Fg_j] + priors + D_c²
 
-    S = Σ_j F_jᵀF_j + priors + D_c² − Σ_{j,k seen at the same point} Z_jᵀ Z_k.
+    S_cc' = A_cc' − Σ_{j∈c, k∈c', p_j = p_k} Zc_jᵀ·Zc_k   (camera pairs, dc × dc),
+    S_cg  = A_cg − Σ_{j∈c} Zc_jᵀ·Zg_{p_j},                S_gg = A_gg − Σ_p Zg_pᵀ·Zg_p.
 
-Observations are sorted by camera so the per-camera sums are contiguous slices; the
-cross terms are grouped by camera pair (one small GEMM per pair of cameras over all their
-common points), so no Python runs per observation.
+(The earlier form took each observation's camera and global columns together, w = dc + dg
+wide, so every pair product was w × w: 12 × 12 instead of 6 × 6 for the rig.) Observations
+are sorted by camera so the per-camera sums are contiguous slices; the cross terms are
+grouped by camera pair (one small GEMM per pair of cameras over all their common points), so
+no Python runs per observation.
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import numpy as np
 import scipy.linalg
 import scipy.sparse
 import scipy.sparse.linalg
 
-__all__ = ["ReducedStructure", "Cholesky3", "point_sums", "factor_symmetric"]
+__all__ = ["ReducedStructure", "CameraNormal", "Cholesky3", "point_sums", "factor_symmetric"]
 
 
 def point_sums(point_index: np.ndarray, values: np.ndarray, num_points: int) -> np.ndarray:
@@ -76,15 +82,31 @@ class Cholesky3:
         return out
 
 
+@dataclass(frozen=True)
+class CameraNormal:
+    """A sum of per-observation products split like S: ``cc`` (K, dc, dc) and ``cg`` (K, dc,
+    dg) per observed camera, ``gg`` (dg, dg) over all observations."""
+
+    cc: np.ndarray
+    cg: np.ndarray
+    gg: np.ndarray
+
+    def __sub__(self, other: CameraNormal) -> CameraNormal:
+        return CameraNormal(self.cc - other.cc, self.cg - other.cg, self.gg - other.gg)
+
+
 class ReducedStructure:
     """Index structure of the reduced camera system for fixed observations (built once).
 
     camera_index, point_index: (N,) observations, already sorted by camera (the solver sorts).
-    Linear solver: ``dense`` (LAPACK Cholesky) or ``sparse`` (SuperLU on the CSR reduced
+    Linear solver: ``dense`` (LAPACK Cholesky) or ``sparse`` (SuperLU on the CSC reduced
     matrix), see :meth:`solve`; ``auto`` takes dense when S is small (≤ 500 variables) or more
     than a fifth of its camera blocks are non-zero, else sparse. Measured (1 thread): Ladybug-49
     (441 variables, 83 % of blocks) dense 1.5 ms per solve; 150- and 500-camera strips
     (900 / 3 000 variables, ~6 % / 2 %) dense 10 / 270 ms, SuperLU 3 / 10 ms.
+
+    Per-observation Jacobian blocks are (N, m, d) arrays (observation-major, rows of m), e.g.
+    Fc (N, 2, dc), Fg (N, 2, dg) or None when dg = 0.
     """
 
     def __init__(self, camera_index, point_index, num_cameras, num_points, camera_dim, global_dim, linear_solver: str = "auto"):
@@ -94,13 +116,15 @@ class ReducedStructure:
             raise ValueError("observations must be sorted by camera")
         self.num_cameras, self.num_points = int(num_cameras), int(num_points)
         self.dc, self.dg = int(camera_dim), int(global_dim)
-        self.width = self.dc + self.dg
         self.size = self.num_cameras * self.dc + self.dg
         if linear_solver not in ("auto", "dense", "sparse"):
             raise ValueError(f"linear_solver must be 'auto', 'dense' or 'sparse', got {linear_solver!r}")
         counts = np.bincount(self.camera_index, minlength=self.num_cameras)
         self.camera_starts = np.concatenate([[0], np.cumsum(counts)])
         self.observed_cameras = np.flatnonzero(counts > 0)
+        self._slices = [(int(self.camera_starts[c]), int(self.camera_starts[c + 1])) for c in self.observed_cameras.tolist()]
+        n = len(self.point_index)
+        self.point_incidence = scipy.sparse.csr_matrix((np.ones(n), (self.point_index, np.arange(n))), shape=(self.num_points, n))
         self._build_pairs()
         if linear_solver == "auto":
             off_diagonal = np.count_nonzero(self.group_cameras[:, 0] != self.group_cameras[:, 1])
@@ -108,14 +132,17 @@ class ReducedStructure:
             linear_solver = "dense" if self.size <= 500 or density > 0.2 else "sparse"
         self.linear_solver = linear_solver
         self._build_targets()
+        self._extra = (np.zeros(0, np.int64), np.zeros(0, np.int64))
+        self._pattern = None
 
-    def ext_columns(self, cameras: np.ndarray) -> np.ndarray:
-        """(K,) cameras -> (K, w) reduced-variable indices of their extended blocks."""
-        cols = cameras[:, None] * self.dc + np.arange(self.dc)[None, :]
-        if self.dg:
-            glob = np.broadcast_to(self.num_cameras * self.dc + np.arange(self.dg), (len(cameras), self.dg))
-            cols = np.hstack([cols, glob])
-        return cols
+    @property
+    def global_columns(self) -> np.ndarray:
+        """(dg,) reduced-variable indices of the global block."""
+        return self.num_cameras * self.dc + np.arange(self.dg)
+
+    def camera_columns(self, cameras: np.ndarray) -> np.ndarray:
+        """(K,) cameras -> (K, dc) reduced-variable indices of their blocks."""
+        return np.asarray(cameras)[:, None] * self.dc + np.arange(self.dc)[None, :]
 
     def _build_pairs(self) -> None:
         """All pairs j < k of observations of one point, grouped by camera pair (c_j, c_k)."""
@@ -140,96 +167,151 @@ class ReducedStructure:
         self.group_cameras = np.stack([first_key // self.num_cameras, first_key % self.num_cameras], 1)
 
     def _build_targets(self) -> None:
-        """Row/column of every entry the diagonal blocks and the pair groups add to S."""
-        w = self.width
-        ext_diag = self.ext_columns(self.observed_cameras)
-        ext_a = self.ext_columns(self.group_cameras[:, 0])
-        ext_b = self.ext_columns(self.group_cameras[:, 1])
-        rows = [np.repeat(ext_diag, w, axis=1), np.repeat(ext_a, w, axis=1), np.tile(ext_b, (1, w))]
-        cols = [np.tile(ext_diag, (1, w)), np.tile(ext_b, (1, w)), np.repeat(ext_a, w, axis=1)]
-        rows, cols = [r.ravel() for r in rows], [c.ravel() for c in cols]
-        self.target_rows, self.target_cols = np.concatenate(rows), np.concatenate(cols)
+        """Row and column in S of every value :meth:`assemble` adds, in its order: the
+        camera blocks (K, dc, dc), the camera-global blocks (K, dc, dg) and their transposes,
+        the global block (dg, dg), the pair blocks (G, dc, dc) and their transposes, the
+        diagonal (size,)."""
+        dc, dg = self.dc, self.dg
+        cam = self.camera_columns(self.observed_cameras)  # (K, dc)
+        glob = np.broadcast_to(self.global_columns, (len(cam), dg))
+        a, b = self.camera_columns(self.group_cameras[:, 0]), self.camera_columns(self.group_cameras[:, 1])
+        g = self.global_columns
+        pieces = [
+            (np.repeat(cam, dc, axis=1), np.tile(cam, (1, dc))),
+            (np.repeat(cam, dg, axis=1), np.tile(glob, (1, dc))),
+            (np.tile(glob, (1, dc)), np.repeat(cam, dg, axis=1)),
+            (np.repeat(g, dg), np.tile(g, dg)),
+            (np.repeat(a, dc, axis=1), np.tile(b, (1, dc))),
+            (np.tile(b, (1, dc)), np.repeat(a, dc, axis=1)),
+            (np.arange(self.size), np.arange(self.size)),
+        ]
+        self.target_rows = np.concatenate([r.ravel() for r, _ in pieces])
+        self.target_cols = np.concatenate([c.ravel() for _, c in pieces])
+
+    def set_extra(self, rows: np.ndarray, cols: np.ndarray) -> None:
+        """Rows and columns of further values :meth:`assemble` receives (e.g. the priors'
+        normal blocks); set before the first assembly."""
+        self._extra = (np.asarray(rows, np.int64).ravel(), np.asarray(cols, np.int64).ravel())
+        self._pattern = None
+
+    def _positions(self):
+        """Where each value of :meth:`assemble` goes: flat dense indices, or the CSC pattern
+        (column-major unique entries) and each value's slot in it. Built once."""
+        if self._pattern is None:
+            rows = np.concatenate([self.target_rows, self._extra[0]])
+            cols = np.concatenate([self.target_cols, self._extra[1]])
+            if self.linear_solver == "dense":
+                self._pattern = (rows * self.size + cols, None, None)
+            else:
+                unique, slot = np.unique(cols * self.size + rows, return_inverse=True)
+                indptr = np.searchsorted(unique // self.size, np.arange(self.size + 1))
+                self._pattern = (slot.ravel(), (unique % self.size).astype(np.int32), indptr.astype(np.int32))
+        return self._pattern
+
+    def assemble(self, blocks: CameraNormal, pairs: np.ndarray, diagonal: np.ndarray, extra=None):
+        """S from the camera blocks, the pair-group blocks (G, dc, dc) (subtracted, with their
+        transposes), the extra diagonal (size,) and the values of :meth:`set_extra`'s entries.
+        Dense ndarray or CSC matrix."""
+        pieces = [blocks.cc.ravel(), blocks.cg.ravel(), blocks.cg.ravel(), blocks.gg.ravel(), -pairs.ravel(), -pairs.ravel(), diagonal]
+        if extra is not None:
+            pieces.append(np.asarray(extra).ravel())
+        weights = np.concatenate(pieces)
+        slot, indices, indptr = self._positions()
         if self.linear_solver == "dense":
-            self.target_flat = self.target_rows * self.size + self.target_cols
+            return np.bincount(slot, weights=weights, minlength=self.size * self.size).reshape(self.size, self.size)
+        data = np.bincount(slot, weights=weights, minlength=len(indices))
+        return scipy.sparse.csc_matrix((data, indices, indptr), shape=(self.size, self.size))
 
-    def assemble(self, camera_blocks: np.ndarray, pair_blocks: np.ndarray, diagonal: np.ndarray):
-        """S from per-camera extended blocks (K, w, w), pair-group blocks (G, w, w) (subtracted
-        with their transposes) and the extra diagonal (size,). Dense ndarray or CSR matrix."""
-        pairs = -pair_blocks.ravel()
-        weights = np.concatenate([camera_blocks.ravel(), pairs, pairs])
-        if self.linear_solver == "dense":
-            s = np.bincount(self.target_flat, weights=weights, minlength=self.size * self.size)
-            s = s.reshape(self.size, self.size)
-            s[np.diag_indices(self.size)] += diagonal
-            return s
-        shape = (self.size, self.size)
-        s = scipy.sparse.coo_matrix((weights, (self.target_rows, self.target_cols)), shape=shape).tocsr()
-        return s + scipy.sparse.diags(diagonal, format="csr")
+    def pair_products(self, zc_rows: np.ndarray) -> np.ndarray:
+        """Σ_{pairs in group} Zc_jᵀ Zc_k for every camera-pair group: (G, dc, dc).
 
-    def pair_products(self, z_rows: np.ndarray) -> np.ndarray:
-        """Σ_{pairs in group} Z_jᵀ Z_k for every camera-pair group: (G, w, w).
-
-        z_rows: (N, 3w), row j = Z_j (3 × w) row-major. Gathering whole rows of a 2-D array
-        was 2.5× faster than gathering (N, 3, w) or the observation-last layout."""
-        w = self.width
+        zc_rows: (N, 3dc), row j = Zc_j (3 × dc) row-major. Gathering whole rows of a 2-D array
+        was 2.5× faster than gathering (N, 3, dc) or the observation-last layout."""
+        dc = self.dc
         if len(self.group_starts) == 0:
-            return np.zeros((0, w, w))
+            return np.zeros((0, dc, dc))
         # One GEMM per camera pair. A single batched matmul over all pairs + reduceat was
         # slower even with 9 452 groups of ~17 pairs (165 ms vs 44 ms, 2 000-camera strip).
-        x = np.take(z_rows, self.pair_first, axis=0)  # np.take: ~1.5× faster than z_rows[idx] here
-        y = np.take(z_rows, self.pair_second, axis=0)
-        x = x.reshape(-1, w)  # pair-major rows of 3: group g spans rows 3*start .. 3*end
-        y = y.reshape(-1, w)
-        out = np.empty((len(self.group_starts), w, w))
+        x = np.take(zc_rows, self.pair_first, axis=0)  # np.take: ~1.5× faster than z_rows[idx] here
+        y = np.take(zc_rows, self.pair_second, axis=0)
+        x = x.reshape(-1, dc)  # pair-major rows of 3: group g spans rows 3*start .. 3*end
+        y = y.reshape(-1, dc)
+        out = np.empty((len(self.group_starts), dc, dc))
         for g, (s, e) in enumerate(zip((3 * self.group_starts).tolist(), (3 * self.group_ends).tolist())):
             np.dot(x[s:e].T, y[s:e], out=out[g])
         return out
 
-    def camera_normal(self, rows: np.ndarray, rhs_rows: np.ndarray):
-        """Per observed camera: Σ_j A_jᵀA_j (K, w, w) and Σ_j A_jᵀb_j (K, w).
-
-        rows (N, m·w): A_j (m × w) row-major, observations by camera; rhs_rows (N, m): b_j."""
-        w = self.width
-        m = rows.shape[1] // w
-        blocks = np.empty((len(self.observed_cameras), w, w))
-        vectors = np.empty((len(self.observed_cameras), w))
-        a2, b1 = rows.reshape(-1, w), rhs_rows.reshape(-1)
-        for i, c in enumerate(self.observed_cameras.tolist()):
-            s, e = m * int(self.camera_starts[c]), m * int(self.camera_starts[c + 1])
-            np.dot(a2[s:e].T, a2[s:e], out=blocks[i])
-            np.dot(a2[s:e].T, b1[s:e], out=vectors[i])
-        return blocks, vectors
-
-    def camera_apply(self, rows: np.ndarray, x: np.ndarray) -> np.ndarray:
-        """A_j·x_ext(c_j) for every observation: rows (N, m·w) -> (N, m); x the reduced vector."""
-        w = self.width
-        m = rows.shape[1] // w
-        out = np.zeros((rows.shape[0], m))
-        a2, o1 = rows.reshape(-1, w), out.reshape(-1)
-        glob = x[self.num_cameras * self.dc :]
-        for c in self.observed_cameras.tolist():
-            s, e = m * int(self.camera_starts[c]), m * int(self.camera_starts[c + 1])
-            ext = x[c * self.dc : (c + 1) * self.dc]
-            if self.dg:
-                ext = np.concatenate([ext, glob])
-            np.dot(a2[s:e], ext, out=o1[s:e])
+    def camera_products(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        """Per observed camera Σ_{j∈c} A_jᵀB_j: a (N, m, p), b (N, m, q) -> (K, p, q); b (N, m)
+        -> (K, p)."""
+        m, p = a.shape[1], a.shape[2]
+        a2 = a.reshape(-1, p)
+        b2 = b.reshape(-1) if b.ndim == 2 else b.reshape(-1, b.shape[2])
+        out = np.empty((len(self._slices), p, *b2.shape[1:]))
+        for i, (s, e) in enumerate(self._slices):
+            np.dot(a2[m * s : m * e].T, b2[m * s : m * e], out=out[i])
         return out
 
-    def reduced_vector(self, per_camera: np.ndarray) -> np.ndarray:
-        """(K, w) sums over each observed camera's observations -> the reduced vector (size,)."""
-        out = np.zeros(self.size)
-        block = np.zeros((self.num_cameras, self.dc))
-        block[self.observed_cameras] = per_camera[:, : self.dc]
-        out[: self.num_cameras * self.dc] = block.ravel()
+    def normal(self, fc: np.ndarray, fg) -> CameraNormal:
+        """Σ_j FᵀF of the observations' blocks Fc (N, m, dc), Fg (N, m, dg) or None."""
+        cc = self.camera_products(fc, fc)
+        if not self.dg:
+            return CameraNormal(cc, np.zeros((len(cc), self.dc, 0)), np.zeros((0, 0)))
+        fg2 = fg.reshape(-1, self.dg)
+        return CameraNormal(cc, self.camera_products(fc, fg), fg2.T @ fg2)
+
+    def gradient(self, fc: np.ndarray, fg, r: np.ndarray) -> np.ndarray:
+        """Σ_j Fᵀr_j in the reduced variables (size,), r (N, m)."""
+        glob = fg.reshape(-1, self.dg).T @ r.reshape(-1) if self.dg else np.zeros(0)
+        return self.reduced_vector(self.camera_products(fc, r), glob)
+
+    def eliminate(self, v: Cholesky3, e: np.ndarray, fc: np.ndarray, fg, grad_p=None):
+        """The points' part of S and of the right-hand side (see the module docstring).
+
+        v: L_p of every point; e (2, 3, N) the point Jacobians; fc, fg the observations'
+        blocks (N, 2, ·); grad_p (3, P) the points' gradient or None. Returns (Σ Zᵀ Z as a
+        :class:`CameraNormal`, the pair-group blocks (G, dc, dc), Σ_j Zᵀ·L⁻¹·g_p (size,) or None).
+        """
+        n, dg = len(self.point_index), self.dg
+        y = v.solve_lower(e.transpose(1, 0, 2), self.point_index)  # (3, 2, N) = L⁻¹·E_jᵀ
+        # one batched matmul of (N, 3, 2) by (N, 2, dc) was 2.6× faster than the
+        # observation-last products + transpose
+        yt = np.ascontiguousarray(y.transpose(2, 0, 1))
+        zc = np.matmul(yt, fc)  # (N, 3, dc)
+        cc = self.camera_products(zc, zc)
+        if dg:
+            zg = (self.point_incidence @ np.matmul(yt, fg).reshape(n, -1)).reshape(-1, 3, dg)  # (P, 3, dg)
+            zg2 = zg.reshape(-1, dg)
+            blocks = CameraNormal(cc, self.camera_products(zc, np.take(zg, self.point_index, axis=0)), zg2.T @ zg2)
+        else:
+            blocks = CameraNormal(cc, np.zeros((len(cc), self.dc, 0)), np.zeros((0, 0)))
+        pairs = self.pair_products(zc.reshape(n, -1))
+        rhs = None
+        if grad_p is not None:
+            u = v.solve_lower(grad_p)  # (3, P) = L⁻¹·g_p
+            u_obs = np.ascontiguousarray(np.take(u, self.point_index, axis=1).T)  # (N, 3)
+            glob = zg2.T @ np.ascontiguousarray(u.T).reshape(-1) if dg else np.zeros(0)
+            rhs = self.reduced_vector(self.camera_products(zc, u_obs), glob)
+        return blocks, pairs, rhs
+
+    def apply(self, fc: np.ndarray, fg, x: np.ndarray) -> np.ndarray:
+        """F_j·x for every observation: (N, m); x the reduced vector."""
+        n, m = fc.shape[0], fc.shape[1]
+        out = np.zeros((n, m))
+        a2, o1 = fc.reshape(-1, self.dc), out.reshape(-1)
+        for c, (s, e) in zip(self.observed_cameras.tolist(), self._slices):
+            np.dot(a2[m * s : m * e], x[c * self.dc : (c + 1) * self.dc], out=o1[m * s : m * e])
         if self.dg:
-            out[self.num_cameras * self.dc :] = per_camera[:, self.dc :].sum(axis=0)
+            o1 += fg.reshape(-1, self.dg) @ x[self.num_cameras * self.dc :]
         return out
 
-    def camera_sums(self, values: np.ndarray) -> np.ndarray:
-        """Σ over observations of ``values`` (w, N) into the reduced vector (size,)."""
-        if len(self.observed_cameras) == 0:
-            return np.zeros(self.size)
-        return self.reduced_vector(np.add.reduceat(values, self.camera_starts[self.observed_cameras], axis=1).T)
+    def reduced_vector(self, per_camera: np.ndarray, glob: np.ndarray) -> np.ndarray:
+        """(K, dc) per observed camera and (dg,) -> the reduced vector (size,)."""
+        out = np.zeros(self.size)
+        block = out[: self.num_cameras * self.dc].reshape(self.num_cameras, self.dc)
+        block[self.observed_cameras] = per_camera
+        out[self.num_cameras * self.dc :] = glob
+        return out
 
     def solve(self, s, rhs: np.ndarray):
         """Solve S·x = rhs; returns None when S is not numerically positive definite.

@@ -24,7 +24,6 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
-import scipy.sparse
 
 from ._blas import blas_threads
 from .reduced import Cholesky3, ReducedStructure, point_sums
@@ -162,28 +161,30 @@ class _State:
 class _Linearization:
     """The radius-independent part of a step, in scaled coordinates.
 
-    f_rows (N, 2w): F_j = [J_camera | J_global] row-major; e (2, 3, N): point Jacobians;
-    priors: [(columns (M, q), r (M, m), J (M, m, q))]; grad_r (size,), grad_p (3, P);
-    norm_r (size,): diag(JᵀJ) of the reduced columns; ftf (K, w, w): Σ F_jᵀF_j per observed
-    camera; prior_normal: Σ JᵀJ of the priors (like S) or None; ee (6, P): Σ E_jᵀE_j per point.
+    fc (N, 2, dc), fg (N, 2, dg) or None: the camera and global Jacobian blocks; e (2, 3, N):
+    point Jacobians; priors: [(columns (M, q), r (M, m), J (M, m, q))]; grad_r (size,),
+    grad_p (3, P); norm_r (size,): diag(JᵀJ) of the reduced columns; ftf: Σ FᵀF
+    (:class:`~.reduced.CameraNormal`); prior_values: the priors' Σ JᵀJ entries (at the
+    structure's extra entries) or None; ee (6, P): Σ E_jᵀE_j per point.
     """
 
-    f_rows: np.ndarray
+    fc: np.ndarray
+    fg: object
     e: np.ndarray
     priors: list
     grad_r: np.ndarray
     grad_p: np.ndarray
     norm_r: np.ndarray
-    ftf: np.ndarray
-    prior_normal: object
+    ftf: object
+    prior_values: object
     ee: np.ndarray
 
 
 class _Solver:
     """One bundle problem: observations (sorted by camera), model, priors and workspace.
 
-    Per-observation arrays are (rows, N); point arrays are (rows, P); the reduced vector is
-    (size,). All linear algebra runs in the Jacobi-scaled coordinates, as in Ceres.
+    Per-observation arrays are (rows, N) or (N, rows, ·); point arrays are (rows, P); the
+    reduced vector is (size,). All linear algebra runs in the Jacobi-scaled coordinates, as in Ceres.
     """
 
     def __init__(self, model, camera_index, point_index, observed, priors, options, num_cameras, num_points):
@@ -194,7 +195,7 @@ class _Solver:
         self.structure = ReducedStructure(camera_index, point_index, num_cameras, num_points, model.camera_dim, model.global_dim, options.linear_solver)
         self.timings = dict(jacobians=0.0, schur=0.0, solve=0.0, back_substitution=0.0, evaluate=0.0)
         self.scale = None  # (reduced scales (size,), point scales (3, P)) from the first linearisation
-        self.ext_obs = np.ascontiguousarray(self.structure.ext_columns(camera_index).T)  # (w, N) reduced columns
+        self._prior_columns = None  # the priors' reduced columns, fixed after the first linearisation
 
     def point_sums(self, values: np.ndarray) -> np.ndarray:
         """(k, N) per-observation rows summed per point -> (k, P)."""
@@ -221,33 +222,33 @@ class _Solver:
         t0 = time.perf_counter()
         st = self.structure
         _, _, jc, jp, jg = self.model.linearize(state.cameras, state.points, state.globals_, self.camera_index, self.point_index)
-        f = jc if not st.dg else np.concatenate([jc, jg], axis=1)
         priors = [self._prior_rows(p, state) for p in self.priors]
         if self.scale is None:
-            self.scale = self._jacobi_scale(f, jp, priors)
-            self.obs_scale_r = self.scale[0][self.ext_obs]  # (w, N)
+            self.scale = self._jacobi_scale(jc, jg, jp, priors)
+            self.obs_scale_c = np.take(self.scale[0][: st.num_cameras * st.dc].reshape(-1, st.dc).T, self.camera_index, axis=1)  # (dc, N)
             self.obs_scale_p = np.take(self.scale[1], self.point_index, axis=1)  # (3, N)
         scale_r = self.scale[0]
-        f *= self.obs_scale_r
+        fc = np.ascontiguousarray((jc * self.obs_scale_c).transpose(2, 0, 1))  # (N, 2, dc)
+        fg = np.ascontiguousarray((jg * scale_r[st.global_columns][:, None]).transpose(2, 0, 1)) if st.dg else None
         e = jp * self.obs_scale_p
         priors = [(cols, r, jac * scale_r[cols][:, None, :]) for cols, r, jac in priors]
         r = state.residuals
-        f_rows = np.ascontiguousarray(f.transpose(2, 0, 1)).reshape(len(self.point_index), -1)  # (N, 2w)
-        ftf, ftr = st.camera_normal(f_rows, np.ascontiguousarray(r.T))
-        grad_r = st.reduced_vector(ftr)
-        norm_r = st.reduced_vector(np.diagonal(ftf, axis1=1, axis2=2))
+        ftf = st.normal(fc, fg)
+        grad_r = st.gradient(fc, fg, np.ascontiguousarray(r.T))
+        norm_r = st.reduced_vector(np.diagonal(ftf.cc, axis1=1, axis2=2), np.diagonal(ftf.gg))
         for cols, rp, jac in priors:
             np.add.at(grad_r, cols, np.einsum("mki,mk->mi", jac, rp))
             np.add.at(norm_r, cols, np.einsum("mki,mki->mi", jac, jac))
         lin = _Linearization(
-            f_rows=f_rows,
+            fc=fc,
+            fg=fg,
             e=e,
             priors=priors,
             grad_r=grad_r,
             grad_p=self.point_sums(e[0] * r[0] + e[1] * r[1]),
             norm_r=norm_r,
             ftf=ftf,
-            prior_normal=self._prior_normal(priors) if priors else None,
+            prior_values=self._prior_values(priors) if priors else None,
             ee=self.point_sums(np.stack([e[0, a] * e[0, b] + e[1, a] * e[1, b] for a, b in _PAIRS3])),
         )
         self.timings["jacobians"] += time.perf_counter() - t0
@@ -259,24 +260,38 @@ class _Solver:
         cams, r, jcam, jglob = prior.linearize(state.cameras, state.globals_)
         parts, cols = [], []
         if cams is not None:
-            cams = np.asarray(cams, dtype=np.int64)
             parts.append(jcam)
-            cols.append(cams[:, None] * st.dc + np.arange(st.dc)[None, :])
+            cols.append(st.camera_columns(np.asarray(cams, dtype=np.int64)))
         if jglob is not None:
             parts.append(jglob)
-            cols.append(np.broadcast_to(st.num_cameras * st.dc + np.arange(st.dg), (len(r), st.dg)))
+            cols.append(np.broadcast_to(st.global_columns, (len(r), st.dg)))
         return np.hstack(cols), r, np.concatenate(parts, axis=2)
 
-    def _jacobi_scale(self, f, jp, priors):
+    def _jacobi_scale(self, jc, jg, jp, priors):
         """Ceres' column scaling 1/(1 + ‖column‖) of the first Jacobian (ones if disabled)."""
         st = self.structure
-        norm_r = st.camera_sums(f[0] * f[0] + f[1] * f[1])
+        squares = jc[0] * jc[0] + jc[1] * jc[1]  # (dc, N)
+        per_camera = np.add.reduceat(squares, st.camera_starts[st.observed_cameras], axis=1).T if len(st.observed_cameras) else np.zeros((0, st.dc))
+        glob = np.sum(jg[0] * jg[0] + jg[1] * jg[1], axis=1) if st.dg else np.zeros(0)
+        norm_r = st.reduced_vector(per_camera, glob)
         for cols, _, jac in priors:
             np.add.at(norm_r, cols, np.einsum("mki,mki->mi", jac, jac))
         norm_p = self.point_sums(jp[0] * jp[0] + jp[1] * jp[1])
         if not self.options.jacobi_scaling:
             return np.ones_like(norm_r), np.ones_like(norm_p)
         return 1.0 / (1.0 + np.sqrt(norm_r)), 1.0 / (1.0 + np.sqrt(norm_p))
+
+    def _prior_values(self, priors):
+        """Σ JᵀJ of the prior rows as values at the structure's extra entries (set once)."""
+        columns = [c for c, _, _ in priors]
+        if self._prior_columns is None:
+            self._prior_columns = columns
+            rows = [np.repeat(c, c.shape[1], axis=1) for c in columns]
+            cols = [np.tile(c, (1, c.shape[1])) for c in columns]
+            self.structure.set_extra(np.concatenate([r.ravel() for r in rows]), np.concatenate([c.ravel() for c in cols]))
+        elif any(a.shape != b.shape or not np.array_equal(a, b) for a, b in zip(columns, self._prior_columns)):
+            raise ValueError("a prior block changed the variables it touches between linearisations")
+        return np.concatenate([np.einsum("mki,mkj->mij", jac, jac).ravel() for _, _, jac in priors])
 
     # ---- the step -----------------------------------------------------------------------
     def step(self, lin: _Linearization, radius, state):
@@ -288,17 +303,9 @@ class _Solver:
         v = Cholesky3(ee[0] + d_p[0], ee[1], ee[2], ee[3] + d_p[1], ee[4], ee[5] + d_p[2])
         if not v.ok:
             return None
-        # Z_j = L⁻¹·E_jᵀ·F_j (3 × w) per observation, row-major (N, 3w); one batched matmul of
-        # (N, 3, 2) by (N, 2, w) was 2.6× faster than the observation-last products + transpose.
-        n, w = len(self.point_index), st.width
-        y = v.solve_lower(lin.e.transpose(1, 0, 2), self.point_index)  # (3, 2, N) = L⁻¹·E_jᵀ
-        z_rows = np.matmul(np.ascontiguousarray(y.transpose(2, 0, 1)), lin.f_rows.reshape(n, 2, w)).reshape(n, -1)
-        u = np.take(v.solve_lower(lin.grad_p), self.point_index, axis=1)  # (3, N) = L⁻¹·g_p per observation
-        ztz, ztu = st.camera_normal(z_rows, np.ascontiguousarray(u.T))
-        s = st.assemble(lin.ftf - ztz, st.pair_products(z_rows), d_r)
-        if lin.prior_normal is not None:
-            s = s + lin.prior_normal
-        rhs = st.reduced_vector(ztu) - lin.grad_r  # −g_c + Σ_j Z_jᵀ·L⁻¹·g_p
+        ztz, pairs, ztu = st.eliminate(v, lin.e, lin.fc, lin.fg, lin.grad_p)
+        s = st.assemble(lin.ftf - ztz, pairs, d_r, lin.prior_values)
+        rhs = ztu - lin.grad_r  # −g_c + Σ_j Z_jᵀ·L⁻¹·g_p
         self.timings["schur"] += time.perf_counter() - t0
         t0 = time.perf_counter()
         y_r = st.solve(s, rhs)
@@ -306,7 +313,7 @@ class _Solver:
         if y_r is None or not np.all(np.isfinite(y_r)):
             return None
         t0 = time.perf_counter()
-        f_step = np.ascontiguousarray(st.camera_apply(lin.f_rows, y_r).T)  # (2, N) = F_j·y
+        f_step = np.ascontiguousarray(st.apply(lin.fc, lin.fg, y_r).T)  # (2, N) = F_j·y
         e = lin.e
         back = self.point_sums(e[0] * f_step[0] + e[1] * f_step[1])
         y_p = -v.solve_upper(v.solve_lower(lin.grad_p + back))
@@ -318,21 +325,6 @@ class _Solver:
             change -= float(np.sum(mp * (rp + 0.5 * mp)))
         self.timings["back_substitution"] += time.perf_counter() - t0
         return y_r, y_p, change
-
-    def _prior_normal(self, priors):
-        """Σ JᵀJ of the prior rows in the reduced variables (dense or sparse like S)."""
-        st = self.structure
-        rows, cols, vals = [], [], []
-        for c, _, jac in priors:
-            q = c.shape[1]
-            rows.append(np.repeat(c, q, axis=1).ravel())
-            cols.append(np.tile(c, (1, q)).ravel())
-            vals.append(np.einsum("mki,mkj->mij", jac, jac).ravel())
-        rows, cols, vals = np.concatenate(rows), np.concatenate(cols), np.concatenate(vals)
-        if st.linear_solver == "dense":
-            dense = np.bincount(rows * st.size + cols, weights=vals, minlength=st.size * st.size)
-            return dense.reshape(st.size, st.size)
-        return scipy.sparse.coo_matrix((vals, (rows, cols)), shape=(st.size, st.size)).tocsr()
 
     def retract(self, state, y_r, y_p):
         """Unscale the step and apply it; returns the candidate parameters and ‖δ‖."""

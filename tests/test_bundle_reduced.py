@@ -1,0 +1,101 @@
+"""The reduced camera system of dgeo_graph.estimate.bundle.reduced against the dense Schur
+complement of the full normal matrix JᵀJ + D² on small random problems, with and without a
+global block (its camera-global and global-global terms are kept out of the pair products)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from dgeo_graph.estimate.bundle.reduced import Cholesky3, ReducedStructure
+
+_PAIRS3 = ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))
+
+
+def _random_problem(rng, num_cameras=6, num_points=14, dc=6, dg=4):
+    """Observations sorted by camera (a point seen 2–4 times, one point twice by one camera),
+    random blocks Fc (N, 2, dc), Fg (N, 2, dg), E (2, 3, N), residuals (N, 2)."""
+    cams, pts = [], []
+    for p in range(num_points):
+        seen = rng.choice(num_cameras, size=rng.integers(2, 5), replace=False)
+        cams += seen.tolist()
+        pts += [p] * len(seen)
+    cams.append(cams[0])  # point 0 observed twice in the same camera
+    pts.append(0)
+    order = np.argsort(cams, kind="stable")
+    cam, pt = np.asarray(cams)[order], np.asarray(pts)[order]
+    n = len(cam)
+    return cam, pt, rng.normal(size=(n, 2, dc)), rng.normal(size=(n, 2, dg)), rng.normal(size=(2, 3, n)), rng.normal(size=(n, 2))
+
+
+def _dense(cam, pt, fc, fg, e, num_cameras, num_points):
+    """The full Jacobian [J_r | J_p] (2N, C·dc + dg + 3P)."""
+    n, dc, dg = len(cam), fc.shape[2], fg.shape[2]
+    size = num_cameras * dc + dg
+    j = np.zeros((2 * n, size + 3 * num_points))
+    for k in range(n):
+        rows = slice(2 * k, 2 * k + 2)
+        j[rows, cam[k] * dc : (cam[k] + 1) * dc] = fc[k]
+        j[rows, num_cameras * dc : size] = fg[k]
+        j[rows, size + 3 * pt[k] : size + 3 * pt[k] + 3] = e[:, :, k]
+    return j, size
+
+
+@pytest.mark.parametrize("dg", [0, 4, 6])
+@pytest.mark.parametrize("linear_solver", ["dense", "sparse"])
+def test_reduced_system_equals_the_dense_schur_complement(dg, linear_solver):
+    rng = np.random.default_rng(40 + dg)
+    num_cameras, num_points, dc = 6, 14, 6
+    cam, pt, fc, fg, e, r = _random_problem(rng, num_cameras, num_points, dc, dg)
+    st = ReducedStructure(cam, pt, num_cameras, num_points, dc, dg, linear_solver)
+    # a prior block touching cameras 1, 3 and the globals (extra entries of S)
+    prior_cols = np.concatenate([st.camera_columns(np.array([1, 3])).ravel(), st.global_columns])
+    prior_jac = rng.normal(size=(3, len(prior_cols)))
+    st.set_extra(np.repeat(prior_cols, len(prior_cols)), np.tile(prior_cols, len(prior_cols)))
+    d_r, d_p = rng.uniform(0.1, 1.0, st.size), rng.uniform(0.1, 1.0, (3, num_points))
+
+    ee = np.stack([np.bincount(pt, weights=e[0, a] * e[0, b] + e[1, a] * e[1, b], minlength=num_points) for a, b in _PAIRS3])
+    grad_p = np.stack([np.bincount(pt, weights=e[0, i] * r[:, 0] + e[1, i] * r[:, 1], minlength=num_points) for i in range(3)])
+    v = Cholesky3(ee[0] + d_p[0], ee[1], ee[2], ee[3] + d_p[1], ee[4], ee[5] + d_p[2])
+    ztz, pairs, ztu = st.eliminate(v, e, fc, fg if dg else None, grad_p)
+    s = st.assemble(st.normal(fc, fg if dg else None) - ztz, pairs, d_r, (prior_jac.T @ prior_jac).ravel())
+    s = s if linear_solver == "dense" else s.toarray()
+    grad_r = st.gradient(fc, fg if dg else None, r)
+
+    j, size = _dense(cam, pt, fc, fg, e, num_cameras, num_points)
+    normal = j.T @ j
+    normal[np.ix_(prior_cols, prior_cols)] += prior_jac.T @ prior_jac
+    normal[np.diag_indices(size)] += d_r
+    normal[size:, size:] += np.diag(d_p.T.ravel())
+    gradient = j.T @ r.ravel()
+    n_rp, n_pp = normal[:size, size:], normal[size:, size:]
+    schur = normal[:size, :size] - n_rp @ np.linalg.solve(n_pp, n_rp.T)
+    rhs = -gradient[:size] + n_rp @ np.linalg.solve(n_pp, gradient[size:])
+    scale = np.abs(schur).max()
+    np.testing.assert_allclose(s, schur, rtol=0, atol=1e-12 * scale)
+    np.testing.assert_allclose(grad_r, gradient[:size], rtol=0, atol=1e-12 * np.abs(gradient).max())
+    np.testing.assert_allclose(ztu - grad_r, rhs, rtol=0, atol=1e-12 * np.abs(rhs).max())
+    # the camera-global terms are non-trivial here (the test fails if they are dropped)
+    if dg:
+        assert np.abs(schur[: num_cameras * dc, num_cameras * dc :]).max() > 0.1 * scale
+    # the solve and F·y
+    y = st.solve(st.assemble(st.normal(fc, fg if dg else None) - ztz, pairs, d_r, (prior_jac.T @ prior_jac).ravel()), rhs)
+    np.testing.assert_allclose(y, np.linalg.solve(schur, rhs), rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(st.apply(fc, fg if dg else None, y).ravel(), j[:, :size] @ y, rtol=1e-12, atol=1e-12)
+
+
+def test_reduced_system_with_no_pairs():
+    """Points seen once (no pair products): S is the diagonal part minus each point's own term."""
+    rng = np.random.default_rng(3)
+    cam, pt = np.array([0, 0, 1, 2]), np.array([0, 1, 2, 3])
+    fc, fg, e = rng.normal(size=(4, 2, 6)), rng.normal(size=(4, 2, 2)), rng.normal(size=(2, 3, 4))
+    st = ReducedStructure(cam, pt, 3, 4, 6, 2, "dense")
+    ee = np.stack([e[0, a] * e[0, b] + e[1, a] * e[1, b] for a, b in _PAIRS3]) + np.array([1.0, 0, 0, 1.0, 0, 1.0])[:, None]
+    v = Cholesky3(*ee)
+    ztz, pairs, _ = st.eliminate(v, e, fc, fg)
+    assert pairs.shape == (0, 6, 6)
+    s = st.assemble(st.normal(fc, fg) - ztz, pairs, np.zeros(st.size))
+    j, size = _dense(cam, pt, fc, fg, e, 3, 4)
+    normal = j.T @ j + np.diag(np.r_[np.zeros(size), np.ones(12)])
+    schur = normal[:size, :size] - normal[:size, size:] @ np.linalg.solve(normal[size:, size:], normal[size:, :size])
+    np.testing.assert_allclose(s, schur, rtol=0, atol=1e-12 * np.abs(schur).max())
