@@ -19,6 +19,7 @@ Conventions (pixels, camera frame, mounting, misalignment, lever arm):
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 from dataclasses import dataclass
@@ -269,7 +270,18 @@ def _write_csv(path, header, rows):
         fh.writelines(",".join(row) + "\n" for row in rows)
 
 
-def write_bundle_project(sim: BundleSimulation, folder, *, ins_angle_unit: str = "deg", write_sigmas: bool = True, calibration: str | None = None) -> dict:
+def wrong_start_camera(camera: Camera, focal_factor: float = 1.01, principal_shift_px=(-6.0, 4.0)) -> Camera:
+    """A start camera for self-calibration: the focal length times ``focal_factor``, the
+    principal point moved by ``principal_shift_px`` (x, y) [px] and no distortion (the model
+    kept, so that its coefficients can be estimated), as a nominal camera differs from the
+    true one."""
+    dx, dy = (float(v) for v in principal_shift_px)
+    return dataclasses.replace(camera, focal=camera.focal * float(focal_factor), cx=camera.cx + dx, cy=camera.cy + dy, k1=0.0, k2=0.0, p1=0.0, p2=0.0)
+
+
+def write_bundle_project(
+    sim: BundleSimulation, folder, *, ins_angle_unit: str = "deg", write_sigmas: bool = True, calibration: str | None = None, camera: Camera | None = None
+) -> dict:
     """Write ``INS.csv``, ``observations.csv``, ``points.csv``, ``truth.json`` and
     ``project.toml`` into ``folder``; return the truth dict written.
 
@@ -283,7 +295,9 @@ def write_bundle_project(sim: BundleSimulation, folder, *, ins_angle_unit: str =
     its ``[georef]`` table ``GEOREF.json``, ``POINTS_DG.csv`` and, when given, the
     ``calibration`` file (relative to ``folder``) that ``dgeo georef`` applies. A noise-free
     simulation's zero sigmas, which no reader takes, are left out of the files (the readers'
-    defaults weight it) and its image sigma is written as the nominal 0.5 px.
+    defaults weight it) and its image sigma is written as the nominal 0.5 px. ``camera`` is
+    the ``[camera]`` written (default the simulation's true one; :func:`wrong_start_camera`
+    for a self-calibration).
     """
     os.makedirs(folder, exist_ok=True)
     _write_ins(sim, folder, ins_angle_unit, write_sigmas)
@@ -304,7 +318,7 @@ def write_bundle_project(sim: BundleSimulation, folder, *, ins_angle_unit: str =
         json.dump(truth, fh, indent=1)
         fh.write("\n")
     with open(os.path.join(folder, "project.toml"), "w") as fh:
-        fh.write(_project_toml(sim, ins_angle_unit, calibration))
+        fh.write(_project_toml(sim, ins_angle_unit, calibration, camera or sim.camera))
     return truth
 
 
@@ -348,8 +362,7 @@ def _truth_json(sim: BundleSimulation) -> dict:
     }
 
 
-def _project_toml(sim: BundleSimulation, ins_angle_unit: str, calibration: str | None) -> str:
-    cam = sim.camera
+def _project_toml(sim: BundleSimulation, ins_angle_unit: str, calibration: str | None, cam: Camera) -> str:
     cam_lines = [
         f"width = {cam.width!r}",
         f"height = {cam.height!r}",

@@ -428,8 +428,8 @@ def test_lever_arm_without_gnss_is_undetermined():
 def test_unknown_estimate_is_refused():
     sim = simulate_lab_images(np.random.default_rng(55))
     with pytest.raises(DataError, match="cannot estimate") as exc:
-        adjust_bundle(problem_from_sim(sim, estimate=("misalignment", "focal")))
-    assert exc.value.key == "estimate"
+        adjust_bundle(problem_from_sim(sim, estimate=("misalignment", "skew")))
+    assert exc.value.key == "estimate" and "skew" in str(exc.value)
 
 
 def test_unknown_robust_kernel_is_refused():

@@ -1,5 +1,6 @@
-"""``dgeo bundle``: the integrated bundle: boresight and lever arm from image measurements,
-control, GNSS and INS in one adjustment (BUNDLE.json; the adjusted EO with --eo)."""
+"""``dgeo bundle``: the integrated bundle: boresight, lever arm and optionally the camera's
+intrinsics from image measurements, control, GNSS and INS in one adjustment (BUNDLE.json; the
+adjusted EO with --eo)."""
 
 from __future__ import annotations
 
@@ -35,7 +36,12 @@ def add_parser(sub):
     )
     g.add_argument("--misalignment", metavar="EX,EY,EZ", help="misalignment start (or fixed) value (paper eq. 4 sign; default 0)")
     g.add_argument("--misalignment-unit", choices=ANGLE_UNITS, help="unit of --misalignment (default deg)")
-    g.add_argument("--estimate", metavar="LIST", help="what to estimate: comma list of misalignment, lever-arm, or none (default both)")
+    g.add_argument(
+        "--estimate",
+        metavar="LIST",
+        help="what to estimate: comma list of misalignment, lever-arm and the camera's focal, principal-point, radial (k1, k2), "
+        "tangential (p1, p2) (self-calibration; the camera model must have them), or none (default misalignment,lever-arm)",
+    )
     from dgeo_graph.factors import ROBUST_KERNELS
 
     g.add_argument("--robust", choices=tuple(ROBUST_KERNELS), help="robust kernel on the reprojection residuals (default none)")

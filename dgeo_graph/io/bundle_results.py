@@ -10,7 +10,10 @@ of e [rad] and l [m]: what the error budget of ``dgeo georef`` needs), ``s0``,
 ``reprojection_rms_px``, ``observations`` {n, tie_points, dropped_single_ray, blunders:
 [{image_id, point_id, w}]}, the per-photo adjusted EO (``photos[*].projection_centre``,
 ``angles``, ``reference_point``, described by ``eo``) and ``check_points`` when there are
-check points. Radians and metres come in; degrees, gon and the unit in every key go out.
+check points; ``camera``: the camera of the adjustment (:func:`camera_json`: the adjusted
+intrinsics, their sigma and start values, and the correlation matrix of the estimated
+intrinsics with the misalignment and lever arm when the camera was self-calibrated).
+Radians and metres come in; degrees, gon and the unit in every key go out.
 """
 
 from __future__ import annotations
@@ -24,7 +27,7 @@ from dgeo_graph.io.results import _deg2, _jsonable, _lst, _mat, global_test_json
 from dgeo_graph.io.tables import atomic_writer
 from dgeo_graph.units import from_rad
 
-__all__ = ["AdjustedEO", "bundle_json", "bundle_summary", "georef_json", "georef_summary", "write_eo_table", "write_points_table"]
+__all__ = ["AdjustedEO", "bundle_json", "camera_json", "bundle_summary", "georef_json", "georef_summary", "write_eo_table", "write_points_table"]
 
 #: what the first line of an EO CSV says of projection centres (after the angles' units)
 CENTRES_FROM_LEVER_ARM = "reference point + object_from_body @ lever arm {l} m"
@@ -115,8 +118,62 @@ def bundle_json(adjustment, eo: AdjustedEO, settings: dict, warnings=None, diagn
     }
     if a.check_points is not None:
         out["check_points"] = a.check_points.as_dict()
+    if getattr(a, "camera", None) is not None:
+        out["camera"] = camera_json(a)
     out.update(_diagnostics(a, diagnostics or {}))
     return _jsonable(out)
+
+
+#: BUNDLE.json's key of each intrinsic (the unit in the key, as elsewhere)
+CAMERA_KEYS = {"focal": "focal_px", "cx": "cx_px", "cy": "cy_px", "k1": "k1", "k2": "k2", "p1": "p1", "p2": "p2"}
+
+
+def _camera_values(cam) -> dict:
+    values = {"focal_px": cam.focal, "cx_px": cam.cx, "cy_px": cam.cy}
+    if cam.model in ("radial", "opencv"):
+        values.update(k1=cam.k1, k2=cam.k2)
+    if cam.model == "opencv":
+        values.update(p1=cam.p1, p2=cam.p2)
+    return {k: float(v) for k, v in values.items()}
+
+
+def camera_json(a) -> dict:
+    """The ``camera`` of BUNDLE.json: ``model``, ``width``, ``height`` and the intrinsics of
+    the adjustment (``focal_px``, ``cx_px``, ``cy_px`` and the model's ``k1, k2[, p1, p2]``);
+    ``estimated`` (their keys) and, when not empty, ``std`` (a priori, from the inverse
+    normal matrix as every other sigma), ``start`` (the given values) and ``correlation``
+    {``order``: the estimated ones of e_x, e_y, e_z, l_x, l_y, l_z, focal, cx, cy, k1, k2,
+    p1, p2; ``matrix``}: the couplings of focal length and height, principal point and
+    boresight."""
+    cam = a.camera
+    out = {"model": cam.model, "width": float(cam.width), "height": float(cam.height), **_camera_values(cam), "estimated": []}
+    names = list(getattr(a, "calibration_names", ()))
+    intrinsic = [(k, n) for k, n in enumerate(names) if n.split(" ")[0] in CAMERA_KEYS]
+    if not intrinsic:
+        return out
+    cov = np.asarray(a.calibration_cov, float)
+    std, corr = _std_corr(cov)
+    keys = [CAMERA_KEYS[n.split(" ")[0]] for _, n in intrinsic]
+    rows = [k for k in range(len(names)) if std[k] > 0]
+    out.update(
+        estimated=keys,
+        std={key: float(std[k]) for key, (k, _) in zip(keys, intrinsic)},
+        start=_camera_values(a.camera_start) if getattr(a, "camera_start", None) is not None else None,
+        correlation={
+            "order": [names[k].split(" ")[0] for k in rows],
+            "matrix": _mat(corr[np.ix_(rows, rows)]),
+            "note": "a priori (stated sigmas); e = misalignment [rad], l = lever arm [m], focal/cx/cy [px]",
+        },
+    )
+    return out
+
+
+def _camera_line(cam: dict) -> str:
+    parts = []
+    for key in cam["estimated"]:
+        name, unit = (key[:-3], " px") if key.endswith("_px") else (key, "")
+        parts.append(f"{name} = {cam[key]:.6g} +- {cam['std'][key]:.2g}{unit}")
+    return "camera (self-calibrated)  " + "  ".join(parts)
 
 
 def _diagnostics(a, extra: dict) -> dict:
@@ -173,6 +230,8 @@ def bundle_summary(report: dict) -> str:
         "lever arm [m]       " + "  ".join(f"l_{c} = {v:+.4f} +- {sd:.4f}" for c, v, sd in zip("xyz", lv, ls)),
         f"s0 = {report['s0']:.3g}, reprojection rms {report['reprojection_rms_px']:.3g} px, {report['iterations']} iterations, converged {report['converged']}",
     ]
+    if report.get("camera", {}).get("estimated"):
+        lines.append(_camera_line(report["camera"]))
     if o["blunders"]:
         lines.append(f"blunders: {len(o['blunders'])} observations (photos {', '.join(report['blunders'][:8])})")
     if "check_points" in report:
@@ -232,11 +291,12 @@ def georef_summary(report: dict) -> str:
     return "\n".join(lines)
 
 
-def write_eo_table(path, eo: AdjustedEO, lever_arm=None) -> None:
+def write_eo_table(path, eo: AdjustedEO, lever_arm=None, camera=None) -> None:
     """``id``, the position columns (projection centres) and the angles in ``eo.angle_unit``,
     as ``dgeo convert`` writes an EO CSV, after a first comment line that states the angles'
     unit, system and frame (as :func:`dgeo_graph.io.files.eo_comment` does) and that the
-    positions are projection centres (with ``lever_arm`` [m] when given)."""
+    positions are projection centres (with ``lever_arm`` [m] when given), and, with
+    ``camera`` (a self-calibrated one), the camera the EO belongs to."""
     digits = 12 if eo.angle_unit == "rad" else 10
     angles = from_rad(eo.angles, eo.angle_unit)
     columns = [("text", list(eo.ids))]
@@ -247,6 +307,9 @@ def write_eo_table(path, eo: AdjustedEO, lever_arm=None) -> None:
         f"# angles {', '.join(eo.angle_names)} [{eo.angle_unit}] ({eo.system.upper()}, {eo.frame} frame); "
         f"positions {', '.join(eo.position_columns)}: projection centres ({how}; {eo.crs_name})"
     )
+    if camera is not None:
+        values = ", ".join(f"{k} {v:.10g}" for k, v in _camera_values(camera).items())
+        comment += f"; camera self-calibrated ({camera.model}: {values}; BUNDLE.json 'camera')"
     with atomic_writer(path, "wb") as fh:
         fh.write((" ".join(comment.split()) + "\n").encode("utf-8"))
         fastcsv.write_csv(fh, ("id", *eo.position_columns, *eo.angle_names), columns)

@@ -399,7 +399,8 @@ class ColmapBlock:
         :class:`~dgeo_graph.estimate.bundle.integrated.BundleAdjustment`: adjusted poses and
         points; images without an INS record and points the bundle left out (single rays)
         taken over by the similarity refitted to the adjusted projection centres (the INS
-        positions of the first fit are reference points, off the centres by the lever arm)."""
+        positions of the first fit are reference points, off the centres by the lever arm); the
+        adjustment's camera (self-calibrated, or the model's)."""
         from dgeo_graph.conventions.tools import colmap_cam_from_world
         from dgeo_graph.estimate.similarity import similarity_from_points
 
@@ -412,4 +413,4 @@ class ColmapBlock:
             a = where.get(str(pid))
             if a is not None and np.all(np.isfinite(adjustment.points[a])):
                 points[j] = adjustment.points[a]
-        write_colmap_model(path, self.model, rot, trans, points, world_json(frame, ellipsoid_name))
+        write_colmap_model(path, self.model, rot, trans, points, world_json(frame, ellipsoid_name), camera=getattr(adjustment, "camera", None))

@@ -184,7 +184,7 @@ def bundle(settings: Settings) -> BundleRun:
     report.update(provenance_json(settings))
     write_json_atomic(outs["output"], report)
     if "eo" in outs:
-        bundle_results.write_eo_table(outs["eo"], eo)
+        bundle_results.write_eo_table(outs["eo"], eo, camera=adjustment.camera if report["camera"]["estimated"] else None)
     if colmap is not None and settings.colmap_out is not None:
         colmap.write_adjusted(settings.colmap_out, adjustment, block.frame, block.ins.position_crs.ellipsoid.name)
     return BundleRun(settings, block, problem, adjustment, report, outs["output"], outs.get("eo"), summary, warnings)

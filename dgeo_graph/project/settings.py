@@ -44,8 +44,10 @@ ROBUST_KERNELS = ("huber", "cauchy")
 METHODS = ("linear", "nonlinear")
 TRAJECTORY_FORMATS = ("sbet", "csv")
 UNITS = ANGLE_UNITS
-#: what the integrated bundle may estimate (setting 'estimate'; default both)
-ESTIMATE_CHOICES = ("misalignment", "lever-arm")
+#: what the integrated bundle may estimate (setting 'estimate'): the calibration and the camera's
+#: intrinsics (self-calibration: dgeo_graph.estimate.bundle.selfcal); default the first two
+ESTIMATE_CHOICES = ("misalignment", "lever-arm", "focal", "principal-point", "radial", "tangential")
+ESTIMATE_DEFAULT = ("misalignment", "lever-arm")
 
 
 @dataclass(frozen=True)
@@ -92,7 +94,7 @@ class Settings:
     image_sigma: float = 0.5
     position_sigma: tuple | None = None
     lever_arm: tuple | None = None
-    estimate: tuple = ESTIMATE_CHOICES
+    estimate: tuple = ESTIMATE_DEFAULT
     mounting: int = 0
     eo: str | None = None
     points_out: str | None = None

@@ -32,7 +32,7 @@ import numpy as np
 from dgeo_graph.errors import DataError, EstimationError
 from dgeo_graph.estimate import statistics
 from dgeo_graph.estimate.accuracy import check_point_statistics
-from dgeo_graph.estimate.bundle import so3
+from dgeo_graph.estimate.bundle import selfcal, so3
 from dgeo_graph.estimate.bundle._blas import blas_threads
 from dgeo_graph.estimate.bundle.covariance import DENSE_LIMIT, EIGEN_LIMIT, NormalSystem
 from dgeo_graph.estimate.bundle.models import left_jacobian_inverse
@@ -44,7 +44,7 @@ from dgeo_graph.georef.camera import IMAGE_FROM_CAMERA, project, world_to_camera
 
 __all__ = ["BundleProblem", "BundleOptions", "BundleAdjustment", "adjust_bundle", "ESTIMABLE", "ROBUST_THRESHOLD"]
 
-ESTIMABLE = frozenset({"misalignment", "lever-arm"})
+ESTIMABLE = frozenset({"misalignment", "lever-arm", *selfcal.INTRINSIC_GROUPS})
 #: default kernel threshold k on the whitened 2-vector norm: the 95 % point of a chi
 #: distribution with 2 degrees of freedom (sqrt 5.99)
 ROBUST_THRESHOLD = 2.45
@@ -131,6 +131,14 @@ class BundleAdjustment:
     #: adjustment, ascending: the rows of normalised_residuals / redundancy_numbers (an addition
     #: to the contract, so that a writer need not re-derive which observations were used)
     observation_index: np.ndarray | None = None
+    #: the camera of the adjustment: with estimated intrinsics the adjusted one (self-calibration,
+    #: :mod:`.selfcal`), else the given one; ``camera_start`` the given one
+    camera: object | None = None
+    camera_start: object | None = None
+    #: labels of the rows of calibration_cov: e_x, e_y, e_z [rad], l_x, l_y, l_z [m], then the
+    #: estimated intrinsics (focal, cx, cy [px], k1, k2, p1, p2); zero rows for fixed parts
+    calibration_names: tuple = ()
+    calibration_cov: np.ndarray | None = None
 
 
 def _sqrt_information(cov):
@@ -231,7 +239,7 @@ class _Graph:
         if col < 6 * c:
             return f"the pose of photo {problem.photo_ids[col // 6]}"
         g = int(self.sv.free[col - 6 * c])
-        return "the misalignment" if g < 3 else f"the lever arm {'xyz'[g - 3]}"
+        return "the misalignment" if g < 3 else (f"the lever arm {'xyz'[g - 3]}" if g < 6 else selfcal.parameter_name(g))
 
 
 def _solve(graph: _Graph, problem: BundleProblem, options: BundleOptions):
@@ -285,6 +293,7 @@ def adjust_bundle(problem: BundleProblem, options: BundleOptions = BundleOptions
         raise DataError(f"unknown robust kernel {problem.robust!r}; expected huber or cauchy", key="robust")
     if problem.robust_threshold is not None and not problem.robust_threshold > 0:
         raise DataError(f"the robust threshold must be positive, not {problem.robust_threshold!r}", key="robust_threshold")
+    selfcal.check_camera_model(problem.estimate, problem.camera)
     # idle OpenBLAS workers steal the core from the element-wise work (see _blas); the heap
     # setting keeps the large temporaries of start values, LM and covariances mapped (see schur)
     with blas_threads(1), heap_reuse():
@@ -295,16 +304,20 @@ def _adjust(problem, options):
     sv = start_values(problem)
     graph = _Graph(problem, sv)
     point_names = [problem.point_ids[i] for i in sv.variable_points]
+
+    def namer(col):
+        return graph.variable_name(problem, col)
+
     if 6 * len(sv.cameras) + len(sv.free) <= EIGEN_LIMIT:
         # an undetermined variable is named before the LM runs (for big blocks only after it:
         # the check builds and factors the reduced system, as much as two LM iterations)
         check = NormalSystem(graph.model, graph.observed().T, sv.cameras, sv.points, sv.globals_full[sv.free], graph.priors)
         check.check_points(point_names)
-        check.check_determinacy(lambda col: graph.variable_name(problem, col))
+        selfcal.check_determinacy(check, graph.model, graph.priors, (sv.cameras, sv.points, sv.globals_full[sv.free]), sv.free, namer)
     cams, pts, glob, info = _solve(graph, problem, options)
     normal = NormalSystem(graph.model, graph.observed().T, cams, pts, glob, graph.priors)
     normal.check_points(point_names)
-    normal.check_determinacy(lambda col: graph.variable_name(problem, col))
+    selfcal.check_determinacy(normal, graph.model, graph.priors, (cams, pts, glob), sv.free, namer, sv.warnings)
     snoop = normal
     if problem.robust and options.snooping:
         # residuals at the robust estimate, cofactors of least squares (as the angle-level
@@ -312,31 +325,34 @@ def _adjust(problem, options):
         graph.set_weights(np.ones(len(sv.var_obs) + len(sv.fixed_obs)))
         snoop = NormalSystem(graph.model, graph.observed().T, cams, pts, glob, graph.priors)
         snoop.check_points(point_names)
-        snoop.check_determinacy(lambda col: graph.variable_name(problem, col))
+        snoop.check_determinacy(namer)
     return _result(problem, options, graph, (normal, snoop), cams, pts, glob, info)
 
 
 def _calibration(sv, glob, q_gg, m, fixed_e):
-    """e, l and their covariances from the free globals and Q_gg (a fixed e as given)."""
+    """e, l, the intrinsics (7,) or None, and the covariance over [e, l, estimated intrinsics]
+    (zero rows for what is fixed) from the free globals and Q_gg (a fixed e as given)."""
     full = sv.globals_full.copy()
     full[sv.free] = glob
     e, de_db = _misalignment_of(full[:3], m)
     if 0 not in sv.free:
         e = np.array(fixed_e, dtype=float)
-    q = np.zeros((6, 6))
-    q[np.ix_(sv.free, sv.free)] = q_gg
-    jac = np.zeros((6, 6))
+    order = list(range(6)) + [int(g) for g in sv.free if g >= 6]
+    where = [order.index(int(g)) for g in sv.free]
+    q = np.zeros((len(order), len(order)))
+    q[np.ix_(where, where)] = q_gg
+    jac = np.eye(len(order))
     jac[:3, :3] = de_db
-    jac[3:, 3:] = np.eye(3)
     cov = jac @ q @ jac.T
-    return e, full[3:], cov
+    return e, full[3:6], (full[6:] if len(full) > 6 else None), cov, tuple(order)
 
 
 def _result(problem, options, graph, normals, cams, pts, glob, info):
     sv = graph.sv
     normal, snoop = normals
     warnings = list(sv.warnings)
-    e, lever, cov = _calibration(sv, glob, normal.global_covariance(), sv.m, problem.misalignment)
+    e, lever, intrinsics, cov, order = _calibration(sv, glob, normal.global_covariance(), sv.m, problem.misalignment)
+    camera = problem.camera if intrinsics is None else selfcal.adjusted_camera(problem.camera, intrinsics)
     chi2 = float(2.0 * info["cost"])
     n_image = len(sv.var_obs) + len(sv.fixed_obs)
     unknowns = 6 * len(cams) + 3 * len(pts) + len(sv.free)
@@ -345,7 +361,7 @@ def _result(problem, options, graph, normals, cams, pts, glob, info):
     full = graph.model.full_globals(glob)
     body_from_object = so3.matrix_from_vector(cams[:, :3])
     reference = -np.einsum("nji,nj->ni", body_from_object, cams[:, 3:6])
-    centres = reference + np.einsum("nji,j->ni", body_from_object, full[3:])
+    centres = reference + np.einsum("nji,j->ni", body_from_object, full[3:6])
     cam_rot = so3.matrix_from_vector(full[:3]) @ body_from_object
     image_from_object = IMAGE_FROM_CAMERA @ cam_rot
     cam_t = -np.einsum("nij,nj->ni", cam_rot, centres)
@@ -353,16 +369,16 @@ def _result(problem, options, graph, normals, cams, pts, glob, info):
     xyz = np.full((len(problem.point_ids), 3), np.nan)
     xyz[sv.variable_points] = pts
     xyz[sv.fixed_points] = sv.fixed_xyz_by_point
-    pix = project(world_to_camera(xyz[problem.obs_point[used]], cam_rot[problem.obs_image[used]], cam_t[problem.obs_image[used]]), problem.camera)
+    pix = project(world_to_camera(xyz[problem.obs_point[used]], cam_rot[problem.obs_image[used]], cam_t[problem.obs_image[used]]), camera)
     rms = float(np.sqrt(np.mean((pix - problem.pixels[used]) ** 2)))
     w_norm, r_num, blunders = _snooping(problem, options, graph, snoop, used, warnings)
-    checks = _check_points(problem, sv, cam_rot, cam_t, xyz, warnings)
+    checks = _check_points(problem, sv, cam_rot, cam_t, xyz, warnings, camera)
     return BundleAdjustment(
         misalignment=e,
         misalignment_cov=cov[:3, :3],
         lever_arm=lever,
-        lever_arm_cov=cov[3:, 3:],
-        cross_cov=cov[:3, 3:],
+        lever_arm_cov=cov[3:6, 3:6],
+        cross_cov=cov[:3, 3:6],
         s0=statistics.unit_weight_std(chi2, redundancy),
         redundancy=int(redundancy),
         chi2=chi2,
@@ -390,6 +406,10 @@ def _result(problem, options, graph, normals, cams, pts, glob, info):
         warnings=tuple(warnings),
         settings=dict(problem.settings),
         observation_index=np.sort(used),
+        camera=camera,
+        camera_start=problem.camera,
+        calibration_names=tuple(selfcal.CALIBRATION_LABELS[g] for g in order),
+        calibration_cov=cov,
     )
 
 
@@ -429,14 +449,14 @@ def _snooping(problem, options, graph, normal, used, warnings):
     return out_w, out_r, blunders
 
 
-def _check_points(problem, sv, cam_rot, cam_t, xyz, warnings):
-    """Check points intersected from the adjusted EO (never adjusted) and their statistics."""
+def _check_points(problem, sv, cam_rot, cam_t, xyz, warnings, camera):
+    """Check points intersected from the adjusted EO and camera (never adjusted) and their statistics."""
     if not len(sv.check_obs):
         return None
     obs = sv.check_obs
     ids, pidx = np.unique(problem.obs_point[obs], return_inverse=True)
     try:
-        inter = intersect(problem.obs_image[obs], pidx, problem.pixels[obs], cam_rot, cam_t, problem.camera, sigma_px=problem.pixel_sigma[obs], point_ids=ids)
+        inter = intersect(problem.obs_image[obs], pidx, problem.pixels[obs], cam_rot, cam_t, camera, sigma_px=problem.pixel_sigma[obs], point_ids=ids)
         where = np.asarray(inter.point_ids, dtype=np.int64)
         xyz[where] = inter.xyz
         return check_point_statistics(inter.xyz, problem.point_object[where], [problem.point_ids[i] for i in where], inter.rays)

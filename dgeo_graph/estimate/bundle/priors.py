@@ -17,6 +17,7 @@ import numpy as np
 
 from . import so3
 from .models import PinholePoseModel, left_jacobian_inverse
+from .selfcal import FULL_GLOBALS, CalibratedRigModel
 
 __all__ = ["AttitudePrior", "PositionPrior", "FixedPointObservations", "IntegratedModel"]
 
@@ -92,13 +93,17 @@ class IntegratedModel:
     Jacobian is zero (they are assigned to a camera that sees the point only so that the
     solver's structure is unchanged). ``free``: indices into [b0, b1, b2, l0, l1, l2] that
     are variables ({0,1,2}, {3,4,5}, all or none); the others are held at ``fixed_globals``
-    by leaving them out of the parameters.
+    by leaving them out of the parameters. With ``fixed_globals`` of
+    :data:`.selfcal.FULL_GLOBALS` entries ([b, l] and the camera's intrinsics: self-calibration)
+    the base model is :class:`.selfcal.CalibratedRigModel` (distorted pixels, the intrinsics
+    from the global block; ``intrinsics`` unused) and ``free`` may hold intrinsic indices too.
     """
 
     camera_dim = 6
 
     def __init__(self, intrinsics, camera_index, point_index, sqrt_information, pseudo, fixed_globals, free):
-        self.base = PinholePoseModel(intrinsics, rig=True)
+        self.fixed_globals = np.asarray(fixed_globals, dtype=np.float64)
+        self.base = CalibratedRigModel() if len(self.fixed_globals) == FULL_GLOBALS else PinholePoseModel(intrinsics, rig=True)
         self.camera_index = np.asarray(camera_index, dtype=np.int64)
         self.point_index = np.asarray(point_index, dtype=np.int64)
         self.sqrt_information = np.asarray(sqrt_information, dtype=np.float64)  # (N, 2, 2); pseudo rows ignored
@@ -106,7 +111,6 @@ class IntegratedModel:
         self.pseudo_index = np.flatnonzero(self.pseudo)
         self.pseudo_rows = np.zeros((len(self.camera_index), 2, 3))  # L_X rows of pseudo-observations
         self.pseudo_target = np.zeros((len(self.camera_index), 2))  # L_X rows · X₀
-        self.fixed_globals = np.asarray(fixed_globals, dtype=np.float64)
         self.free = np.asarray(sorted(free), dtype=np.int64)
         self.global_dim = len(self.free)
 
@@ -132,7 +136,7 @@ class IntegratedModel:
         return np.stack([rows[0] * w00 + rows[1] * w01, rows[0] * w10 + rows[1] * w11])
 
     def full_globals(self, globals_) -> np.ndarray:
-        """[b, l] (6,) from the free part."""
+        """[b, l] (6,) (and the intrinsics when self-calibrating) from the free part."""
         full = self.fixed_globals.copy()
         full[self.free] = globals_
         return full
@@ -183,7 +187,7 @@ class IntegratedModel:
         """The free globals moved by delta (dg,), the rotation b on the left."""
         if not self.global_dim:
             return globals_
-        full_delta = np.zeros(6)
+        full_delta = np.zeros(len(self.fixed_globals))
         full_delta[self.free] = delta
         return self.base.retract_globals(self.full_globals(globals_), full_delta)[self.free]
 

@@ -7,7 +7,9 @@
   are too close to parallel dropped with a warning.
 * Control points: fixed (covariance 0: no variable) or weighted (variable with a prior,
   started at the known coordinates). Check points: never in the adjustment.
-* Pixels undistorted to the ideal pinhole, with the whitening L = diag(1/σ)·J_d.
+* Pixels undistorted to the ideal pinhole, with the whitening L = diag(1/σ)·J_d; with an
+  estimated intrinsic (self-calibration, :mod:`.selfcal`) the measured pixels, L = diag(1/σ),
+  and the global block [b, l] grows by the camera's intrinsics (the estimated ones free).
 * Errors: no control and no GNSS (no gauge); a photo with fewer than 3 observations.
 """
 
@@ -18,7 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from dgeo_graph.errors import DataError, EstimationError
-from dgeo_graph.estimate.bundle import so3
+from dgeo_graph.estimate.bundle import selfcal, so3
 from dgeo_graph.estimate.intersection import intersect
 from dgeo_graph.factors.attitude import nav_from_body_tangent_from_angles, tangent_covariance
 from dgeo_graph.geometry.rotations import nav_from_body
@@ -67,12 +69,17 @@ def _inverse_cholesky(cov, what, key):
         raise DataError(f"the {what} covariance is not positive definite", key=key) from None
 
 
-def _pixels(problem):
-    """Ideal pinhole pixels (M, 2) and the whitening L (M, 2, 2)."""
+def _pixels(problem, calibrated=False):
+    """Ideal pinhole pixels (M, 2) and the whitening L (M, 2, 2); with ``calibrated`` (an
+    intrinsic estimated) the measured pixels and L = diag(1/σ)."""
     cam = problem.camera
     sigma = np.asarray(problem.pixel_sigma, float)
     if not np.all(sigma > 0) or not np.all(np.isfinite(problem.pixels)):
         raise DataError("image observations need finite pixels and positive sigmas", key="image_sigma")
+    if calibrated:
+        whitening = np.zeros((len(sigma), 2, 2))
+        whitening[:, 0, 0], whitening[:, 1, 1] = 1.0 / sigma[:, 0], 1.0 / sigma[:, 1]
+        return np.array(problem.pixels, dtype=float), whitening
     xy = normalised_from_pixels(problem.pixels, cam)
     ideal = np.stack([cam.focal * xy[:, 0] + cam.cx, cam.focal * xy[:, 1] + cam.cy], axis=1)
     whitening = distortion_jacobian(xy, cam) / sigma[:, :, None]
@@ -121,7 +128,8 @@ def start_values(problem) -> StartValues:
     e0 = np.asarray(problem.misalignment, float)
     l0 = np.asarray(problem.lever_arm, float)
     cameras, r_bw, cam_rot, cam_t = _poses(problem, m, e0, l0)
-    ideal, whitening = _pixels(problem)
+    intrinsic_free = selfcal.intrinsic_columns(problem.estimate)
+    ideal, whitening = _pixels(problem, bool(intrinsic_free))
     n_points = len(problem.point_ids)
 
     cov = np.asarray(problem.point_cov, float)
@@ -170,6 +178,7 @@ def start_values(problem) -> StartValues:
     att_cov = tangent_covariance(jac, problem.ins_angle_cov)
     pos = None if problem.position_cov is None else _inverse_cholesky(np.asarray(problem.position_cov, float), "GNSS position", "position_sigma")
     free = sorted(({0, 1, 2} if "misalignment" in problem.estimate else set()) | ({3, 4, 5} if "lever-arm" in problem.estimate else set()))
+    free += [6 + i for i in intrinsic_free]
     fx = float(problem.camera.focal)
     with np.errstate(divide="ignore"):  # so3's unselected small-angle branch divides by w = 0 at 180 deg (PATB's M)
         b0 = so3.vector_from_matrix(m @ misalignment_matrix(e0, "exact"))
@@ -180,7 +189,7 @@ def start_values(problem) -> StartValues:
         position_sqrt_info=pos,
         intrinsics=np.array([fx, fx, problem.camera.cx, problem.camera.cy], float),
         m=m,
-        globals_full=np.concatenate([b0, l0]),
+        globals_full=np.concatenate([b0, l0] + ([selfcal.camera_vector(problem.camera)] if intrinsic_free else [])),
         free=np.asarray(free, dtype=np.int64),
         points=points,
         variable_points=variable,
