@@ -438,3 +438,18 @@ def test_colmap_out_writes_the_self_calibrated_camera(selfcal_project, tmp_path)
     back = cm.read_colmap_model(out).camera
     np.testing.assert_allclose(selfcal.camera_vector(back), [cam[k] for k in ("focal_px", "cx_px", "cy_px", "k1", "k2", "p1", "p2")], rtol=1e-12)
     assert back.model == "opencv" and abs(back.focal - OPENCV.focal) <= 4.4 * cam["std"]["focal_px"] and back != start
+
+
+def test_information_diagonal_is_the_normal_systems():
+    """diag(JᵀJ) of the global columns before elimination: selfcal's own sum equals NormalSystem's."""
+    from dgeo_graph.estimate.bundle.covariance import NormalSystem
+
+    sim = simulate_lab_images(np.random.default_rng(13), camera=OPENCV, control_sigma=(0.0, 0.0, 0.0))
+    prob = _selfcal_problem(sim)
+    graph = integrated._Graph(prob, start_values(prob))
+    sv = graph.sv
+    assert graph.fixed is not None  # fixed control: a prior block with global columns
+    values = (sv.cameras, sv.points, sv.globals_full[sv.free])
+    normal = NormalSystem(graph.model, graph.observed().T, *values, graph.priors)
+    ours = selfcal.information_diagonal(graph.model, graph.priors, *values)
+    np.testing.assert_allclose(ours, normal.full[-len(sv.free) :], rtol=1e-12)
