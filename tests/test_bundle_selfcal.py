@@ -453,3 +453,21 @@ def test_information_diagonal_is_the_normal_systems():
     normal = NormalSystem(graph.model, graph.observed().T, *values, graph.priors)
     ours = selfcal.information_diagonal(graph.model, graph.priors, *values)
     np.testing.assert_allclose(ours, normal.full[-len(sv.free) :], rtol=1e-12)
+
+
+def test_georef_warns_when_the_block_camera_is_not_the_self_calibrated_one(selfcal_project, tmp_path, capsys):
+    folder, _ = selfcal_project
+    cal, out = tmp_path / "B.json", tmp_path / "G.json"
+    assert cli.main(["bundle", str(folder / "project.toml"), "--estimate", "misalignment,lever-arm,focal", "-o", str(cal)]) == 0
+    capsys.readouterr()
+    assert cli.main(["georef", str(folder / "project.toml"), "--calibration", str(cal), "-o", str(out)]) == 0
+    err = capsys.readouterr().err
+    with open(cal) as fh:
+        focal = json.load(fh)["camera"]["focal_px"]
+    assert "the calibration self-calibrated the camera" in err and f"differs in focal_px {focal:.6g} (block {1.01 * OPENCV.focal:.6g})" in err
+    with open(out) as fh:
+        assert any(f"this block's setting 'camera' differs in focal_px {focal:.6g}" in w for w in json.load(fh)["warnings"])
+    cam = wrong_start_camera(OPENCV)
+    fixed = f"{cam.width:g},{cam.height:g},{focal!r},{cam.cx!r},{cam.cy!r}"
+    assert cli.main(["georef", str(folder / "project.toml"), "--calibration", str(cal), "--camera", fixed, "-o", str(tmp_path / "G2.json")]) == 0
+    assert "self-calibrated" not in capsys.readouterr().err

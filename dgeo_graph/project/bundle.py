@@ -358,7 +358,7 @@ def georef(settings: Settings) -> GeorefRun:
     outs = check_outputs(settings, ("points_out",))
     cal = read_bundle_calibration(settings.calibration)
     block = read_block(settings)
-    warnings = list(block.warnings) + _check_calibration(block, cal)
+    warnings = list(block.warnings) + _check_calibration(block, cal) + _self_calibrated_camera(block, settings.calibration)
     eo = ins_exterior_orientation(block.ins, block.frame, block.convention, cal.misalignment, cal.lever_arm, block.mounting)
     obs = block.observations
     names, pidx = np.unique(obs.point_ids.astype(str), return_inverse=True)
@@ -416,6 +416,26 @@ def _check_selection(block: Block, inter):
     k, j = (np.array(v, dtype=int) for v in zip(*rows))
     pts = block.points
     return inter.point_ids[j], inter.xyz[j], pts.object[k], inter.rays[j], pts.sigma[k]
+
+
+def _self_calibrated_camera(block: Block, path) -> list:
+    """A warning when the calibration self-calibrated the camera (BUNDLE.json ``camera.estimated``)
+    and this block's camera differs from it: direct georeferencing uses the block's camera."""
+    import json
+
+    from dgeo_graph.io.bundle_results import CAMERA_KEYS
+
+    with open(path) as fh:
+        cam = json.load(fh).get("camera")
+    if not isinstance(cam, dict) or not cam.get("estimated"):
+        return []
+    ours = {"focal_px": block.camera.focal, "cx_px": block.camera.cx, "cy_px": block.camera.cy, "k1": block.camera.k1, "k2": block.camera.k2}
+    ours.update(p1=block.camera.p1, p2=block.camera.p2)
+    differ = [k for k in cam["estimated"] if k in CAMERA_KEYS.values() and not abs(float(cam[k]) - float(ours[k])) <= 1e-6 * max(1.0, abs(float(cam[k])))]
+    if not differ:
+        return []
+    shown = ", ".join(f"{k} {float(cam[k]):.6g} (block {float(ours[k]):.6g})" for k in differ)
+    return [f"{path}: the calibration self-calibrated the camera and this block's setting 'camera' differs in {shown}; the block's camera is used"]
 
 
 def _check_calibration(block: Block, cal) -> list:
