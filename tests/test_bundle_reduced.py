@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from dgeo_graph.estimate.bundle.reduced import Cholesky3, ReducedStructure
+from dgeo_graph.estimate.bundle.reduced import Bordered, Cholesky3, ReducedStructure
 
 _PAIRS3 = ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))
 
@@ -78,9 +78,15 @@ def test_reduced_system_equals_the_dense_schur_complement(dg, linear_solver):
     # the camera-global terms are non-trivial here (the test fails if they are dropped)
     if dg:
         assert np.abs(schur[: num_cameras * dc, num_cameras * dc :]).max() > 0.1 * scale
-    # the solve and F·y
-    y = st.solve(st.assemble(st.normal(fc, fg if dg else None) - ztz, pairs, d_r, (prior_jac.T @ prior_jac).ravel()), rhs)
-    np.testing.assert_allclose(y, np.linalg.solve(schur, rhs), rtol=1e-9, atol=1e-12)
+    # the solve (and, sparse, the bordered form: camera block + dense global columns) and F·y
+    expected = np.linalg.solve(schur, rhs)
+    for bordered in (False, True):
+        matrix = st.assemble(st.normal(fc, fg if dg else None) - ztz, pairs, d_r, (prior_jac.T @ prior_jac).ravel(), bordered=bordered)
+        if bordered and linear_solver == "sparse" and dg:
+            assert isinstance(matrix, Bordered)
+            np.testing.assert_allclose(matrix.toarray(), schur, rtol=0, atol=1e-12 * scale)
+        y = st.solve(matrix, rhs)
+        np.testing.assert_allclose(y, expected, rtol=1e-9, atol=1e-12)
     np.testing.assert_allclose(st.apply(fc, fg if dg else None, y).ravel(), j[:, :size] @ y, rtol=1e-12, atol=1e-12)
 
 
@@ -99,3 +105,15 @@ def test_reduced_system_with_no_pairs():
     normal = j.T @ j + np.diag(np.r_[np.zeros(size), np.ones(12)])
     schur = normal[:size, :size] - normal[:size, size:] @ np.linalg.solve(normal[size:, size:], normal[size:, :size])
     np.testing.assert_allclose(s, schur, rtol=0, atol=1e-12 * np.abs(schur).max())
+
+
+def test_bordered_solve_refuses_an_indefinite_global_block():
+    """S positive definite in the camera block but not as a whole: the bordered solve says so."""
+    import scipy.sparse
+
+    a = scipy.sparse.csc_matrix(np.diag([2.0, 3.0, 4.0]))
+    border = np.array([[1.0], [1.0], [1.0], [0.5]])  # C − BᵀA⁻¹B = 0.5 − 13/12 < 0
+    assert Bordered(a, border).solve(np.ones(4)) is None
+    border[3, 0] = 2.0
+    s = Bordered(a, border)
+    np.testing.assert_allclose(s.solve(np.ones(4)), np.linalg.solve(s.toarray(), np.ones(4)), rtol=1e-12)

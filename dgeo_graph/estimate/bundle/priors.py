@@ -128,12 +128,20 @@ class IntegratedModel:
         self._diagonal = not (np.any(w[:, 0, 1]) or np.any(w[:, 1, 0]))
 
     def _whiten(self, rows):
-        """L·rows for rows (2, ..., N): rows 0 and 1 mixed per observation (element-wise; an
-        einsum over (N, 2, 2) × (2, k, N) was 10× slower at 480 000 observations)."""
+        """L·rows for rows (2, ..., N), in place (callers pass fresh arrays): rows 0 and 1
+        mixed per observation (element-wise; an einsum over (N, 2, 2) × (2, k, N) was 10×
+        slower at 480 000 observations, new stacked arrays 3× slower than in place)."""
         (w00, w01), (w10, w11) = self._w
         if self._diagonal:
-            return np.stack([rows[0] * w00, rows[1] * w11])
-        return np.stack([rows[0] * w00 + rows[1] * w01, rows[0] * w10 + rows[1] * w11])
+            rows[0] *= w00
+            rows[1] *= w11
+            return rows
+        first = rows[0].copy()
+        rows[0] *= w00
+        rows[0] += rows[1] * w01
+        rows[1] *= w11
+        rows[1] += first * w10
+        return rows
 
     def full_globals(self, globals_) -> np.ndarray:
         """[b, l] (6,) (and the intrinsics when self-calibrating) from the free part."""
@@ -147,7 +155,7 @@ class IntegratedModel:
 
     def observed(self, pixels) -> np.ndarray:
         """The solver's 'observed' rows (N, 2): whitened pixels, pseudo targets where pseudo."""
-        out = self._whiten(np.asarray(pixels, float).T).T.copy()
+        out = self._whiten(np.array(pixels, dtype=float).T).T.copy()
         out[self.pseudo_index] = self.pseudo_target[self.pseudo_index]
         return out
 

@@ -29,7 +29,7 @@ import scipy.linalg
 import scipy.sparse
 import scipy.sparse.linalg
 
-__all__ = ["ReducedStructure", "CameraNormal", "Cholesky3", "point_sums", "factor_symmetric"]
+__all__ = ["ReducedStructure", "CameraNormal", "Bordered", "Cholesky3", "point_sums", "factor_symmetric"]
 
 
 def point_sums(point_index: np.ndarray, values: np.ndarray, num_points: int) -> np.ndarray:
@@ -133,7 +133,7 @@ class ReducedStructure:
         self.linear_solver = linear_solver
         self._build_targets()
         self._extra = (np.zeros(0, np.int64), np.zeros(0, np.int64))
-        self._pattern = None
+        self._pattern = {}
 
     @property
     def global_columns(self) -> np.ndarray:
@@ -192,35 +192,44 @@ class ReducedStructure:
         """Rows and columns of further values :meth:`assemble` receives (e.g. the priors'
         normal blocks); set before the first assembly."""
         self._extra = (np.asarray(rows, np.int64).ravel(), np.asarray(cols, np.int64).ravel())
-        self._pattern = None
+        self._pattern = {}
 
-    def _positions(self):
-        """Where each value of :meth:`assemble` goes: flat dense indices, or the CSC pattern
-        (column-major unique entries) and each value's slot in it. Built once."""
-        if self._pattern is None:
+    def _positions(self, bordered: bool):
+        """Where each value of :meth:`assemble` goes, built once per layout: flat dense
+        indices; or the CSC pattern (column-major unique entries) and each value's slot in
+        it; or, ``bordered``, that of the camera block A and the flat index into the border
+        [B; C] (size, dg) of the values in global columns (those in global rows of camera
+        columns are the transposes and left out)."""
+        key = "dense" if self.linear_solver == "dense" else ("bordered" if bordered and self.dg else "csc")
+        if key not in self._pattern:
             rows = np.concatenate([self.target_rows, self._extra[0]])
             cols = np.concatenate([self.target_cols, self._extra[1]])
-            if self.linear_solver == "dense":
-                self._pattern = (rows * self.size + cols, None, None)
+            if key == "dense":
+                self._pattern[key] = rows * self.size + cols
+            elif key == "csc":
+                self._pattern[key] = _csc_pattern(rows, cols, self.size)
             else:
-                unique, slot = np.unique(cols * self.size + rows, return_inverse=True)
-                indptr = np.searchsorted(unique // self.size, np.arange(self.size + 1))
-                self._pattern = (slot.ravel(), (unique % self.size).astype(np.int32), indptr.astype(np.int32))
-        return self._pattern
+                nc = self.size - self.dg
+                in_a, in_border = np.flatnonzero((rows < nc) & (cols < nc)), np.flatnonzero(cols >= nc)
+                self._pattern[key] = (in_a, _csc_pattern(rows[in_a], cols[in_a], nc), in_border, rows[in_border] * self.dg + cols[in_border] - nc)
+        return key, self._pattern[key]
 
-    def assemble(self, blocks: CameraNormal, pairs: np.ndarray, diagonal: np.ndarray, extra=None):
+    def assemble(self, blocks: CameraNormal, pairs: np.ndarray, diagonal: np.ndarray, extra=None, bordered: bool = False):
         """S from the camera blocks, the pair-group blocks (G, dc, dc) (subtracted, with their
         transposes), the extra diagonal (size,) and the values of :meth:`set_extra`'s entries.
-        Dense ndarray or CSC matrix."""
+        Dense ndarray, CSC matrix, or with ``bordered`` (sparse, dg > 0) a :class:`Bordered`."""
         pieces = [blocks.cc.ravel(), blocks.cg.ravel(), blocks.cg.ravel(), blocks.gg.ravel(), -pairs.ravel(), -pairs.ravel(), diagonal]
         if extra is not None:
             pieces.append(np.asarray(extra).ravel())
         weights = np.concatenate(pieces)
-        slot, indices, indptr = self._positions()
-        if self.linear_solver == "dense":
-            return np.bincount(slot, weights=weights, minlength=self.size * self.size).reshape(self.size, self.size)
-        data = np.bincount(slot, weights=weights, minlength=len(indices))
-        return scipy.sparse.csc_matrix((data, indices, indptr), shape=(self.size, self.size))
+        key, pattern = self._positions(bordered)
+        if key == "dense":
+            return np.bincount(pattern, weights=weights, minlength=self.size * self.size).reshape(self.size, self.size)
+        if key == "csc":
+            return _csc_matrix(pattern, weights, self.size)
+        in_a, a_pattern, in_border, border_slot = pattern
+        border = np.bincount(border_slot, weights=np.take(weights, in_border), minlength=self.size * self.dg).reshape(self.size, self.dg)
+        return Bordered(_csc_matrix(a_pattern, np.take(weights, in_a), self.size - self.dg), border)
 
     def pair_products(self, zc_rows: np.ndarray) -> np.ndarray:
         """Σ_{pairs in group} Zc_jᵀ Zc_k for every camera-pair group: (G, dc, dc).
@@ -316,9 +325,14 @@ class ReducedStructure:
     def solve(self, s, rhs: np.ndarray):
         """Solve S·x = rhs; returns None when S is not numerically positive definite.
 
-        Dense: LAPACK Cholesky (cho_factor). Sparse: :func:`factor_symmetric` (SuperLU)."""
+        Dense: LAPACK Cholesky (cho_factor). Sparse: :func:`factor_symmetric` (SuperLU); a
+        :class:`Bordered` S by the camera block's factor and the global block's Schur
+        complement (the dense global rows made SuperLU ~40 % slower: 0.43 s against 0.29 s
+        for the camera block of the 1 608-photo rig block)."""
         if self.linear_solver == "dense":
             return _dense_cholesky_solve(s, rhs)
+        if isinstance(s, Bordered):
+            return s.solve(rhs)
         lu = factor_symmetric(s)
         if lu is None:
             return None
@@ -326,6 +340,54 @@ class ReducedStructure:
         if not np.all(np.isfinite(x)) or np.any(lu.U.diagonal() <= 0):
             return None
         return x
+
+
+@dataclass(frozen=True)
+class Bordered:
+    """S = [[A, B], [Bᵀ, C]]: the camera block A (sparse CSC, nc × nc) and the dense border
+    [B; C] (nc + dg, dg) of the global columns."""
+
+    a: object
+    border: np.ndarray
+
+    def toarray(self) -> np.ndarray:
+        nc = self.a.shape[0]
+        out = np.empty((len(self.border), len(self.border)))
+        out[:nc, :nc] = self.a.toarray()
+        out[:, nc:] = self.border
+        out[nc:, :nc] = self.border[:nc].T
+        return out
+
+    def solve(self, rhs: np.ndarray):
+        """x = S⁻¹·rhs (A⁻¹ by SuperLU, then the dg × dg Schur complement C − BᵀA⁻¹B by
+        Cholesky), or None when S is not numerically positive definite."""
+        nc = self.a.shape[0]
+        b, c = self.border[:nc], self.border[nc:]
+        lu = factor_symmetric(self.a)
+        if lu is None:
+            return None
+        x = lu.solve(np.column_stack([b, rhs[:nc]]))
+        if not np.all(np.isfinite(x)) or np.any(lu.U.diagonal() <= 0):
+            return None
+        dg = b.shape[1]
+        y_g = _dense_cholesky_solve(c - b.T @ x[:, :dg], rhs[nc:] - b.T @ x[:, dg])
+        if y_g is None:
+            return None
+        return np.concatenate([x[:, dg] - x[:, :dg] @ y_g, y_g])
+
+
+def _csc_pattern(rows, cols, size):
+    """(slot of each entry, CSC indices, indptr) of the unique (row, col) entries."""
+    unique, slot = np.unique(cols * size + rows, return_inverse=True)
+    indptr = np.searchsorted(unique // size, np.arange(size + 1))
+    return slot.ravel(), (unique % size).astype(np.int32), indptr.astype(np.int32)
+
+
+def _csc_matrix(pattern, weights, size):
+    """The CSC matrix of ``weights`` summed into ``pattern`` (from :func:`_csc_pattern`)."""
+    slot, indices, indptr = pattern
+    data = np.bincount(slot, weights=weights, minlength=len(indices))
+    return scipy.sparse.csc_matrix((data, indices, indptr), shape=(size, size))
 
 
 def factor_symmetric(s):

@@ -304,7 +304,7 @@ class _Solver:
         if not v.ok:
             return None
         ztz, pairs, ztu = st.eliminate(v, lin.e, lin.fc, lin.fg, lin.grad_p)
-        s = st.assemble(lin.ftf - ztz, pairs, d_r, lin.prior_values)
+        s = st.assemble(lin.ftf - ztz, pairs, d_r, lin.prior_values, bordered=True)
         rhs = ztu - lin.grad_r  # −g_c + Σ_j Z_jᵀ·L⁻¹·g_p
         self.timings["schur"] += time.perf_counter() - t0
         t0 = time.perf_counter()
