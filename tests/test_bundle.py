@@ -453,6 +453,29 @@ def test_big_block_path_names_an_undetermined_lever_arm(monkeypatch):
     _assert_recovered(adjust_bundle(problem_from_sim(sim, **_stated_lab())), sim)
 
 
+def test_big_block_path_gives_the_eigen_paths_covariances(monkeypatch):
+    """Beyond covariance.EIGEN_LIMIT (forced here) the bordered factorisation (SuperLU of the
+    camera block, the globals' Schur complement) gives the Q_gg and the solves of the
+    eigen-decomposition path on the lab block (whose Q_gg equals GTSAM's marginals)."""
+    from dgeo_graph.estimate.bundle import covariance
+    from dgeo_graph.estimate.bundle.reduced import BorderedFactor
+
+    sim, prob, graph, (cams, pts, glob), info = _solved_lab()
+    systems = []
+    for limit in (covariance.EIGEN_LIMIT, 0):
+        monkeypatch.setattr(covariance, "EIGEN_LIMIT", limit)
+        normal = NormalSystem(graph.model, graph.observed().T, cams, pts, glob, graph.priors)
+        normal.check_points(list(prob.point_ids))
+        normal.check_determinacy(str)
+        systems.append(normal)
+    eigen, bordered = systems
+    assert isinstance(bordered._lu, BorderedFactor) and not isinstance(eigen._lu, BorderedFactor)
+    q = eigen.global_covariance()
+    np.testing.assert_allclose(bordered.global_covariance(), q, rtol=0, atol=1e-9 * np.abs(q).max())
+    rhs = np.random.default_rng(4).normal(size=(eigen.size, 3))
+    np.testing.assert_allclose(bordered.solve(rhs), eigen.solve(rhs), rtol=1e-8, atol=1e-12)
+
+
 def test_points_behind_the_start_cameras_are_one_line_errors():
     """An attitude turned upside down (pitch + 180 deg) puts the points behind the cameras: refused,
     naming a photo, with fixed control too."""

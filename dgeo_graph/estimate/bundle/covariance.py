@@ -28,7 +28,7 @@ import scipy.sparse
 import scipy.sparse.linalg
 
 from dgeo_graph.errors import EstimationError
-from dgeo_graph.estimate.bundle.reduced import Cholesky3, ReducedStructure, factor_symmetric, point_sums
+from dgeo_graph.estimate.bundle.reduced import Bordered, BorderedFactor, Cholesky3, ReducedStructure, factor_symmetric, point_sums
 
 #: largest reduced system inverted densely (for the redundancy numbers); beyond it snooping is
 #: skipped with a warning (S⁻¹ of 3 000 variables is 72 MB and ~1 s here)
@@ -149,8 +149,9 @@ class NormalSystem:
         if bad.size:
             raise EstimationError(f"point {point_names[bad[0]]} is not determined by its observations ({len(bad)} point(s) in all)")
 
-    def reduced(self):
-        """S (sparse CSC), by the LM's elimination without damping; needs :meth:`check_points` first."""
+    def reduced(self, bordered: bool = False):
+        """S by the LM's elimination without damping (sparse CSC, or with ``bordered`` a
+        :class:`~.reduced.Bordered`); needs :meth:`check_points` first."""
         st, ee = self.structure, self._ee
         v = Cholesky3(ee[0], ee[1], ee[2], ee[3], ee[4], ee[5])
         if not v.ok:
@@ -161,14 +162,17 @@ class NormalSystem:
         values = [np.einsum("mki,mkj->mij", jac, jac).ravel() for jac, _ in self.prior_blocks]
         if values:
             st.set_extra(np.concatenate(prior_rows), np.concatenate(prior_cols))
-        self.s = st.assemble(self._normal - ztz, pairs, np.zeros(self.size), np.concatenate(values) if values else None)
+        self.s = st.assemble(self._normal - ztz, pairs, np.zeros(self.size), np.concatenate(values) if values else None, bordered=bordered)
         return self.s
 
     def check_determinacy(self, variable_name):
         """Factor the correlation form of S; EstimationError naming the undetermined variables.
 
-        ``variable_name(column) -> str`` names a reduced column."""
-        s = self.reduced()
+        ``variable_name(column) -> str`` names a reduced column. Up to :data:`EIGEN_LIMIT`
+        variables by the eigenvalues of D·S·D; above, by its factorisation: with a global
+        block bordered (:class:`~.reduced.BorderedFactor`: SuperLU of the camera block, the
+        globals' Schur complement G, whose inverse is their correlation-form covariance),
+        else SuperLU of the whole."""
         # scaled by the diagonal of J_rᵀJ_r (before the points' elimination): an undetermined
         # direction of S is a cancellation down to rounding there, which diag(S) would blow up
         full = self.full
@@ -176,9 +180,21 @@ class NormalSystem:
         zero = np.flatnonzero(full <= 0)
         if zero.size:
             raise EstimationError(f"{variable_name(zero[0])} is not determined (no observation constrains it)")
+        self._d, self._dense_scaled = d, None
+        singular = "the normal matrix is singular: some photo poses, points or the calibration are not determined by the observations"
+        if self.size > EIGEN_LIMIT and self.dg:
+            s = self.reduced(bordered=True)
+            nc = self.size - self.dg
+            a = s.a.copy()
+            a.data *= d[a.indices] * np.repeat(d[:nc], np.diff(a.indptr))  # D·A·D of the CSC A
+            self._lu = BorderedFactor(Bordered(a, s.border * d[:, None] * d[None, nc:]))
+            if self._lu.lu is None or not np.all(self._lu.lu.U.diagonal() > 0):
+                raise EstimationError(singular)
+            self._check_globals(variable_name)
+            return
+        s = self.reduced()
         scaled = s.copy()
         scaled.data *= d[s.indices] * np.repeat(d, np.diff(s.indptr))  # D·S·D of the CSC S
-        self._dense_scaled = None
         if self.size <= EIGEN_LIMIT:
             w, vec = np.linalg.eigh(scaled.toarray())
             if w[0] < RANK_TOLERANCE * w[-1]:
@@ -194,18 +210,19 @@ class NormalSystem:
         # block's S where scipy's default splu (COLAMD, partial pivoting) took ~7 s
         self._lu = factor_symmetric(scaled)
         if self._lu is None:
-            raise EstimationError("the normal matrix is singular: some photo poses, points or the calibration are not determined by the observations")
-        self._d = d
-        if self._dense_scaled is None:
-            # big blocks: the LU succeeded (no exact singularity); the globals are checked by
-            # their variance inflation Q_kk·(J_rᵀJ_r)_kk, which an undetermined one blows up
-            # to ~1/rounding (extracting SuperLU's U for its pivots cost more than the LU)
-            g = self.dc * self.num_cameras + np.arange(self.dg)
-            inflation = np.diag(self.global_covariance()) * full[g] if self.dg else np.zeros(0)
-            bad = np.flatnonzero(~(inflation < 1.0 / RANK_TOLERANCE))
-            if bad.size:
-                names = ", ".join(dict.fromkeys(variable_name(int(g[k])) for k in bad))
-                raise EstimationError(f"not determined by the observations: {names} (variance inflation {np.max(inflation[bad]):.1e})")
+            raise EstimationError(singular)
+
+    def _check_globals(self, variable_name):
+        """Big blocks: the globals are checked by their variance inflation Q_kk·(J_rᵀJ_r)_kk =
+        (G⁻¹)_kk of the correlation form, which an undetermined one blows up to ~1/rounding
+        (an eigenvalue of G at or below zero counts as 1e-20)."""
+        w, vec = np.linalg.eigh(self._lu.schur)
+        inflation = np.sum(vec * vec / np.maximum(w, 1e-20)[None, :], axis=1)
+        bad = np.flatnonzero(~(inflation < 1.0 / RANK_TOLERANCE))
+        if bad.size:
+            g = self.size - self.dg + bad
+            names = ", ".join(dict.fromkeys(variable_name(int(k)) for k in g))
+            raise EstimationError(f"not determined by the observations: {names} (variance inflation {np.max(inflation[bad]):.1e})")
 
     # ---- covariances ----------------------------------------------------------------------
     def solve(self, rhs):
@@ -217,6 +234,10 @@ class NormalSystem:
         """Q_gg (dg, dg) of the free globals."""
         if not self.dg:
             return np.zeros((0, 0))
+        if isinstance(self._lu, BorderedFactor):  # Q_gg = D_g·G⁻¹·D_g
+            d_g = self._d[self.size - self.dg :]
+            q = np.linalg.inv(self._lu.schur) * d_g[:, None] * d_g[None, :]
+            return 0.5 * (q + q.T)
         e = np.zeros((self.size, self.dg))
         e[self.dc * self.num_cameras + np.arange(self.dg), np.arange(self.dg)] = 1.0
         q = self.solve(e)[self.dc * self.num_cameras :]

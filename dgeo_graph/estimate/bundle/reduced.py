@@ -29,7 +29,7 @@ import scipy.linalg
 import scipy.sparse
 import scipy.sparse.linalg
 
-__all__ = ["ReducedStructure", "CameraNormal", "Bordered", "Cholesky3", "point_sums", "factor_symmetric"]
+__all__ = ["ReducedStructure", "CameraNormal", "Bordered", "BorderedFactor", "Cholesky3", "point_sums", "factor_symmetric"]
 
 
 def point_sums(point_index: np.ndarray, values: np.ndarray, num_points: int) -> np.ndarray:
@@ -359,21 +359,45 @@ class Bordered:
         return out
 
     def solve(self, rhs: np.ndarray):
-        """x = S⁻¹·rhs (A⁻¹ by SuperLU, then the dg × dg Schur complement C − BᵀA⁻¹B by
-        Cholesky), or None when S is not numerically positive definite."""
-        nc = self.a.shape[0]
-        b, c = self.border[:nc], self.border[nc:]
-        lu = factor_symmetric(self.a)
-        if lu is None:
+        """x = S⁻¹·rhs, or None when S is not numerically positive definite (see
+        :class:`BorderedFactor`)."""
+        factor = BorderedFactor(self)
+        if not factor.positive_definite:
             return None
-        x = lu.solve(np.column_stack([b, rhs[:nc]]))
-        if not np.all(np.isfinite(x)) or np.any(lu.U.diagonal() <= 0):
-            return None
-        dg = b.shape[1]
-        y_g = _dense_cholesky_solve(c - b.T @ x[:, :dg], rhs[nc:] - b.T @ x[:, dg])
-        if y_g is None:
-            return None
-        return np.concatenate([x[:, dg] - x[:, :dg] @ y_g, y_g])
+        x = factor.solve(rhs)
+        return x if np.all(np.isfinite(x)) else None
+
+
+class BorderedFactor:
+    """Factor of a :class:`Bordered` S: SuperLU of A (:func:`factor_symmetric`), X = A⁻¹B and
+    the global block's Schur complement G = C − BᵀX (dg × dg) with its Cholesky factor.
+
+    ``lu`` is None when A is exactly singular; ``schur`` is G (its inverse is the (C, C)
+    block of S⁻¹); ``positive_definite`` tells whether A's pivots and G's Cholesky are."""
+
+    def __init__(self, s: Bordered):
+        nc = self.nc = s.a.shape[0]
+        self.b, c = s.border[:nc], s.border[nc:]
+        self.lu = factor_symmetric(s.a)
+        self.positive_definite, self.schur, self._cholesky = False, None, None
+        if self.lu is None:
+            return
+        self.x = self.lu.solve(self.b)
+        self.schur = c - self.b.T @ self.x
+        if not (np.all(np.isfinite(self.x)) and np.all(self.lu.U.diagonal() > 0)):
+            return
+        try:
+            self._cholesky = scipy.linalg.cho_factor(self.schur, lower=True, check_finite=True)
+        except (np.linalg.LinAlgError, ValueError):
+            return
+        self.positive_definite = True
+
+    def solve(self, rhs: np.ndarray) -> np.ndarray:
+        """S⁻¹·rhs for rhs (size,) or (size, k); needs ``positive_definite``."""
+        nc = self.nc
+        u = self.lu.solve(rhs[:nc])
+        y_g = scipy.linalg.cho_solve(self._cholesky, rhs[nc:] - self.b.T @ u, check_finite=False)
+        return np.concatenate([u - self.x @ y_g, y_g])
 
 
 def _csc_pattern(rows, cols, size):
