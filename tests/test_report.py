@@ -479,7 +479,8 @@ def test_bundle_page_shows_estimate_lever_arm_and_centres(bundle_files, tmp_path
         assert json.loads(lever[comp]["value"]) == payload["lever_arm_m"][k]
         assert lever[comp]["text"].strip() == f"{payload['lever_arm_m'][k]:+.4f}"
     assert "plot-plan_view" in out.read_text()  # the adjusted projection centres
-    assert any("observations.residuals" in m for m in run.report.missing)
+    assert not any("observations.residuals" in m for m in run.report.missing)
+    assert "plot-reprojection_vectors" in out.read_text()  # BUNDLE.json's observations.residuals
     assert all(float(np.var(im[..., :3])) > 1e-3 for im in decoded_images(page))
 
 

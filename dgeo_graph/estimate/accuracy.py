@@ -42,9 +42,13 @@ STEP_M = 1e-4
 
 @dataclass(frozen=True)
 class CheckPointError:
+    """One check point: its error (intersected − reference) and its reference position
+    ``position_m``, both [m] in x, y, z of the object frame."""
+
     id: str
     error_m: tuple
     rays: int
+    position_m: tuple | None = None
 
 
 @dataclass(frozen=True)
@@ -61,14 +65,17 @@ class CheckPointStatistics:
     warning: str | None = None
 
     def as_dict(self) -> dict:
-        """JSON-ready: lists of floats, ``points`` as [{id, error_m, rays}]."""
+        """JSON-ready: lists of floats, ``points`` as [{id, error_m, rays, position_m}]."""
         out = {
             "n": self.n,
             "rmse_m": [float(v) for v in self.rmse_m],
             "rmse_horizontal_m": float(self.rmse_horizontal_m),
             "mean_m": [float(v) for v in self.mean_m],
             "max_abs_m": [float(v) for v in self.max_abs_m],
-            "points": [{"id": p.id, "error_m": list(p.error_m), "rays": p.rays} for p in self.points],
+            "points": [
+                {"id": p.id, "error_m": list(p.error_m), "rays": p.rays, "position_m": None if p.position_m is None else list(p.position_m)}
+                for p in self.points
+            ],
         }
         if self.warning:
             out["warning"] = self.warning
@@ -90,7 +97,7 @@ def check_point_statistics(estimated, truth, ids, rays) -> CheckPointStatistics:
     warning = None
     if n < ASPRS_MIN_CHECK_POINTS:
         warning = f"{n} check points; the ASPRS standards (Ed. 2) ask for at least {ASPRS_MIN_CHECK_POINTS}"
-    points = tuple(CheckPointError(str(i), tuple(float(v) for v in e), int(r)) for i, e, r in zip(ids, err, rays))
+    points = tuple(CheckPointError(str(i), tuple(float(v) for v in e), int(r), tuple(float(v) for v in x)) for i, e, r, x in zip(ids, err, rays, ref))
     return CheckPointStatistics(
         n=n,
         rmse_m=rmse,

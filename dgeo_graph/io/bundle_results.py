@@ -8,12 +8,14 @@ so that ``dgeo convert --calibration BUNDLE.json`` and ``dgeo georef`` read it, 
 ``lever_arm_m``, ``lever_arm_std_m``, ``lever_arm_cov_m2``, ``calibration_covariance`` (6 x 6
 of e [rad] and l [m]: what the error budget of ``dgeo georef`` needs), ``s0``,
 ``reprojection_rms_px``, ``observations`` {n, tie_points, dropped_single_ray, blunders:
-[{image_id, point_id, w}]}, the per-photo adjusted EO (``photos[*].projection_centre``,
-``angles``, ``reference_point``, described by ``eo``) and ``check_points`` when there are
-check points; ``camera``: the camera of the adjustment (:func:`camera_json`: the adjusted
-intrinsics, their sigma and start values, and the correlation matrix of the estimated
-intrinsics with the misalignment and lever arm when the camera was self-calibrated).
-Radians and metres come in; degrees, gon and the unit in every key go out.
+[{image_id, point_id, w}], residuals, residuals_listed} (:func:`residuals_json`), the
+per-photo adjusted EO (``photos[*].projection_centre``, ``angles``, ``reference_point``,
+described by ``eo``) and ``check_points`` when there are check points (each point's
+``error_m`` and reference ``position_m`` in the frame ``position_frame`` names); ``camera``:
+the camera of the adjustment (:func:`camera_json`: the adjusted intrinsics, their sigma and
+start values, and the correlation matrix of the estimated intrinsics with the misalignment
+and lever arm when the camera was self-calibrated). Radians and metres come in; degrees,
+gon and the unit in every key go out.
 """
 
 from __future__ import annotations
@@ -36,6 +38,13 @@ CENTRES_ADJUSTED = "adjusted by dgeo bundle"
 MAX_RESIDUALS_LISTED = 50
 #: the order of ``calibration_covariance``
 CALIBRATION_ORDER = ("e_x [rad]", "e_y [rad]", "e_z [rad]", "l_x [m]", "l_y [m]", "l_z [m]")
+#: at most this many image observations are listed in ``observations.residuals`` (a block
+#: of 480 000 observations would need ~100 MB of JSON); above it every k-th, the rule stated
+MAX_RESIDUAL_ROWS = 20_000
+#: residuals and normalised residuals are written rounded to this many decimals
+RESIDUAL_DECIMALS = 6
+#: the frame of check-point positions and errors (both commands adjust in the tangent plane)
+OBJECT_AXES = "object: x east, y north, z up of the tangent plane at settings.origin [m]"
 
 
 @dataclass(frozen=True)
@@ -116,8 +125,13 @@ def bundle_json(adjustment, eo: AdjustedEO, settings: dict, warnings=None, diagn
         "settings": _jsonable(settings),
         "warnings": list(a.warnings if warnings is None else warnings),
     }
+    ids = (diagnostics or {}).get("observation_ids")
+    if a.residuals_px is not None and ids is not None and len(ids) == len(a.residuals_px):
+        what = "observed minus the projection of the adjusted point with the adjusted EO"
+        w = None if a.normalised_residuals is None else -np.asarray(a.normalised_residuals)  # the solver's w: of adjusted minus observed
+        out["observations"].update(residuals_json(ids, a.observed_px, a.residuals_px, what, w))
     if a.check_points is not None:
-        out["check_points"] = a.check_points.as_dict()
+        out["check_points"] = dict(a.check_points.as_dict(), position_frame=OBJECT_AXES)
     if getattr(a, "camera", None) is not None:
         out["camera"] = camera_json(a)
     out.update(_diagnostics(a, diagnostics or {}))
@@ -174,6 +188,31 @@ def _camera_line(cam: dict) -> str:
         name, unit = (key[:-3], " px") if key.endswith("_px") else (key, "")
         parts.append(f"{name} = {cam[key]:.6g} +- {cam['std'][key]:.2g}{unit}")
     return "camera (self-calibrated)  " + "  ".join(parts)
+
+
+def residuals_json(ids, observed, residuals, what: str, normalised=None) -> dict:
+    """``residuals``: [{image_id, point_id, x_px, y_px, dx_px, dy_px[, wx, wy]}] of the image
+    observations ``ids`` ((image_id, point_id) each), ``observed`` and ``residuals`` (M, 2)
+    [px, the distorted image as observed; ``what`` says residual of what], ``normalised``
+    (M, 2) the normalised residuals w of dx, dy (same sign) where data snooping ran; and ``residuals_listed``
+    {rows, of, step, rule, residual}: all M rows up to :data:`MAX_RESIDUAL_ROWS`, else one
+    in ``step`` (step = ceil(M / MAX_RESIDUAL_ROWS); rows 0, step, 2 step, ...) in the
+    observations' order."""
+    m = len(residuals)
+    step = max(1, -(-m // MAX_RESIDUAL_ROWS))
+    take = np.arange(0, m, step)
+    xy = np.asarray(observed, float)[take].tolist()
+    d = np.round(np.asarray(residuals, float)[take], RESIDUAL_DECIMALS).tolist()
+    rows = [{"image_id": str(ids[k][0]), "point_id": str(ids[k][1]), "x_px": x[0], "y_px": x[1], "dx_px": v[0], "dy_px": v[1]} for k, x, v in zip(take, xy, d)]
+    if normalised is not None and len(normalised) == m:
+        for row, w in zip(rows, np.round(np.asarray(normalised, float)[take], RESIDUAL_DECIMALS).tolist()):
+            row["wx"], row["wy"] = w
+    if step == 1:
+        rule = "all image observations, in their order"
+    else:
+        rule = f"one in {step} of the {m} image observations (numbers 0, {step}, {2 * step}, ... in their order; at most {MAX_RESIDUAL_ROWS} rows are listed)"
+    listed = {"rows": len(rows), "of": m, "step": step, "rule": rule, "residual": what + " [px]"}
+    return {"residuals": rows, "residuals_listed": listed}
 
 
 def _diagnostics(a, extra: dict) -> dict:
@@ -248,22 +287,29 @@ def _check_line(cp: dict) -> str:
     return text
 
 
-def georef_json(calibration: dict, intersection: dict, check_points, predicted, settings: dict, warnings) -> dict:
+def georef_json(
+    calibration: dict, intersection: dict, check_points, predicted, settings: dict, warnings, observations: dict | None = None, rms_px=None
+) -> dict:
     """GEOREF.json: ``calibration`` (what was applied), ``intersection`` (counts),
     ``check_points`` {n, rmse_m, rmse_horizontal_m, mean_m, max_abs_m, predicted_rmse_m,
-    predicted_rmse_horizontal_m, predicted_band_99_m, predicted_components_m, points} or None,
-    ``settings``, ``warnings``."""
+    predicted_rmse_horizontal_m, predicted_band_99_m, predicted_components_m, points
+    [{id, error_m, rays, position_m}], position_frame} or None, ``settings``, ``warnings``;
+    ``observations`` {n, residuals, residuals_listed} (:func:`residuals_json` of the
+    intersection) and ``reprojection_rms_px`` (``rms_px``, over all of them) when given."""
     out = {
         "method": "direct georeferencing",
         "calibration": calibration,
         "intersection": intersection,
         "check_points": None,
-        "axes": "x east, y north, z up of the tangent plane at settings.origin [m]",
+        "axes": OBJECT_AXES.partition(": ")[2],
         "settings": settings,
         "warnings": list(warnings),
     }
+    if observations is not None:
+        out["observations"] = observations
+        out["reprojection_rms_px"] = None if rms_px is None else float(rms_px)
     if check_points is not None:
-        cp = check_points.as_dict()
+        cp = dict(check_points.as_dict(), position_frame=OBJECT_AXES)
         cp.pop("warning", None)
         cp["predicted_rmse_m"] = None
         if predicted is not None:

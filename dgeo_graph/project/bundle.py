@@ -269,8 +269,9 @@ def provenance_json(settings: Settings) -> dict:
 
 def bundle_diagnostics(block: Block, problem, adjustment) -> dict:
     """What BUNDLE.json says of the stochastic model and the snooping: the sigmas and their
-    sources, the robust kernel, the critical |w| and the (image, point) ids of the tested
-    observations (tie and control, single-ray ties dropped; in the problem's order)."""
+    sources, the robust kernel, the critical |w| and the (image, point) ids of the image
+    observations in the adjustment (tie and control, single-ray ties dropped; the rows of
+    its residuals and normalised residuals, in the problem's order)."""
     from dgeo_graph.estimate.statistics import BAARDA_THRESHOLD
     from dgeo_graph.units import from_rad
 
@@ -287,11 +288,7 @@ def bundle_diagnostics(block: Block, problem, adjustment) -> dict:
         "image_sigma_px": summary(problem.pixel_sigma),
         "image_sigma_source": "observation file columns" if block.observations.sigma is not None else "setting 'image_sigma'",
     }
-    dropped = set(adjustment.dropped_single_ray)
-    role = np.asarray(problem.point_role)[problem.obs_point]
-    pid = np.asarray(problem.point_ids, dtype=object)[problem.obs_point]
-    used = np.flatnonzero((role != "check") & ~np.isin(pid.astype(str), list(dropped)))
-    ids = [(problem.photo_ids[problem.obs_image[k]], str(pid[k])) for k in used]
+    ids = [(problem.photo_ids[problem.obs_image[k]], str(problem.point_ids[problem.obs_point[k]])) for k in adjustment.observation_index]
     robust = (
         None if s.robust is None else {"kernel": s.robust, "threshold": s.robust_threshold, "applied_to": "norm of each image observation's whitened 2-vector"}
     )
@@ -393,7 +390,8 @@ def georef(settings: Settings) -> GeorefRun:
         "dropped": len(inter.dropped_ids),
         "dropped_ids": [str(i) for i in inter.dropped_ids[:100]],
     }
-    report = bundle_results.georef_json(cal.as_dict(), counts, stats, predicted, provenance(block), warnings)
+    observations, rms = _intersection_residuals(block, names, pidx.ravel(), inter, rot, trans)
+    report = bundle_results.georef_json(cal.as_dict(), counts, stats, predicted, provenance(block), warnings, observations, rms)
     report.update(provenance_json(settings))
     write_json_atomic(outs["output"], report)
     if "points_out" in outs:
@@ -403,6 +401,27 @@ def georef(settings: Settings) -> GeorefRun:
     return GeorefRun(
         settings, block, eo, inter, stats, predicted, report, outs["output"], outs.get("points_out"), bundle_results.georef_summary(report), tuple(warnings)
     )
+
+
+def _intersection_residuals(block: Block, names, point_index, inter, rot, trans) -> tuple:
+    """GEOREF.json's ``observations`` (:func:`~dgeo_graph.io.bundle_results.residuals_json`
+    of every observation of an intersected point: observed minus the projection of the
+    intersected point with the direct EO) and their RMS [px] (None without any);
+    ``names`` the sorted point names that ``point_index`` (one per observation) indexes."""
+    from dgeo_graph.georef.camera import project, world_to_camera
+    from dgeo_graph.io.bundle_results import residuals_json
+
+    slot = np.full(len(names), -1, dtype=np.int64)
+    slot[np.searchsorted(names, np.asarray(inter.point_ids, dtype=str))] = np.arange(len(inter))
+    index = slot[point_index]
+    rows = np.flatnonzero(index >= 0)
+    img = block.obs_image[rows]
+    observed = block.observations.pixels[rows]
+    residuals = observed - project(world_to_camera(inter.xyz[index[rows]], rot[img], trans[img]), block.camera)
+    ids = np.stack([np.asarray(block.ins.ids, dtype=object)[img], np.asarray(names, dtype=object)[point_index[rows]]], axis=1)
+    out = {"n": len(rows)}
+    out.update(residuals_json(ids, observed, residuals, "observed minus the projection of the intersected point with the direct EO"))
+    return out, (float(np.sqrt(np.mean(residuals**2))) if len(rows) else None)
 
 
 def _check_selection(block: Block, inter):

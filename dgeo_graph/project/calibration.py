@@ -32,13 +32,24 @@ class Calibration:
     raw_keys: frozenset = frozenset()
 
     def as_dict(self) -> dict:
-        return {
+        """GEOREF.json's ``calibration``; with a covariance also the σ of e [deg] and l [m]
+        and ``covariance`` {order, matrix} (6 x 6 of e [rad], l [m], as BUNDLE.json's
+        ``calibration_covariance``)."""
+        from dgeo_graph.io.bundle_results import CALIBRATION_ORDER
+
+        out = {
             "file": self.path,
             "misalignment_deg": np.degrees(self.misalignment),
             "misalignment_model": self.model,
             "lever_arm_m": self.lever_arm,
             "covariance_used": self.covariance is not None,
         }
+        if self.covariance is not None:
+            std = np.sqrt(np.clip(np.diag(self.covariance), 0.0, None))
+            out.update(
+                misalignment_std_deg=np.degrees(std[:3]), lever_arm_std_m=std[3:], covariance={"order": list(CALIBRATION_ORDER), "matrix": self.covariance}
+            )
+        return out
 
 
 def read_bundle_calibration(path: str) -> Calibration:

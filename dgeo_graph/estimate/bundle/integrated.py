@@ -139,6 +139,11 @@ class BundleAdjustment:
     #: estimated intrinsics (focal, cx, cy [px], k1, k2, p1, p2); zero rows for fixed parts
     calibration_names: tuple = ()
     calibration_cov: np.ndarray | None = None
+    #: (M_used, 2) [px] per row of observation_index: the observed pixel and its residual,
+    #: observed minus the projection of the adjusted point with the adjusted EO (in the
+    #: distorted image as observed; reprojection_rms_px = sqrt(mean of their squares))
+    observed_px: np.ndarray | None = None
+    residuals_px: np.ndarray | None = None
 
 
 def _sqrt_information(cov):
@@ -370,7 +375,9 @@ def _result(problem, options, graph, normals, cams, pts, glob, info):
     xyz[sv.variable_points] = pts
     xyz[sv.fixed_points] = sv.fixed_xyz_by_point
     pix = project(world_to_camera(xyz[problem.obs_point[used]], cam_rot[problem.obs_image[used]], cam_t[problem.obs_image[used]]), camera)
-    rms = float(np.sqrt(np.mean((pix - problem.pixels[used]) ** 2)))
+    residuals_px = problem.pixels[used] - pix
+    rms = float(np.sqrt(np.mean(residuals_px**2)))
+    by_index = np.argsort(used, kind="stable")
     w_norm, r_num, blunders = _snooping(problem, options, graph, snoop, used, warnings)
     checks = _check_points(problem, sv, cam_rot, cam_t, xyz, warnings, camera)
     return BundleAdjustment(
@@ -405,7 +412,9 @@ def _result(problem, options, graph, normals, cams, pts, glob, info):
         check_points=checks,
         warnings=tuple(warnings),
         settings=dict(problem.settings),
-        observation_index=np.sort(used),
+        observation_index=used[by_index],
+        observed_px=problem.pixels[used][by_index],
+        residuals_px=residuals_px[by_index],
         camera=camera,
         camera_start=problem.camera,
         calibration_names=tuple(selfcal.CALIBRATION_LABELS[g] for g in order),
