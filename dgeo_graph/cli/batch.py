@@ -11,6 +11,7 @@ import sys
 
 from dgeo_graph import batch
 from dgeo_graph.cli import parser as P
+from dgeo_graph.cli import report as R
 from dgeo_graph.progress import Progress
 
 
@@ -24,6 +25,11 @@ def add_parser(sub):
     p.add_argument("--workers", type=int, metavar="N", help="local worker processes (default: the CPU count; 1: in this process)")
     p.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="run on this Dask scheduler instead (needs the 'dask' extra)")
     p.add_argument("--force", action="store_true", help="re-run projects whose inputs and settings have not changed")
+    p.add_argument(
+        "--report",
+        metavar="REPORT.html",
+        help="also write the batch report (.html or .md): the summary table linking each project's report (written beside its result)",
+    )
     P.add_progress_flags(p)
     p.set_defaults(func=run)
     return p
@@ -36,9 +42,27 @@ def _line(o) -> str:
     return f"{o.status:<8} {o.project}{e}"
 
 
+def _check_report(args) -> None:
+    """``--report`` checked before the run; in OUT_DIR (made by the run) it needs OUT_DIR's parent."""
+    import os
+
+    if args.report is None:
+        return
+    out_dir = os.path.abspath(args.output)
+    if os.path.dirname(os.path.abspath(args.report)) == out_dir and not os.path.exists(out_dir):
+        from dgeo_graph.project.inputs import check_writable_folder
+        from dgeo_graph.report.build import format_of
+
+        format_of(args.report)
+        check_writable_folder(out_dir)
+    else:
+        R.check(args, *args.projects)
+
+
 def run(args) -> int:
     from dgeo_graph.cli.main import Terminated
 
+    _check_report(args)
     with Progress(quiet=args.quiet, log_json=args.log_json) as progress:
         try:
             result = batch.run(
@@ -53,4 +77,9 @@ def run(args) -> int:
         print(_line(o))
     counts = ", ".join(f"{len(result.with_status(s))} {s}" for s in ("ok", "failed", "skipped"))
     print(f"{len(result)} projects: {counts}; written {result.summary}")
+    if args.report is not None:
+        from dgeo_graph import report
+
+        built = report.build(result.out_dir, args.report)
+        print(f"written {args.report} (and {len(built.project_reports)} project reports)")
     return 1 if result.failed else 0

@@ -5,6 +5,7 @@ adjusted EO with --eo)."""
 from __future__ import annotations
 
 from dgeo_graph.cli import parser as P
+from dgeo_graph.cli import report as R
 from dgeo_graph.georef.camera import MOUNTINGS_DEG
 from dgeo_graph.project import bundle as B
 from dgeo_graph.units import ANGLE_UNITS
@@ -65,15 +66,18 @@ def add_parser(sub):
         help="refuse a model with an image that has no INS record (default: such images are left out, with a warning)",
     )
     P.add_trajectory_flags(p)
+    R.add_report_flag(p)
     p.set_defaults(func=run)
     return p
 
 
 def run(args) -> int:
     settings = P.settings_from_args(args, "bundle")
+    R.check(args, *R.paths_of(settings))
     result = B.bundle(settings)
     P.emit_warnings(result.warnings)
     print(result.summary)
     written = [result.output] + [p for p in (result.eo_output, result.settings.colmap_out) if p]
     print(f"written {' and '.join(written)}")
+    R.write(args, result.output)
     return 0

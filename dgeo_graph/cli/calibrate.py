@@ -25,7 +25,7 @@ def run(args) -> int:
     settings = P.settings_from_args(args, "calibrate")
     if settings.output is None:
         pipeline.inputs.check_output(settings)  # the one-line "missing setting 'output'"
-    R.check(args, settings.output)
+    R.check(args, *R.paths_of(settings))
     result = P.with_progress(args, "calibrate", pipeline.calibrate, settings)
     P.emit_warnings(result.warnings)
     print(result.summary)

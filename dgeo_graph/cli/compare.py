@@ -22,7 +22,7 @@ def add_parser(sub):
 
 def run(args) -> int:
     settings = P.settings_from_args(args, "compare")
-    R.check(args, settings.output)
+    R.check(args, *R.paths_of(settings))
     result = P.with_progress(args, "compare", pipeline.compare, settings)
     P.emit_warnings(result.warnings)
     print(result.table)

@@ -4,6 +4,7 @@ calibration alone, multi-ray intersection, check-point statistics and the error 
 from __future__ import annotations
 
 from dgeo_graph.cli import parser as P
+from dgeo_graph.cli import report as R
 from dgeo_graph.cli.bundle import add_block_flags
 from dgeo_graph.project import bundle as B
 
@@ -15,14 +16,17 @@ def add_parser(sub):
     p.add_argument("--calibration", metavar="BUNDLE.json", help="the calibration to apply (BUNDLE.json, or a RESULT.json: no lever arm)")
     p.add_argument("--points-out", metavar="POINTS.csv", help="also write the intersected points (CRS positions, rays, sigmas)")
     P.add_trajectory_flags(p)
+    R.add_report_flag(p)
     p.set_defaults(func=run)
     return p
 
 
 def run(args) -> int:
     settings = P.settings_from_args(args, "georef")
+    R.check(args, *R.paths_of(settings))
     result = B.georef(settings)
     P.emit_warnings(result.warnings)
     print(result.summary)
     print(f"written {result.output}" + (f" and {result.points_output}" if result.points_output else ""))
+    R.write(args, result.output)
     return 0

@@ -16,8 +16,17 @@ def add_report_flag(p):
     p.add_argument("--report", metavar="REPORT.html", help="also write a report of the result (.html with plots, or .md)")
 
 
+def paths_of(settings) -> list:
+    """The files of ``settings`` a report may not replace: every input and output."""
+    from dgeo_graph.project.inputs import input_paths
+
+    keys = ("observations", "points", "output", "eo", "points_out")
+    return input_paths(settings) + [p for p in (getattr(settings, k, None) for k in keys) if p]
+
+
 def check(args, *others) -> None:
-    """Check ``--report`` (when given) before the run: extension, folder, not the result file."""
+    """Check ``--report`` (when given) before the run: extension, folder, not the result
+    file nor any of ``others`` (:func:`paths_of` a command's settings)."""
     if getattr(args, "report", None) is not None:
         from dgeo_graph import report
 
