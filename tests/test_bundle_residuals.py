@@ -106,7 +106,9 @@ def test_bundle_check_points_carry_their_reference_position(distorted_lab):
 @pytest.fixture(scope="module")
 def aerial_georef(tmp_path_factory):
     folder = tmp_path_factory.mktemp("aerial_georef")
-    settings = pipeline.settings_for(DATA_DIR / "aerial_georef" / "project.toml", "georef", output=str(folder / "GEOREF.json"), points_out=None)
+    settings = pipeline.settings_for(
+        DATA_DIR / "aerial_georef" / "project.toml", "georef", output=str(folder / "GEOREF.json"), points_out=str(folder / "POINTS.csv")
+    )
     run = B.georef(settings)
     return run, json.loads((folder / "GEOREF.json").read_text())
 

@@ -513,7 +513,8 @@ def test_georef_page_has_the_asprs_table(bundle_files, tmp_path):
     tested = [json.loads(c["value"]) for c in page.values if "rmse" in c["class"].split()]
     assert tested == [cp["rmse_m"][0], cp["rmse_m"][1], cp["rmse_horizontal_m"], cp["rmse_m"][2]]
     assert "RMSE_H (horizontal)" in " ".join(page.text)
-    assert len(decoded_images(page)) == 1
+    # image residuals (vectors, histogram), check-point errors and their plan view (GEOREF.json has positions)
+    assert len(decoded_images(page)) == 4
     md = report.build(source, tmp_path / "g.md").text
     assert f"| RMSE_V (vertical) | {cp['rmse_m'][2]:.3f} |" in md
 

@@ -5,8 +5,11 @@ estimate, global test and per-photo residuals are read as a calibration's; this 
 the bundle's own section: the lever arm with its σ, the joint correlation of (e, l), the
 image observations (reprojection RMS, tie points, blunders) and, in both files, the check
 points as the ASPRS Positional Accuracy Standards (Edition 2, 2023) report them (RMSE_x,
-RMSE_y, RMSE_H, RMSE_V) beside the error budget's prediction. The photo centres of the plan
-view are BUNDLE.json's adjusted projection centres.
+RMSE_y, RMSE_H, RMSE_V) beside the error budget's prediction, and the image residuals
+(``observations.residuals``: the bundle's, or in GEOREF.json the intersection's with the
+direct EO). GEOREF.json's calibration applied is shown with its σ and correlations where the
+file has its covariance. The photo centres of the plan view are BUNDLE.json's adjusted
+projection centres.
 """
 
 from __future__ import annotations
@@ -16,7 +19,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from dgeo_graph.report.calibration import angle_names_of, calibration_report
-from dgeo_graph.report.data import Report, _floats, _number, missing_provenance, provenance_of, text_of
+from dgeo_graph.report.data import COMPONENTS, Report, _floats, _number, missing_provenance, provenance_of, text_of
 
 #: fewer check points than this draw the ASPRS warning (estimate.accuracy.ASPRS_MIN_CHECK_POINTS)
 ASPRS_MIN_CHECK_POINTS = 30
@@ -41,6 +44,49 @@ class CheckPoints:
     ids: tuple
     errors: np.ndarray
     position: np.ndarray | None
+    position_frame: str | None = None
+
+
+@dataclass(frozen=True)
+class ImageResiduals:
+    """Image residuals as the file lists them [px]: the observed pixel ``xy`` (m, 2), the
+    residual ``d`` (m, 2), the normalised residual ``w`` (m, 2; None where the file has
+    none); ``n`` observations in all, ``rule`` how the listed ones were chosen and
+    ``definition`` what a residual is, as the file says."""
+
+    xy: np.ndarray
+    d: np.ndarray
+    w: np.ndarray | None
+    n: int
+    rule: str
+    definition: str
+
+    @property
+    def rms_px(self) -> float:
+        """RMS of the listed residuals' components (the file's RMS when all are listed)."""
+        return float(np.sqrt(np.mean(self.d**2)))
+
+
+def image_residuals_of(obs) -> ImageResiduals | None:
+    """The ``observations.residuals`` rows of a BUNDLE.json or GEOREF.json (None without any)."""
+    if not isinstance(obs, dict):
+        return None
+    rows = [r for r in obs.get("residuals") or () if isinstance(r, dict)]
+    values = np.array([[_number(r.get(k)) for k in ("x_px", "y_px", "dx_px", "dy_px")] for r in rows], dtype=float).reshape(-1, 4)
+    good = np.isfinite(values).all(axis=1)
+    if not good.any():
+        return None
+    w = np.array([[_number(r.get("wx")), _number(r.get("wy"))] for r in rows], dtype=float).reshape(-1, 2)[good]
+    listed = obs.get("residuals_listed") if isinstance(obs.get("residuals_listed"), dict) else {}
+    n = listed.get("of") if isinstance(listed.get("of"), int) else int(good.sum())
+    return ImageResiduals(
+        xy=values[good, :2],
+        d=values[good, 2:],
+        w=w if np.isfinite(w).all() else None,
+        n=n,
+        rule=str(listed.get("rule") or "as listed in the file"),
+        definition=str(listed.get("residual") or "observed minus projected [px]"),
+    )
 
 
 @dataclass(frozen=True)
@@ -60,7 +106,9 @@ class BundleSection:
     intersection: tuple = ()  # (label, value) pairs
     check_points: CheckPoints | None = None
     camera: dict | None = None
-    residual_vectors: np.ndarray | None = None  # (m, 4): x, y, dx, dy [px]
+    image_residuals: ImageResiduals | None = None
+    applied_misalignment_deg: tuple | None = None  # GEOREF.json: the calibration applied, with σ
+    applied_misalignment_std_deg: tuple | None = None
 
 
 def _corr(matrix) -> tuple | None:
@@ -97,6 +145,7 @@ def check_points_of(cp) -> CheckPoints | None:
         ids=tuple(str(p.get("id")) for p in points),
         errors=errors,
         position=np.array([v[:2] for v in positions], dtype=float) if points and all(v is not None and len(v) >= 2 for v in positions) else None,
+        position_frame=str(cp["position_frame"]) if isinstance(cp.get("position_frame"), str) else None,
     )
 
 
@@ -117,8 +166,6 @@ def _bundle_section(payload: dict) -> BundleSection:
     rows.append(("blunder observations", str(len(blunders))))
     if payload.get("termination"):
         rows.append(("termination", str(payload["termination"])))
-    vectors = [[_number(r.get(k)) for k in ("x_px", "y_px", "dx_px", "dy_px")] for r in obs.get("residuals") or () if isinstance(r, dict)]
-    vectors = np.array([v for v in vectors if None not in v], dtype=float).reshape(-1, 4)
     return BundleSection(
         kind="bundle",
         lever_arm_m=_floats(payload.get("lever_arm_m"), 3),
@@ -131,7 +178,7 @@ def _bundle_section(payload: dict) -> BundleSection:
         observation_blunders=blunders,
         check_points=check_points_of(payload.get("check_points")),
         camera=settings.get("camera") if isinstance(settings.get("camera"), dict) else None,
-        residual_vectors=vectors if len(vectors) else None,
+        image_residuals=image_residuals_of(obs),
     )
 
 
@@ -144,6 +191,37 @@ def _photo_positions(payload: dict) -> dict:
     return dict(payload, photos=photos), (str(columns[0]), str(columns[1]))
 
 
+def block_rows(payload: dict) -> list:
+    """Provenance rows of a block of images: the camera, its mounting, the image and GNSS
+    sigmas and what was estimated (as the file states them)."""
+    settings = payload.get("settings") if isinstance(payload.get("settings"), dict) else {}
+    sigmas = payload.get("sigmas") if isinstance(payload.get("sigmas"), dict) else {}
+    rows = []
+    cam = settings.get("camera")
+    if isinstance(cam, dict):
+        text = f"{cam.get('model', '?')}, {text_of(cam.get('width'))} × {text_of(cam.get('height'))} px, focal {text_of(cam.get('focal'))} px, "
+        text += f"principal point {text_of(cam.get('cx'))}, {text_of(cam.get('cy'))} px"
+        distortion = [(k, cam.get(k)) for k in ("k1", "k2", "p1", "p2") if _number(cam.get(k))]
+        rows.append(("camera", text + "".join(f", {k} {text_of(v)}" for k, v in distortion)))
+    if settings.get("mounting_deg") is not None:
+        rows.append(("camera mounting [deg]", text_of(settings["mounting_deg"])))
+    image_sigma = sigmas.get("image_sigma_px", settings.get("image_sigma_px"))
+    if image_sigma is not None:
+        source = sigmas.get("image_sigma_source")
+        rows.append(("image sigma [px]", text_of(image_sigma) + (f" ({source})" if source else "")))
+    if sigmas.get("position_sigma_m") is not None:
+        rows.append(("GNSS position sigma [m]", text_of(sigmas["position_sigma_m"])))
+    if payload.get("method") == "bundle" and settings.get("estimate") is not None:
+        rows.append(("estimated", text_of(settings["estimate"]) or "nothing (calibration held fixed)"))
+    return rows
+
+
+def _residuals_missing(section: BundleSection) -> list:
+    if section.image_residuals is not None:
+        return []
+    return ["image residuals: observations.residuals [{image_id, point_id, x_px, y_px, dx_px, dy_px}] for the residual vectors on the image format"]
+
+
 def bundle_report(payload: dict, source: str, kind: str) -> Report:
     """The :class:`Report` of a BUNDLE.json (``kind`` bundle) or GEOREF.json (georef) dict."""
     if kind == "georef":
@@ -153,27 +231,38 @@ def bundle_report(payload: dict, source: str, kind: str) -> Report:
     residuals = base.residuals
     if residuals is not None and residuals.position is not None:
         residuals = replace(residuals, position_axes=axes)
+    if residuals is not None and residuals.w_photo is not None and not np.isfinite(residuals.w_photo).any():
+        residuals = replace(residuals, w_photo=None, w_ins=None)  # BUNDLE.json's w are per image observation, not per photo angle
     section = _bundle_section(payload)
     missing = [m for m in base.missing if not m.startswith("photo positions")]
-    if section.residual_vectors is None:
-        missing.append(
-            "reprojection residuals: observations.residuals [{image_id, point_id, x_px, y_px, dx_px, dy_px}] for the residual vectors on the image format"
-        )
-    missing += _check_point_missing(section.check_points)
+    missing += _residuals_missing(section) + _check_point_missing(section.check_points)
+    provenance = replace(base.provenance, settings=base.provenance.settings + tuple(block_rows(payload)))
     n = base.estimates[0].n_photos
     title = f"Integrated bundle: {n} photos, misalignment and lever arm"
-    return replace(base, kind="bundle", title=title, bundle=section, residuals=residuals, missing=tuple(missing))
+    return replace(base, kind="bundle", title=title, bundle=section, residuals=residuals, provenance=provenance, missing=tuple(missing))
+
+
+def _applied_calibration(cal: dict) -> dict:
+    """GEOREF.json's calibration applied as BundleSection fields (σ and correlations where
+    the file has the covariance)."""
+    cov = cal.get("covariance") if isinstance(cal.get("covariance"), dict) else {}
+    return dict(
+        applied_misalignment_deg=_floats(cal.get("misalignment_deg"), 3),
+        applied_misalignment_std_deg=_floats(cal.get("misalignment_std_deg"), 3),
+        lever_arm_m=_floats(cal.get("lever_arm_m"), 3),
+        lever_arm_std_m=_floats(cal.get("lever_arm_std_m"), 3),
+        calibration_order=tuple(str(o) for o in cov.get("order") or ()),
+        calibration_corr=_corr(cov.get("matrix")),
+    )
 
 
 def georef_report(payload: dict, source: str) -> Report:
-    """The :class:`Report` of a GEOREF.json dict: the calibration applied, the intersection
-    and the check points against the error budget."""
+    """The :class:`Report` of a GEOREF.json dict: the calibration applied, the intersection,
+    its image residuals and the check points against the error budget."""
     cal = payload.get("calibration") if isinstance(payload.get("calibration"), dict) else {}
     applied = [
         ("calibration file", text_of(cal.get("file"))),
-        ("misalignment [deg]", text_of(cal.get("misalignment_deg"))),
         ("misalignment model", text_of(cal.get("misalignment_model"))),
-        ("lever arm [m]", text_of(cal.get("lever_arm_m"))),
         ("its covariance in the error budget", text_of(cal.get("covariance_used"))),
     ]
     inter = payload.get("intersection") if isinstance(payload.get("intersection"), dict) else {}
@@ -183,15 +272,20 @@ def georef_report(payload: dict, source: str) -> Report:
         ("points intersected", text_of(inter.get("points"))),
         ("points with fewer than 2 usable rays", text_of(inter.get("dropped"))),
     ]
+    settings = payload.get("settings") if isinstance(payload.get("settings"), dict) else {}
     section = BundleSection(
         kind="georef",
         calibration_applied=tuple(applied),
         intersection=tuple(counts),
         check_points=check_points_of(payload.get("check_points")),
-        camera=(payload.get("settings") or {}).get("camera") if isinstance(payload.get("settings"), dict) else None,
+        camera=settings.get("camera") if isinstance(settings.get("camera"), dict) else None,
+        image_residuals=image_residuals_of(payload.get("observations")),
+        reprojection_rms_px=_number(payload.get("reprojection_rms_px")),
+        image_sigma_px=_number(settings.get("image_sigma_px")),
+        **_applied_calibration(cal),
     )
-    provenance = provenance_of(payload)
-    missing = missing_provenance(payload, provenance) + _check_point_missing(section.check_points)
+    provenance = provenance_of(payload, block_rows(payload))
+    missing = missing_provenance(payload, provenance) + _residuals_missing(section) + _check_point_missing(section.check_points)
     notes = [f"warning: {w}" for w in payload.get("warnings") or () if isinstance(w, str)]
     if section.check_points is None:
         notes.append("no check points: accuracy is not tested (give points with role check)")
@@ -224,37 +318,55 @@ def asprs_rows(cp: CheckPoints) -> list:
     ]
 
 
+def _vector_rows(values, stds, names, fmt, std_fmt) -> list:
+    from dgeo_graph.report.html import num
+
+    stds = stds or (None,) * 3
+    return [[name, num(v, fmt), num(sd, std_fmt)] for name, v, sd in zip(names, values, stds)]
+
+
 def markdown_lines(section: BundleSection) -> list:
     """The bundle or georeferencing section as Markdown."""
     from dgeo_graph.report.html import num
     from dgeo_graph.report.markdown import escape, table
 
     lines = []
-    if section.lever_arm_m:
-        std = section.lever_arm_std_m or (None,) * 3
-        lines += ["## Lever arm", ""] + table(
-            ["component", "l [m]", "σ [m]"], [[f"l_{a}", num(v, "{:+.4f}"), num(s, "{:.4f}")] for a, v, s in zip("xyz", section.lever_arm_m, std)]
+    if section.applied_misalignment_deg:
+        lines += ["## Calibration applied", ""]
+        lines += table(
+            ["component", "e [deg]", "σ [deg]"],
+            _vector_rows(section.applied_misalignment_deg, section.applied_misalignment_std_deg, COMPONENTS, "{:+.6f}", "{:.6f}"),
         )
-    if section.observations:
-        lines += [
-            "## Image observations",
-            "",
-            f"- reprojection RMS: {num(section.reprojection_rms_px, '{:.3f}')} px (image σ {num(section.image_sigma_px, '{:.3g}')} px)",
-        ]
-        lines += [f"- {escape(k)}: {escape(v)}" for k, v in section.observations] + [""]
-    for title, rows in (("Calibration applied", section.calibration_applied), ("Intersection", section.intersection)):
-        if rows:
-            lines += [f"## {title}", ""] + [f"- {escape(k)}: {escape(v)}" for k, v in rows] + [""]
+    if section.lever_arm_m:
+        lines += [] if section.applied_misalignment_deg else ["## Lever arm", ""]
+        lines += table(["component", "l [m]", "σ [m]"], _vector_rows(section.lever_arm_m, section.lever_arm_std_m, ("l_x", "l_y", "l_z"), "{:+.4f}", "{:.4f}"))
+    if section.calibration_corr:
+        names = [o.split(" ")[0] for o in section.calibration_order] or [""] * len(section.calibration_corr)
+        lines += ["Correlation of the calibration (e, l):", ""]
+        lines += table(["", *names], [[n, *(num(v, "{:+.3f}") for v in row)] for n, row in zip(names, section.calibration_corr)])
+    if section.calibration_applied:
+        lines += [f"- {escape(k)}: {escape(v)}" for k, v in section.calibration_applied] + [""]
+    if section.intersection:
+        lines += ["## Intersection", ""] + [f"- {escape(k)}: {escape(v)}" for k, v in section.intersection] + [""]
+    if section.observations or section.image_residuals is not None:
+        lines += ["## Image observations", ""]
+        lines.append(f"- reprojection RMS: {num(section.reprojection_rms_px, '{:.3f}')} px (image σ {num(section.image_sigma_px, '{:.3g}')} px)")
+        lines += [f"- {escape(k)}: {escape(v)}" for k, v in section.observations]
+        res = section.image_residuals
+        if res is not None:
+            lines.append(f"- residuals listed: {len(res.d)} of {res.n} ({escape(res.rule)}); {escape(res.definition)}")
+        lines.append("")
     cp = section.check_points
     if cp is not None:
         body = [
             [label, num(t, "{:.3f}"), num(p, "{:.3f}"), "–" if b is None else f"{num(b[0], '{:.3f}')} – {num(b[1], '{:.3f}')}"]
             for label, t, p, b in asprs_rows(cp)
         ]
+        few = cp.n < ASPRS_MIN_CHECK_POINTS
         lines += [
             "## Check points (ASPRS Edition 2)",
             "",
-            f"{cp.n} check points" + (f" (the standard asks for at least {ASPRS_MIN_CHECK_POINTS})" if cp.n < ASPRS_MIN_CHECK_POINTS else "") + ":",
+            f"n = {cp.n} check points" + (f" (**the standard asks for at least {ASPRS_MIN_CHECK_POINTS}**)" if few else "") + ":",
             "",
         ]
         lines += table(["statistic", "tested [m]", "predicted [m]", "99 % band [m]"], body)
