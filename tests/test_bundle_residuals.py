@@ -182,3 +182,36 @@ def test_a_large_block_lists_every_kth_residual_and_says_so():
         np.testing.assert_allclose([row["dx_px"], row["dy_px"]], residuals[k], atol=ATOL_PX)
     small = bundle_results.residuals_json(ids[:10], observed[:10], residuals[:10], "observed minus model")
     assert small["residuals_listed"]["step"] == 1 and small["residuals_listed"]["rule"].startswith("all image observations")
+
+
+def test_self_calibrated_residuals_are_of_the_adjusted_camera(distorted_lab, tmp_path):
+    """With the focal length and k1, k2 estimated from a start 1 % off, the residuals are the
+    projection with the adjusted camera (the start camera would leave pixels of misfit)."""
+    import dataclasses
+    import shutil
+
+    folder, _, _, _ = distorted_lab
+    copy = tmp_path / "lab"
+    shutil.copytree(folder, copy)
+    toml = (copy / "project.toml").read_text()
+    focal = float(next(line for line in toml.splitlines() if line.startswith("focal")).split("=")[1])
+    (copy / "project.toml").write_text(toml.replace(f"focal = {focal!r}", f"focal = {1.01 * focal!r}"))
+    settings = pipeline.settings_for(copy / "project.toml", "bundle", output=str(copy / "BUNDLE.json"))
+    run = B.bundle(dataclasses.replace(settings, estimate=("misalignment", "lever-arm", "focal", "radial")))
+    a, payload = run.adjustment, json.loads((copy / "BUNDLE.json").read_text())
+    assert payload["camera"]["estimated"] == ["focal_px", "k1", "k2"] and abs(a.camera.focal - focal) < 0.002 * focal
+    photo = {pid: i for i, pid in enumerate(a.photo_ids)}
+    point = {pid: i for i, pid in enumerate(a.point_ids)}
+    cam_rot = IMAGE_FROM_CAMERA @ a.image_from_object
+    adjusted, start = gtsam_camera(a.camera), gtsam_camera(run.block.camera)
+    worst_start = 0.0
+    for r in payload["observations"]["residuals"]:
+        i, j = photo[r["image_id"]], point[r["point_id"]]
+        observed = np.array([r["x_px"], r["y_px"]])
+        np.testing.assert_allclose(
+            [r["dx_px"], r["dy_px"]], observed - gtsam_projection(adjusted, cam_rot[i], a.projection_centres[i], a.points[j]), atol=ATOL_PX
+        )
+        worst_start = max(worst_start, float(np.max(np.abs(observed - gtsam_projection(start, cam_rot[i], a.projection_centres[i], a.points[j])))))
+    assert worst_start > 1.0  # px: the test tells the two cameras apart
+    d = np.array([[r["dx_px"], r["dy_px"]] for r in payload["observations"]["residuals"]])
+    np.testing.assert_allclose(np.sqrt(np.mean(d**2)), payload["reprojection_rms_px"], rtol=1e-5)
