@@ -476,6 +476,30 @@ def test_big_block_path_gives_the_eigen_paths_covariances(monkeypatch):
     np.testing.assert_allclose(bordered.solve(rhs), eigen.solve(rhs), rtol=1e-8, atol=1e-12)
 
 
+def test_normal_system_from_the_lms_last_linearization_equals_a_fresh_one():
+    """The LM's last linearisation (Jacobi-scaled, at the solution) gives the normal system of a
+    fresh linearisation there: S, diag(JᵀJ), residuals, Q_gg and the sparse Jacobians."""
+    sim, prob, graph, (cams, pts, glob), info = _solved_lab()
+    assert info["linearization"] is not None
+    fresh = NormalSystem(graph.model, graph.observed().T, cams, pts, glob, graph.priors)
+    reused = NormalSystem(graph.model, graph.observed().T, cams, pts, glob, graph.priors, info["linearization"])
+    assert reused.structure is info["linearization"].structure and fresh.structure is not reused.structure
+    s = fresh.reduced().toarray()
+    np.testing.assert_allclose(reused.reduced().toarray(), s, rtol=0, atol=1e-10 * np.abs(s).max())
+    np.testing.assert_allclose(reused.full, fresh.full, rtol=1e-12)
+    np.testing.assert_allclose(reused.residuals, fresh.residuals, rtol=0, atol=1e-12)
+    for normal in (fresh, reused):
+        normal.check_points(list(prob.point_ids))
+        normal.check_determinacy(str)
+    q = fresh.global_covariance()
+    np.testing.assert_allclose(reused.global_covariance(), q, rtol=0, atol=1e-9 * np.abs(q).max())
+    np.testing.assert_allclose(reused.j_r.toarray(), fresh.j_r.toarray(), rtol=0, atol=1e-12)
+    np.testing.assert_allclose(reused.v_inv, fresh.v_inv, rtol=1e-10)
+    # the linearisation is refused for other observations
+    other = info["linearization"]
+    assert not other.matches(graph.model.camera_index[::-1], graph.model.point_index[::-1])
+
+
 def test_points_behind_the_start_cameras_are_one_line_errors():
     """An attitude turned upside down (pitch + 180 deg) puts the points behind the cameras: refused,
     naming a photo, with fixed control too."""

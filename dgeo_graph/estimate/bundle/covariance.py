@@ -50,30 +50,71 @@ def _row_matrix(rows_jac, cols, n_cols):
     return scipy.sparse.csr_matrix((rows_jac.ravel(), (rows.ravel(), col.ravel())), shape=(m_ * m, n_cols))
 
 
+def _unscaled(s, u):
+    """diag(u)·S·diag(u) of a CSC or :class:`~.reduced.Bordered` S (a new matrix)."""
+    if np.all(u == 1.0):
+        return s
+    if isinstance(s, Bordered):
+        nc = s.a.shape[0]
+        return Bordered(_unscaled(s.a, u[:nc]), s.border * u[:, None] * u[None, nc:])
+    out = s.copy()
+    out.data *= u[s.indices] * np.repeat(u, np.diff(s.indptr))
+    return out
+
+
+def _symmetric3(ee):
+    """(P, 3, 3) symmetric blocks from the unique entries (6, P)."""
+    v = np.empty((ee.shape[1], 3, 3))
+    for k, (a, b) in enumerate(_PAIRS3):
+        v[:, a, b] = v[:, b, a] = ee[k]
+    return v
+
+
 class NormalSystem:
     """The normal system of one linearisation (see the module docstring).
 
     ``residuals``: the image rows (2N) of the model, then the prior blocks; ``prior_slices``:
     [(row start, count, rows per entry)] of the prior blocks stacked after them in J_r.
+    ``linearization``: the LM's last one (:class:`.schur.FinalLinearization`) at these values
+    and weights, reused when its observations are the model's (no second linearisation,
+    structure or pattern); S is built in its Jacobi-scaled coordinates and unscaled.
     """
 
-    def __init__(self, model, observed, cameras, points, globals_, priors):
+    def __init__(self, model, observed, cameras, points, globals_, priors, linearization=None):
         c, p, dg, dc = len(cameras), len(points), model.global_dim, model.camera_dim
         self.num_cameras, self.num_points, self.dg, self.dc = c, p, dg, dc
         self.size = dc * c + dg
-        pred, _, jc, jp, jg = model.linearize(cameras, points, globals_, model.camera_index, model.point_index)
-        self.residuals_obs = (pred - observed).T  # (N, 2)
         self.camera_index, self.point_index = model.camera_index, model.point_index
-        self._jacobians = (jc, jp, jg)
+        self._values, self._jacobians, self._sparse = (model, cameras, points, globals_), None, None
+        if linearization is not None and linearization.matches(self.camera_index, self.point_index):
+            self._from_linearization(linearization)
+        else:
+            self._from_model(observed, priors)
+        self._normal = self.structure.normal(self._fc, self._fg)
+        full = self.structure.reduced_vector(np.diagonal(self._normal.cc, axis1=1, axis2=2), np.diagonal(self._normal.gg))
+        self.prior_slices, residuals, start = [], [self.residuals_obs.ravel()], 2 * len(self.camera_index)
+        for r, jac, cols in self.prior_blocks:
+            np.add.at(full, cols, np.einsum("mki,mki->mi", jac, jac))
+            self.prior_slices.append((start, r.size, r.shape[1]))
+            residuals.append(r.ravel())
+            start += r.size
+        self.full = full / self._scale**2  # diag(J_rᵀJ_r), unscaled
+        self.residuals = np.concatenate(residuals)
+        e = self._e
+        self._ee = point_sums(self.structure.point_index, np.stack([e[0, a] * e[0, b] + e[1, a] * e[1, b] for a, b in _PAIRS3]), p)  # (6, P)
+
+    def _from_model(self, observed, priors):
+        """Linearise the model and the priors (unscaled)."""
+        model, cameras, points, globals_ = self._values
+        pred, _, jc, jp, jg = self._linearize()
+        self.residuals_obs = (pred - observed).T  # (N, 2)
         order = np.argsort(self.camera_index, kind="stable")  # the structure wants them by camera
-        st = self.structure = ReducedStructure(self.camera_index[order], self.point_index[order], c, p, dc, dg, "sparse")
+        st = self.structure = ReducedStructure(self.camera_index[order], self.point_index[order], self.num_cameras, self.num_points, self.dc, self.dg, "sparse")
         self._fc = np.ascontiguousarray(jc.transpose(2, 0, 1)[order])
-        self._fg = np.ascontiguousarray(jg.transpose(2, 0, 1)[order]) if dg else None
+        self._fg = np.ascontiguousarray(jg.transpose(2, 0, 1)[order]) if self.dg else None
         self._e = np.ascontiguousarray(jp[:, :, order])
-        self._normal = st.normal(self._fc, self._fg)
-        self.full = st.reduced_vector(np.diagonal(self._normal.cc, axis1=1, axis2=2), np.diagonal(self._normal.gg))  # diag(J_rᵀJ_r)
-        self.prior_blocks, self.prior_slices, residuals = [], [], [self.residuals_obs.ravel()]
-        start = 2 * len(order)
+        self._scale = np.ones(self.size)
+        self.prior_blocks = []
         for prior in priors:
             cams, r, jcam, jglob = prior.linearize(cameras, globals_)
             parts, cols = [], []
@@ -82,29 +123,35 @@ class NormalSystem:
                 cols.append(st.camera_columns(np.asarray(cams, dtype=np.int64)))
             if jglob is not None:
                 parts.append(jglob)
-                cols.append(np.broadcast_to(st.global_columns, (len(r), dg)))
-            jac, cols = np.concatenate(parts, axis=2), np.hstack(cols)
-            self.prior_blocks.append((jac, cols))
-            np.add.at(self.full, cols, np.einsum("mki,mki->mi", jac, jac))
-            self.prior_slices.append((start, r.size, r.shape[1]))
-            residuals.append(r.ravel())
-            start += r.size
-        self.residuals = np.concatenate(residuals)
-        e = self._e
-        self._ee = point_sums(st.point_index, np.stack([e[0, a] * e[0, b] + e[1, a] * e[1, b] for a, b in _PAIRS3]), p)  # (6, P)
-        self._sparse = None
+                cols.append(np.broadcast_to(st.global_columns, (len(r), self.dg)))
+            self.prior_blocks.append((r, np.concatenate(parts, axis=2), np.hstack(cols)))
+        self._prior_pattern = True
+
+    def _from_linearization(self, lin):
+        """The LM's scaled blocks, structure and prior rows (its extra pattern is the priors')."""
+        self.structure, self._fc, self._fg, self._e = lin.structure, lin.fc, lin.fg, lin.e
+        self.residuals_obs = np.ascontiguousarray(lin.residuals.T)
+        self._scale = lin.scale
+        self.prior_blocks = [(r, jac, cols) for cols, r, jac in lin.priors]
+        self._prior_pattern = False
+
+    def _linearize(self):
+        model, cameras, points, globals_ = self._values
+        out = model.linearize(cameras, points, globals_, model.camera_index, model.point_index)
+        self._jacobians = out[2:]
+        return out
 
     # ---- the sparse Jacobians (only for the hat blocks and tests) -----------------------------
     def _sparse_jacobians(self):
-        """(J_r, J_p) as sparse matrices, rows as :attr:`residuals`."""
+        """(J_r, J_p) as sparse matrices, rows as :attr:`residuals` (unscaled)."""
         if self._sparse is None:
-            jc, jp, jg = self._jacobians
+            jc, jp, jg = self._jacobians if self._jacobians is not None else self._linearize()[2:]
             n, c, dc, dg = jc.shape[2], self.num_cameras, self.dc, self.dg
             f, cols = jc.transpose(2, 0, 1), self.structure.camera_columns(self.camera_index)
             if dg:
                 f = np.concatenate([f, jg.transpose(2, 0, 1)], axis=2)
                 cols = np.hstack([cols, np.broadcast_to(dc * c + np.arange(dg), (n, dg))])
-            blocks = [_row_matrix(f, cols, self.size)] + [_row_matrix(jac, pc, self.size) for jac, pc in self.prior_blocks]
+            blocks = [_row_matrix(f, cols, self.size)] + [_row_matrix(jac / self._scale[pc][:, None, :], pc, self.size) for _, jac, pc in self.prior_blocks]
             j_r = scipy.sparse.vstack(blocks).tocsr()
             e = jp.transpose(2, 0, 1)  # (N, 2, 3)
             rows = np.repeat(np.arange(2 * n).reshape(n, 2), 3, axis=1).reshape(n, 2, 3)
@@ -123,14 +170,10 @@ class NormalSystem:
 
     @property
     def v_inv(self):
-        """V_p⁻¹ (P, 3, 3)."""
-        return np.linalg.inv(self._v())
-
-    def _v(self):
-        v = np.empty((self.num_points, 3, 3))
-        for k, (a, b) in enumerate(_PAIRS3):
-            v[:, a, b] = v[:, b, a] = self._ee[k]
-        return v
+        """V_p⁻¹ (P, 3, 3), unscaled."""
+        jp = (self._jacobians if self._jacobians is not None else self._linearize()[2:])[1]
+        ee = point_sums(self.point_index, np.stack([jp[0, a] * jp[0, b] + jp[1, a] * jp[1, b] for a, b in _PAIRS3]), self.num_points)
+        return np.linalg.inv(_symmetric3(ee))
 
     # ---- determinacy --------------------------------------------------------------------
     def check_points(self, point_names):
@@ -143,7 +186,7 @@ class NormalSystem:
         # the eigenvalues only of the others
         det = 1.0 + 2.0 * c01 * c02 * c12 - c01 * c01 - c02 * c02 - c12 * c12
         doubtful = np.flatnonzero(~(det > 27.0 * RANK_TOLERANCE))
-        v = self._v()[doubtful]
+        v = _symmetric3(ee[:, doubtful])
         eig = np.linalg.eigvalsh(v * scale.T[doubtful][:, :, None] * scale.T[doubtful][:, None, :])
         bad = doubtful[eig[:, 0] < RANK_TOLERANCE * np.maximum(eig[:, 2], 1e-300)]
         if bad.size:
@@ -157,12 +200,17 @@ class NormalSystem:
         if not v.ok:
             raise EstimationError("the normal matrix is singular: a point is not determined by its observations")
         ztz, pairs, _ = st.eliminate(v, self._e, self._fc, self._fg)
-        prior_rows = [np.repeat(cols, cols.shape[1], axis=1).ravel() for _, cols in self.prior_blocks]
-        prior_cols = [np.tile(cols, (1, cols.shape[1])).ravel() for _, cols in self.prior_blocks]
-        values = [np.einsum("mki,mkj->mij", jac, jac).ravel() for jac, _ in self.prior_blocks]
-        if values:
-            st.set_extra(np.concatenate(prior_rows), np.concatenate(prior_cols))
-        self.s = st.assemble(self._normal - ztz, pairs, np.zeros(self.size), np.concatenate(values) if values else None, bordered=bordered)
+        if self._prior_pattern and self.prior_blocks:
+            st.set_extra(
+                np.concatenate([np.repeat(cols, cols.shape[1], axis=1).ravel() for _, _, cols in self.prior_blocks]),
+                np.concatenate([np.tile(cols, (1, cols.shape[1])).ravel() for _, _, cols in self.prior_blocks]),
+            )
+        values = np.concatenate([np.einsum("mki,mkj->mij", jac, jac).ravel() for _, jac, _ in self.prior_blocks]) if self.prior_blocks else None
+        s = st.assemble(self._normal - ztz, pairs, np.zeros(self.size), values, bordered=bordered)
+        if isinstance(s, np.ndarray):  # the LM's structure of a small block is dense
+            nc = self.size - self.dg
+            s = Bordered(scipy.sparse.csc_matrix(s[:nc, :nc]), s[:, nc:].copy()) if bordered and self.dg else scipy.sparse.csc_matrix(s)
+        self.s = _unscaled(s, 1.0 / self._scale)
         return self.s
 
     def check_determinacy(self, variable_name):

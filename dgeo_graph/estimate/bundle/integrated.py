@@ -269,7 +269,18 @@ def _solve(graph: _Graph, problem: BundleProblem, options: BundleOptions):
             photo_id=str(pid),
         )
     for _ in range(IRLS_MAX if kernel else 1):
-        result = solve_bundle(graph.model, cams, pts, graph.model.camera_index, graph.model.point_index, graph.observed(), glob, graph.priors, solver_options)
+        result = solve_bundle(
+            graph.model,
+            cams,
+            pts,
+            graph.model.camera_index,
+            graph.model.point_index,
+            graph.observed(),
+            glob,
+            graph.priors,
+            solver_options,
+            keep_linearization=not kernel,
+        )
         cams, pts, glob = result.cameras, result.points, result.globals_
         history += list(result.cost_history)
         iterations += result.iterations
@@ -282,7 +293,9 @@ def _solve(graph: _Graph, problem: BundleProblem, options: BundleOptions):
         if change < IRLS_TOLERANCE:
             break
     converged = result.termination in ("function_tolerance", "parameter_tolerance", "gradient_tolerance")
-    return cams, pts, glob, dict(history=history, iterations=iterations, termination=result.termination, converged=converged, cost=result.final_cost)
+    # without a kernel the LM's last linearisation is the normal system's at the solution
+    info = dict(history=history, iterations=iterations, termination=result.termination, converged=converged, cost=result.final_cost)
+    return cams, pts, glob, dict(info, linearization=result.linearization)
 
 
 def adjust_bundle(problem: BundleProblem, options: BundleOptions = BundleOptions()) -> BundleAdjustment:
@@ -320,7 +333,7 @@ def _adjust(problem, options):
         check.check_points(point_names)
         selfcal.check_determinacy(check, graph.model, graph.priors, (sv.cameras, sv.points, sv.globals_full[sv.free]), sv.free, namer)
     cams, pts, glob, info = _solve(graph, problem, options)
-    normal = NormalSystem(graph.model, graph.observed().T, cams, pts, glob, graph.priors)
+    normal = NormalSystem(graph.model, graph.observed().T, cams, pts, glob, graph.priors, info.pop("linearization"))
     normal.check_points(point_names)
     selfcal.check_determinacy(normal, graph.model, graph.priors, (cams, pts, glob), sv.free, namer, sv.warnings)
     snoop = normal

@@ -191,8 +191,9 @@ class ReducedStructure:
     def set_extra(self, rows: np.ndarray, cols: np.ndarray) -> None:
         """Rows and columns of further values :meth:`assemble` receives (e.g. the priors'
         normal blocks); set before the first assembly."""
-        self._extra = (np.asarray(rows, np.int64).ravel(), np.asarray(cols, np.int64).ravel())
-        self._pattern = {}
+        rows, cols = np.asarray(rows, np.int64).ravel(), np.asarray(cols, np.int64).ravel()
+        if not (np.array_equal(rows, self._extra[0]) and np.array_equal(cols, self._extra[1])):
+            self._extra, self._pattern = (rows, cols), {}
 
     def _positions(self, bordered: bool):
         """Where each value of :meth:`assemble` goes, built once per layout: flat dense

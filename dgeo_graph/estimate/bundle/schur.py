@@ -16,69 +16,16 @@ radius, or too many consecutive invalid steps. Cost = ½Σr² (pixels², plus pr
 
 from __future__ import annotations
 
-import contextlib
-import ctypes
-import platform
-import threading
 import time
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from ._blas import blas_threads
+from ._heap import _HEAP, heap_reuse  # noqa: F401 (re-exported: the solver's public heap setting)
 from .reduced import Cholesky3, ReducedStructure, point_sums
 
-__all__ = ["SolverOptions", "BundleResult", "solve_bundle", "heap_reuse"]
-
-# glibc mallopt parameters (malloc.h)
-_M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD, _M_MMAP_MAX = -1, -3, -4
-
-
-def _glibc():
-    if platform.system() != "Linux" or platform.libc_ver()[0] != "glibc":
-        return None
-    try:
-        lib = ctypes.CDLL(None)
-    except OSError:
-        return None
-    return lib if hasattr(lib, "mallopt") and hasattr(lib, "malloc_trim") else None
-
-
-_HEAP = {"depth": 0, "lock": threading.Lock()}
-
-
-@contextlib.contextmanager
-def heap_reuse():
-    """Keep freed memory in the process (glibc) while the block runs, then give it back.
-
-    Why: each iteration allocates the same large temporaries (≈ 100 MB arrays at 480 000
-    observations); glibc serves blocks over 32 MB by a fresh mmap, so every iteration
-    faults in its pages again (kernel time, zeroing, transparent huge pages). Here, on the
-    1 608-photo block, that was 4.4 s of system time beside 6.4 s of user time, and 1.1 s
-    with this (mmap off, no trimming). Afterwards malloc_trim returns the free memory and
-    mmap is back on with the 32 MB threshold glibc's own dynamic rule ends at (any mallopt
-    call freezes that rule). Re-entrant: only the outermost block sets and restores (so a
-    caller may hold it around several solves). No-op without glibc.
-    """
-    lib = _glibc()
-    if lib is None:
-        yield
-        return
-    with _HEAP["lock"]:
-        _HEAP["depth"] += 1
-        if _HEAP["depth"] == 1:
-            lib.mallopt(_M_MMAP_MAX, 0)
-            lib.mallopt(_M_TRIM_THRESHOLD, 2**30)
-    try:
-        yield
-    finally:
-        with _HEAP["lock"]:
-            _HEAP["depth"] -= 1
-            if _HEAP["depth"] == 0:
-                lib.mallopt(_M_MMAP_THRESHOLD, 32 * 2**20)
-                lib.mallopt(_M_TRIM_THRESHOLD, 64 * 2**20)
-                lib.mallopt(_M_MMAP_MAX, 65536)
-                lib.malloc_trim(0)
+__all__ = ["SolverOptions", "BundleResult", "FinalLinearization", "solve_bundle", "heap_reuse"]
 
 
 @dataclass(frozen=True)
@@ -115,6 +62,7 @@ class BundleResult:
     used / dropped: observation indices (into the caller's arrays) in the cost / excluded
     because they were behind their camera at the start (depth ≤ 0).
     timings: seconds per phase (jacobians, schur, solve, back_substitution, evaluate, total).
+    linearization: the :class:`FinalLinearization` when asked for (``keep_linearization``).
     """
 
     cameras: np.ndarray
@@ -131,6 +79,7 @@ class BundleResult:
     used: np.ndarray
     dropped: np.ndarray
     timings: dict = field(default_factory=dict)
+    linearization: object = None
 
     @property
     def num_observations_used(self) -> int:
@@ -146,6 +95,34 @@ class BundleResult:
         return (
             f"1/2 sum of squared residuals (px^2) over the {self.used.size} observations in front of their camera "
             f"at the start ({self.dropped.size} behind a camera excluded throughout), plus prior terms"
+        )
+
+
+@dataclass(frozen=True, eq=False)
+class FinalLinearization:
+    """The solver's last linearisation, at the returned parameters, for the normal system
+    there (:class:`.covariance.NormalSystem`): the structure, the Jacobi-scaled blocks fc
+    (N, 2, dc), fg (N, 2, dg) | None, e (2, 3, N) and prior rows [(columns, r, J)], the
+    residuals (2, N), the column scale (size,) (scaled J = J·diag(scale)), and ``order``
+    (N,): the caller's observation of each row."""
+
+    structure: ReducedStructure
+    fc: np.ndarray
+    fg: object
+    e: np.ndarray
+    priors: list
+    residuals: np.ndarray
+    scale: np.ndarray
+    order: np.ndarray
+
+    def matches(self, camera_index, point_index) -> bool:
+        """True when the rows are exactly these observations in this order."""
+        n = len(self.order)
+        return (
+            len(camera_index) == n
+            and bool(np.all(self.order == np.arange(n)))
+            and np.array_equal(self.structure.camera_index, camera_index)
+            and np.array_equal(self.structure.point_index, point_index)
         )
 
 
@@ -252,6 +229,7 @@ class _Solver:
             ee=self.point_sums(np.stack([e[0, a] * e[0, b] + e[1, a] * e[1, b] for a, b in _PAIRS3])),
         )
         self.timings["jacobians"] += time.perf_counter() - t0
+        self.last_linearization = lin
         return lin
 
     def _prior_rows(self, prior, state):
@@ -421,7 +399,17 @@ def _check_inputs(model, cameras, points, camera_index, point_index, observed, g
 
 
 def solve_bundle(
-    model, cameras, points, camera_index, point_index, observed, globals_=None, priors=(), options: SolverOptions | None = None, callback=None
+    model,
+    cameras,
+    points,
+    camera_index,
+    point_index,
+    observed,
+    globals_=None,
+    priors=(),
+    options: SolverOptions | None = None,
+    callback=None,
+    keep_linearization: bool = False,
 ) -> BundleResult:
     """Bundle adjustment of ``model`` (see :mod:`.models`) by Levenberg–Marquardt.
 
@@ -430,6 +418,8 @@ def solve_bundle(
     prior blocks on cameras/globals. Observations behind their camera at the start
     (depth ≤ 0) are excluded from the whole run and reported in ``dropped``.
     ``callback(iteration, cost)``, if given, is called after each successful step.
+    ``keep_linearization``: the result carries the last linearisation (:class:`FinalLinearization`;
+    it holds the scaled Jacobians, ~0.3 kB per observation).
     """
     t_start = time.perf_counter()
     options = options or SolverOptions()
@@ -451,6 +441,10 @@ def solve_bundle(
         state = solver.evaluate(cameras, points, globals_)
         initial = state.cost
         state, history, (ok, bad, last), termination, message = _lm_loop(solver, state, callback)
+    final = None
+    if keep_linearization:  # the LM linearises every accepted state: the last one is at the result
+        lin = solver.last_linearization
+        final = FinalLinearization(solver.structure, lin.fc, lin.fg, lin.e, lin.priors, state.residuals, solver.scale[0], order)
     timings = dict(solver.timings, total=time.perf_counter() - t_start)
     return BundleResult(
         cameras=state.cameras,
@@ -467,4 +461,5 @@ def solve_bundle(
         used=np.sort(order),
         dropped=np.flatnonzero(~in_front),
         timings=timings,
+        linearization=final,
     )
