@@ -317,6 +317,32 @@ def test_flat_nadir_block_without_gnss_cannot_determine_the_intrinsic(estimate, 
     np.testing.assert_allclose(res.projection_centres, sim.truth.centres, rtol=0, atol=1e-6)
 
 
+def test_big_block_path_names_the_undetermined_intrinsic(monkeypatch):
+    """Beyond covariance.EIGEN_LIMIT (forced here) no check before the LM and the sparse LU after
+    it: the intrinsic is still named."""
+    from dgeo_graph.estimate.bundle import covariance
+
+    monkeypatch.setattr(covariance, "EIGEN_LIMIT", 0)
+    sim = _flat_aerial(attitude_spread_deg=0.0, misalignment=(0.0, 0.0, 0.0))
+    with pytest.raises(EstimationError, match="not determined by the block: the focal length") as exc:
+        adjust_bundle(_selfcal_problem(sim, ("focal",), gnss=False, ins_sigma=INS_SIGMA, pixel_sigma=0.5))
+    _one_line(exc)
+
+
+def test_robust_kernel_with_self_calibration_resists_a_blunder():
+    """Huber IRLS on the distorted-pixel rows: a 30 px blunder is flagged and the camera still
+    comes out within its band."""
+    sim = simulate_lab_images(np.random.default_rng(14), camera=OPENCV)
+    prob = _selfcal_problem(sim, robust="huber")
+    pixels = np.array(prob.pixels)
+    pixels[17] += (30.0, -20.0)
+    res = adjust_bundle(dataclasses.replace(prob, pixels=pixels))
+    hit = (prob.photo_ids[prob.obs_image[17]], prob.point_ids[prob.obs_point[17]])
+    assert hit in {(b["image_id"], b["point_id"]) for b in res.blunders}
+    err, cov = _calibration_error(res, sim, OPENCV)
+    assert np.all(np.abs(err) <= 4.4 * np.sqrt(np.diag(cov)))
+
+
 def test_tilted_flat_block_without_gnss_weakly_determines_the_principal_point():
     """The same block with 1 deg of roll and pitch and the boresight: determined, but weakly: a
     warning naming the principal point and its sigma (tens of pixels), not a silent huge sigma."""

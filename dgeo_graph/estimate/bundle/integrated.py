@@ -11,11 +11,15 @@ point, the GNSS reference point per photo, the INS attitude per photo (roll/pitc
 covariance S mapped to the left tangent of body_from_object: J·S·Jᵀ with
 J = nav_from_body_tangent_from_angles).
 
-Intrinsics are fixed, so the observed pixels are undistorted once to the ideal pinhole and
+With fixed intrinsics the observed pixels are undistorted once to the ideal pinhole and
 whitened with L = diag(1/σ)·J_d, J_d = d(distorted)/d(undistorted) at the observation: the
 weight is the pixel covariance propagated exactly to first order (the residual's mapping is
 linearised at the measurement; for a pinhole camera it is the identity, and a noise-free
-observation gives the same solution as the distorted model).
+observation gives the same solution as the distorted model). With an estimated intrinsic
+(``focal``, ``principal-point``, ``radial``, ``tangential``: self-calibration, :mod:`.selfcal`)
+the intrinsics are further columns of the global block and the model projects into the
+measured, distorted pixels (L = diag(1/σ)); GTSAM's calibrated projection factors are the
+tests' check of that model, not the solver.
 
 Robust kernels (Huber, Cauchy) act on the whitened 2-vector norm of each image observation
 as iteratively re-weighted least squares. The covariances are the inverse normal matrix at
