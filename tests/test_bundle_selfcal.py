@@ -223,7 +223,7 @@ def test_noise_free_aerial_recovers_the_radial_camera_and_warns_of_the_focal_hei
     assert len(focal) == 1 and "the lever arm z" in focal[0] and "\n" not in focal[0]
     k = res.calibration_names.index("focal [px]")
     corr = res.calibration_cov[k, 5] / np.sqrt(res.calibration_cov[k, k] * res.calibration_cov[5, 5])
-    assert abs(corr) > selfcal.WEAK_CORRELATION
+    assert abs(corr) > 0.99
 
 
 # ---- with noise: bands tied to the reported sigma -----------------------------------------------
@@ -354,23 +354,33 @@ def test_tilted_flat_block_without_gnss_weakly_determines_the_principal_point():
     assert np.sqrt(res.calibration_cov[k, k]) > 5.0 and f"sigma {np.sqrt(res.calibration_cov[k, k]):.3g} px" in weak[0]
 
 
-def test_variance_inflation_rule():
-    """check_intrinsics on a made-up covariance: VIF = Q_kk·(JᵀJ)_kk at the bounds."""
+def test_variance_inflation_and_corner_rules():
+    """check_intrinsics on a made-up covariance: the error at VIF = Q_kk·(JᵀJ)_kk ≥ 1e8, the warning
+    when σ·|∂pixel/∂θ| at the worst corner exceeds f·1 mrad (the VIF alone does not warn)."""
     free = [0, 1, 2, 6, 7]
     info = np.ones(5)
-    q = np.diag([1.0, 1.0, 1.0, 0.5 * selfcal.WEAK_VIF, 2.0])
-    selfcal.check_intrinsics(q, info, free, warnings := [])
+    full = np.concatenate([np.zeros(6), selfcal.camera_vector(LAB_CAMERA)])
+    corner = selfcal.corner_sensitivity(full, LAB_CAMERA.width, LAB_CAMERA.height)
+    half_diagonal = np.hypot(LAB_CAMERA.width, LAB_CAMERA.height) / 2 / LAB_CAMERA.focal  # |(x, y)| at a corner
+    np.testing.assert_allclose(corner[6:9], [half_diagonal, 1.0, 1.0], rtol=1e-12)
+    bound = 1e-3 * LAB_CAMERA.focal  # 3.11 px
+    q = np.diag([1.0, 1.0, 1.0, (0.99 * bound / half_diagonal) ** 2, 2.0])
+    selfcal.check_intrinsics(q, 1e6 * info, free, warnings := [], corner, LAB_CAMERA.focal)  # VIF 1e7 on the focal length
     assert warnings == []
-    q[3, 3] = 2.0 * selfcal.WEAK_VIF
-    selfcal.check_intrinsics(q, info, free, warnings := [])
-    assert len(warnings) == 1 and warnings[0].startswith("the focal length is only weakly determined")
+    q[3, 3] = (1.01 * bound / half_diagonal) ** 2
+    selfcal.check_intrinsics(q, info, free, warnings := [], corner, LAB_CAMERA.focal)
+    assert len(warnings) == 1 and warnings[0].startswith(
+        "the focal length is only weakly determined: sigma 5.32 px moves an image corner by 3.14 px (more than 1 mrad, 3.11 px); variance inflation 2.8e+01"
+    )
+    assert "correlation" not in warnings[0]  # none worth naming
     q[3, 3] = 2.0 * selfcal.UNDETERMINED_VIF
     with pytest.raises(EstimationError, match="not determined by the block: the focal length"):
         selfcal.check_intrinsics(q, info, free)
-    q[3, 3], q[4, 4], q[1, 4] = 2.0, 2.0, 0.995 * np.sqrt(2.0)  # correlation 0.995 of cx with e_y
+    q[3, 3], q[4, 4], q[1, 4] = 2.0, 16.0, 0.995 * 4.0  # cx: sigma 4 px > 3.11 px, correlation 0.995 with e_y
     q[4, 1] = q[1, 4]
-    selfcal.check_intrinsics(q, info, free, warnings := [])
-    assert len(warnings) == 1 and "the principal point cx" in warnings[0] and "+0.995 with the misalignment e_y" in warnings[0]
+    selfcal.check_intrinsics(q, info, free, warnings := [], corner, LAB_CAMERA.focal)
+    assert len(warnings) == 1 and warnings[0].startswith("the principal point cx is only weakly determined: sigma 4 px")
+    assert "+0.995 with the misalignment e_y" in warnings[0]
 
 
 @pytest.mark.parametrize(

@@ -339,7 +339,7 @@ def _adjust(problem, options):
     cams, pts, glob, info = _solve(graph, problem, options)
     normal = NormalSystem(graph.model, graph.observed().T, cams, pts, glob, graph.priors, info.pop("linearization"))
     normal.check_points(point_names)
-    selfcal.check_determinacy(normal, graph.model, graph.priors, (cams, pts, glob), sv.free, namer, sv.warnings)
+    selfcal.check_determinacy(normal, graph.model, graph.priors, (cams, pts, glob), sv.free, namer, sv.warnings, problem.camera)
     snoop = normal
     if problem.robust and options.snooping:
         # residuals at the robust estimate, cofactors of least squares (as the angle-level

@@ -29,9 +29,11 @@ Determinacy of the intrinsics (:func:`check_intrinsics`): an intrinsic's varianc
 VIF = Q_kk·(JᵀJ)_kk (Q the a-priori covariance after every other unknown is adjusted, JᵀJ
 before any elimination; VIF = 1/(1 − R²), R its multiple correlation with all other unknowns)
 of :data:`UNDETERMINED_VIF` or more, or a singular normal matrix whose calibration marginal
-has a direction below :data:`UNDETERMINED_EIGENVALUE`, is an EstimationError naming it; a VIF
-of :data:`WEAK_VIF` or more, or a correlation beyond :data:`WEAK_CORRELATION` with the
-misalignment, the lever arm or another intrinsic, a warning naming it.
+has a direction below :data:`UNDETERMINED_EIGENVALUE`, is an EstimationError naming it; an
+intrinsic whose σ moves an image corner by more than :data:`WEAK_CORNER_RAD` of view angle
+(σ·|∂pixel/∂θ| at the worst corner > f·WEAK_CORNER_RAD px; 1 mrad is 0.7 m on the ground from
+700 m) is weakly determined: a warning naming it, with its σ, its VIF and its strongest
+correlation (the σ alone decides: a VIF of 1e5 with σ_f = 1 px on 1 600 photos is no warning).
 """
 
 from __future__ import annotations
@@ -58,6 +60,7 @@ __all__ = [
     "parameter_name",
     "CALIBRATION_LABELS",
     "check_intrinsics",
+    "corner_sensitivity",
 ]
 
 #: the intrinsic parameters in the global block's order, after [b, l]
@@ -89,10 +92,11 @@ UNDETERMINED_VIF = 1e8
 #: a direction of the calibration marginal (correlation form) below this eigenvalue is
 #: undetermined (the same bound as the VIF: 1/UNDETERMINED_VIF)
 UNDETERMINED_EIGENVALUE = 1.0 / UNDETERMINED_VIF
-#: variance inflation from which an intrinsic is weakly determined (σ inflated ≥ 100×)
-WEAK_VIF = 1e4
-#: |correlation| with one other calibration parameter from which an intrinsic is weakly determined
-WEAK_CORRELATION = 0.99
+#: an intrinsic is weakly determined when its σ moves an image corner by more than this view
+#: angle [rad] (f·WEAK_CORNER_RAD pixels)
+WEAK_CORNER_RAD = 1e-3
+#: |correlation| from which a partner is named beside an undetermined intrinsic
+PARTNER_CORRELATION = 0.99
 #: labels of the full block's parameters as results carry them (e = the misalignment of paper eq. 4)
 CALIBRATION_LABELS = ("e_x [rad]", "e_y [rad]", "e_z [rad]", "l_x [m]", "l_y [m]", "l_z [m]", "focal [px]", "cx [px]", "cy [px]", "k1", "k2", "p1", "p2")
 _CALIBRATION_NAMES = ("the misalignment e_x", "the misalignment e_y", "the misalignment e_z", "the lever arm x", "the lever arm y", "the lever arm z")
@@ -243,11 +247,27 @@ def _undetermined(names_first, others, detail):
     return EstimationError(f"not determined by the block: {', '.join(names_first)}{also}; {detail}: {_HINT}", key="estimate")
 
 
-def check_intrinsics(q_gg, information, free, warnings=None) -> None:
+def corner_sensitivity(full_globals, width: float, height: float) -> np.ndarray:
+    """|∂pixel/∂θ| (13,) of each parameter of the full block at the worst image corner (the
+    intrinsics' entries; zeros for b and l), from :class:`CalibratedRigModel` at the corners'
+    normal rays (distortion ignored in placing them: a bound, not a measurement)."""
+    g = np.array(full_globals, dtype=float)
+    g[:6] = 0.0
+    f, cx, cy = g[6:9]
+    corners = np.array([[(u - cx) / f, (v - cy) / f, 1.0] for u in (0.0, width) for v in (0.0, height)])
+    idx = np.zeros(4, dtype=np.int64)
+    jg = CalibratedRigModel().linearize(np.zeros((1, 6)), corners, g, idx, np.arange(4))[4]
+    out = np.max(np.hypot(jg[0], jg[1]), axis=1)
+    out[:6] = 0.0
+    return out
+
+
+def check_intrinsics(q_gg, information, free, warnings=None, corner=None, focal=None) -> None:
     """EstimationError naming an undetermined intrinsic; with a ``warnings`` list, a line for
     each weakly determined one (module docstring). ``q_gg`` (dg, dg) the a-priori covariance
     of the free globals, ``information`` (dg,) diag(JᵀJ) of them, ``free`` (dg,) their
-    indices into the full block [b, l, intrinsics]."""
+    indices into the full block [b, l, intrinsics]; ``corner`` (13,) the
+    :func:`corner_sensitivity` and ``focal`` [px] for the warnings."""
     free = np.asarray(free, dtype=np.int64)
     q = np.asarray(q_gg, float)
     var = np.diag(q)
@@ -258,24 +278,27 @@ def check_intrinsics(q_gg, information, free, warnings=None) -> None:
     intrinsic = np.flatnonzero(free >= 6)
     bad = [k for k in intrinsic if not vif[k] < UNDETERMINED_VIF]
     if bad:
-        partners = {int(j) for k in bad for j in np.flatnonzero(np.abs(corr[k]) > WEAK_CORRELATION) if j not in bad}
+        partners = {int(j) for k in bad for j in np.flatnonzero(np.abs(corr[k]) > PARTNER_CORRELATION) if j not in bad}
         raise _undetermined(
             [parameter_name(int(free[k])) for k in bad],
             [parameter_name(int(free[j])) for j in sorted(partners)],
             f"its variance is inflated {np.nanmax(vif[bad]):.1e}x by its correlation with the other unknowns (bound {UNDETERMINED_VIF:.0e})",
         )
-    if warnings is None:
+    if warnings is None or corner is None:
         return
+    bound = WEAK_CORNER_RAD * float(focal)
     for k in intrinsic:
+        effect = std[k] * float(corner[free[k]])
+        if not effect > bound:
+            continue
         others = np.abs(np.where(np.arange(len(free)) == k, 0.0, corr[k]))
         j = int(np.nanargmax(others)) if len(free) > 1 else k
-        if vif[k] >= WEAK_VIF or (j != k and others[j] > WEAK_CORRELATION):
-            name = INTRINSIC_PARAMETERS[int(free[k]) - 6]
-            tail = f", correlation {corr[k, j]:+.3f} with {parameter_name(int(free[j]))}" if j != k else ""
-            warnings.append(
-                f"{parameter_name(int(free[k]))} is only weakly determined: sigma {_with_units(std[k], name)}, variance inflation {vif[k]:.1e}{tail} "
-                f"(warned from inflation {WEAK_VIF:.0e} or |correlation| {WEAK_CORRELATION})"
-            )
+        name = INTRINSIC_PARAMETERS[int(free[k]) - 6]
+        tail = f", correlation {corr[k, j]:+.3f} with {parameter_name(int(free[j]))}" if j != k and others[j] > 0.5 else ""
+        warnings.append(
+            f"{parameter_name(int(free[k]))} is only weakly determined: sigma {_with_units(std[k], name)} moves an image corner by {effect:.3g} px "
+            f"(more than {WEAK_CORNER_RAD * 1e3:g} mrad, {bound:.3g} px); variance inflation {vif[k]:.1e}{tail}"
+        )
 
 
 def diagnose_singular(s, n_camera_columns: int, information, free) -> EstimationError | None:
@@ -315,11 +338,11 @@ def diagnose_singular(s, n_camera_columns: int, information, free) -> Estimation
     )
 
 
-def check_determinacy(normal, model, priors, values, free, variable_name, warnings=None) -> None:
+def check_determinacy(normal, model, priors, values, free, variable_name, warnings=None, camera=None) -> None:
     """``normal.check_determinacy(variable_name)`` (:class:`.covariance.NormalSystem`) and, with
     an estimated intrinsic, :func:`check_intrinsics` at ``values`` (cameras, points, free
-    globals); a singular normal matrix is named by :func:`diagnose_singular` where the
-    intrinsics are in its undetermined direction."""
+    globals; ``camera`` gives the image size of the warnings); a singular normal matrix is named
+    by :func:`diagnose_singular` where the intrinsics are in its undetermined direction."""
     free = np.asarray(free, dtype=np.int64)
     if not np.any(free >= 6):
         normal.check_determinacy(variable_name)
@@ -333,4 +356,8 @@ def check_determinacy(normal, model, priors, values, free, variable_name, warnin
         if better is not None:
             raise better from None
         raise
-    check_intrinsics(normal.global_covariance(), information, free, warnings)
+    corner = focal = None
+    if camera is not None:
+        g = model.full_globals(values[2])
+        corner, focal = corner_sensitivity(g, camera.width, camera.height), g[6]
+    check_intrinsics(normal.global_covariance(), information, free, warnings, corner, focal)
