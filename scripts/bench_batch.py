@@ -6,14 +6,21 @@ Prints one JSON line: ``projects``, ``serial_s``, ``pool2_s``, ``dask2_s``,
 ``speedup_pool2``, ``speedup_dask2`` (serial / parallel), ``overhead_ms`` (the runner's cost
 per project on 1 worker beyond the pipeline's own work, measured on trivial 3-photo
 projects: batch wall time minus the same pipeline calls made directly in a loop, divided
-by the number of projects), the project size and method. Each timing is one
-``batch.run`` into a fresh output folder (nothing skipped) in a fresh interpreter that has
-imported the engine, as ``dgeo batch`` has when it starts: the pool's start (its fork
-server's imports) and the Dask workers' first imports are inside the timings, the Dask
-cluster's own start is not (a user's cluster runs before a batch is sent to it). The
-modes are run ``--repeats`` times in turn and the least time of each counts (a busy
-machine's noise only adds time). The projects are the lab
-simulator's (:func:`dgeo_graph.datasets.lab.simulate_lab`, :func:`~dgeo_graph.datasets.lab.write_lab`,
+by the number of projects), ``pool_start`` (fork or forkserver), the project size and method.
+
+What is timed, the same for the three: one ``batch.run`` into a fresh output folder (nothing
+skipped), from a process that has imported the engine and run nothing yet, to workers that
+have imported it and run nothing yet. The engine's imports (about a second) are outside
+every timing: the client is a fresh interpreter that imports them first (as ``dgeo
+batch`` has when it starts running), the Dask workers import them when they start (the
+cluster is started before the clock, as a user's cluster runs before a batch is sent to it,
+its workers preloading ``dgeo_graph.batch.worker``). Everything after is inside: starting
+the pool (a fork of the client, or a fork server's imports where forking is not safe), each
+process's first projects (cold caches), pickling, writing. Each Dask timing has a cluster
+of its own, so that no run finds the caches of an earlier one. The modes are run
+``--repeats`` times in turn and the least time of each counts (a busy machine's noise only
+adds time). The projects are the lab simulator's
+(:func:`dgeo_graph.datasets.lab.simulate_lab`, :func:`~dgeo_graph.datasets.lab.write_lab`,
 as in ``scripts/make_demo_data.py``), seeded.
 """
 
@@ -67,18 +74,22 @@ def timed(projects, out, **kwargs) -> float:
     return seconds
 
 
-def timed_fresh(mode: str, projects_dir: str, out: str, scheduler: str | None) -> float:
-    """Seconds of one batch.run in a fresh interpreter that has imported the engine (as
-    ``dgeo batch`` has when it starts running): no fork server or warm worker left over
-    from an earlier measurement."""
+def timed_fresh(mode: str, projects_dir: str, out: str, scheduler: str | None) -> tuple:
+    """(seconds, the pool's start method) of one batch.run in a fresh interpreter that has
+    imported the engine (module docstring): no pool or warm cache left over from an earlier
+    measurement."""
     args = [sys.executable, os.path.abspath(__file__), "--time-one", mode, projects_dir, out, scheduler or ""]
     result = subprocess.run(args, capture_output=True, text=True, check=True)
-    return float(result.stdout.split()[-1])
+    seconds, method = result.stdout.split()[-2:]
+    return float(seconds), method
 
 
 def _time_one(mode: str, projects_dir: str, out: str, scheduler: str) -> None:
+    from dgeo_graph.batch import backends, worker
+
+    worker.warm()  # the engine's imports, before the clock (module docstring)
     kwargs = {"serial": {"workers": 1}, "pool2": {"workers": 2}, "dask2": {"scheduler": scheduler}}[mode]
-    print(timed([projects_dir], out, **kwargs))
+    print(timed([projects_dir], out, **kwargs), backends.start_method())
 
 
 def overhead_ms(root: str, n: int) -> float:
@@ -113,12 +124,20 @@ def main() -> None:
     with tempfile.TemporaryDirectory(prefix="dgeo-bench-batch-") as root:
         folder = os.path.join(root, "projects")
         make_projects(folder, args.projects, n_strips=args.strips, per_strip=args.per_strip, method=args.method)
-        best = {}
-        with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=":0") as cluster:
-            for repeat in range(args.repeats):
-                for mode in ("serial", "pool2", "dask2"):
-                    seconds = timed_fresh(mode, folder, os.path.join(root, f"{mode}{repeat}"), cluster.scheduler_address)
-                    best[mode] = min(best.get(mode, seconds), seconds)
+        best, methods = {}, set()
+        for repeat in range(args.repeats):
+            for mode in ("serial", "pool2", "dask2"):
+                out = os.path.join(root, f"{mode}{repeat}")
+                if mode == "dask2":
+                    with LocalCluster(
+                        n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=":0", preload=["dgeo_graph.batch.worker"]
+                    ) as cluster:
+                        seconds, _ = timed_fresh(mode, folder, out, cluster.scheduler_address)
+                else:
+                    seconds, method = timed_fresh(mode, folder, out, None)
+                    if mode == "pool2":
+                        methods.add(method)
+                best[mode] = min(best.get(mode, seconds), seconds)
         overhead = overhead_ms(root, args.projects)
     serial, pool2, dask2 = best["serial"], best["pool2"], best["dask2"]
     print(
@@ -131,6 +150,7 @@ def main() -> None:
                 "speedup_pool2": round(serial / pool2, 2),
                 "speedup_dask2": round(serial / dask2, 2),
                 "overhead_ms": round(overhead, 2),
+                "pool_start": "/".join(sorted(methods)),
                 "photos_per_project": args.strips * args.per_strip,
                 "method": args.method,
                 "cpus": os.cpu_count(),

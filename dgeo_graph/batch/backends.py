@@ -7,16 +7,19 @@ code on the same inputs, so the files are the same bytes on each (tested).
 
 - ``serial`` (1 worker): in this process, no pickling; the per-project overhead of the
   runner is measured on it.
-Pool and Dask workers get the projects in small groups (:func:`chunks`): a project of a
-few milliseconds costs less than the round trip to a worker otherwise. A group is reported
-when it is done, and an interruption loses the groups being run (not yet written: they are
-run again next time).
-
-- ``pool`` (N workers): :class:`concurrent.futures.ProcessPoolExecutor` on a fork server
-  that imported the engine once (fork of a clean process: no threads of GTSAM or of the
-  caller are copied), workers ignoring Ctrl-C (the client stops them).
+- ``pool`` (N workers): :class:`concurrent.futures.ProcessPoolExecutor` whose workers are
+  forks of this process where that is safe (:func:`start_method`: they start warm, in
+  milliseconds), else of a fork server that imported the engine once; workers ignore
+  Ctrl-C (the client stops them).
 - ``dask``: ``dask.distributed`` (the optional extra ``dask``); the workers need
-  dgeo-graph installed and the projects' input files at the same paths.
+  dgeo-graph installed and the projects' input files at the same paths; started with
+  ``--preload dgeo_graph.batch.worker`` they import the engine when they start rather than
+  with their first project.
+
+Pool and Dask workers get the projects in small groups (:func:`chunks`): a project of a
+few milliseconds costs less than the round trip to a worker otherwise. A group's results
+come back together and are then written and reported one project at a time; an
+interruption loses the groups being run (not yet written: they are run again next time).
 """
 
 from __future__ import annotations
@@ -24,7 +27,7 @@ from __future__ import annotations
 import collections
 import secrets
 
-from dgeo_graph.batch.worker import PRELOAD, TaskResult, init_pool_worker, one_line, run_task, run_tasks
+from dgeo_graph.batch.worker import PRELOAD, TaskResult, init_pool_worker, one_line, run_task, run_tasks, warm
 from dgeo_graph.errors import InputError
 
 __all__ = ["serial", "pool", "dask", "CONNECT_TIMEOUT_S"]
@@ -75,18 +78,68 @@ def _groups(tasks, workers: int, submit, first_done):
             yield from zip([i for i, _ in group], _results_of(future, len(group)))
 
 
-def pool(tasks, workers: int):
+#: the pool's start method: None chooses (:func:`start_method`); "fork" or "forkserver" forces one
+START_METHOD = None
+
+
+def start_method() -> str:
+    """``fork`` where it is safe, else ``forkserver``.
+
+    A fork copies this process, which has imported the engine already: the workers start in
+    milliseconds instead of the second a fresh interpreter takes for numpy, scipy, pyproj and
+    gtsam (on a 2-core machine that second is half of a batch of 200 small projects). It is
+    safe on Linux when this is the main thread and no other Python thread runs (a thread
+    holding a lock at the fork would leave it locked in the child); the libraries' own
+    threads are fork-safe: OpenBLAS and Arrow stop and restart their pools around a fork,
+    PROJ >= 8.2 reopens its database in a forked child, and this GTSAM uses no TBB. Anything
+    else (another OS, a caller's threads: a Dask client, a GUI) gets the fork server, a clean
+    process that imports the engine once and forks the workers from itself."""
     import multiprocessing
+    import sys
+    import threading
+
+    if START_METHOD is not None:
+        return START_METHOD
+    safe = sys.platform.startswith("linux") and threading.current_thread() is threading.main_thread() and threading.active_count() == 1
+    return "fork" if safe and "fork" in multiprocessing.get_all_start_methods() else "forkserver"
+
+
+def _executor(workers: int, method: str):
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    context = multiprocessing.get_context(method)
+    if method == "forkserver":
+        context.set_forkserver_preload(list(PRELOAD))
+    else:
+        warm()  # what the workers import, imported once here, before the fork
+    return ProcessPoolExecutor(max_workers=workers, mp_context=context, initializer=init_pool_worker)
+
+
+def _launch(executor) -> None:
+    """Fork the workers now, from this thread, before the pool starts a thread of its own
+    (ProcessPoolExecutor forks them all at its first submit). Python >= 3.12 warns on any
+    fork of a process with other OS threads: here those are OpenBLAS's and Arrow's, which
+    handle a fork (:func:`start_method`)."""
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message=r".*is multi-threaded, use of fork\(\) may lead to deadlocks", category=DeprecationWarning)
+        executor.submit(int).result()
+
+
+def pool(tasks, workers: int):
     import queue
     import threading
-    from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+    from concurrent.futures import FIRST_COMPLETED, Future, wait
 
-    context = multiprocessing.get_context("forkserver")
-    context.set_forkserver_preload(list(PRELOAD))
-    executor = ProcessPoolExecutor(max_workers=workers, mp_context=context, initializer=init_pool_worker)
-    # the first submit waits until the fork server has imported the engine: a thread of its
-    # own submits (and in the end stops the pool), so that this one runs projects meanwhile
-    # (see _groups)
+    method = start_method()
+    executor = _executor(workers, method)
+    if method == "fork":
+        _launch(executor)
+    # the fork server's first submit waits until it has imported the engine: there a thread
+    # of its own submits (and in the end stops the pool), so that this one runs projects
+    # meanwhile (see _groups); forked workers are up already and take groups at once
     jobs, stopping = queue.SimpleQueue(), threading.Event()
 
     def copy(done, proxy):
@@ -95,26 +148,28 @@ def pool(tasks, workers: int):
         else:
             proxy.set_result(done.result())
 
+    def send(group, proxy):
+        try:
+            executor.submit(run_tasks, group).add_done_callback(lambda done, proxy=proxy: copy(done, proxy))
+        except Exception as exc:  # noqa: BLE001 - the pool is shut down or broken
+            proxy.set_exception(exc)
+
     def submitter():
         while (job := jobs.get()) is not None:
-            group, proxy = job
-            if stopping.is_set():
-                continue
-            try:
-                executor.submit(run_tasks, group).add_done_callback(lambda done, proxy=proxy: copy(done, proxy))
-            except Exception as exc:  # noqa: BLE001 - the pool is shut down or broken
-                proxy.set_exception(exc)
-        for process in list(getattr(executor, "_processes", {}).values()):
-            process.terminate()  # idle, running or still starting: stopped, not waited for
-        executor.shutdown(wait=True, cancel_futures=True)
+            if not stopping.is_set():
+                send(*job)
 
     thread = threading.Thread(target=submitter, name="dgeo-batch-submit", daemon=True)
-    thread.start()
+    if method != "fork":
+        thread.start()
 
     def submit(group):
         proxy = Future()
         proxy.set_running_or_notify_cancel()
-        jobs.put((group, proxy))
+        if method == "fork":
+            send(group, proxy)
+        else:
+            jobs.put((group, proxy))
         return proxy
 
     def first_done(pending, block):
@@ -125,9 +180,18 @@ def pool(tasks, workers: int):
     finally:
         stopping.set()
         jobs.put(None)
-        # waited for even when this process ran every project: a worker still starting when
-        # its parent exits prints a traceback (its semaphores are gone)
-        thread.join()
+        if thread.is_alive():
+            # waited for even when this process ran every project: a worker still starting
+            # when its parent exits prints a traceback (its semaphores are gone)
+            thread.join()
+        _stop(executor)
+
+
+def _stop(executor) -> None:
+    """Stop the pool's workers (idle, running or still starting: terminated, not waited for)."""
+    for process in list((getattr(executor, "_processes", None) or {}).values()):
+        process.terminate()
+    executor.shutdown(wait=True, cancel_futures=True)
 
 
 def _results_of(future, n: int) -> list:

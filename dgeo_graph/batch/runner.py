@@ -160,7 +160,7 @@ def _prepare(given: str, path: str, name: str, command: str, out_dir: str, force
             base, status="skipped", folder=folder, result_file=result, seconds=float(previous.get("seconds") or 0.0), ins_time=previous.get("ins_time")
         )
         return ProjectOutcome(**_values(fields, previous.get("values") or {})), None
-    return None, (Task(path, command), base, inputs)
+    return None, (Task(path, command, settings), base, inputs)
 
 
 def _commit(out_dir: str, command: str, base: dict, inputs, path: str, result: TaskResult) -> ProjectOutcome:

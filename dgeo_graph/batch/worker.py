@@ -22,7 +22,7 @@ import tempfile
 import time
 from dataclasses import dataclass, field
 
-__all__ = ["Task", "TaskResult", "run_task", "run_tasks", "RESULT_NAMES", "PRELOAD", "init_pool_worker"]
+__all__ = ["Task", "TaskResult", "run_task", "run_tasks", "RESULT_NAMES", "PRELOAD", "init_pool_worker", "warm", "dask_setup"]
 
 #: the file each command writes, as the single-project commands name it
 RESULT_NAMES = {"calibrate": "RESULT.json", "compare": "COMPARE.json", "bundle": "BUNDLE.json", "georef": "GEOREF.json"}
@@ -30,7 +30,9 @@ RESULT_NAMES = {"calibrate": "RESULT.json", "compare": "COMPARE.json", "bundle":
 #: commands whose file the worker makes in memory (the others write into a temporary folder)
 IN_MEMORY = ("calibrate", "compare")
 
-#: modules a pool's fork server imports once, so that each worker starts warm
+#: modules a worker imports once before its first project (:func:`warm`): the fork server
+#: of a pool, the client before it forks a pool, a Dask worker started with this module as
+#: its preload
 PRELOAD = (
     "numpy",
     "scipy.special",
@@ -51,10 +53,13 @@ _CURRENT: list = []
 
 @dataclass(frozen=True)
 class Task:
-    """What a worker needs to run one project (picklable, small)."""
+    """What a worker needs to run one project (picklable, small): the project file, the
+    command and, where the client has read them already, the project's settings for that
+    command (the file is then not read a second time)."""
 
     project: str  # absolute path of the project file
     command: str
+    settings: object = None  # dgeo_graph.project.settings.Settings of settings_for(project, command), or None
 
 
 @dataclass(frozen=True)
@@ -136,7 +141,8 @@ def _in_memory(task: Task, t0: float) -> TaskResult:
     from dgeo_graph.io.results import json_bytes
     from dgeo_graph.project import pipeline
 
-    settings = dataclasses.replace(pipeline.settings_for(task.project, task.command), output=None)
+    settings = task.settings if task.settings is not None else pipeline.settings_for(task.project, task.command)
+    settings = dataclasses.replace(settings, output=None)
     run = getattr(pipeline, task.command)(settings)
     payload = pipeline.calibration_payload(settings, run.problem, run.result) if task.command == "calibrate" else run.report
     return _finished(task, {RESULT_NAMES[task.command]: json_bytes(payload)}, run, t0)
@@ -197,7 +203,22 @@ def _terminate(signum, frame):
     os._exit(128 + signum)
 
 
+def warm() -> None:
+    """Import what a project's run imports (:data:`PRELOAD`), so that the first project of
+    a worker does not pay for it (about a second for numpy, scipy, pyproj and gtsam)."""
+    for name in PRELOAD:
+        importlib.import_module(name)
+
+
+def dask_setup(worker) -> None:
+    """Dask's preload hook: ``dask worker tcp://HOST:PORT --preload dgeo_graph.batch.worker``
+    imports the engine when the worker starts instead of with its first project."""
+    warm()
+
+
 def init_pool_worker() -> None:
-    """A pool worker leaves Ctrl-C to the client (which stops the pool) and cleans up on SIGTERM."""
+    """A pool worker leaves Ctrl-C to the client (which stops the pool) and cleans up on
+    SIGTERM and SIGHUP (a forked worker would otherwise keep the client's handlers)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, _terminate)
+    signal.signal(signal.SIGHUP, _terminate)

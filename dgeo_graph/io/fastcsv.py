@@ -118,8 +118,8 @@ def stripped_nonempty(column) -> bool:
     return not (_may_hold_whitespace(column) and pc.any(pc.match_substring_regex(column, f"^{_WHITESPACE}|{_WHITESPACE}$")).as_py())
 
 
-def _read(path: str, offset: int, names: list, separator: str, types: dict, threads: bool = True, handler=None, include=None):
-    with pa.OSFile(path) as fh:
+def _read(path: str, offset: int, names: list, separator: str, types: dict, threads: bool = True, handler=None, include=None, opener=None):
+    with (opener or pa.OSFile)(path) as fh:
         fh.seek(offset)
         return pa_csv.read_csv(
             fh,
@@ -196,8 +196,9 @@ def _scan(path: str, offset: int) -> tuple | None:
     return lines + 1, has_hash
 
 
-def read_plain(path: str, split_lines) -> tuple | None:
-    """(header line, header cells, PlainTable) of a plain file, else None (module docstring)."""
+def read_plain(path: str, split_lines, opener=None) -> tuple | None:
+    """(header line, header cells, PlainTable) of a plain file, else None (module docstring);
+    ``opener(path)``: the file pyarrow reads the rows from (default pyarrow.OSFile)."""
     if pa is None:
         return None
     found = header_of(path, split_lines)
@@ -218,7 +219,7 @@ def read_plain(path: str, split_lines) -> tuple | None:
     columns = None
     for _ in range(4):
         try:
-            columns = _read(path, offset, names, separator, types)
+            columns = _read(path, offset, names, separator, types, opener=opener)
             break
         except pa.ArrowInvalid as exc:
             m = _CONVERSION_COLUMN.search(str(exc))

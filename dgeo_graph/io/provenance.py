@@ -4,6 +4,8 @@ position."""
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 
@@ -32,7 +34,16 @@ def input_files_json(files) -> list:
 
 
 def software_json() -> dict:
-    """The versions of dgeo-graph and of the libraries its numbers depend on."""
+    """The versions of dgeo-graph and of the libraries its numbers depend on (a new dict
+    each call; the versions are looked up once per process)."""
+    return dict(_software_versions())
+
+
+@functools.cache
+def _software_versions() -> tuple:
+    """Once per process: ``importlib.metadata.version`` parses a package's METADATA file
+    each time (~1.3 ms a package, five of them: more than a small calibration's own work);
+    the modules loaded do not change while the process runs."""
     import platform
     from importlib import metadata
 
@@ -47,7 +58,7 @@ def software_json() -> dict:
         except metadata.PackageNotFoundError:
             out[name] = None
     out["proj"] = pyproj.proj_version_str
-    return out
+    return tuple(out.items())
 
 
 def photo_context_json(problem, ids) -> dict:

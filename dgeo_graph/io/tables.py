@@ -20,6 +20,7 @@ import stat
 
 import numpy as np
 
+from dgeo_graph import progress
 from dgeo_graph.errors import InputError
 from dgeo_graph.io import fastcsv
 
@@ -134,12 +135,14 @@ class _FastCells:
 def read_table(path) -> Table:
     """Read the CSV file ``path`` (rules: :func:`_split_lines`); plain files through pyarrow
     (:mod:`dgeo_graph.io.fastcsv`), any other through the exact line-by-line reader. Both
-    give the same cells and the same messages."""
+    give the same cells and the same messages. A big file's read shows its bytes read on
+    the command's progress display (:func:`dgeo_graph.progress.read_task`)."""
     path = os.fspath(path)
     try:
         if os.path.exists(path) and not os.path.isdir(path) and not stat.S_ISREG(os.stat(path).st_mode):
             raise InputError(f"{path}: not a regular file (a device or pipe); expected a CSV file")
-        fast = fastcsv.read_plain(path, _split_lines) if os.path.isfile(path) else None
+        with progress.read_task(path, os.path.getsize(path) if os.path.isfile(path) else None, "B") as reading:
+            fast = fastcsv.read_plain(path, _split_lines, reading.open) if os.path.isfile(path) else None
     except FileNotFoundError:
         raise InputError(f"{path}: no such file") from None
     if fast is not None:

@@ -73,6 +73,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from dgeo_graph import progress
 from dgeo_graph.errors import InputError
 from dgeo_graph.geometry.crs import PositionCRS
 from dgeo_graph.georef.interpolate import DEFAULT_MAX_GAP, interpolate, sbet_velocity_ned, seconds_text
@@ -130,7 +131,8 @@ class Trajectory:
             return np.clip(np.searchsorted(self.time, t, side="right") - 1, 0, self.n - 2)
         read = self._time_window()
         try:
-            return _interpolation_search(read, self.n, t)
+            with progress.read_task(self.source, t.size, "event") as reading:  # a big file's search: the events located
+                return _interpolation_search(read, self.n, t, reading.step)
         finally:
             read.close()
 
@@ -248,11 +250,11 @@ def check_sbet_times(path, start: int, times: np.ndarray) -> None:
         )
 
 
-def _interpolation_search(read, n: int, t: np.ndarray) -> np.ndarray:
+def _interpolation_search(read, n: int, t: np.ndarray, located) -> np.ndarray:
     """k = searchsorted(time, t, "right") - 1 clipped to [0, n - 2], reading only windows of
     the time column: guess the index by linear interpolation between the interval's end
     times, read SEARCH_WINDOW records either side, narrow the interval; bisect instead
-    whenever a step did not halve it (so at most ~2 log2(n) windows even on odd data)."""
+    whenever a step did not halve it (so at most ~2 log2(n) windows even on odd data); ``located(j)`` once the first j are found."""
     ends = read(0, 1)[0], read(n - 1, n)[0]
     out = np.empty(t.size, dtype=np.int64)
     w = SEARCH_WINDOW
@@ -287,6 +289,7 @@ def _interpolation_search(read, n: int, t: np.ndarray) -> np.ndarray:
         if k is None:  # pragma: no cover  (cannot happen: the interval halves at least every other step)
             raise AssertionError("interpolation search did not converge")
         out[j] = k
+        located(j + 1)
     return np.clip(out, 0, n - 2)
 
 
@@ -369,7 +372,7 @@ def read_trajectory_csv(path, crs, angle_unit: str = "deg") -> Trajectory:
     cols = pcrs.position_columns
     require_columns(table, ("time", *cols, "roll", "pitch", "heading"), f"time, {', '.join(cols)} (positions in {pcrs.name}), roll, pitch, heading")
     time = number_column(table, "time")
-    lines = [line for line, _ in table.rows]
+    lines = table.lines  # line numbers for messages (the rows' cells are not built)
     _check_increasing(table.path, time, lines)
     positions = [number_column(table, c) for c in cols]
     lat, lon, h = pcrs.geodetic_from_positions(*positions)
