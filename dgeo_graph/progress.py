@@ -244,7 +244,8 @@ class _Task:
             p._emit("start", kind=self.kind, total=self.total, unit=self.unit, **self.fields)
             if p.draw:
                 below = p._bar is not None or p._tasks > 0
-                self._bar = p._new_bar(self.kind, self.total, self.unit, position=p._tasks + (p._bar is not None), leave=not below)
+                desc = f"{self.kind} {self.fields['file']}" if "file" in self.fields else self.kind
+                self._bar = p._new_bar(desc, self.total, self.unit, position=p._tasks + (p._bar is not None), leave=not below)
             p._tasks += 1
         return self
 

@@ -29,9 +29,10 @@ def lab_demo_dir():
     return DATA_DIR / "lab_demo"
 
 
-def run_under_pty(argv, cwd, timeout: float = 60):
-    """``python -m dgeo_graph ARGV`` with stderr on a pseudo-terminal and stdout on a pipe:
-    (exit status, stdout, what the terminal showed)."""
+def run_under_pty(argv, cwd, timeout: float = 60, program=("-m", "dgeo_graph")):
+    """``python -m dgeo_graph ARGV`` (``program``: what follows ``python`` instead, e.g. a
+    script's path) with stderr on a pseudo-terminal and stdout on a pipe: (exit status,
+    stdout, what the terminal showed)."""
     import os
     import pty
     import select
@@ -39,7 +40,7 @@ def run_under_pty(argv, cwd, timeout: float = 60):
     import sys
 
     master, slave = pty.openpty()
-    proc = subprocess.Popen([sys.executable, "-m", "dgeo_graph", *argv], stdout=subprocess.PIPE, stderr=slave, stdin=subprocess.DEVNULL, cwd=cwd)
+    proc = subprocess.Popen([sys.executable, *program, *argv], stdout=subprocess.PIPE, stderr=slave, stdin=subprocess.DEVNULL, cwd=cwd)
     os.close(slave)
     shown = b""
     while True:

@@ -186,19 +186,71 @@ def _numbers(out):
     return sorted((r["project"], r["status"], tuple(r[c] for c in batch.SUMMARY_COLUMNS[2:11]), r["error"]) for r in rows)
 
 
-def test_identical_on_one_worker_a_pool_and_dask(tmp_path):
+def test_identical_on_one_worker_a_pool_and_dask(tmp_path, monkeypatch):
+    """The same bytes on 1 worker, a pool forked from this process, a pool of a fork
+    server, and Dask workers (preloading the engine, as the docs suggest)."""
     distributed = pytest.importorskip("dask.distributed")
     root = make_projects(str(tmp_path / "p"), n=4, method="nonlinear")
     serial = batch.run([root], workers=1, out_dir=str(tmp_path / "serial"))
-    pooled = batch.run([root], workers=2, out_dir=str(tmp_path / "pool"))
-    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=":0") as cluster:
-        dasked = batch.run([root], scheduler=cluster.scheduler_address, out_dir=str(tmp_path / "dask"))
+    runs = {"serial": serial}
+    for method in ("fork", "forkserver"):
+        monkeypatch.setattr(backends, "START_METHOD", method)
+        runs[method] = batch.run([root], workers=2, out_dir=str(tmp_path / method))
+    monkeypatch.setattr(backends, "START_METHOD", None)
+    kwargs = dict(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=":0", preload=["dgeo_graph.batch.worker"])
+    with distributed.LocalCluster(**kwargs) as cluster:
+        runs["dask"] = batch.run([root], scheduler=cluster.scheduler_address, out_dir=str(tmp_path / "dask"))
     assert len(_results(str(tmp_path / "serial"))) == 4
-    assert _results(str(tmp_path / "serial")) == _results(str(tmp_path / "pool")) == _results(str(tmp_path / "dask"))
-    assert _numbers(str(tmp_path / "serial")) == _numbers(str(tmp_path / "pool")) == _numbers(str(tmp_path / "dask"))
-    for run in (serial, pooled, dasked):  # the failing project is reported the same way on each
+    for name in ("fork", "forkserver", "dask"):
+        assert _results(str(tmp_path / name)) == _results(str(tmp_path / "serial")), name
+        assert _numbers(str(tmp_path / name)) == _numbers(str(tmp_path / "serial")), name
+    for run in runs.values():  # the failing project is reported the same way on each
         assert [(o.name, o.error) for o in run.failed] == [("bad_project", serial.failed[0].error)]
         assert [o.misalignment_deg for o in run] == [o.misalignment_deg for o in serial]
+
+
+def test_pool_forks_only_where_safe(monkeypatch):
+    """A fork copies this process: only from the main thread with no other Python thread
+    running (a thread holding a lock would leave it locked in the workers)."""
+    import threading
+
+    if not sys.platform.startswith("linux"):
+        assert backends.start_method() == "forkserver"
+        return
+    assert threading.active_count() > 1 or backends.start_method() == "fork"
+    stop = threading.Event()
+    other = threading.Thread(target=stop.wait)
+    other.start()
+    try:
+        assert backends.start_method() == "forkserver"
+        seen = []
+        inside = threading.Thread(target=lambda: seen.append(backends.start_method()))
+        inside.start()
+        inside.join()
+        assert seen == ["forkserver"]
+    finally:
+        stop.set()
+        other.join()
+    monkeypatch.setattr(backends, "START_METHOD", "forkserver")
+    assert backends.start_method() == "forkserver"
+
+
+def test_software_versions_are_looked_up_once(monkeypatch):
+    """Each project's RESULT.json names the versions; reading them from the packages'
+    metadata cost more than a small project's calibration: once per process."""
+    from importlib import metadata
+
+    from dgeo_graph.io import provenance
+
+    looked_up = []
+    real = metadata.version
+    monkeypatch.setattr(metadata, "version", lambda name: (looked_up.append(name), real(name))[1])
+    provenance._software_versions.cache_clear()
+    first = provenance.software_json()
+    first["numpy"] = "changed"  # a caller's copy
+    again = provenance.software_json()
+    assert again["numpy"] == real("numpy") and again == provenance.software_json()
+    assert sorted(looked_up) == ["gtsam", "numpy", "pycolmap", "pyproj", "scipy"]
 
 
 def _closed_port() -> int:

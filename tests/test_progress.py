@@ -135,3 +135,118 @@ def test_bundle_solver_calls_back():
         callback=lambda i, cost: seen.append((i, cost)),
     )
     assert [c for _, c in seen] == result.cost_history[1:] and len(seen) >= 1
+
+
+# -- tasks inside a piece of work, readers deep below a command ------------------------------
+
+
+def _events(log):
+    return [json.loads(line) for line in log.getvalue().splitlines()]
+
+
+def test_task_is_a_second_bar_and_its_own_events():
+    stream, log = io.StringIO(), io.StringIO()
+    with Progress(stream=stream, bar=True, log_json=log) as progress:
+        progress.start("calibrate")
+        with progress.task("read", total=1000, unit="B", file="traj.csv") as reading:
+            for done in range(0, 1001, 10):
+                reading.step(done)
+        progress.iteration(1, 3.5)
+        progress.finish()
+    shown = stream.getvalue()
+    assert "read traj.csv" in shown and "calibrate" in shown and "iteration 1 cost 3.5" in shown
+    events = _events(log)
+    reads = [e for e in events if e.get("kind") == "read"]
+    assert (reads[0]["event"], reads[0]["total"], reads[0]["unit"], reads[0]["file"]) == ("start", 1000, "B", "traj.csv")
+    steps = [e["done"] for e in reads if e["event"] == "step"]
+    # a step is logged when another 1 % is done: every 10 here, then the end
+    assert steps == list(range(10, 1001, 10)) and reads[-1] == {**reads[-1], "event": "finish", "done": 1000}
+    assert [e["event"] for e in events if e.get("kind") != "read"] == ["start", "iteration", "finish"]
+
+
+def test_task_logs_a_step_per_percent_not_per_call():
+    log = io.StringIO()
+    with Progress(log_json=log) as progress, progress.task("read", total=100_000, unit="event") as reading:
+        for done in range(1, 100_001):
+            reading.step(done)
+    steps = [e["done"] for e in _events(log) if e["event"] == "step"]
+    assert len(steps) == 100 and steps[-1] == 100_000 and steps == sorted(steps)
+
+
+def test_an_interrupted_task_says_so():
+    log = io.StringIO()
+    with pytest.raises(KeyboardInterrupt), Progress(log_json=log) as progress, progress.task("read", total=10) as reading:
+        reading.step(4)
+        raise KeyboardInterrupt
+    assert _events(log)[-1] | {"time": 0} == {"event": "finish", "time": 0, "kind": "read", "done": 4, "interrupted": True}
+
+
+def test_read_task_reports_only_to_the_progress_set_and_only_for_big_files(tmp_path):
+    from dgeo_graph import progress as P
+
+    small, big = tmp_path / "small.bin", tmp_path / "big.bin"
+    small.write_bytes(b"x" * 100)
+    big.write_bytes(b"x" * P.READ_MIN_BYTES)
+    log = io.StringIO()
+    with P.read_task(big, 10) as nothing:  # no progress set: nothing to report to
+        nothing.step(5)
+    assert nothing.open is None and P.current() is None
+    with Progress(log_json=log) as progress:
+        with P.reporting(progress):
+            assert P.current() is progress
+            with P.read_task(small, 100) as reading:
+                reading.step(100)
+            with P.read_task(big, 6000) as reading:
+                with reading.open(big) as fh:  # the file steps the task to its position
+                    fh.read(1000)
+                    fh.read(5000)
+            with P.reporting(None), P.read_task(big, 1) as inside:  # a batch's project run
+                inside.step(1)
+        assert P.current() is None
+    events = _events(log)
+    assert [(e["event"], e.get("file"), e.get("done")) for e in events] == [
+        ("start", "big.bin", None),
+        ("step", None, 1000),
+        ("step", None, 6000),
+        ("finish", None, 6000),
+    ]
+
+
+def test_a_big_csv_table_reports_the_bytes_pyarrow_read(tmp_path):
+    """The same table with and without the progress; the bytes reported increase to the
+    file's size (pyarrow reads from its own thread)."""
+    from dgeo_graph import progress as P
+    from dgeo_graph.io.tables import number_column, read_table
+
+    path = tmp_path / "big.csv"
+    rng = np.random.default_rng(3)
+    values = rng.normal(size=(60_000, 3))
+    with open(path, "w") as fh:
+        fh.write("id,a,b,c\n")
+        fh.writelines(f"p{k},{a!r},{b!r},{c!r}\n" for k, (a, b, c) in enumerate(values.tolist()))
+    size = path.stat().st_size
+    assert size >= 2 * P.READ_MIN_BYTES
+    log = io.StringIO()
+    with Progress(log_json=log) as progress, P.reporting(progress):
+        table = read_table(path)
+    plain = read_table(path)
+    for name in ("a", "b", "c"):
+        assert np.array_equal(number_column(table, name), number_column(plain, name))
+    assert np.array_equal(number_column(table, "a"), values[:, 0])
+    events = _events(log)
+    done = [e["done"] for e in events if e["event"] == "step"]
+    assert events[0]["event"] == "start" and events[0]["total"] == size and events[0]["unit"] == "B"
+    assert len(done) >= 2 and done == sorted(done) and done[-1] == size and events[-1]["done"] == size
+
+
+def test_a_bar_starts_no_thread():
+    """tqdm's monitor thread is off: a batch drawing a bar can still fork its pool
+    (dgeo_graph.batch.backends.start_method)."""
+    import threading
+
+    before = threading.active_count()
+    with Progress(stream=io.StringIO(), bar=True) as progress:
+        progress.start("batch", total=2)
+        progress.project("a", "ok")
+        assert threading.active_count() == before
+        progress.finish()

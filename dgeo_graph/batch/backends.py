@@ -1,8 +1,10 @@
 """Where the projects run: this process, a local process pool, or a Dask cluster.
 
-Each backend is a generator of ``(index, TaskResult)`` in the order the runs finish; closing
-it early (Ctrl-C, SIGTERM in the client) cancels the runs not yet finished and stops the
-workers it started. All of them call :func:`dgeo_graph.batch.worker.run_task`, the same
+Each backend takes an iterable of ``(index, Task)`` (the runner prepares each project when
+it is taken: the workers start on the first ones while the rest are read and hashed) and
+is a generator of ``(index, TaskResult)`` in the order the runs finish; closing it early
+(Ctrl-C, SIGTERM in the client) cancels the runs not yet finished and stops the workers it
+started. All of them call :func:`dgeo_graph.batch.worker.run_task`, the same
 code on the same inputs, so the files are the same bytes on each (tested).
 
 - ``serial`` (1 worker): in this process, no pickling; the per-project overhead of the
@@ -24,7 +26,7 @@ interruption loses the groups being run (not yet written: they are run again nex
 
 from __future__ import annotations
 
-import collections
+import itertools
 import secrets
 
 from dgeo_graph.batch.worker import PRELOAD, TaskResult, init_pool_worker, one_line, run_task, run_tasks, warm
@@ -45,30 +47,35 @@ def serial(tasks):
         yield index, run_task(task)
 
 
-def chunks(tasks, workers: int) -> list:
-    """``tasks`` in consecutive groups, about :data:`CHUNKS_PER_WORKER` per worker and at
-    most :data:`MAX_CHUNK` projects each (one group is one round trip to a worker)."""
-    size = max(1, min(MAX_CHUNK, len(tasks) // (workers * CHUNKS_PER_WORKER)))
-    return [tasks[k : k + size] for k in range(0, len(tasks), size)]
+def chunks(tasks, n: int, workers: int):
+    """``tasks`` (an iterable of ``n`` or fewer) in consecutive groups, about
+    :data:`CHUNKS_PER_WORKER` per worker and at most :data:`MAX_CHUNK` projects each (one
+    group is one round trip to a worker); taken from ``tasks`` only as groups are asked for."""
+    size = max(1, min(MAX_CHUNK, n // (workers * CHUNKS_PER_WORKER)))
+    tasks = iter(tasks)
+    while group := list(itertools.islice(tasks, size)):
+        yield group
 
 
-def _groups(tasks, workers: int, submit, first_done):
-    """Run ``tasks`` in groups on workers (``submit(tasks) -> future``; ``first_done(futures,
-    block) -> finished futures``, none when not blocking and none is done), keeping about
-    two groups per worker in flight. Until the first group comes back (the workers are
-    still starting: a fresh interpreter's imports take about a second) this process runs
-    groups itself, from the end of the queue and then those sent but not yet back (their
-    late results are dropped: the same bytes), so a batch of small projects does not wait
-    for the workers' start. Yields (index, TaskResult) as groups finish."""
-    queue = collections.deque(chunks(tasks, workers))
-    pending, started = {}, False
-    while queue or pending:
-        while queue and len(pending) < (2 if started else 1) * workers:
-            group = queue.popleft()
+def _groups(tasks, n: int, workers: int, submit, first_done, started: bool = False):
+    """Run ``tasks`` (:func:`chunks`) in groups on workers (``submit(tasks) -> future``;
+    ``first_done(futures, block) -> finished futures``, none when not blocking and none is
+    done), keeping about two groups per worker in flight. Until the first group comes back
+    (the workers are still starting: a fresh interpreter's imports take about a second)
+    this process runs groups itself, the next ones and then those sent but not yet back
+    (their late results are dropped: the same bytes), so a batch of small projects does not
+    wait for the workers' start; ``started``: the workers are up (forked), this process
+    only writes. Yields (index, TaskResult) as groups finish."""
+    groups = chunks(tasks, n, workers)
+    pending = {}
+    while True:
+        while len(pending) < (2 if started else 1) * workers and (group := next(groups, None)) is not None:
             pending[submit([t for _, t in group])] = group
+        if not pending:
+            return
         done = first_done(list(pending), block=started)
         if not done and not started:
-            group = queue.pop() if queue else pending.pop(next(iter(pending)))
+            group = next(groups, None) or pending.pop(next(iter(pending)))
             for index, task in group:
                 yield index, run_task(task)
             continue
@@ -128,7 +135,7 @@ def _launch(executor) -> None:
         executor.submit(int).result()
 
 
-def pool(tasks, workers: int):
+def pool(tasks, n: int, workers: int):
     import queue
     import threading
     from concurrent.futures import FIRST_COMPLETED, Future, wait
@@ -176,7 +183,7 @@ def pool(tasks, workers: int):
         return wait(pending, timeout=None if block else 0, return_when=FIRST_COMPLETED)[0]
 
     try:
-        yield from _groups(tasks, workers, submit, first_done)
+        yield from _groups(tasks, n, workers, submit, first_done, started=method == "fork")
     finally:
         stopping.set()
         jobs.put(None)
@@ -221,7 +228,7 @@ def connect(address: str, timeout: float | None = None):
         raise InputError(f"scheduler {address}: {' '.join(str(exc).split())}", key="scheduler") from None
 
 
-def dask(tasks, address: str):
+def dask(tasks, n: int, address: str):
     from dask.distributed import wait
 
     client = connect(address)
@@ -238,7 +245,7 @@ def dask(tasks, address: str):
 
     try:
         threads = sum(w.get("nthreads", 1) for w in client.scheduler_info().get("workers", {}).values())
-        yield from _groups(tasks, max(1, threads), submit, first_done)
+        yield from _groups(tasks, n, max(1, threads), submit, first_done)
     finally:
         running = [f for f in futures if not f.done()]
         if running:

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import importlib
+import itertools
 import os
 import time
 from dataclasses import dataclass
@@ -181,12 +182,31 @@ def _commit(out_dir: str, command: str, base: dict, inputs, path: str, result: T
     return outcome
 
 
-def _backend(tasks, workers: int, scheduler):
+def _backend(tasks, n: int, workers: int, scheduler):
+    """The backend for ``tasks``, an iterable of at most ``n`` (index, Task)."""
     if scheduler is not None:
-        return backends.dask(tasks, scheduler)
-    if workers == 1 or len(tasks) == 1:
+        return backends.dask(tasks, n, scheduler)
+    if workers == 1 or n == 1:
         return backends.serial(tasks)
-    return backends.pool(tasks, min(workers, len(tasks)))
+    return backends.pool(tasks, n, min(workers, n))
+
+
+def _prepared(found, names: dict, command: str, out_dir: str, force: bool, outcomes: dict, pending: dict, progress):
+    """(index, Task) of each project to run, prepared (settings read, inputs hashed) when
+    the backend takes it; the others (skipped, settings that cannot be read) are settled
+    here: their outcomes go into ``outcomes``, the jobs to run into ``pending``."""
+    for index, (given, path) in enumerate(found):
+        outcome, job = _prepare(given, path, names[path], command, out_dir, force)
+        if outcome is None:
+            pending[index] = (*job, path)
+            yield index, job[0]
+            continue
+        if outcome.status == "failed":  # the settings could not be read: its folder says so
+            inputs, path = job
+            store.write_project_folder(out_dir, outcome.name, {}, _record(outcome, command, path, inputs, {}, None))
+            outcome = dataclasses.replace(outcome, folder=os.path.join(out_dir, outcome.name))
+        outcomes[index] = outcome
+        progress.project(outcome.project, outcome.status, error=outcome.error)
 
 
 def _out_dir(out_dir) -> str:
@@ -222,23 +242,13 @@ def run(
     t0 = time.perf_counter()
     progress.start("batch", total=len(found), command=command, workers=None if scheduler else workers, scheduler=scheduler)
     outcomes, pending = {}, {}
-    for index, (given, path) in enumerate(found):
-        outcome, job = _prepare(given, path, names[path], command, out_dir, force)
-        if outcome is None:
-            pending[index] = (*job, path)
-            continue
-        if outcome.status == "failed":  # the settings could not be read: its folder says so
-            inputs, path = job
-            store.write_project_folder(out_dir, outcome.name, {}, _record(outcome, command, path, inputs, {}, None))
-            outcome = dataclasses.replace(outcome, folder=os.path.join(out_dir, outcome.name))
-        outcomes[index] = outcome
-        progress.project(outcome.project, outcome.status, error=outcome.error)
     paths = (os.path.join(out_dir, "summary.csv"), os.path.join(out_dir, "drift.csv"))
-    _write_tables(paths, outcomes)
-    interrupted = True
-    stream = _backend([(i, job[0]) for i, job in pending.items()], workers, scheduler) if pending else iter(())
-    written = time.monotonic()
+    tasks = _prepared(found, names, command, out_dir, force, outcomes, pending, progress)
+    interrupted, stream, written = True, iter(()), 0.0
     try:
+        first = next(tasks, None)  # the projects before the first to run are settled (a re-run skips most)
+        if first is not None:  # no pool or cluster for a batch with nothing to run
+            stream = _backend(itertools.chain([first], tasks), len(found) - len(outcomes), workers, scheduler)
         for index, result in stream:
             task, base, inputs, path = pending[index]
             outcomes[index] = _commit(out_dir, command, base, inputs, path, result)

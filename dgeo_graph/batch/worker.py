@@ -107,7 +107,16 @@ def _command_function(command: str):
 
 
 def run_task(task: Task) -> TaskResult:
-    """Run ``task`` (module docstring); never raises for a project's own failure."""
+    """Run ``task`` (module docstring); never raises for a project's own failure. Its reads
+    report to no progress display (a caller's reporting block would otherwise show each
+    project's big files inside the batch's bar)."""
+    from dgeo_graph.progress import reporting
+
+    with reporting(None):
+        return _run_task(task)
+
+
+def _run_task(task: Task) -> TaskResult:
     t0 = time.perf_counter()
     try:
         if task.command in IN_MEMORY:
@@ -204,10 +213,14 @@ def _terminate(signum, frame):
 
 
 def warm() -> None:
-    """Import what a project's run imports (:data:`PRELOAD`), so that the first project of
-    a worker does not pay for it (about a second for numpy, scipy, pyproj and gtsam)."""
+    """Import what a project's run imports (:data:`PRELOAD`) and look up the software
+    versions its result names, so that the first project of a worker does not pay for it
+    (about a second for numpy, scipy, pyproj and gtsam)."""
     for name in PRELOAD:
         importlib.import_module(name)
+    from dgeo_graph.io.provenance import software_json
+
+    software_json()  # the installed versions, looked up once (each RESULT.json names them)
 
 
 def dask_setup(worker) -> None:

@@ -67,6 +67,7 @@ def add_parser(sub):
     )
     P.add_trajectory_flags(p)
     R.add_report_flag(p)
+    P.add_progress_flags(p)
     p.set_defaults(func=run)
     return p
 
@@ -74,7 +75,7 @@ def add_parser(sub):
 def run(args) -> int:
     settings = P.settings_from_args(args, "bundle")
     R.check(args, *R.paths_of(settings))
-    result = B.bundle(settings)
+    result = P.with_progress(args, "bundle", B.bundle, settings)
     P.emit_warnings(result.warnings)
     print(result.summary)
     written = [result.output] + [p for p in (result.eo_output, result.settings.colmap_out) if p]

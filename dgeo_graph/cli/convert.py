@@ -31,6 +31,7 @@ def add_parser(sub):
     p.add_argument("--to", choices=TARGETS, help="write the file this tool imports instead of the EO CSV")
     p.add_argument("--camera", metavar="W,H,F", help="camera width, height [px] and focal length [px] (needed by --to opf and --to colmap)")
     p.add_argument("--orientation", choices=("opk", "ypr"), help="angles of --to pix4d/metashape: opk (projected CRS, grid north; default) or ypr (true north)")
+    P.add_progress_flags(p)
     p.set_defaults(func=run)
     return p
 
@@ -51,7 +52,7 @@ def camera_option(text):
 def run(args) -> int:
     settings = P.settings_from_args(args, "convert", positional="ins_or_project")
     options = {"camera": camera_option(getattr(args, "camera", None)), "orientation": getattr(args, "orientation", None)}
-    run = pipeline.convert(settings, options)
+    run = P.with_progress(args, None, pipeline.convert, settings, options)  # a big trajectory's read shows
     P.emit_warnings(run.warnings)
     print(run.message)
     return 0

@@ -17,6 +17,7 @@ def add_parser(sub):
     p.add_argument("--points-out", metavar="POINTS.csv", help="also write the intersected points (CRS positions, rays, sigmas)")
     P.add_trajectory_flags(p)
     R.add_report_flag(p)
+    P.add_progress_flags(p)
     p.set_defaults(func=run)
     return p
 
@@ -24,7 +25,7 @@ def add_parser(sub):
 def run(args) -> int:
     settings = P.settings_from_args(args, "georef")
     R.check(args, *R.paths_of(settings))
-    result = B.georef(settings)
+    result = P.with_progress(args, None, B.georef, settings)  # no LM: a big trajectory's read shows
     P.emit_warnings(result.warnings)
     print(result.summary)
     print(f"written {result.output}" + (f" and {result.points_output}" if result.points_output else ""))

@@ -24,20 +24,24 @@ def add_parser(sub):
     p.add_argument("--crs", help="CRS of a CSV trajectory's position columns (CSV only; an SBET is WGS 84, and giving --crs with it is an error)")
     p.add_argument("--ins-angle-unit", choices=ANGLE_UNITS, help="unit of a CSV trajectory's angles (CSV only; default deg)")
     p.add_argument("-o", "--output", required=True, help="INS.csv to write (SBET: lat,lon,height in EPSG:4979; CSV: its --crs's columns)")
+    P.add_progress_flags(p)
     p.set_defaults(func=run)
     return p
 
 
 def run(args) -> int:
-    result = pipeline.interpolate(
-        args.trajectory,
-        args.events,
-        args.output,
-        fmt=args.format,
-        crs=args.crs,
-        ins_angle_unit=args.ins_angle_unit,
-        latency=args.latency,
-        max_gap=args.max_gap,
-    )
+    from dgeo_graph.progress import reporting
+
+    with P.progress_of(args, None) as progress, reporting(progress):  # a big trajectory's read shows
+        result = pipeline.interpolate(
+            args.trajectory,
+            args.events,
+            args.output,
+            fmt=args.format,
+            crs=args.crs,
+            ins_angle_unit=args.ins_angle_unit,
+            latency=args.latency,
+            max_gap=args.max_gap,
+        )
     print(result.message)
     return 0

@@ -175,24 +175,32 @@ def add_progress_flags(p) -> None:
     """-q/--quiet and --log-json: the progress bar (on stderr when it is a terminal) and the
     machine-readable event log of :mod:`dgeo_graph.progress`."""
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar (there is none when stderr is not a terminal)")
-    p.add_argument("--log-json", metavar="FILE", help="write one JSON object per event (start, iteration, project, finish) to FILE")
+    p.add_argument("--log-json", metavar="FILE", help="write one JSON object per event (start, iteration, project, step, finish) to FILE")
 
 
-def progress_of(args, kind: str):
-    """The :class:`dgeo_graph.progress.Progress` of a command's run, started as ``kind``."""
+def progress_of(args, kind: str | None):
+    """The :class:`dgeo_graph.progress.Progress` of a command's run, started as ``kind``
+    (None: not started; only the tasks inside it, such as a big file's read, show)."""
     from dgeo_graph.progress import Progress
 
     progress = Progress(quiet=getattr(args, "quiet", False), log_json=getattr(args, "log_json", None))
-    progress.start(kind)
+    if kind is not None:
+        progress.start(kind)
     return progress
 
 
-def with_progress(args, kind: str, run, settings):
-    """``run(settings, callback=...)`` with its LM steps shown by :func:`progress_of` (the
-    bar and the log closed on every way out)."""
+def with_progress(args, kind: str | None, run, settings, *more):
+    """``run(settings, *more, callback=...)`` with its LM steps shown by :func:`progress_of`
+    and the reads of big files below it too (:func:`dgeo_graph.progress.reporting`); with
+    ``kind`` None, ``run(settings, *more)`` (nothing iterates) with its reads shown. The
+    bar and the log are closed on every way out."""
+    from dgeo_graph.progress import reporting
+
     progress = progress_of(args, kind)
     try:
-        return run(settings, callback=progress.iteration)
+        with reporting(progress):
+            return run(settings, *more, callback=progress.iteration) if kind is not None else run(settings, *more)
     finally:
-        progress.finish()
+        if kind is not None:
+            progress.finish()
         progress.close()

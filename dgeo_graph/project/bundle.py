@@ -154,9 +154,10 @@ def bundle_problem(block: Block):
     )
 
 
-def bundle(settings: Settings) -> BundleRun:
+def bundle(settings: Settings, callback=None) -> BundleRun:
     """Adjust the block of ``settings`` in one integrated bundle; BUNDLE.json written to
-    setting 'output' and, with setting 'eo', the adjusted EO as an EO CSV."""
+    setting 'output' and, with setting 'eo', the adjusted EO as an EO CSV.
+    ``callback(iteration, cost)`` after each accepted LM step (a progress display)."""
     from dgeo_graph.estimate.bundle.integrated import BundleOptions, adjust_bundle
     from dgeo_graph.io import bundle_results
     from dgeo_graph.io.results import write_json_atomic
@@ -170,7 +171,7 @@ def bundle(settings: Settings) -> BundleRun:
     problem = bundle_problem(block)
     if settings.blunder_threshold is not None and not settings.blunder_threshold > 0:
         raise InputError(f"setting 'blunder_threshold': must be > 0, got {settings.blunder_threshold:g}", key="blunder_threshold")
-    adjustment = adjust_bundle(problem, BundleOptions(blunder_threshold=settings.blunder_threshold))
+    adjustment = adjust_bundle(problem, BundleOptions(blunder_threshold=settings.blunder_threshold), callback=callback)
     eo = adjusted_eo(block, adjustment)
     warnings = tuple(block.warnings) + tuple(adjustment.warnings)
     cp_warning = getattr(adjustment.check_points, "warning", None)

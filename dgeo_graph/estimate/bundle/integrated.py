@@ -251,8 +251,9 @@ class _Graph:
         return "the misalignment" if g < 3 else (f"the lever arm {'xyz'[g - 3]}" if g < 6 else selfcal.parameter_name(g))
 
 
-def _solve(graph: _Graph, problem: BundleProblem, options: BundleOptions):
-    """LM (and IRLS rounds for a robust kernel); returns (cameras, points, globals, info)."""
+def _solve(graph: _Graph, problem: BundleProblem, options: BundleOptions, callback=None):
+    """LM (and IRLS rounds for a robust kernel); returns (cameras, points, globals, info).
+    ``callback(iteration, cost)`` after each accepted step, counted across the rounds."""
     sv = graph.sv
     solver_options = SolverOptions(max_iterations=options.max_iterations, function_tolerance=1e-12, parameter_tolerance=1e-12, gradient_tolerance=1e-14)
     cams, pts, glob = sv.cameras, sv.points, sv.globals_full[sv.free]
@@ -273,6 +274,7 @@ def _solve(graph: _Graph, problem: BundleProblem, options: BundleOptions):
             photo_id=str(pid),
         )
     for _ in range(IRLS_MAX if kernel else 1):
+        step = None if callback is None else (lambda i, cost, before=iterations: callback(before + i, cost))
         result = solve_bundle(
             graph.model,
             cams,
@@ -284,6 +286,7 @@ def _solve(graph: _Graph, problem: BundleProblem, options: BundleOptions):
             graph.priors,
             solver_options,
             keep_linearization=not kernel,
+            callback=step,
         )
         cams, pts, glob = result.cameras, result.points, result.globals_
         history += list(result.cost_history)
@@ -302,8 +305,9 @@ def _solve(graph: _Graph, problem: BundleProblem, options: BundleOptions):
     return cams, pts, glob, dict(info, linearization=result.linearization)
 
 
-def adjust_bundle(problem: BundleProblem, options: BundleOptions = BundleOptions()) -> BundleAdjustment:
+def adjust_bundle(problem: BundleProblem, options: BundleOptions = BundleOptions(), callback=None) -> BundleAdjustment:
     """The integrated bundle adjustment of ``problem``; see the module docstring.
+    ``callback(iteration, cost)`` after each accepted LM step (a progress display).
 
     Errors (one line): no control and no GNSS (EstimationError, key ``points``), a photo
     with fewer than 3 observations (DataError, photo_id), an undetermined variable
@@ -319,10 +323,10 @@ def adjust_bundle(problem: BundleProblem, options: BundleOptions = BundleOptions
     # idle OpenBLAS workers steal the core from the element-wise work (see _blas); the heap
     # setting keeps the large temporaries of start values, LM and covariances mapped (see schur)
     with blas_threads(1), heap_reuse():
-        return _adjust(problem, options)
+        return _adjust(problem, options, callback)
 
 
-def _adjust(problem, options):
+def _adjust(problem, options, callback=None):
     sv = start_values(problem)
     graph = _Graph(problem, sv)
     point_names = [problem.point_ids[i] for i in sv.variable_points]
@@ -336,7 +340,7 @@ def _adjust(problem, options):
         check = NormalSystem(graph.model, graph.observed().T, sv.cameras, sv.points, sv.globals_full[sv.free], graph.priors)
         check.check_points(point_names)
         selfcal.check_determinacy(check, graph.model, graph.priors, (sv.cameras, sv.points, sv.globals_full[sv.free]), sv.free, namer)
-    cams, pts, glob, info = _solve(graph, problem, options)
+    cams, pts, glob, info = _solve(graph, problem, options, callback)
     normal = NormalSystem(graph.model, graph.observed().T, cams, pts, glob, graph.priors, info.pop("linearization"))
     normal.check_points(point_names)
     selfcal.check_determinacy(normal, graph.model, graph.priors, (cams, pts, glob), sv.free, namer, sv.warnings, problem.camera)
