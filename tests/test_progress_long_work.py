@@ -32,7 +32,7 @@ def flight(tmp_path_factory):
     with open(folder / "traj.csv", "w") as fh:
         fh.write("time,lat,lon,height,roll,pitch,heading\n")
         for row in zip(t.tolist(), lat.tolist(), lon.tolist(), h.tolist(), roll.tolist(), pitch.tolist(), heading.tolist()):
-            fh.write("%.3f,%.10f,%.10f,%.4f,%.6f,%.6f,%.6f\n" % row)
+            fh.write("{:.3f},{:.10f},{:.10f},{:.4f},{:.6f},{:.6f},{:.6f}\n".format(*row))
     T.write_sbet(folder / "traj.out", dict(time=t, lat=np.radians(lat), lon=np.radians(lon), height=h, roll=np.radians(roll), pitch=np.radians(pitch)))
     with open(folder / "events.csv", "w") as fh:
         fh.write("id,time\n")
@@ -95,7 +95,9 @@ BUNDLE_PROJECT = DATA_DIR / "lab_bundle" / "project.toml"
 
 def test_bundle_shows_its_iterations_and_logs_them(tmp_path, under_pty):
     log = tmp_path / "events.jsonl"
-    rc, out, shown = under_pty(["bundle", str(BUNDLE_PROJECT), "-o", str(tmp_path / "B.json"), "--eo", str(tmp_path / "EO.csv"), "--log-json", str(log)], tmp_path)
+    rc, out, shown = under_pty(
+        ["bundle", str(BUNDLE_PROJECT), "-o", str(tmp_path / "B.json"), "--eo", str(tmp_path / "EO.csv"), "--log-json", str(log)], tmp_path
+    )
     assert rc == 0 and "misalignment [deg]" in out, shown
     assert "bundle" in shown and "iteration" in shown and "cost" in shown
     events = [json.loads(line) for line in log.read_text().splitlines()]

@@ -51,11 +51,13 @@ Re-runs: a project whose key (the content hash of every input file and of the pr
 file, the resolved settings, the command and the package version) equals its folder's
 successful record is ``skipped`` without running; ``force`` re-runs every project; a failed
 project is always re-run. Backends (:mod:`dgeo_graph.batch.backends`): this process
-(``workers=1``), a local process pool (``workers=N``, default the CPU count), or a Dask
-cluster (``scheduler="tcp://host:port"``; ``pip install 'dgeo-graph[dask]'`` on the client
-and the workers, and the projects' input files at the same paths on the workers: the
-client, not the workers, writes OUT_DIR). The result files are identical, byte for byte,
-on each backend.
+(``workers=1``), a local process pool (``workers=N``, default the CPU count; its workers are
+forks of this process where that is safe), or a Dask cluster
+(``scheduler="tcp://host:port"``; ``pip install 'dgeo-graph[dask]'`` on the client and the
+workers, and the projects' input files at the same paths on the workers: the client, not
+the workers, writes OUT_DIR; ``dask worker tcp://host:port --preload
+dgeo_graph.batch.worker`` readies a worker when it starts instead of with its first
+projects). The result files are identical, byte for byte, on each backend.
 """
 
 from dgeo_graph.batch.runner import COMMANDS, BatchRun, ProjectOutcome, run

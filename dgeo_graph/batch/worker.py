@@ -45,6 +45,8 @@ PRELOAD = (
     "dgeo_graph.io.results",
     "dgeo_graph.io.files",
     "dgeo_graph.io.fastcsv",
+    "dgeo_graph.io.provenance",
+    "dgeo_graph.estimate.bundle._blas",  # run_tasks' (the bundle package: scipy.sparse, scipy.linalg)
 )
 
 #: the temporary folder of the task running in this process (removed on SIGTERM)
@@ -213,14 +215,20 @@ def _terminate(signum, frame):
 
 
 def warm() -> None:
-    """Import what a project's run imports (:data:`PRELOAD`) and look up the software
-    versions its result names, so that the first project of a worker does not pay for it
-    (about a second for numpy, scipy, pyproj and gtsam)."""
+    """Ready this process for projects: import what a run imports (:data:`PRELOAD`), look up
+    the software versions its result names, and calibrate the shipped lab project once in
+    memory (the first run's one-time costs: pyarrow's CSV reader, PROJ's database and CRS
+    objects, modules imported on first use), so that a worker's first projects do not pay
+    them: about a second of imports for numpy, scipy, pyproj and gtsam, and 0.1-0.3 s more
+    in a worker's first group without the run. The run writes nothing; its failure (a
+    project's failure is its result, never an exception) changes nothing."""
     for name in PRELOAD:
         importlib.import_module(name)
     from dgeo_graph.io.provenance import software_json
+    from dgeo_graph.project.pipeline import demo_project_path
 
     software_json()  # the installed versions, looked up once (each RESULT.json names them)
+    run_tasks([Task(demo_project_path(), "calibrate")])
 
 
 def dask_setup(worker) -> None:
