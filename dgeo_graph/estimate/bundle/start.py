@@ -2,9 +2,10 @@
 
 * Poses from the INS/GNSS chain with the given misalignment and lever arm: body_from_object
   = (object_from_nav·nav_from_body)ᵀ, t = −R·X_ref (the body origin is the reference point).
-* Tie points by multi-ray triangulation (:func:`dgeo_graph.estimate.intersection.intersect`)
-  from the start EO; tie points seen in one photo are dropped and listed, those whose rays
-  are too close to parallel dropped with a warning.
+* Tie points by multi-ray triangulation (:func:`dgeo_graph.estimate.intersection.intersect`:
+  the weighted ray solution and one reprojection step) from the start EO; tie points seen in
+  one photo are dropped and listed, those whose rays are too close to parallel dropped with a
+  warning.
 * Control points: fixed (covariance 0: no variable) or weighted (variable with a prior,
   started at the known coordinates). Check points: never in the adjustment.
 * Pixels undistorted to the ideal pinhole, with the whitening L = diag(1/σ)·J_d; with an
@@ -71,12 +72,12 @@ def _inverse_cholesky(cov, what, key):
 
 def _pixels(problem, calibrated=False):
     """Ideal pinhole pixels (M, 2) and the whitening L (M, 2, 2); with ``calibrated`` (an
-    intrinsic estimated) the measured pixels and L = diag(1/σ)."""
+    intrinsic estimated) or a pinhole camera (J_d = I) the measured pixels and L = diag(1/σ)."""
     cam = problem.camera
     sigma = np.asarray(problem.pixel_sigma, float)
     if not np.all(sigma > 0) or not np.all(np.isfinite(problem.pixels)):
         raise DataError("image observations need finite pixels and positive sigmas", key="image_sigma")
-    if calibrated:
+    if calibrated or cam.model == "pinhole":
         whitening = np.zeros((len(sigma), 2, 2))
         whitening[:, 0, 0], whitening[:, 1, 1] = 1.0 / sigma[:, 0], 1.0 / sigma[:, 1]
         return np.array(problem.pixels, dtype=float), whitening
@@ -151,6 +152,7 @@ def start_values(problem) -> StartValues:
             problem.camera,
             sigma_px=problem.pixel_sigma[tie_obs],
             point_ids=np.arange(n_points),
+            iterations=1,  # start values: one reprojection step (the LM refines; 3 gave the same LM iterations and cost)
         )
         tie_xyz = {int(i): x for i, x in zip(inter.point_ids, inter.xyz)}
         bad = [int(i) for i in inter.dropped_ids if rays[int(i)] >= 2]
