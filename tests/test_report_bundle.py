@@ -345,3 +345,18 @@ def test_a_users_ids_never_run_in_the_browser(hostile_bundle):
     page = parse(dom)
     assert page.scripts == 0 and XSS in " ".join(page.text)
     assert not re.search(r"<img[^>]*onerror", dom)
+
+
+def test_self_calibrated_camera_on_the_page(bundle_run, tmp_path):
+    folder, _, _ = bundle_run
+    out, md = tmp_path / "B.json", tmp_path / "B.md"
+    argv = ["bundle", str(folder / "project.toml"), "--estimate", "misalignment,lever-arm,focal,principal-point", "-o", str(out), "--report", str(md)]
+    assert cli.main(argv) == 0
+    cam = load(out)["camera"]
+    page = parse(report.build(out, tmp_path / "B.html").text)
+    assert cells(page, "intrinsic") == {k: cam[k] for k in ("focal_px", "cx_px", "cy_px")}
+    assert "Correlation of the calibration (e, l and the intrinsics)" in " ".join(page.text)
+    text = md.read_text()
+    assert "## Camera (self-calibrated)" in text and f"| focal_px | {cam['focal_px']:.6g} |" in text
+    header = text.split("Correlation of the calibration (e, l and the intrinsics):\n\n", 1)[1].splitlines()[0]
+    assert header.split("|")[2:-1] == [f" {o} " for o in cam["correlation"]["order"]]

@@ -109,6 +109,7 @@ class BundleSection:
     image_residuals: ImageResiduals | None = None
     applied_misalignment_deg: tuple | None = None  # GEOREF.json: the calibration applied, with σ
     applied_misalignment_std_deg: tuple | None = None
+    camera_estimated: tuple = ()  # (key, adjusted, σ, start) of BUNDLE.json's self-calibrated intrinsics
 
 
 def _corr(matrix) -> tuple | None:
@@ -166,12 +167,16 @@ def _bundle_section(payload: dict) -> BundleSection:
     rows.append(("blunder observations", str(len(blunders))))
     if payload.get("termination"):
         rows.append(("termination", str(payload["termination"])))
+    camera, estimated = _self_calibration(payload.get("camera"))
+    if estimated and isinstance(camera.get("correlation"), dict):
+        cal = camera["correlation"]  # the correlations of e, l and the estimated intrinsics
     return BundleSection(
         kind="bundle",
         lever_arm_m=_floats(payload.get("lever_arm_m"), 3),
         lever_arm_std_m=_floats(payload.get("lever_arm_std_m"), 3),
         calibration_order=tuple(str(o) for o in cal.get("order") or ()),
         calibration_corr=_corr(cal.get("matrix")),
+        camera_estimated=estimated,
         reprojection_rms_px=_number(payload.get("reprojection_rms_px")),
         image_sigma_px=_number(settings.get("image_sigma_px")),
         observations=tuple(rows),
@@ -180,6 +185,16 @@ def _bundle_section(payload: dict) -> BundleSection:
         camera=settings.get("camera") if isinstance(settings.get("camera"), dict) else None,
         image_residuals=image_residuals_of(obs),
     )
+
+
+def _self_calibration(camera) -> tuple:
+    """(BUNDLE.json's ``camera`` dict, ((key, adjusted, σ, start), ...) of its estimated intrinsics)."""
+    if not isinstance(camera, dict) or not isinstance(camera.get("estimated"), list):
+        return {}, ()
+    std = camera.get("std") if isinstance(camera.get("std"), dict) else {}
+    start = camera.get("start") if isinstance(camera.get("start"), dict) else {}
+    rows = tuple((str(k), _number(camera.get(k)), _number(std.get(k)), _number(start.get(k))) for k in camera["estimated"])
+    return camera, rows
 
 
 def _photo_positions(payload: dict) -> dict:
@@ -340,9 +355,15 @@ def markdown_lines(section: BundleSection) -> list:
     if section.lever_arm_m:
         lines += [] if section.applied_misalignment_deg else ["## Lever arm", ""]
         lines += table(["component", "l [m]", "σ [m]"], _vector_rows(section.lever_arm_m, section.lever_arm_std_m, ("l_x", "l_y", "l_z"), "{:+.4f}", "{:.4f}"))
+    if section.camera_estimated:
+        lines += ["## Camera (self-calibrated)", ""]
+        lines += table(
+            ["intrinsic", "adjusted", "σ", "start"],
+            [[escape(k), num(v, "{:.6g}"), num(sd, "{:.2g}"), num(s0, "{:.6g}")] for k, v, sd, s0 in section.camera_estimated],
+        )
     if section.calibration_corr:
         names = [o.split(" ")[0] for o in section.calibration_order] or [""] * len(section.calibration_corr)
-        lines += ["Correlation of the calibration (e, l):", ""]
+        lines += [f"Correlation of the calibration ({'e, l and the intrinsics' if section.camera_estimated else 'e, l'}):", ""]
         lines += table(["", *names], [[n, *(num(v, "{:+.3f}") for v in row)] for n, row in zip(names, section.calibration_corr)])
     if section.calibration_applied:
         lines += [f"- {escape(k)}: {escape(v)}" for k, v in section.calibration_applied] + [""]
