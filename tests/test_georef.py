@@ -31,7 +31,7 @@ def test_check_point_keys(aerial_run):
     _, report = aerial_run
     cp = report["check_points"]
     assert set(cp) >= {"n", "rmse_m", "rmse_horizontal_m", "mean_m", "max_abs_m", "predicted_rmse_m", "points"}
-    assert set(cp["points"][0]) == {"id", "error_m", "rays"}
+    assert set(cp["points"][0]) == {"id", "error_m", "rays", "position_m"}
     assert cp["n"] == len(cp["points"]) >= 30 and not report["warnings"]
     assert cp["rmse_horizontal_m"] == pytest.approx(np.hypot(*cp["rmse_m"][:2]), rel=1e-12)
     errors = np.array([p["error_m"] for p in cp["points"]])

@@ -319,7 +319,7 @@ def test_check_point_statistics_asprs():
     np.testing.assert_allclose(st.max_abs_m, [1.0, 2.0, 3.0])
     assert "30" in st.warning and st.n == 2
     d = st.as_dict()
-    assert d["points"][1] == {"id": "q", "error_m": [-1.0, 0.0, 1.0], "rays": 5}
+    assert d["points"][1] == {"id": "q", "error_m": [-1.0, 0.0, 1.0], "rays": 5, "position_m": [1.0, 0.0, -1.0]}  # the reference
     assert set(d) == {"n", "rmse_m", "rmse_horizontal_m", "mean_m", "max_abs_m", "points", "warning"}
     many = check_point_statistics(np.zeros((30, 3)), np.zeros((30, 3)), [str(i) for i in range(30)], [2] * 30)
     assert many.warning is None
