@@ -4,7 +4,7 @@ matched to INS records by file name or unique stem, tracks as the observations r
 them; a simulated lab block exported as a model in an arbitrary similarity frame (rotated,
 scaled, shifted) gives the bundle of the same block given as observations (1e-6 noise-free,
 inside its noise band with noise); the written model reads back with the adjusted poses and
-points to 1e-9."""
+points to 1e-9. Images without an INS record and the start values: tests/test_colmap_bundle.py."""
 
 import json
 import os
@@ -28,6 +28,11 @@ SCALE, SHIFT = 3.7, np.array([125.0, -48.0, 9.5])
 ROTATION = Rotation.from_rotvec([0.4, -1.1, 2.3]).as_matrix()
 
 
+def numeric(point_id) -> int:
+    """A COLMAP point id (an integer) of a simulation's point id: '1001' -> 1001, 'P000119' -> 119."""
+    return int(str(point_id).lstrip("P"))
+
+
 def sfm_model(folder, sim, names=None, camera=None, camera_model=None) -> cm.ColmapModel:
     """The simulated block as a COLMAP model (poses and points in the SfM frame X_s with
     X_o = SCALE R X_s + SHIFT; the observations of the project's observations.csv)."""
@@ -36,7 +41,7 @@ def sfm_model(folder, sim, names=None, camera=None, camera_model=None) -> cm.Col
     rc, tc = sim.truth.cam_from_world
     rot = rc @ ROTATION
     trans = (np.einsum("nij,j->ni", rc, SHIFT) + tc) / SCALE
-    pids = sorted(set(map(str, obs.point_ids)), key=int)
+    pids = sorted(set(map(str, obs.point_ids)), key=numeric)
     where = {p: j for j, p in enumerate(sim.truth.point_ids)}
     pts_o = np.array([sim.truth.points_object[where[p]] for p in pids])
     pts_s = (pts_o - SHIFT) @ ROTATION / SCALE
@@ -53,7 +58,7 @@ def sfm_model(folder, sim, names=None, camera=None, camera_model=None) -> cm.Col
         1,
         cam,
         camera_model or {"pinhole": "PINHOLE", "radial": "RADIAL", "opencv": "OPENCV"}[cam.model],
-        np.array([int(p) for p in pids]),
+        np.array([numeric(p) for p in pids]),
         pts_s,
         obs_image,
         obs_point,
@@ -288,31 +293,6 @@ def test_colmap_route_is_inside_the_noise_band(noisy, tmp_path):
     assert np.all(np.abs(np.array(got["misalignment_rad"]) - ref["misalignment_rad"]) < 0.05 * se)
     assert np.all(np.abs(np.array(got["misalignment_rad"]) - sim.truth.misalignment) < 4.5 * se)
     assert 0.7 < got["s0"] < 1.3 and got["converged"]
-
-
-def test_unmatched_images_are_left_out_or_refused(noisy, tmp_path, capsys):
-    folder, sim, _ = noisy
-    names = [f"images/{p}.jpg" for p in sim.ins.ids]
-    names[3] = "images/extra_3.jpg"
-    model_dir = write_sfm(folder, sim, out="renamed", names=names)
-    out_model = tmp_path / "adjusted"
-    report = run_json(["bundle", colmap_project(folder), "--colmap", model_dir, "-o", tmp_path / "B.json", "--colmap-out", out_model])
-    err = capsys.readouterr().err
-    assert "1 of 28 image(s) have no INS record" in err and "'images/extra_3.jpg'; left out of the bundle" in err
-    assert report["n_photos"] == 27 and report["colmap"]["unmatched"] == ["images/extra_3.jpg"]
-    assert "images/extra_3.jpg" not in report["colmap"]["similarity"]["residuals_m"]
-    # the image left out is written georeferenced by the similarity refitted to the adjusted
-    # centres: its centre and attitude at the truth, to the noise of the SfM-free model (~mm)
-    back = cm.read_colmap_model(out_model)
-    k = back.image_names.index("images/extra_3.jpg")
-    assert np.linalg.norm(back.centres[k] - sim.truth.centres[3]) < 0.01
-    turn = back.rotation[k].T @ (np.diag([1.0, -1.0, -1.0]) @ sim.truth.image_from_object[3])
-    assert np.linalg.norm(Rotation.from_matrix(turn).as_rotvec()) < 1e-3
-    out = tmp_path / "R.json"
-    assert cli.main(["bundle", colmap_project(folder), "--colmap", model_dir, "-o", str(out), "--require-all-ins"]) == 1
-    err = capsys.readouterr().err
-    assert err.startswith("dgeo: error: ") and len(err.strip().splitlines()) == 1 and "--require-all-ins" in err
-    assert not out.exists()
 
 
 def test_colmap_with_observations_is_refused(noisy, tmp_path, capsys):

@@ -8,6 +8,7 @@ from dgeo_graph.cli import parser as P
 from dgeo_graph.cli import report as R
 from dgeo_graph.georef.camera import MOUNTINGS_DEG
 from dgeo_graph.project import bundle as B
+from dgeo_graph.project.settings import START_CHOICES
 from dgeo_graph.units import ANGLE_UNITS
 
 
@@ -63,7 +64,13 @@ def add_parser(sub):
         "--require-all-ins",
         action="store_true",
         default=None,
-        help="refuse a model with an image that has no INS record (default: such images are left out, with a warning)",
+        help="refuse a model with an image that has no INS record (default: such images are adjusted with their image observations only, with a warning)",
+    )
+    g.add_argument(
+        "--start",
+        choices=START_CHOICES,
+        help="start values: sfm = the model's poses and points after the similarity (default with --colmap: the SfM relative geometry is "
+        "usually closer), ins = the INS/GNSS chain with the start misalignment and lever arm, tie points triangulated",
     )
     P.add_trajectory_flags(p)
     R.add_report_flag(p)

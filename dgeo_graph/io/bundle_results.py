@@ -10,7 +10,9 @@ of e [rad] and l [m]: what the error budget of ``dgeo georef`` needs), ``s0``,
 ``reprojection_rms_px``, ``observations`` {n, tie_points, dropped_single_ray, blunders:
 [{image_id, point_id, w}], residuals, residuals_listed} (:func:`residuals_json`), the
 per-photo adjusted EO (``photos[*].projection_centre``, ``angles``, ``reference_point``,
-described by ``eo``) and ``check_points`` when there are check points (each point's
+described by ``eo``; ``ins_terms``: whether the photo had GNSS/INS terms; without them its
+``residual_gon`` is null and its reference point the projection centre moved back by the
+adjusted lever arm) and ``check_points`` when there are check points (each point's
 ``error_m`` and reference ``position_m`` in the frame ``position_frame`` names); ``camera``:
 the camera of the adjustment (:func:`camera_json`: the adjusted intrinsics, their sigma and
 start values, and the correlation matrix of the estimated intrinsics with the misalignment
@@ -51,8 +53,9 @@ OBJECT_AXES = "object: x east, y north, z up of the tangent plane at settings.or
 class AdjustedEO:
     """The adjusted EO, ready to write: ``ids``; ``centres`` and ``references`` (N, 3) in
     the CRS's ``position_columns``; ``angles`` (N, 3) [rad] of ``angle_names`` in frame
-    ``frame``; ``residuals`` (N, 3) [rad]; ``angle_unit`` the unit to write; ``system`` and
-    ``crs_name`` for the file's first line."""
+    ``frame``; ``residuals`` (N, 3) [rad] (NaN for a photo without INS); ``angle_unit`` the
+    unit to write; ``system`` and ``crs_name`` for the file's first line; ``has_ins`` (N,)
+    which photos had GNSS/INS terms (None: all)."""
 
     ids: tuple
     centres: np.ndarray
@@ -65,6 +68,7 @@ class AdjustedEO:
     angle_unit: str
     system: str = ""
     crs_name: str = ""
+    has_ins: np.ndarray | None = None
 
 
 def _std_corr(cov):
@@ -84,6 +88,8 @@ def bundle_json(adjustment, eo: AdjustedEO, settings: dict, warnings=None, diagn
     l_std, _ = _std_corr(a.lever_arm_cov)
     joint = np.block([[a.misalignment_cov, a.cross_cov], [np.asarray(a.cross_cov).T, a.lever_arm_cov]])
     r_gon = from_rad(eo.residuals, "gon")
+    has_ins = np.ones(len(eo.ids), bool) if eo.has_ins is None else np.asarray(eo.has_ins, bool)
+    r_ins = r_gon[has_ins]  # a photo without GNSS/INS terms has no residual
     blunders = [dict(b) for b in a.blunders]
     out = {
         "method": "bundle",
@@ -104,7 +110,7 @@ def bundle_json(adjustment, eo: AdjustedEO, settings: dict, warnings=None, diagn
         "chi2": float(a.chi2),
         "global_test": None if a.global_test is None else global_test_json(a.global_test),
         "reprojection_rms_px": float(a.reprojection_rms_px),
-        "residual_std_gon": _lst(np.std(r_gon, axis=0, ddof=1) if len(r_gon) > 1 else np.zeros(3)),
+        "residual_std_gon": _lst(np.std(r_ins, axis=0, ddof=1) if len(r_ins) > 1 else np.zeros(3)),
         "n_photos": len(eo.ids),
         "observations": {"n": int(a.n_observations), "tie_points": int(a.tie_points), "dropped_single_ray": list(a.dropped_single_ray), "blunders": blunders},
         "blunders": sorted({str(b["image_id"]) for b in blunders}),
@@ -119,8 +125,15 @@ def bundle_json(adjustment, eo: AdjustedEO, settings: dict, warnings=None, diagn
             "frame": eo.frame,
         },
         "photos": [
-            {"id": pid, "residual_gon": _lst(r), "projection_centre": _lst(c), "angles": _lst(from_rad(ang, eo.angle_unit)), "reference_point": _lst(ref)}
-            for pid, r, c, ang, ref in zip(eo.ids, r_gon, eo.centres, eo.angles, eo.references)
+            {
+                "id": pid,
+                "residual_gon": _lst(r),
+                "projection_centre": _lst(c),
+                "angles": _lst(from_rad(ang, eo.angle_unit)),
+                "reference_point": _lst(ref),
+                "ins_terms": bool(h),
+            }
+            for pid, r, c, ang, ref, h in zip(eo.ids, r_gon, eo.centres, eo.angles, eo.references, has_ins)
         ],
         "settings": _jsonable(settings),
         "warnings": list(a.warnings if warnings is None else warnings),

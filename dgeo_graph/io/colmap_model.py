@@ -13,8 +13,10 @@
 * :func:`match_images`: images to INS records by image name: the file name (the name's last
   path component), or its stem (file name without extension) when no other image has that
   stem; two images on one record are an error; the unmatched are returned.
+* :func:`photo_ids`: each image's photo id in the bundle: its INS record's id, or the image
+  name for an image without one (it stays in the bundle with its image observations only).
 * :func:`observation_records`: the :class:`~dgeo_graph.io.observations.ObservationRecords`
-  of the matched images (image ids = the INS ids, point ids = the 3D point ids as text), as
+  of every image (image ids = :func:`photo_ids`, point ids = the 3D point ids as text), as
   the observations reader gives them.
 * :func:`write_colmap_model`: a model folder (binary) with the given poses and points in a
   Cartesian world and ``dgeo_world.json`` beside it (the keys of the COLMAP export,
@@ -44,6 +46,7 @@ __all__ = [
     "read_colmap_model",
     "match_images",
     "unmatched_message",
+    "photo_ids",
     "observation_records",
     "check_settings",
     "colmap_camera",
@@ -223,17 +226,30 @@ def unmatched_message(model: ColmapModel, index, ins_source: str) -> str | None:
     )
 
 
-def observation_records(model: ColmapModel, index, ins_ids) -> ObservationRecords:
-    """The observations of the images with an INS record (``index`` from :func:`match_images`):
-    image ids = the INS ids, point ids = the 3D point ids as text."""
+def photo_ids(model: ColmapModel, index, ins_ids) -> tuple:
+    """(K,) each image's photo id: the id of its INS record (``index`` from
+    :func:`match_images`), or its image name where it has none; an InputError if an image
+    name is the id of another photo (never by the matching rules; checked all the same)."""
     index = np.asarray(index)
-    keep = index[model.obs_image] >= 0
-    if not np.any(keep):
+    ids = tuple(str(ins_ids[i]) if i >= 0 else model.image_names[k] for k, i in enumerate(index))
+    if len(set(ids)) != len(ids):
+        seen = set()
+        twice = next(i for i in ids if i in seen or seen.add(i))
+        raise InputError(f"{model.source}: image name {twice!r} is also the INS id of another image; rename the image", file=model.source)
+    return ids
+
+
+def observation_records(model: ColmapModel, index, ins_ids) -> ObservationRecords:
+    """The observations of every image (``index`` from :func:`match_images`): image ids =
+    :func:`photo_ids`, point ids = the 3D point ids as text; a DataError when no image has an
+    INS record (nothing would tie the model to the object frame)."""
+    index = np.asarray(index)
+    if not np.any(index >= 0):
         raise DataError(f"{model.source}: no image of the COLMAP model has an INS record", file=model.source)
-    ids = np.asarray([str(i) for i in ins_ids], dtype=object)
-    image_ids = ids[index[model.obs_image[keep]]]
-    point_ids = np.asarray([str(p) for p in model.point_ids], dtype=object)[model.obs_point[keep]]
-    return ObservationRecords(image_ids, point_ids, model.pixels[keep].copy(), None, None, model.source)
+    ids = np.asarray(photo_ids(model, index, ins_ids), dtype=object)
+    image_ids = ids[model.obs_image]
+    point_ids = np.asarray([str(p) for p in model.point_ids], dtype=object)[model.obs_point]
+    return ObservationRecords(image_ids, point_ids, model.pixels.copy(), None, None, model.source)
 
 
 def check_settings(observations, camera, out) -> None:
@@ -329,46 +345,47 @@ def write_colmap_model(path, model: ColmapModel, rotation, translation, points, 
 @dataclass(frozen=True)
 class ColmapBlock:
     """A COLMAP model's part of a bundle: the ``model``, each image's photo in the bundle
-    (``photo`` (K,), -1: no INS record, left out) and the ``similarity``
-    (:class:`~dgeo_graph.estimate.similarity.Similarity`) from the model's frame to the
-    tangent frame, fitted to the matched images' centres."""
+    (``photo`` (K,); every image is one, in the model's order), which images have an INS
+    record (``has_ins`` (K,): the others are adjusted with their image observations only)
+    and the ``similarity`` (:class:`~dgeo_graph.estimate.similarity.Similarity`) from the
+    model's frame to the tangent frame, fitted to the matched images' centres."""
 
     model: ColmapModel
     photo: np.ndarray
+    has_ins: np.ndarray
     similarity: object
 
     @classmethod
     def fit(cls, model: ColmapModel, index, centres) -> ColmapBlock:
-        """The block of the images with an INS record (``index`` from :func:`match_images`),
-        the similarity fitted from their centres to ``centres`` (K_matched, 3) [tangent frame]."""
+        """The block of a model (``index`` from :func:`match_images`), the similarity fitted
+        from the matched images' centres to ``centres`` (K_matched, 3) [tangent frame]."""
         from dgeo_graph.estimate.similarity import similarity_from_points
 
-        matched = np.flatnonzero(np.asarray(index) >= 0)
-        photo = np.full(len(index), -1, dtype=np.int64)
-        photo[matched] = np.arange(matched.size)
-        return cls(model, photo, similarity_from_points(model.centres[matched], centres, what="image centres with an INS record"))
+        has_ins = np.asarray(index) >= 0
+        photo = np.arange(len(index), dtype=np.int64)
+        return cls(model, photo, has_ins, similarity_from_points(model.centres[has_ins], centres, what="image centres with an INS record"))
 
     @property
     def obs_image(self) -> np.ndarray:
-        """(M_matched,) the photo of each observation in a matched image (the order of :func:`observation_records`)."""
-        photo = self.photo[self.model.obs_image]
-        return photo[photo >= 0]
+        """(M,) the photo of each observation (the order of :func:`observation_records`)."""
+        return self.photo[self.model.obs_image]
 
     @property
     def matched(self) -> np.ndarray:
-        """(K_matched,) images with a photo in the bundle."""
-        return np.flatnonzero(self.photo >= 0)
+        """(K_matched,) images with an INS record."""
+        return np.flatnonzero(self.has_ins)
 
     def as_dict(self) -> dict:
-        """BUNDLE.json 'colmap': the model, the images matched and not, the similarity and
-        its residual per image [m]."""
+        """BUNDLE.json 'colmap': the model, the images matched and not (these adjusted with
+        their image observations only), the similarity and its residual per image [m]."""
         sim, m, matched = self.similarity, self.model, self.matched
         return {
             "model": m.source,
             "camera_model": m.camera_model,
             "images": len(m.image_names),
             "matched": int(matched.size),
-            "unmatched": [m.image_names[k] for k in np.flatnonzero(self.photo < 0)],
+            "unmatched": [m.image_names[k] for k in np.flatnonzero(~self.has_ins)],
+            "unmatched_terms": "image observations only (no GNSS/INS terms); started from the SfM pose taken over by the similarity",
             "similarity": {
                 "scale": float(sim.scale),
                 "rotation": sim.rotation.tolist(),
@@ -382,9 +399,11 @@ class ColmapBlock:
 
     def summary(self) -> str:
         sim, m = self.similarity, self.model
+        rest = len(m.image_names) - self.matched.size
         return (
-            f"COLMAP {m.source}: {self.matched.size} of {len(m.image_names)} images on INS records; similarity scale "
-            f"{sim.scale:.6g}, residuals rms {sim.rms:.3f} m, max {sim.max_residual:.3f} m ({m.image_names[self.matched[sim.worst]]})"
+            f"COLMAP {m.source}: {self.matched.size} of {len(m.image_names)} images on INS records"
+            + (f" ({rest} with image observations only)" if rest else "")
+            + f"; similarity scale {sim.scale:.6g}, residuals rms {sim.rms:.3f} m, max {sim.max_residual:.3f} m ({m.image_names[self.matched[sim.worst]]})"
         )
 
     def object_poses(self, similarity=None) -> tuple:
@@ -394,20 +413,34 @@ class ColmapBlock:
         rot = m.rotation @ sim.rotation.T
         return rot, -np.einsum("nij,nj->ni", rot, sim.apply(m.centres)), sim.apply(m.points)
 
+    def start_values(self, n_photos: int, point_ids) -> tuple:
+        """((R (N, 3, 3), t (N, 3)) cam_from_object per photo, points (P, 3) per id of
+        ``point_ids``, NaN where the model has none): the model taken to the tangent frame by
+        the similarity, as the bundle's start values."""
+        rot, trans, points = self.object_poses()
+        start_rot, start_t = np.full((n_photos, 3, 3), np.nan), np.full((n_photos, 3), np.nan)
+        start_rot[self.photo], start_t[self.photo] = rot, trans
+        where = {str(p): j for j, p in enumerate(self.model.point_ids)}
+        start_points = np.full((len(point_ids), 3), np.nan)
+        for j, pid in enumerate(point_ids):
+            k = where.get(str(pid))
+            if k is not None:
+                start_points[j] = points[k]
+        return (start_rot, start_t), start_points
+
     def write_adjusted(self, path, adjustment, frame, ellipsoid_name: str) -> None:
         """The adjusted model (world = the tangent plane ``frame``, dgeo_world.json) from a
-        :class:`~dgeo_graph.estimate.bundle.integrated.BundleAdjustment`: adjusted poses and
-        points; images without an INS record and points the bundle left out (single rays)
-        taken over by the similarity refitted to the adjusted projection centres (the INS
+        :class:`~dgeo_graph.estimate.bundle.integrated.BundleAdjustment`: every image's
+        adjusted pose, the adjusted points; points the bundle left out (single rays) taken
+        over by the similarity refitted to the adjusted projection centres (the INS
         positions of the first fit are reference points, off the centres by the lever arm); the
         adjustment's camera (self-calibrated, or the model's)."""
         from dgeo_graph.conventions.tools import colmap_cam_from_world
         from dgeo_graph.estimate.similarity import similarity_from_points
 
-        k = self.matched
-        centres = np.asarray(adjustment.projection_centres)[self.photo[k]]
-        rot, trans, points = self.object_poses(similarity_from_points(self.model.centres[k], centres, what="adjusted projection centres"))
-        rot[k], trans[k] = colmap_cam_from_world(np.asarray(adjustment.image_from_object)[self.photo[k]], centres)
+        centres = np.asarray(adjustment.projection_centres)[self.photo]
+        _, _, points = self.object_poses(similarity_from_points(self.model.centres, centres, what="adjusted projection centres"))
+        rot, trans = colmap_cam_from_world(np.asarray(adjustment.image_from_object)[self.photo], centres)
         where = {str(p): j for j, p in enumerate(adjustment.point_ids)}
         for j, pid in enumerate(self.model.point_ids):
             a = where.get(str(pid))

@@ -32,7 +32,9 @@ class Block:
     (the frame EO angles are written in) and its name, ``origin_geodetic``; ``camera``;
     ``observations`` and ``obs_image`` (M,) into the photos; ``points`` (PointRecords with
     ``object`` filled, or None); ``ins_sigma`` (N, 3) [rad]; ``position_sigma`` (N, 3) [m]
-    or None (no GNSS); ``mounting``; ``warnings``.
+    or None (no GNSS); ``mounting``; ``warnings``; ``has_ins`` (N,) bool or None (all): the
+    photos with GNSS/INS terms (a COLMAP model's images without an INS record have NaN INS
+    angles and sigmas, and their lat/lon/height from the model's similarity).
     """
 
     settings: Settings
@@ -50,6 +52,7 @@ class Block:
     position_sigma: np.ndarray | None
     mounting: int
     warnings: tuple = ()
+    has_ins: np.ndarray | None = None
 
 
 # --------------------------------------------------------------------------------------

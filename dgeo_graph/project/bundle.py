@@ -12,6 +12,7 @@ Conventions (pixels, camera frame, image_from_camera, mounting, misalignment, le
 
 from __future__ import annotations
 
+import dataclasses
 import os
 from dataclasses import dataclass, field
 
@@ -28,6 +29,7 @@ from dgeo_graph.project.calibration import (  # noqa: F401 (dgeo convert's helpe
     read_bundle_calibration,
     write_centres_eo_csv,
 )
+from dgeo_graph.project.colmap import read_colmap_block
 from dgeo_graph.project.settings import Settings
 
 __all__ = ["Block", "BundleRun", "GeorefRun", "read_block", "read_colmap_block", "bundle_problem", "bundle", "georef", "read_bundle_calibration"]
@@ -112,8 +114,13 @@ def _check_gauge(block: Block, obs_point, role) -> None:
         )
 
 
-def bundle_problem(block: Block):
-    """The :class:`~dgeo_graph.estimate.bundle.integrated.BundleProblem` of a block."""
+def bundle_problem(block: Block, colmap=None, start: str = "ins"):
+    """The :class:`~dgeo_graph.estimate.bundle.integrated.BundleProblem` of a block; with a
+    :class:`~dgeo_graph.io.colmap_model.ColmapBlock`, its poses and points (taken over by the
+    similarity) as start values: for the photos without an INS record always, for all with
+    ``start`` = ``sfm`` (``ins``: the INS/GNSS chain and triangulated tie points); with
+    ``sfm``, an estimated misalignment without a start value (setting 'misalignment') starts
+    from the SfM attitudes against the INS attitudes."""
     from dgeo_graph.estimate.bundle.integrated import BundleProblem
     from dgeo_graph.units import to_rad
 
@@ -124,13 +131,17 @@ def bundle_problem(block: Block):
     sigma = obs.sigma if obs.sigma is not None else np.full((len(obs), 2), float(s.image_sigma))
     e0 = np.zeros(3) if s.misalignment is None else np.asarray(to_rad(s.misalignment, s.misalignment_unit), float)
     l0 = np.zeros(3) if s.lever_arm is None else np.asarray(s.lever_arm, float)
-    return BundleProblem(
+    reference = frame.object_coordinates(ins.lat, ins.lon, ins.height)
+    if block.has_ins is not None:
+        reference[~block.has_ins] = np.nan  # no GNSS/INS terms: no reference point measured
+    start_poses, start_points = (None, None) if colmap is None else colmap.start_values(len(ins), point_ids)
+    problem = BundleProblem(
         photo_ids=tuple(str(i) for i in ins.ids),
         convention=block.convention,
         mounting_deg=block.mounting,
         camera=block.camera,
         frame=frame,
-        reference_object=frame.object_coordinates(ins.lat, ins.lon, ins.height),
+        reference_object=reference,
         roll=np.asarray(ins.roll, float),
         pitch=np.asarray(ins.pitch, float),
         heading=np.asarray(ins.heading, float),
@@ -151,7 +162,17 @@ def bundle_problem(block: Block):
         robust=s.robust,
         robust_threshold=s.robust_threshold,
         settings=provenance(block),
+        ins_photos=block.has_ins,
+        start_poses=start_poses,
+        start_points=start_points,
+        start="given" if start == "sfm" else "ins",
     )
+    if problem.start == "given" and "misalignment" in s.estimate and s.misalignment is None:
+        # the SfM attitudes against the INS attitudes measure the boresight: its start value
+        from dgeo_graph.estimate.bundle.start import misalignment_from_start_poses
+
+        problem = dataclasses.replace(problem, misalignment=misalignment_from_start_poses(problem))
+    return problem
 
 
 def bundle(settings: Settings, callback=None) -> BundleRun:
@@ -163,12 +184,13 @@ def bundle(settings: Settings, callback=None) -> BundleRun:
     from dgeo_graph.io.results import write_json_atomic
 
     outs = check_outputs(settings, ("eo",))
+    start = start_of(settings)
     block, colmap = read_colmap_block(settings) if settings.colmap is not None else (read_block(settings), None)
     if settings.colmap_out is not None:
         if colmap is None:
             raise InputError("setting 'colmap_out' writes the adjusted model of setting 'colmap', which is not given", key="colmap_out")
         inputs.check_writable_folder(settings.colmap_out)
-    problem = bundle_problem(block)
+    problem = bundle_problem(block, colmap, start)
     if settings.blunder_threshold is not None and not settings.blunder_threshold > 0:
         raise InputError(f"setting 'blunder_threshold': must be > 0, got {settings.blunder_threshold:g}", key="blunder_threshold")
     adjustment = adjust_bundle(problem, BundleOptions(blunder_threshold=settings.blunder_threshold), callback=callback)
@@ -180,8 +202,8 @@ def bundle(settings: Settings, callback=None) -> BundleRun:
     report = bundle_results.bundle_json(adjustment, eo, provenance(block), warnings, bundle_diagnostics(block, problem, adjustment))
     summary = bundle_results.bundle_summary(report)
     if colmap is not None:
-        report["colmap"] = colmap.as_dict()
-        summary += "\n" + colmap.summary()
+        report["colmap"] = dict(colmap.as_dict(), start=start, start_misalignment_deg=[float(v) for v in np.degrees(problem.misalignment)])
+        summary += "\n" + colmap.summary() + f"; start values: {START_WORDS[start]}"
     report.update(provenance_json(settings))
     write_json_atomic(outs["output"], report)
     if "eo" in outs:
@@ -191,72 +213,21 @@ def bundle(settings: Settings, callback=None) -> BundleRun:
     return BundleRun(settings, block, problem, adjustment, report, outs["output"], outs.get("eo"), summary, warnings)
 
 
-def read_colmap_block(settings: Settings) -> tuple:
-    """(Block, :class:`~dgeo_graph.io.colmap_model.ColmapBlock`) of setting 'colmap': the
-    model's images matched to the INS records by name (the unmatched left out with a warning,
-    or an error with setting 'require_all_ins'), its tracks as observations, its camera, and
-    the similarity from the model's frame to the tangent frame (image centres -> INS/GNSS
-    reference points moved by the start lever arm)."""
-    from dgeo_graph.geometry.frames import TangentFrame, make_object_frame
-    from dgeo_graph.geometry.rotations import nav_from_body
-    from dgeo_graph.georef.origin import resolve_origin
-    from dgeo_graph.io import colmap_model as cm
-    from dgeo_graph.io.observations import read_points
-    from dgeo_graph.project.block import _object_points, _sigmas
+#: setting 'start' (choices: settings.START_CHOICES; with setting 'colmap' default sfm, else ins)
+START_WORDS = {"sfm": "the SfM model's poses and points", "ins": "the INS/GNSS chain and triangulated tie points"}
 
-    inputs.require(settings, *inputs.ins_keys(settings), "colmap", "crs", "system")
-    cm.check_settings(settings.observations, settings.camera, settings.colmap_out)
-    conv = inputs.convention(settings)
-    if conv.object_frame is not None:
-        raise InputError(
-            f"setting 'system' = {conv.name}: the bundle needs a photogrammetric system (bluh, patb, ...), not a yaw/pitch/roll convention", key="system"
-        )
-    model = cm.read_colmap_model(settings.colmap)
-    frame_name, origin = inputs.frame_and_origin(settings, conv)
-    all_ins = inputs.read_ins(settings)
-    index = cm.match_images(model, all_ins.ids)
-    warnings = ()
-    unmatched = cm.unmatched_message(model, index, all_ins.source)
-    if unmatched and settings.require_all_ins:
-        raise DataError(unmatched + "; every image needs one (setting 'require_all_ins')", key="require_all_ins")
-    if unmatched:
-        warnings = (unmatched + "; left out of the bundle",)
-    obs = cm.observation_records(model, index, all_ins.ids)
-    matched = np.flatnonzero(index >= 0)
-    ins_sigma, position_sigma = _sigmas(settings, all_ins)
-    ins = all_ins.take(index[matched])
-    ins_sigma = ins_sigma[index[matched]]
-    position_sigma = None if position_sigma is None else position_sigma[index[matched]]
-    origin_geodetic = resolve_origin(ins, origin)
-    tangent = TangentFrame(*origin_geodetic, ins.position_crs.ellipsoid)
-    lever = np.zeros(3) if settings.lever_arm is None else np.asarray(settings.lever_arm, float)
-    centres = (
-        tangent.object_coordinates(ins.lat, ins.lon, ins.height)
-        + tangent.object_from_nav(ins.lat, ins.lon) @ nav_from_body(ins.roll, ins.pitch, ins.heading) @ lever
-    )
-    colmap = cm.ColmapBlock.fit(model, index, centres)
-    points = None
-    if settings.points is not None:
-        points, more = _object_points(read_points(settings.points, ins.position_crs), tangent, set(map(str, obs.point_ids)))
-        warnings += more
-    block = Block(
-        settings,
-        ins,
-        conv,
-        tangent,
-        make_object_frame(frame_name, ins.position_crs, origin_geodetic),
-        frame_name,
-        origin_geodetic,
-        model.camera,
-        obs,
-        colmap.obs_image,
-        points,
-        ins_sigma,
-        position_sigma,
-        int(settings.mounting),
-        warnings,
-    )
-    return block, colmap
+
+def start_of(settings: Settings) -> str:
+    """Setting 'start': ``sfm`` (the COLMAP model's poses and points after the similarity;
+    the default with setting 'colmap': the SfM relative geometry is usually closer than the
+    INS attitudes' with their noise and the unknown boresight) or ``ins`` (the INS/GNSS chain
+    with the start misalignment and lever arm, tie points triangulated; the default and only
+    choice without a model)."""
+    if settings.start is None:
+        return "sfm" if settings.colmap is not None else "ins"
+    if settings.start == "sfm" and settings.colmap is None:
+        raise InputError("setting 'start' = sfm takes the poses and points of setting 'colmap', which is not given", key="start")
+    return settings.start
 
 
 def provenance_json(settings: Settings) -> dict:
@@ -277,15 +248,16 @@ def bundle_diagnostics(block: Block, problem, adjustment) -> dict:
     from dgeo_graph.units import from_rad
 
     s, ins = block.settings, block.ins
+    has_ins = slice(None) if block.has_ins is None else block.has_ins  # the sigmas of the photos with GNSS/INS terms
 
     def summary(values):
         v = np.asarray(values, float)
         return [float(x) for x in v[0]] if np.all(v == v[0]) else {"min": v.min(0), "max": v.max(0)}
 
     sigmas = {
-        "ins_sigma_deg": summary(from_rad(block.ins_sigma, "deg")),
+        "ins_sigma_deg": summary(from_rad(block.ins_sigma[has_ins], "deg")),
         "ins_sigma_source": "INS file columns" if ins.sigma is not None else ("setting 'ins_sigma'" if s.ins_sigma is not None else "default"),
-        "position_sigma_m": None if block.position_sigma is None else summary(block.position_sigma),
+        "position_sigma_m": None if block.position_sigma is None else summary(block.position_sigma[has_ins]),
         "image_sigma_px": summary(problem.pixel_sigma),
         "image_sigma_source": "observation file columns" if block.observations.sigma is not None else "setting 'image_sigma'",
     }
@@ -321,18 +293,22 @@ def adjusted_eo(block: Block, adjustment):
     chain = ins_exterior_orientation(ins, block.frame, conv, adjustment.misalignment, adjustment.lever_arm, block.mounting)
     ins_angles = np.stack(conv.angles(output_image_from_object(block, chain.image_from_object, ins.lat, ins.lon)), axis=-1)
     unit = inputs.photo_angle_unit(block.settings, conv)
+    residuals = wrap(angles - ins_angles)
+    if block.has_ins is not None:
+        residuals[~block.has_ins] = np.nan  # no INS attitude: no residual
     return AdjustedEO(
         tuple(str(i) for i in ins.ids),
         centres,
         refs,
         angles,
-        wrap(angles - ins_angles),
+        residuals,
         pcrs.position_columns,
         tuple(conv.angle_names),
         block.output_frame_name,
         unit,
         conv.name,
         pcrs.name,
+        block.has_ins,
     )
 
 

@@ -48,6 +48,8 @@ UNITS = ANGLE_UNITS
 #: intrinsics (self-calibration: dgeo_graph.estimate.bundle.selfcal); default the first two
 ESTIMATE_CHOICES = ("misalignment", "lever-arm", "focal", "principal-point", "radial", "tangential")
 ESTIMATE_DEFAULT = ("misalignment", "lever-arm")
+#: the bundle's start values (setting 'start'): a COLMAP model's poses and points, or the INS/GNSS chain
+START_CHOICES = ("sfm", "ins")
 
 
 @dataclass(frozen=True)
@@ -102,6 +104,7 @@ class Settings:
     colmap: str | None = None
     colmap_out: str | None = None
     require_all_ins: bool = False
+    start: str | None = None  # None: sfm with setting 'colmap', else ins
     # a project's metadata (batch stability tables): when (ISO 8601 text) and which system
     date: str | None = None
     system_id: str | None = None
@@ -160,6 +163,7 @@ SCHEMA = {
     "colmap": ("path", None),
     "colmap_out": ("path", None),
     "require_all_ins": ("bool", None),
+    "start": ("str", START_CHOICES),
     "date": ("date", None),
     "system_id": ("str", None),
 }
@@ -300,6 +304,7 @@ COMMAND_KEYS = {
         "colmap",
         "colmap_out",
         "require_all_ins",
+        "start",
     ),
     "georef": (*_IMAGES, *_COMMON, *_TRAJECTORY, "calibration", "points_out"),
 }

@@ -87,6 +87,16 @@ class BundleProblem:
     robust: str | None = None
     robust_threshold: float | None = None
     settings: dict = field(default_factory=dict)
+    #: (N,) bool: the photos with GNSS/INS terms (None: all); the others are tied by their
+    #: image observations alone and their INS rows (angles, positions, sigmas) are ignored
+    ins_photos: np.ndarray | None = None
+    #: start poses (R (N, 3, 3), t (N, 3)) cam_from_object, NaN rows where none (needed for
+    #: every photo without GNSS/INS terms), and start tie points (P, 3), NaN where none
+    start_poses: tuple | None = None
+    start_points: np.ndarray | None = None
+    #: "ins": the photos with GNSS/INS terms start from the INS/GNSS chain and the tie points
+    #: are triangulated; "given": from start_poses and start_points where given (:mod:`.start`)
+    start: str = "ins"
 
 
 @dataclass(frozen=True)
@@ -214,9 +224,10 @@ class _Graph:
         if len(sv.fixed_obs):
             f = sv.fixed_obs
             self.fixed = FixedPointObservations(self.model, problem.obs_image[f], sv.fixed_xyz, sv.ideal[f], sv.whitening[f].copy())
-        self.priors = [AttitudePrior(np.arange(len(sv.cameras)), sv.ins_body_from_object, sv.attitude_sqrt_info)]
+        ins = sv.ins_photos  # GNSS/INS terms only for the photos that have them
+        self.priors = [AttitudePrior(ins, sv.ins_body_from_object[ins], sv.attitude_sqrt_info[ins])]
         if sv.position_sqrt_info is not None:
-            self.priors.append(PositionPrior(np.arange(len(sv.cameras)), problem.reference_object, sv.position_sqrt_info))
+            self.priors.append(PositionPrior(ins, np.asarray(problem.reference_object)[ins], sv.position_sqrt_info[ins]))
         if self.fixed is not None:
             self.priors.append(self.fixed)
         self.n_var_points = n_var
@@ -319,6 +330,8 @@ def adjust_bundle(problem: BundleProblem, options: BundleOptions = BundleOptions
         raise DataError(f"unknown robust kernel {problem.robust!r}; expected huber or cauchy", key="robust")
     if problem.robust_threshold is not None and not problem.robust_threshold > 0:
         raise DataError(f"the robust threshold must be positive, not {problem.robust_threshold!r}", key="robust_threshold")
+    if problem.start not in ("ins", "given"):
+        raise DataError(f"unknown start {problem.start!r}; expected ins or given", key="start")
     selfcal.check_camera_model(problem.estimate, problem.camera)
     # idle OpenBLAS workers steal the core from the element-wise work (see _blas); the heap
     # setting keeps the large temporaries of start values, LM and covariances mapped (see schur)
@@ -382,7 +395,7 @@ def _result(problem, options, graph, normals, cams, pts, glob, info):
     chi2 = float(2.0 * info["cost"])
     n_image = len(sv.var_obs) + len(sv.fixed_obs)
     unknowns = 6 * len(cams) + 3 * len(pts) + len(sv.free)
-    prior_obs = 3 * len(cams) * (2 if sv.position_sqrt_info is not None else 1) + 3 * len(sv.weighted_slots)
+    prior_obs = 3 * len(sv.ins_photos) * (2 if sv.position_sqrt_info is not None else 1) + 3 * len(sv.weighted_slots)
     redundancy = 2 * n_image - unknowns + prior_obs
     full = graph.model.full_globals(glob)
     body_from_object = so3.matrix_from_vector(cams[:, :3])

@@ -2,16 +2,25 @@
 
 * Poses from the INS/GNSS chain with the given misalignment and lever arm: body_from_object
   = (object_from_nav·nav_from_body)ᵀ, t = −R·X_ref (the body origin is the reference point).
+* Given poses (the problem's ``start_poses``, cam_from_object, e.g. an SfM model brought into
+  the object frame): the photos without GNSS/INS terms (``ins_photos`` False) always start
+  from them; with ``start = "given"`` every photo that has one (:func:`given_start`):
+  body_from_object = cam_from_bodyᵀ·cam_from_object with cam_from_body of the start
+  misalignment, X_ref = C − body_from_objectᵀ·l.
 * Tie points by multi-ray triangulation (:func:`dgeo_graph.estimate.intersection.intersect`:
   the weighted ray solution and one reprojection step) from the start EO; tie points seen in
   one photo are dropped and listed, those whose rays are too close to parallel dropped with a
-  warning.
+  warning. With ``start = "given"`` a kept tie point starts at its given coordinates
+  (``start_points``) where it has them.
 * Control points: fixed (covariance 0: no variable) or weighted (variable with a prior,
   started at the known coordinates). Check points: never in the adjustment.
 * Pixels undistorted to the ideal pinhole, with the whitening L = diag(1/σ)·J_d; with an
   estimated intrinsic (self-calibration, :mod:`.selfcal`) the measured pixels, L = diag(1/σ),
   and the global block [b, l] grows by the camera's intrinsics (the estimated ones free).
-* Errors: no control and no GNSS (no gauge); a photo with fewer than 3 observations.
+* INS attitude and GNSS position priors only for the photos with GNSS/INS terms
+  (``ins_photos``); the rows of the others are NaN.
+* Errors: no control and no GNSS (no gauge); a photo with fewer than 3 observations; a photo
+  without GNSS/INS terms and without a start pose.
 """
 
 from __future__ import annotations
@@ -61,6 +70,8 @@ class StartValues:
     dropped_single_ray: tuple
     n_tie: int
     warnings: list
+    #: (N_ins,) the photos with GNSS/INS terms (attitude and position priors), ascending
+    ins_photos: np.ndarray | None = None
 
 
 def _inverse_cholesky(cov, what, key):
@@ -129,6 +140,9 @@ def start_values(problem) -> StartValues:
     e0 = np.asarray(problem.misalignment, float)
     l0 = np.asarray(problem.lever_arm, float)
     cameras, r_bw, cam_rot, cam_t = _poses(problem, m, e0, l0)
+    ins = ins_photos(problem)
+    rows, given = given_start(problem, m @ misalignment_matrix(e0, "exact"), l0, ins)
+    cameras[rows], cam_rot[rows], cam_t[rows] = given
     intrinsic_free = selfcal.intrinsic_columns(problem.estimate)
     ideal, whitening = _pixels(problem, bool(intrinsic_free))
     n_points = len(problem.point_ids)
@@ -155,6 +169,8 @@ def start_values(problem) -> StartValues:
             iterations=1,  # start values: one reprojection step (the LM refines; 3 gave the same LM iterations and cost)
         )
         tie_xyz = {int(i): x for i, x in zip(inter.point_ids, inter.xyz)}
+        if problem.start == "given" and problem.start_points is not None:
+            tie_xyz.update({i: problem.start_points[i] for i in tie_xyz if np.all(np.isfinite(problem.start_points[i]))})
         bad = [int(i) for i in inter.dropped_ids if rays[int(i)] >= 2]
         if bad:
             warnings.append(
@@ -176,9 +192,7 @@ def start_values(problem) -> StartValues:
     first_camera = {}
     for k in weighted_obs[::-1]:
         first_camera[int(problem.obs_point[k])] = int(problem.obs_image[k])
-    jac = nav_from_body_tangent_from_angles(problem.roll, problem.pitch, problem.heading)
-    att_cov = tangent_covariance(jac, problem.ins_angle_cov)
-    pos = None if problem.position_cov is None else _inverse_cholesky(np.asarray(problem.position_cov, float), "GNSS position", "position_sigma")
+    att_info, pos = _prior_information(problem, ins)
     free = sorted(({0, 1, 2} if "misalignment" in problem.estimate else set()) | ({3, 4, 5} if "lever-arm" in problem.estimate else set()))
     free += [6 + i for i in intrinsic_free]
     fx = float(problem.camera.focal)
@@ -187,7 +201,7 @@ def start_values(problem) -> StartValues:
     return StartValues(
         cameras=cameras,
         ins_body_from_object=r_bw,
-        attitude_sqrt_info=_inverse_cholesky(att_cov, "INS attitude", "ins_sigma"),
+        attitude_sqrt_info=att_info,
         position_sqrt_info=pos,
         intrinsics=np.array([fx, fx, problem.camera.cx, problem.camera.cy], float),
         m=m,
@@ -210,4 +224,68 @@ def start_values(problem) -> StartValues:
         dropped_single_ray=dropped_single,
         n_tie=len(tie_xyz),
         warnings=warnings,
+        ins_photos=ins,
     )
+
+
+def ins_photos(problem) -> np.ndarray:
+    """(N_ins,) indices of the photos with GNSS/INS terms (the problem's ``ins_photos`` mask; None: all)."""
+    n = len(problem.photo_ids)
+    return np.arange(n) if problem.ins_photos is None else np.flatnonzero(np.asarray(problem.ins_photos, bool))
+
+
+def _prior_information(problem, ins):
+    """(attitude L (N, 3, 3), position L (N, 3, 3) or None), NaN in the rows of photos without GNSS/INS terms."""
+    n = len(problem.photo_ids)
+    jac = nav_from_body_tangent_from_angles(problem.roll[ins], problem.pitch[ins], problem.heading[ins])
+    att = np.full((n, 3, 3), np.nan)
+    att[ins] = _inverse_cholesky(tangent_covariance(jac, np.asarray(problem.ins_angle_cov, float)[ins]), "INS attitude", "ins_sigma")
+    if problem.position_cov is None:
+        return att, None
+    pos = np.full((n, 3, 3), np.nan)
+    pos[ins] = _inverse_cholesky(np.asarray(problem.position_cov, float)[ins], "GNSS position", "position_sigma")
+    return att, pos
+
+
+def given_start(problem, cam_from_body, lever, ins) -> tuple:
+    """(rows, (cameras (R, 6), cam_rot (R, 3, 3), cam_t (R, 3))): the photos that start from
+    the problem's ``start_poses`` (module docstring) and their start values; a DataError
+    naming a photo without GNSS/INS terms that has no start pose."""
+    n = len(problem.photo_ids)
+    without = np.ones(n, bool)
+    without[ins] = False
+    if problem.start_poses is None:
+        rot, trans, finite = np.zeros((n, 3, 3)), np.zeros((n, 3)), np.zeros(n, bool)
+    else:
+        rot, trans = (np.asarray(a, float) for a in problem.start_poses)
+        finite = np.all(np.isfinite(rot.reshape(n, 9)), axis=1) & np.all(np.isfinite(trans), axis=1)
+    missing = np.flatnonzero(without & ~finite)
+    if missing.size:
+        pid = problem.photo_ids[missing[0]]
+        raise DataError(f"photo {pid} has no GNSS/INS terms and no start pose ({missing.size} photo(s) in all)", photo_id=str(pid))
+    rows = np.flatnonzero(without | (finite & (problem.start == "given")))
+    r_bw = np.asarray(cam_from_body, float).T @ rot[rows]
+    centres = -np.einsum("nji,nj->ni", rot[rows], trans[rows])
+    reference = centres - np.einsum("nji,j->ni", r_bw, np.asarray(lever, float))
+    cameras = np.hstack([so3.vector_from_matrix(r_bw), -np.einsum("nij,nj->ni", r_bw, reference)]).reshape(-1, 6)
+    return rows, (cameras, rot[rows], trans[rows])
+
+
+def misalignment_from_start_poses(problem) -> np.ndarray:
+    """The misalignment e (3,) [rad] (exact, eq. 4 sign) of the chordal mean of cam_from_body
+    = cam_from_object·(INS body_from_object)ᵀ over the photos with GNSS/INS terms and a given
+    start pose: the boresight that the given attitudes and the INS attitudes imply, a start
+    value for ``start = "given"`` (then the body poses agree with the INS on average);
+    e = −Log(Mᵀ·R̄), M = diag(1, −1, −1)·image_from_body."""
+    m = IMAGE_FROM_CAMERA @ image_from_body(problem.convention.image_from_body, problem.mounting_deg)
+    ins = ins_photos(problem)
+    rot = np.asarray(problem.start_poses[0], float)[ins]
+    ok = np.all(np.isfinite(rot.reshape(len(ins), 9)), axis=1)
+    if not np.any(ok):
+        raise DataError("no photo with GNSS/INS terms has a start pose: no misalignment start from the given poses", key="start")
+    r_bw = np.swapaxes(
+        np.asarray(problem.object_from_nav, float)[ins[ok]] @ nav_from_body(problem.roll[ins[ok]], problem.pitch[ins[ok]], problem.heading[ins[ok]]), 1, 2
+    )
+    u, _, vt = np.linalg.svd(np.sum(rot[ok] @ np.swapaxes(r_bw, 1, 2), axis=0))
+    mean = u @ np.diag([1.0, 1.0, np.linalg.det(u @ vt)]) @ vt
+    return -so3.vector_from_matrix(m.T @ mean)

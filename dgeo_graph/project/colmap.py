@@ -1,0 +1,119 @@
+"""A COLMAP sparse model as the block of ``dgeo bundle`` (setting 'colmap'): the model's
+images are the photos, matched to the INS records by name (:mod:`dgeo_graph.io.colmap_model`),
+its tracks the observations, its camera the camera; the similarity from the model's frame
+to the tangent frame is fitted from the matched images' centres to their INS/GNSS
+reference points moved by the start lever arm.
+
+An image without an INS record stays in the bundle (unless setting 'require_all_ins'): its
+photo id is the image name, its INS angles and sigmas are NaN and it has no GNSS/INS terms
+(``Block.has_ins`` False); its lat/lon/height are those of its SfM centre taken over by the
+similarity (what the output frame's convergence is evaluated at). Its start pose is the SfM
+pose taken over by the similarity (:meth:`~dgeo_graph.io.colmap_model.ColmapBlock.start_values`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from dgeo_graph.errors import DataError, InputError
+from dgeo_graph.project import inputs
+from dgeo_graph.project.block import Block
+from dgeo_graph.project.settings import Settings
+
+__all__ = ["read_colmap_block"]
+
+
+def read_colmap_block(settings: Settings) -> tuple:
+    """(Block, :class:`~dgeo_graph.io.colmap_model.ColmapBlock`) of setting 'colmap' (module
+    docstring); the images without an INS record named in one warning, or one error with
+    setting 'require_all_ins'."""
+    from dgeo_graph.geometry.frames import TangentFrame, make_object_frame
+    from dgeo_graph.geometry.rotations import nav_from_body
+    from dgeo_graph.georef.origin import resolve_origin
+    from dgeo_graph.io import colmap_model as cm
+    from dgeo_graph.io.observations import read_points
+    from dgeo_graph.project.block import _object_points, _sigmas
+
+    inputs.require(settings, *inputs.ins_keys(settings), "colmap", "crs", "system")
+    cm.check_settings(settings.observations, settings.camera, settings.colmap_out)
+    conv = inputs.convention(settings)
+    if conv.object_frame is not None:
+        raise InputError(
+            f"setting 'system' = {conv.name}: the bundle needs a photogrammetric system (bluh, patb, ...), not a yaw/pitch/roll convention", key="system"
+        )
+    model = cm.read_colmap_model(settings.colmap)
+    frame_name, origin = inputs.frame_and_origin(settings, conv)
+    all_ins = inputs.read_ins(settings)
+    index = cm.match_images(model, all_ins.ids)
+    warnings = ()
+    unmatched = cm.unmatched_message(model, index, all_ins.source)
+    if unmatched and settings.require_all_ins:
+        raise DataError(unmatched + "; every image needs one (setting 'require_all_ins')", key="require_all_ins")
+    if unmatched:
+        warnings = (unmatched + "; adjusted with their image observations only (no GNSS/INS terms)",)
+    obs = cm.observation_records(model, index, all_ins.ids)
+    matched = np.flatnonzero(index >= 0)
+    ins_sigma, position_sigma = _sigmas(settings, all_ins)
+    matched_ins = all_ins.take(index[matched])
+    origin_geodetic = resolve_origin(matched_ins, origin)
+    tangent = TangentFrame(*origin_geodetic, matched_ins.position_crs.ellipsoid)
+    lever = np.zeros(3) if settings.lever_arm is None else np.asarray(settings.lever_arm, float)
+    centres = (
+        tangent.object_coordinates(matched_ins.lat, matched_ins.lon, matched_ins.height)
+        + tangent.object_from_nav(matched_ins.lat, matched_ins.lon) @ nav_from_body(matched_ins.roll, matched_ins.pitch, matched_ins.heading) @ lever
+    )
+    colmap = cm.ColmapBlock.fit(model, index, centres)
+    ins = _photos(all_ins, index, cm.photo_ids(model, index, all_ins.ids), tangent, colmap.similarity.apply(model.centres))
+    has_ins = index >= 0
+    ins_sigma = np.where(has_ins[:, None], ins_sigma[np.maximum(index, 0)], np.nan)
+    position_sigma = None if position_sigma is None else np.where(has_ins[:, None], position_sigma[np.maximum(index, 0)], np.nan)
+    points = None
+    if settings.points is not None:
+        points, more = _object_points(read_points(settings.points, ins.position_crs), tangent, set(map(str, obs.point_ids)))
+        warnings += more
+    block = Block(
+        settings,
+        ins,
+        conv,
+        tangent,
+        make_object_frame(frame_name, ins.position_crs, origin_geodetic),
+        frame_name,
+        origin_geodetic,
+        model.camera,
+        obs,
+        colmap.obs_image,
+        points,
+        ins_sigma,
+        position_sigma,
+        int(settings.mounting),
+        warnings,
+        has_ins,
+    )
+    return block, colmap
+
+
+def _photos(all_ins, index, ids, tangent, sfm_centres):
+    """InsRecords of every image (``index`` into ``all_ins``, -1: none): an image without an
+    INS record has NaN angles, sigmas and time and the position of its SfM centre taken over
+    by the similarity (``sfm_centres`` (K, 3) [tangent frame])."""
+    from dgeo_graph.geometry.geodesy import ecef_from_geodetic, geodetic_from_ecef
+
+    ins = all_ins.take(np.maximum(index, 0))
+    without = np.flatnonzero(np.asarray(index) < 0)
+    if not without.size:
+        return dataclasses.replace(ins, ids=tuple(ids))
+    x0 = np.array(ecef_from_geodetic(tangent.lat0, tangent.lon0, tangent.h0, tangent.ellipsoid), dtype=float)
+    ecef = sfm_centres[without] @ tangent.object_from_ecef + x0
+    lat, lon, h = (np.asarray(v, float) for v in geodetic_from_ecef(ecef[:, 0], ecef[:, 1], ecef[:, 2], tangent.ellipsoid))
+    pcrs = ins.position_crs
+    fields = {}
+    for name, value in (("lat", lat), ("lon", lon), ("height", h), ("positions", np.stack(pcrs.positions_from_geodetic(lat, lon, h), axis=-1))):
+        fields[name] = np.array(getattr(ins, name), dtype=float)
+        fields[name][without] = value
+    for name in ("roll", "pitch", "heading", "sigma", "time", "cov"):
+        if getattr(ins, name) is not None:
+            fields[name] = np.array(getattr(ins, name), dtype=float)
+            fields[name][without] = np.nan
+    return dataclasses.replace(ins, ids=tuple(ids), **fields)
