@@ -26,6 +26,7 @@ from test_colmap_model import ROTATION, SCALE, SHIFT, colmap_project, run_json, 
 from dgeo_graph import cli
 from dgeo_graph.datasets.aerial import write_aerial_project
 from dgeo_graph.datasets.lab_images import write_lab_images_project
+from dgeo_graph.errors import DataError
 from dgeo_graph.estimate.bundle.start import misalignment_from_start_poses, start_values
 from dgeo_graph.georef.camera import project, world_to_camera
 from dgeo_graph.io import colmap_model as cm
@@ -130,6 +131,22 @@ def test_an_image_without_ins_is_adjusted_with_its_observations_only(lab, tmp_pa
     rows = [line.split(",") for line in eo.read_text().splitlines()[2:]]
     assert [r[0] for r in rows].count(EXTRA) == 1
 
+    # the INS start (that photo still from its SfM pose) reaches the same adjustment
+    ins = run_json(["bundle", colmap_project(folder), "--colmap", model_dir, "-o", tmp_path / "INS.json", "--start", "ins", "--eo", tmp_path / "EO_ins.csv"])
+    assert np.all(np.abs(np.array(ins["misalignment_rad"]) - got["misalignment_rad"]) < 1e-4 * se)
+    np.testing.assert_allclose({p["id"]: p for p in ins["photos"]}[EXTRA]["projection_centre"], photos[EXTRA]["projection_centre"], atol=1e-6)
+
+
+def test_a_photo_without_ins_needs_a_start_pose(lab):
+    folder, _, model_dir = lab
+    st = pipeline.settings_for(colmap_project(folder), "bundle", output=os.path.join(folder, "unused.json"), colmap=model_dir)
+    block, colmap = read_colmap_block(st)
+    problem = B.bundle_problem(block, colmap, "ins")
+    assert problem.ins_photos.tolist().count(False) == 1 and not problem.ins_photos[3]
+    with pytest.raises(DataError, match=f"photo {EXTRA} has no GNSS/INS terms and no start pose") as info:
+        start_values(dataclasses.replace(problem, start_poses=None))
+    assert info.value.photo_id == EXTRA
+
 
 def _tangent(report, photo_id):
     """The tangent-frame projection centre of a photo of a BUNDLE.json (from its CRS position)."""
@@ -220,9 +237,29 @@ def aerial(tmp_path_factory):
     return folder, sim, write_sfm(folder, sim)
 
 
-def test_sfm_and_ins_starts_reach_the_same_adjustment(aerial, tmp_path):
-    folder, sim, model_dir = aerial
-    project = colmap_project(folder)
+@pytest.fixture(scope="module")
+def lab_all(lab):
+    """The noisy lab block's model with every image on its INS record."""
+    folder, sim, _ = lab
+    return folder, sim, write_sfm(folder, sim, out="all")
+
+
+def without_start_lever_arm(folder) -> str:
+    """colmap_project without the simulated project's ``lever_arm = [0.0, 0.0, 0.0]`` (a
+    given start value wins over the model's)."""
+    path = colmap_project(folder)
+    with open(path) as fh:
+        text = fh.read()
+    assert "lever_arm = [0.0, 0.0, 0.0]\n" in text
+    with open(path, "w") as fh:
+        fh.write(text.replace("lever_arm = [0.0, 0.0, 0.0]\n", ""))
+    return path
+
+
+@pytest.mark.parametrize("block", ["aerial", "lab_all"])
+def test_sfm_and_ins_starts_reach_the_same_adjustment(block, request, tmp_path):
+    folder, sim, model_dir = request.getfixturevalue(block)
+    project = without_start_lever_arm(folder)
     runs = {s: run_json(["bundle", project, "--colmap", model_dir, "-o", tmp_path / f"{s}.json", *(["--start", s] if s else [])]) for s in ("ins", "sfm", "")}
     ins, sfm = runs["ins"], runs["sfm"]
     assert runs[""]["colmap"]["start"] == "sfm" and ins["colmap"]["start"] == "ins"  # the default with a model
@@ -235,7 +272,7 @@ def test_sfm_and_ins_starts_reach_the_same_adjustment(aerial, tmp_path):
     centres = lambda r: np.array([p["projection_centre"] for p in r["photos"]])  # noqa: E731
     np.testing.assert_allclose(centres(sfm), centres(ins), atol=1e-5)
     # the good model starts closer and needs no more iterations
-    assert sfm["optimizer"]["initial_error"] < 0.1 * ins["optimizer"]["initial_error"]
+    assert sfm["optimizer"]["initial_error"] < 0.01 * ins["optimizer"]["initial_error"]
     assert sfm["iterations"] <= ins["iterations"]
     # and it is the truth's adjustment: within the noise band
     se = np.radians(sfm["misalignment_std_deg"])
@@ -302,6 +339,27 @@ def so3_vectors(r):
     return so3.vector_from_matrix(np.asarray(r, float))
 
 
+def test_the_lever_arm_start_of_a_model_tied_to_control(noise_free_lab):
+    folder, sim, model_dir = noise_free_lab
+    project = without_start_lever_arm(folder)
+
+    def problem(**settings):
+        st = pipeline.settings_for(project, "bundle", output=os.path.join(folder, "unused.json"), colmap=model_dir, **settings)
+        block, colmap = read_colmap_block(st)
+        return colmap, B.bundle_problem(block, colmap, B.start_of(st))
+
+    # the model placed by its 40 control points: centres minus INS reference points in the body frame
+    colmap, sfm = problem()
+    np.testing.assert_allclose(sfm.lever_arm, sim.truth.lever_arm_body, atol=1e-4)  # 0.1 mm positions; |l| = 0.12 m
+    np.testing.assert_allclose(colmap.lever_arm_start, sfm.lever_arm)
+    assert colmap.similarity.rms < 1e-4  # fitted to the reference points moved by that lever arm
+    np.testing.assert_allclose(sfm.misalignment, sim.truth.misalignment, atol=1e-5)
+    # a given lever arm, the INS start and a fixed lever arm keep theirs
+    assert problem(lever_arm=(0.01, 0.02, 0.03))[1].lever_arm.tolist() == [0.01, 0.02, 0.03]
+    assert problem(start="ins")[1].lever_arm.tolist() == [0.0, 0.0, 0.0]
+    assert problem(estimate=("misalignment",))[1].lever_arm.tolist() == [0.0, 0.0, 0.0]
+
+
 def test_a_given_misalignment_is_the_sfm_start_too(noise_free_lab):
     folder, _, model_dir = noise_free_lab
     _, _, problem = _problem(folder, model_dir, "sfm", misalignment=(0.1, -0.2, 0.3))
@@ -315,8 +373,9 @@ def test_start_sfm_without_a_model_is_one_line(lab, tmp_path, capsys):
     out = tmp_path / "B.json"
     assert cli.main(["bundle", os.path.join(folder, "project.toml"), "--start", "sfm", "-o", str(out)]) == 1
     _one_line_error(capsys, out, "--start", "--colmap")
-    with pytest.raises(Exception, match="misalignment start"):
-        misalignment_from_start_poses(dataclasses.replace(_problem(*lab[::2], "sfm")[2], start_poses=(np.full((28, 3, 3), np.nan), np.full((28, 3), np.nan))))
+    none = (np.full((28, 3, 3), np.nan), np.full((28, 3), np.nan))  # no given pose at all: no misalignment start from them
+    with pytest.raises(DataError, match="no misalignment start from the given poses"):
+        misalignment_from_start_poses(dataclasses.replace(_problem(lab[0], lab[2], "sfm")[2], start_poses=none))
 
 
 def test_bundle_json_records_the_start(aerial, tmp_path):

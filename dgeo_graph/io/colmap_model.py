@@ -354,16 +354,19 @@ class ColmapBlock:
     photo: np.ndarray
     has_ins: np.ndarray
     similarity: object
+    #: (3,) [m] the lever arm the model implies (tied to control points), the start value of the SfM start, or None
+    lever_arm_start: np.ndarray | None = None
 
     @classmethod
-    def fit(cls, model: ColmapModel, index, centres) -> ColmapBlock:
+    def fit(cls, model: ColmapModel, index, centres, lever_arm_start=None) -> ColmapBlock:
         """The block of a model (``index`` from :func:`match_images`), the similarity fitted
         from the matched images' centres to ``centres`` (K_matched, 3) [tangent frame]."""
         from dgeo_graph.estimate.similarity import similarity_from_points
 
         has_ins = np.asarray(index) >= 0
         photo = np.arange(len(index), dtype=np.int64)
-        return cls(model, photo, has_ins, similarity_from_points(model.centres[has_ins], centres, what="image centres with an INS record"))
+        sim = similarity_from_points(model.centres[has_ins], centres, what="image centres with an INS record")
+        return cls(model, photo, has_ins, sim, None if lever_arm_start is None else np.asarray(lever_arm_start, float))
 
     @property
     def obs_image(self) -> np.ndarray:

@@ -29,7 +29,7 @@ from dgeo_graph.project.calibration import (  # noqa: F401 (dgeo convert's helpe
     read_bundle_calibration,
     write_centres_eo_csv,
 )
-from dgeo_graph.project.colmap import read_colmap_block
+from dgeo_graph.project.colmap import START_WORDS, read_colmap_block, start_of
 from dgeo_graph.project.settings import Settings
 
 __all__ = ["Block", "BundleRun", "GeorefRun", "read_block", "read_colmap_block", "bundle_problem", "bundle", "georef", "read_bundle_calibration"]
@@ -120,7 +120,8 @@ def bundle_problem(block: Block, colmap=None, start: str = "ins"):
     similarity) as start values: for the photos without an INS record always, for all with
     ``start`` = ``sfm`` (``ins``: the INS/GNSS chain and triangulated tie points); with
     ``sfm``, an estimated misalignment without a start value (setting 'misalignment') starts
-    from the SfM attitudes against the INS attitudes."""
+    from the SfM attitudes against the INS attitudes, an estimated lever arm without one
+    from the model tied to its control points (``colmap.lever_arm_start``) where it can."""
     from dgeo_graph.estimate.bundle.integrated import BundleProblem
     from dgeo_graph.units import to_rad
 
@@ -131,6 +132,8 @@ def bundle_problem(block: Block, colmap=None, start: str = "ins"):
     sigma = obs.sigma if obs.sigma is not None else np.full((len(obs), 2), float(s.image_sigma))
     e0 = np.zeros(3) if s.misalignment is None else np.asarray(to_rad(s.misalignment, s.misalignment_unit), float)
     l0 = np.zeros(3) if s.lever_arm is None else np.asarray(s.lever_arm, float)
+    if start == "sfm" and colmap is not None and colmap.lever_arm_start is not None:
+        l0 = colmap.lever_arm_start  # the model tied to its control points
     reference = frame.object_coordinates(ins.lat, ins.lon, ins.height)
     if block.has_ins is not None:
         reference[~block.has_ins] = np.nan  # no GNSS/INS terms: no reference point measured
@@ -202,7 +205,12 @@ def bundle(settings: Settings, callback=None) -> BundleRun:
     report = bundle_results.bundle_json(adjustment, eo, provenance(block), warnings, bundle_diagnostics(block, problem, adjustment))
     summary = bundle_results.bundle_summary(report)
     if colmap is not None:
-        report["colmap"] = dict(colmap.as_dict(), start=start, start_misalignment_deg=[float(v) for v in np.degrees(problem.misalignment)])
+        report["colmap"] = dict(
+            colmap.as_dict(),
+            start=start,
+            start_misalignment_deg=[float(v) for v in np.degrees(problem.misalignment)],
+            start_lever_arm_m=list(problem.lever_arm),
+        )
         summary += "\n" + colmap.summary() + f"; start values: {START_WORDS[start]}"
     report.update(provenance_json(settings))
     write_json_atomic(outs["output"], report)
@@ -211,23 +219,6 @@ def bundle(settings: Settings, callback=None) -> BundleRun:
     if colmap is not None and settings.colmap_out is not None:
         colmap.write_adjusted(settings.colmap_out, adjustment, block.frame, block.ins.position_crs.ellipsoid.name)
     return BundleRun(settings, block, problem, adjustment, report, outs["output"], outs.get("eo"), summary, warnings)
-
-
-#: setting 'start' (choices: settings.START_CHOICES; with setting 'colmap' default sfm, else ins)
-START_WORDS = {"sfm": "the SfM model's poses and points", "ins": "the INS/GNSS chain and triangulated tie points"}
-
-
-def start_of(settings: Settings) -> str:
-    """Setting 'start': ``sfm`` (the COLMAP model's poses and points after the similarity;
-    the default with setting 'colmap': the SfM relative geometry is usually closer than the
-    INS attitudes' with their noise and the unknown boresight) or ``ins`` (the INS/GNSS chain
-    with the start misalignment and lever arm, tie points triangulated; the default and only
-    choice without a model)."""
-    if settings.start is None:
-        return "sfm" if settings.colmap is not None else "ins"
-    if settings.start == "sfm" and settings.colmap is None:
-        raise InputError("setting 'start' = sfm takes the poses and points of setting 'colmap', which is not given", key="start")
-    return settings.start
 
 
 def provenance_json(settings: Settings) -> dict:

@@ -2,7 +2,10 @@
 images are the photos, matched to the INS records by name (:mod:`dgeo_graph.io.colmap_model`),
 its tracks the observations, its camera the camera; the similarity from the model's frame
 to the tangent frame is fitted from the matched images' centres to their INS/GNSS
-reference points moved by the start lever arm.
+reference points moved by the start lever arm: setting 'lever_arm', or with the SfM start
+(setting 'start', :func:`start_of`) and the lever arm estimated but not given, the lever
+arm that the model tied to its control points implies (:func:`lever_arm_from_control`;
+else 0).
 
 An image without an INS record stays in the bundle (unless setting 'require_all_ins'): its
 photo id is the image name, its INS angles and sigmas are NaN and it has no GNSS/INS terms
@@ -22,7 +25,7 @@ from dgeo_graph.project import inputs
 from dgeo_graph.project.block import Block
 from dgeo_graph.project.settings import Settings
 
-__all__ = ["read_colmap_block"]
+__all__ = ["read_colmap_block", "start_of", "START_WORDS", "lever_arm_from_control"]
 
 
 def read_colmap_block(settings: Settings) -> tuple:
@@ -59,20 +62,24 @@ def read_colmap_block(settings: Settings) -> tuple:
     matched_ins = all_ins.take(index[matched])
     origin_geodetic = resolve_origin(matched_ins, origin)
     tangent = TangentFrame(*origin_geodetic, matched_ins.position_crs.ellipsoid)
+    points = None
+    if settings.points is not None:
+        points, more = _object_points(read_points(settings.points, matched_ins.position_crs), tangent, set(map(str, obs.point_ids)))
+        warnings += more
     lever = np.zeros(3) if settings.lever_arm is None else np.asarray(settings.lever_arm, float)
-    centres = (
-        tangent.object_coordinates(matched_ins.lat, matched_ins.lon, matched_ins.height)
-        + tangent.object_from_nav(matched_ins.lat, matched_ins.lon) @ nav_from_body(matched_ins.roll, matched_ins.pitch, matched_ins.heading) @ lever
+    body_from_object = np.swapaxes(
+        tangent.object_from_nav(matched_ins.lat, matched_ins.lon) @ nav_from_body(matched_ins.roll, matched_ins.pitch, matched_ins.heading), 1, 2
     )
-    colmap = cm.ColmapBlock.fit(model, index, centres)
+    reference = tangent.object_coordinates(matched_ins.lat, matched_ins.lon, matched_ins.height)
+    lever_start = None
+    if start_of(settings) == "sfm" and "lever-arm" in settings.estimate and settings.lever_arm is None:
+        lever_start = lever_arm_from_control(model, matched, body_from_object, reference, points)
+        lever = lever if lever_start is None else lever_start
+    colmap = cm.ColmapBlock.fit(model, index, reference + np.einsum("nji,j->ni", body_from_object, lever), lever_start)
     ins = _photos(all_ins, index, cm.photo_ids(model, index, all_ins.ids), tangent, colmap.similarity.apply(model.centres))
     has_ins = index >= 0
     ins_sigma = np.where(has_ins[:, None], ins_sigma[np.maximum(index, 0)], np.nan)
     position_sigma = None if position_sigma is None else np.where(has_ins[:, None], position_sigma[np.maximum(index, 0)], np.nan)
-    points = None
-    if settings.points is not None:
-        points, more = _object_points(read_points(settings.points, ins.position_crs), tangent, set(map(str, obs.point_ids)))
-        warnings += more
     block = Block(
         settings,
         ins,
@@ -92,6 +99,48 @@ def read_colmap_block(settings: Settings) -> tuple:
         has_ins,
     )
     return block, colmap
+
+
+def lever_arm_from_control(model, matched, body_from_object, reference, points):
+    """The lever arm (3,) [m] that the model implies when its control points tie it to the
+    object frame: the similarity from the model's control points to their known coordinates
+    takes the matched images' centres C (``matched`` into the images) over, and
+    l = mean of body_from_object·(C − X_ref) over them (``body_from_object`` (K_matched, 3, 3)
+    of the INS, ``reference`` X_ref (K_matched, 3) [tangent frame]); None with fewer than 3
+    control points in the model or collinear ones (then the start lever arm stays)."""
+    from dgeo_graph.estimate.similarity import similarity_from_points
+
+    if points is None:
+        return None
+    where = {str(p): j for j, p in enumerate(model.point_ids)}
+    rows = [(where[str(pid)], k) for k, pid in enumerate(points.ids) if points.role[k] == "control" and str(pid) in where]
+    if len(rows) < 3:
+        return None
+    j, k = (np.array(v, dtype=np.int64) for v in zip(*rows))
+    try:
+        sim = similarity_from_points(model.points[j], points.object[k], what="control points of the COLMAP model")
+    except DataError:
+        return None
+    return np.mean(np.einsum("nij,nj->ni", body_from_object, sim.apply(model.centres[matched]) - reference), axis=0)
+
+
+#: words for each start (setting 'start'; choices: settings.START_CHOICES)
+START_WORDS = {"sfm": "the SfM model's poses and points", "ins": "the INS/GNSS chain and triangulated tie points"}
+
+
+def start_of(settings: Settings) -> str:
+    """Setting 'start': ``sfm`` (the COLMAP model's poses and points after the similarity;
+    the default with setting 'colmap': the SfM relative geometry is usually closer than the
+    INS attitudes' with their noise and the unknown boresight; the model's attitudes against
+    the INS's then give the misalignment start, its centres tied to control points the lever
+    arm start, unless those are given) or ``ins`` (the INS/GNSS chain with the start
+    misalignment and lever arm, tie points triangulated; the default and only choice
+    without a model)."""
+    if settings.start is None:
+        return "sfm" if settings.colmap is not None else "ins"
+    if settings.start == "sfm" and settings.colmap is None:
+        raise InputError("setting 'start' = sfm takes the poses and points of setting 'colmap', which is not given", key="start")
+    return settings.start
 
 
 def _photos(all_ins, index, ids, tangent, sfm_centres):
