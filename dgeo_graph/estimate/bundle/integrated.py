@@ -87,15 +87,10 @@ class BundleProblem:
     robust: str | None = None
     robust_threshold: float | None = None
     settings: dict = field(default_factory=dict)
-    #: (N,) bool: the photos with GNSS/INS terms (None: all); the others are tied by their
-    #: image observations alone and their INS rows (angles, positions, sigmas) are ignored
+    #: photos with GNSS/INS terms (N,) bool (None: all), given start poses and points, which start ("ins" | "given"): :mod:`.start`
     ins_photos: np.ndarray | None = None
-    #: start poses (R (N, 3, 3), t (N, 3)) cam_from_object, NaN rows where none (needed for
-    #: every photo without GNSS/INS terms), and start tie points (P, 3), NaN where none
     start_poses: tuple | None = None
     start_points: np.ndarray | None = None
-    #: "ins": the photos with GNSS/INS terms start from the INS/GNSS chain and the tie points
-    #: are triangulated; "given": from start_poses and start_points where given (:mod:`.start`)
     start: str = "ins"
 
 
@@ -224,10 +219,9 @@ class _Graph:
         if len(sv.fixed_obs):
             f = sv.fixed_obs
             self.fixed = FixedPointObservations(self.model, problem.obs_image[f], sv.fixed_xyz, sv.ideal[f], sv.whitening[f].copy())
-        ins = sv.ins_photos  # GNSS/INS terms only for the photos that have them
-        self.priors = [AttitudePrior(ins, sv.ins_body_from_object[ins], sv.attitude_sqrt_info[ins])]
+        self.priors = [AttitudePrior(sv.ins_photos, sv.ins_body_from_object[sv.ins_photos], sv.attitude_sqrt_info[sv.ins_photos])]
         if sv.position_sqrt_info is not None:
-            self.priors.append(PositionPrior(ins, np.asarray(problem.reference_object)[ins], sv.position_sqrt_info[ins]))
+            self.priors.append(PositionPrior(sv.ins_photos, np.asarray(problem.reference_object)[sv.ins_photos], sv.position_sqrt_info[sv.ins_photos]))
         if self.fixed is not None:
             self.priors.append(self.fixed)
         self.n_var_points = n_var
@@ -330,8 +324,6 @@ def adjust_bundle(problem: BundleProblem, options: BundleOptions = BundleOptions
         raise DataError(f"unknown robust kernel {problem.robust!r}; expected huber or cauchy", key="robust")
     if problem.robust_threshold is not None and not problem.robust_threshold > 0:
         raise DataError(f"the robust threshold must be positive, not {problem.robust_threshold!r}", key="robust_threshold")
-    if problem.start not in ("ins", "given"):
-        raise DataError(f"unknown start {problem.start!r}; expected ins or given", key="start")
     selfcal.check_camera_model(problem.estimate, problem.camera)
     # idle OpenBLAS workers steal the core from the element-wise work (see _blas); the heap
     # setting keeps the large temporaries of start values, LM and covariances mapped (see schur)

@@ -2,16 +2,17 @@
 
 * Poses from the INS/GNSS chain with the given misalignment and lever arm: body_from_object
   = (object_from_nav·nav_from_body)ᵀ, t = −R·X_ref (the body origin is the reference point).
-* Given poses (the problem's ``start_poses``, cam_from_object, e.g. an SfM model brought into
-  the object frame): the photos without GNSS/INS terms (``ins_photos`` False) always start
-  from them; with ``start = "given"`` every photo that has one (:func:`given_start`):
-  body_from_object = cam_from_bodyᵀ·cam_from_object with cam_from_body of the start
+* Given poses (the problem's ``start_poses``: R (N, 3, 3), t (N, 3) cam_from_object, NaN rows
+  where none; e.g. an SfM model brought into the object frame): the photos without GNSS/INS
+  terms (``ins_photos`` (N,) False: tied by their image observations alone, their INS rows
+  ignored) always start from them; with ``start = "given"`` every photo that has one
+  (:func:`given_start`): body_from_object = cam_from_bodyᵀ·cam_from_object with cam_from_body of the start
   misalignment, X_ref = C − body_from_objectᵀ·l.
 * Tie points by multi-ray triangulation (:func:`dgeo_graph.estimate.intersection.intersect`:
   the weighted ray solution and one reprojection step) from the start EO; tie points seen in
   one photo are dropped and listed, those whose rays are too close to parallel dropped with a
   warning. With ``start = "given"`` a kept tie point starts at its given coordinates
-  (``start_points``) where it has them.
+  (``start_points`` (P, 3), NaN where none) where it has them.
 * Control points: fixed (covariance 0: no variable) or weighted (variable with a prior,
   started at the known coordinates). Check points: never in the adjustment.
 * Pixels undistorted to the ideal pinhole, with the whitening L = diag(1/σ)·J_d; with an
@@ -135,6 +136,8 @@ def start_values(problem) -> StartValues:
     Long because the start poses, the undistorted and whitened pixels and the triangulated tie points are built from one another in sequence, each step's arrays feeding the next.
     """
     warnings = []
+    if problem.start not in ("ins", "given"):
+        raise DataError(f"unknown start {problem.start!r}; expected ins or given", key="start")
     role, observed_role = _roles(problem)
     m = IMAGE_FROM_CAMERA @ image_from_body(problem.convention.image_from_body, problem.mounting_deg)
     e0 = np.asarray(problem.misalignment, float)
