@@ -336,7 +336,9 @@ def test_adjusted_model_round_trip(noisy, tmp_path):
     )
     # a bundle of the adjusted model gives the same result
     again = B.bundle(pipeline.settings_for(colmap_project(folder), "bundle", output=str(tmp_path / "B2.json"), colmap=str(out)))
-    np.testing.assert_allclose(again.adjustment.misalignment, adj.misalignment, atol=1e-9)
+    # (another start, the SfM start from the adjusted poses: the same minimum to the LM's stop at a
+    # relative cost change of 1e-12, here ~2e-9 rad against sigma ~1e-4 rad)
+    np.testing.assert_allclose(again.adjustment.misalignment, adj.misalignment, atol=1e-4 * np.sqrt(np.diag(adj.misalignment_cov)).min())
     assert again.report["colmap"]["similarity"]["scale"] == pytest.approx(1.0, abs=1e-3)  # up to the lever arm
 
 
