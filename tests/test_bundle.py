@@ -500,6 +500,20 @@ def test_normal_system_from_the_lms_last_linearization_equals_a_fresh_one():
     assert not other.matches(graph.model.camera_index[::-1], graph.model.point_index[::-1])
 
 
+@pytest.mark.parametrize("estimate", [("misalignment", "lever-arm"), ("lever-arm",), ("misalignment",)])
+def test_integrated_models_global_jacobian_is_its_camera_jacobian_times_the_global_map(estimate):
+    """IntegratedModel.global_from_camera (the free columns; whitened rows, zero pseudo rows)."""
+    sim = simulate_lab_images(np.random.default_rng(6), control_sigma=(0.01, 0.01, 0.02))
+    prob = problem_from_sim(sim, estimate=estimate)
+    sv = start_values(prob)
+    graph = integrated._Graph(prob, sv)
+    model, glob = graph.model, sv.globals_full[sv.free] + 0.01
+    _, _, jc, _, jg = model.linearize(sv.cameras, sv.points, glob, model.camera_index, model.point_index)
+    m = model.global_from_camera(sv.cameras, glob)
+    assert m.shape == (len(sv.cameras), 6, len(sv.free)) and graph.is_pseudo.any()
+    np.testing.assert_allclose(np.einsum("rkn,nka->ran", jc, m[model.camera_index]), jg, rtol=0, atol=1e-12 * np.abs(jg).max())
+
+
 def test_points_behind_the_start_cameras_are_one_line_errors():
     """An attitude turned upside down (pitch + 180 deg) puts the points behind the cameras: refused,
     naming a photo, with fixed control too."""

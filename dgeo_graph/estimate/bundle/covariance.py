@@ -28,7 +28,7 @@ import scipy.sparse
 import scipy.sparse.linalg
 
 from dgeo_graph.errors import EstimationError
-from dgeo_graph.estimate.bundle.reduced import Bordered, BorderedFactor, Cholesky3, ReducedStructure, factor_symmetric, point_sums
+from dgeo_graph.estimate.bundle.reduced import Bordered, BorderedFactor, Cholesky3, GlobalMap, ReducedStructure, factor_symmetric, point_sums
 
 #: largest reduced system inverted densely (for the redundancy numbers); beyond it snooping is
 #: skipped with a warning (S⁻¹ of 3 000 variables is 72 MB and ~1 s here)
@@ -111,7 +111,8 @@ class NormalSystem:
         order = np.argsort(self.camera_index, kind="stable")  # the structure wants them by camera
         st = self.structure = ReducedStructure(self.camera_index[order], self.point_index[order], self.num_cameras, self.num_points, self.dc, self.dg, "sparse")
         self._fc = np.ascontiguousarray(jc.transpose(2, 0, 1)[order])
-        self._fg = np.ascontiguousarray(jg.transpose(2, 0, 1)[order]) if self.dg else None
+        m = getattr(model, "global_from_camera", lambda *a: None)(cameras, globals_) if self.dg else None
+        self._fg = GlobalMap(m[st.observed_cameras]) if m is not None else (np.ascontiguousarray(jg.transpose(2, 0, 1)[order]) if self.dg else None)
         self._e = np.ascontiguousarray(jp[:, :, order])
         self._scale = np.ones(self.size)
         self.prior_blocks = []

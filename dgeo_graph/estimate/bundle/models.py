@@ -10,7 +10,11 @@ Per-observation arrays are "structure of arrays" (observation index last): every
 contiguous (N,) vector, which made the element-wise work 2–3× faster than (N, 2, dc) here.
 Parameters stay one row per camera / point: cameras (C, k), points (P, 3).
 
-with ``camera_dim`` (dc) and ``global_dim`` (dg, 0 when there is no shared block). Points are
+with ``camera_dim`` (dc) and ``global_dim`` (dg, 0 when there is no shared block). Optional:
+``global_from_camera(cameras, globals_) -> M (C, dc, dg) | None`` when J_global_j =
+J_camera_j·M_{c_j} for every observation (the global block acts only through the camera's
+pose, as the rig's [b, l]); the solver then builds the global parts of its reduced system
+from the camera blocks. Points are
 Euclidean (3) and retracted by addition. ``depth`` is positive in front of the camera.
 Rotations are perturbed on the left: R ← Exp(δ)·R, so d(R·X)/dδ = −[R·X]×.
 
@@ -191,6 +195,19 @@ class PinholePoseModel:
                 _cross(p_cam, h, j_global[row, 0:3])  # −hᵀ[P]×
                 j_global[row, 3:6] = -g
         return pixels, p_cam[2], j_camera, j_point, j_global
+
+    def global_from_camera(self, cameras, globals_):
+        """The rig's M_c (C, 6, 6) with J_global = J_camera·M_c (None without a rig):
+        P = R(b)·q, q = R·X + t − l, so dP/dδb = −[P]× = (dP/dδw)·R(b)ᵀ − (dP/dt)·[t − l]×·R(b)ᵀ
+        and dP/dl = −dP/dt: M_c = [[R(b)ᵀ, 0], [−[t_c − l]×·R(b)ᵀ, −I]]."""
+        if not self.rig:
+            return None
+        bt = so3.matrix_from_vector(np.asarray(globals_[:3], dtype=np.float64)).T
+        out = np.zeros((len(cameras), 6, 6))
+        out[:, :3, :3] = bt
+        out[:, 3:, :3] = -so3.skew(cameras[:, 3:6] - globals_[3:6]) @ bt
+        out[:, 3:, 3:] = -np.eye(3)
+        return out
 
     def retract_cameras(self, cameras, delta):
         """Cameras moved by the tangent step delta (C, dc): rotation on the left, rest added."""

@@ -187,6 +187,14 @@ class IntegratedModel:
                 jg[:, :, p] = 0.0
         return out, depth, jc, jp, jg
 
+    def global_from_camera(self, cameras, globals_):
+        """M_c (C, 6, dg) of the free globals (see :mod:`.models`; whitening and the zero
+        pseudo rows keep J_global = J_camera·M_c), or None (an intrinsic free, or no map)."""
+        full = getattr(self.base, "global_from_camera", None)
+        if full is None or not self.global_dim or np.any(self.free >= 6):
+            return None
+        return full(cameras, self.full_globals(globals_))[:, :, self.free]
+
     def retract_cameras(self, cameras, delta):
         """Cameras moved by delta (C, 6): rotation on the left, translation added."""
         return self.base.retract_cameras(cameras, delta)

@@ -29,7 +29,7 @@ import scipy.linalg
 import scipy.sparse
 import scipy.sparse.linalg
 
-__all__ = ["ReducedStructure", "CameraNormal", "Bordered", "BorderedFactor", "Cholesky3", "point_sums", "factor_symmetric"]
+__all__ = ["ReducedStructure", "CameraNormal", "GlobalMap", "Bordered", "BorderedFactor", "Cholesky3", "point_sums", "factor_symmetric"]
 
 
 def point_sums(point_index: np.ndarray, values: np.ndarray, num_points: int) -> np.ndarray:
@@ -83,6 +83,17 @@ class Cholesky3:
 
 
 @dataclass(frozen=True)
+class GlobalMap:
+    """The global Jacobian as a map of the camera Jacobian: J_global_j = J_camera_j·M_{c_j}
+    for every observation (the global block acts on the projection only through the
+    camera's pose, as the rig's [b, l]); ``m`` (K, dc, dg) per observed camera. Passed
+    instead of the per-observation Fg, it makes the global parts of S products of the
+    camera blocks (no per-observation work for them)."""
+
+    m: np.ndarray
+
+
+@dataclass(frozen=True)
 class CameraNormal:
     """A sum of per-observation products split like S: ``cc`` (K, dc, dc) and ``cg`` (K, dc,
     dg) per observed camera, ``gg`` (dg, dg) over all observations."""
@@ -123,6 +134,8 @@ class ReducedStructure:
         self.camera_starts = np.concatenate([[0], np.cumsum(counts)])
         self.observed_cameras = np.flatnonzero(counts > 0)
         self._slices = [(int(self.camera_starts[c]), int(self.camera_starts[c + 1])) for c in self.observed_cameras.tolist()]
+        self._camera_slot = np.full(self.num_cameras, -1, dtype=np.int64)
+        self._camera_slot[self.observed_cameras] = np.arange(len(self.observed_cameras))
         n = len(self.point_index)
         self.point_incidence = scipy.sparse.csr_matrix((np.ones(n), (self.point_index, np.arange(n))), shape=(self.num_points, n))
         self._build_pairs()
@@ -263,23 +276,30 @@ class ReducedStructure:
         return out
 
     def normal(self, fc: np.ndarray, fg) -> CameraNormal:
-        """Σ_j FᵀF of the observations' blocks Fc (N, m, dc), Fg (N, m, dg) or None."""
+        """Σ_j FᵀF of the observations' blocks Fc (N, m, dc), Fg (N, m, dg), a
+        :class:`GlobalMap` or None."""
         cc = self.camera_products(fc, fc)
         if not self.dg:
             return CameraNormal(cc, np.zeros((len(cc), self.dc, 0)), np.zeros((0, 0)))
+        if isinstance(fg, GlobalMap):
+            cg = cc @ fg.m
+            return CameraNormal(cc, cg, np.einsum("kia,kib->ab", fg.m, cg))
         fg2 = fg.reshape(-1, self.dg)
         return CameraNormal(cc, self.camera_products(fc, fg), fg2.T @ fg2)
 
     def gradient(self, fc: np.ndarray, fg, r: np.ndarray) -> np.ndarray:
         """Σ_j Fᵀr_j in the reduced variables (size,), r (N, m)."""
+        per_camera = self.camera_products(fc, r)
+        if isinstance(fg, GlobalMap):
+            return self.reduced_vector(per_camera, np.einsum("kia,ki->a", fg.m, per_camera))
         glob = fg.reshape(-1, self.dg).T @ r.reshape(-1) if self.dg else np.zeros(0)
-        return self.reduced_vector(self.camera_products(fc, r), glob)
+        return self.reduced_vector(per_camera, glob)
 
     def eliminate(self, v: Cholesky3, e: np.ndarray, fc: np.ndarray, fg, grad_p=None):
         """The points' part of S and of the right-hand side (see the module docstring).
 
         v: L_p of every point; e (2, 3, N) the point Jacobians; fc, fg the observations'
-        blocks (N, 2, ·); grad_p (3, P) the points' gradient or None. Returns (Σ Zᵀ Z as a
+        blocks (N, 2, ·) (fg or a :class:`GlobalMap`); grad_p (3, P) the points' gradient or None. Returns (Σ Zᵀ Z as a
         :class:`CameraNormal`, the pair-group blocks (G, dc, dc), Σ_j Zᵀ·L⁻¹·g_p (size,) or None).
         """
         n, dg = len(self.point_index), self.dg
@@ -289,13 +309,15 @@ class ReducedStructure:
         yt = np.ascontiguousarray(y.transpose(2, 0, 1))
         zc = np.matmul(yt, fc)  # (N, 3, dc)
         cc = self.camera_products(zc, zc)
+        pairs = self.pair_products(zc.reshape(n, -1))
+        if isinstance(fg, GlobalMap):
+            return self._eliminate_mapped(v, zc, cc, pairs, fg.m, grad_p)
         if dg:
             zg = (self.point_incidence @ np.matmul(yt, fg).reshape(n, -1)).reshape(-1, 3, dg)  # (P, 3, dg)
             zg2 = zg.reshape(-1, dg)
             blocks = CameraNormal(cc, self.camera_products(zc, np.take(zg, self.point_index, axis=0)), zg2.T @ zg2)
         else:
             blocks = CameraNormal(cc, np.zeros((len(cc), self.dc, 0)), np.zeros((0, 0)))
-        pairs = self.pair_products(zc.reshape(n, -1))
         rhs = None
         if grad_p is not None:
             u = v.solve_lower(grad_p)  # (3, P) = L⁻¹·g_p
@@ -304,15 +326,35 @@ class ReducedStructure:
             rhs = self.reduced_vector(self.camera_products(zc, u_obs), glob)
         return blocks, pairs, rhs
 
+    def _eliminate_mapped(self, v, zc, cc, pairs, m, grad_p):
+        """:meth:`eliminate` with a :class:`GlobalMap`: the camera rows of Σ ZᵀZ times M give
+        its camera-global blocks, Mᵀ times those its global block (no per-observation work)."""
+        slot = self._camera_slot
+        a, b = slot[self.group_cameras[:, 0]], slot[self.group_cameras[:, 1]]
+        cg = cc @ m  # Σ_c' (ZᵀZ)_cc'·M_c': the camera's own block, then its pair blocks
+        np.add.at(cg, a, pairs @ m[b])
+        np.add.at(cg, b, np.swapaxes(pairs, 1, 2) @ m[a])
+        blocks = CameraNormal(cc, cg, np.einsum("kia,kib->ab", m, cg))
+        rhs = None
+        if grad_p is not None:
+            u = v.solve_lower(grad_p)  # (3, P) = L⁻¹·g_p
+            per_camera = self.camera_products(zc, np.ascontiguousarray(np.take(u, self.point_index, axis=1).T))
+            rhs = self.reduced_vector(per_camera, np.einsum("kia,ki->a", m, per_camera))
+        return blocks, pairs, rhs
+
     def apply(self, fc: np.ndarray, fg, x: np.ndarray) -> np.ndarray:
-        """F_j·x for every observation: (N, m); x the reduced vector."""
+        """F_j·x for every observation: (N, m); x the reduced vector; fg as in :meth:`normal`."""
         n, m = fc.shape[0], fc.shape[1]
         out = np.zeros((n, m))
         a2, o1 = fc.reshape(-1, self.dc), out.reshape(-1)
-        for c, (s, e) in zip(self.observed_cameras.tolist(), self._slices):
-            np.dot(a2[m * s : m * e], x[c * self.dc : (c + 1) * self.dc], out=o1[m * s : m * e])
-        if self.dg:
-            o1 += fg.reshape(-1, self.dg) @ x[self.num_cameras * self.dc :]
+        x_c = x[: self.num_cameras * self.dc].reshape(self.num_cameras, self.dc)[self.observed_cameras]
+        x_g = x[self.num_cameras * self.dc :]
+        if isinstance(fg, GlobalMap):  # F_j·x = Fc_j·(x_c + M_c·x_g)
+            x_c = x_c + fg.m @ x_g
+        for k, (s, e) in enumerate(self._slices):
+            np.dot(a2[m * s : m * e], x_c[k], out=o1[m * s : m * e])
+        if self.dg and not isinstance(fg, GlobalMap):
+            o1 += fg.reshape(-1, self.dg) @ x_g
         return out
 
     def reduced_vector(self, per_camera: np.ndarray, glob: np.ndarray) -> np.ndarray:

@@ -23,7 +23,7 @@ import numpy as np
 
 from ._blas import blas_threads
 from ._heap import _HEAP, heap_reuse  # noqa: F401 (re-exported: the solver's public heap setting)
-from .reduced import Cholesky3, ReducedStructure, point_sums
+from .reduced import Cholesky3, GlobalMap, ReducedStructure, point_sums
 
 __all__ = ["SolverOptions", "BundleResult", "FinalLinearization", "solve_bundle", "heap_reuse"]
 
@@ -138,7 +138,8 @@ class _State:
 class _Linearization:
     """The radius-independent part of a step, in scaled coordinates.
 
-    fc (N, 2, dc), fg (N, 2, dg) or None: the camera and global Jacobian blocks; e (2, 3, N):
+    fc (N, 2, dc), fg (N, 2, dg), a :class:`~.reduced.GlobalMap` or None: the camera and
+    global Jacobian blocks; e (2, 3, N):
     point Jacobians; priors: [(columns (M, q), r (M, m), J (M, m, q))]; grad_r (size,),
     grad_p (3, P); norm_r (size,): diag(JᵀJ) of the reduced columns; ftf: Σ FᵀF
     (:class:`~.reduced.CameraNormal`); prior_values: the priors' Σ JᵀJ entries (at the
@@ -206,7 +207,9 @@ class _Solver:
             self.obs_scale_p = np.take(self.scale[1], self.point_index, axis=1)  # (3, N)
         scale_r = self.scale[0]
         fc = np.ascontiguousarray((jc * self.obs_scale_c).transpose(2, 0, 1))  # (N, 2, dc)
-        fg = np.ascontiguousarray((jg * scale_r[st.global_columns][:, None]).transpose(2, 0, 1)) if st.dg else None
+        fg = self._global_map(state) if st.dg else None
+        if st.dg and fg is None:
+            fg = np.ascontiguousarray((jg * scale_r[st.global_columns][:, None]).transpose(2, 0, 1))
         e = jp * self.obs_scale_p
         priors = [(cols, r, jac * scale_r[cols][:, None, :]) for cols, r, jac in priors]
         r = state.residuals
@@ -231,6 +234,17 @@ class _Solver:
         self.timings["jacobians"] += time.perf_counter() - t0
         self.last_linearization = lin
         return lin
+
+    def _global_map(self, state):
+        """The model's J_global = J_camera·M_c in scaled coordinates (a :class:`~.reduced.GlobalMap`
+        of the observed cameras), or None when the model has none."""
+        st = self.structure
+        get = getattr(self.model, "global_from_camera", None)
+        m = None if get is None else get(state.cameras, state.globals_)
+        if m is None:
+            return None
+        scale_c = self.scale[0][: st.num_cameras * st.dc].reshape(st.num_cameras, st.dc)[st.observed_cameras]
+        return GlobalMap(m[st.observed_cameras] / scale_c[:, :, None] * self.scale[0][st.global_columns][None, None, :])
 
     def _prior_rows(self, prior, state):
         """One prior block as (reduced columns (M, q), residuals (M, m), Jacobian (M, m, q))."""
