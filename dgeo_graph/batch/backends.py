@@ -195,9 +195,22 @@ def pool(tasks, n: int, workers: int):
 
 
 def _stop(executor) -> None:
-    """Stop the pool's workers (idle, running or still starting: terminated, not waited for)."""
-    for process in list((getattr(executor, "_processes", None) or {}).values()):
+    """Stop the pool's workers (idle, running or still starting: terminated, not left to finish).
+
+    A worker terminated while it sends a result leaves the first part of a message in the
+    result pipe, and the pool's manager thread then waits for the rest forever (seen: Ctrl-C
+    hung the batch in about one run of 25). This process holds a write end of that pipe too;
+    closing it once the workers are gone turns that wait into end of file, which the pool
+    handles as a broken pool (private attributes of CPython's ProcessPoolExecutor, as
+    ``_processes``; absent ones are skipped)."""
+    processes = list((getattr(executor, "_processes", None) or {}).values())
+    for process in processes:
         process.terminate()
+    for process in processes:
+        process.join()
+    writer = getattr(getattr(executor, "_result_queue", None), "_writer", None)
+    if writer is not None:
+        writer.close()
     executor.shutdown(wait=True, cancel_futures=True)
 
 

@@ -1,0 +1,33 @@
+"""Stopping the local pool (Ctrl-C, SIGTERM in the client) never hangs.
+
+A worker terminated while it sends a result leaves a partial message in the result pipe;
+CPython's pool then waited for the rest of it forever (the batch hung after Ctrl-C in
+about one run of 25). The test writes such a partial message itself, so the state is
+reached every time rather than by chance."""
+
+from __future__ import annotations
+
+import multiprocessing
+import os
+import struct
+import threading
+from concurrent.futures import ProcessPoolExecutor
+
+import pytest
+
+from dgeo_graph.batch import backends
+from dgeo_graph.batch.worker import init_pool_worker
+
+
+@pytest.mark.skipif("fork" not in multiprocessing.get_all_start_methods(), reason="needs fork")
+def test_stopping_the_pool_with_a_partial_result_in_the_pipe_returns():
+    executor = ProcessPoolExecutor(max_workers=2, mp_context=multiprocessing.get_context("fork"), initializer=init_pool_worker)
+    assert executor.submit(int, "7").result(timeout=60) == 7  # the workers and the manager thread run
+    # the first part of a message: its header says 1000 bytes, 10 arrive, as when a worker
+    # was terminated in the middle of sending its result
+    os.write(executor._result_queue._writer.fileno(), struct.pack("!i", 1000) + b"x" * 10)
+    stopper = threading.Thread(target=backends._stop, args=(executor,), daemon=True)
+    stopper.start()
+    stopper.join(timeout=30)
+    assert not stopper.is_alive(), "stopping the pool hung on the partial message"
+    assert all(not p.is_alive() for p in (executor._processes or {}).values())
