@@ -23,6 +23,18 @@ line has a bad cell. Prints one JSON line:
 - ``stream_s``, ``stream_peak_mb``: the chunked conversion
   (:func:`dgeo_graph.io.stream.convert_ins_csv`, the same bytes) as a subprocess.
 
+- ``startup_s``: ``dgeo convert --help`` (the imports and the parser of the command);
+  ``version_s``: ``dgeo --version``;
+- ``*_cpu_s``: the CPU seconds (user + system, every thread) of the same subprocesses, and
+  ``cpu_ratio_to_floor`` = convert_cpu_s / floor_cpu_s: on a busy machine (other
+  processes on the cores) the wall times are mostly waiting and the CPU seconds are the
+  comparable figure; ``load_average_1min`` before and after the run says which it was;
+  ``bad_last_line_ratio_to_floor`` = bad_last_line_s / floor_s.
+
+The subprocesses run with Python's bytecode cache on (``PYTHONDONTWRITEBYTECODE`` removed
+from their environment, one warm-up run first), as an installed package runs: without it
+every start compiles the package's modules again (``startup_nocache_s``).
+
 Each time is the best of ``--repeat`` runs; all are measured in this one run, so the ratio
 holds on a busy machine too.
 """
@@ -88,25 +100,30 @@ def make_ins_csv(path: str, rows: int, bad_last: bool = False, seed: int = 1, ch
             fh.write(f"{rows + 1},{400000.0 + 0.5 * rows},500000.0,5520000.0,1000.0,0.5,-0.5,x\n".encode())
 
 
-def timed(argv: list) -> tuple:
-    """(wall seconds, peak RSS [MB], exit status, stderr) of ``argv`` under GNU time."""
+#: the subprocesses' environment: bytecode cached, as an installed package runs
+CACHED = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+
+
+def timed(argv: list, env=None) -> tuple:
+    """(wall seconds, peak RSS [MB], exit status, stderr, CPU seconds) of ``argv`` under GNU time."""
     start = time.perf_counter()
-    proc = subprocess.run([GNU_TIME, "-v", *argv], capture_output=True, text=True)
+    proc = subprocess.run([GNU_TIME, "-v", *argv], capture_output=True, text=True, env=CACHED if env is None else env)
     wall = time.perf_counter() - start
     peak = re.search(r"Maximum resident set size \(kbytes\): (\d+)", proc.stderr)
-    if peak is None:
-        sys.exit(f"bench_cli: {GNU_TIME} -v gave no peak memory: {proc.stderr[-500:]}")
+    cpu = re.findall(r"(?:User|System) time \(seconds\): ([0-9.]+)", proc.stderr)
+    if peak is None or len(cpu) != 2:
+        sys.exit(f"bench_cli: {GNU_TIME} -v gave no peak memory or CPU time: {proc.stderr[-500:]}")
     err = "\n".join(ln for ln in proc.stderr.splitlines() if not ln.startswith(("\t", "Command exited")))
-    return wall, int(peak.group(1)) / 1024.0, proc.returncode, err.strip()
+    return wall, int(peak.group(1)) / 1024.0, proc.returncode, err.strip(), sum(map(float, cpu))
 
 
-def best(argv: list, repeat: int, expect_ok: bool = True) -> tuple:
-    runs = [timed(argv) for _ in range(repeat)]
-    for _, _, code, err in runs:
+def best(argv: list, repeat: int, expect_ok: bool = True, env=None) -> tuple:
+    """(best wall, largest peak [MB], the first run's stderr, best CPU seconds) of ``repeat`` runs."""
+    runs = [timed(argv, env) for _ in range(repeat)]
+    for _, _, code, err, _ in runs:
         if (code == 0) != expect_ok:
             sys.exit(f"bench_cli: {' '.join(map(str, argv))} exited {code}: {err}")
-    wall = min(r[0] for r in runs)
-    return wall, max(r[1] for r in runs), runs[0][3]
+    return min(r[0] for r in runs), max(r[1] for r in runs), runs[0][3], min(r[4] for r in runs)
 
 
 def library_seconds(ins_path: str, out: str, repeat: int) -> float:
@@ -140,27 +157,43 @@ def main(argv=None) -> int:
         make_ins_csv(bad, args.rows, bad_last=True)
         dgeo = [sys.executable, "-m", "dgeo_graph.cli", "convert"]
         common = ["--crs", CRS, "--system", "bluh"]
-        floor_s, floor_mb, _ = best([sys.executable, "-c", FLOOR, ins, os.path.join(folder, "floor.csv")], args.repeat)
-        convert_s, convert_mb, _ = best([*dgeo, ins, *common, "-o", os.path.join(folder, "EO.csv")], args.repeat)
-        pix4d_s, pix4d_mb, _ = best([*dgeo, ins, *common, "--to", "pix4d", "-o", os.path.join(folder, "pix4d.csv")], args.repeat)
-        bad_s, _, bad_message = best([*dgeo, bad, *common, "-o", os.path.join(folder, "EO_bad.csv")], args.repeat, expect_ok=False)
-        stream_s, stream_mb, _ = best([sys.executable, "-c", STREAM, ins, os.path.join(folder, "EO_stream.csv")], args.repeat)
+        load_before = os.getloadavg()[0]
+        timed([*dgeo, "--help"])  # (the warm-up: bytecode written)
+        startup_s, _, _, startup_cpu = best([*dgeo, "--help"], max(args.repeat, 3))
+        nocache_s, _, _, _ = best([*dgeo, "--help"], max(args.repeat, 3), env={**CACHED, "PYTHONDONTWRITEBYTECODE": "1"})
+        version_s, _, _, _ = best([sys.executable, "-m", "dgeo_graph.cli", "--version"], max(args.repeat, 3))
+        floor_s, floor_mb, _, floor_cpu = best([sys.executable, "-c", FLOOR, ins, os.path.join(folder, "floor.csv")], args.repeat)
+        convert_s, convert_mb, _, convert_cpu = best([*dgeo, ins, *common, "-o", os.path.join(folder, "EO.csv")], args.repeat)
+        pix4d_s, pix4d_mb, _, pix4d_cpu = best([*dgeo, ins, *common, "--to", "pix4d", "-o", os.path.join(folder, "pix4d.csv")], args.repeat)
+        bad_s, _, bad_message, bad_cpu = best([*dgeo, bad, *common, "-o", os.path.join(folder, "EO_bad.csv")], args.repeat, expect_ok=False)
+        stream_s, stream_mb, _, _ = best([sys.executable, "-c", STREAM, ins, os.path.join(folder, "EO_stream.csv")], args.repeat)
         library_s = library_seconds(ins, os.path.join(folder, "EO_library.csv"), args.repeat)
         report = {
             "rows": args.rows,
             "convert_s": round(convert_s, 3),
+            "convert_cpu_s": round(convert_cpu, 2),
             "convert_peak_mb": round(convert_mb, 1),
             "pix4d_s": round(pix4d_s, 3),
+            "pix4d_cpu_s": round(pix4d_cpu, 2),
             "pix4d_peak_mb": round(pix4d_mb, 1),
             "bad_last_line_s": round(bad_s, 3),
+            "bad_last_line_cpu_s": round(bad_cpu, 2),
+            "bad_last_line_ratio_to_floor": round(bad_s / floor_s, 2),
             "bad_last_line_message": bad_message.splitlines()[-1] if bad_message else "",
             "floor_s": round(floor_s, 3),
+            "floor_cpu_s": round(floor_cpu, 2),
             "floor_peak_mb": round(floor_mb, 1),
             "ratio_to_floor": round(convert_s / floor_s, 2),
+            "cpu_ratio_to_floor": round(convert_cpu / floor_cpu, 2),
+            "startup_s": round(startup_s, 3),
+            "startup_cpu_s": round(startup_cpu, 2),
+            "startup_nocache_s": round(nocache_s, 3),
+            "version_s": round(version_s, 3),
             "library_s": round(library_s, 3),
             "stream_s": round(stream_s, 3),
             "stream_peak_mb": round(stream_mb, 1),
             "ins_csv_mb": round(os.path.getsize(ins) / 1e6, 1),
+            "load_average_1min": [round(load_before, 2), round(os.getloadavg()[0], 2)],
         }
         print(json.dumps(report))
     finally:

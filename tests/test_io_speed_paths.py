@@ -132,6 +132,16 @@ def test_a_quoted_cell_spanning_two_lines_is_named_where_it_opened(tmp_path, las
         read_ins_csv(path, CRS, "deg")
 
 
+def test_a_quote_left_open_in_a_big_file_is_named_where_it_opened(tmp_path):
+    """The cell left open runs on past the csv module's 128 KiB field limit: still the line
+    where it opened, not 'not a readable CSV file'."""
+    body = rows(20_000)
+    body[10] = body[10].replace(",", ',"', 1)
+    path = write(tmp_path, [HEADER] + body)
+    with pytest.raises(InputError, match=r"line 12: a quote \(\"\) opened in a cell is not closed on that line"):
+        read_ins_csv(path, CRS, "deg")
+
+
 def reference_eo_csv(eo, angle_unit):
     """The EO writer as it was: Python's csv writer, repr of positions, fixed angles."""
     angles = from_rad(eo.angles, angle_unit)
@@ -189,17 +199,21 @@ def test_eo_bytes_for_awkward_ids_and_values(tmp_path):
 
 # -- the chunked conversion -------------------------------------------------------------
 
+#: bytes per chunk in these tests (about 800 rows: the files have dozens of chunks)
+CHUNK = 1 << 16
 
-def big_ins(tmp_path, n=120_000, seed=3, name="big.csv"):
-    rng = np.random.default_rng(seed)
+
+@pytest.fixture(scope="module")
+def big_lines():
+    rng = np.random.default_rng(3)
+    n = 30_000
     e = np.round(480000 + rng.uniform(0, 40000, n), 3)
     north = np.round(5500000 + rng.uniform(0, 40000, n), 3)
     h = np.round(1000 + rng.normal(0, 20, n), 3)
     r, p, hd = np.round(rng.normal(0, 1.5, (2, n)), 6).tolist() + [np.round(rng.uniform(0, 360, n), 6).tolist()]
-    lines = [HEADER] + [
+    return [HEADER] + [
         f"{k + 1},{400000 + 0.5 * k},{a},{b},{c},{x},{y},{z}" for k, (a, b, c, x, y, z) in enumerate(zip(e.tolist(), north.tolist(), h.tolist(), r, p, hd))
     ]
-    return write(tmp_path, lines, name)
 
 
 SETTINGS = [
@@ -210,48 +224,196 @@ SETTINGS = [
 ]
 
 
+@pytest.mark.parametrize("passes", [1, 2])
 @pytest.mark.parametrize("setting", SETTINGS, ids=[s[0] + "-" + str(s[1]) for s in SETTINGS])
-def test_the_chunked_conversion_writes_the_same_bytes(tmp_path, setting, monkeypatch):
+def test_the_chunked_conversion_writes_the_same_bytes(tmp_path, big_lines, setting, passes, monkeypatch):
     from dgeo_graph.io import stream
 
+    if passes == 2:
+        monkeypatch.setattr(stream, "ONE_PASS_BYTES", 0)
     system, frame, origin, e, model, unit = setting
-    path = big_ins(tmp_path)
+    path = write(tmp_path, big_lines, "big.csv")
     whole, chunked = tmp_path / "whole.csv", tmp_path / "chunked.csv"
     ins = read_ins_csv(path, CRS, "deg")
     write_eo_csv(whole, exterior_orientation(ins, system, frame, origin, e, model), unit)
     monkeypatch.setattr(stream, "read_ins_csv", lambda *a: pytest.fail("the chunked conversion read the whole file"))
-    assert stream.convert_ins_csv(path, CRS, "deg", system, frame, origin, e, model, chunked, unit, chunk_bytes=1 << 20) == len(ins)
+    assert stream.convert_ins_csv(path, CRS, "deg", system, frame, origin, e, model, chunked, unit, chunk_bytes=CHUNK) == len(ins)
     assert chunked.read_bytes() == whole.read_bytes()
 
 
-CHUNKED_BAD = {
-    "a bad cell in a later chunk": lambda ls: ls[:90_000] + [ls[90_000].rsplit(",", 1)[0] + ",x"] + ls[90_001:],
-    "a duplicate id across chunks": lambda ls: ls[:100_000] + [ls[5].split(",", 1)[0] + "," + ls[100_000].split(",", 1)[1]] + ls[100_001:],
-    "a blank line": lambda ls: ls[:70_000] + [""] + ls[70_000:],
-    "a comment line": lambda ls: ls[:70_000] + ["# turn"] + ls[70_000:],
-    "an id with blanks equal to another": lambda ls: ls[:100_000] + [" 7 ," + ls[100_000].split(",", 1)[1]] + ls[100_001:],
-    "a height beyond 100 km": lambda ls: ls[:80_000] + [",".join(c if j != 4 else "1e7" for j, c in enumerate(ls[80_000].split(",")))] + ls[80_001:],
+def _cell(line: str, j: int, text: str) -> str:
+    return ",".join(c if i != j else text for i, c in enumerate(line.split(",")))
+
+
+def _at(k: int, *new):
+    """The lines with line k replaced by ``new`` (each a function of the old line)."""
+    return lambda ls: ls[:k] + [f(ls[k]) for f in new] + ls[k + 1 :]
+
+
+#: problems in one row (or rows the exact reader reads) of a later chunk: the chunk that
+#: holds them reports them, or reads them exactly, without reading the whole file
+CHUNKED_LOCAL = {
+    "a bad cell in a later chunk": _at(22_000, lambda ln: _cell(ln, 7, "x")),
+    "a bad cell on the last line": lambda ls: ls[:-1] + [_cell(ls[-1], 7, "x")],
+    "a blank line": _at(17_000, lambda ln: "", lambda ln: ln),
+    "a comment line": _at(17_000, lambda ln: "# turn", lambda ln: ln),
+    "a height beyond 100 km": _at(20_000, lambda ln: _cell(ln, 4, "1e7")),
+    "an angle beyond a turn": _at(20_000, lambda ln: _cell(ln, 7, "700")),
+    "an empty cell": _at(20_000, lambda ln: _cell(ln, 5, "")),
+    "a row of too many cells": _at(20_000, lambda ln: ln + ",5"),
+    "a short row": _at(20_000, lambda ln: ln.rsplit(",", 1)[0]),
+    "quoted cells": _at(20_000, lambda ln: _cell(ln, 0, '"' + ln.split(",")[0] + '"')),
+    "a quote left open": _at(20_000, lambda ln: _cell(ln, 2, '"1.5')),
+    "a quoted cell spanning two lines": lambda ls: ls[:20_000] + [_cell(ls[20_000], 2, '"1.5'), _cell(ls[20_001], 2, '2"')] + ls[20_002:],
+    "a row of blank cells": _at(20_000, lambda ln: " , , ,,,,,", lambda ln: ln),
+    "trailing blank lines": lambda ls: ls + ["", "", ""],
+    "blanks around a number": _at(20_000, lambda ln: _cell(ln, 6, " 0.5 ")),
+}
+#: problems whose message needs the whole file (it is read for them)
+CHUNKED_WHOLE = {
+    "a duplicate id across chunks": _at(25_000, lambda ln: "6," + ln.split(",", 1)[1]),
+    "an id with blanks equal to another": _at(25_000, lambda ln: " 7 ," + ln.split(",", 1)[1]),
+    "positions outside the CRS's area": _at(25_000, lambda ln: _cell(ln, 2, "5500000.0")),
 }
 
 
-@pytest.mark.parametrize("case", sorted(CHUNKED_BAD))
-def test_the_chunked_conversion_gives_the_whole_files_message_and_no_file(tmp_path, case):
+def _messages(path, out, **convert):
+    """(message of the whole-file path or None, writing ``out.whole.csv``; message of the
+    chunked conversion or None, writing ``out``)."""
     from dgeo_graph.io import stream
 
-    path = big_ins(tmp_path)
-    path.write_text("\n".join(CHUNKED_BAD[case](path.read_text().split("\n"))))
+    whole = out.with_suffix(".whole.csv")
+    found = []
+    for run in (
+        lambda: write_eo_csv(whole, exterior_orientation(read_ins_csv(path, CRS, "deg"), "bluh"), "gon"),
+        lambda: stream.convert_ins_csv(path, CRS, "deg", "bluh", None, None, None, "exact", out, "gon", chunk_bytes=CHUNK),
+    ):
+        try:
+            run()
+            found.append(None)
+        except InputError as exc:
+            found.append(str(exc))
+        if len(found) == 1 and convert.get("monkeypatch"):
+            m = convert["monkeypatch"]
+            m.setattr(stream, "read_ins_csv", lambda *a: pytest.fail("the chunked conversion read the whole file"))
+            m.setattr(tables, "_exact_table", lambda *a: pytest.fail("the exact reader read the whole file"))
+    return found
+
+
+@pytest.mark.parametrize("case", sorted(CHUNKED_LOCAL))
+def test_a_problem_in_a_row_is_reported_by_its_chunk(tmp_path, big_lines, case, monkeypatch):
+    """The message (or the bytes) of the whole-file path, from the chunk that holds the row:
+    neither the whole-file reader nor the exact reader of the whole file runs."""
+    path = write(tmp_path, CHUNKED_LOCAL[case](big_lines))
     out = tmp_path / "EO.csv"
-    try:
-        write_eo_csv(out, exterior_orientation(read_ins_csv(path, CRS, "deg"), "bluh"), "gon")
-        expected = None
-    except InputError as exc:
-        expected = str(exc)
-    out.unlink(missing_ok=True)
-    try:
-        stream.convert_ins_csv(path, CRS, "deg", "bluh", None, None, None, "exact", out, "gon", chunk_bytes=1 << 20)
-        got = None
-    except InputError as exc:
-        got = str(exc)
+    expected, got = _messages(path, out, monkeypatch=monkeypatch)
+    assert got == expected
+    if expected is None:
+        assert out.read_bytes() == out.with_suffix(".whole.csv").read_bytes()
+    assert out.exists() == (expected is None)
+
+
+@pytest.mark.parametrize(
+    "case,passes", [(c, 1) for c in sorted(CHUNKED_WHOLE)] + [(c, 2) for c in ("a bad cell in a later chunk", "a blank line", "a duplicate id across chunks")]
+)
+def test_the_chunked_conversion_gives_the_whole_files_message_and_no_file(tmp_path, big_lines, case, passes, monkeypatch):
+    from dgeo_graph.io import stream
+
+    if passes == 2:
+        monkeypatch.setattr(stream, "ONE_PASS_BYTES", 0)
+    path = write(tmp_path, {**CHUNKED_LOCAL, **CHUNKED_WHOLE}[case](big_lines))
+    out = tmp_path / "EO.csv"
+    expected, got = _messages(path, out)
     assert got == expected
     assert out.exists() == (expected is None)
     assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".dgeo-")] == []
+
+
+# -- the writer's numbers ----------------------------------------------------------------
+
+
+@pytest.mark.parametrize("digits", [6, 10, 12])
+def test_fixed_decimals_are_pythons_at_and_near_every_kind_of_tie(digits):
+    """f"{v:.Nf}" from integers: the product |v| * 10**N is rounded, so values on a half
+    unit and a few ulps either side of one, exact binary ties (2**-11 at 10 decimals),
+    negative values that round to zero, and 2**52 units and beyond, are Python's text."""
+    from dgeo_graph.io import csvwrite
+
+    rng = np.random.default_rng(digits)
+    halves = (rng.integers(0, 10**5, 2000) + 0.5) / 10.0**digits * rng.choice([-1, 1], 2000)
+    near = np.concatenate([np.nextafter(halves, np.inf), np.nextafter(halves, -np.inf), halves])
+    special = np.array([0.0, -0.0, 2.0**-11, -(2.0**-11), 0.125, 2.5, -1e-14, 1e-14, 4.5e15 / 10**digits, 2.0**53, 1e300, np.nan, np.inf, -np.inf])
+    values = np.concatenate([near, special, rng.uniform(-400, 400, 5000), rng.normal(0, 1e-9, 1000), 10 ** rng.uniform(-3, 9, 2000)])
+    assert csvwrite.fixed_strings(values, digits).to_pylist() == [f"{v:.{digits}f}" for v in values.tolist()]
+    assert csvwrite.fixed_strings(values[:50], digits, "\n").to_pylist() == [f"{v:.{digits}f}\n" for v in values[:50].tolist()]
+
+
+def test_shortest_numbers_are_pythons_repr():
+    from dgeo_graph.io import csvwrite
+
+    rng = np.random.default_rng(4)
+    scale = 10.0 ** rng.integers(0, 8, 20_000)
+    values = np.concatenate(
+        [
+            np.rint(rng.uniform(-4e5, 6e6, 20_000) * scale) / scale,
+            rng.normal(0, 1, 5000),
+            10 ** rng.uniform(-12, 18, 5000),
+            [0.0, -0.0, 1e-4, 9.99e-5, 1e16, 2.0**53, np.nan, -np.inf],
+        ]
+    )
+    assert csvwrite.shortest_strings(values).to_pylist() == [repr(v) for v in values.tolist()]
+
+
+# -- the pix4d export ----------------------------------------------------------------------
+
+
+def reference_pix4d(path, eo, orientation=None):
+    """The pix4d writer as it was: a Python row loop through the csv module."""
+    from dgeo_graph.io import exports
+
+    crs = eo.ins.position_crs
+    kind, conv, frame = exports._orientation_for(eo, orientation or "ypr")
+    ang = exports._angles_deg(conv, exports.image_from_frame(eo, conv, frame))
+    hv, labels = exports._axis_order(eo, np.asarray(eo.ins.positions, float))
+    z = np.asarray(eo.ins.positions, float)[:, 2]
+    digits = 12 if crs.kind == "geographic" else 6
+    names = ("omega", "phi", "kappa") if kind == "opk" else ("yaw", "pitch", "roll")
+    north = "grid north" if kind == "opk" else "true north"
+    with open(path, "w", newline="", encoding="utf-8") as fh:
+        fh.write(
+            f"#imagename,{labels[0]},{labels[1]},z [m],{names[0]} [deg],{names[1]} [deg],{names[2]} [deg]; CRS {crs.crs.to_string()}; angles against {north}\n"
+        )
+        w = csv.writer(fh, lineterminator="\n")
+        for pid, p, zz, a in zip(eo.ids, hv, z, ang):
+            if kind == "opk":
+                a = (a[1], a[0], a[2])
+            w.writerow((pid, f"{p[0]:.{digits}f}", f"{p[1]:.{digits}f}", f"{zz:.6f}", *(f"{v:.10f}" for v in a)))
+
+
+@pytest.mark.parametrize("crs,orientation", [(CRS, None), (CRS, "opk"), ("EPSG:4979", None)])
+def test_the_pix4d_file_is_the_row_loops_bytes(tmp_path, monkeypatch, crs, orientation):
+    """The columnar pix4d writer (several chunks of photos and of rows, ids that need
+    quotes) writes the bytes of the row loop it replaced."""
+    from dgeo_graph.io import csvwrite, exports
+
+    monkeypatch.setattr(exports, "_EXPORT_ROWS", 700)
+    monkeypatch.setattr(csvwrite, "WRITE_CHUNK_ROWS", 300)
+    rng = np.random.default_rng(11)
+    n = 2500
+    if crs == CRS:
+        header, p1, p2 = HEADER, np.round(480000 + rng.uniform(0, 40000, n), 3), np.round(5500000 + rng.uniform(0, 40000, n), 3)
+    else:
+        header, p1, p2 = HEADER.replace("easting,northing", "lat,lon"), rng.uniform(50.5, 51.5, n), rng.uniform(6.5, 8.0, n)
+    ids = [f"IMG_{k:05d}.jpg" for k in range(n)]
+    ids[:4] = ['"quoted" name', "a,b", "ü-photo", "semi;colon"]
+    h, r, p, y = (1000 + rng.normal(0, 20, n)).tolist(), rng.normal(0, 2, n).tolist(), rng.normal(0, 2, n).tolist(), rng.uniform(0, 360, n).tolist()
+    buf = io.StringIO()
+    csv.writer(buf, lineterminator="\n").writerows(zip(ids, [400000 + 0.5 * k for k in range(n)], p1.tolist(), p2.tolist(), h, r, p, y))
+    path = write(tmp_path, [header, buf.getvalue().rstrip("\n")])
+    ins = read_ins_csv(path, crs, "deg")
+    assert ins.ids[:4] == tuple(ids[:4])
+    eo = exterior_orientation(ins, "bluh" if orientation == "opk" else "ypr", misalignment=np.array([0.003, -0.002, 0.001]))
+    new, old = tmp_path / "new.csv", tmp_path / "old.csv"
+    exports.write_export("pix4d", new, eo, orientation=orientation)
+    reference_pix4d(old, eo, orientation)
+    assert new.read_bytes() == old.read_bytes()

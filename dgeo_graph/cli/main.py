@@ -10,6 +10,7 @@ written is removed on every way out (the atomic writer's temporary file included
 
 from __future__ import annotations
 
+import importlib
 import os
 import re
 import signal
@@ -17,7 +18,6 @@ import sys
 
 import numpy as np
 
-from dgeo_graph.cli import batch, bundle, calibrate, compare, convert, demo, detect, georef, interpolate, report
 from dgeo_graph.cli.parser import Parser, flag_of, join_negative_lists, version_flag
 from dgeo_graph.errors import DgeoError
 from dgeo_graph.io.tables import remove_temporaries
@@ -26,7 +26,9 @@ from dgeo_graph.project.settings import SCHEMA
 #: what a user can cause and is told in one line (numpy's LinAlgError: a singular adjustment)
 USER_ERRORS = (DgeoError, np.linalg.LinAlgError)
 
-COMMANDS = (convert, calibrate, compare, interpolate, detect, bundle, georef, batch, report, demo)
+#: the commands, in the order of ``dgeo --help``: each a module of :mod:`dgeo_graph.cli`
+#: with ``add_parser(sub)``
+COMMANDS = ("convert", "calibrate", "compare", "interpolate", "detect", "bundle", "georef", "batch", "report", "demo")
 
 _SETTING = re.compile(r"setting '([a-z_]+)'(?: = (\S+))?")
 
@@ -64,16 +66,37 @@ def render_error(exc: BaseException) -> str:
     return _SETTING.sub(flag, message)
 
 
-def build_parser() -> Parser:
+def build_parser(argv=None) -> Parser:
+    """The parser of every command; where ``argv`` names one (or asks for the version
+    only), that command's in full and the others by name only: a command's module imports
+    what it runs (GTSAM for bundle, the batch runner for batch), which ``dgeo convert``
+    should not wait for."""
+    chosen = _command_of(argv)
     parser = Parser(
         prog="dgeo",
         description="Direct georeferencing from GNSS/INS and INS-camera misalignment calibration (Baeumker & Heimes 2001).",
     )
     version_flag(parser)
     sub = parser.add_subparsers(dest="command", required=True)
-    for command in COMMANDS:
-        command.add_parser(sub)
+    for name in COMMANDS:
+        if chosen in (None, name):
+            importlib.import_module(f"dgeo_graph.cli.{name}").add_parser(sub)
+        else:
+            sub.add_parser(name)
     return parser
+
+
+def _command_of(argv) -> str | None:
+    """The command ``argv`` runs ("" for the version alone), or None (none, an unknown one,
+    or help asked for before it: every command's parser)."""
+    for arg in argv or ():
+        if arg in ("-h", "--help"):
+            return None
+        if arg == "--version":
+            return ""
+        if not arg.startswith("-"):
+            return arg if arg in COMMANDS else None
+    return None
 
 
 def main(argv=None) -> int:
@@ -81,7 +104,7 @@ def main(argv=None) -> int:
         if hasattr(stream, "reconfigure"):
             stream.reconfigure(errors="backslashreplace")
     argv = join_negative_lists(list(sys.argv[1:] if argv is None else argv))
-    args = build_parser().parse_args(argv)
+    args = build_parser(argv).parse_args(argv)
     previous = {s: signal.signal(s, _raise_terminated) for s in (signal.SIGTERM, signal.SIGHUP)}
     try:
         rc = args.func(args)

@@ -37,7 +37,6 @@ when complete: an error never leaves a half-written output. The folder targets
 
 from __future__ import annotations
 
-import csv
 import json
 import os
 import shutil
@@ -54,6 +53,7 @@ from dgeo_graph.geometry.rotations import log_so3
 from dgeo_graph.georef.eo import ExteriorOrientation
 from dgeo_graph.georef.misalignment import misalignment_matrix
 from dgeo_graph.io import opf as _opf
+from dgeo_graph.io.csvwrite import CsvWriter
 from dgeo_graph.io.tables import apply_umask, atomic_writer
 from dgeo_graph.units import from_rad
 
@@ -66,11 +66,11 @@ def _t(m):
     return np.swapaxes(np.asarray(m, float), -1, -2)
 
 
-def image_from_frame(eo: ExteriorOrientation, convention, frame) -> np.ndarray:
+def image_from_frame(eo: ExteriorOrientation, convention, frame, rows=slice(None)) -> np.ndarray:
     """The EO's attitudes as ``image_from_object`` of ``convention`` in the object ``frame``
-    (anything with ``object_from_nav(lat, lon)``), (N, 3, 3)."""
-    lat, lon = eo.ins.lat, eo.ins.lon
-    image_from_nav = eo.image_from_object @ eo.frame.object_from_nav(lat, lon)
+    (anything with ``object_from_nav(lat, lon)``), (N, 3, 3); of the photos ``rows`` only."""
+    lat, lon = eo.ins.lat[rows], eo.ins.lon[rows]
+    image_from_nav = eo.convention.image_from_object(eo.phi[rows], eo.omega[rows], eo.kappa[rows]) @ eo.frame.object_from_nav(lat, lon)
     photo_from_nav = _tools.photogrammetric_image_from_image(eo.convention) @ image_from_nav
     target_from_photo = np.asarray(convention.image_from_body, float) @ _tools.IMAGE_FROM_BODY.T
     return target_from_photo @ photo_from_nav @ _t(frame.object_from_nav(lat, lon))
@@ -163,6 +163,10 @@ def _axis_order(eo: ExteriorOrientation, positions):
     return positions[:, order], labels
 
 
+#: photos whose attitudes an export computes at once (a few (N, 3, 3) arrays of them)
+_EXPORT_ROWS = 1 << 16
+
+
 def _write_pix4d(path, eo, orientation=None):
     """PIX4Dmatic image geolocation and orientation file: no header, an optional first line
     starting with '#', ``imagename, coordinate1, coordinate2, z, yaw, pitch, roll`` with the
@@ -172,7 +176,6 @@ def _write_pix4d(path, eo, orientation=None):
     if orientation is None:
         orientation = "ypr"
     kind, conv, frame = _orientation_for(eo, orientation)
-    ang = _angles_deg(conv, image_from_frame(eo, conv, frame))
     if crs.kind == "geocentric":
         raise InputError(f"give positions in a geographic or projected CRS for --to pix4d, not {crs.name} (geocentric)")
     hv, labels = _axis_order(eo, np.asarray(eo.ins.positions, float))
@@ -180,15 +183,16 @@ def _write_pix4d(path, eo, orientation=None):
     digits = 12 if crs.kind == "geographic" else 6
     names = ("omega", "phi", "kappa") if kind == "opk" else ("yaw", "pitch", "roll")
     north = "grid north" if kind == "opk" else "true north"
-    with atomic_writer(path) as fh:
-        fh.write(
-            f"#imagename,{labels[0]},{labels[1]},z [m],{names[0]} [deg],{names[1]} [deg],{names[2]} [deg]; CRS {crs.crs.to_string()}; angles against {north}\n"
-        )
-        w = csv.writer(fh, lineterminator="\n")
-        for pid, p, zz, a in zip(eo.ids, hv, z, ang):
-            if kind == "opk":
-                a = (a[1], a[0], a[2])  # registry order (phi, omega, kappa) -> omega, phi, kappa
-            w.writerow((pid, _f(p[0], digits), _f(p[1], digits), _f(zz, 6), *(_f(v) for v in a)))
+    order = [1, 0, 2] if kind == "opk" else [0, 1, 2]  # registry order (phi, omega, kappa) -> omega, phi, kappa
+    head = f"#imagename,{labels[0]},{labels[1]},z [m],{names[0]} [deg],{names[1]} [deg],{names[2]} [deg]; CRS {crs.crs.to_string()}; angles against {north}\n"
+    with atomic_writer(path, "wb") as fh:
+        fh.write(head.encode("utf-8"))
+        with CsvWriter(fh, None) as writer:  # the rows of Python's csv writer, columns at a time
+            for start in range(0, len(z), _EXPORT_ROWS):
+                rows = slice(start, start + _EXPORT_ROWS)
+                ang = _angles_deg(conv, image_from_frame(eo, conv, frame, rows))[:, order]
+                positions = [("fixed", hv[rows, 0], digits), ("fixed", hv[rows, 1], digits), ("fixed", z[rows], 6)]
+                writer.write([("text", eo.ids[rows]), *positions, *(("fixed", ang[:, j], 10) for j in range(3))])
 
 
 def _geographic_3d_label(crs) -> str:

@@ -1,11 +1,10 @@
-"""Big CSV tables fast: reading with pyarrow's multi-threaded C++ CSV reader, writing with
-numbers formatted by pyarrow's compute kernels, chunk by chunk.
+"""Big CSV tables fast: reading with pyarrow's multi-threaded C++ CSV reader (the writer:
+:mod:`dgeo_graph.io.csvwrite`).
 
 pyarrow rather than numpy's ``loadtxt``: on 1 M INS rows pyarrow read the ids as text
 and the seven numbers as float64 in 0.24 s on two cores, where ``loadtxt`` took 0.52 s for
 the numbers alone and 0.38 s more for the ids (one dtype per call, one thread, and no row
-of a bad cell). Writing, pyarrow's float-to-text cast gives repr's shortest digits (fixed
-up where repr differs) faster than choosing digits from integers in numpy.
+of a bad cell).
 
 The reader serves only *plain* files and declines (returns None) everything else, which
 :mod:`dgeo_graph.io.tables` then reads with its exact line-by-line reader: so every
@@ -25,10 +24,10 @@ import io
 import itertools
 import os
 import re
-from collections import deque
-from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
+
+from dgeo_graph.io.csvwrite import CsvWriter, write_csv  # noqa: F401 (the writer, where its users have found it)
 
 try:  # an optional speed-up: without pyarrow every table takes the exact reader
     import pyarrow as pa
@@ -52,10 +51,11 @@ class PlainTable:
     ``too_long``: (line, cell count, text) of the rows with more cells than the header, in
     file order (pyarrow skipped them)."""
 
-    def __init__(self, path: str, offset: int, columns, first_line: int, separator: str, too_long: list, first_row: int = 0):
+    def __init__(self, path: str, offset: int, columns, first_line: int, separator: str, too_long: list, data=None, exact=None):
         self.path = path
-        self.first_row = first_row  # of a chunk of the file: the file's data row of its row 0
         self.offset = offset
+        self.data = data  # a chunk's bytes (csvchunks): its cells are read again from these, not from the file
+        self.exact = exact  # a chunk's (line, cells) rows by the exact reader, on demand, or None
         self.columns = columns  # pyarrow Table, columns named c0, c1, ...
         self.names = list(columns.schema.names)
         self.text = [columns.schema.field(c).type == pa.string() for c in self.names]
@@ -83,14 +83,18 @@ class PlainTable:
         """Column ``i`` as the cells' text (read again when pyarrow read it as numbers)."""
         if self.is_text(i):
             return self.column(i)
-        whole = _read(self.path, self.offset, self.names, self.separator, {self.names[i]: pa.string()}, include=[self.names[i]]).column(0)
-        return whole.slice(self.first_row, self.num_rows)
+        source = self.path if self.data is None else self.data
+        return _read(source, self.offset, self.names, self.separator, {self.names[i]: pa.string()}, include=[self.names[i]]).column(0)
 
     def row_cells(self, k: int) -> list:
         """The cells of data row ``k``, from its line in the file (no quotes in a plain file)."""
-        with open(self.path, encoding="utf-8", newline=None) as fh:
+        if self.data is not None:
+            fh = io.TextIOWrapper(io.BytesIO(self.data), encoding="utf-8", newline=None)
+        else:
+            fh = open(self.path, encoding="utf-8", newline=None)
+        with fh:
             fh.seek(self.offset)
-            text = next(itertools.islice(fh, self.first_row + k, self.first_row + k + 1))
+            text = next(itertools.islice(fh, k, k + 1))
         return text.rstrip("\r\n").split(self.separator)
 
 
@@ -118,14 +122,18 @@ def stripped_nonempty(column) -> bool:
     return not (_may_hold_whitespace(column) and pc.any(pc.match_substring_regex(column, f"^{_WHITESPACE}|{_WHITESPACE}$")).as_py())
 
 
-def _read(path: str, offset: int, names: list, separator: str, types: dict, threads: bool = True, handler=None, include=None, opener=None):
-    with (opener or pa.OSFile)(path) as fh:
+def _read(
+    source, offset: int, names: list, separator: str, types: dict, threads: bool = True, handler=None, include=None, opener=None, skip_empty: bool = True
+):
+    """pyarrow's table of the file ``source`` (a path, opened by ``opener``: default
+    pyarrow.OSFile) from byte ``offset`` on, or of bytes."""
+    with (opener or pa.OSFile)(source) if isinstance(source, str) else pa.BufferReader(source) as fh:
         fh.seek(offset)
         return pa_csv.read_csv(
             fh,
             read_options=pa_csv.ReadOptions(column_names=names, use_threads=threads),
             parse_options=pa_csv.ParseOptions(
-                delimiter=separator, quote_char=False, newlines_in_values=False, ignore_empty_lines=True, invalid_row_handler=handler
+                delimiter=separator, quote_char=False, newlines_in_values=False, ignore_empty_lines=skip_empty, invalid_row_handler=handler
             ),
             convert_options=pa_csv.ConvertOptions(column_types=types, null_values=[], strings_can_be_null=False, include_columns=include),
             memory_pool=pa.system_memory_pool(),  # freed columns go back to malloc, for numpy to reuse
@@ -133,6 +141,20 @@ def _read(path: str, offset: int, names: list, separator: str, types: dict, thre
 
 
 _CONVERSION_COLUMN = re.compile(r"In CSV column #(\d+): CSV conversion error")
+
+
+def refused_column(exc, n: int):
+    """The column (index below ``n``) of a cell pyarrow could not convert, from its error
+    ``exc``; None for any other error (a row of another cell count, say)."""
+    m = _CONVERSION_COLUMN.search(str(exc))
+    return int(m.group(1)) if m is not None and int(m.group(1)) < n else None
+
+
+def column_types(names: list, header) -> dict:
+    """pyarrow's column types for a table of ``header``: the id as text, every other column
+    as float64 (numbers where pyarrow reads every cell of a column: half the memory of text
+    and no conversion after; a column it refuses is read again as text)."""
+    return {c: (pa.string() if h.strip().lower() == "id" else pa.float64()) for c, h in zip(names, header)}
 
 
 def available() -> bool:
@@ -211,10 +233,9 @@ def read_plain(path: str, split_lines, opener=None) -> tuple | None:
         return None
     lines, has_hash = scanned
     names = [f"c{i}" for i in range(n)]
-    # numbers where pyarrow reads every cell of a column (half the memory of text and no
-    # conversion after); a column it refuses is read as text (a column of names, or the
-    # column of a bad cell, which tables then finds), the others stay numbers
-    types = {c: (pa.string() if h.strip().lower() == "id" else pa.float64()) for c, h in zip(names, header)}
+    # a column pyarrow refuses is read as text (a column of names, or the column of a bad
+    # cell, which tables then finds), the others stay numbers
+    types = column_types(names, header)
     invalid = []
     columns = None
     for _ in range(4):
@@ -222,10 +243,10 @@ def read_plain(path: str, split_lines, opener=None) -> tuple | None:
             columns = _read(path, offset, names, separator, types, opener=opener)
             break
         except pa.ArrowInvalid as exc:
-            m = _CONVERSION_COLUMN.search(str(exc))
-            if m is None or int(m.group(1)) >= n:
+            i = refused_column(exc, n)
+            if i is None:
                 break  # a row of another cell count (or worse)
-            types[names[int(m.group(1))]] = pa.string()
+            types[names[i]] = pa.string()
     if columns is None:
         types = {c: pa.string() for c in names}
         try:  # rows of another cell count: which, and on which lines (the row numbers need one thread)
@@ -243,47 +264,6 @@ def read_plain(path: str, split_lines, opener=None) -> tuple | None:
     if has_hash and comment_rows(table):
         return None
     return line, header, table
-
-
-def plain_batches(path: str, split_lines, block_bytes: int):
-    """(header line, header cells, expected rows, batches) of a plain file read as a stream:
-    ``batches()`` yields PlainTables of about ``block_bytes`` of the file each or, with
-    ``batches(include)`` (column indices), pyarrow Tables of these columns; None when the file
-    is not plain as far as its header and a scan of its bytes tell (a '#' in the rows
-    included). The consumer checks that the rows add up to the expected rows (blank lines
-    would be skipped); a row of another cell count or a cell pyarrow cannot read raises
-    pyarrow.ArrowInvalid."""
-    if pa is None:
-        return None
-    found = header_of(path, split_lines)
-    if found is None:
-        return None
-    line, header, offset, separator = found
-    scanned = _scan(path, offset)
-    if scanned is None or len(header) < 2 or scanned[0] == 0 or scanned[1]:
-        return None
-    names = [f"c{i}" for i in range(len(header))]
-    types = {c: (pa.string() if h.strip().lower() == "id" else pa.float64()) for c, h in zip(names, header)}
-
-    def batches(include=None):
-        start = 0
-        with pa.OSFile(path) as fh:
-            fh.seek(offset)
-            reader = pa_csv.open_csv(
-                fh,
-                read_options=pa_csv.ReadOptions(column_names=names, block_size=block_bytes),
-                parse_options=pa_csv.ParseOptions(delimiter=separator, quote_char=False, newlines_in_values=False, ignore_empty_lines=True),
-                convert_options=pa_csv.ConvertOptions(
-                    column_types=types, null_values=[], strings_can_be_null=False, include_columns=None if include is None else [names[i] for i in include]
-                ),
-                memory_pool=pa.system_memory_pool(),
-            )
-            for batch in reader:
-                columns = pa.Table.from_batches([batch])
-                yield columns if include is not None else PlainTable(path, offset, columns, line + 1 + start, separator, [], first_row=start)
-                start += batch.num_rows
-
-    return line, header, scanned[0], batches
 
 
 def comment_rows(table: PlainTable) -> bool:
@@ -338,157 +318,3 @@ def first_refused(column) -> int:
         except pa.ArrowInvalid:
             hi = mid
     return lo
-
-
-# --------------------------------------------------------------------------------------
-# Writing: numbers formatted as Python writes them, many at a time
-# --------------------------------------------------------------------------------------
-
-#: rows formatted and written at once
-WRITE_CHUNK_ROWS = 1 << 16
-
-
-def _replace_where(strings, mask: np.ndarray, values: np.ndarray, fmt):
-    """``strings`` with the elements at ``mask`` formatted by Python's ``fmt``."""
-    if not mask.any():
-        return strings
-    return pc.replace_with_mask(strings, pa.array(mask), pa.array([fmt(v) for v in values[mask].tolist()], pa.string()))
-
-
-def shortest_strings(values: np.ndarray):
-    """``repr(float(v))`` of every value as a pyarrow string array (the text that reads
-    back as exactly the same double). pyarrow writes the same shortest digits where both
-    write them positionally (1e-4 <= |v| < 1e16, no exponent), only without the '.0' of a
-    whole number; whole numbers come from integers, the rest (exponents, NaN) from Python.
-    (Measured: faster than choosing the fewest decimals and formatting from integers.)"""
-    values = np.ascontiguousarray(values, dtype=float)
-    text = pc.cast(pa.array(values), pa.string())
-    with np.errstate(invalid="ignore"):
-        mag = np.abs(values)
-        whole = (values == np.floor(values)) & (mag < 2.0**53) & ~((values == 0) & np.signbit(values))
-        positional = (mag >= 1e-4) & (mag < 1e16) & ~whole
-    has_e = pc.match_substring(text, "e").to_numpy(zero_copy_only=False)
-    if whole.any():
-        ints = pc.binary_join_element_wise(pc.cast(pa.array(np.where(whole, values, 0).astype(np.int64)), pa.string()), ".0", "")
-        text = pc.if_else(pa.array(whole), ints, text)
-    return _replace_where(text, ~whole & ~(positional & ~has_e), values, lambda v: repr(float(v)))
-
-
-def fixed_strings(values: np.ndarray, digits: int):
-    """``f"{v:.{digits}f}"`` of every value as a pyarrow string array, from integers of
-    v * 10**digits; values near a rounding tie (within 1e-3 of a half unit, where the
-    product's rounding could decide), beyond 2**52 units or not finite go through Python."""
-    values = np.ascontiguousarray(values, dtype=float)
-    scale = 10.0**digits
-    with np.errstate(invalid="ignore", over="ignore"):
-        p = np.abs(values) * scale
-        q = np.rint(p)
-        python = ~(np.abs(np.abs(p - np.floor(p)) - 0.5) > 1e-3) | ~(p < 2.0**52)
-    q = np.where(python, 0, q).astype(np.int64)
-    unit = 10**digits
-    whole = pc.cast(pa.array(q // unit), pa.string())
-    frac = pc.utf8_lpad(pc.cast(pa.array(q % unit), pa.string()), digits, "0")
-    sign = pc.if_else(pa.array(np.signbit(values)), pa.scalar("-"), pa.scalar(""))
-    text = pc.binary_join_element_wise(sign, whole, ".", frac, "")
-    return _replace_where(text, python, values, lambda v: f"{v:.{digits}f}")
-
-
-def csv_cells(texts) -> object:
-    """Text cells as Python's csv writer (QUOTE_MINIMAL, '"' doubled) writes them."""
-    arr = pa.array(list(texts), pa.string()) if not isinstance(texts, (pa.Array, pa.ChunkedArray)) else texts
-    needs = pc.match_substring_regex(arr, '[,"\r\n]').to_numpy(zero_copy_only=False)
-    if not needs.any():
-        return arr
-
-    def quoted(s):
-        buf = io.StringIO()
-        csv.writer(buf, lineterminator="\n").writerow([s, "x"])
-        return buf.getvalue()[:-3]
-
-    out = np.asarray(arr.to_numpy(zero_copy_only=False), dtype=object)
-    out[needs] = [quoted(s) for s in out[needs].tolist()]
-    return pa.array(out, pa.string())
-
-
-def _lines(columns):
-    """Rows of pyarrow string ``columns`` (already CSV cells) joined by ',' and ended by
-    '\\n', as one bytes-like object."""
-    lines = pc.binary_join_element_wise(pc.binary_join_element_wise(*columns, ","), "", "\n")
-    if isinstance(lines, pa.ChunkedArray):
-        lines = lines.combine_chunks()
-    offsets = np.frombuffer(lines.buffers()[1], dtype=np.int32, count=len(lines) + 1, offset=lines.offset * 4)
-    return memoryview(lines.buffers()[2])[offsets[0] : offsets[-1]]
-
-
-def _cells(column, start: int, stop: int):
-    kind, values = column[0], column[1]
-    if kind == "text":
-        return csv_cells(list(values[start:stop]))
-    if kind == "shortest":
-        return shortest_strings(values[start:stop])
-    return fixed_strings(values[start:stop], column[2])
-
-
-def _python_cells(column) -> list:
-    kind, values = column[0], column[1]
-    if kind == "text":
-        return list(values)
-    if kind == "shortest":
-        return [repr(float(v)) for v in np.asarray(values, float).tolist()]
-    return [f"{v:.{column[2]}f}" for v in np.asarray(values, float).tolist()]
-
-
-class CsvWriter:
-    """Rows written to the binary file ``fh`` as they come (see :func:`write_csv`): the
-    ``header`` first (None: none), then :meth:`write` of column chunks, formatted
-    ``WRITE_CHUNK_ROWS`` rows at a time by two threads (pyarrow's kernels release the GIL),
-    in order, with no more than two chunks waiting (the output is never in memory whole)."""
-
-    def __init__(self, fh, header):
-        self.fh = fh
-        if header is not None:
-            buf = io.StringIO()
-            csv.writer(buf, lineterminator="\n").writerow(header)
-            fh.write(buf.getvalue().encode("utf-8"))
-        self._pool = ThreadPoolExecutor(max_workers=2)
-        self._pending = deque()
-
-    def write(self, columns) -> None:
-        n = len(columns[0][1]) if columns else 0
-        if pa is None:  # pragma: no cover
-            buf = io.StringIO()
-            csv.writer(buf, lineterminator="\n").writerows(zip(*(_python_cells(c) for c in columns)))
-            self.fh.write(buf.getvalue().encode("utf-8"))
-            return
-        for start in range(0, n, WRITE_CHUNK_ROWS):
-            self._pending.append(self._pool.submit(_chunk_lines, columns, start, min(n, start + WRITE_CHUNK_ROWS)))
-            if len(self._pending) > 2:
-                self.fh.write(self._pending.popleft().result())
-
-    def close(self) -> None:
-        try:
-            while self._pending:
-                self.fh.write(self._pending.popleft().result())
-        finally:
-            self._pool.shutdown(cancel_futures=True)
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        self.close()
-        return False
-
-
-def _chunk_lines(columns, start: int, stop: int):
-    return _lines([_cells(c, start, stop) for c in columns])
-
-
-def write_csv(fh, header, columns) -> None:
-    """Write a CSV file to the binary file ``fh``: the ``header`` names, then the rows of
-    ``columns``, each ``("text", strings)``, ``("shortest", floats)`` (``repr`` of each) or
-    ``("fixed", floats, digits)`` (``f"{v:.{digits}f}"``), ``WRITE_CHUNK_ROWS`` rows at a
-    time; ``header`` None: no header row. The bytes are those of Python's csv writer
-    (QUOTE_MINIMAL, '\\n' line ends)."""
-    with CsvWriter(fh, header) as writer:
-        writer.write(columns)

@@ -22,10 +22,10 @@ import math
 import numpy as np
 
 from dgeo_graph.errors import GeodesyError, InputError
-from dgeo_graph.geometry.crs import PositionCRS, check_area_of_use
+from dgeo_graph.geometry.crs import PositionCRS, check_area_of_use, outside_area_of_use
 from dgeo_graph.georef.interpolate import MAX_HEIGHT_M
 from dgeo_graph.io import fastcsv
-from dgeo_graph.io.tables import Table, atomic_writer, id_column, number_column, read_table, require_columns
+from dgeo_graph.io.tables import NeedsWholeFile, Table, atomic_writer, id_column, number_column, read_table, require_columns
 from dgeo_graph.records import InsRecords, PhotoRecords
 from dgeo_graph.units import check_unit, from_rad, to_rad
 
@@ -99,9 +99,13 @@ def read_ins_csv(path, crs, angle_unit: str = "deg") -> InsRecords:
     return ins_from_table(read_table(path), position_crs, angle_unit)
 
 
-def ins_from_table(table: Table, position_crs: PositionCRS, angle_unit: str) -> InsRecords:
+def ins_from_table(table: Table, position_crs: PositionCRS, angle_unit: str, chunk_ids=None) -> InsRecords:
     """The INS records of a table read from an INS file, every check made (the body of
-    :func:`read_ins_csv`; :mod:`dgeo_graph.io.stream` calls it on each chunk)."""
+    :func:`read_ins_csv`). ``chunk_ids``: the table is one chunk of a file
+    (:mod:`dgeo_graph.io.stream`), and this function gives its ids, checked as far as one
+    chunk can (whether they are unique across chunks is the caller's check); positions
+    outside the CRS's area of use then raise NeedsWholeFile (the message counts the
+    file's positions)."""
     cols = position_crs.position_columns
     _hint_other_positions(table, cols, position_crs)
     require_columns(
@@ -109,7 +113,7 @@ def ins_from_table(table: Table, position_crs: PositionCRS, angle_unit: str) -> 
         ("id", *cols, "roll", "pitch", "heading"),
         f"id, {', '.join(cols)} (positions in {position_crs.name}), roll, pitch, heading",
     )
-    ids = id_column(table)
+    ids = id_column(table) if chunk_ids is None else chunk_ids(table)
     positions = np.stack([number_column(table, c) for c in cols], axis=-1)
     if position_crs.kind == "geographic":
         for j, name, lim in ((0, "lat", 90.0), (1, "lon", 360.0)):
@@ -131,7 +135,10 @@ def ins_from_table(table: Table, position_crs: PositionCRS, angle_unit: str) -> 
             f"from {position_crs.name} (outside the CRS's domain?)"
         )
     _check_heights(table, positions, h, cols)
-    check_positions_in_area(table, position_crs, positions, lat, lon)
+    if chunk_ids is None:
+        check_positions_in_area(table, position_crs, positions, lat, lon)
+    elif outside_area_of_use(position_crs, lat, lon).any():
+        raise NeedsWholeFile
     time = number_column(table, "time") if "time" in table.header else None
     return InsRecords(
         ids=ids,

@@ -1,18 +1,35 @@
 """An INS file converted to an EO file chunk by chunk, for flights too big to hold at once.
 
 :func:`convert_ins_csv` gives the bytes of ``write_eo_csv(out, exterior_orientation(
-read_ins_csv(path, ...), ...))`` and the messages of these calls, in memory that does not
-grow with the rows' count beyond three numbers per row (the latitudes, longitudes and
-heights the block centre and the origin's checks need). Two passes over a plain file
-(:mod:`dgeo_graph.io.fastcsv`): the positions first (for the origin, from all of them as
-:func:`~dgeo_graph.georef.origin.resolve_origin` takes it), then every chunk read with
-every check of :func:`~dgeo_graph.io.files.read_ins_csv`, chained and written. A file that
-is not plain, or any problem on the way (a bad cell, duplicate ids across chunks, rows
-that do not add up), makes it run the three calls on the whole file instead, so that the
-message is theirs; the partial output is never renamed into place.
+read_ins_csv(path, ...), ...))`` and the messages of these calls. The file is read in
+chunks (:mod:`dgeo_graph.io.csvchunks`), every chunk with every check of
+:func:`~dgeo_graph.io.files.read_ins_csv`: a problem in a row (a cell that is no number,
+an angle or a height out of range, a row of too many cells) is raised from the chunk that
+holds it, naming its line, without reading further.
+
+A file of up to :data:`ONE_PASS_BYTES` is read once: the chunks are kept (ids, positions,
+geodetic coordinates and angles: about the file's size), the origin is computed from all
+of them as :func:`~dgeo_graph.georef.origin.resolve_origin` takes it, and the chunks are
+chained and written, each let go when written. A bigger file is read twice, the first pass
+keeping only the ECEF positions and heights the block centre needs (the latitudes and
+longitudes a given origin's check needs) and the ids: 40 bytes a row.
+
+What only the whole file can tell makes it run the three calls on the whole file instead,
+so that the message is theirs: an id repeated in another chunk or written with blanks
+around it, positions outside the CRS's area of use (the message counts them), text that
+is not UTF-8 (its byte offset), singular angles (every photo is named), no data row, a
+file whose header the chunked reader does not serve. In a file with several problems the
+first chunk with one reports it (the whole-file readers report the first check's first
+problem: the same but for problems of different checks in different chunks). The partial
+output is never renamed into place.
 """
 
 from __future__ import annotations
+
+import dataclasses
+import os
+from collections import deque
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -24,7 +41,7 @@ from dgeo_graph.geometry.geodesy import ecef_from_geodetic, geodetic_from_ecef
 from dgeo_graph.georef import chain
 from dgeo_graph.georef.eo import ExteriorOrientation, exterior_orientation
 from dgeo_graph.georef.origin import check_frame, default_frame, resolve_origin
-from dgeo_graph.io import fastcsv, tables
+from dgeo_graph.io import csvchunks, fastcsv, tables
 from dgeo_graph.io.files import eo_comment, eo_csv_columns, ins_from_table, position_crs_from_user, read_ins_csv, write_eo_csv
 from dgeo_graph.records import InsRecords
 from dgeo_graph.units import check_unit
@@ -35,10 +52,12 @@ try:
 except ImportError:  # pragma: no cover
     pa = pc = None
 
-#: bytes of the file read per chunk (about 13 000 rows of an INS file; pyarrow reads some
-#: chunks ahead, so bigger chunks cost memory and gain no time: 1 M rows took 233 MB at 1 MiB,
-#: 312 MB at 4 MiB)
+#: bytes of the file per chunk (about 13 000 rows of an INS file; bigger chunks cost
+#: memory and gained no time)
 CHUNK_BYTES = 1 << 20
+#: files up to this size are read once, their chunks kept until written (1 M rows of an
+#: INS file are 75 MB); bigger ones twice
+ONE_PASS_BYTES = 128 << 20
 
 
 class _WholeFile(Exception):
@@ -63,11 +82,8 @@ def convert_ins_csv(
         return _streamed(
             str(path), position_crs, ins_angle_unit, conv, frame, origin, misalignment, misalignment_model, out, photo_angle_unit, chunk_bytes, on_chunk
         )
-    except (_WholeFile, DgeoError):
+    except (_WholeFile, tables.NeedsWholeFile):
         pass
-    except Exception as exc:  # pyarrow's errors (a row of another cell count, a cell it cannot read)
-        if pa is None or not isinstance(exc, pa.ArrowException):
-            raise
     ins = read_ins_csv(path, position_crs, ins_angle_unit)
     eo = exterior_orientation(ins, conv, frame, origin, misalignment, misalignment_model)
     write_eo_csv(out, eo, photo_angle_unit)
@@ -78,46 +94,120 @@ def convert_ins_csv(
 
 
 def _streamed(path, position_crs, angle_unit, conv, frame, origin, misalignment, model, out, photo_angle_unit, chunk_bytes, on_chunk=None) -> int:
-    if pa is None:
+    if pa is None or model not in chain.MISALIGNMENT_MODELS:
         raise _WholeFile
     frame = default_frame(conv, frame)
     check_frame(conv, frame, origin)
-    if model not in chain.MISALIGNMENT_MODELS:
-        raise _WholeFile
     e = None if misalignment is None else np.asarray(misalignment, dtype=float).reshape(3)
-    found = fastcsv.plain_batches(path, tables._split_lines, chunk_bytes)
-    if found is None:
+    chunks = csvchunks.open_chunks(path, chunk_bytes)
+    if chunks is None:
         raise _WholeFile
-    line, cells, expected, batches = found
-    header = tables._checked_header(path, line, cells)
-    origin_geodetic = _origin(path, header, expected, batches, position_crs, origin)
+    if os.path.getsize(path) <= ONE_PASS_BYTES:
+        parts = deque(ins for ins in (_checked(t, position_crs, angle_unit) for t in chunks.tables()) if len(ins))
+        expected = sum(len(ins) for ins in parts)
+        ids = [_compact_ids(ins.ids.column) for ins in parts]
+        origin_geodetic = _origin_of_parts(parts, position_crs, origin, path) if parts else None
+        source = _drain(parts)
+    else:
+        origin_geodetic, ids, expected = _first_pass(chunks, position_crs, angle_unit, origin, path)
+        source = (ins for ins in (_checked(t, position_crs, angle_unit) for t in chunks.tables()) if len(ins))
+    if not expected or not _unique(ids):
+        raise _WholeFile  # no data rows, or an id twice: the whole-file path says where
+    del ids
     object_frame = make_object_frame(frame, position_crs, origin_geodetic)
-    rows, ids = 0, []
+    rows = _write(out, source, conv, frame, object_frame, origin_geodetic, e, model, photo_angle_unit, on_chunk)
+    if rows != expected:  # pragma: no cover (the file changed between the passes)
+        raise _WholeFile
+    return rows
+
+
+class _Ids(Sequence):
+    """A chunk's ids (a pyarrow text column) as the sequence ``InsRecords.ids`` is: one
+    ``str`` per photo, made when asked for (the writer takes the column itself)."""
+
+    def __init__(self, column):
+        self.column = column
+
+    def __len__(self) -> int:
+        return len(self.column)
+
+    def __getitem__(self, k):
+        if isinstance(k, slice):
+            return tuple(self.column[k].to_pylist())
+        return self.column[k].as_py()
+
+
+def _chunk_ids(table) -> _Ids:
+    """A chunk's ids, if every one is non-empty with no blank at either end (else their
+    stripped text must be unique across the file: the whole-file path checks)."""
+    i = table.column("id")
+    if table._plain is not None:
+        column = table._plain.column(i)
+        if not fastcsv.stripped_nonempty(column):
+            raise tables.NeedsWholeFile
+        return _Ids(column.combine_chunks())
+    cells = table._cells(i)
+    if not all(c and c == c.strip() for c in cells):
+        raise tables.NeedsWholeFile
+    return _Ids(pa.array(cells, pa.string()))
+
+
+def _checked(table, position_crs, angle_unit) -> InsRecords:
+    """A chunk's INS records, every check of one chunk made; what the chain and the EO
+    file need (the times and sigmas are checked, not kept)."""
+    if not len(table):  # (comment or blank lines only)
+        return InsRecords((), *([np.empty(0)] * 6), np.empty((0, 3)), position_crs)
+    return dataclasses.replace(ins_from_table(table, position_crs, angle_unit, chunk_ids=_chunk_ids), time=None, sigma=None)
+
+
+def _drain(parts: deque):
+    while parts:
+        yield parts.popleft()
+
+
+def _write(out, source, conv, frame, object_frame, origin_geodetic, e, model, photo_angle_unit, on_chunk) -> int:
+    """Chain every chunk of ``source`` and write the EO file; the rows written."""
+    rows = 0
     with tables.atomic_writer(out, "wb") as fh:
         writer = None
         try:
-            for plain in batches():
-                ins = ins_from_table(tables.Table(path, header, plain=plain), position_crs, angle_unit)
-                phi, omega, kappa = chain.photo_angles_from_ins(ins.roll, ins.pitch, ins.heading, ins.lat, ins.lon, object_frame, conv, e, model)
+            for ins in source:
+                try:
+                    phi, omega, kappa = chain.photo_angles_from_ins(ins.roll, ins.pitch, ins.heading, ins.lat, ins.lon, object_frame, conv, e, model)
+                except DgeoError:
+                    raise _WholeFile from None  # singular angles: the whole file's message names every photo
                 eo = ExteriorOrientation(ins, conv, frame, object_frame, origin_geodetic, phi, omega, kappa, e, model)
                 names, columns = eo_csv_columns(eo, photo_angle_unit)
+                columns[0] = ("text", ins.ids.column)
                 if writer is None:
                     fh.write(eo_comment(eo, photo_angle_unit))
                     writer = fastcsv.CsvWriter(fh, names)
                 writer.write(columns)
                 if on_chunk is not None:
                     on_chunk(eo)
-                column = plain.column(header.index("id"))
-                if not fastcsv.stripped_nonempty(column):
-                    raise _WholeFile  # (ids with blanks at an end: their stripped text is what must be unique)
-                ids.append(_compact_ids(column))
-                rows += plain.num_rows
+                rows += len(ins)
         finally:
             if writer is not None:
                 writer.close()
-        if writer is None or rows != expected or not _unique(ids):
-            raise _WholeFile  # blank lines skipped, or duplicate ids across chunks: the whole-file path says which
     return rows
+
+
+def _origin_of_parts(parts, position_crs, origin, path):
+    """The origin from every kept chunk, as the whole-file path computes it (the same
+    arrays, whole)."""
+    whole = InsRecords(
+        ids=(),
+        roll=np.empty(0),
+        pitch=np.empty(0),
+        heading=np.empty(0),
+        lat=np.concatenate([ins.lat for ins in parts]),
+        lon=np.concatenate([ins.lon for ins in parts]),
+        height=np.concatenate([ins.height for ins in parts]),
+        positions=np.empty((0, 3)),
+        position_crs=position_crs,
+        source=path,
+    )
+    return resolve_origin(whole, origin)
 
 
 def _compact_ids(column):
@@ -127,62 +217,59 @@ def _compact_ids(column):
     plain_numbers = pc.all(pc.match_substring_regex(column, "^[1-9][0-9]{0,17}$")).as_py()
     if plain_numbers:
         return pc.cast(column, pa.int64()).to_numpy()
-    return pa.concat_arrays([pa.array([], pa.string()), *column.chunks])
+    return pa.concat_arrays([pa.array([], pa.string()), column])
 
 
 def _unique(ids: list) -> bool:
     """No id twice across the chunks (sorted, neighbours compared: less memory than a hash
     table of all of them)."""
     if all(isinstance(c, np.ndarray) for c in ids):
-        every = np.sort(np.concatenate(ids))
+        every = np.sort(np.concatenate(ids)) if ids else np.empty(0)
         return not np.any(every[1:] == every[:-1])
     text = pa.chunked_array([pa.array(c.astype(str)) if isinstance(c, np.ndarray) else c for c in ids], pa.string())
     text = text.take(pc.array_sort_indices(text))
     return len(text) < 2 or not pc.any(pc.equal(text.slice(1), text.slice(0, len(text) - 1))).as_py()
 
 
-def _origin(path, header, expected, batches, position_crs, origin):
-    """The origin's geodetic (lat, lon, h) from every row's position (pass one): the block
-    centre as :func:`~dgeo_graph.georef.origin.block_centre` computes it (the mean of the
-    ECEF positions, computed here chunk by chunk into whole arrays: the same numbers, in
-    less memory than holding latitudes and longitudes too), or a given origin checked by
+def _line_count(path: str, offset: int) -> int:
+    """Line ends after ``offset`` (and one for a last line without): at least the rows."""
+    lines = 1
+    with open(path, "rb") as fh:
+        fh.seek(offset)
+        for block in iter(lambda: fh.read(1 << 24), b""):
+            lines += csvchunks._count_lines(block)
+    return lines
+
+
+def _first_pass(chunks, position_crs, angle_unit, origin, path):
+    """(origin, compact ids, rows) of a file read once for its positions and ids only: the
+    block centre as :func:`~dgeo_graph.georef.origin.block_centre` computes it (the mean of
+    the ECEF positions, computed chunk by chunk into whole arrays: the same numbers, in less
+    memory than holding latitudes and longitudes too), or a given origin checked by
     :func:`~dgeo_graph.georef.origin.resolve_origin` against every photo."""
-    cols = position_crs.position_columns
-    if not all(c in header for c in cols):
-        raise _WholeFile
-    index = [header.index(c) for c in cols]
+    capacity = _line_count(path, chunks.offset)
     ell = position_crs.ellipsoid
-    keep = [np.empty(expected) for _ in range(4 if origin is None else 2)]
-    start = 0
-    for batch in batches(index):
-        n = batch.num_rows
-        if start + n > expected:
-            raise _WholeFile
-        p = [batch.column(f"c{i}").to_numpy() for i in index]
+    keep = [np.empty(capacity) for _ in range(4 if origin is None else 2)]
+    ids, start = [], 0
+    for table in chunks.tables():
+        ins = _checked(table, position_crs, angle_unit)
+        n = len(ins)
+        if not n:
+            continue
         with np.errstate(all="ignore"):
-            lat, lon, h = position_crs.geodetic_from_positions(*p)
-            values = (*ecef_from_geodetic(lat, lon, h, ell), h) if origin is None else (lat, lon)
+            values = (*ecef_from_geodetic(ins.lat, ins.lon, ins.height, ell), ins.height) if origin is None else (ins.lat, ins.lon)
         for whole, part in zip(keep, values):
             whole[start : start + n] = part
+        ids.append(_compact_ids(ins.ids.column))
         start += n
-    if start != expected:
-        raise _WholeFile
+    keep = [k[:start] for k in keep]
+    if not start:
+        return None, ids, 0
     if origin is None:
         x, y, z, h = keep
         with np.errstate(all="ignore"):
             lat0, lon0, _ = geodetic_from_ecef(np.mean(x), np.mean(y), np.mean(z), ell)
-        return float(lat0), float(lon0), float(np.mean(h))
+        return (float(lat0), float(lon0), float(np.mean(h))), ids, start
     empty = np.empty(0)
-    light = InsRecords(
-        ids=(),
-        roll=empty,
-        pitch=empty,
-        heading=empty,
-        lat=keep[0],
-        lon=keep[1],
-        height=empty,
-        positions=np.empty((0, 3)),
-        position_crs=position_crs,
-        source=path,
-    )
-    return resolve_origin(light, origin)
+    light = InsRecords((), empty, empty, empty, keep[0], keep[1], empty, np.empty((0, 3)), position_crs, source=path)
+    return resolve_origin(light, origin), ids, start

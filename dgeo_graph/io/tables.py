@@ -29,6 +29,12 @@ class _NotPlain(Exception):
     """A row the fast reader served is not a data row by the exact rules: read exactly."""
 
 
+class NeedsWholeFile(Exception):
+    """A chunk of a file (:mod:`dgeo_graph.io.csvchunks`) met something whose message needs
+    the whole file (the rows' count, an id of another chunk, a byte offset in the file):
+    the caller reads the whole file for it."""
+
+
 class Table:
     """A CSV file read as text: ``path``, ``header`` (names, lower case) and the data rows'
     cells with their line numbers.
@@ -84,7 +90,10 @@ class Table:
                 raise _NotPlain
 
     def _become_exact(self) -> None:
-        self.header, self._rows = _exact_table(self.path)
+        if self._plain is not None and self._plain.exact is not None:  # a chunk: its own lines, read exactly
+            self._rows = self._plain.exact()
+        else:
+            self.header, self._rows = _exact_table(self.path)
         self._plain = None
 
 
@@ -182,11 +191,16 @@ def _exact_table(path: str) -> tuple:
     rows = numbered[1:]
     if not rows:
         raise InputError(f"{path}: no data rows after the header")
-    n = len(header)
+    return header, checked_row_lengths(path, rows, len(header))
+
+
+def checked_row_lengths(path: str, rows: list, n: int) -> list:
+    """``rows`` ((line, cells) pairs) if none has more cells than the header's ``n`` with
+    text in the extra ones, else an InputError naming the first such line."""
     for line, row in rows:  # a decimal comma or a stray separator would shift the columns
         if len(row) > n and any(c.strip() for c in row[n:]):
             raise InputError(_too_long_message(path, line, len(row), n))
-    return header, rows
+    return rows
 
 
 def _checked_header(path: str, line: int, cells) -> tuple:
@@ -206,16 +220,17 @@ def _too_long_message(path: str, line: int, count: int, n: int) -> str:
 _LINE_END = re.compile(r"\r\n|\r|\n")
 
 
-def _split_lines(path: str, text: str) -> list:
+def _split_lines(path: str, text: str, first_line: int = 1) -> list:
     """(line number, cells) of every line that is neither blank nor a '#' comment. The
     separator is taken from the header line (the first such line): a comma if it has one,
     else a semicolon, else a tab, else runs of blanks or tabs (the ASCII exports of
     trajectory software). Quotes are honoured within a line ("photo 1" is one cell); a
     quote left open does not run on into the next lines (an InputError naming the line
     where that cell opened). Cells are kept as read (numbers parse with surrounding blanks;
-    ids are stripped by id_column): stripping every cell here cost more than the whole chain."""
+    ids are stripped by id_column): stripping every cell here cost more than the whole chain.
+    ``first_line``: the number of the text's first line (a chunk of a file)."""
     # line ends \r\n, \r, \n only (str.splitlines also breaks at form feeds and U+2028 ...)
-    keep = [(i + 1, ln) for i, ln in enumerate(_LINE_END.split(text)) if ln.strip() and not ln.lstrip().startswith("#")]
+    keep = [(i + first_line, ln) for i, ln in enumerate(_LINE_END.split(text)) if ln.strip() and not ln.lstrip().startswith("#")]
     first = keep[0][1] if keep else ""
     lines = [ln for _, ln in keep]
     delimiter = next((d for d in (",", ";", "\t") if d in first), None)
@@ -228,13 +243,20 @@ def _split_lines(path: str, text: str) -> list:
         # blanks and tabs alike; a blank delimiter that skips the blanks after it
         return csv.reader([ln.replace("\t", " ") for ln in lines] + [""], delimiter=" ", skipinitialspace=True)
 
-    rows = list(reader())
-    if len(rows) != len(keep) + 1:  # a quoted cell ran on over a line end: where did it open?
+    try:
+        rows = list(reader())
+    except csv.Error:  # a quoted cell ran on past the csv module's field limit (128 KiB)
+        rows = None
+    if rows is None or len(rows) != len(keep) + 1:  # a quoted cell ran on over a line end: where did it open?
         lines_read, done = reader(), 0
-        for _ in lines_read:
-            if lines_read.line_num - done > 1:
-                break
-            done = lines_read.line_num
+        try:
+            for _ in lines_read:
+                if lines_read.line_num - done > 1:
+                    break
+                done = lines_read.line_num
+        except csv.Error:
+            if '"' not in keep[min(done, len(keep) - 1)][1]:
+                raise  # (a cell of 128 KiB without quotes: not readable as it is)
         raise InputError(
             f'{path}: line {keep[min(done, len(keep) - 1)][0]}: a quote (") opened in a cell is not closed on that line (cells may not span lines)'
         )
