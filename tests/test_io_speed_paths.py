@@ -417,3 +417,37 @@ def test_the_pix4d_file_is_the_row_loops_bytes(tmp_path, monkeypatch, crs, orien
     exports.write_export("pix4d", new, eo, orientation=orientation)
     reference_pix4d(old, eo, orientation)
     assert new.read_bytes() == old.read_bytes()
+
+
+@pytest.mark.parametrize("orientation", [None, "opk"])
+def test_the_pix4d_export_is_streamed_with_the_whole_files_bytes(tmp_path, big_lines, monkeypatch, capsys, orientation):
+    """``dgeo convert --to pix4d`` goes through the chunked conversion: the bytes of
+    write_export on the whole file's EO, without reading the whole file."""
+    from dgeo_graph.cli import main as dgeo
+    from dgeo_graph.io import exports, stream
+
+    path = write(tmp_path, big_lines, "big.csv")
+    e = np.radians([0.2, -0.1, 0.05])
+    eo = exterior_orientation(read_ins_csv(path, CRS, "deg"), "bluh", misalignment=e, misalignment_model="first-order")
+    whole, out = tmp_path / "whole.csv", tmp_path / "pix4d.csv"
+    exports.write_export("pix4d", whole, eo, orientation=orientation)
+    monkeypatch.setattr(stream, "read_ins_csv", lambda *a: pytest.fail("the pix4d export read the whole file"))
+    monkeypatch.setattr(stream, "CHUNK_BYTES", CHUNK)
+    argv = [
+        str(path),
+        "--crs",
+        CRS,
+        "--system",
+        "bluh",
+        "--to",
+        "pix4d",
+        "--misalignment",
+        "0.2,-0.1,0.05",
+        "--misalignment-model",
+        "first-order",
+        "-o",
+        str(out),
+    ]
+    assert dgeo(["convert", *argv, *(["--orientation", orientation] if orientation else [])]) == 0
+    assert out.read_bytes() == whole.read_bytes()
+    assert "applies the misalignment with model first-order" in capsys.readouterr().err

@@ -43,14 +43,15 @@ class Chunks:
         self.names = [f"c{i}" for i in range(len(header))]
         self._types = fastcsv.column_types(self.names, header)
 
-    def tables(self):
-        """One Table per piece of the file, in order (a piece's exception is raised where it
-        falls in that order)."""
+    def tables(self, then=None):
+        """One Table per piece of the file, in order, or ``then(table)`` of each (run in the
+        worker threads too); a piece's exception is raised where it falls in that order."""
         pool = ThreadPoolExecutor(max_workers=_AHEAD)
         pending = deque()
+        work = self._table if then is None else lambda piece, line: then(self._table(piece, line))
         try:
             for piece, first_line in self._pieces():
-                pending.append(pool.submit(self._table, piece, first_line))
+                pending.append(pool.submit(work, piece, first_line))
                 if len(pending) > _AHEAD:
                     yield pending.popleft().result()
             while pending:

@@ -13,6 +13,7 @@ from __future__ import annotations
 import csv
 import io
 from collections import deque
+from collections.abc import Sequence
 from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
@@ -29,6 +30,22 @@ WRITE_CHUNK_ROWS = 1 << 16
 _POW10 = 10 ** np.arange(19, dtype=np.int64)
 #: "00", "01", ... "99" as two-byte units
 _PAIRS = np.frombuffer("".join(f"{i:02d}" for i in range(100)).encode(), np.uint16)
+
+
+class TextColumn(Sequence):
+    """Text cells held as a pyarrow string array, as a sequence of ``str`` (made when
+    asked for; the writer takes the array itself)."""
+
+    def __init__(self, column):
+        self.column = column
+
+    def __len__(self) -> int:
+        return len(self.column)
+
+    def __getitem__(self, k):
+        if isinstance(k, slice):
+            return TextColumn(self.column[k])
+        return self.column[k].as_py()
 
 
 def _replace_where(strings, mask: np.ndarray, values: np.ndarray, fmt):
@@ -163,7 +180,7 @@ def _lines(columns, ended: bool = False):
 def _cells(column, start: int, stop: int, suffix: str = ""):
     kind, values = column[0], column[1]
     if kind == "text":
-        return csv_cells(values.slice(start, stop - start) if isinstance(values, pa.Array) else list(values[start:stop]))
+        return csv_cells(values.column.slice(start, stop - start) if isinstance(values, TextColumn) else list(values[start:stop]))
     if kind == "shortest":
         return shortest_strings(values[start:stop])
     return fixed_strings(values[start:stop], column[2], suffix)

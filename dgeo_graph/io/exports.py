@@ -60,6 +60,8 @@ from dgeo_graph.units import from_rad
 TARGETS = ("pix4d", "metashape", "opf", "colmap", "patb", "bluh")
 #: the targets whose output is a folder (new, or empty) rather than a file
 FOLDER_TARGETS = ("opf", "colmap")
+#: the targets :func:`streamed_layout` writes chunk by chunk
+STREAMED_TARGETS = ("pix4d",)
 
 
 def _t(m):
@@ -167,32 +169,44 @@ def _axis_order(eo: ExteriorOrientation, positions):
 _EXPORT_ROWS = 1 << 16
 
 
-def _write_pix4d(path, eo, orientation=None):
-    """PIX4Dmatic image geolocation and orientation file: no header, an optional first line
-    starting with '#', ``imagename, coordinate1, coordinate2, z, yaw, pitch, roll`` with the
-    coordinates in the CRS's axis order (Pix4D support article 360056389172). ``orientation
-    = "opk"`` writes omega, phi, kappa against grid north instead (PIX4Dmapper)."""
+def pix4d_layout(eo, orientation=None):
+    """(first line, ``columns``) of the PIX4D file of ``eo``: ``columns(part, rows)`` are
+    the columns (:class:`~dgeo_graph.io.csvwrite.CsvWriter`'s) of the photos ``rows`` of
+    the EO ``part`` (``eo`` or a chunk of it: the same CRS, convention and frame). No header
+    row, an optional first line starting with '#', ``imagename, coordinate1, coordinate2,
+    z, yaw, pitch, roll`` with the coordinates in the CRS's axis order (Pix4D support
+    article 360056389172). ``orientation = "opk"`` writes omega, phi, kappa against grid
+    north instead (PIX4Dmapper)."""
     crs = eo.ins.position_crs
-    if orientation is None:
-        orientation = "ypr"
-    kind, conv, frame = _orientation_for(eo, orientation)
+    kind, conv, frame = _orientation_for(eo, orientation or "ypr")
     if crs.kind == "geocentric":
         raise InputError(f"give positions in a geographic or projected CRS for --to pix4d, not {crs.name} (geocentric)")
-    hv, labels = _axis_order(eo, np.asarray(eo.ins.positions, float))
-    z = np.asarray(eo.ins.positions, float)[:, 2]
+    _, labels = _axis_order(eo, np.empty((0, 3)))
     digits = 12 if crs.kind == "geographic" else 6
     names = ("omega", "phi", "kappa") if kind == "opk" else ("yaw", "pitch", "roll")
     north = "grid north" if kind == "opk" else "true north"
     order = [1, 0, 2] if kind == "opk" else [0, 1, 2]  # registry order (phi, omega, kappa) -> omega, phi, kappa
     head = f"#imagename,{labels[0]},{labels[1]},z [m],{names[0]} [deg],{names[1]} [deg],{names[2]} [deg]; CRS {crs.crs.to_string()}; angles against {north}\n"
+
+    def columns(part, rows=slice(None)):
+        positions = np.asarray(part.ins.positions, float)[rows]
+        hv, _ = _axis_order(part, positions)
+        ang = _angles_deg(conv, image_from_frame(part, conv, frame, rows))[:, order]
+        cells = [("fixed", hv[:, 0], digits), ("fixed", hv[:, 1], digits), ("fixed", positions[:, 2], 6)]
+        return [("text", part.ids[rows]), *cells, *(("fixed", ang[:, j], 10) for j in range(3))]
+
+    return head, columns
+
+
+def _write_pix4d(path, eo, orientation=None):
+    """The PIX4Dmatic image geolocation and orientation file (:func:`pix4d_layout`), its
+    rows through the columnar writer (the bytes of Python's csv module)."""
+    head, columns = pix4d_layout(eo, orientation)
     with atomic_writer(path, "wb") as fh:
         fh.write(head.encode("utf-8"))
-        with CsvWriter(fh, None) as writer:  # the rows of Python's csv writer, columns at a time
-            for start in range(0, len(z), _EXPORT_ROWS):
-                rows = slice(start, start + _EXPORT_ROWS)
-                ang = _angles_deg(conv, image_from_frame(eo, conv, frame, rows))[:, order]
-                positions = [("fixed", hv[rows, 0], digits), ("fixed", hv[rows, 1], digits), ("fixed", z[rows], 6)]
-                writer.write([("text", eo.ids[rows]), *positions, *(("fixed", ang[:, j], 10) for j in range(3))])
+        with CsvWriter(fh, None) as writer:
+            for start in range(0, len(eo.ids), _EXPORT_ROWS):
+                writer.write(columns(eo, slice(start, start + _EXPORT_ROWS)))
 
 
 def _geographic_3d_label(crs) -> str:
@@ -379,16 +393,7 @@ def write_export(target: str, path, eo: ExteriorOrientation, **options) -> None:
     (default opk for a projected CRS, else ypr); ``camera``
     (width, height, focal_px) for opf and colmap; ``text`` (bool) for colmap.
     """
-    target = str(target).lower()
-    if target not in TARGETS:
-        raise InputError(f"unknown export target {target!r}; expected one of {', '.join(TARGETS)}")
-    unknown = set(options) - {"orientation", "camera", "text"}
-    if unknown:
-        raise InputError(f"export {target}: unknown option(s) {', '.join(sorted(unknown))}")
-    applies = {"orientation": ("pix4d", "metashape"), "camera": ("opf", "colmap"), "text": ("colmap",)}
-    for key, targets in applies.items():  # an option the target would ignore is a mistake, say so
-        if options.get(key) is not None and target not in targets:
-            raise InputError(f"export {target}: option {key!r} (--{key}) applies only to {' and '.join(targets)}, not to {target}")
+    target = check_export(target, options)
     if target in ("pix4d", "metashape"):
         _require_metres(eo, target)
     if target == "pix4d":
@@ -401,6 +406,31 @@ def write_export(target: str, path, eo: ExteriorOrientation, **options) -> None:
         _write_colmap(path, eo, **options)
     else:
         _write_records(path, eo, target)
+
+
+def check_export(target: str, options: dict) -> str:
+    """The export ``target`` (lower case) if it and the ``options`` given for it are known
+    and apply to it, else an InputError."""
+    target = str(target).lower()
+    if target not in TARGETS:
+        raise InputError(f"unknown export target {target!r}; expected one of {', '.join(TARGETS)}")
+    unknown = set(options) - {"orientation", "camera", "text"}
+    if unknown:
+        raise InputError(f"export {target}: unknown option(s) {', '.join(sorted(unknown))}")
+    applies = {"orientation": ("pix4d", "metashape"), "camera": ("opf", "colmap"), "text": ("colmap",)}
+    for key, targets in applies.items():  # an option the target would ignore is a mistake, say so
+        if options.get(key) is not None and target not in targets:
+            raise InputError(f"export {target}: option {key!r} (--{key}) applies only to {' and '.join(targets)}, not to {target}")
+    return target
+
+
+def streamed_layout(target: str, eo, **options):
+    """(first line, columns) of the file of an export written chunk by chunk
+    (:data:`STREAMED_TARGETS`; :func:`pix4d_layout`), every check of :func:`write_export`
+    made on ``eo`` (the first chunk's: they depend on its CRS only)."""
+    target = check_export(target, options)
+    _require_metres(eo, target)
+    return pix4d_layout(eo, options.get("orientation"))
 
 
 def metashape_offset_ypr_from_misalignment(misalignment, model: str = "exact"):

@@ -29,7 +29,6 @@ from __future__ import annotations
 import dataclasses
 import os
 from collections import deque
-from collections.abc import Sequence
 
 import numpy as np
 
@@ -41,7 +40,8 @@ from dgeo_graph.geometry.geodesy import ecef_from_geodetic, geodetic_from_ecef
 from dgeo_graph.georef import chain
 from dgeo_graph.georef.eo import ExteriorOrientation, exterior_orientation
 from dgeo_graph.georef.origin import check_frame, default_frame, resolve_origin
-from dgeo_graph.io import csvchunks, fastcsv, tables
+from dgeo_graph.io import csvchunks, exports, fastcsv, tables
+from dgeo_graph.io.csvwrite import CsvWriter, TextColumn
 from dgeo_graph.io.files import eo_comment, eo_csv_columns, ins_from_table, position_crs_from_user, read_ins_csv, write_eo_csv
 from dgeo_graph.records import InsRecords
 from dgeo_graph.units import check_unit
@@ -65,12 +65,27 @@ class _WholeFile(Exception):
 
 
 def convert_ins_csv(
-    path, crs, ins_angle_unit, system, frame, origin, misalignment, misalignment_model, out, photo_angle_unit, chunk_bytes: int = CHUNK_BYTES, on_chunk=None
+    path,
+    crs,
+    ins_angle_unit,
+    system,
+    frame,
+    origin,
+    misalignment,
+    misalignment_model,
+    out,
+    photo_angle_unit,
+    chunk_bytes: int | None = None,
+    on_chunk=None,
+    export=None,
 ) -> int:
     """Read the INS file ``path``, compute the exterior orientation of ``system`` in
     ``frame`` (``origin`` in the position columns, None: the block centre; ``misalignment``
-    [rad] or None, with its model) and write the EO file ``out`` in ``photo_angle_unit``;
-    the number of photos. Same arguments, bytes and messages as the three calls.
+    [rad] or None, with its model) and write the EO file ``out`` in ``photo_angle_unit``
+    or, with ``export`` = (target, options), the file of that export
+    (:data:`~dgeo_graph.io.exports.STREAMED_TARGETS`); the number of photos, read in
+    chunks of ``chunk_bytes`` (default :data:`CHUNK_BYTES`). Same
+    arguments, bytes and messages as the three calls (``write_export`` for an export).
     ``on_chunk(eo)``, if given, sees the exterior orientation of every chunk written, e.g. to
     collect warnings; where the streamed pass gives up part-way and the whole file is read
     instead, ``on_chunk(None)`` says "start again" before the whole file's ``eo``."""
@@ -78,22 +93,34 @@ def convert_ins_csv(
     check_unit(photo_angle_unit)
     position_crs = crs if isinstance(crs, PositionCRS) else position_crs_from_user(crs)
     conv = _conventions.get_any(system) if isinstance(system, str) else system
+    if export is None:
+
+        def layout(eo):
+            return eo_comment(eo, photo_angle_unit), eo_csv_columns(eo, photo_angle_unit)[0], lambda part: eo_csv_columns(part, photo_angle_unit)[1]
+    else:
+
+        def layout(eo):
+            head, columns = exports.streamed_layout(export[0], eo, **export[1])
+            return head.encode("utf-8"), None, columns
+
     try:
-        return _streamed(
-            str(path), position_crs, ins_angle_unit, conv, frame, origin, misalignment, misalignment_model, out, photo_angle_unit, chunk_bytes, on_chunk
-        )
+        args = (position_crs, ins_angle_unit, conv, frame, origin, misalignment, misalignment_model, out, layout, chunk_bytes or CHUNK_BYTES, on_chunk)
+        return _streamed(str(path), *args)
     except (_WholeFile, tables.NeedsWholeFile):
         pass
     ins = read_ins_csv(path, position_crs, ins_angle_unit)
     eo = exterior_orientation(ins, conv, frame, origin, misalignment, misalignment_model)
-    write_eo_csv(out, eo, photo_angle_unit)
+    if export is None:
+        write_eo_csv(out, eo, photo_angle_unit)
+    else:
+        exports.write_export(export[0], out, eo, **export[1])
     if on_chunk is not None:
         on_chunk(None)
         on_chunk(eo)
     return len(eo.ids)
 
 
-def _streamed(path, position_crs, angle_unit, conv, frame, origin, misalignment, model, out, photo_angle_unit, chunk_bytes, on_chunk=None) -> int:
+def _streamed(path, position_crs, angle_unit, conv, frame, origin, misalignment, model, out, layout, chunk_bytes, on_chunk=None) -> int:
     if pa is None or model not in chain.MISALIGNMENT_MODELS:
         raise _WholeFile
     frame = default_frame(conv, frame)
@@ -102,42 +129,30 @@ def _streamed(path, position_crs, angle_unit, conv, frame, origin, misalignment,
     chunks = csvchunks.open_chunks(path, chunk_bytes)
     if chunks is None:
         raise _WholeFile
+
+    def checked(table):  # (in the reader's threads)
+        return _checked(table, position_crs, angle_unit)
+
     if os.path.getsize(path) <= ONE_PASS_BYTES:
-        parts = deque(ins for ins in (_checked(t, position_crs, angle_unit) for t in chunks.tables()) if len(ins))
+        parts = deque(ins for ins in chunks.tables(checked) if len(ins))
         expected = sum(len(ins) for ins in parts)
         ids = [_compact_ids(ins.ids.column) for ins in parts]
         origin_geodetic = _origin_of_parts(parts, position_crs, origin, path) if parts else None
         source = _drain(parts)
     else:
-        origin_geodetic, ids, expected = _first_pass(chunks, position_crs, angle_unit, origin, path)
-        source = (ins for ins in (_checked(t, position_crs, angle_unit) for t in chunks.tables()) if len(ins))
+        origin_geodetic, ids, expected = _first_pass(chunks, checked, position_crs, origin, path)
+        source = (ins for ins in chunks.tables(checked) if len(ins))
     if not expected or not _unique(ids):
         raise _WholeFile  # no data rows, or an id twice: the whole-file path says where
     del ids
     object_frame = make_object_frame(frame, position_crs, origin_geodetic)
-    rows = _write(out, source, conv, frame, object_frame, origin_geodetic, e, model, photo_angle_unit, on_chunk)
+    rows = _write(out, source, layout, (conv, frame, object_frame, origin_geodetic, e, model), on_chunk)
     if rows != expected:  # pragma: no cover (the file changed between the passes)
         raise _WholeFile
     return rows
 
 
-class _Ids(Sequence):
-    """A chunk's ids (a pyarrow text column) as the sequence ``InsRecords.ids`` is: one
-    ``str`` per photo, made when asked for (the writer takes the column itself)."""
-
-    def __init__(self, column):
-        self.column = column
-
-    def __len__(self) -> int:
-        return len(self.column)
-
-    def __getitem__(self, k):
-        if isinstance(k, slice):
-            return tuple(self.column[k].to_pylist())
-        return self.column[k].as_py()
-
-
-def _chunk_ids(table) -> _Ids:
+def _chunk_ids(table) -> TextColumn:
     """A chunk's ids, if every one is non-empty with no blank at either end (else their
     stripped text must be unique across the file: the whole-file path checks)."""
     i = table.column("id")
@@ -145,11 +160,11 @@ def _chunk_ids(table) -> _Ids:
         column = table._plain.column(i)
         if not fastcsv.stripped_nonempty(column):
             raise tables.NeedsWholeFile
-        return _Ids(column.combine_chunks())
+        return TextColumn(column.combine_chunks())
     cells = table._cells(i)
     if not all(c and c == c.strip() for c in cells):
         raise tables.NeedsWholeFile
-    return _Ids(pa.array(cells, pa.string()))
+    return TextColumn(pa.array(cells, pa.string()))
 
 
 def _checked(table, position_crs, angle_unit) -> InsRecords:
@@ -165,8 +180,11 @@ def _drain(parts: deque):
         yield parts.popleft()
 
 
-def _write(out, source, conv, frame, object_frame, origin_geodetic, e, model, photo_angle_unit, on_chunk) -> int:
-    """Chain every chunk of ``source`` and write the EO file; the rows written."""
+def _write(out, source, layout, orientation, on_chunk) -> int:
+    """Chain every chunk of ``source`` (``orientation``: convention, frame name, object
+    frame, origin, misalignment and model) and write the file ``layout`` describes (its
+    first line, header row and columns, from the first chunk's EO); the rows written."""
+    conv, frame, object_frame, origin_geodetic, e, model = orientation
     rows = 0
     with tables.atomic_writer(out, "wb") as fh:
         writer = None
@@ -177,12 +195,11 @@ def _write(out, source, conv, frame, object_frame, origin_geodetic, e, model, ph
                 except DgeoError:
                     raise _WholeFile from None  # singular angles: the whole file's message names every photo
                 eo = ExteriorOrientation(ins, conv, frame, object_frame, origin_geodetic, phi, omega, kappa, e, model)
-                names, columns = eo_csv_columns(eo, photo_angle_unit)
-                columns[0] = ("text", ins.ids.column)
                 if writer is None:
-                    fh.write(eo_comment(eo, photo_angle_unit))
-                    writer = fastcsv.CsvWriter(fh, names)
-                writer.write(columns)
+                    head, names, columns = layout(eo)
+                    fh.write(head)
+                    writer = CsvWriter(fh, names)
+                writer.write(columns(eo))
                 if on_chunk is not None:
                     on_chunk(eo)
                 rows += len(ins)
@@ -241,7 +258,7 @@ def _line_count(path: str, offset: int) -> int:
     return lines
 
 
-def _first_pass(chunks, position_crs, angle_unit, origin, path):
+def _first_pass(chunks, checked, position_crs, origin, path):
     """(origin, compact ids, rows) of a file read once for its positions and ids only: the
     block centre as :func:`~dgeo_graph.georef.origin.block_centre` computes it (the mean of
     the ECEF positions, computed chunk by chunk into whole arrays: the same numbers, in less
@@ -251,8 +268,7 @@ def _first_pass(chunks, position_crs, angle_unit, origin, path):
     ell = position_crs.ellipsoid
     keep = [np.empty(capacity) for _ in range(4 if origin is None else 2)]
     ids, start = [], 0
-    for table in chunks.tables():
-        ins = _checked(table, position_crs, angle_unit)
+    for ins in chunks.tables(checked):
         n = len(ins)
         if not n:
             continue

@@ -253,7 +253,7 @@ def convert(settings: Settings, export_options: dict | None = None) -> Conversio
     with ``settings.to``, as the file that tool imports (``export_options``: ``camera``
     (W, H, F) and ``orientation`` for the exports)."""
     from dgeo_graph.georef.eo import exterior_orientation
-    from dgeo_graph.io.exports import FOLDER_TARGETS
+    from dgeo_graph.io.exports import FOLDER_TARGETS, STREAMED_TARGETS
     from dgeo_graph.io.files import write_eo_csv
 
     export_options = dict(export_options or {})
@@ -269,8 +269,9 @@ def convert(settings: Settings, export_options: dict | None = None) -> Conversio
     from dgeo_graph.project import bundle as image_blocks  # a lever arm and a mounting (BUNDLE.json)
 
     lever, mounting = image_blocks.convert_lever_arm_and_mounting(settings)
-    if settings.to is None and lever is None and not mounting and settings.ins_system is None and inputs.ins_keys(settings) == ("ins",):
-        return _convert_streamed(settings, conv, frame, origin, e, model, out)
+    streamed = settings.to is None or settings.to.lower() in STREAMED_TARGETS
+    if streamed and lever is None and not mounting and settings.ins_system is None and inputs.ins_keys(settings) == ("ins",):
+        return _convert_streamed(settings, conv, frame, origin, e, model, out, export_options)
     ins = inputs.read_ins(settings)
     eo = image_blocks.mounted_eo(exterior_orientation(ins, conv, frame, origin, e, model), mounting)
     if lever is not None:
@@ -292,19 +293,20 @@ def convert(settings: Settings, export_options: dict | None = None) -> Conversio
     return ConversionRun(settings, eo, out, message, warnings)
 
 
-def _convert_streamed(settings: Settings, conv, frame, origin, e, model, out) -> ConversionRun:
-    """An INS file to an EO CSV chunk by chunk (:func:`dgeo_graph.io.stream.convert_ins_csv`:
-    the same bytes and messages as reading it whole; memory bounded whatever the file's
-    size). The run's ``eo`` is None; the warnings are collected chunk by chunk."""
+def _convert_streamed(settings: Settings, conv, frame, origin, e, model, out, export_options: dict) -> ConversionRun:
+    """An INS file to an EO CSV or a streamed export chunk by chunk (:mod:`dgeo_graph.io.stream`:
+    the bytes and messages of reading it whole); ``eo`` None, warnings collected per chunk."""
     from dgeo_graph.georef.origin import default_frame
     from dgeo_graph.io.stream import convert_ins_csv
 
     inputs.check_ins_source(settings)
     unit = inputs.photo_angle_unit(settings, conv)
     near = _NearSingular()
-    n = convert_ins_csv(settings.ins, settings.crs, settings.ins_angle_unit, conv, frame, origin, e, model, out, unit, on_chunk=near.add)
+    export = None if settings.to is None else (settings.to, {k: v for k, v in export_options.items() if v is not None})
+    n = convert_ins_csv(settings.ins, settings.crs, settings.ins_angle_unit, conv, frame, origin, e, model, out, unit, on_chunk=near.add, export=export)
+    warnings = (*near.warnings(conv), *_first_order_export_warning(settings.to, e, model))
     message = f"{n} photos converted to {conv.name.upper()} ({default_frame(conv, frame)} frame, {unit}); written {out}"
-    return ConversionRun(settings, None, out, message, near.warnings(conv))
+    return ConversionRun(settings, None, out, message if export is None else f"{n} photos exported for {settings.to}; written {out}", warnings)
 
 
 class _NearSingular:
@@ -342,14 +344,22 @@ def conversion_warnings(eo, target: str | None) -> tuple:
     from dgeo_graph.estimate.result import near_singular_warning
 
     found = [near_singular_warning(eo.convention, np.stack([eo.phi, eo.omega, eo.kappa], axis=-1), eo.ids, f"{eo.ins.source}, as {eo.convention.name}")]
-    if target is not None and eo.misalignment is not None and eo.misalignment_model == "first-order":
-        size = float(np.degrees(0.5 * np.dot(eo.misalignment, eo.misalignment)))
-        found.append(
-            f"the export for {target} applies the misalignment with model first-order (the paper's matrix M(e), not a rotation; "
-            f"it differs from the exact rotation by about |e|^2/2 = {size:.2g} deg) while {target} takes rotations: "
-            f"calibrate with setting 'method' = nonlinear (model exact) or give setting 'misalignment_model' = exact"
-        )
+    found += _first_order_export_warning(target, eo.misalignment, eo.misalignment_model)
     return tuple(w for w in found if w)
+
+
+def _first_order_export_warning(target: str | None, misalignment, model: str) -> list:
+    """The warning of an export of angles with the paper's first-order M(e), which is no
+    rotation (none without an export or a misalignment)."""
+    if target is None or misalignment is None or model != "first-order":
+        return []
+    e = np.asarray(misalignment, dtype=float).reshape(3)
+    size = float(np.degrees(0.5 * np.dot(e, e)))
+    return [
+        f"the export for {target} applies the misalignment with model first-order (the paper's matrix M(e), not a rotation; "
+        f"it differs from the exact rotation by about |e|^2/2 = {size:.2g} deg) while {target} takes rotations: "
+        f"calibrate with setting 'method' = nonlinear (model exact) or give setting 'misalignment_model' = exact"
+    ]
 
 
 # --------------------------------------------------------------------------------------
