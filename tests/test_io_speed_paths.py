@@ -451,3 +451,29 @@ def test_the_pix4d_export_is_streamed_with_the_whole_files_bytes(tmp_path, big_l
     assert dgeo(["convert", *argv, *(["--orientation", orientation] if orientation else [])]) == 0
     assert out.read_bytes() == whole.read_bytes()
     assert "applies the misalignment with model first-order" in capsys.readouterr().err
+
+
+def test_ids_unique_across_chunks_as_runs_numbers_and_text():
+    """The check across chunks (runs of consecutive numbers kept as ranges, other numbers
+    and text as arrays) against a set of every id, on random splits."""
+    import pyarrow as pa
+
+    from dgeo_graph.io import stream
+
+    rng = np.random.default_rng(8)
+    for trial in range(300):
+        kind = trial % 4
+        n = int(rng.integers(2, 60))
+        if kind == 0:  # counting up, maybe with one id repeated or a gap
+            ids = list(range(1, n + 1)) + ([int(rng.integers(1, n + 1))] if rng.random() < 0.5 else [])
+        elif kind == 1:  # shuffled numbers, some repeated
+            ids = rng.integers(1, 3 * n, n).tolist()
+        elif kind == 2:  # runs in another order
+            ids = list(range(50, 50 + n)) + list(range(int(rng.integers(1, 100)), 120))
+        else:  # text among numbers ('07' is not 7)
+            ids = [str(v) for v in rng.integers(1, 2 * n, n)] + (["07", "a"] if rng.random() < 0.5 else ["7"])
+        ids = [str(v) for v in ids]
+        cuts = sorted(set(rng.integers(1, len(ids), int(rng.integers(0, 4))).tolist()))
+        chunks = [ids[a:b] for a, b in zip([0, *cuts], [*cuts, len(ids)]) if b > a]
+        compact = [stream._compact_ids(pa.array(c, pa.string())) for c in chunks]
+        assert stream._unique(compact) == (len(set(ids)) == len(ids)), (ids, chunks)

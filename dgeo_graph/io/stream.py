@@ -1,4 +1,5 @@
-"""An INS file converted to an EO file chunk by chunk, for flights too big to hold at once.
+"""An INS file converted to an EO file (or a PIX4D file) chunk by chunk, for flights too
+big to hold at once.
 
 :func:`convert_ins_csv` gives the bytes of ``write_eo_csv(out, exterior_orientation(
 read_ins_csv(path, ...), ...))`` and the messages of these calls. The file is read in
@@ -12,7 +13,8 @@ geodetic coordinates and angles: about the file's size), the origin is computed 
 of them as :func:`~dgeo_graph.georef.origin.resolve_origin` takes it, and the chunks are
 chained and written, each let go when written. A bigger file is read twice, the first pass
 keeping only the ECEF positions and heights the block centre needs (the latitudes and
-longitudes a given origin's check needs) and the ids: 40 bytes a row.
+longitudes a given origin's check needs) and the ids (none where they count up by one):
+32 to 48 bytes a row.
 
 What only the whole file can tell makes it run the three calls on the whole file instead,
 so that the message is theirs: an id repeated in another chunk or written with blanks
@@ -130,6 +132,12 @@ def _streamed(path, position_crs, angle_unit, conv, frame, origin, misalignment,
     if chunks is None:
         raise _WholeFile
 
+    try:  # the CRS's transformation made here, once, not by the reader's threads at once
+        with np.errstate(all="ignore"):
+            position_crs.geodetic_from_positions(*np.zeros((3, 1)))
+    except DgeoError:
+        pass  # (the first chunk reports it)
+
     def checked(table):  # (in the reader's threads)
         return _checked(table, position_crs, angle_unit)
 
@@ -229,21 +237,36 @@ def _origin_of_parts(parts, position_crs, origin, path):
 
 def _compact_ids(column):
     """A chunk's ids kept for the check across chunks, without the chunk's other columns:
-    whole numbers written plainly (1, 2, ... : most INS files) as int64, others as a copy
-    of their text."""
+    whole numbers written plainly (1, 2, ... : most INS files) as int64, as (first, count)
+    where they count up by one; others as a copy of their text."""
     plain_numbers = pc.all(pc.match_substring_regex(column, "^[1-9][0-9]{0,17}$")).as_py()
-    if plain_numbers:
-        return pc.cast(column, pa.int64()).to_numpy()
-    return pa.concat_arrays([pa.array([], pa.string()), column])
+    if not plain_numbers:
+        return pa.concat_arrays([pa.array([], pa.string()), column])
+    numbers = pc.cast(column, pa.int64()).to_numpy()
+    if numbers[-1] - numbers[0] == len(numbers) - 1 and np.all(np.diff(numbers) == 1):
+        return int(numbers[0]), len(numbers)
+    return numbers
 
 
 def _unique(ids: list) -> bool:
-    """No id twice across the chunks (sorted, neighbours compared: less memory than a hash
-    table of all of them)."""
-    if all(isinstance(c, np.ndarray) for c in ids):
-        every = np.sort(np.concatenate(ids)) if ids else np.empty(0)
-        return not np.any(every[1:] == every[:-1])
-    text = pa.chunked_array([pa.array(c.astype(str)) if isinstance(c, np.ndarray) else c for c in ids], pa.string())
+    """No id twice across the chunks (runs of consecutive numbers compared as ranges, the
+    others sorted and neighbours compared: less memory than a hash table of all of them)."""
+    runs = sorted(c for c in ids if isinstance(c, tuple))
+    if any(b[0] < a[0] + a[1] for a, b in zip(runs, runs[1:])):
+        return False
+    arrays = [c for c in ids if not isinstance(c, tuple)]
+    if all(isinstance(c, np.ndarray) for c in arrays):
+        every = np.sort(np.concatenate(arrays)) if arrays else np.empty(0, np.int64)
+        if np.any(every[1:] == every[:-1]):
+            return False
+        if not (runs and every.size):
+            return True
+        starts = np.array([f for f, _ in runs])
+        ends = starts + np.array([n for _, n in runs])
+        k = np.maximum(np.searchsorted(starts, every, side="right") - 1, 0)
+        return not np.any((every >= starts[k]) & (every < ends[k]))
+    arrays += [np.arange(f, f + n) for f, n in runs]
+    text = pa.chunked_array([pa.array(c.astype(str)) if isinstance(c, np.ndarray) else c for c in arrays], pa.string())
     text = text.take(pc.array_sort_indices(text))
     return len(text) < 2 or not pc.any(pc.equal(text.slice(1), text.slice(0, len(text) - 1))).as_py()
 
