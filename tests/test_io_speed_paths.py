@@ -3,6 +3,7 @@ cells, the same line numbers, the same messages, the same bytes."""
 
 import csv
 import io
+import json
 
 import numpy as np
 import pytest
@@ -477,3 +478,21 @@ def test_ids_unique_across_chunks_as_runs_numbers_and_text():
         chunks = [ids[a:b] for a, b in zip([0, *cuts], [*cuts, len(ids)]) if b > a]
         compact = [stream._compact_ids(pa.array(c, pa.string())) for c in chunks]
         assert stream._unique(compact) == (len(set(ids)) == len(ids)), (ids, chunks)
+
+
+def test_the_chunked_conversion_reports_the_bytes_it_read(tmp_path, big_lines):
+    """A big INS file's read shows on the command's progress display: its bytes, up to the
+    file's size."""
+    from dgeo_graph import progress as P
+    from dgeo_graph.io import stream
+
+    path = write(tmp_path, big_lines, "big.csv")
+    size = path.stat().st_size
+    assert size >= P.READ_MIN_BYTES
+    log = io.StringIO()
+    with P.Progress(log_json=log) as progress, P.reporting(progress):
+        stream.convert_ins_csv(path, CRS, "deg", "bluh", None, None, None, "exact", tmp_path / "EO.csv", "gon", chunk_bytes=CHUNK)
+    events = [json.loads(line) for line in log.getvalue().splitlines()]
+    done = [e["done"] for e in events if e["event"] == "step"]
+    assert events[0]["event"] == "start" and events[0]["total"] == size and events[0]["unit"] == "B"
+    assert len(done) >= 2 and done == sorted(done) and done[-1] == size

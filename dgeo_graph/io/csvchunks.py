@@ -19,9 +19,11 @@ Every row is on the line its chunk's first line plus the lines before it in the 
 from __future__ import annotations
 
 import csv
+import os
 from collections import deque
 from concurrent.futures import ThreadPoolExecutor
 
+from dgeo_graph import progress
 from dgeo_graph.io import fastcsv, tables
 
 try:
@@ -64,10 +66,11 @@ class Chunks:
         at the end of the file, its trailing line ends cut to one)."""
         line = self.header_line + 1
         rest = b""
-        with open(self.path, "rb") as fh:
+        with progress.read_task(self.path, os.path.getsize(self.path), "B") as reading, open(self.path, "rb") as fh:
             fh.seek(self.offset)
             while True:
                 block = fh.read(self.block_bytes)
+                reading.step(fh.tell())  # (the command's progress display, for a big file)
                 data = rest + block
                 if not block:
                     piece = data.rstrip(b"\r\n")
