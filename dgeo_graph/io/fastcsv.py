@@ -75,8 +75,10 @@ class PlainTable:
         """Number column ``i`` as a float64 array; pyarrow's copy is let go (the array is
         kept for the next call)."""
         if i not in self._numbers:
-            self._numbers[i] = self.column(i).to_numpy()
-            self.columns = self.columns.drop_columns([self.names[i]])
+            column = self.column(i)
+            self._numbers[i] = column.to_numpy()
+            if column.num_chunks > 1:  # (a copy was made: pyarrow's goes; one chunk is shared)
+                self.columns = self.columns.drop_columns([self.names[i]])
         return self._numbers[i]
 
     def text_column(self, i: int):
