@@ -158,7 +158,8 @@ def start_values(problem) -> StartValues:
     single = (role == "tie") & (rays == 1)
     dropped_single = tuple(str(problem.point_ids[i]) for i in np.flatnonzero(single))
     tie_obs = tie_obs[rays[problem.obs_point[tie_obs]] >= 2]
-    tie_xyz = {}
+    is_tie = np.zeros(n_points, bool)  # intersected tie points and their start coordinates
+    tie_xyz = np.zeros((n_points, 3))
     if tie_obs.size:
         inter = intersect(
             problem.obs_image[tie_obs],
@@ -171,19 +172,21 @@ def start_values(problem) -> StartValues:
             point_ids=np.arange(n_points),
             iterations=1,  # start values: one reprojection step (the LM refines; 3 gave the same LM iterations and cost)
         )
-        tie_xyz = {int(i): x for i, x in zip(inter.point_ids, inter.xyz)}
+        ids = np.asarray(inter.point_ids, dtype=np.int64)
+        is_tie[ids], tie_xyz[ids] = True, inter.xyz
         if problem.start == "given" and problem.start_points is not None:
-            tie_xyz.update({i: problem.start_points[i] for i in tie_xyz if np.all(np.isfinite(problem.start_points[i]))})
+            given = is_tie & np.all(np.isfinite(np.asarray(problem.start_points, float)), axis=1)
+            tie_xyz[given] = np.asarray(problem.start_points, float)[given]
         bad = [int(i) for i in inter.dropped_ids if rays[int(i)] >= 2]
         if bad:
             warnings.append(
                 f"{len(bad)} tie point(s) dropped: rays too close to parallel at the start ({', '.join(str(problem.point_ids[i]) for i in bad[:5])})"
             )
-        tie_obs = tie_obs[np.isin(problem.obs_point[tie_obs], list(tie_xyz))]
-    variable = np.array(sorted(set(tie_xyz) | set(np.flatnonzero(weighted_pt).tolist())), dtype=np.int64)
+        tie_obs = tie_obs[is_tie[problem.obs_point[tie_obs]]]
+    variable = np.flatnonzero(is_tie | weighted_pt)
     slot = np.full(n_points, -1, dtype=np.int64)
     slot[variable] = np.arange(len(variable))
-    points = np.array([tie_xyz[i] if i in tie_xyz else problem.point_object[i] for i in variable]).reshape(-1, 3)
+    points = np.where(is_tie[variable, None], tie_xyz[variable], np.asarray(problem.point_object, float)[variable]).reshape(-1, 3)
 
     weighted_obs = np.flatnonzero(weighted_pt[problem.obs_point])
     var_obs = np.sort(np.concatenate([tie_obs, weighted_obs]))
@@ -225,7 +228,7 @@ def start_values(problem) -> StartValues:
         ideal=ideal,
         whitening=whitening,
         dropped_single_ray=dropped_single,
-        n_tie=len(tie_xyz),
+        n_tie=int(np.count_nonzero(is_tie)),
         warnings=warnings,
         ins_photos=ins,
     )
