@@ -31,3 +31,36 @@ def test_stopping_the_pool_with_a_partial_result_in_the_pipe_returns():
     stopper.join(timeout=30)
     assert not stopper.is_alive(), "stopping the pool hung on the partial message"
     assert all(not p.is_alive() for p in (executor._processes or {}).values())
+
+
+@pytest.mark.long
+def test_ctrl_c_never_hangs_the_pool_in_many_runs(tmp_path):
+    """Ctrl-C at the first finished project, 40 times: every run ends with status 130 within
+    30 s (before the fixes two of about 75 such runs hung: the partial message above, and
+    concurrent.futures.wait's locks left held by the interrupt)."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from test_batch import make_projects
+
+    root = make_projects(str(tmp_path / "p"), n=40, broken=False, method="nonlinear")
+    for run in range(40):
+        out, log = str(tmp_path / f"out{run}"), str(tmp_path / f"log{run}.jsonl")
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "dgeo_graph", "batch", root, "-o", out, "--workers", "2", "--log-json", log],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        deadline = time.time() + 60
+        while time.time() < deadline and not (os.path.exists(log) and '"event": "project"' in open(log).read()):
+            time.sleep(0.02)
+        proc.send_signal(signal.SIGINT)
+        try:
+            _, stderr = proc.communicate(timeout=30)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            pytest.fail(f"run {run}: the batch hung after Ctrl-C")
+        assert proc.returncode in (0, 130), stderr  # 0: it had finished before the signal came

@@ -26,6 +26,7 @@ interruption loses the groups being run (not yet written: they are run again nex
 
 from __future__ import annotations
 
+import contextlib
 import itertools
 import secrets
 
@@ -138,7 +139,7 @@ def _launch(executor) -> None:
 def pool(tasks, n: int, workers: int):
     import queue
     import threading
-    from concurrent.futures import FIRST_COMPLETED, Future, wait
+    from concurrent.futures import Future
 
     method = start_method()
     executor = _executor(workers, method)
@@ -147,19 +148,21 @@ def pool(tasks, n: int, workers: int):
     # the fork server's first submit waits until it has imported the engine: there a thread
     # of its own submits (and in the end stops the pool), so that this one runs projects
     # meanwhile (see _groups); forked workers are up already and take groups at once
-    jobs, stopping = queue.SimpleQueue(), threading.Event()
+    jobs, stopping, finished = queue.SimpleQueue(), threading.Event(), queue.SimpleQueue()
 
     def copy(done, proxy):
         if done.exception() is not None:
             proxy.set_exception(done.exception())
         else:
             proxy.set_result(done.result())
+        finished.put(proxy)
 
     def send(group, proxy):
         try:
             executor.submit(run_tasks, group).add_done_callback(lambda done, proxy=proxy: copy(done, proxy))
         except Exception as exc:  # noqa: BLE001 - the pool is shut down or broken
             proxy.set_exception(exc)
+            finished.put(proxy)
 
     def submitter():
         while (job := jobs.get()) is not None:
@@ -180,7 +183,16 @@ def pool(tasks, n: int, workers: int):
         return proxy
 
     def first_done(pending, block):
-        return wait(pending, timeout=None if block else 0, return_when=FIRST_COMPLETED)[0]
+        # from a queue that the pool's thread fills, not concurrent.futures.wait: a Ctrl-C
+        # while wait() takes the futures' locks one by one leaves some held, and the pool's
+        # thread, finishing a future while it was stopped, then blocked on them for ever
+        # (the batch hung after Ctrl-C about once in 50 runs)
+        done, waiting = [], set(pending)
+        with contextlib.suppress(queue.Empty):
+            done.append(finished.get(block=block))
+            while True:
+                done.append(finished.get_nowait())
+        return [f for f in done if f in waiting]  # late ones of groups run here are dropped
 
     try:
         yield from _groups(tasks, n, workers, submit, first_done, started=method == "fork")
