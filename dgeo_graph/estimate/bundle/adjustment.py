@@ -1,0 +1,225 @@
+"""The integrated bundle's result (:class:`BundleAdjustment`) and how it is made from the
+solution of :mod:`.integrated`: the adjusted EO and camera, e and l with their covariance,
+the image residuals, data snooping of the image observations and the check points
+(intersected from the adjusted EO, never adjusted).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from dgeo_graph.errors import DataError, EstimationError
+from dgeo_graph.estimate import statistics
+from dgeo_graph.estimate.accuracy import check_point_statistics
+from dgeo_graph.estimate.bundle import selfcal, so3
+from dgeo_graph.estimate.bundle.covariance import DENSE_LIMIT
+from dgeo_graph.estimate.bundle.models import left_jacobian_inverse
+from dgeo_graph.estimate.intersection import intersect
+from dgeo_graph.georef.camera import IMAGE_FROM_CAMERA, project, world_to_camera
+
+__all__ = ["BundleAdjustment", "build_adjustment"]
+
+
+@dataclass(frozen=True)
+class BundleAdjustment:
+    """The integrated bundle's result, radians / metres (contract)."""
+
+    misalignment: np.ndarray
+    misalignment_cov: np.ndarray
+    lever_arm: np.ndarray
+    lever_arm_cov: np.ndarray
+    cross_cov: np.ndarray
+    s0: float
+    redundancy: int
+    chi2: float
+    global_test: object
+    reprojection_rms_px: float
+    photo_ids: tuple
+    image_from_object: np.ndarray
+    projection_centres: np.ndarray
+    body_from_object: np.ndarray
+    reference_object: np.ndarray
+    point_ids: tuple
+    points: np.ndarray
+    point_role: np.ndarray
+    n_observations: int
+    tie_points: int
+    dropped_single_ray: tuple
+    blunders: tuple
+    normalised_residuals: np.ndarray | None
+    redundancy_numbers: np.ndarray | None
+    iterations: int
+    converged: bool
+    termination: str
+    cost_history: list
+    check_points: object | None
+    warnings: tuple
+    settings: dict
+    #: (M_used,) indices into the problem's observations of the image observations in the
+    #: adjustment, ascending: the rows of normalised_residuals / redundancy_numbers (an addition
+    #: to the contract, so that a writer need not re-derive which observations were used)
+    observation_index: np.ndarray | None = None
+    #: the camera of the adjustment: with estimated intrinsics the adjusted one (self-calibration,
+    #: :mod:`.selfcal`), else the given one; ``camera_start`` the given one
+    camera: object | None = None
+    camera_start: object | None = None
+    #: labels of the rows of calibration_cov: e_x, e_y, e_z [rad], l_x, l_y, l_z [m], then the
+    #: estimated intrinsics (focal, cx, cy [px], k1, k2, p1, p2); zero rows for fixed parts
+    calibration_names: tuple = ()
+    calibration_cov: np.ndarray | None = None
+    #: (M_used, 2) [px] per row of observation_index: the observed pixel and its residual,
+    #: observed minus the projection of the adjusted point with the adjusted EO (in the
+    #: distorted image as observed; reprojection_rms_px = sqrt(mean of their squares))
+    observed_px: np.ndarray | None = None
+    residuals_px: np.ndarray | None = None
+
+
+def _misalignment_of(b, m):
+    """e = −Log(Mᵀ·R(b)) and de/dδb (3, 3)."""
+    e = -so3.vector_from_matrix(m.T @ so3.matrix_from_vector(b))
+    return e, -left_jacobian_inverse(-e) @ m.T
+
+
+def _calibration(sv, glob, q_gg, m, fixed_e):
+    """e, l, the intrinsics (7,) or None, and the covariance over [e, l, estimated intrinsics]
+    (zero rows for what is fixed) from the free globals and Q_gg (a fixed e as given)."""
+    full = sv.globals_full.copy()
+    full[sv.free] = glob
+    e, de_db = _misalignment_of(full[:3], m)
+    if 0 not in sv.free:
+        e = np.array(fixed_e, dtype=float)
+    order = list(range(6)) + [int(g) for g in sv.free if g >= 6]
+    where = [order.index(int(g)) for g in sv.free]
+    q = np.zeros((len(order), len(order)))
+    q[np.ix_(where, where)] = q_gg
+    jac = np.eye(len(order))
+    jac[:3, :3] = de_db
+    cov = jac @ q @ jac.T
+    return e, full[3:6], (full[6:] if len(full) > 6 else None), cov, tuple(order)
+
+
+def build_adjustment(problem, options, graph, normals, cams, pts, glob, info) -> BundleAdjustment:
+    """The :class:`BundleAdjustment` of ``problem`` at the solution (``cams``, ``pts``, ``glob``) of
+    :class:`~.integrated._Graph` ``graph``: ``normals`` (normal, snoop) the normal systems of the
+    covariances and of the snooping, ``info`` the solver's (cost, iterations, history, termination)."""
+    sv = graph.sv
+    normal, snoop = normals
+    warnings = list(sv.warnings)
+    e, lever, intrinsics, cov, order = _calibration(sv, glob, normal.global_covariance(), sv.m, problem.misalignment)
+    camera = problem.camera if intrinsics is None else selfcal.adjusted_camera(problem.camera, intrinsics)
+    chi2 = float(2.0 * info["cost"])
+    n_image = len(sv.var_obs) + len(sv.fixed_obs)
+    unknowns = 6 * len(cams) + 3 * len(pts) + len(sv.free)
+    prior_obs = 3 * len(sv.ins_photos) * (2 if sv.position_sqrt_info is not None else 1) + 3 * len(sv.weighted_slots)
+    redundancy = 2 * n_image - unknowns + prior_obs
+    full = graph.model.full_globals(glob)
+    body_from_object = so3.matrix_from_vector(cams[:, :3])
+    reference = -np.einsum("nji,nj->ni", body_from_object, cams[:, 3:6])
+    centres = reference + np.einsum("nji,j->ni", body_from_object, full[3:6])
+    cam_rot = so3.matrix_from_vector(full[:3]) @ body_from_object
+    image_from_object = IMAGE_FROM_CAMERA @ cam_rot
+    cam_t = -np.einsum("nij,nj->ni", cam_rot, centres)
+    used = np.concatenate([sv.var_obs, sv.fixed_obs])
+    xyz = np.full((len(problem.point_ids), 3), np.nan)
+    xyz[sv.variable_points] = pts
+    xyz[sv.fixed_points] = sv.fixed_xyz_by_point
+    pix = project(world_to_camera(xyz[problem.obs_point[used]], cam_rot[problem.obs_image[used]], cam_t[problem.obs_image[used]]), camera)
+    residuals_px = problem.pixels[used] - pix
+    rms = float(np.sqrt(np.mean(residuals_px**2)))
+    by_index = np.argsort(used, kind="stable")
+    w_norm, r_num, blunders = _snooping(problem, options, graph, snoop, used, warnings)
+    checks = _check_points(problem, sv, cam_rot, cam_t, xyz, warnings, camera)
+    return BundleAdjustment(
+        misalignment=e,
+        misalignment_cov=cov[:3, :3],
+        lever_arm=lever,
+        lever_arm_cov=cov[3:6, 3:6],
+        cross_cov=cov[:3, 3:6],
+        s0=statistics.unit_weight_std(chi2, redundancy),
+        redundancy=int(redundancy),
+        chi2=chi2,
+        global_test=statistics.global_test(chi2, redundancy),
+        reprojection_rms_px=rms,
+        photo_ids=tuple(problem.photo_ids),
+        image_from_object=image_from_object,
+        projection_centres=centres,
+        body_from_object=body_from_object,
+        reference_object=reference,
+        point_ids=tuple(problem.point_ids),
+        points=xyz,
+        point_role=np.asarray(problem.point_role),
+        n_observations=int(n_image),
+        tie_points=int(sv.n_tie),
+        dropped_single_ray=tuple(sv.dropped_single_ray),
+        blunders=blunders,
+        normalised_residuals=w_norm,
+        redundancy_numbers=r_num,
+        iterations=int(info["iterations"]),
+        converged=bool(info["converged"]),
+        termination=info["termination"],
+        cost_history=info["history"],
+        check_points=checks,
+        warnings=tuple(warnings),
+        settings=dict(problem.settings),
+        observation_index=used[by_index],
+        observed_px=problem.pixels[used][by_index],
+        residuals_px=residuals_px[by_index],
+        camera=camera,
+        camera_start=problem.camera,
+        calibration_names=tuple(selfcal.CALIBRATION_LABELS[g] for g in order),
+        calibration_cov=cov,
+    )
+
+
+def _snooping(problem, options, graph, normal, used, warnings):
+    """Normalised residuals and redundancy numbers (M_used, 2) of the used image observations
+    (ascending problem index), and the blunders."""
+    if not options.snooping:
+        return None, None, ()
+    if normal.size > DENSE_LIMIT:
+        warnings.append(f"data snooping skipped: the reduced system has {normal.size} variables (limit {DENSE_LIMIT})")
+        return None, None, ()
+    model_rows = np.flatnonzero(~graph.is_pseudo)
+    fixed_rows = np.zeros(0, dtype=np.int64)
+    if graph.fixed is not None:
+        start = [s for s in normal.prior_slices if s[2] == 2][-1][0]
+        fixed_rows = start + 2 * np.arange(len(graph.sv.fixed_obs))
+    group = np.concatenate([graph.model.point_index[model_rows], -1 - problem.obs_point[graph.sv.fixed_obs]])
+    h = normal.hat_blocks(model_rows, fixed_rows, group)
+    resid = np.concatenate([normal.residuals_obs[model_rows], normal.residuals[fixed_rows[:, None] + np.arange(2)] if len(fixed_rows) else np.zeros((0, 2))])
+    r_num = 1.0 - np.einsum("kii->ki", h)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        w = resid / np.sqrt(np.maximum(r_num, 1e-300))
+    w[r_num < 1e-10] = 0.0
+    obs = np.concatenate([graph.obs_of_row[model_rows], graph.sv.fixed_obs])  # problem index of each row
+    by_index = np.argsort(obs)
+    out_w, out_r, order = w[by_index], r_num[by_index], obs[by_index]
+    threshold = options.blunder_threshold or statistics.BAARDA_THRESHOLD
+    worst = np.max(np.abs(out_w), axis=1)
+    blunders = tuple(
+        {
+            "image_id": str(problem.photo_ids[problem.obs_image[order[k]]]),
+            "point_id": str(problem.point_ids[problem.obs_point[order[k]]]),
+            "w": float(out_w[k][np.argmax(np.abs(out_w[k]))]),
+        }
+        for k in np.flatnonzero(worst > threshold)
+    )
+    return out_w, out_r, blunders
+
+
+def _check_points(problem, sv, cam_rot, cam_t, xyz, warnings, camera):
+    """Check points intersected from the adjusted EO and camera (never adjusted) and their statistics."""
+    if not len(sv.check_obs):
+        return None
+    obs = sv.check_obs
+    ids, pidx = np.unique(problem.obs_point[obs], return_inverse=True)
+    try:
+        inter = intersect(problem.obs_image[obs], pidx, problem.pixels[obs], cam_rot, cam_t, camera, sigma_px=problem.pixel_sigma[obs], point_ids=ids)
+        where = np.asarray(inter.point_ids, dtype=np.int64)
+        xyz[where] = inter.xyz
+        return check_point_statistics(inter.xyz, problem.point_object[where], [problem.point_ids[i] for i in where], inter.rays)
+    except (DataError, EstimationError) as exc:
+        warnings.append(f"check points: {exc}")
+        return None
