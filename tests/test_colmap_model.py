@@ -352,3 +352,74 @@ def test_colmap_out_must_be_new_or_empty(noisy, tmp_path, capsys):
     err = capsys.readouterr().err
     assert "--colmap-out" in err or "busy: exists" in err
     assert not out.exists()
+
+
+# --------------------------------------------------------------------------------------
+# provenance: the model's files in BUNDLE.json's inputs
+# --------------------------------------------------------------------------------------
+
+
+def _sha256(path) -> str:
+    import hashlib
+
+    with open(path, "rb") as fh:
+        return hashlib.sha256(fh.read()).hexdigest()
+
+
+def _corrupt(path) -> None:
+    with open(path, "r+b") as fh:  # the first bytes of a binary file are a count; of a text file the header
+        fh.write(b"\x7f\x7f\x7f\x7f\x7f\x7f\x7f\x7f\x7f\x7f\x7f\x7f\x7f\x7f\x7f\x7f\x7f\x7f\x7f\x7f")
+
+
+def _reads_as_before(folder, before) -> bool:
+    try:
+        model = cm.read_colmap_model(str(folder))
+    except InputError:
+        return False
+    return model.image_names == before.image_names and np.array_equal(model.pixels, before.pixels) and model.camera == before.camera
+
+
+def _garble_each(folder) -> None:
+    """Garble each file of ``folder`` in turn: the read breaks or changes exactly for the listed ones."""
+    listed = cm.model_files(folder)
+    before = cm.read_colmap_model(str(folder))
+    for entry in sorted(os.listdir(folder)):
+        full = str(folder / entry)
+        saved = open(full, "rb").read()
+        _corrupt(full)
+        assert _reads_as_before(folder, before) is (full not in listed), entry
+        with open(full, "wb") as fh:
+            fh.write(saved)
+
+
+@pytest.mark.parametrize("text", [False, True])
+def test_model_files_are_the_files_pycolmap_reads(tmp_path, text):
+    """Every listed file is read (garbling it breaks or changes the read) and every other file
+    of the folder is not (garbling it changes nothing), with the other format's files beside:
+    a complete binary model wins, a text model is read without one."""
+    names = ("cameras", "images", "points3D", "rigs", "frames")
+    folder = _tiny(tmp_path, "PINHOLE", [900.0, 900.0, 321.0, 239.0], text=text)
+    other = _tiny(tmp_path / "other", "PINHOLE", [800.0, 800.0, 320.0, 240.0], text=not text)
+    for entry in os.listdir(other):  # the other format beside: a stale export, say
+        os.replace(other / entry, folder / entry)
+    assert [os.path.basename(f) for f in cm.model_files(folder)] == [f"{n}.bin" for n in names]
+    _garble_each(folder)
+    os.remove(folder / "points3D.bin")  # no complete binary model: the text one
+    assert [os.path.basename(f) for f in cm.model_files(folder)] == [f"{n}.txt" for n in names]
+    _garble_each(folder)
+    assert cm.model_files(tmp_path / "nothing") == ()
+
+
+def test_bundle_json_inputs_list_the_colmap_models_files(noise_free, tmp_path):
+    """BUNDLE.json's inputs carry every file of the model with its SHA-256 and size (role
+    'colmap'), beside the other inputs; a text model's .txt files likewise."""
+    folder, sim, model_dir = noise_free
+    text_dir = write_sfm(folder, sim, out="sparse_text", text=True)
+    for model, ext in ((model_dir, ".bin"), (text_dir, ".txt")):
+        got = run_json(["bundle", colmap_project(folder), "--colmap", model, "-o", tmp_path / f"B{ext}.json"])
+        files = {os.path.basename(i["path"]): i for i in got["inputs"] if i["role"] == "colmap"}
+        assert set(files) == {f"{n}{ext}" for n in ("cameras", "images", "points3D", "rigs", "frames")}
+        for name, item in files.items():
+            full = os.path.join(model, name)
+            assert item["path"] == os.path.abspath(full) and item["sha256"] == _sha256(full) and item["bytes"] == os.path.getsize(full)
+        assert {"ins", "points", "project"} <= {i["role"] for i in got["inputs"]}

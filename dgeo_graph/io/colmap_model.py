@@ -10,6 +10,8 @@
   images (name, ``cam_from_world`` in the model's frame), the 3D points (the SfM start values)
   and every track element as an observation (image, point, pixel). COLMAP's pixels are the
   project's (:mod:`dgeo_graph.georef.camera`): nothing is converted.
+* :func:`model_files`: the files of a model folder pycolmap reads (for the result files'
+  ``inputs``, with their hashes).
 * :func:`match_images`: images to INS records by image name: the file name (the name's last
   path component), or its stem (file name without extension) when no other image has that
   stem; two images on one record are an error; the unmatched are returned.
@@ -115,13 +117,34 @@ def _camera(source: str, cam) -> tuple:
         raise InputError(f"{source}: camera {cam.camera_id} ({name}): {exc}", file=source) from None
 
 
+#: the files of a model folder pycolmap reads: these three always, the optional ones (COLMAP
+#: 3.12's rigs and frames) when present; one format: binary when all three ``.bin`` are there
+MODEL_FILES = ("cameras", "images", "points3D")
+MODEL_FILES_OPTIONAL = ("rigs", "frames")
+
+
+def model_files(path) -> tuple:
+    """The files of the model folder ``path`` that pycolmap reads (COLMAP's
+    ``Reconstruction::Read``: the binary model when ``cameras.bin``, ``images.bin`` and
+    ``points3D.bin`` all exist, else the ``.txt`` one; ``rigs`` and ``frames`` of that format
+    where present), as paths; () when the folder holds no model. What the result files'
+    ``inputs`` list with their hashes (a ``.txt`` beside a binary model is not read, nor
+    listed)."""
+    path = os.fspath(path)
+    have = set(os.listdir(path)) if os.path.isdir(path) else set()
+    for ext in (".bin", ".txt"):
+        if {name + ext for name in MODEL_FILES} <= have:
+            names = MODEL_FILES + tuple(n for n in MODEL_FILES_OPTIONAL if n + ext in have)
+            return tuple(os.path.join(path, name + ext) for name in names)
+    return ()
+
+
 def _load(path: str):
     import pycolmap
 
     if not os.path.isdir(path):
         raise InputError(f"{path}: not a folder; expected a COLMAP sparse model folder (cameras, images, points3D)", file=path)
-    have = set(os.listdir(path))
-    if not any({f"cameras{x}", f"images{x}", f"points3D{x}"} <= have for x in (".bin", ".txt")):
+    if not model_files(path):
         raise InputError(f"{path}: no COLMAP model here (cameras, images and points3D .bin or .txt)", file=path)
     try:
         return pycolmap.Reconstruction(path)

@@ -222,12 +222,17 @@ def bundle(settings: Settings, callback=None) -> BundleRun:
 
 
 def provenance_json(settings: Settings) -> dict:
-    """``inputs`` (role, path, SHA-256, bytes of every input file) and ``software`` (versions),
-    as RESULT.json carries them."""
+    """``inputs`` (role, path, SHA-256, bytes of every input file; a COLMAP model folder
+    (setting 'colmap') as the files of it that are read, each with role ``colmap``) and
+    ``software`` (versions), as RESULT.json carries them."""
+    from dgeo_graph.io.colmap_model import model_files
     from dgeo_graph.io.provenance import input_files_json, software_json
 
     keys = ("ins", "observations", "points", "calibration", "trajectory", "events", "truth")
-    return {"inputs": input_files_json([(k, getattr(settings, k)) for k in keys] + [("project", settings.project)]), "software": software_json()}
+    files = [(k, getattr(settings, k)) for k in keys]
+    if settings.colmap is not None:
+        files += [("colmap", f) for f in model_files(settings.colmap)]
+    return {"inputs": input_files_json(files + [("project", settings.project)]), "software": software_json()}
 
 
 def bundle_diagnostics(block: Block, problem, adjustment) -> dict:
