@@ -255,7 +255,7 @@ class NormalSystem:
                     f"not determined by the observations: {names} ({null.shape[1]} direction(s); relative eigenvalue {w[0] / w[-1]:.1e} of the normal matrix)"
                 )
             self._dense_scaled = (w, vec, d)
-        # the LM's own symmetric-mode SuperLU (reduced.factor_symmetric): 0.2 s on the 1 608-photo
+        # the LM's own symmetric-mode SuperLU (linsolve.factor_symmetric): 0.2 s on the 1 608-photo
         # block's S where scipy's default splu (COLAMD, partial pivoting) took ~7 s
         self._lu = factor_symmetric(scaled)
         if self._lu is None:
