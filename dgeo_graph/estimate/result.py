@@ -15,12 +15,15 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from dgeo_graph.estimate.statistics import GlobalTest, Snooping, SnoopingLevel
-from dgeo_graph.estimate.stochastic import StochasticModel
 from dgeo_graph.units import from_rad
+
+if TYPE_CHECKING:  # (an annotation only: importing it imports GTSAM, which the warnings here, and dgeo convert, do without)
+    from dgeo_graph.estimate.stochastic import StochasticModel
 
 
 def residual_std(residuals) -> np.ndarray:
