@@ -35,8 +35,10 @@ The subprocesses run with Python's bytecode cache on (``PYTHONDONTWRITEBYTECODE`
 from their environment, one warm-up run first), as an installed package runs: without it
 every start compiles the package's modules again (``startup_nocache_s``).
 
-Each time is the best of ``--repeat`` runs; all are measured in this one run, so the ratio
-holds on a busy machine too.
+Each time is the best of ``--repeat`` runs; the floor, convert, pix4d and bad-line runs
+are made in rounds (one of each per round), and ``ratio_to_floor_rounds`` /
+``bad_last_line_ratio_rounds`` give each round's ratio of runs made side by side: on a
+machine whose load comes and goes, their median says more than the ratio of the bests.
 """
 
 from __future__ import annotations
@@ -126,6 +128,25 @@ def best(argv: list, repeat: int, expect_ok: bool = True, env=None) -> tuple:
     return min(r[0] for r in runs), max(r[1] for r in runs), runs[0][3], min(r[4] for r in runs)
 
 
+def rounds(commands: dict, repeat: int) -> dict:
+    """{name: the ``repeat`` runs of :func:`timed`} of ``commands`` ({name: (argv, whether
+    it should succeed)}), run in rounds of one run each: a load that comes and goes falls on
+    all of them alike, and a round's ratios compare runs made side by side."""
+    runs = {name: [] for name in commands}
+    for _ in range(repeat):
+        for name, (argv, expect_ok) in commands.items():
+            run = timed(argv)
+            if (run[2] == 0) != expect_ok:
+                sys.exit(f"bench_cli: {' '.join(map(str, argv))} exited {run[2]}: {run[3]}")
+            runs[name].append(run)
+    return runs
+
+
+def summary(runs: list) -> tuple:
+    """(best wall, largest peak [MB], the first run's stderr, best CPU seconds) of runs of :func:`timed`."""
+    return min(r[0] for r in runs), max(r[1] for r in runs), runs[0][3], min(r[4] for r in runs)
+
+
 def library_seconds(ins_path: str, out: str, repeat: int) -> float:
     from dgeo_graph.georef.eo import exterior_orientation
     from dgeo_graph.io.files import read_ins_csv, write_eo_csv
@@ -162,10 +183,17 @@ def main(argv=None) -> int:
         startup_s, _, _, startup_cpu = best([*dgeo, "--help"], max(args.repeat, 3))
         nocache_s, _, _, _ = best([*dgeo, "--help"], max(args.repeat, 3), env={**CACHED, "PYTHONDONTWRITEBYTECODE": "1"})
         version_s, _, _, _ = best([sys.executable, "-m", "dgeo_graph.cli", "--version"], max(args.repeat, 3))
-        floor_s, floor_mb, _, floor_cpu = best([sys.executable, "-c", FLOOR, ins, os.path.join(folder, "floor.csv")], args.repeat)
-        convert_s, convert_mb, _, convert_cpu = best([*dgeo, ins, *common, "-o", os.path.join(folder, "EO.csv")], args.repeat)
-        pix4d_s, pix4d_mb, _, pix4d_cpu = best([*dgeo, ins, *common, "--to", "pix4d", "-o", os.path.join(folder, "pix4d.csv")], args.repeat)
-        bad_s, _, bad_message, bad_cpu = best([*dgeo, bad, *common, "-o", os.path.join(folder, "EO_bad.csv")], args.repeat, expect_ok=False)
+        runs = rounds(
+            {
+                "floor": ([sys.executable, "-c", FLOOR, ins, os.path.join(folder, "floor.csv")], True),
+                "convert": ([*dgeo, ins, *common, "-o", os.path.join(folder, "EO.csv")], True),
+                "pix4d": ([*dgeo, ins, *common, "--to", "pix4d", "-o", os.path.join(folder, "pix4d.csv")], True),
+                "bad": ([*dgeo, bad, *common, "-o", os.path.join(folder, "EO_bad.csv")], False),
+            },
+            args.repeat,
+        )
+        (floor_s, floor_mb, _, floor_cpu), (convert_s, convert_mb, _, convert_cpu) = summary(runs["floor"]), summary(runs["convert"])
+        (pix4d_s, pix4d_mb, _, pix4d_cpu), (bad_s, _, bad_message, bad_cpu) = summary(runs["pix4d"]), summary(runs["bad"])
         stream_s, stream_mb, _, _ = best([sys.executable, "-c", STREAM, ins, os.path.join(folder, "EO_stream.csv")], args.repeat)
         library_s = library_seconds(ins, os.path.join(folder, "EO_library.csv"), args.repeat)
         report = {
@@ -184,6 +212,8 @@ def main(argv=None) -> int:
             "floor_cpu_s": round(floor_cpu, 2),
             "floor_peak_mb": round(floor_mb, 1),
             "ratio_to_floor": round(convert_s / floor_s, 2),
+            "ratio_to_floor_rounds": [round(c[0] / f[0], 2) for c, f in zip(runs["convert"], runs["floor"])],
+            "bad_last_line_ratio_rounds": [round(b[0] / f[0], 2) for b, f in zip(runs["bad"], runs["floor"])],
             "cpu_ratio_to_floor": round(convert_cpu / floor_cpu, 2),
             "startup_s": round(startup_s, 3),
             "startup_cpu_s": round(startup_cpu, 2),
