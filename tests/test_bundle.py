@@ -200,7 +200,8 @@ def test_redundancy_numbers_equal_the_dense_hat_matrix(control_sigma):
     assert len(order) == res.n_observations
     np.testing.assert_array_equal(res.observation_index, order)
     np.testing.assert_allclose(res.redundancy_numbers, dense, rtol=0, atol=1e-9)
-    w = normal.residuals[[first[o] + c for o in order for c in (0, 1)]].reshape(-1, 2) / np.sqrt(dense)
+    # the solver's whitened residuals are adjusted minus observed; w is observed minus adjusted
+    w = -normal.residuals[[first[o] + c for o in order for c in (0, 1)]].reshape(-1, 2) / np.sqrt(dense)
     np.testing.assert_allclose(res.normalised_residuals, w, rtol=1e-6, atol=1e-9)
     padding = np.count_nonzero(~j.any(axis=1))  # the zero second row of each control point's z pseudo-observation
     assert np.trace(np.eye(len(hat)) - hat) - padding == pytest.approx(res.redundancy, abs=1e-6)

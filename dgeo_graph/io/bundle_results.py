@@ -18,6 +18,10 @@ the camera of the adjustment (:func:`camera_json`: the adjusted intrinsics, thei
 start values, and the correlation matrix of the estimated intrinsics with the misalignment
 and lever arm when the camera was self-calibrated). Radians and metres come in; degrees,
 gon and the unit in every key go out.
+
+Every residual and normalised residual here (``dx_px``, ``dy_px``, ``wx``, ``wy``,
+``blunders[].w``, ``normalised_residuals[].w``) is observed minus adjusted, as in RESULT.json
+(:data:`dgeo_graph.io.results.RESIDUAL_CONVENTION`, key ``residual_convention``).
 """
 
 from __future__ import annotations
@@ -27,7 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from dgeo_graph.io import fastcsv
-from dgeo_graph.io.results import _deg2, _jsonable, _lst, _mat, global_test_json
+from dgeo_graph.io.results import RESIDUAL_CONVENTION, _deg2, _jsonable, _lst, _mat, global_test_json
 from dgeo_graph.io.tables import atomic_writer
 from dgeo_graph.units import from_rad
 
@@ -111,6 +115,7 @@ def bundle_json(adjustment, eo: AdjustedEO, settings: dict, warnings=None, diagn
         "global_test": None if a.global_test is None else global_test_json(a.global_test),
         "reprojection_rms_px": float(a.reprojection_rms_px),
         "residual_std_gon": _lst(np.std(r_ins, axis=0, ddof=1) if len(r_ins) > 1 else np.zeros(3)),
+        "residual_convention": RESIDUAL_CONVENTION,
         "n_photos": len(eo.ids),
         "observations": {"n": int(a.n_observations), "tie_points": int(a.tie_points), "dropped_single_ray": list(a.dropped_single_ray), "blunders": blunders},
         "blunders": sorted({str(b["image_id"]) for b in blunders}),
@@ -141,8 +146,7 @@ def bundle_json(adjustment, eo: AdjustedEO, settings: dict, warnings=None, diagn
     ids = (diagnostics or {}).get("observation_ids")
     if a.residuals_px is not None and ids is not None and len(ids) == len(a.residuals_px):
         what = "observed minus the projection of the adjusted point with the adjusted EO"
-        w = None if a.normalised_residuals is None else -np.asarray(a.normalised_residuals)  # the solver's w: of adjusted minus observed
-        out["observations"].update(residuals_json(ids, a.observed_px, a.residuals_px, what, w))
+        out["observations"].update(residuals_json(ids, a.observed_px, a.residuals_px, what, a.normalised_residuals))
     if a.check_points is not None:
         out["check_points"] = dict(a.check_points.as_dict(), position_frame=OBJECT_AXES)
     if getattr(a, "camera", None) is not None:
@@ -315,6 +319,7 @@ def georef_json(
         "intersection": intersection,
         "check_points": None,
         "axes": OBJECT_AXES.partition(": ")[2],
+        "residual_convention": RESIDUAL_CONVENTION,
         "settings": settings,
         "warnings": list(warnings),
     }

@@ -4,6 +4,12 @@ The estimators return radians (:mod:`dgeo_graph.estimate.result`,
 :mod:`dgeo_graph.estimate.compare`, :mod:`dgeo_graph.estimate.detect`); these writers turn
 them into the documented JSON, with degrees and gon and the unit in every key. NaN (e.g. no
 redundancy) is written as null: the files are always valid JSON.
+
+Residuals have one sign in every file (:data:`RESIDUAL_CONVENTION`, written as the key
+``residual_convention``): observed minus adjusted; ``residual_gon`` the paper's Table 5 δ
+(photo angle minus the angle from the INS with the adjusted misalignment); the normalised
+residuals ``w_photo``, ``w_ins`` (:class:`~dgeo_graph.estimate.statistics.Snooping`'s) of
+the same sign. DETECT.json has residual standard deviations and levels only (no sign).
 """
 
 from __future__ import annotations
@@ -16,6 +22,14 @@ import numpy as np
 from dgeo_graph.estimate.detect import AMBIGUITY_FACTOR, FIT_MULTIPLE, TIE_FACTOR
 from dgeo_graph.io.tables import atomic_writer
 from dgeo_graph.units import from_rad
+
+#: the sign of every residual in the result files (key ``residual_convention``; docs/files.md,
+#: "Residual signs"): an observation's residual is observed minus adjusted, its normalised
+#: residual that over its standard deviation; ``residual_gon`` is the paper's Table 5 δ
+RESIDUAL_CONVENTION = (
+    "observed minus adjusted (a normalised residual: that over its standard deviation); residual_gon: the photo's (camera's) angle "
+    "minus the angle its INS attitude gives with the adjusted misalignment, as the paper's Table 5"
+)
 
 #: what the nonlinear RESULT.json says about its covariance
 COVARIANCE_NOTE = "a priori (stated sigmas), from GTSAM's marginal of the misalignment variable; the *_scaled_* keys multiply it by s0^2"
@@ -168,6 +182,7 @@ def calibration_json(result) -> dict:
         "misalignment_corr": _mat(result.misalignment_corr),
         "s0": float(result.s0),
         "residual_std_gon": _lst(from_rad(result.residual_std, "gon")),
+        "residual_convention": RESIDUAL_CONVENTION,
         "n_photos": len(result.photo_ids),
         "photos": [{"id": pid, "residual_gon": _lst(from_rad(r, "gon"))} for pid, r in zip(result.photo_ids, result.residuals)],
         "settings": _jsonable(result.settings),
@@ -260,6 +275,7 @@ def comparison_json(comparison) -> dict:
     report = {
         "n_photos": c.n_photos,
         "angle_names": list(c.angle_names),
+        "residual_convention": RESIDUAL_CONVENTION,
         "settings": c.settings,
         "options": {
             "ins_sigma_deg": None if options.ins_sigma is None else np.degrees(options.ins_sigma),

@@ -47,7 +47,11 @@ class BundleAdjustment:
     n_observations: int
     tie_points: int
     dropped_single_ray: tuple
+    #: the image observations with |w| above the critical value: {image_id, point_id, w} (w of
+    #: the larger component, the sign of normalised_residuals)
     blunders: tuple
+    #: (M_used, 2) Baarda's normalised residuals of the image observations: observed minus
+    #: adjusted, over its standard deviation (the sign of residuals_px); None without snooping
     normalised_residuals: np.ndarray | None
     redundancy_numbers: np.ndarray | None
     iterations: int
@@ -174,8 +178,9 @@ def build_adjustment(problem, options, graph, normals, cams, pts, glob, info) ->
 
 
 def _snooping(problem, options, graph, normal, used, warnings):
-    """Normalised residuals and redundancy numbers (M_used, 2) of the used image observations
-    (ascending problem index), and the blunders."""
+    """Normalised residuals (observed minus adjusted, over their standard deviation) and
+    redundancy numbers (M_used, 2) of the used image observations (ascending problem index),
+    and the blunders."""
     if not options.snooping:
         return None, None, ()
     if normal.size > DENSE_LIMIT:
@@ -188,7 +193,9 @@ def _snooping(problem, options, graph, normal, used, warnings):
         fixed_rows = start + 2 * np.arange(len(graph.sv.fixed_obs))
     group = np.concatenate([graph.model.point_index[model_rows], -1 - problem.obs_point[graph.sv.fixed_obs]])
     h = normal.hat_blocks(model_rows, fixed_rows, group)
-    resid = np.concatenate([normal.residuals_obs[model_rows], normal.residuals[fixed_rows[:, None] + np.arange(2)] if len(fixed_rows) else np.zeros((0, 2))])
+    # the solver's residuals are adjusted minus observed (whitened); w is observed minus adjusted, as residuals_px
+    solver = np.concatenate([normal.residuals_obs[model_rows], normal.residuals[fixed_rows[:, None] + np.arange(2)] if len(fixed_rows) else np.zeros((0, 2))])
+    resid = -solver
     r_num = 1.0 - np.einsum("kii->ki", h)
     with np.errstate(invalid="ignore", divide="ignore"):
         w = resid / np.sqrt(np.maximum(r_num, 1e-300))
