@@ -209,20 +209,21 @@ def _spread_pick(xy, k: int):
     return np.array(chosen, dtype=int)
 
 
-def write_aerial_project(folder, seed: int = 2001, *, check_sigma=CHECK_SIGMA_M, calibration: str | None = None, **kwargs) -> BundleSimulation:
+def write_aerial_project(folder, seed: int = 2001, *, check_sigma=CHECK_SIGMA_M, calibration: str | None = None, outputs: bool = True, **kwargs) -> BundleSimulation:
     """Simulate the paper's flight (with the paper's reference accuracy of the check points
     by default) and write it as a project into ``folder``
     (:func:`dgeo_graph.datasets.bundle_sim.write_bundle_project`; ``calibration``: the file
-    its ``[georef]`` table names); returns the simulation.
+    its ``[georef]`` table names; ``outputs``: whether it names outputs); returns the simulation.
 
     Unless ``lever_arm_body`` is given, the system is the lab project's
     (:data:`dgeo_graph.datasets.lab_images.LEVER_ARM_M`, the same misalignment and mounting),
     so that the lab bundle's BUNDLE.json calibrates the flight as in the paper (§6 -> §7).
     The shipped ``datasets/aerial_georef`` is ``write_aerial_project(folder,
-    calibration="calibration.json")`` with the shipped lab bundle's BUNDLE.json as that file."""
+    calibration="calibration.json", outputs=False)`` with the shipped lab bundle's BUNDLE.json
+    as that file."""
     from dgeo_graph.datasets.lab_images import LEVER_ARM_M as LAB_LEVER_ARM_M
 
     kwargs.setdefault("lever_arm_body", LAB_LEVER_ARM_M)
     sim = simulate_aerial(np.random.default_rng(seed), check_sigma=check_sigma, **kwargs)
-    write_bundle_project(sim, folder, calibration=calibration)
+    write_bundle_project(sim, folder, calibration=calibration, outputs=outputs)
     return sim

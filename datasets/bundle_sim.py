@@ -280,7 +280,14 @@ def wrong_start_camera(camera: Camera, focal_factor: float = 1.01, principal_shi
 
 
 def write_bundle_project(
-    sim: BundleSimulation, folder, *, ins_angle_unit: str = "deg", write_sigmas: bool = True, calibration: str | None = None, camera: Camera | None = None
+    sim: BundleSimulation,
+    folder,
+    *,
+    ins_angle_unit: str = "deg",
+    write_sigmas: bool = True,
+    calibration: str | None = None,
+    camera: Camera | None = None,
+    outputs: bool = True,
 ) -> dict:
     """Write ``INS.csv``, ``observations.csv``, ``points.csv``, ``truth.json`` and
     ``project.toml`` into ``folder``; return the truth dict written.
@@ -293,7 +300,9 @@ def write_bundle_project(
     (tangent), origin, mounting, image sigma and the camera as a ``[camera]`` table; its
     ``[bundle]`` table the outputs ``BUNDLE.json``, ``EO.csv`` and the lever arm's start value,
     its ``[georef]`` table ``GEOREF.json``, ``POINTS_DG.csv`` and, when given, the
-    ``calibration`` file (relative to ``folder``) that ``dgeo georef`` applies. A noise-free
+    ``calibration`` file (relative to ``folder``) that ``dgeo georef`` applies; with
+    ``outputs=False`` no output (the shipped projects: their outputs are given on the command
+    line, relative to the current folder, and never land in the package's data). A noise-free
     simulation's zero sigmas, which no reader takes, are left out of the files (the readers'
     defaults weight it) and its image sigma is written as the nominal 0.5 px. ``camera`` is
     the ``[camera]`` written (default the simulation's true one; :func:`wrong_start_camera`
@@ -318,7 +327,7 @@ def write_bundle_project(
         json.dump(truth, fh, indent=1)
         fh.write("\n")
     with open(os.path.join(folder, "project.toml"), "w") as fh:
-        fh.write(_project_toml(sim, ins_angle_unit, calibration, camera or sim.camera))
+        fh.write(_project_toml(sim, ins_angle_unit, calibration, camera or sim.camera, outputs))
     return truth
 
 
@@ -362,7 +371,7 @@ def _truth_json(sim: BundleSimulation) -> dict:
     }
 
 
-def _project_toml(sim: BundleSimulation, ins_angle_unit: str, calibration: str | None, cam: Camera) -> str:
+def _project_toml(sim: BundleSimulation, ins_angle_unit: str, calibration: str | None, cam: Camera, outputs: bool = True) -> str:
     cam_lines = [
         f"width = {cam.width!r}",
         f"height = {cam.height!r}",
@@ -373,7 +382,8 @@ def _project_toml(sim: BundleSimulation, ins_angle_unit: str, calibration: str |
     ]
     if cam.model != "pinhole":
         cam_lines += [f"k1 = {cam.k1!r}", f"k2 = {cam.k2!r}"] + ([f"p1 = {cam.p1!r}", f"p2 = {cam.p2!r}"] if cam.model == "opencv" else [])
-    georef_lines = ['output = "GEOREF.json"', 'points_out = "POINTS_DG.csv"'] + ([f'calibration = "{calibration}"'] if calibration else [])
+    bundle_lines = (['output = "BUNDLE.json"', 'eo = "EO.csv"'] if outputs else []) + ["lever_arm = [0.0, 0.0, 0.0]"]
+    georef_lines = (['output = "GEOREF.json"', 'points_out = "POINTS_DG.csv"'] if outputs else []) + ([f'calibration = "{calibration}"'] if calibration else [])
     image_sigma = sim.image_sigma_px if sim.image_sigma_px > 0 else 0.5
     return (
         f"# Simulated block {sim.name!r} (dgeo_graph.datasets); truth in truth.json\n"
@@ -383,6 +393,5 @@ def _project_toml(sim: BundleSimulation, ins_angle_unit: str, calibration: str |
         f'ins_angle_unit = "{ins_angle_unit}"\nmounting = {sim.mounting_deg}\n'
         f"image_sigma = {image_sigma!r}\n"
         'truth = "truth.json"\n\n[camera]\n' + "\n".join(cam_lines) + "\n\n"
-        '[bundle]\noutput = "BUNDLE.json"\neo = "EO.csv"\nlever_arm = [0.0, 0.0, 0.0]\n\n'
-        "[georef]\n" + "\n".join(georef_lines) + "\n"
+        "[bundle]\n" + "\n".join(bundle_lines) + "\n" + ("\n[georef]\n" + "\n".join(georef_lines) + "\n" if georef_lines else "")
     )

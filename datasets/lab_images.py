@@ -138,14 +138,15 @@ def simulate_lab_images(
     )
 
 
-def write_lab_images_project(folder, seed: int = 2001, **kwargs) -> BundleSimulation:
+def write_lab_images_project(folder, seed: int = 2001, *, outputs: bool = True, **kwargs) -> BundleSimulation:
     """Simulate the lab block (``simulate_lab_images(np.random.default_rng(seed), **kwargs)``;
     the camera mounted turned by :data:`PROJECT_MOUNTING_DEG` unless ``mounting_deg`` is
     given, as in the aircraft of :func:`dgeo_graph.datasets.aerial.write_aerial_project`) and
     write it as a project into ``folder``
-    (:func:`dgeo_graph.datasets.bundle_sim.write_bundle_project`); returns the simulation.
-    The shipped ``datasets/lab_bundle`` is ``write_lab_images_project(folder)``."""
+    (:func:`dgeo_graph.datasets.bundle_sim.write_bundle_project`, with its ``outputs``); returns
+    the simulation. The shipped ``datasets/lab_bundle`` is ``write_lab_images_project(folder,
+    outputs=False)``."""
     kwargs.setdefault("mounting_deg", PROJECT_MOUNTING_DEG)
     sim = simulate_lab_images(np.random.default_rng(seed), **kwargs)
-    write_bundle_project(sim, folder)
+    write_bundle_project(sim, folder, outputs=outputs)
     return sim

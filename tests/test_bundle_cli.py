@@ -4,6 +4,7 @@ BUNDLE.json (projection centres, mounting), the settings of images ([camera], --
 --estimate) and the bad inputs: each one line, exit 1, no output file."""
 
 import json
+import re
 import shutil
 
 import numpy as np
@@ -181,11 +182,26 @@ def test_estimate_and_mounting_settings():
             check_value("x", key, bad)
 
 
-def test_project_camera_table_and_command_tables():
+def test_project_camera_table_and_command_tables(tmp_path):
     settings = pipeline.settings_for(LAB / "project.toml", "bundle")
-    assert settings.camera.width == 3060 and settings.mounting == 90 and settings.output.endswith("BUNDLE.json")
+    assert settings.camera.width == 3060 and settings.mounting == 90 and settings.output is None and settings.eo is None
     assert settings.estimate == ("misalignment", "lever-arm") and settings.lever_arm == (0.0, 0.0, 0.0)
-    assert pipeline.settings_for(LAB / "project.toml", "georef").output.endswith("GEOREF.json")
+    from dgeo_graph.datasets.lab_images import write_lab_images_project
+
+    write_lab_images_project(tmp_path)  # a project of one's own names its outputs, relative to it
+    bundle = pipeline.settings_for(tmp_path / "project.toml", "bundle")
+    assert (bundle.output, bundle.eo) == (str(tmp_path / "BUNDLE.json"), str(tmp_path / "EO.csv"))
+    assert pipeline.settings_for(tmp_path / "project.toml", "georef").output == str(tmp_path / "GEOREF.json")
+
+
+def test_a_shipped_project_without_an_output_is_one_line(tmp_path, monkeypatch, capsys):
+    """The shipped projects name no outputs: without -o the command says so and writes nothing."""
+    monkeypatch.chdir(tmp_path)
+    for argv in (["bundle", str(LAB / "project.toml")], ["georef", str(DATA_DIR / "aerial_georef" / "project.toml")]):
+        assert cli.main(argv) == 1
+        err = capsys.readouterr().err
+        assert err.startswith("dgeo: error: ") and len(err.strip().splitlines()) == 1 and "output" in err, err
+    assert list(tmp_path.iterdir()) == []
 
 
 # --------------------------------------------------------------------------------------
@@ -281,19 +297,24 @@ def test_output_is_an_input_or_in_a_missing_folder(lab_copy, capsys):
 
 
 def test_shipped_projects_are_the_writers_output(tmp_path):
-    """datasets/lab_bundle and datasets/aerial_georef are what the seeded writers write (the
-    aerial calibration.json is the lab bundle's BUNDLE.json, not regenerated here)."""
+    """datasets/lab_bundle and datasets/aerial_georef are what the seeded writers write, naming
+    no outputs (the aerial calibration.json is the lab bundle's BUNDLE.json, not regenerated
+    here, of the current writer: its residual_convention)."""
     from dgeo_graph.datasets.aerial import write_aerial_project
     from dgeo_graph.datasets.lab_images import write_lab_images_project
+    from dgeo_graph.io.results import RESIDUAL_CONVENTION
 
-    write_lab_images_project(tmp_path / "lab_bundle")
-    write_aerial_project(tmp_path / "aerial_georef", calibration="calibration.json")
+    write_lab_images_project(tmp_path / "lab_bundle", outputs=False)
+    write_aerial_project(tmp_path / "aerial_georef", calibration="calibration.json", outputs=False)
     for name in ("lab_bundle", "aerial_georef"):
         for f in ("INS.csv", "observations.csv", "points.csv", "project.toml", "truth.json"):
             assert (tmp_path / name / f).read_bytes() == (DATA_DIR / name / f).read_bytes(), (name, f)
     with open(DATA_DIR / "aerial_georef" / "calibration.json") as fh:
         cal = json.load(fh)
-    assert cal["method"] == "bundle" and cal["settings"]["mounting_deg"] == 90
+    assert cal["method"] == "bundle" and cal["settings"]["mounting_deg"] == 90 and cal["residual_convention"] == RESIDUAL_CONVENTION
+    for name in ("lab_bundle", "aerial_georef"):  # running a shipped project never writes into the package's data
+        text = (DATA_DIR / name / "project.toml").read_text()
+        assert not re.search(r"^\s*(output|eo|points_out)\s*=", text, re.M), name
 
 
 def test_grid_frame_eo_agrees_with_convert(tmp_path):

@@ -1,8 +1,12 @@
 """The README's examples run: the Python API block, and every command line whose inputs ship
-with the repository (outputs go to a temporary folder)."""
+with the repository or are made by an earlier command, in the README's order, verbatim, from
+a folder that stands for the clone's root (its ``datasets`` a link to the repository's, its
+``out/`` as the clone has it). Running them writes nothing into the checkout (git status
+unchanged) and every output lands where git ignores it."""
 
 import re
 import shlex
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -13,6 +17,8 @@ from dgeo_graph.cli import main as dgeo
 
 ROOT = Path(__file__).resolve().parents[1]
 README = (ROOT / "README.md").read_text()
+#: the flags whose value is a path the command writes
+OUTPUT_FLAGS = ("-o", "--output", "--eo", "--points-out", "--report", "--colmap-out")
 
 
 def blocks(kind: str) -> list:
@@ -30,35 +36,88 @@ def commands() -> list:
     return out
 
 
-def shipped(argv) -> bool:
-    """All file arguments exist in the repository (or are outputs)."""
-    outputs = {argv[i + 1] for i, a in enumerate(argv[:-1]) if a in ("-o", "--output")}
-    files = [a for a in argv if re.search(r"\.(csv|toml|json|out|sbet)$", a) and a not in outputs]
-    return bool(files) and all((ROOT / f).exists() for f in files)
+def outputs_of(argv) -> list:
+    return [argv[i + 1] for i, a in enumerate(argv[:-1]) if a in OUTPUT_FLAGS]
 
 
-RUNNABLE = [a for a in commands() if shipped(a)]
+def inputs_of(argv) -> list:
+    outputs = set(outputs_of(argv))
+    return [a for a in argv if re.search(r"\.(csv|toml|json|out|sbet)$", a) and a not in outputs]
+
+
+def runnable() -> list:
+    """The README's commands whose file arguments ship with the repository or are written by
+    an earlier one of them (``dgeo demo`` needs none), in order."""
+    made, out = set(), []
+    for argv in commands():
+        files = inputs_of(argv)
+        if argv == ["demo"] or (files and all(f in made or ("/" in f and (ROOT / f).exists()) for f in files)):
+            out.append(argv)
+            made.update(outputs_of(argv))
+    return out
+
+
+RUNNABLE = runnable()
+
+
+def git_status() -> str | None:
+    if shutil.which("git") is None or not (ROOT / ".git").exists():
+        return None
+    proc = subprocess.run(["git", "-C", str(ROOT), "status", "--porcelain", "--untracked-files=all"], capture_output=True, text=True)
+    return proc.stdout if proc.returncode == 0 else None
+
+
+@pytest.fixture
+def clone(tmp_path, monkeypatch):
+    """The current folder as the clone's root: ``datasets`` linked to the repository's, ``out/``."""
+    (tmp_path / "datasets").symlink_to(ROOT / "datasets", target_is_directory=True)
+    (tmp_path / "out").mkdir()
+    monkeypatch.chdir(tmp_path)
+    return tmp_path
 
 
 def test_the_readme_has_runnable_examples():
-    assert len(RUNNABLE) >= 3, RUNNABLE
+    names = [" ".join(a[:1]) for a in RUNNABLE]
+    assert len(RUNNABLE) >= 7 and {"calibrate", "compare", "bundle", "georef", "demo"} <= set(names), RUNNABLE
 
 
-@pytest.mark.parametrize("argv", RUNNABLE, ids=[" ".join(a[:2]) for a in RUNNABLE])
-def test_readme_command_runs(argv, tmp_path):
-    args = []
-    for i, a in enumerate(argv):
-        if i and argv[i - 1] in ("-o", "--output"):
-            args.append(str(tmp_path / Path(a).name))
-        elif (ROOT / a).exists() and "/" in a:
-            args.append(str(ROOT / a))
-        else:
-            args.append(a)
-    assert dgeo(args) == 0
+def test_readme_commands_run_and_leave_the_checkout_as_it_was(clone):
+    before = git_status()
+    for argv in RUNNABLE:
+        assert dgeo(list(argv)) == 0, " ".join(argv)
+        for path in outputs_of(argv):
+            assert (clone / path).exists(), (argv, path)
+    assert git_status() == before  # nothing written into datasets/ (a project's own outputs) or elsewhere
+    # from the clone's root the same outputs land where git ignores them
+    for path in {p for argv in RUNNABLE for p in outputs_of(argv)}:
+        assert path.startswith("out/"), path
+        if before is not None:
+            assert subprocess.run(["git", "-C", str(ROOT), "check-ignore", "-q", path]).returncode == 0, path
 
 
-def test_the_python_api_example_runs(tmp_path):
-    code = blocks("python")[0].replace('"datasets/', f'"{ROOT}/datasets/')
-    proc = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True)
+def test_the_out_folder_is_in_the_repository_and_ignored():
+    assert (ROOT / "out" / ".gitignore").read_text().splitlines()[1:] == ["*", "!.gitignore"]
+
+
+def test_the_python_api_example_runs(clone):
+    code = blocks("python")[0]
+    proc = subprocess.run([sys.executable, "-c", code], cwd=clone, capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr
-    assert (tmp_path / "RESULT.json").exists()
+    assert (clone / "out" / "RESULT.json").exists()
+
+
+def test_the_shipped_projects_write_only_what_is_asked(clone):
+    """Each shipped project's commands with nothing but -o: that one file, nothing in the
+    checkout (the shipped projects name no outputs of their own)."""
+    before = git_status()
+    runs = [
+        ["calibrate", "datasets/paper/project.toml", "-o", "out/paper.json"],
+        ["calibrate", "datasets/lab_demo/project.toml", "-o", "out/lab_demo.json"],
+        ["bundle", "datasets/lab_bundle/project.toml", "-o", "out/lab_bundle.json"],
+        ["georef", "datasets/aerial_georef/project.toml", "-o", "out/aerial_georef.json"],
+    ]
+    for argv in runs:
+        assert dgeo(argv) == 0, " ".join(argv)
+    assert sorted(p.name for p in (clone / "out").iterdir()) == sorted(Path(a[-1]).name for a in runs)
+    assert sorted(p.name for p in clone.iterdir()) == ["datasets", "out"]
+    assert git_status() == before
