@@ -209,7 +209,9 @@ def _spread_pick(xy, k: int):
     return np.array(chosen, dtype=int)
 
 
-def write_aerial_project(folder, seed: int = 2001, *, check_sigma=CHECK_SIGMA_M, calibration: str | None = None, outputs: bool = True, **kwargs) -> BundleSimulation:
+def write_aerial_project(
+    folder, seed: int = 2001, *, check_sigma=CHECK_SIGMA_M, calibration: str | None = None, outputs: bool = True, **kwargs
+) -> BundleSimulation:
     """Simulate the paper's flight (with the paper's reference accuracy of the check points
     by default) and write it as a project into ``folder``
     (:func:`dgeo_graph.datasets.bundle_sim.write_bundle_project`; ``calibration``: the file
