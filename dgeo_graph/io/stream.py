@@ -141,14 +141,23 @@ def _streamed(path, position_crs, angle_unit, conv, frame, origin, misalignment,
     def checked(table):  # (in the reader's threads)
         return _checked(table, position_crs, angle_unit)
 
+    def part(table):  # a chunk's records, compact ids and ECEF positions (for the block centre)
+        ins = checked(table)
+        if not len(ins):
+            return None
+        with np.errstate(all="ignore"):
+            ecef = ecef_from_geodetic(ins.lat, ins.lon, ins.height, position_crs.ellipsoid) if origin is None else None
+        return ins, _compact_ids(ins.ids.column), ecef
+
     if os.path.getsize(path) <= ONE_PASS_BYTES:
-        parts = deque(ins for ins in chunks.tables(checked) if len(ins))
-        expected = sum(len(ins) for ins in parts)
-        ids = [_compact_ids(ins.ids.column) for ins in parts]
+        parts = [p for p in chunks.tables(part) if p is not None]
+        expected = sum(len(ins) for ins, _, _ in parts)
+        ids = [c for _, c, _ in parts]
         origin_geodetic = _origin_of_parts(parts, position_crs, origin, path) if parts else None
-        source = _drain(parts)
+        source = _drain(deque(ins for ins, _, _ in parts))
+        del parts
     else:
-        origin_geodetic, ids, expected = _first_pass(chunks, checked, position_crs, origin, path)
+        origin_geodetic, ids, expected = _first_pass(chunks, part, position_crs, origin, path)
         source = (ins for ins in chunks.tables(checked) if len(ins))
     if not expected or not _unique(ids):
         raise _WholeFile  # no data rows, or an id twice: the whole-file path says where
@@ -218,21 +227,23 @@ def _write(out, source, layout, orientation, on_chunk) -> int:
 
 
 def _origin_of_parts(parts, position_crs, origin, path):
-    """The origin from every kept chunk, as the whole-file path computes it (the same
-    arrays, whole)."""
-    whole = InsRecords(
-        ids=(),
-        roll=np.empty(0),
-        pitch=np.empty(0),
-        heading=np.empty(0),
-        lat=np.concatenate([ins.lat for ins in parts]),
-        lon=np.concatenate([ins.lon for ins in parts]),
-        height=np.concatenate([ins.height for ins in parts]),
-        positions=np.empty((0, 3)),
-        position_crs=position_crs,
-        source=path,
-    )
-    return resolve_origin(whole, origin)
+    """The origin from every kept chunk ((records, ids, ECEF positions) each), as the
+    whole-file path computes it: the block centre from the same ECEF positions and heights,
+    whole (:func:`_block_centre`), or a given origin checked against every photo."""
+    if origin is None:
+        x, y, z = (np.concatenate([ecef[j] for _, _, ecef in parts]) for j in range(3))
+        return _block_centre(x, y, z, np.concatenate([ins.height for ins, _, _ in parts]), position_crs.ellipsoid)
+    empty = np.empty(0)
+    lat, lon = np.concatenate([ins.lat for ins, _, _ in parts]), np.concatenate([ins.lon for ins, _, _ in parts])
+    return resolve_origin(InsRecords((), empty, empty, empty, lat, lon, empty, np.empty((0, 3)), position_crs, source=path), origin)
+
+
+def _block_centre(x, y, z, h, ell) -> tuple:
+    """:func:`~dgeo_graph.georef.origin.block_centre` of the photos' ECEF positions and
+    heights (the same numbers: the mean of each, whole)."""
+    with np.errstate(all="ignore"):
+        lat0, lon0, _ = geodetic_from_ecef(np.mean(x), np.mean(y), np.mean(z), ell)
+    return float(lat0), float(lon0), float(np.mean(h))
 
 
 def _compact_ids(column):
@@ -281,34 +292,30 @@ def _line_count(path: str, offset: int) -> int:
     return lines
 
 
-def _first_pass(chunks, checked, position_crs, origin, path):
-    """(origin, compact ids, rows) of a file read once for its positions and ids only: the
-    block centre as :func:`~dgeo_graph.georef.origin.block_centre` computes it (the mean of
-    the ECEF positions, computed chunk by chunk into whole arrays: the same numbers, in less
-    memory than holding latitudes and longitudes too), or a given origin checked by
+def _first_pass(chunks, part, position_crs, origin, path):
+    """(origin, compact ids, rows) of a file read once for its positions and ids only
+    (``part``: a chunk's records, ids and ECEF positions): the block centre as
+    :func:`~dgeo_graph.georef.origin.block_centre` computes it (the mean of the ECEF
+    positions, gathered chunk by chunk into whole arrays: the same numbers, in less memory
+    than holding latitudes and longitudes too), or a given origin checked by
     :func:`~dgeo_graph.georef.origin.resolve_origin` against every photo."""
     capacity = _line_count(path, chunks.offset)
-    ell = position_crs.ellipsoid
     keep = [np.empty(capacity) for _ in range(4 if origin is None else 2)]
     ids, start = [], 0
-    for ins in chunks.tables(checked):
-        n = len(ins)
-        if not n:
+    for found in chunks.tables(part):
+        if found is None:
             continue
-        with np.errstate(all="ignore"):
-            values = (*ecef_from_geodetic(ins.lat, ins.lon, ins.height, ell), ins.height) if origin is None else (ins.lat, ins.lon)
-        for whole, part in zip(keep, values):
-            whole[start : start + n] = part
-        ids.append(_compact_ids(ins.ids.column))
+        ins, compact, ecef = found
+        n = len(ins)
+        for whole, values in zip(keep, (*ecef, ins.height) if origin is None else (ins.lat, ins.lon)):
+            whole[start : start + n] = values
+        ids.append(compact)
         start += n
     keep = [k[:start] for k in keep]
     if not start:
         return None, ids, 0
     if origin is None:
-        x, y, z, h = keep
-        with np.errstate(all="ignore"):
-            lat0, lon0, _ = geodetic_from_ecef(np.mean(x), np.mean(y), np.mean(z), ell)
-        return (float(lat0), float(lon0), float(np.mean(h))), ids, start
+        return _block_centre(*keep, position_crs.ellipsoid), ids, start
     empty = np.empty(0)
     light = InsRecords((), empty, empty, empty, keep[0], keep[1], empty, np.empty((0, 3)), position_crs, source=path)
     return resolve_origin(light, origin), ids, start
