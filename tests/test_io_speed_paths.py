@@ -496,3 +496,20 @@ def test_the_chunked_conversion_reports_the_bytes_it_read(tmp_path, big_lines):
     done = [e["done"] for e in events if e["event"] == "step"]
     assert events[0]["event"] == "start" and events[0]["total"] == size and events[0]["unit"] == "B"
     assert len(done) >= 2 and done == sorted(done) and done[-1] == size
+
+
+@pytest.mark.parametrize("passes", [1, 2])
+def test_repeated_ids_are_reported_before_a_far_origin(tmp_path, big_lines, monkeypatch, passes):
+    """Reading comes first, as in the whole-file path: an id twice is reported, not the
+    origin 500 km away that is checked against the photos after."""
+    from dgeo_graph.io import stream
+
+    if passes == 2:
+        monkeypatch.setattr(stream, "ONE_PASS_BYTES", 0)
+    path = write(tmp_path, CHUNKED_WHOLE["a duplicate id across chunks"](big_lines))
+    far = (1000000.0, 5520000.0, 1000.0)
+    with pytest.raises(InputError) as whole:
+        exterior_orientation(read_ins_csv(path, CRS, "deg"), "bluh", "tangent", far)
+    with pytest.raises(InputError) as chunked:
+        stream.convert_ins_csv(path, CRS, "deg", "bluh", "tangent", far, None, "exact", tmp_path / "EO.csv", "gon", chunk_bytes=CHUNK)
+    assert "duplicate id" in str(whole.value) and str(chunked.value) == str(whole.value)

@@ -149,19 +149,23 @@ def _streamed(path, position_crs, angle_unit, conv, frame, origin, misalignment,
             ecef = ecef_from_geodetic(ins.lat, ins.lon, ins.height, position_crs.ellipsoid) if origin is None else None
         return ins, _compact_ids(ins.ids.column), ecef
 
-    if os.path.getsize(path) <= ONE_PASS_BYTES:
+    one_pass = os.path.getsize(path) <= ONE_PASS_BYTES
+    if one_pass:
         parts = [p for p in chunks.tables(part) if p is not None]
-        expected = sum(len(ins) for ins, _, _ in parts)
-        ids = [c for _, c, _ in parts]
-        origin_geodetic = _origin_of_parts(parts, position_crs, origin, path) if parts else None
-        source = _drain(deque(ins for ins, _, _ in parts))
-        del parts
+        ids, expected = [c for _, c, _ in parts], sum(len(ins) for ins, _, _ in parts)
     else:
-        origin_geodetic, ids, expected = _first_pass(chunks, part, position_crs, origin, path)
-        source = (ins for ins in chunks.tables(checked) if len(ins))
+        keep, ids, expected = _first_pass(chunks, part, origin, path)
     if not expected or not _unique(ids):
-        raise _WholeFile  # no data rows, or an id twice: the whole-file path says where
+        raise _WholeFile  # no data rows, or an id twice: the whole-file path says where (before checking the origin, as it)
     del ids
+    if one_pass:
+        origin_geodetic = _origin_of_parts(parts, position_crs, origin, path)
+        source = _drain(deque(ins for ins, _, _ in parts))
+        del parts  # (the ECEF positions go)
+    else:
+        origin_geodetic = _origin_of_arrays(keep, position_crs, origin, path)
+        del keep
+        source = (ins for ins in chunks.tables(checked) if len(ins))
     object_frame = make_object_frame(frame, position_crs, origin_geodetic)
     rows = _write(out, source, layout, (conv, frame, object_frame, origin_geodetic, e, model), on_chunk)
     if rows != expected:  # pragma: no cover (the file changed between the passes)
@@ -292,13 +296,12 @@ def _line_count(path: str, offset: int) -> int:
     return lines
 
 
-def _first_pass(chunks, part, position_crs, origin, path):
-    """(origin, compact ids, rows) of a file read once for its positions and ids only
-    (``part``: a chunk's records, ids and ECEF positions): the block centre as
-    :func:`~dgeo_graph.georef.origin.block_centre` computes it (the mean of the ECEF
-    positions, gathered chunk by chunk into whole arrays: the same numbers, in less memory
-    than holding latitudes and longitudes too), or a given origin checked by
-    :func:`~dgeo_graph.georef.origin.resolve_origin` against every photo."""
+def _first_pass(chunks, part, origin, path):
+    """(kept arrays, compact ids, rows) of a file read once for its positions and ids only
+    (``part``: a chunk's records, ids and ECEF positions): the ECEF positions and heights the
+    block centre needs, gathered chunk by chunk into whole arrays (the same numbers, in less
+    memory than holding latitudes and longitudes too), or the latitudes and longitudes a
+    given origin's check needs (:func:`_origin_of_arrays`)."""
     capacity = _line_count(path, chunks.offset)
     keep = [np.empty(capacity) for _ in range(4 if origin is None else 2)]
     ids, start = [], 0
@@ -311,11 +314,15 @@ def _first_pass(chunks, part, position_crs, origin, path):
             whole[start : start + n] = values
         ids.append(compact)
         start += n
-    keep = [k[:start] for k in keep]
-    if not start:
-        return None, ids, 0
+    return [k[:start] for k in keep], ids, start
+
+
+def _origin_of_arrays(keep, position_crs, origin, path):
+    """The origin from :func:`_first_pass`'s arrays: the block centre as
+    :func:`~dgeo_graph.georef.origin.block_centre` computes it, or a given origin checked
+    by :func:`~dgeo_graph.georef.origin.resolve_origin` against every photo."""
     if origin is None:
-        return _block_centre(*keep, position_crs.ellipsoid), ids, start
+        return _block_centre(*keep, position_crs.ellipsoid)
     empty = np.empty(0)
     light = InsRecords((), empty, empty, empty, keep[0], keep[1], empty, np.empty((0, 3)), position_crs, source=path)
-    return resolve_origin(light, origin), ids, start
+    return resolve_origin(light, origin)
