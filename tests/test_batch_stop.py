@@ -64,3 +64,37 @@ def test_ctrl_c_never_hangs_the_pool_in_many_runs(tmp_path):
             proc.kill()
             pytest.fail(f"run {run}: the batch hung after Ctrl-C")
         assert proc.returncode in (0, 130), stderr  # 0: it had finished before the signal came
+
+
+def test_a_projects_further_outputs_go_into_its_batch_folder(tmp_path):
+    """A bundle project naming ``[bundle] eo = "EO.csv"`` (and ``[georef] points_out``) run
+    in a batch: the EO is in OUT_DIR/<name>/ with the result, nothing is written beside
+    the project (a batch writes only into OUT_DIR), and it is the EO the single command
+    writes."""
+    import numpy as np
+
+    from dgeo_graph import batch
+    from dgeo_graph.cli.main import main
+    from dgeo_graph.datasets.bundle_sim import write_bundle_project
+    from dgeo_graph.datasets.lab_images import simulate_lab_images
+
+    project = tmp_path / "block"
+    project.mkdir()
+    sim = simulate_lab_images(np.random.default_rng(8))
+    write_bundle_project(sim, project)
+    before = sorted(os.listdir(project))
+    run = batch.run([str(project / "project.toml")], "bundle", workers=1, out_dir=str(tmp_path / "out"))
+    o = run.outcomes[0]
+    assert o.status == "ok", o.error
+    assert sorted(os.listdir(project)) == before  # no EO.csv beside the project
+    assert sorted(os.listdir(o.folder)) == ["BATCH.json", "BUNDLE.json", "EO.csv"]
+    single = tmp_path / "single"
+    single.mkdir()
+    assert main(["bundle", str(project / "project.toml"), "-o", str(single / "BUNDLE.json"), "--eo", str(single / "EO.csv")]) == 0
+    assert (single / "EO.csv").read_bytes() == open(os.path.join(o.folder, "EO.csv"), "rb").read()
+    write_bundle_project(sim, project, calibration=str(single / "BUNDLE.json"))  # georef's calibration: the bundle's
+    before = sorted(os.listdir(project))
+    run = batch.run([str(project / "project.toml")], "georef", workers=1, out_dir=str(tmp_path / "out_georef"))
+    assert run.outcomes[0].status == "ok", run.outcomes[0].error
+    assert sorted(os.listdir(run.outcomes[0].folder)) == ["BATCH.json", "GEOREF.json", "POINTS_DG.csv"]
+    assert sorted(os.listdir(project)) == before

@@ -28,8 +28,10 @@ def write_project_folder(out_dir: str, name: str, files: dict, record: dict) -> 
     os.mkdir(staging)
     try:
         apply_umask(staging, folder=True)
-        for entry, data in files.items():
-            with open(os.path.join(staging, entry), "wb") as fh:
+        for entry, data in files.items():  # entry: a path relative to the folder ("model/images.bin")
+            path = os.path.join(staging, entry)
+            os.makedirs(os.path.dirname(path), exist_ok=True)
+            with open(path, "wb") as fh:
                 fh.write(data)
         with open(os.path.join(staging, RECORD_NAME), "w", encoding="utf-8") as fh:
             json.dump(record, fh, indent=2, allow_nan=False)

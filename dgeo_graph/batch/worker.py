@@ -22,6 +22,8 @@ import tempfile
 import time
 from dataclasses import dataclass, field
 
+from dgeo_graph.batch.store import RECORD_NAME
+
 __all__ = ["Task", "TaskResult", "run_task", "run_tasks", "RESULT_NAMES", "PRELOAD", "init_pool_worker", "warm", "dask_setup"]
 
 #: the file each command writes, as the single-project commands name it
@@ -165,12 +167,40 @@ def _in_folder(task: Task, folder: str, t0: float) -> TaskResult:
 
     function = _command_function(task.command)
     settings = settings_for(task.project, task.command, output=os.path.join(folder, RESULT_NAMES[task.command]))
+    settings = dataclasses.replace(settings, **_side_outputs(settings, folder, task.command))
     run = function(settings)
     files = {}
-    for entry in sorted(os.listdir(folder)):
-        with open(os.path.join(folder, entry), "rb") as fh:
-            files[entry] = fh.read()
+    for root, dirs, names in os.walk(folder):
+        dirs.sort()
+        for entry in sorted(names):
+            path = os.path.join(root, entry)
+            with open(path, "rb") as fh:
+                files[os.path.relpath(path, folder)] = fh.read()
     return _finished(task, files, run, t0)
+
+
+#: a project's further outputs (settings naming a file or a folder: the adjusted EO, the
+#: intersected points, the adjusted COLMAP model): in a batch they are written into the
+#: project's folder under OUT_DIR under their own names, never where the project file
+#: names them (beside the project: a batch writes nowhere but OUT_DIR)
+SIDE_OUTPUTS = ("eo", "points_out", "colmap_out")
+
+
+def _side_outputs(settings, folder: str, command: str) -> dict:
+    """{setting: its path inside ``folder``} for the project's further outputs; a name that
+    is taken (the result file, the batch record, another output) gets a prefix."""
+    taken = {RESULT_NAMES[command].lower(), RECORD_NAME.lower()}
+    moved = {}
+    for key in SIDE_OUTPUTS:
+        value = getattr(settings, key, None)
+        if not value:
+            continue
+        name = os.path.basename(os.path.normpath(str(value))) or key
+        while name.lower() in taken:
+            name = f"{key}_{name}"
+        taken.add(name.lower())
+        moved[key] = os.path.join(folder, name)
+    return moved
 
 
 def _finished(task: Task, files: dict, run, t0: float) -> TaskResult:
