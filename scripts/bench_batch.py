@@ -6,18 +6,23 @@ Prints one JSON line: ``projects``, ``serial_s``, ``pool2_s``, ``dask2_s``,
 ``speedup_pool2``, ``speedup_dask2`` (serial / parallel), ``overhead_ms`` (the runner's cost
 per project on 1 worker beyond the pipeline's own work, measured on trivial 3-photo
 projects: batch wall time minus the same pipeline calls made directly in a loop, divided
-by the number of projects), ``pool_start`` (fork or forkserver), the project size and method.
+by the number of projects), ``pool_start`` (fork or forkserver), the project size and method;
+``*_cpu_s``: the CPU seconds of every process that worked for the run (the client, its pool's
+workers; for Dask the cluster's workers and scheduler too), the least of the repeats: on a
+busy machine the wall times say little, and ``serial_cpu_s / (pool2_cpu_s / 2)`` is the
+most two free cores could give; ``load_average_1min`` at the start and the end.
 
 What is timed, the same for the three: one ``batch.run`` into a fresh output folder (nothing
-skipped), from a process that has imported the engine and run nothing yet, to workers that
-have imported it and run nothing yet. The engine's imports (about a second) are outside
-every timing: the client is a fresh interpreter that imports them first (as ``dgeo
-batch`` has when it starts running), the Dask workers import them when they start (the
-cluster is started before the clock, as a user's cluster runs before a batch is sent to it,
-its workers preloading ``dgeo_graph.batch.worker``). Everything after is inside: starting
-the pool (a fork of the client, or a fork server's imports where forking is not safe), each
-process's first projects (cold caches), pickling, writing. Each Dask timing has a cluster
-of its own, so that no run finds the caches of an earlier one. The modes are run
+skipped), from a process that is ready for projects, to workers that are ready too. Getting
+ready (:func:`dgeo_graph.batch.worker.warm`: the engine's imports, about a second, and one
+warm-up run of the shipped lab project) is outside every timing: the client is a fresh
+interpreter that does it first (as ``dgeo batch`` has imported the engine when it starts
+running), the Dask workers do it when they start (the cluster is started before the clock,
+as a user's cluster runs before a batch is sent to it, its workers preloading
+``dgeo_graph.batch.worker``). Everything after is inside: starting the pool (a fork of the
+client, or a fork server's imports where forking is not safe), pickling, each project's run
+and its writing. Each Dask timing has a cluster of its own, so that no run finds the caches
+of an earlier batch. The modes are run
 ``--repeats`` times in turn and the least time of each counts (a busy machine's noise only
 adds time). The projects are the lab simulator's
 (:func:`dgeo_graph.datasets.lab.simulate_lab`, :func:`~dgeo_graph.datasets.lab.write_lab`,
@@ -29,6 +34,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import subprocess
 import sys
 import tempfile
@@ -62,34 +68,53 @@ def make_projects(root: str, n: int, *, n_strips: int, per_strip: int, method: s
     return paths
 
 
-def timed(projects, out, **kwargs) -> float:
-    """Seconds of one batch.run in this process (a bar when run on a terminal)."""
-    t0 = time.perf_counter()
+def timed(projects, out, **kwargs) -> tuple:
+    """(wall seconds, CPU seconds of this process and of its children that ended) of one
+    batch.run in this process (a bar when run on a terminal)."""
+    children = resource.getrusage(resource.RUSAGE_CHILDREN)
+    t0, c0 = time.perf_counter(), time.process_time()
     with Progress() as progress:
         run = batch.run(projects, out_dir=out, progress=progress, **kwargs)
-    seconds = time.perf_counter() - t0
+    seconds, cpu = time.perf_counter() - t0, time.process_time() - c0
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
     bad = run.failed
     if bad:
         raise SystemExit(f"{len(bad)} projects failed: {bad[0].error}")
-    return seconds
+    return seconds, cpu + (after.ru_utime + after.ru_stime) - (children.ru_utime + children.ru_stime)
 
 
-def timed_fresh(mode: str, projects_dir: str, out: str, scheduler: str | None) -> tuple:
-    """(seconds, the pool's start method) of one batch.run in a fresh interpreter that has
-    imported the engine (module docstring): no pool or warm cache left over from an earlier
-    measurement."""
-    args = [sys.executable, os.path.abspath(__file__), "--time-one", mode, projects_dir, out, scheduler or ""]
+def _process_cpu(pid: int) -> float:
+    """CPU seconds (user + system) of a process so far (Linux /proc)."""
+    with open(f"/proc/{pid}/stat") as fh:
+        fields = fh.read().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def timed_fresh(mode: str, projects_dir: str, out: str, cluster=None) -> tuple:
+    """(wall seconds, CPU seconds of every process that worked for it, the pool's start
+    method) of one batch.run in a fresh interpreter (module docstring): no pool or warm
+    cache left over from an earlier measurement. For Dask the CPU counts the cluster's
+    workers and this process (its scheduler) while the run lasted."""
+    args = [sys.executable, os.path.abspath(__file__), "--time-one", mode, projects_dir, out, cluster.scheduler_address if cluster else ""]
+    pids = [os.getpid()]
+    if cluster is not None:
+        from dask.distributed import Client
+
+        with Client(cluster.scheduler_address) as client:
+            pids += list(client.run(os.getpid).values())
+    before = [_process_cpu(p) for p in pids]
     result = subprocess.run(args, capture_output=True, text=True, check=True)
-    seconds, method = result.stdout.split()[-2:]
-    return float(seconds), method
+    cluster_cpu = sum(_process_cpu(p) - b for p, b in zip(pids, before)) if cluster is not None else 0.0
+    seconds, cpu, method = result.stdout.split()[-3:]
+    return float(seconds), float(cpu) + cluster_cpu, method
 
 
 def _time_one(mode: str, projects_dir: str, out: str, scheduler: str) -> None:
     from dgeo_graph.batch import backends, worker
 
-    worker.warm()  # the engine's imports, before the clock (module docstring)
+    worker.warm()  # the engine's imports and one warm-up run, before the clock (module docstring)
     kwargs = {"serial": {"workers": 1}, "pool2": {"workers": 2}, "dask2": {"scheduler": scheduler}}[mode]
-    print(timed([projects_dir], out, **kwargs), backends.start_method())
+    print(*timed([projects_dir], out, **kwargs), backends.start_method())
 
 
 def overhead_ms(root: str, n: int) -> float:
@@ -124,7 +149,7 @@ def main() -> None:
     with tempfile.TemporaryDirectory(prefix="dgeo-bench-batch-") as root:
         folder = os.path.join(root, "projects")
         make_projects(folder, args.projects, n_strips=args.strips, per_strip=args.per_strip, method=args.method)
-        best, methods = {}, set()
+        best, cpu, methods, load = {}, {}, set(), os.getloadavg()[0]
         for repeat in range(args.repeats):
             for mode in ("serial", "pool2", "dask2"):
                 out = os.path.join(root, f"{mode}{repeat}")
@@ -132,12 +157,13 @@ def main() -> None:
                     with LocalCluster(
                         n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=":0", preload=["dgeo_graph.batch.worker"]
                     ) as cluster:
-                        seconds, _ = timed_fresh(mode, folder, out, cluster.scheduler_address)
+                        seconds, cpu_s, _ = timed_fresh(mode, folder, out, cluster)
                 else:
-                    seconds, method = timed_fresh(mode, folder, out, None)
+                    seconds, cpu_s, method = timed_fresh(mode, folder, out)
                     if mode == "pool2":
                         methods.add(method)
                 best[mode] = min(best.get(mode, seconds), seconds)
+                cpu[mode] = min(cpu.get(mode, cpu_s), cpu_s)
         overhead = overhead_ms(root, args.projects)
     serial, pool2, dask2 = best["serial"], best["pool2"], best["dask2"]
     print(
@@ -150,6 +176,10 @@ def main() -> None:
                 "speedup_pool2": round(serial / pool2, 2),
                 "speedup_dask2": round(serial / dask2, 2),
                 "overhead_ms": round(overhead, 2),
+                "serial_cpu_s": round(cpu["serial"], 3),
+                "pool2_cpu_s": round(cpu["pool2"], 3),
+                "dask2_cpu_s": round(cpu["dask2"], 3),
+                "load_average_1min": [round(load, 2), round(os.getloadavg()[0], 2)],
                 "pool_start": "/".join(sorted(methods)),
                 "photos_per_project": args.strips * args.per_strip,
                 "method": args.method,
