@@ -30,7 +30,7 @@ import contextlib
 import itertools
 import secrets
 
-from dgeo_graph.batch.worker import PRELOAD, TaskResult, init_pool_worker, one_line, run_task, run_tasks, warm
+from dgeo_graph.batch.worker import PRELOAD, STOP_SIGNALS, TaskResult, init_pool_worker, one_line, run_task, run_tasks, warm
 from dgeo_graph.errors import InputError
 
 __all__ = ["serial", "pool", "dask", "CONNECT_TIMEOUT_S"]
@@ -124,6 +124,39 @@ def _executor(workers: int, method: str):
     return ProcessPoolExecutor(max_workers=workers, mp_context=context, initializer=init_pool_worker)
 
 
+@contextlib.contextmanager
+def _interrupts_deferred():
+    """Ctrl-C and the termination signals take effect when the block ends, not inside it.
+
+    Python raises KeyboardInterrupt (and the command line's Terminated) between any two
+    bytecodes, also inside the locks of concurrent.futures, queue and multiprocessing; a
+    lock left held there blocks the pool's own thread for ever, and the shutdown with it
+    (seen: the pool's manager thread waiting on the work-id queue's lock that a Ctrl-C in
+    submit() had left taken). Around the calls into the pool this process records the
+    signal instead and, on the way out of the block, hands it to the handler that was there
+    (outside every lock). In another thread than the main one nothing changes (only the
+    main thread gets these)."""
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    caught = []
+    previous = {s: signal.signal(s, lambda signum, frame: caught.append(signum)) for s in STOP_SIGNALS}
+    try:
+        yield
+    finally:
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
+        if caught:
+            handler = previous[caught[0]]
+            if callable(handler):
+                handler(caught[0], None)
+            elif handler == signal.SIG_DFL:
+                signal.raise_signal(caught[0])
+
+
 def _launch(executor) -> None:
     """Fork the workers now, from this thread, before the pool starts a thread of its own
     (ProcessPoolExecutor forks them all at its first submit). Python >= 3.12 warns on any
@@ -137,17 +170,22 @@ def _launch(executor) -> None:
 
 
 def pool(tasks, n: int, workers: int):
+    """The local process pool (module docstring). Every call into concurrent.futures from
+    this thread runs with interrupts deferred (:func:`_interrupts_deferred`); finished
+    groups arrive through a queue the pool's thread fills (a Ctrl-C in its C get() leaves
+    no lock held)."""
     import queue
     import threading
     from concurrent.futures import Future
 
     method = start_method()
-    executor = _executor(workers, method)
-    if method == "fork":
-        _launch(executor)
+    with _interrupts_deferred():
+        executor = _executor(workers, method)
+        if method == "fork":
+            _launch(executor)
     # the fork server's first submit waits until it has imported the engine: there a thread
-    # of its own submits (and in the end stops the pool), so that this one runs projects
-    # meanwhile (see _groups); forked workers are up already and take groups at once
+    # of its own submits, so that this one runs projects meanwhile (see _groups); forked
+    # workers are up already and take groups at once
     jobs, stopping, finished = queue.SimpleQueue(), threading.Event(), queue.SimpleQueue()
 
     def copy(done, proxy):
@@ -174,12 +212,13 @@ def pool(tasks, n: int, workers: int):
         thread.start()
 
     def submit(group):
-        proxy = Future()
-        proxy.set_running_or_notify_cancel()
-        if method == "fork":
-            send(group, proxy)
-        else:
-            jobs.put((group, proxy))
+        with _interrupts_deferred():
+            proxy = Future()
+            proxy.set_running_or_notify_cancel()
+            if method == "fork":
+                send(group, proxy)
+            else:
+                jobs.put((group, proxy))
         return proxy
 
     def first_done(pending, block):
@@ -197,13 +236,20 @@ def pool(tasks, n: int, workers: int):
     try:
         yield from _groups(tasks, n, workers, submit, first_done, started=method == "fork")
     finally:
-        stopping.set()
-        jobs.put(None)
-        if thread.is_alive():
-            # waited for even when this process ran every project: a worker still starting
-            # when its parent exits prints a traceback (its semaphores are gone)
-            thread.join()
-        _stop(executor)
+        with _interrupts_deferred():
+            stopping.set()
+            jobs.put(None)
+            if thread.is_alive():
+                # waited for even when this process ran every project: a worker still
+                # starting when its parent exits prints a traceback (its semaphores are gone)
+                thread.join()
+            _stop(executor)
+
+
+#: how long a terminated worker may take to exit before it is killed [s] (it removes its
+#: temporary folder first; a worker inside a long call of compiled code acts on SIGTERM
+#: only when the call returns)
+STOP_WAIT_S = 10.0
 
 
 def _stop(executor) -> None:
@@ -214,12 +260,16 @@ def _stop(executor) -> None:
     hung the batch in about one run of 25). This process holds a write end of that pipe too;
     closing it once the workers are gone turns that wait into end of file, which the pool
     handles as a broken pool (private attributes of CPython's ProcessPoolExecutor, as
-    ``_processes``; absent ones are skipped)."""
+    ``_processes``; absent ones are skipped). A worker that has not ended within
+    :data:`STOP_WAIT_S` is killed (it would keep the pipe open)."""
     processes = list((getattr(executor, "_processes", None) or {}).values())
     for process in processes:
         process.terminate()
     for process in processes:
-        process.join()
+        process.join(STOP_WAIT_S)
+        if process.is_alive():
+            process.kill()
+            process.join()
     writer = getattr(getattr(executor, "_result_queue", None), "_writer", None)
     if writer is not None:
         writer.close()

@@ -18,6 +18,7 @@ import json
 import math
 import os
 import signal
+import sys
 import tempfile
 import time
 from dataclasses import dataclass, field
@@ -50,6 +51,9 @@ PRELOAD = (
     "dgeo_graph.io.provenance",
     "dgeo_graph.estimate.bundle._blas",  # run_tasks' (the bundle package: scipy.sparse, scipy.linalg)
 )
+
+#: the signals that stop a batch (Ctrl-C, termination, hangup)
+STOP_SIGNALS = tuple(getattr(signal, name) for name in ("SIGINT", "SIGTERM", "SIGHUP") if hasattr(signal, name))
 
 #: the temporary folder of the task running in this process (removed on SIGTERM)
 _CURRENT: list = []
@@ -268,8 +272,17 @@ def dask_setup(worker) -> None:
 
 
 def init_pool_worker() -> None:
-    """A pool worker leaves Ctrl-C to the client (which stops the pool) and cleans up on
-    SIGTERM and SIGHUP (a forked worker would otherwise keep the client's handlers)."""
+    """A pool worker leaves Ctrl-C to the client (which stops the pool), cleans up on
+    SIGTERM and SIGHUP (a forked worker would otherwise keep the client's handlers), and on
+    Linux is sent SIGTERM when the process that started it ends (a client killed outright
+    must not leave its workers waiting for work for ever)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    signal.signal(signal.SIGTERM, _terminate)
-    signal.signal(signal.SIGHUP, _terminate)
+    for signum in STOP_SIGNALS[1:]:
+        signal.signal(signum, _terminate)
+    if sys.platform.startswith("linux"):
+        import ctypes
+
+        try:
+            ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGTERM))  # PR_SET_PDEATHSIG
+        except (OSError, AttributeError):
+            pass
