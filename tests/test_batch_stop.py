@@ -98,3 +98,72 @@ def test_a_projects_further_outputs_go_into_its_batch_folder(tmp_path):
     assert run.outcomes[0].status == "ok", run.outcomes[0].error
     assert sorted(os.listdir(run.outcomes[0].folder)) == ["BATCH.json", "GEOREF.json", "POINTS_DG.csv"]
     assert sorted(os.listdir(project)) == before
+
+
+def test_interrupts_inside_calls_into_the_pool_come_after_them():
+    """A Ctrl-C (or SIGTERM) that arrives inside a call into concurrent.futures is raised
+    when the call is done: raised inside it, it could leave the pool's locks held (the
+    pool's thread, waiting on the work-id queue's lock a Ctrl-C in submit() had left taken,
+    hung the batch's shutdown)."""
+    import signal
+
+    steps = []
+    with pytest.raises(KeyboardInterrupt):
+        with backends._interrupts_deferred():
+            signal.raise_signal(signal.SIGINT)
+            steps.append("the call went on")
+    assert steps == ["the call went on"] and signal.getsignal(signal.SIGINT) is signal.default_int_handler
+
+    class Stopped(BaseException):
+        pass
+
+    def stop(signum, frame):
+        raise Stopped(signum)
+
+    previous = signal.signal(signal.SIGTERM, stop)
+    try:
+        with pytest.raises(Stopped):
+            with backends._interrupts_deferred():
+                signal.raise_signal(signal.SIGTERM)
+                steps.append("again")
+        assert steps[-1] == "again" and signal.getsignal(signal.SIGTERM) is stop
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def _ended(pid: int) -> bool:
+    try:
+        with open(f"/proc/{pid}/stat") as fh:
+            return fh.read().rsplit(")", 1)[1].split()[0] == "Z"  # a zombie has ended
+    except FileNotFoundError:
+        return True
+
+
+@pytest.mark.skipif(not os.path.isdir("/proc/self"), reason="Linux only (PR_SET_PDEATHSIG)")
+def test_workers_end_when_their_client_is_killed(tmp_path):
+    """kill -9 of the client (no chance to stop its pool): its workers end too instead of
+    waiting for work for ever."""
+    import subprocess
+    import sys
+    import time
+
+    script = (
+        "import multiprocessing, os, sys, time\n"
+        "from concurrent.futures import ProcessPoolExecutor\n"
+        "from dgeo_graph.batch.worker import init_pool_worker\n"
+        "ex = ProcessPoolExecutor(2, mp_context=multiprocessing.get_context('fork'), initializer=init_pool_worker)\n"
+        "print(*sorted({ex.submit(os.getpid).result() for _ in range(8)}), flush=True)\n"
+        "time.sleep(120)\n"
+    )
+    client = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, text=True)
+    workers = [int(p) for p in client.stdout.readline().split()]
+    assert workers and all(not _ended(p) for p in workers)
+    client.kill()
+    client.wait()
+    deadline = time.time() + 20
+    while time.time() < deadline and not all(_ended(p) for p in workers):
+        time.sleep(0.05)
+    left = [p for p in workers if not _ended(p)]
+    for pid in left:  # not left behind by a failing run
+        os.kill(pid, 9)
+    assert not left, "the workers outlived their client"
