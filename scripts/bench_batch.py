@@ -14,15 +14,16 @@ most two free cores could give; ``load_average_1min`` at the start and the end.
 
 What is timed, the same for the three: one ``batch.run`` into a fresh output folder (nothing
 skipped), from a process that is ready for projects, to workers that are ready too. Getting
-ready (:func:`dgeo_graph.batch.worker.warm`: the engine's imports, about a second, and one
-warm-up run of the shipped lab project) is outside every timing: the client is a fresh
-interpreter that does it first (as ``dgeo batch`` has imported the engine when it starts
-running), the Dask workers do it when they start (the cluster is started before the clock,
-as a user's cluster runs before a batch is sent to it, its workers preloading
-``dgeo_graph.batch.worker``). Everything after is inside: starting the pool (a fork of the
-client, or a fork server's imports where forking is not safe), pickling, each project's run
-and its writing. Each Dask timing has a cluster of its own, so that no run finds the caches
-of an earlier batch. The modes are run
+ready is outside every timing: the client is a fresh interpreter that first runs
+:func:`dgeo_graph.batch.worker.warm` (the engine's imports, about a second, and one warm-up
+run of the shipped lab project) and imports its backend's library (multiprocessing, or
+dask.distributed: 0.3-0.5 s that ``dgeo batch --scheduler`` pays once), as ``dgeo batch``
+has imported the engine when it starts running; the Dask workers get ready when they start
+(the cluster is started before the clock, as a user's cluster runs before a batch is sent
+to it, its workers preloading ``dgeo_graph.batch.worker``). Everything after is inside:
+starting the pool (a fork of the client, or a fork server's imports where forking is not
+safe) or connecting to the scheduler, pickling, each project's run and its writing. Each
+Dask timing has a cluster of its own, so that no run finds the caches of an earlier batch. The modes are run
 ``--repeats`` times in turn and the least time of each counts (a busy machine's noise only
 adds time). The projects are the lab simulator's
 (:func:`dgeo_graph.datasets.lab.simulate_lab`, :func:`~dgeo_graph.datasets.lab.write_lab`,
@@ -113,6 +114,11 @@ def _time_one(mode: str, projects_dir: str, out: str, scheduler: str) -> None:
     from dgeo_graph.batch import backends, worker
 
     worker.warm()  # the engine's imports and one warm-up run, before the clock (module docstring)
+    import concurrent.futures  # noqa: F401  (the backends' own imports, before the clock too)
+    import multiprocessing  # noqa: F401
+
+    if mode == "dask2":
+        import dask.distributed  # noqa: F401
     kwargs = {"serial": {"workers": 1}, "pool2": {"workers": 2}, "dask2": {"scheduler": scheduler}}[mode]
     print(*timed([projects_dir], out, **kwargs), backends.start_method())
 
