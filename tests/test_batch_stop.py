@@ -167,3 +167,29 @@ def test_workers_end_when_their_client_is_killed(tmp_path):
     for pid in left:  # not left behind by a failing run
         os.kill(pid, 9)
     assert not left, "the workers outlived their client"
+
+
+def test_groups_follow_the_projects_measured_times():
+    """Small projects travel in groups (one round trip for several), a long project alone
+    (it is reported, and lost on Ctrl-C, on its own)."""
+    from concurrent.futures import Future
+
+    from dgeo_graph.batch.worker import TaskResult
+
+    def sizes_for(seconds: float) -> list:
+        sizes = []
+
+        def submit(group):
+            sizes.append(len(group))
+            future = Future()
+            future.set_result([TaskResult("ok", seconds)] * len(group))
+            return future
+
+        results = list(backends._groups([(i, None) for i in range(200)], 200, 2, submit, lambda pending, block: pending[:1], started=True))
+        assert sorted(i for i, _ in results) == list(range(200))
+        return sizes
+
+    fast = sizes_for(0.01)  # 10 ms each: groups of min(0.25 s / 10 ms, 16, 200 // (2 * 8)) = 12
+    assert fast[0] == 1 and max(fast) == 12 and len(fast) < 30
+    assert set(sizes_for(30.0)) == {1}  # 30 s each: alone
+    assert backends.group_size([], 200, 2) == 1 and backends.group_size([0.1, 0.05], 1000, 2) == 3

@@ -18,10 +18,12 @@ code on the same inputs, so the files are the same bytes on each (tested).
   ``--preload dgeo_graph.batch.worker`` they import the engine when they start rather than
   with their first project.
 
-Pool and Dask workers get the projects in small groups (:func:`chunks`): a project of a
-few milliseconds costs less than the round trip to a worker otherwise. A group's results
-come back together and are then written and reported one project at a time; an
-interruption loses the groups being run (not yet written: they are run again next time).
+Pool and Dask workers get the projects in groups (:func:`group_size`: about a quarter of a
+second of work each, by the projects' measured times): a project of a few milliseconds
+costs less than the round trip to a worker otherwise, and a long project goes alone. A
+group's results come back together and are then written and reported one project at a
+time; an interruption loses the groups being run (not yet written: they are run again
+next time).
 """
 
 from __future__ import annotations
@@ -37,8 +39,11 @@ __all__ = ["serial", "pool", "dask", "CONNECT_TIMEOUT_S"]
 
 #: how long to wait for a Dask scheduler before saying it is unreachable
 CONNECT_TIMEOUT_S = 5.0
-#: projects are sent to pool and Dask workers in groups: about this many groups per
-#: worker (load balance), at most MAX_CHUNK projects in one (progress, loss on Ctrl-C)
+#: projects are sent to pool and Dask workers in groups of about GROUP_S seconds of work
+#: (by the projects' measured times: small projects together, a long one alone, so that it
+#: is reported and, on Ctrl-C, lost on its own), at most MAX_CHUNK projects and about
+#: CHUNKS_PER_WORKER groups per worker (load balance at the end)
+GROUP_S = 0.25
 CHUNKS_PER_WORKER = 8
 MAX_CHUNK = 16
 
@@ -48,42 +53,50 @@ def serial(tasks):
         yield index, run_task(task)
 
 
-def chunks(tasks, n: int, workers: int):
-    """``tasks`` (an iterable of ``n`` or fewer) in consecutive groups, about
-    :data:`CHUNKS_PER_WORKER` per worker and at most :data:`MAX_CHUNK` projects each (one
-    group is one round trip to a worker); taken from ``tasks`` only as groups are asked for."""
-    size = max(1, min(MAX_CHUNK, n // (workers * CHUNKS_PER_WORKER)))
-    tasks = iter(tasks)
-    while group := list(itertools.islice(tasks, size)):
-        yield group
+def group_size(seconds: list, n: int, workers: int) -> int:
+    """How many projects the next group takes: 1 until a project's time is known, then
+    :data:`GROUP_S` over the mean seconds of those finished, within 1 and the caps above."""
+    cap = max(1, min(MAX_CHUNK, n // (workers * CHUNKS_PER_WORKER)))
+    if not seconds:
+        return 1
+    mean = max(sum(seconds) / len(seconds), 1e-6)
+    return max(1, min(cap, int(GROUP_S / mean)))
 
 
 def _groups(tasks, n: int, workers: int, submit, first_done, started: bool = False):
-    """Run ``tasks`` (:func:`chunks`) in groups on workers (``submit(tasks) -> future``;
-    ``first_done(futures, block) -> finished futures``, none when not blocking and none is
-    done), keeping about two groups per worker in flight. Until the first group comes back
-    (the workers are still starting: a fresh interpreter's imports take about a second)
-    this process runs groups itself, the next ones and then those sent but not yet back
-    (their late results are dropped: the same bytes), so a batch of small projects does not
-    wait for the workers' start; ``started``: the workers are up (forked), this process
-    only writes. Yields (index, TaskResult) as groups finish."""
-    groups = chunks(tasks, n, workers)
-    pending = {}
+    """Run ``tasks`` (an iterable of at most ``n``, taken as groups are formed) in groups of
+    :func:`group_size` on workers (``submit(tasks) -> future``; ``first_done(futures, block)
+    -> finished futures``, none when not blocking and none is done), keeping about two
+    groups per worker in flight. Until the first group comes back (the workers are still
+    starting: a fresh interpreter's imports take about a second) this process runs groups
+    itself, the next ones and then those sent but not yet back (their late results are
+    dropped: the same bytes), so a batch of small projects does not wait for the workers'
+    start; ``started``: the workers are up (forked), this process only writes. Yields
+    (index, TaskResult) as groups finish."""
+    tasks, pending, seconds = iter(tasks), {}, []
+
+    def next_group() -> list:
+        return list(itertools.islice(tasks, group_size(seconds, n, workers)))
+
     while True:
-        while len(pending) < (2 if started else 1) * workers and (group := next(groups, None)) is not None:
+        while len(pending) < (2 if started else 1) * workers and (group := next_group()):
             pending[submit([t for _, t in group])] = group
         if not pending:
             return
         done = first_done(list(pending), block=started)
         if not done and not started:
-            group = next(groups, None) or pending.pop(next(iter(pending)))
+            group = next_group() or pending.pop(next(iter(pending)))
             for index, task in group:
-                yield index, run_task(task)
+                result = run_task(task)
+                seconds.append(result.seconds)
+                yield index, result
             continue
         for future in done:
             started = True
             group = pending.pop(future)
-            yield from zip([i for i, _ in group], _results_of(future, len(group)))
+            results = _results_of(future, len(group))
+            seconds.extend(r.seconds for r in results)
+            yield from zip([i for i, _ in group], results)
 
 
 #: the pool's start method: None chooses (:func:`start_method`); "fork" or "forkserver" forces one
