@@ -302,9 +302,9 @@ def test_interrupt_keeps_finished_projects(tmp_path):
     assert sorted(o.status for o in rest) == ["ok", "ok", "skipped", "skipped"]
 
 
-def test_ctrl_c_on_the_command_line_with_a_pool(tmp_path):
-    root = make_projects(str(tmp_path / "p"), n=40, broken=False, method="nonlinear")
-    out, log = str(tmp_path / "out"), str(tmp_path / "log.jsonl")
+def interrupted_batch(root, out, log):
+    """``dgeo batch root -o out --workers 2`` Ctrl-C'd once its log shows the first finished
+    project: the running process (for communicate())."""
     proc = subprocess.Popen(
         [sys.executable, "-m", "dgeo_graph", "batch", root, "-o", out, "--workers", "2", "--log-json", log],
         stdout=subprocess.PIPE,
@@ -317,6 +317,13 @@ def test_ctrl_c_on_the_command_line_with_a_pool(tmp_path):
             break
         time.sleep(0.02)
     proc.send_signal(signal.SIGINT)
+    return proc
+
+
+def test_ctrl_c_on_the_command_line_with_a_pool(tmp_path):
+    root = make_projects(str(tmp_path / "p"), n=40, broken=False, method="nonlinear")
+    out, log = str(tmp_path / "out"), str(tmp_path / "log.jsonl")
+    proc = interrupted_batch(root, out, log)
     stdout, stderr = proc.communicate(timeout=60)
     assert proc.returncode == 130, stderr
     assert "Traceback" not in stderr and "interrupted (Ctrl-C)" in stderr

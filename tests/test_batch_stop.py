@@ -38,26 +38,14 @@ def test_ctrl_c_never_hangs_the_pool_in_many_runs(tmp_path):
     """Ctrl-C at the first finished project, 40 times: every run ends with status 130 within
     30 s (before the fixes two of about 75 such runs hung: the partial message above, and
     concurrent.futures.wait's locks left held by the interrupt)."""
-    import signal
     import subprocess
-    import sys
-    import time
 
-    from test_batch import make_projects
+    from test_batch import interrupted_batch, make_projects
 
     root = make_projects(str(tmp_path / "p"), n=40, broken=False, method="nonlinear")
     for run in range(40):
         out, log = str(tmp_path / f"out{run}"), str(tmp_path / f"log{run}.jsonl")
-        proc = subprocess.Popen(
-            [sys.executable, "-m", "dgeo_graph", "batch", root, "-o", out, "--workers", "2", "--log-json", log],
-            stdout=subprocess.PIPE,
-            stderr=subprocess.PIPE,
-            text=True,
-        )
-        deadline = time.time() + 60
-        while time.time() < deadline and not (os.path.exists(log) and '"event": "project"' in open(log).read()):
-            time.sleep(0.02)
-        proc.send_signal(signal.SIGINT)
+        proc = interrupted_batch(root, out, log)
         try:
             _, stderr = proc.communicate(timeout=30)
         except subprocess.TimeoutExpired:
