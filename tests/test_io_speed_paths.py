@@ -7,6 +7,8 @@ import json
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from dgeo_graph.datasets import DATA_DIR
 from dgeo_graph.errors import InputError
@@ -513,3 +515,58 @@ def test_repeated_ids_are_reported_before_a_far_origin(tmp_path, big_lines, monk
     with pytest.raises(InputError) as chunked:
         stream.convert_ins_csv(path, CRS, "deg", "bluh", "tangent", far, None, "exact", tmp_path / "EO.csv", "gon", chunk_bytes=CHUNK)
     assert "duplicate id" in str(whole.value) and str(chunked.value) == str(whole.value)
+
+
+@settings(max_examples=400, deadline=None)
+@given(st.lists(st.text(alphabet="0123456789xXaF+- .e", min_size=0, max_size=21), min_size=1, max_size=6))
+def test_plain_whole_numbers_are_the_digits_without_a_leading_zero(ids):
+    """The ids kept as numbers (Arrow's cast and a digit count) are exactly those that are
+    1 to 18 digits, the first not 0: the text is the number's own, so that two texts are
+    the same id exactly when their numbers are."""
+    import re
+
+    import pyarrow as pa
+
+    from dgeo_graph.io import stream
+
+    numbers = stream._plain_numbers(pa.array(ids, pa.string()))
+    plain = all(re.fullmatch(r"[1-9][0-9]{0,17}", i) for i in ids)
+    assert (numbers is not None) == plain
+    if plain:
+        assert numbers.tolist() == [int(i) for i in ids]
+
+
+#: a problem of the geodesy (a height, checked from the geodetic height) in an early chunk
+#: and one of the cells in a later chunk: the cells' is reported, as by the whole-file
+#: reader (which checks every cell of the file first)
+CHUNKED_ORDER = {
+    "a height beyond 100 km, then a bad cell": lambda ls: _at(25_000, lambda ln: _cell(ln, 7, "x"))(_at(3_000, lambda ln: _cell(ln, 4, "1e7"))(ls)),
+    "a height beyond 100 km, then a bad time": lambda ls: _at(25_000, lambda ln: _cell(ln, 1, "noon"))(_at(3_000, lambda ln: _cell(ln, 4, "1e7"))(ls)),
+    "a position outside the area, then a bad cell": lambda ls: _at(25_000, lambda ln: _cell(ln, 6, "x"))(_at(3_000, lambda ln: _cell(ln, 2, "5500000.0"))(ls)),
+}
+
+
+@pytest.mark.parametrize("passes", [1, 2])
+@pytest.mark.parametrize("case", sorted(CHUNKED_ORDER))
+def test_a_bad_cell_is_reported_before_an_earlier_chunks_geodesy(tmp_path, big_lines, case, passes, monkeypatch):
+    from dgeo_graph.io import stream
+
+    if passes == 2:
+        monkeypatch.setattr(stream, "ONE_PASS_BYTES", 0)
+    path = write(tmp_path, CHUNKED_ORDER[case](big_lines))
+    out = tmp_path / "EO.csv"
+    expected, got = _messages(path, out)
+    assert "line 25001:" in expected and "1e+07" not in expected and "area" not in expected
+    assert got == expected and not out.exists()
+
+
+def test_a_bad_cell_on_the_last_line_costs_no_geodesy(tmp_path, big_lines, monkeypatch):
+    """A file read once has every chunk's cells checked before any position is converted:
+    the bad cell on its last line is reported without one call of the geodesy."""
+    from dgeo_graph.io import stream
+
+    path = write(tmp_path, CHUNKED_LOCAL["a bad cell on the last line"](big_lines))
+    monkeypatch.setattr(stream, "ins_geodesy", lambda *a, **k: pytest.fail("the geodesy ran before every cell was checked"))
+    monkeypatch.setattr(stream, "read_ins_csv", lambda *a: pytest.fail("the chunked conversion read the whole file"))
+    with pytest.raises(InputError, match=f"line {len(big_lines)}: column 'heading': 'x' is not a number"):
+        stream.convert_ins_csv(path, CRS, "deg", "bluh", None, None, None, "exact", tmp_path / "EO.csv", "gon", chunk_bytes=CHUNK)

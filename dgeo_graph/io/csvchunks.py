@@ -31,8 +31,8 @@ try:
 except ImportError:  # pragma: no cover
     pa = None
 
-#: pieces parsed ahead of the one the consumer holds
-_AHEAD = 2
+#: the reader's threads, and the pieces parsed ahead of the one the consumer holds
+THREADS = 2
 _LINE_ENDS = (b"\n", b"\r")
 
 
@@ -48,13 +48,13 @@ class Chunks:
     def tables(self, then=None):
         """One Table per piece of the file, in order, or ``then(table)`` of each (run in the
         worker threads too); a piece's exception is raised where it falls in that order."""
-        pool = ThreadPoolExecutor(max_workers=_AHEAD)
+        pool = ThreadPoolExecutor(max_workers=THREADS)
         pending = deque()
         work = self._table if then is None else lambda piece, line: then(self._table(piece, line))
         try:
             for piece, first_line in self._pieces():
                 pending.append(pool.submit(work, piece, first_line))
-                if len(pending) > _AHEAD:
+                if len(pending) > THREADS:
                     yield pending.popleft().result()
             while pending:
                 yield pending.popleft().result()

@@ -17,6 +17,7 @@ the file, the line and the column, and what was expected.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -25,7 +26,7 @@ from dgeo_graph.errors import GeodesyError, InputError
 from dgeo_graph.geometry.crs import PositionCRS, check_area_of_use, outside_area_of_use
 from dgeo_graph.georef.interpolate import MAX_HEIGHT_M
 from dgeo_graph.io import fastcsv
-from dgeo_graph.io.tables import NeedsWholeFile, Table, atomic_writer, id_column, number_column, read_table, require_columns
+from dgeo_graph.io.tables import NeedsWholeFile, RowLines, Table, atomic_writer, id_column, number_column, read_table, require_columns
 from dgeo_graph.records import InsRecords, PhotoRecords
 from dgeo_graph.units import check_unit, from_rad, to_rad
 
@@ -101,11 +102,39 @@ def read_ins_csv(path, crs, angle_unit: str = "deg") -> InsRecords:
 
 def ins_from_table(table: Table, position_crs: PositionCRS, angle_unit: str, chunk_ids=None) -> InsRecords:
     """The INS records of a table read from an INS file, every check made (the body of
-    :func:`read_ins_csv`). ``chunk_ids``: the table is one chunk of a file
-    (:mod:`dgeo_graph.io.stream`), and this function gives its ids, checked as far as one
-    chunk can (whether they are unique across chunks is the caller's check); positions
+    :func:`read_ins_csv`): the cells' checks (:func:`ins_cells`) first, then those of the
+    positions' geodesy (:func:`ins_geodesy`). ``chunk_ids``: the table is one chunk of a
+    file (:mod:`dgeo_graph.io.stream`), and this function gives its ids, checked as far as
+    one chunk can (whether they are unique across chunks is the caller's check); positions
     outside the CRS's area of use then raise NeedsWholeFile (the message counts the
     file's positions)."""
+    return ins_geodesy(ins_cells(table, position_crs, angle_unit, chunk_ids), chunk=chunk_ids is not None)
+
+
+@dataclasses.dataclass
+class InsCells:
+    """What an INS table's cells hold, their every check made (:func:`ins_cells`): ids,
+    positions as read, roll/pitch/heading [rad], sigmas [rad] or None, times or None;
+    ``rows``: the file and every row's line (:class:`~dgeo_graph.io.tables.RowLines`)."""
+
+    rows: RowLines
+    position_crs: PositionCRS
+    ids: tuple
+    positions: np.ndarray
+    roll: np.ndarray
+    pitch: np.ndarray
+    heading: np.ndarray
+    sigma: np.ndarray | None
+    time: np.ndarray | None
+
+    def __len__(self) -> int:
+        return len(self.ids)
+
+
+def ins_cells(table: Table, position_crs: PositionCRS, angle_unit: str, chunk_ids=None) -> InsCells:
+    """The cells of an INS table, checked in order: the columns, the ids, the positions'
+    numbers (latitudes and longitudes in range), the angles' numbers and ranges, the times
+    and the sigmas (the part of :func:`ins_from_table` that needs no geodesy)."""
     cols = position_crs.position_columns
     _hint_other_positions(table, cols, position_crs)
     require_columns(
@@ -122,41 +151,50 @@ def ins_from_table(table: Table, position_crs: PositionCRS, angle_unit: str, chu
                 k = int(bad[0])
                 raise InputError(f"{table.path}: line {table.line(k)}: column {name!r}: {float(positions[k, j]):g} is not a {name} in degrees")
     roll, pitch, heading = _angles(table, ("roll", "pitch", "heading"), angle_unit, _INS_LIMITS)
+    time = number_column(table, "time") if "time" in table.header else None
+    sigma = _optional_sigmas(table, ("sigma_roll", "sigma_pitch", "sigma_heading"), angle_unit)
+    return InsCells(table.row_lines(), position_crs, ids, positions, roll, pitch, heading, sigma, time)
+
+
+def ins_geodesy(cells: InsCells, chunk: bool = False) -> InsRecords:
+    """The INS records of checked cells: latitudes, longitudes and ellipsoidal heights of
+    the positions, checked (finite, heights within +-MAX_HEIGHT_M, inside the CRS's area of
+    use; for a ``chunk`` of a file, outside raises NeedsWholeFile)."""
+    rows, position_crs, positions = cells.rows, cells.position_crs, cells.positions
     try:
         with np.errstate(all="ignore"):
             lat, lon, h = position_crs.geodetic_from_positions(positions[:, 0], positions[:, 1], positions[:, 2])
     except GeodesyError as exc:
-        raise InputError(f"{table.path}: {exc}") from None
+        raise InputError(f"{rows.path}: {exc}") from None
     bad = np.flatnonzero(~(np.isfinite(lat) & np.isfinite(lon) & np.isfinite(h)))
     if bad.size:
         k = int(bad[0])
         raise InputError(
-            f"{table.path}: line {table.line(k)}: position {tuple(float(v) for v in positions[k])} cannot be converted "
+            f"{rows.path}: line {rows.line(k)}: position {tuple(float(v) for v in positions[k])} cannot be converted "
             f"from {position_crs.name} (outside the CRS's domain?)"
         )
-    _check_heights(table, positions, h, cols)
-    if chunk_ids is None:
-        check_positions_in_area(table, position_crs, positions, lat, lon)
+    _check_heights(rows, positions, h, position_crs.position_columns)
+    if not chunk:
+        check_positions_in_area(rows, position_crs, positions, lat, lon)
     elif outside_area_of_use(position_crs, lat, lon).any():
         raise NeedsWholeFile
-    time = number_column(table, "time") if "time" in table.header else None
     return InsRecords(
-        ids=ids,
-        roll=roll,
-        pitch=pitch,
-        heading=heading,
+        ids=cells.ids,
+        roll=cells.roll,
+        pitch=cells.pitch,
+        heading=cells.heading,
         lat=np.asarray(lat, float),
         lon=np.asarray(lon, float),
         height=np.asarray(h, float),
         positions=positions,
         position_crs=position_crs,
-        source=table.path,
-        sigma=_optional_sigmas(table, ("sigma_roll", "sigma_pitch", "sigma_heading"), angle_unit),
-        time=time,
+        source=rows.path,
+        sigma=cells.sigma,
+        time=cells.time,
     )
 
 
-def check_positions_in_area(table: Table, position_crs: PositionCRS, positions, lat, lon) -> None:
+def check_positions_in_area(table: Table | RowLines, position_crs: PositionCRS, positions, lat, lon) -> None:
     """Refuse positions outside the CRS's area of use (easting and northing swapped land
     thousands of km away and would give angles wrong by the convergence there): an
     InputError naming the file, the line and the columns
@@ -167,7 +205,7 @@ def check_positions_in_area(table: Table, position_crs: PositionCRS, positions, 
         raise InputError(f"{table.path}: {exc}", file=table.path, column=position_crs.position_columns[0]) from None
 
 
-def _check_heights(table: Table, positions: np.ndarray, h: np.ndarray, cols) -> None:
+def _check_heights(table: Table | RowLines, positions: np.ndarray, h: np.ndarray, cols) -> None:
     """Refuse an ellipsoidal height beyond +-MAX_HEIGHT_M, the trajectory readers' limit
     (1e7 m is a damaged or mis-scaled file: refused, not honoured)."""
     bad = np.flatnonzero(np.abs(h) > MAX_HEIGHT_M)

@@ -4,14 +4,19 @@ big to hold at once.
 :func:`convert_ins_csv` gives the bytes of ``write_eo_csv(out, exterior_orientation(
 read_ins_csv(path, ...), ...))`` and the messages of these calls. The file is read in
 chunks (:mod:`dgeo_graph.io.csvchunks`), every chunk with every check of
-:func:`~dgeo_graph.io.files.read_ins_csv`: a problem in a row (a cell that is no number,
-an angle or a height out of range, a row of too many cells) is raised from the chunk that
-holds it, naming its line, without reading further.
+:func:`~dgeo_graph.io.files.read_ins_csv`, in its order: first the cells'
+(:func:`~dgeo_graph.io.files.ins_cells`: a cell that is no number, an angle out of range,
+a row of too many cells), then those of the positions' geodesy
+(:func:`~dgeo_graph.io.files.ins_geodesy`: a height out of range, a position outside the
+CRS's domain). A problem of the cells is raised from the chunk that holds it, naming its
+line, without reading further, and before any problem of the geodesy (as the whole-file
+reader, which checks every cell of the file first).
 
-A file of up to :data:`ONE_PASS_BYTES` is read once: the chunks are kept (ids, positions,
-geodetic coordinates and angles: about the file's size), the origin is computed from all
-of them as :func:`~dgeo_graph.georef.origin.resolve_origin` takes it, and the chunks are
-chained and written, each let go when written. A bigger file is read twice, the first pass
+A file of up to :data:`ONE_PASS_BYTES` is read once: every chunk's cells are checked and
+kept (ids, positions and angles), then their geodesy is computed (by the reader's threads;
+a bad cell on the last line costs none of it), the origin is computed from all of them as
+:func:`~dgeo_graph.georef.origin.resolve_origin` takes it, and the chunks are chained and
+written, each let go when written: about the file's size. A bigger file is read twice, the first pass
 keeping only the ECEF positions and heights the block centre needs (the latitudes and
 longitudes a given origin's check needs) and the ids (none where they count up by one):
 32 to 48 bytes a row.
@@ -20,10 +25,10 @@ What only the whole file can tell makes it run the three calls on the whole file
 so that the message is theirs: an id repeated in another chunk or written with blanks
 around it, positions outside the CRS's area of use (the message counts them), text that
 is not UTF-8 (its byte offset), singular angles (every photo is named), no data row, a
-file whose header the chunked reader does not serve. In a file with several problems the
-first chunk with one reports it (the whole-file readers report the first check's first
-problem: the same but for problems of different checks in different chunks). The partial
-output is never renamed into place.
+file whose header the chunked reader does not serve. In a file with several problems of
+the cells (or, without those, of the geodesy) the first chunk with one reports it (the
+whole-file readers report the first check's first problem: the same but for problems of
+different checks in different chunks). The partial output is never renamed into place.
 """
 
 from __future__ import annotations
@@ -31,6 +36,7 @@ from __future__ import annotations
 import dataclasses
 import os
 from collections import deque
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
@@ -44,7 +50,7 @@ from dgeo_graph.georef.eo import ExteriorOrientation, exterior_orientation
 from dgeo_graph.georef.origin import check_frame, default_frame, resolve_origin
 from dgeo_graph.io import csvchunks, exports, fastcsv, tables
 from dgeo_graph.io.csvwrite import CsvWriter, TextColumn
-from dgeo_graph.io.files import eo_comment, eo_csv_columns, ins_from_table, position_crs_from_user, read_ins_csv, write_eo_csv
+from dgeo_graph.io.files import InsCells, eo_comment, eo_csv_columns, ins_cells, ins_from_table, ins_geodesy, position_crs_from_user, read_ins_csv, write_eo_csv
 from dgeo_graph.records import InsRecords
 from dgeo_graph.units import check_unit
 
@@ -141,26 +147,30 @@ def _streamed(path, position_crs, angle_unit, conv, frame, origin, misalignment,
     def checked(table):  # (in the reader's threads)
         return _checked(table, position_crs, angle_unit)
 
-    def part(table):  # a chunk's records, compact ids and ECEF positions (for the block centre)
-        ins = checked(table)
-        if not len(ins):
-            return None
+    def cells(table):  # a chunk's checked cells and compact ids (the first stage)
+        found = _cells(table, position_crs, angle_unit)
+        return None if found is None else (found, _compact_ids(found.ids.column))
+
+    def geodesy(found):  # a chunk's records and ECEF positions (for the block centre), from its cells
+        ins = dataclasses.replace(ins_geodesy(found, chunk=True), time=None, sigma=None)
         with np.errstate(all="ignore"):
             ecef = ecef_from_geodetic(ins.lat, ins.lon, ins.height, position_crs.ellipsoid) if origin is None else None
-        return ins, _compact_ids(ins.ids.column), ecef
+        return ins, ecef
 
     one_pass = os.path.getsize(path) <= ONE_PASS_BYTES
-    if one_pass:
-        parts = [p for p in chunks.tables(part) if p is not None]
-        ids, expected = [c for _, c, _ in parts], sum(len(ins) for ins, _, _ in parts)
+    if one_pass:  # every chunk's cells first: a bad cell on the last line costs no geodesy
+        found = [f for f in chunks.tables(cells) if f is not None]
+        ids, expected = [c for _, c in found], sum(len(f) for f, _ in found)
     else:
-        keep, ids, expected = _first_pass(chunks, part, origin, path)
+        keep, ids, expected = _first_pass(chunks, cells, geodesy, origin, path)
     if not expected or not _unique(ids):
         raise _WholeFile  # no data rows, or an id twice: the whole-file path says where (before checking the origin, as it)
     del ids
     if one_pass:
+        parts = list(_in_threads(geodesy, [f for f, _ in found]))
+        del found
         origin_geodetic = _origin_of_parts(parts, position_crs, origin, path)
-        source = _drain(deque(ins for ins, _, _ in parts))
+        source = _drain(deque(ins for ins, _ in parts))
         del parts  # (the ECEF positions go)
     else:
         origin_geodetic = _origin_of_arrays(keep, position_crs, origin, path)
@@ -194,6 +204,24 @@ def _checked(table, position_crs, angle_unit) -> InsRecords:
     if not len(table):  # (comment or blank lines only)
         return InsRecords((), *([np.empty(0)] * 6), np.empty((0, 3)), position_crs)
     return dataclasses.replace(ins_from_table(table, position_crs, angle_unit, chunk_ids=_chunk_ids), time=None, sigma=None)
+
+
+def _cells(table, position_crs, angle_unit) -> InsCells | None:
+    """A chunk's checked cells (:func:`~dgeo_graph.io.files.ins_cells`), the times and
+    sigmas checked, not kept; None for a chunk of comment or blank lines only."""
+    if not len(table):
+        return None
+    return dataclasses.replace(ins_cells(table, position_crs, angle_unit, chunk_ids=_chunk_ids), time=None, sigma=None)
+
+
+def _in_threads(work, items: list):
+    """``work(item)`` of every item, in order, by as many threads as the reader's; the first
+    exception in that order is raised and the items after it are not waited for."""
+    pool = ThreadPoolExecutor(max_workers=csvchunks.THREADS)
+    try:
+        yield from pool.map(work, items)
+    finally:
+        pool.shutdown(cancel_futures=True)
 
 
 def _drain(parts: deque):
@@ -235,10 +263,10 @@ def _origin_of_parts(parts, position_crs, origin, path):
     whole-file path computes it: the block centre from the same ECEF positions and heights,
     whole (:func:`_block_centre`), or a given origin checked against every photo."""
     if origin is None:
-        x, y, z = (np.concatenate([ecef[j] for _, _, ecef in parts]) for j in range(3))
-        return _block_centre(x, y, z, np.concatenate([ins.height for ins, _, _ in parts]), position_crs.ellipsoid)
+        x, y, z = (np.concatenate([ecef[j] for _, ecef in parts]) for j in range(3))
+        return _block_centre(x, y, z, np.concatenate([ins.height for ins, _ in parts]), position_crs.ellipsoid)
     empty = np.empty(0)
-    lat, lon = np.concatenate([ins.lat for ins, _, _ in parts]), np.concatenate([ins.lon for ins, _, _ in parts])
+    lat, lon = np.concatenate([ins.lat for ins, _ in parts]), np.concatenate([ins.lon for ins, _ in parts])
     return resolve_origin(InsRecords((), empty, empty, empty, lat, lon, empty, np.empty((0, 3)), position_crs, source=path), origin)
 
 
@@ -254,13 +282,32 @@ def _compact_ids(column):
     """A chunk's ids kept for the check across chunks, without the chunk's other columns:
     whole numbers written plainly (1, 2, ... : most INS files) as int64, as (first, count)
     where they count up by one; others as a copy of their text."""
-    plain_numbers = pc.all(pc.match_substring_regex(column, "^[1-9][0-9]{0,17}$")).as_py()
-    if not plain_numbers:
+    numbers = _plain_numbers(column)
+    if numbers is None:
         return pa.concat_arrays([pa.array([], pa.string()), column])
-    numbers = pc.cast(column, pa.int64()).to_numpy()
     if numbers[-1] - numbers[0] == len(numbers) - 1 and np.all(np.diff(numbers) == 1):
         return int(numbers[0]), len(numbers)
     return numbers
+
+
+#: 1, 10, ..., 10**18: a whole number n >= 1 has searchsorted(_POWERS, n, "right") digits
+_POWERS = 10 ** np.arange(19, dtype=np.int64)
+
+
+def _plain_numbers(column):
+    """The ids as int64 if every one is a whole number from 1 written plainly (digits, the
+    first not 0, at most 18: the text is the number's own), else None. (Arrow's cast and a
+    digit count: 4x faster than matching a regular expression, 0.01 s per million ids.)"""
+    try:
+        numbers = pc.cast(column, pa.int64()).to_numpy()
+    except (pa.ArrowInvalid, pa.ArrowNotImplementedError):
+        return None
+    if numbers.size == 0 or numbers.min() < 1:
+        return None
+    digits = np.searchsorted(_POWERS, numbers, side="right")
+    if digits.max() > 18 or not np.array_equal(pc.binary_length(column).to_numpy(), digits):
+        return None  # (a sign, a leading zero or a blank makes the text longer than the number)
+    return None if pc.any(pc.starts_with(column, "0")).as_py() else numbers  # (Arrow reads 0x1F as hex)
 
 
 def _unique(ids: list) -> bool:
@@ -296,24 +343,41 @@ def _line_count(path: str, offset: int) -> int:
     return lines
 
 
-def _first_pass(chunks, part, origin, path):
+def _first_pass(chunks, cells, geodesy, origin, path):
     """(kept arrays, compact ids, rows) of a file read once for its positions and ids only
-    (``part``: a chunk's records, ids and ECEF positions): the ECEF positions and heights the
-    block centre needs, gathered chunk by chunk into whole arrays (the same numbers, in less
-    memory than holding latitudes and longitudes too), or the latitudes and longitudes a
-    given origin's check needs (:func:`_origin_of_arrays`)."""
+    (``cells``: a chunk's checked cells and compact ids; ``geodesy``: their records and ECEF
+    positions): the ECEF positions and heights the block centre needs, gathered chunk by
+    chunk into whole arrays (the same numbers, in less memory than holding latitudes and
+    longitudes too), or the latitudes and longitudes a given origin's check needs
+    (:func:`_origin_of_arrays`). A problem of the geodesy is raised after the pass, if no
+    chunk's cells have one: the order of the one-pass read."""
+
+    def part(table):  # (in the reader's threads)
+        found = cells(table)
+        if found is None:
+            return None
+        try:
+            return (*geodesy(found[0]), found[1])
+        except (DgeoError, tables.NeedsWholeFile) as exc:
+            return exc
+
     capacity = _line_count(path, chunks.offset)
     keep = [np.empty(capacity) for _ in range(4 if origin is None else 2)]
-    ids, start = [], 0
+    ids, start, later = [], 0, None
     for found in chunks.tables(part):
-        if found is None:
+        if found is None or later is not None:
             continue
-        ins, compact, ecef = found
+        if isinstance(found, Exception):
+            later = found
+            continue
+        ins, ecef, compact = found
         n = len(ins)
         for whole, values in zip(keep, (*ecef, ins.height) if origin is None else (ins.lat, ins.lon)):
             whole[start : start + n] = values
         ids.append(compact)
         start += n
+    if later is not None:
+        raise later
     return [k[:start] for k in keep], ids, start
 
 
