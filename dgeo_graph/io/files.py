@@ -26,7 +26,7 @@ from dgeo_graph.errors import GeodesyError, InputError
 from dgeo_graph.geometry.crs import PositionCRS, check_area_of_use, outside_area_of_use
 from dgeo_graph.georef.interpolate import MAX_HEIGHT_M
 from dgeo_graph.io import fastcsv
-from dgeo_graph.io.tables import NeedsWholeFile, RowLines, Table, atomic_writer, id_column, number_column, read_table, require_columns
+from dgeo_graph.io.tables import NeedsWholeFile, Table, atomic_writer, id_column, number_column, read_table, require_columns
 from dgeo_graph.records import InsRecords, PhotoRecords
 from dgeo_graph.units import check_unit, from_rad, to_rad
 
@@ -111,6 +111,20 @@ def ins_from_table(table: Table, position_crs: PositionCRS, angle_unit: str, chu
     return ins_geodesy(ins_cells(table, position_crs, angle_unit, chunk_ids), chunk=chunk_ids is not None)
 
 
+class RowLines:
+    """A table's ``path`` and :meth:`line` of its data rows, without their cells (for
+    messages once the cells are let go): from the first row's line on where the rows are on
+    consecutive lines (a plain file's), else every row's line."""
+
+    def __init__(self, table: Table):
+        n = len(table)
+        self.path, self._first = table.path, table.line(0) if n else 0
+        self._lines = None if not n or table.line(n - 1) - self._first == n - 1 else table.lines
+
+    def line(self, k: int) -> int:
+        return self._first + int(k) if self._lines is None else int(self._lines[k])
+
+
 @dataclasses.dataclass
 class InsCells:
     """What an INS table's cells hold, their every check made (:func:`ins_cells`): ids,
@@ -153,7 +167,7 @@ def ins_cells(table: Table, position_crs: PositionCRS, angle_unit: str, chunk_id
     roll, pitch, heading = _angles(table, ("roll", "pitch", "heading"), angle_unit, _INS_LIMITS)
     time = number_column(table, "time") if "time" in table.header else None
     sigma = _optional_sigmas(table, ("sigma_roll", "sigma_pitch", "sigma_heading"), angle_unit)
-    return InsCells(table.row_lines(), position_crs, ids, positions, roll, pitch, heading, sigma, time)
+    return InsCells(RowLines(table), position_crs, ids, positions, roll, pitch, heading, sigma, time)
 
 
 def ins_geodesy(cells: InsCells, chunk: bool = False) -> InsRecords:

@@ -35,17 +35,6 @@ class NeedsWholeFile(Exception):
     the caller reads the whole file for it."""
 
 
-class RowLines:
-    """A table's ``path`` and :meth:`line` of its data rows, without their cells: from
-    ``first_line`` on (a plain table's rows are on consecutive lines) or the ``lines``."""
-
-    def __init__(self, path: str, first_line: int | None = None, lines: list | None = None):
-        self.path, self._first, self._lines = path, first_line, lines
-
-    def line(self, k: int) -> int:
-        return self._first + int(k) if self._lines is None else self._lines[k]
-
-
 class Table:
     """A CSV file read as text: ``path``, ``header`` (names, lower case) and the data rows'
     cells with their line numbers.
@@ -71,13 +60,6 @@ class Table:
     def line(self, k: int) -> int:
         """Line number of data row ``k``."""
         return self._rows[k][0] if self._plain is None else self._plain.first_line + int(k)
-
-    def row_lines(self) -> RowLines:
-        """The path and every data row's line without the cells (for messages once the
-        cells are let go)."""
-        if self._plain is None:
-            return RowLines(self.path, lines=[line for line, _ in self._rows])
-        return RowLines(self.path, first_line=self._plain.first_line)
 
     @property
     def lines(self) -> np.ndarray:

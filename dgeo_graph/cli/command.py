@@ -1,0 +1,138 @@
+"""The ``dgeo`` command: the parser of every subcommand and the one place where a user's
+error becomes one line.
+
+Each subcommand is a thin module of :mod:`dgeo_graph.cli` (parse, call one
+:mod:`dgeo_graph.project.pipeline` function, print). A user's mistake becomes one line on
+stderr (``dgeo: error: ...``) and exit status 1; nothing is written then. Ctrl-C exits with
+status 130, SIGTERM with 143 and SIGHUP with 129, one line and no traceback; a file being
+written is removed on every way out (the atomic writer's temporary file included).
+"""
+
+from __future__ import annotations
+
+import importlib
+import os
+import re
+import signal
+import sys
+
+import numpy as np
+
+from dgeo_graph.cli import INTERRUPTED
+from dgeo_graph.cli.parser import Parser, flag_of, join_negative_lists, version_flag
+from dgeo_graph.errors import DgeoError
+from dgeo_graph.io.tables import remove_temporaries
+from dgeo_graph.project.settings import SCHEMA
+
+#: what a user can cause and is told in one line (numpy's LinAlgError: a singular adjustment)
+USER_ERRORS = (DgeoError, np.linalg.LinAlgError)
+
+#: the commands, in the order of ``dgeo --help``: each a module of :mod:`dgeo_graph.cli`
+#: with ``add_parser(sub)``
+COMMANDS = ("convert", "calibrate", "compare", "interpolate", "detect", "bundle", "georef", "batch", "report", "demo")
+
+_SETTING = re.compile(r"setting '([a-z_]+)'(?: = (\S+))?")
+
+
+class Terminated(BaseException):
+    """A termination signal (SIGTERM, SIGHUP) turned into an exception, so that every
+    ``with`` block (the atomic writers) cleans up on the way out."""
+
+    def __init__(self, signum: int):
+        super().__init__(signum)
+        self.signum = signum
+
+
+def _raise_terminated(signum, frame):
+    raise Terminated(signum)
+
+
+def render_error(exc: BaseException) -> str:
+    """One line for a user's error, in the command line's words.
+
+    The library names settings, never flags: a message that starts with ``"<key>: "`` (and
+    carries ``key``) is shown as ``--flag: ...``, and ``setting 'key'``
+    (``setting 'key' = value``) as ``--flag`` (``--flag value``).
+    """
+    message = " ".join(str(exc).split())
+    key = getattr(exc, "key", None)
+    if key and message.startswith(f"{key}: "):
+        message = f"{flag_of(key)}: {message[len(key) + 2 :]}"
+
+    def flag(m):
+        if m.group(1) not in SCHEMA and m.group(1) not in ("camera", "orientation", "noise"):
+            return m.group(0)
+        return flag_of(m.group(1)) + (f" {m.group(2)}" if m.group(2) else "")
+
+    return _SETTING.sub(flag, message)
+
+
+def build_parser(argv=None) -> Parser:
+    """The parser of every command; where ``argv`` names one (or asks for the version
+    only), that command's in full and the others by name only: a command's module imports
+    what it runs (GTSAM for bundle, the batch runner for batch), which ``dgeo convert``
+    should not wait for."""
+    chosen = _command_of(argv)
+    parser = Parser(
+        prog="dgeo",
+        description="Direct georeferencing from GNSS/INS and INS-camera misalignment calibration (Baeumker & Heimes 2001).",
+    )
+    version_flag(parser)
+    sub = parser.add_subparsers(dest="command", required=True)
+    for name in COMMANDS:
+        if chosen in (None, name):
+            importlib.import_module(f"dgeo_graph.cli.{name}").add_parser(sub)
+        else:
+            sub.add_parser(name)
+    return parser
+
+
+def _command_of(argv) -> str | None:
+    """The command ``argv`` runs ("" for the version alone), or None (none, an unknown one,
+    or help asked for before it: every command's parser)."""
+    for arg in argv or ():
+        if arg in ("-h", "--help"):
+            return None
+        if arg == "--version":
+            return ""
+        if not arg.startswith("-"):
+            return arg if arg in COMMANDS else None
+    return None
+
+
+def main(argv=None) -> int:
+    for stream in (sys.stdout, sys.stderr):  # an ASCII locale must not turn a "§" into a traceback
+        if hasattr(stream, "reconfigure"):
+            stream.reconfigure(errors="backslashreplace")
+    argv = join_negative_lists(list(sys.argv[1:] if argv is None else argv))
+    args = build_parser(argv).parse_args(argv)
+    previous = {s: signal.signal(s, _raise_terminated) for s in (signal.SIGTERM, signal.SIGHUP)}
+    try:
+        rc = args.func(args)
+        sys.stdout.flush()  # a closed pipe (dgeo demo | head) shows here, not at exit
+        return rc
+    except USER_ERRORS as exc:
+        print(f"dgeo: error: {render_error(exc)}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        remove_temporaries()
+        print(INTERRUPTED, file=sys.stderr)
+        return 130
+    except Terminated as exc:
+        remove_temporaries()
+        name = signal.Signals(exc.signum).name
+        print(f"dgeo: stopped by {name}; nothing was written", file=sys.stderr)
+        return 128 + exc.signum
+    except BrokenPipeError:
+        # the reader went away: no traceback; stdout to devnull so the exit flush is quiet
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return 1
+    except OSError as exc:  # a file the system refused (name too long, permission, disk full)
+        name = exc.filename2 or exc.filename  # a rename's target, else the file
+        where = f"{name}: " if name else ""
+        print(f"dgeo: error: {where}{exc.strerror or exc}", file=sys.stderr)
+        return 1
+    finally:
+        for s, handler in previous.items():
+            signal.signal(s, handler)
