@@ -2,6 +2,6 @@
 
 import sys
 
-from dgeo_graph.cli.main import main
+from dgeo_graph.cli import main
 
 sys.exit(main())

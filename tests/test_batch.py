@@ -19,7 +19,7 @@ from dgeo_graph import batch
 from dgeo_graph.batch import backends, summary
 from dgeo_graph.batch.projects import discover, folder_names
 from dgeo_graph.batch.runner import ProjectOutcome
-from dgeo_graph.cli.main import main
+from dgeo_graph.cli.command import main
 from dgeo_graph.datasets.lab import simulate_lab, write_lab
 from dgeo_graph.errors import InputError
 from dgeo_graph.project import pipeline

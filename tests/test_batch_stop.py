@@ -62,7 +62,7 @@ def test_a_projects_further_outputs_go_into_its_batch_folder(tmp_path):
     import numpy as np
 
     from dgeo_graph import batch
-    from dgeo_graph.cli.main import main
+    from dgeo_graph.cli.command import main
     from dgeo_graph.datasets.bundle_sim import write_bundle_project
     from dgeo_graph.datasets.lab_images import simulate_lab_images
 

@@ -168,6 +168,69 @@ def test_signals_exit_cleanly_and_leave_no_temporary_file(tmp_path, signum, stat
     assert os.listdir(out_dir) == [], os.listdir(out_dir)
 
 
+#: a process in which importing the command's engine (or a command's own module) is
+#: interrupted by Ctrl-C, deterministically: the import raises KeyboardInterrupt
+_INTERRUPTED_IMPORT = """
+import sys
+class Interrupt:
+    def find_spec(self, name, path=None, target=None):
+        if name == sys.argv[1]:
+            raise KeyboardInterrupt
+sys.meta_path.insert(0, Interrupt())
+from dgeo_graph.cli import main
+sys.exit(main(sys.argv[2:]))
+"""
+
+
+@pytest.mark.parametrize(
+    "module, argv",
+    [("dgeo_graph.cli.command", ["--version"]), ("numpy", ["--version"]), ("dgeo_graph.cli.bundle", ["bundle", "--help"])],
+    ids=["the engine", "numpy", "a command's module"],
+)
+def test_ctrl_c_during_the_start_up_imports_is_one_line(module, argv):
+    """Sibling of the Ctrl-C defect: the 0.3-0.5 s of imports before the command's handlers
+    were set printed a KeyboardInterrupt traceback; now one line and status 130."""
+    proc = subprocess.run([sys.executable, "-c", _INTERRUPTED_IMPORT, module, *argv], capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 130, proc.stderr
+    assert proc.stderr.strip() == "dgeo: interrupted (Ctrl-C); nothing was written"
+
+
+def _loaded(pid: int, library: str) -> bool:
+    try:
+        with open(f"/proc/{pid}/maps") as fh:
+            return library in fh.read()
+    except OSError:
+        return False
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="watches /proc/PID/maps")
+@pytest.mark.parametrize("library", ["_multiarray_umath", "libproj", "libarrow_python"])
+def test_a_real_ctrl_c_during_the_start_up_imports_is_one_line(tmp_path, library):
+    """A real SIGINT as soon as the process has loaded one of the engine's libraries (numpy,
+    pyproj, pyarrow: during its imports; the interpreter's own start-up before is Python's):
+    one line, status 130 (or, if the imports were quicker than the watch, the run's own
+    handling, the same), never a traceback."""
+    ins = tmp_path / "INS.csv"
+    _big_ins(ins, 50_000)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "dgeo_graph", "convert", str(ins), "--crs", "EPSG:25832", "--system", "bluh", "-o", str(tmp_path / "EO.csv")],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    deadline = time.monotonic() + 30
+    while proc.poll() is None and not _loaded(proc.pid, library) and time.monotonic() < deadline:
+        time.sleep(0.0005)
+    assert proc.poll() is None, "the command ended before it had loaded " + library
+    proc.send_signal(signal.SIGINT)
+    _, stderr = proc.communicate(timeout=60)
+    assert "Traceback" not in stderr, stderr
+    assert proc.returncode == 130 or (proc.returncode == 0 and not stderr), (proc.returncode, stderr)
+    if proc.returncode == 130:
+        assert len(stderr.strip().splitlines()) == 1, stderr
+    assert not list(tmp_path.glob(".dgeo-*"))
+
+
 def test_an_opf_export_may_go_into_an_existing_empty_folder(tmp_path):
     """Like --to colmap: -o an empty folder is accepted (it was refused as 'is a folder')."""
     out = tmp_path / "opf"

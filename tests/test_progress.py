@@ -55,7 +55,7 @@ def test_nothing_but_results_without_a_terminal(projects, tmp_path):
 
 
 def test_log_json_events(projects, tmp_path):
-    from dgeo_graph.cli.main import main
+    from dgeo_graph.cli.command import main
 
     log = tmp_path / "events.jsonl"
     assert main(["batch", projects, "-o", str(tmp_path / "out"), "--workers", "1", "--log-json", str(log)]) == 0

@@ -109,7 +109,7 @@ def test_bundle_shows_its_iterations_and_logs_them(tmp_path, under_pty):
 
 
 def test_bundle_without_a_terminal_or_quiet_shows_nothing(tmp_path, under_pty, capsys):
-    from dgeo_graph.cli.main import main
+    from dgeo_graph.cli.command import main
 
     assert main(["bundle", str(BUNDLE_PROJECT), "-o", str(tmp_path / "B.json"), "--eo", str(tmp_path / "EO.csv")]) == 0
     assert capsys.readouterr().err == ""

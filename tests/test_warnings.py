@@ -29,7 +29,7 @@ def run(argv, capsys):
 
 def warnings_of(path) -> list:
     """The result JSON's warnings as the command line shows them (settings as flags)."""
-    from dgeo_graph.cli.main import render_error
+    from dgeo_graph.cli.command import render_error
 
     return [render_error(Exception(w)) for w in json.loads(path.read_text(encoding="utf-8"))["warnings"]]
 

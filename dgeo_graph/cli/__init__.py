@@ -1,5 +1,25 @@
-"""The ``dgeo`` command: the parser and one thin module per command."""
+"""The ``dgeo`` command: the parser and one thin module per command
+(:mod:`dgeo_graph.cli.command` parses and runs them).
 
-from dgeo_graph.cli.main import main
+:func:`main` is the entry point; importing this package imports nothing else, so that a
+Ctrl-C while the engine is imported (numpy, pyproj, pyarrow: 0.3-0.5 s at start-up, and a
+command's own imports, e.g. GTSAM for ``bundle``) ends as one during the run: one line,
+status 130, no traceback.
+"""
 
 __all__ = ["main"]
+
+INTERRUPTED = "dgeo: interrupted (Ctrl-C); nothing was written"
+
+
+def main(argv=None) -> int:
+    """The ``dgeo`` command (:func:`dgeo_graph.cli.command.main`) with its start-up."""
+    import sys
+
+    try:
+        from dgeo_graph.cli.command import main as command
+
+        return command(argv)
+    except KeyboardInterrupt:  # (during the imports or the parser; the run handles its own)
+        print(INTERRUPTED, file=sys.stderr)
+        return 130

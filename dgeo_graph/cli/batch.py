@@ -60,7 +60,7 @@ def _check_report(args) -> None:
 
 
 def run(args) -> int:
-    from dgeo_graph.cli.main import Terminated
+    from dgeo_graph.cli.command import Terminated
 
     _check_report(args)
     with Progress(quiet=args.quiet, log_json=args.log_json) as progress:

@@ -161,7 +161,7 @@ def emit_warnings(warnings) -> None:
     their flags; the result JSON keeps the library's wording, where the pipeline puts them)."""
     import sys
 
-    from dgeo_graph.cli.main import render_error
+    from dgeo_graph.cli.command import render_error
 
     for w in warnings:
         print(f"dgeo: warning: {render_error(Exception(w))}", file=sys.stderr)
