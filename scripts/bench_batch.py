@@ -8,9 +8,11 @@ per project on 1 worker beyond the pipeline's own work, measured on trivial 3-ph
 projects: batch wall time minus the same pipeline calls made directly in a loop, divided
 by the number of projects), ``pool_start`` (fork or forkserver), the project size and method;
 ``*_cpu_s``: the CPU seconds of every process that worked for the run (the client, its pool's
-workers; for Dask the cluster's workers and scheduler too), the least of the repeats: on a
-busy machine the wall times say little, and ``serial_cpu_s / (pool2_cpu_s / 2)`` is the
-most two free cores could give; ``load_average_1min`` at the start and the end.
+workers; for Dask the cluster's workers, scheduler and nannies too, from the batch's start
+to its end), the least of the repeats: on a busy machine the wall times say little, and
+``speedup_pool2_cpu_bound`` = ``serial_cpu_s / (pool2_cpu_s / 2)`` (``speedup_dask2_cpu_bound``
+likewise) is the most two free cores could give for that much CPU; ``load_average_1min``
+at the start and the end.
 
 What is timed, the same for the three: one ``batch.run`` into a fresh output folder (nothing
 skipped), from a process that is ready for projects, to workers that are ready too. Getting
@@ -96,21 +98,28 @@ def timed_fresh(mode: str, projects_dir: str, out: str, cluster=None) -> tuple:
     method) of one batch.run in a fresh interpreter (module docstring): no pool or warm
     cache left over from an earlier measurement. For Dask the CPU counts the cluster's
     workers and this process (its scheduler) while the run lasted."""
-    args = [sys.executable, os.path.abspath(__file__), "--time-one", mode, projects_dir, out, cluster.scheduler_address if cluster else ""]
-    pids = [os.getpid()]
+    pids = []
     if cluster is not None:
         from dask.distributed import Client
 
         with Client(cluster.scheduler_address) as client:
-            pids += list(client.run(os.getpid).values())
-    before = [_process_cpu(p) for p in pids]
+            pids = [os.getpid(), *client.run(os.getpid).values()]
+    args = [
+        sys.executable,
+        os.path.abspath(__file__),
+        "--time-one",
+        mode,
+        projects_dir,
+        out,
+        cluster.scheduler_address if cluster else "",
+        ",".join(map(str, pids)),
+    ]
     result = subprocess.run(args, capture_output=True, text=True, check=True)
-    cluster_cpu = sum(_process_cpu(p) - b for p, b in zip(pids, before)) if cluster is not None else 0.0
     seconds, cpu, method = result.stdout.split()[-3:]
-    return float(seconds), float(cpu) + cluster_cpu, method
+    return float(seconds), float(cpu), method
 
 
-def _time_one(mode: str, projects_dir: str, out: str, scheduler: str) -> None:
+def _time_one(mode: str, projects_dir: str, out: str, scheduler: str, cluster_pids: str) -> None:
     from dgeo_graph.batch import backends, worker
 
     worker.warm()  # the engine's imports and one warm-up run, before the clock (module docstring)
@@ -120,7 +129,10 @@ def _time_one(mode: str, projects_dir: str, out: str, scheduler: str) -> None:
     if mode == "dask2":
         import dask.distributed  # noqa: F401
     kwargs = {"serial": {"workers": 1}, "pool2": {"workers": 2}, "dask2": {"scheduler": scheduler}}[mode]
-    print(*timed([projects_dir], out, **kwargs), backends.start_method())
+    pids = [int(p) for p in cluster_pids.split(",") if p]  # (the cluster's CPU while the batch runs, not while this process started)
+    before = [_process_cpu(p) for p in pids]
+    seconds, cpu = timed([projects_dir], out, **kwargs)
+    print(seconds, cpu + sum(_process_cpu(p) - b for p, b in zip(pids, before)), backends.start_method())
 
 
 def overhead_ms(root: str, n: int) -> float:
@@ -142,7 +154,7 @@ def overhead_ms(root: str, n: int) -> float:
 
 def main() -> None:
     if len(sys.argv) > 1 and sys.argv[1] == "--time-one":
-        return _time_one(*sys.argv[2:6])
+        return _time_one(*sys.argv[2:7])
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--projects", type=int, default=200)
     parser.add_argument("--strips", type=int, default=4)
@@ -181,6 +193,8 @@ def main() -> None:
                 "dask2_s": round(dask2, 3),
                 "speedup_pool2": round(serial / pool2, 2),
                 "speedup_dask2": round(serial / dask2, 2),
+                "speedup_pool2_cpu_bound": round(cpu["serial"] / (cpu["pool2"] / 2), 2),
+                "speedup_dask2_cpu_bound": round(cpu["serial"] / (cpu["dask2"] / 2), 2),
                 "overhead_ms": round(overhead, 2),
                 "serial_cpu_s": round(cpu["serial"], 3),
                 "pool2_cpu_s": round(cpu["pool2"], 3),
