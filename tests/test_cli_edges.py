@@ -112,6 +112,14 @@ def test_one_error_prefix_and_a_version(capsys):
     assert capsys.readouterr().out.strip() == f"dgeo {__version__}"
 
 
+def test_the_version_alone_needs_no_engine():
+    """``dgeo --version`` answers without importing numpy, pyproj or the engine (it took
+    0.35-0.55 s), with argparse's output and status."""
+    code = "import sys\nfrom dgeo_graph.cli import main\ntry:\n    main(['--version'])\nexcept SystemExit as e:\n    print(e.code, 'numpy' in sys.modules, 'dgeo_graph.cli.command' in sys.modules)"
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert proc.stdout.splitlines() == [f"dgeo {__version__}", "0 False False"], proc.stderr
+
+
 def test_yaw_pitch_roll_angles_default_to_degrees(tmp_path):
     ins = tmp_path / "INS.csv"
     ins.write_text("id,lat,lon,height,roll,pitch,heading\na,50.1,7.1,300,0.5,-0.3,10\nb,50.1003,7.1002,301,0.4,-0.2,11\n")
@@ -184,7 +192,7 @@ sys.exit(main(sys.argv[2:]))
 
 @pytest.mark.parametrize(
     "module, argv",
-    [("dgeo_graph.cli.command", ["--version"]), ("numpy", ["--version"]), ("dgeo_graph.cli.bundle", ["bundle", "--help"])],
+    [("dgeo_graph.cli.command", ["convert", "--help"]), ("numpy", ["convert", "--help"]), ("dgeo_graph.cli.bundle", ["bundle", "--help"])],
     ids=["the engine", "numpy", "a command's module"],
 )
 def test_ctrl_c_during_the_start_up_imports_is_one_line(module, argv):

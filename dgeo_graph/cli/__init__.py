@@ -13,9 +13,16 @@ INTERRUPTED = "dgeo: interrupted (Ctrl-C); nothing was written"
 
 
 def main(argv=None) -> int:
-    """The ``dgeo`` command (:func:`dgeo_graph.cli.command.main`) with its start-up."""
+    """The ``dgeo`` command (:func:`dgeo_graph.cli.command.main`) with its start-up;
+    ``dgeo --version`` alone answers without importing the engine (as argparse would:
+    the version on stdout, SystemExit 0)."""
     import sys
 
+    if list(sys.argv[1:] if argv is None else argv) == ["--version"]:
+        from dgeo_graph import __version__
+
+        print(f"dgeo {__version__}")
+        raise SystemExit(0)
     try:
         from dgeo_graph.cli.command import main as command
 
