@@ -11,7 +11,9 @@ by the number of projects), ``pool_start`` (fork or forkserver), the project siz
 workers; for Dask the cluster's workers, scheduler and nannies too, from the batch's start
 to its end), the least of the repeats: on a busy machine the wall times say little, and
 ``speedup_pool2_cpu_bound`` = ``serial_cpu_s / (pool2_cpu_s / 2)`` (``speedup_dask2_cpu_bound``
-likewise) is the most two free cores could give for that much CPU; ``load_average_1min``
+likewise) is the most two free cores could give for that much CPU; ``dask2_cpu_split_s``:
+the Dask run of least CPU by process (the client, with its share of projects run while
+the first groups travel; the scheduler with the nannies; each worker); ``load_average_1min``
 at the start and the end.
 
 What is timed, the same for the three: one ``batch.run`` into a fresh output folder (nothing
@@ -115,8 +117,8 @@ def timed_fresh(mode: str, projects_dir: str, out: str, cluster=None) -> tuple:
         ",".join(map(str, pids)),
     ]
     result = subprocess.run(args, capture_output=True, text=True, check=True)
-    seconds, cpu, method = result.stdout.split()[-3:]
-    return float(seconds), float(cpu), method
+    split, seconds, cpu, method = result.stdout.split()[-4:]
+    return float(seconds), float(cpu), method, [float(c) for c in split.split(",")]
 
 
 def _time_one(mode: str, projects_dir: str, out: str, scheduler: str, cluster_pids: str) -> None:
@@ -132,7 +134,8 @@ def _time_one(mode: str, projects_dir: str, out: str, scheduler: str, cluster_pi
     pids = [int(p) for p in cluster_pids.split(",") if p]  # (the cluster's CPU while the batch runs, not while this process started)
     before = [_process_cpu(p) for p in pids]
     seconds, cpu = timed([projects_dir], out, **kwargs)
-    print(seconds, cpu + sum(_process_cpu(p) - b for p, b in zip(pids, before)), backends.start_method())
+    split = [cpu, *(_process_cpu(p) - b for p, b in zip(pids, before))]  # client, scheduler and nannies, workers
+    print(",".join(f"{c:.3f}" for c in split), seconds, sum(split), backends.start_method())
 
 
 def overhead_ms(root: str, n: int) -> float:
@@ -167,7 +170,7 @@ def main() -> None:
     with tempfile.TemporaryDirectory(prefix="dgeo-bench-batch-") as root:
         folder = os.path.join(root, "projects")
         make_projects(folder, args.projects, n_strips=args.strips, per_strip=args.per_strip, method=args.method)
-        best, cpu, methods, load = {}, {}, set(), os.getloadavg()[0]
+        best, cpu, methods, load, dask_split = {}, {}, set(), os.getloadavg()[0], []
         for repeat in range(args.repeats):
             for mode in ("serial", "pool2", "dask2"):
                 out = os.path.join(root, f"{mode}{repeat}")
@@ -175,9 +178,11 @@ def main() -> None:
                     with LocalCluster(
                         n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=":0", preload=["dgeo_graph.batch.worker"]
                     ) as cluster:
-                        seconds, cpu_s, _ = timed_fresh(mode, folder, out, cluster)
+                        seconds, cpu_s, _, split = timed_fresh(mode, folder, out, cluster)
+                        if cpu_s <= cpu.get(mode, cpu_s):
+                            dask_split = split
                 else:
-                    seconds, cpu_s, method = timed_fresh(mode, folder, out)
+                    seconds, cpu_s, method, _ = timed_fresh(mode, folder, out)
                     if mode == "pool2":
                         methods.add(method)
                 best[mode] = min(best.get(mode, seconds), seconds)
@@ -199,6 +204,7 @@ def main() -> None:
                 "serial_cpu_s": round(cpu["serial"], 3),
                 "pool2_cpu_s": round(cpu["pool2"], 3),
                 "dask2_cpu_s": round(cpu["dask2"], 3),
+                "dask2_cpu_split_s": {k: round(v, 3) for k, v in zip(("client", "scheduler_and_nannies", "worker1", "worker2"), dask_split)},
                 "load_average_1min": [round(load, 2), round(os.getloadavg()[0], 2)],
                 "pool_start": "/".join(sorted(methods)),
                 "photos_per_project": args.strips * args.per_strip,
