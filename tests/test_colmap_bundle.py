@@ -21,7 +21,7 @@ import re
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
-from test_colmap_model import ROTATION, SCALE, SHIFT, colmap_project, run_json, sfm_model, write_sfm
+from test_colmap_model import ROTATION, SCALE, SHIFT, colmap_project, noise_free_block, run_json, sfm_model, write_sfm
 
 from dgeo_graph import cli
 from dgeo_graph.datasets.aerial import write_aerial_project
@@ -287,14 +287,7 @@ def _problem(folder, model_dir, start, **settings):
 
 @pytest.fixture(scope="module")
 def noise_free_lab(tmp_path_factory):
-    folder = str(tmp_path_factory.mktemp("lab0"))
-    sim = write_lab_images_project(folder, seed=7, image_sigma_px=0.0, ins_sigma=(0.0, 0.0, 0.0), position_sigma=(0, 0, 0), control_sigma=(0, 0, 0))
-    project = os.path.join(folder, "project.toml")
-    with open(project) as fh:
-        text = fh.read()
-    with open(project, "w") as fh:
-        fh.write("position_sigma = [0.002, 0.002, 0.002]\n" + text)
-    return folder, sim, write_sfm(folder, sim)
+    return noise_free_block(tmp_path_factory)
 
 
 def test_the_sfm_start_is_the_model_taken_over_by_the_similarity(noise_free_lab):

@@ -89,8 +89,8 @@ def colmap_project(folder):
     return path
 
 
-@pytest.fixture(scope="module")
-def noise_free(tmp_path_factory):
+def noise_free_block(tmp_path_factory):
+    """(folder, simulation, model folder) of the noise-free lab block and its SfM model."""
     folder = str(tmp_path_factory.mktemp("lab0"))
     sim = write_lab_images_project(folder, seed=7, image_sigma_px=0.0, ins_sigma=(0.0, 0.0, 0.0), position_sigma=(0, 0, 0), control_sigma=(0, 0, 0))
     project = os.path.join(folder, "project.toml")
@@ -99,6 +99,11 @@ def noise_free(tmp_path_factory):
     with open(project, "w") as fh:  # the GNSS weight that fixes the lever arm (noise-free files have no sigma columns)
         fh.write("position_sigma = [0.002, 0.002, 0.002]\n" + text)
     return folder, sim, write_sfm(folder, sim)
+
+
+@pytest.fixture(scope="module")
+def noise_free(tmp_path_factory):
+    return noise_free_block(tmp_path_factory)
 
 
 @pytest.fixture(scope="module")

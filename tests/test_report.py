@@ -126,6 +126,22 @@ def assert_estimate_shown(page: Page, payload: dict, method: str):
 # --------------------------------------------------------------------------------------
 
 
+def assert_browser_decodes_every_image(out: Path, probe: Path, n: int) -> None:
+    """The browser itself decodes the ``n`` images of the page ``out``: a copy of the page
+    (``probe``) with a probe script (the page's own policy allows no script) writes what it
+    found into the DOM."""
+    text = re.sub(r'<meta http-equiv="Content-Security-Policy"[^>]*>', "", out.read_text())
+    script = (
+        "<script>window.addEventListener('load', () => { const im = [...document.images];"
+        " document.body.setAttribute('data-probe', im.length + ':' + im.filter(i => i.complete && i.naturalWidth > 100).length); });</script>"
+    )
+    probe.write_text(text.replace("</body>", script + "</body>"))
+    dom, console = chromium(probe, "--dump-dom", "--virtual-time-budget=5000")
+    assert console == []
+    found = re.search(r'data-probe="(\d+):(\d+)"', dom)
+    assert found and found.group(1) == found.group(2) == str(n), found and found.group(0)
+
+
 def test_calibration_page_is_self_contained_and_shows_the_file(results, tmp_path):
     out = tmp_path / "report.html"
     report.build(results["nonlinear"], out)
@@ -325,19 +341,7 @@ def test_page_in_headless_chromium(results, tmp_path, name):
         assert_estimate_shown(page, payload[method] if name == "compare" else payload, method)
     for im in decoded_images(page):
         assert float(np.var(im[..., :3])) > 1e-3
-    # the browser itself decodes every image: a copy of the page with a probe script
-    # (the page's own policy allows no script) writes what it found into the DOM
-    probe = tmp_path / f"{name}_probe.html"
-    text = re.sub(r'<meta http-equiv="Content-Security-Policy"[^>]*>', "", out.read_text())
-    script = (
-        "<script>window.addEventListener('load', () => { const im = [...document.images];"
-        " document.body.setAttribute('data-probe', im.length + ':' + im.filter(i => i.complete && i.naturalWidth > 100).length); });</script>"
-    )
-    probe.write_text(text.replace("</body>", script + "</body>"))
-    dom, console = chromium(probe, "--dump-dom", "--virtual-time-budget=5000")
-    assert console == []
-    found = re.search(r'data-probe="(\d+):(\d+)"', dom)
-    assert found and found.group(1) == found.group(2) == str(len(page.images)), found and found.group(0)
+    assert_browser_decodes_every_image(out, tmp_path / f"{name}_probe.html", len(page.images))
     if name != "nonlinear":
         return
     # and a screenshot: the rendered page is not blank

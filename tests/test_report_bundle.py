@@ -14,7 +14,7 @@ import pytest
 pytest.importorskip("matplotlib", reason="the report extra (matplotlib) is not installed")
 pytest.importorskip("jinja2", reason="the report extra (jinja2) is not installed")
 
-from test_report import XSS, assert_estimate_shown, chromium, decoded_images, needs_chromium, parse  # noqa: E402
+from test_report import XSS, assert_browser_decodes_every_image, assert_estimate_shown, chromium, decoded_images, needs_chromium, parse  # noqa: E402
 
 from dgeo_graph import cli, report  # noqa: E402
 from dgeo_graph.datasets import DATA_DIR  # noqa: E402
@@ -61,18 +61,7 @@ def assert_browser_shows(tmp_path, out: Path) -> str:
     browser itself (a copy with a probe script: the page's policy allows none); its DOM."""
     dom, console = chromium(out, "--dump-dom")
     assert console == [], console
-    n = len(parse(out.read_text()).images)
-    probe = tmp_path / (out.stem + "_probe.html")
-    text = re.sub(r'<meta http-equiv="Content-Security-Policy"[^>]*>', "", out.read_text())
-    script = (
-        "<script>window.addEventListener('load', () => { const im = [...document.images];"
-        " document.body.setAttribute('data-probe', im.length + ':' + im.filter(i => i.complete && i.naturalWidth > 100).length); });</script>"
-    )
-    probe.write_text(text.replace("</body>", script + "</body>"))
-    probed, console = chromium(probe, "--dump-dom", "--virtual-time-budget=5000")
-    assert console == []
-    found = re.search(r'data-probe="(\d+):(\d+)"', probed)
-    assert found and found.group(1) == found.group(2) == str(n), found and found.group(0)
+    assert_browser_decodes_every_image(out, tmp_path / (out.stem + "_probe.html"), len(parse(out.read_text()).images))
     return dom
 
 
