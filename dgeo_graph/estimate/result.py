@@ -134,6 +134,9 @@ class CalibrationResult:
 #: paper's system reached 0.003/0.011 gon; boresights are mounted to within a few degrees)
 IMPLAUSIBLE_RESIDUAL_GON = 0.5
 IMPLAUSIBLE_MISALIGNMENT_DEG = 10.0
+#: a lever arm (INS reference point -> projection centre) beyond this is no survey system's
+#: (the largest aircraft installations are a few metres): a unit or sign mix-up, or no solution
+IMPLAUSIBLE_LEVER_ARM_M = 50.0
 
 #: |cos| of a sequence's middle angle below this: within 5.7 deg of its singularity
 #: (DJI gimbal pitch -90 deg = nadir), where errors of the two outer angles are amplified
