@@ -74,6 +74,7 @@ def add_parser(sub):
     )
     P.add_trajectory_flags(p)
     R.add_report_flag(p)
+    P.add_strict_flag(p)
     P.add_progress_flags(p)
     p.set_defaults(func=run)
     return p
@@ -88,4 +89,4 @@ def run(args) -> int:
     written = [result.output] + [p for p in (result.eo_output, result.settings.colmap_out) if p]
     print(f"written {' and '.join(written)}")
     R.write(args, result.output)
-    return 0
+    return P.finish(args, result.report.get("quality"), result.output)

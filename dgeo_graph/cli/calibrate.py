@@ -16,6 +16,7 @@ def add_parser(sub):
     P.add_nonlinear(p)
     P.add_trajectory_flags(p)
     R.add_report_flag(p)
+    P.add_strict_flag(p)
     P.add_progress_flags(p)
     p.set_defaults(func=run)
     return p
@@ -31,4 +32,6 @@ def run(args) -> int:
     print(result.summary)
     print(f"written {result.output}")
     R.write(args, result.output)
-    return 0
+    from dgeo_graph.estimate.quality import quality_json
+
+    return P.finish(args, quality_json(result.result.quality), result.output)

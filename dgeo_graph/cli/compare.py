@@ -15,6 +15,7 @@ def add_parser(sub):
     p.add_argument("--truth", help="truth.json of a simulated project (adds each estimate's error)")
     P.add_nonlinear(p)
     R.add_report_flag(p)
+    P.add_strict_flag(p)
     P.add_progress_flags(p)
     p.set_defaults(func=run)
     return p
@@ -29,4 +30,4 @@ def run(args) -> int:
     if result.output is not None:
         print(f"written {result.output}")
     R.write(args, result.output or "COMPARE.json (not written)", None if result.output else result.report)
-    return 0
+    return P.finish(args, result.report.get("quality"), result.output)

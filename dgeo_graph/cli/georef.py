@@ -17,6 +17,7 @@ def add_parser(sub):
     p.add_argument("--points-out", metavar="POINTS.csv", help="also write the intersected points (CRS positions, rays, sigmas)")
     P.add_trajectory_flags(p)
     R.add_report_flag(p)
+    P.add_strict_flag(p)
     P.add_progress_flags(p)
     p.set_defaults(func=run)
     return p
@@ -30,4 +31,4 @@ def run(args) -> int:
     print(result.summary)
     print(f"written {result.output}" + (f" and {result.points_output}" if result.points_output else ""))
     R.write(args, result.output)
-    return 0
+    return P.finish(args, result.report.get("quality"), result.output)

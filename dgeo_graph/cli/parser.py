@@ -167,6 +167,41 @@ def emit_warnings(warnings) -> None:
         print(f"dgeo: warning: {render_error(Exception(w))}", file=sys.stderr)
 
 
+#: the exit status of a result whose quality verdict is ``failed`` (and ``suspect`` with --strict)
+EXIT_QUALITY = 3
+
+
+def add_strict_flag(p: argparse.ArgumentParser):
+    p.add_argument(
+        "--strict",
+        action="store_true",
+        help="exit with status 3 when the result is suspect (a failed result always exits 3; the file is written either way)",
+    )
+
+
+def finish(args: argparse.Namespace, quality: dict | None, output: str | None) -> int:
+    """The exit status of a result with the ``quality`` dict (:mod:`dgeo_graph.estimate.quality`):
+    a suspect or failed result's reasons go to stderr, one line each, then one line saying
+    what that means for its use; 3 when failed (or suspect with --strict), else 0."""
+    import sys
+
+    from dgeo_graph.cli.command import render_error
+
+    status = (quality or {}).get("status", "ok")
+    if status == "ok":
+        return 0
+    for reason in quality.get("reasons") or ():
+        print(f"dgeo: {status}: {render_error(Exception(reason))}", file=sys.stderr)
+    where = f" (quality in {output})" if output else ""
+    strict = bool(getattr(args, "strict", False))
+    if status == "failed":
+        print(f"dgeo: the result FAILED its quality check and must not be used; written for diagnosis only{where}", file=sys.stderr)
+        return EXIT_QUALITY
+    tail = "" if strict else "; --strict makes this exit with status 3"
+    print(f"dgeo: the result is SUSPECT: do not use it before the reasons above are resolved{where}{tail}", file=sys.stderr)
+    return EXIT_QUALITY if strict else 0
+
+
 def version_flag(parser: argparse.ArgumentParser):
     parser.add_argument("--version", action="version", version=f"dgeo {__version__}")
 

@@ -113,6 +113,13 @@ class CalibrationResult:
     warnings: tuple = ()  # sentences (:func:`calibration_warnings`)
 
     @property
+    def quality(self):
+        """The verdict (:class:`~dgeo_graph.estimate.quality.Quality`): may this estimate be used?"""
+        from dgeo_graph.estimate.quality import calibration_quality
+
+        return calibration_quality(self)
+
+    @property
     def misalignment_std(self) -> np.ndarray:
         return np.sqrt(np.diag(self.misalignment_cov))
 

@@ -33,6 +33,10 @@ SNOOPING_LEVELS = ("per-test", "block")
 PER_TEST_ALPHA = 0.001
 BLOCK_ALPHA = 0.001
 
+#: the one significance level of the global (chi-square) test of the variance factor, two-sided,
+#: in every result (RESULT.json, COMPARE.json, BUNDLE.json and their ``quality`` verdict)
+GLOBAL_TEST_ALPHA = 0.05
+
 
 def critical_normalised_residual(alpha_test: float) -> float:
     """Two-sided critical |w| of a standard normal test at ``alpha_test``: Phi^-1(1 -
@@ -235,9 +239,10 @@ class GlobalTest:
     interval: tuple  # (lower, upper)
     passed: bool
     verdict: str  # "consistent", "sigmas too large", "sigmas too small (or blunders)"
+    dof: int | None = None  # the redundancy r
 
 
-def global_test(chi2: float, r: int, alpha: float = 0.05) -> GlobalTest | None:
+def global_test(chi2: float, r: int, alpha: float = GLOBAL_TEST_ALPHA) -> GlobalTest | None:
     """:class:`GlobalTest` of chi^2 with redundancy ``r``, two-sided at ``alpha``; None
     without redundancy."""
     if r < 1:
@@ -247,4 +252,4 @@ def global_test(chi2: float, r: int, alpha: float = 0.05) -> GlobalTest | None:
     s0_squared = chi2 / r
     passed = lo <= s0_squared <= hi
     verdict = "consistent" if passed else ("sigmas too large" if s0_squared < lo else "sigmas too small (or blunders)")
-    return GlobalTest(s0_squared, alpha, (lo, hi), bool(passed), verdict)
+    return GlobalTest(s0_squared, alpha, (lo, hi), bool(passed), verdict, int(r))

@@ -52,6 +52,8 @@ class BundleRun:
     eo_output: str | None
     summary: str
     warnings: tuple = field(default=())
+    #: the verdict (:class:`~dgeo_graph.estimate.quality.Quality`), BUNDLE.json's ``quality``
+    quality: object = None
 
 
 @dataclass(frozen=True)
@@ -70,6 +72,8 @@ class GeorefRun:
     points_output: str | None
     summary: str
     warnings: tuple = field(default=())
+    #: the verdict (:class:`~dgeo_graph.estimate.quality.Quality`), GEOREF.json's ``quality``
+    quality: object = None
 
 
 # --------------------------------------------------------------------------------------
@@ -183,6 +187,7 @@ def bundle(settings: Settings, callback=None) -> BundleRun:
     setting 'output' and, with setting 'eo', the adjusted EO as an EO CSV.
     ``callback(iteration, cost)`` after each accepted LM step (a progress display)."""
     from dgeo_graph.estimate.bundle.integrated import BundleOptions, adjust_bundle
+    from dgeo_graph.estimate.quality import bundle_quality, quality_json
     from dgeo_graph.io import bundle_results
     from dgeo_graph.io.results import write_json_atomic
 
@@ -203,6 +208,8 @@ def bundle(settings: Settings, callback=None) -> BundleRun:
     if cp_warning and cp_warning not in warnings:
         warnings += (cp_warning,)
     report = bundle_results.bundle_json(adjustment, eo, provenance(block), warnings, bundle_diagnostics(block, problem, adjustment))
+    quality = bundle_quality(adjustment, problem.estimate)
+    report = {"quality": quality_json(quality), **report}
     summary = bundle_results.bundle_summary(report)
     if colmap is not None:
         report["colmap"] = dict(
@@ -218,7 +225,7 @@ def bundle(settings: Settings, callback=None) -> BundleRun:
         bundle_results.write_eo_table(outs["eo"], eo, camera=adjustment.camera if report["camera"]["estimated"] else None)
     if colmap is not None and settings.colmap_out is not None:
         colmap.write_adjusted(settings.colmap_out, adjustment, block.frame, block.ins.position_crs.ellipsoid.name)
-    return BundleRun(settings, block, problem, adjustment, report, outs["output"], outs.get("eo"), summary, warnings)
+    return BundleRun(settings, block, problem, adjustment, report, outs["output"], outs.get("eo"), summary, warnings, quality)
 
 
 def provenance_json(settings: Settings) -> dict:
@@ -320,6 +327,7 @@ def georef(settings: Settings) -> GeorefRun:
     setting 'output' and, with setting 'points_out', the intersected points."""
     from dgeo_graph.estimate.accuracy import check_point_statistics, predicted_rmse
     from dgeo_graph.estimate.intersection import intersect
+    from dgeo_graph.estimate.quality import georef_quality, quality_json
     from dgeo_graph.georef.camera import ins_exterior_orientation
     from dgeo_graph.io import bundle_results
     from dgeo_graph.io.results import write_json_atomic
@@ -365,6 +373,8 @@ def georef(settings: Settings) -> GeorefRun:
     }
     observations, rms = _intersection_residuals(block, names, pidx.ravel(), inter, rot, trans)
     report = bundle_results.georef_json(cal.as_dict(), counts, stats, predicted, provenance(block), warnings, observations, rms)
+    quality = georef_quality(stats, predicted, _quality_of_file(settings.calibration), settings.calibration)
+    report = {"quality": quality_json(quality), **report}
     report.update(provenance_json(settings))
     write_json_atomic(outs["output"], report)
     if "points_out" in outs:
@@ -372,8 +382,17 @@ def georef(settings: Settings) -> GeorefRun:
         sig = np.sqrt(np.einsum("pii->pi", inter.covariance))
         bundle_results.write_points_table(outs["points_out"], inter.point_ids, positions, block.ins.position_crs.position_columns, inter.rays, sig)
     return GeorefRun(
-        settings, block, eo, inter, stats, predicted, report, outs["output"], outs.get("points_out"), bundle_results.georef_summary(report), tuple(warnings)
+        settings, block, eo, inter, stats, predicted, report, outs["output"], outs.get("points_out"), bundle_results.georef_summary(report), tuple(warnings), quality
     )
+
+
+def _quality_of_file(path) -> dict | None:
+    """The ``quality`` dict of a result file (None for a file written before dgeo recorded one)."""
+    import json
+
+    with open(path, encoding="utf-8") as fh:
+        q = json.load(fh).get("quality")
+    return q if isinstance(q, dict) else None
 
 
 def _intersection_residuals(block: Block, names, point_index, inter, rot, trans) -> tuple:
