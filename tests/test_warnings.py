@@ -3,6 +3,7 @@ result JSON's ``warnings`` (RESULT.json, COMPARE.json; an EO CSV has no JSON: st
 never on stdout; absent where not warranted."""
 
 import json
+import re
 import shutil
 
 import numpy as np
@@ -22,9 +23,13 @@ def run(argv, capsys):
     assert cli.main([str(a) for a in argv]) == 0
     captured = capsys.readouterr()
     assert "warning" not in captured.out
-    err = captured.err.splitlines()
+    err = [line for line in captured.err.splitlines() if not QUALITY_LINE.match(line)]  # a suspect verdict's lines: tests/test_quality.py
     assert all(line.startswith(PREFIX) for line in err), err
+    run.quality_lines = [line for line in captured.err.splitlines() if QUALITY_LINE.match(line)]
     return captured.out, [line[len(PREFIX) :] for line in err]
+
+
+QUALITY_LINE = re.compile(r"^dgeo: (suspect: |the result is SUSPECT)")
 
 
 def warnings_of(path) -> list:
@@ -64,9 +69,12 @@ def test_blunders_warn_on_stderr_and_in_result_json(lab, tmp_path, capsys):
     _, err = run(["calibrate", lab / "project.toml", "--method", "nonlinear", "-o", out], capsys)
     assert len(err) == 1 and "data snooping" in err[0] and "103" in err[0] and "kept" in err[0]
     assert warnings_of(out) == err
+    # the blunder kept: the global test fails, the verdict says so
+    assert run.quality_lines and "global test failed" in run.quality_lines[0]
     _, err = run(["calibrate", lab / "project.toml", "--method", "nonlinear", "--exclude-blunders", "-o", out], capsys)
     assert len(err) == 1 and "1 excluded (103)" in err[0]
     assert warnings_of(out) == err
+    assert run.quality_lines == []  # excluded: the rest is consistent with its sigmas
 
 
 def test_compare_json_carries_the_warnings(lab, tmp_path, capsys):

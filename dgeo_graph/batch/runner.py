@@ -33,8 +33,10 @@ TABLES_EVERY_S = 1.0
 
 @dataclass(frozen=True)
 class ProjectOutcome:
-    """One project's outcome: status ``ok`` | ``failed`` | ``skipped`` (its inputs and
-    settings unchanged since a successful run, whose values these are); the misalignment
+    """One project's outcome: status ``ok`` | ``suspect`` | ``failed`` | ``skipped`` (its
+    inputs and settings unchanged since an ok run, whose values these are; ``suspect`` and
+    ``failed``: the result's quality verdict, its reasons in ``error``, or a run that
+    raised); the misalignment
     and its std [deg] (x, y, z), s0, photos, blunders (None where the method does no data
     snooping), the seconds its run took, the one-line error of a failure; the project's
     ``date`` and ``system_id`` keys and first INS time [s]; its folder and result file."""
@@ -167,7 +169,7 @@ def _prepare(given: str, path: str, name: str, command: str, out_dir: str, force
 def _commit(out_dir: str, command: str, base: dict, inputs, path: str, result: TaskResult) -> ProjectOutcome:
     """Write a finished run's folder; its outcome."""
     name = base["name"]
-    result_name = RESULT_NAMES[command] if result.status == "ok" else None
+    result_name = RESULT_NAMES[command] if RESULT_NAMES[command] in result.files else None  # a failed verdict's file too (for diagnosis)
     fields = dict(
         base,
         status=result.status,
@@ -262,7 +264,7 @@ def run(
         if close is not None:
             close()
         _write_tables(paths, outcomes)  # on every way out: exactly the finished projects
-        counts = {s: sum(o.status == s for o in outcomes.values()) for s in ("ok", "failed", "skipped")}
+        counts = {s: sum(o.status == s for o in outcomes.values()) for s in ("ok", "suspect", "failed", "skipped")}
         progress.finish(**counts, seconds=time.perf_counter() - t0, interrupted=interrupted)
     return BatchRun(tuple(summary.order(outcomes.values())), out_dir, *paths)
 

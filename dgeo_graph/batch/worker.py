@@ -72,7 +72,8 @@ class Task:
 
 @dataclass(frozen=True)
 class TaskResult:
-    """A run's outcome as the worker saw it: status ok | failed, the files written (name ->
+    """A run's outcome as the worker saw it: status ok | suspect | failed (a run that raised,
+    or a result whose quality verdict is failed; the reasons in ``error``), the files written (name ->
     bytes), the summary's values (:func:`values_from_json`), the first INS time [s] and the
     seconds the pipeline took."""
 
@@ -212,8 +213,19 @@ def _finished(task: Task, files: dict, run, t0: float) -> TaskResult:
     seconds = time.perf_counter() - t0
     if name not in files:
         return TaskResult("failed", seconds, error=f"the {task.command} run wrote no {name}")
-    values = values_from_json(task.command, json.loads(files[name]))
-    return TaskResult("ok", seconds, files, values, _first_time(run))
+    payload = json.loads(files[name])
+    values = values_from_json(task.command, payload)
+    status, reasons = quality_of(payload)
+    return TaskResult(status, seconds, files, values, _first_time(run), "; ".join(reasons) if reasons else None)
+
+
+def quality_of(payload: dict) -> tuple:
+    """(status, reasons) of a result file's ``quality`` verdict (:mod:`dgeo_graph.estimate.quality`):
+    ok, suspect or failed; ok for a file without one."""
+    q = payload.get("quality")
+    if not isinstance(q, dict) or q.get("status") not in ("ok", "suspect", "failed"):
+        return "ok", []
+    return q["status"], [str(r) for r in q.get("reasons") or ()]
 
 
 def _first_time(run) -> float | None:

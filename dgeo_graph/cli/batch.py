@@ -1,6 +1,7 @@
 """``dgeo batch``: one command on many projects (a process pool or a Dask cluster).
 
-Prints one line per project and a total; exit status 1 when any project failed. Ctrl-C
+Prints one line per project and a total; exit status 1 when any project failed (a run that
+raised, or a result whose quality verdict is failed), 3 with --strict when any is suspect. Ctrl-C
 stops the runs, keeps the finished projects and their summary (exit status 130).
 Layout of OUT_DIR: :mod:`dgeo_graph.batch`.
 """
@@ -30,14 +31,15 @@ def add_parser(sub):
         metavar="REPORT.html",
         help="also write the batch report (.html or .md): the summary table linking each project's report (written beside its result)",
     )
+    P.add_strict_flag(p, "exit with status 3 when a project's result is suspect (and none failed: that exits 1)")
     P.add_progress_flags(p)
     p.set_defaults(func=run)
     return p
 
 
 def _line(o) -> str:
-    if o.status == "failed":
-        return f"failed   {o.project}: {o.error}"
+    if o.status in ("failed", "suspect"):
+        return f"{o.status:<8} {o.project}: {o.error}"
     e = "" if o.misalignment_deg is None else "  e = " + ", ".join(f"{v:+.4f}" for v in o.misalignment_deg) + " deg"
     return f"{o.status:<8} {o.project}{e}"
 
@@ -75,11 +77,20 @@ def run(args) -> int:
             return 130 if isinstance(exc, KeyboardInterrupt) else 128 + exc.signum
     for o in result:
         print(_line(o))
-    counts = ", ".join(f"{len(result.with_status(s))} {s}" for s in ("ok", "failed", "skipped"))
+    counts = ", ".join(f"{len(result.with_status(s))} {s}" for s in ("ok", "suspect", "failed", "skipped"))
     print(f"{len(result)} projects: {counts}; written {result.summary}")
     if args.report is not None:
         from dgeo_graph import report
 
         built = report.build(result.out_dir, args.report)
         print(f"written {args.report} (and {len(built.project_reports)} project reports)")
-    return 1 if result.failed else 0
+    if result.failed:
+        return 1
+    suspect = result.with_status("suspect")
+    if suspect:
+        tail = f"exit status {P.EXIT_QUALITY} (--strict)" if args.strict else f"--strict makes this exit with status {P.EXIT_QUALITY}"
+        print(
+            f"dgeo: {len(suspect)} project(s) SUSPECT: their results must not be used before the reasons in summary.csv are resolved; {tail}", file=sys.stderr
+        )
+        return P.EXIT_QUALITY if args.strict else 0
+    return 0

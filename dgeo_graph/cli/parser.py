@@ -171,11 +171,11 @@ def emit_warnings(warnings) -> None:
 EXIT_QUALITY = 3
 
 
-def add_strict_flag(p: argparse.ArgumentParser):
+def add_strict_flag(p: argparse.ArgumentParser, help: str | None = None):
     p.add_argument(
         "--strict",
         action="store_true",
-        help="exit with status 3 when the result is suspect (a failed result always exits 3; the file is written either way)",
+        help=help or "exit with status 3 when the result is suspect (a failed result always exits 3; the file is written either way)",
     )
 
 

@@ -382,7 +382,18 @@ def georef(settings: Settings) -> GeorefRun:
         sig = np.sqrt(np.einsum("pii->pi", inter.covariance))
         bundle_results.write_points_table(outs["points_out"], inter.point_ids, positions, block.ins.position_crs.position_columns, inter.rays, sig)
     return GeorefRun(
-        settings, block, eo, inter, stats, predicted, report, outs["output"], outs.get("points_out"), bundle_results.georef_summary(report), tuple(warnings), quality
+        settings,
+        block,
+        eo,
+        inter,
+        stats,
+        predicted,
+        report,
+        outs["output"],
+        outs.get("points_out"),
+        bundle_results.georef_summary(report),
+        tuple(warnings),
+        quality,
     )
 
 

@@ -17,7 +17,7 @@ import os
 from dataclasses import dataclass
 
 from dgeo_graph.errors import InputError
-from dgeo_graph.report.data import Provenance, Report, load_json
+from dgeo_graph.report.data import Provenance, QualityView, Report, load_json
 
 SUMMARY = "summary.csv"
 DRIFT = "drift.csv"
@@ -166,7 +166,7 @@ def batch_section(folder: str) -> BatchSection:
     known = records(folder)
     rows = tuple(_row(r, folder, known) for r in read_csv(os.path.join(folder, SUMMARY), ("project", "status")))
     commands = {rec.get("command") for _, rec in known.values() if isinstance(rec.get("command"), str)}
-    counts = {s: sum(1 for r in rows if r.status == s) for s in ("ok", "failed", "skipped")}
+    counts = {s: sum(1 for r in rows if r.status == s) for s in ("ok", "suspect", "failed", "skipped")}
     return BatchSection(folder, commands.pop() if len(commands) == 1 else None, rows, _stability(os.path.join(folder, DRIFT)), counts)
 
 
@@ -190,7 +190,24 @@ def batch_report(folder: str) -> Report:
         provenance=Provenance(software=software),
         batch=section,
         notes=tuple(notes),
+        quality=batch_quality(section),
     )
+
+
+def batch_quality(section: BatchSection) -> QualityView:
+    """The batch's verdict: failed when any project failed, suspect when any is suspect (each
+    such project named with its first reason), else ok (skipped projects were ok before)."""
+    bad = {s: [r for r in section.rows if r.status == s] for s in ("failed", "suspect")}
+    status = "failed" if bad["failed"] else ("suspect" if bad["suspect"] else "ok")
+    reasons = tuple(f"{r.status}: {r.project}" + (f": {r.error}" if r.error else "") for s in ("failed", "suspect") for r in bad[s])
+    headline = {
+        "ok": "Quality: OK — every project converged, passed its global test and is plausible",
+        "suspect": f"Quality: SUSPECT — {len(bad['suspect'])} project(s) must not be used before their reasons are resolved",
+        "failed": f"Quality: FAILED — {len(bad['failed'])} project(s) failed"
+        + (f", {len(bad['suspect'])} suspect" if bad["suspect"] else "")
+        + "; their results must not be used",
+    }[status]
+    return QualityView(status, headline, reasons)
 
 
 def with_record(payload: dict, folder: str) -> dict:

@@ -7,12 +7,13 @@ re-runs an adjustment.
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import urllib.parse
 from dataclasses import dataclass
 
 from dgeo_graph.errors import InputError
-from dgeo_graph.report.data import Report, kind_of, load_json
+from dgeo_graph.report.data import Report, kind_of, load_json, quality_of
 
 #: output extensions and the format each writes
 FORMATS = {".html": "html", ".htm": "html", ".md": "markdown", ".markdown": "markdown"}
@@ -73,14 +74,16 @@ def report_of(source: str, payload: dict | None = None) -> Report:
     if kind == "comparison":
         from dgeo_graph.report.calibration import comparison_report
 
-        return comparison_report(payload, source)
-    if kind in ("bundle", "georef"):
+        report = comparison_report(payload, source)
+    elif kind in ("bundle", "georef"):
         from dgeo_graph.report.bundle import bundle_report
 
-        return bundle_report(payload, source, kind)
-    from dgeo_graph.report.calibration import calibration_report
+        report = bundle_report(payload, source, kind)
+    else:
+        from dgeo_graph.report.calibration import calibration_report
 
-    return calibration_report(payload, source)
+        report = calibration_report(payload, source)
+    return dataclasses.replace(report, quality=quality_of(payload))
 
 
 def render(report: Report, fmt: str, links: dict | None = None) -> str:

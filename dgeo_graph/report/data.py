@@ -109,6 +109,34 @@ class Provenance:
 
 
 @dataclass(frozen=True)
+class QualityView:
+    """The verdict at the top of every page: ``status`` ok | suspect | failed | unknown (a
+    file written before dgeo recorded one), the ``headline`` and the ``reasons``."""
+
+    status: str
+    headline: str
+    reasons: tuple = ()
+
+
+#: the headline of each verdict
+QUALITY_HEADLINES = {
+    "ok": "Quality: OK — converged, the global test passed, the estimates are plausible",
+    "suspect": "Quality: SUSPECT — do not use this result before the reasons below are resolved",
+    "failed": "Quality: FAILED — this result must not be used (written for diagnosis only)",
+    "unknown": "Quality: not recorded — the file was written before dgeo recorded a verdict; check convergence and the global test yourself",
+}
+
+
+def quality_of(payload: dict) -> QualityView:
+    """The :class:`QualityView` of a result file's ``quality`` (or its absence)."""
+    q = payload.get("quality")
+    if not isinstance(q, dict) or q.get("status") not in ("ok", "suspect", "failed"):
+        return QualityView("unknown", QUALITY_HEADLINES["unknown"])
+    reasons = tuple(text_of(r) for r in (q.get("reasons") or ()) if r is not None)
+    return QualityView(q["status"], QUALITY_HEADLINES[q["status"]], reasons)
+
+
+@dataclass(frozen=True)
 class Report:
     """Everything one page shows; sections a file has no data for are None or empty.
 
@@ -133,6 +161,7 @@ class Report:
     batch: object | None = None
     bundle: object | None = None
     angle_names: tuple = ("phi", "omega", "kappa")
+    quality: QualityView | None = None
 
 
 # --------------------------------------------------------------------------------------

@@ -130,6 +130,10 @@ def _provenance_lines(report) -> list:
 def render(report, links: dict | None = None) -> str:
     """The Markdown text of ``report`` (``links``: {project: relative link} of a batch)."""
     lines = [f"# {escape(report.title)}", "", f"from {code(report.source)}", ""]
+    if report.quality is not None:
+        mark = {"ok": "🟢", "suspect": "🟠", "failed": "🔴"}.get(report.quality.status, "⚪")
+        lines += [f"{mark} **{escape(report.quality.headline)}**", ""] + [f"- {escape(r)}" for r in report.quality.reasons]
+        lines += [""] if report.quality.reasons else []
     if report.batch is not None:
         from dgeo_graph.report.batch import markdown_lines
 
