@@ -137,7 +137,7 @@ def test_cli_exit_status_and_lines(projects, tmp_path, capsys):
     assert main(["batch", projects, "-o", out, "--workers", "1"]) == 1
     captured = capsys.readouterr()
     lines = captured.out.splitlines()
-    assert len(lines) == 6 and lines[-1].startswith("5 projects: 4 ok, 1 failed, 0 skipped")
+    assert len(lines) == 6 and lines[-1].startswith("5 projects: 4 ok, 0 suspect, 1 failed, 0 skipped")
     assert captured.err == ""
     good = [os.path.join(projects, f"f{k}", "project.toml") for k in range(2)]
     assert main(["batch", *good, "-o", str(tmp_path / "good"), "--workers", "1"]) == 0
