@@ -19,12 +19,16 @@ def add_parser(sub):
 
 
 def run(args) -> int:
+    from dgeo_graph.cli.command import render_error
+    from dgeo_graph.cli.parser import flag_of
+
     result = pipeline.detect(args.ins, args.photo, args.crs, args.output, origin=args.origin, noise_gon=args.noise)
+
     report = result.report
     best, runner = report["best"], report["runner_up"]
-    print(report["verdict"])
+    print(render_error(Exception(report["verdict"])))  # setting 'mounting' = 90 shown as --mounting 90
     print(
-        f"best: {best['system']} / {best['frame']} / INS {best['ins_angle_unit']} / photo {best['photo_angle_unit']}"
+        f"best: {best['system']} / {best['frame']} / INS {best['ins_angle_unit']} / photo {best['photo_angle_unit']} / mounting {best['mount_deg']} deg"
         f"  residual std [gon] {', '.join(f'{v:.4f}' for v in best['residual_std_gon'] or [])}"
         f"  misalignment [deg] {', '.join(f'{v:+.4f}' for v in best['misalignment_deg'] or [])}"
         f"  (as used by: {', '.join(best.get('tools', []))})"
@@ -32,9 +36,15 @@ def run(args) -> int:
     if runner is not None and runner["residual_level_gon"] is not None:
         print(
             f"runner-up: {runner['system']} / {runner['frame']} / INS {runner['ins_angle_unit']} / photo {runner['photo_angle_unit']}"
+            f" / mounting {runner['mount_deg']} deg"
             f"  level {runner['residual_level_gon']:.4g} gon (best {best['residual_level_gon']:.4g})"
         )
     print(f"fits: {report['fits']}  ambiguous: {report['ambiguous']}  ({len(report['candidates'])} candidates tried)")
+    if report["fits"]:
+        use = " ".join(f"{flag_of(key)} {value}" for key, value in report["settings"].items())
+        fix = "" if best["ins_variant"] == "as-given" else f" (and the INS file corrected: {best['ins_variant']})"
+        doubt = " -- ambiguous: the runner-up's reading fits as well" if report["ambiguous"] else ""
+        print(f"settings for convert, calibrate, compare, bundle: {use}{fix}{doubt}")
     if result.output:
         print(f"written {result.output}")
     return 0

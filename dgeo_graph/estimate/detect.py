@@ -22,7 +22,10 @@ Candidates (all combinations; implausible units are skipped)
 * INS variants (:data:`INS_VARIANTS`): as given, heading negated, roll negated, pitch
   negated, roll and pitch swapped -- the usual mistakes of hand-made exports;
 * camera mounting (:data:`MOUNTS`): the camera turned by 0, 90, 180 or 270 deg about its
-  viewing axis relative to the convention's image_from_body.
+  viewing axis relative to the convention's image_from_body, exactly as setting 'mounting'
+  of ``convert``, ``calibrate`` and ``bundle`` turns it
+  (:func:`dgeo_graph.georef.camera.mounted_convention`: image_from_body =
+  rot_z(m)^T T_b^B): a candidate's ``mount_deg`` is the value of setting 'mounting' to use.
 
 Ranking and verdicts
 --------------------
@@ -67,7 +70,8 @@ from dgeo_graph.conventions import tools as _tools
 from dgeo_graph.errors import DataError, GeodesyError, SingularAttitudeError
 from dgeo_graph.estimate.problem import calibrate_linear, make_problem
 from dgeo_graph.geometry.crs import check_grid_axes
-from dgeo_graph.geometry.rotations import nav_from_body, rot_z
+from dgeo_graph.geometry.rotations import nav_from_body
+from dgeo_graph.georef.camera import mounted_convention
 from dgeo_graph.records import InsRecords, PhotoRecords
 from dgeo_graph.units import to_rad
 
@@ -79,7 +83,8 @@ INS_VARIANTS = {
     "pitch-negated": lambda r, p, h: (r, -p, h),
     "roll-pitch-swapped": lambda r, p, h: (p, r, h),
 }
-#: camera rotations about its viewing axis [deg] tried for every convention
+#: camera rotations about its viewing axis [deg] tried for every convention: the values of
+#: setting 'mounting' (:func:`dgeo_graph.georef.camera.mounted_convention`)
 MOUNTS = (0, 90, 180, 270)
 #: |value| limits of the units (a column is tried in a unit only if all values fit)
 UNIT_LIMITS = {"rad": 2 * math.pi, "deg": 360.0, "gon": 400.0}
@@ -116,7 +121,7 @@ class Candidate:
     ``system``, ``frame``: the bundle convention and object frame; ``ins_angle_unit``,
     ``photo_angle_unit``: the units the raw numbers were read in; ``ins_variant``: a key of
     :data:`INS_VARIANTS`; ``mount_deg``: the camera's turn about its viewing axis, one of
-    :data:`MOUNTS` (a label, in degrees). ``residual_std`` (3,) [rad]: the fit's per-angle
+    :data:`MOUNTS` [deg], in the sense of setting 'mounting' (the value to give it). ``residual_std`` (3,) [rad]: the fit's per-angle
     residual standard deviations, ``residual_level`` [rad] their RMS (inf when the fit
     failed, ``note`` then says why), ``misalignment`` (3,) [rad] the fitted e (None when the
     fit failed); ``tools``: the tools whose angles this reading is (best and runner-up only).
@@ -281,7 +286,6 @@ def _fit(problem, labels: dict) -> Candidate:
 
 def _candidates(bases: dict, jobs, raw_ins, raw_photo, ins_units, photo_units) -> list:
     """Every combination of INS unit, INS variant, photo unit, convention/frame and mount."""
-    mounts = {m: rot_z(np.radians(m)) for m in MOUNTS}
     out = []
     for ins_unit in ins_units:
         r0, p0, h0 = (to_rad(raw_ins[:, k], ins_unit) for k in range(3))
@@ -290,8 +294,8 @@ def _candidates(bases: dict, jobs, raw_ins, raw_photo, ins_units, photo_units) -
             for photo_unit in photo_units:
                 angles = to_rad(raw_photo, photo_unit)
                 for name, conv, frame in jobs:
-                    for mount, rz in mounts.items():
-                        mounted = dataclasses.replace(conv, image_from_body=rz @ conv.image_from_body)
+                    for mount in MOUNTS:
+                        mounted = mounted_convention(conv, mount)  # setting 'mounting' = mount
                         problem = dataclasses.replace(bases[frame], convention=mounted, nav_from_body=c_bn, photo_angles=angles)
                         labels = dict(system=name, frame=frame, ins_angle_unit=ins_unit, photo_angle_unit=photo_unit, ins_variant=variant, mount_deg=mount)
                         out.append(_fit(problem, labels))

@@ -34,6 +34,7 @@ Conventions (the spec of image measurements; frames and names otherwise as in
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -218,6 +219,17 @@ def image_from_body(convention_image_from_body, mounting_deg: int = 0):
     c, s = {0: (1, 0), 90: (0, 1), 180: (-1, 0), 270: (0, -1)}[m]
     rz = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]], dtype=float)
     return rz.T @ np.asarray(convention_image_from_body, dtype=float)
+
+
+def mounted_convention(convention, mounting_deg: int = 0):
+    """``convention`` (a :class:`~dgeo_graph.conventions.PhotoConvention`) for a camera turned
+    by ``mounting_deg``: its ``image_from_body`` replaced by :func:`image_from_body` of it
+    (same name, angles and extraction); ``convention`` itself for 0. What setting
+    'mounting' means wherever a convention's T_b^B enters (calibration problems, detect)."""
+    turned = image_from_body(convention.image_from_body, mounting_deg)  # checks the value
+    if int(mounting_deg) == 0:
+        return convention
+    return dataclasses.replace(convention, image_from_body=turned)
 
 
 @dataclass(frozen=True)

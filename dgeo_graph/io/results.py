@@ -417,8 +417,8 @@ def _describe_candidate(c) -> str:
     extra = []
     if c.ins_variant != "as-given":
         extra.append(c.ins_variant)
-    if c.mount_deg:
-        extra.append(f"camera turned {c.mount_deg} deg")
+    if c.mount_deg:  # the value of setting 'mounting' (convert, calibrate, compare, bundle take it)
+        extra.append(f"camera turned {c.mount_deg} deg: setting 'mounting' = {c.mount_deg}")
     tail = f" ({', '.join(extra)})" if extra else ""
     return f"{c.system.upper()}, {c.frame} frame, INS {c.ins_angle_unit}, photo {c.photo_angle_unit}{tail}"
 
@@ -448,12 +448,27 @@ def detection_verdict(detection) -> str:
     return verdict + (f" (grid frame not tried: {detection.skipped_grid})" if detection.skipped_grid else "")
 
 
+def detection_settings(candidate) -> dict:
+    """The settings (project-file keys) that read the files as ``candidate`` does: system,
+    frame, the two angle units and the mounting. An INS variant other than as-given has no
+    setting: the INS file must be corrected."""
+    return {
+        "system": candidate.system,
+        "frame": candidate.frame,
+        "ins_angle_unit": candidate.ins_angle_unit,
+        "photo_angle_unit": candidate.photo_angle_unit,
+        "mounting": int(candidate.mount_deg),
+    }
+
+
 def detection_json(detection) -> dict:
     """DETECT.json of a :class:`~dgeo_graph.estimate.detect.Detection` (without the file
     names, which :func:`dgeo_graph.project.detection.detect_files` adds)."""
     runner = detection.runner_up
     return {
         "best": _candidate_json(detection.best, True),
+        # what to give convert / calibrate / compare / bundle for the winner's reading
+        "settings": detection_settings(detection.best),
         "runner_up": None if runner is None else _candidate_json(runner, True),
         "margin": detection.margin,
         "ambiguous": detection.ambiguous,
