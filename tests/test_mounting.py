@@ -5,6 +5,7 @@ image_from_body; a calibration's mounting travels with it to convert and georef;
 calibration without it says which mounting would explain a misalignment of a quarter turn."""
 
 import json
+import tomllib
 import zlib
 
 import numpy as np
@@ -37,8 +38,9 @@ GEOMETRY = {
     "ypr": (40.0, -105.0, 0.0, "deg"),
     "dji-gimbal": (35.0, 139.0, -45.0, "deg"),
 }
-#: photo noise of a bundle (paper §6: 0.003 gon, kappa 0.011 gon) [gon]
-PHOTO_NOISE_GON = (0.003, 0.003, 0.011)
+#: photo noise of a bundle (paper §6) [gon]: 0.003, and 0.011 on the turn about the view
+#: axis (kappa; ypr's yaw, dji's roll: the convention's ``view_axis_angle``)
+PHOTO_NOISE_GON, VIEW_AXIS_NOISE_GON = 0.003, 0.011
 
 
 def test_detect_tries_the_systems_of_the_round_trip():
@@ -83,7 +85,9 @@ def converted_block(tmp_path, system, mounting, crs="EPSG:4979"):
     pipeline.convert(settings)
     conv = conventions.get_any(system)
     photo = read_photo_csv(str(eo), unit, conv.angle_names)
-    noisy = photo.angles + rng.standard_normal((len(photo.ids), 3)) * to_rad(np.array(PHOTO_NOISE_GON), "gon")
+    sigma = np.full(3, PHOTO_NOISE_GON)
+    sigma[conv.view_axis_angle] = VIEW_AXIS_NOISE_GON
+    noisy = photo.angles + rng.standard_normal((len(photo.ids), 3)) * to_rad(sigma, "gon")
     photo_csv = _write_photo(tmp_path / "PHOTO.csv", photo.ids, conv.angle_names, from_rad(np.angle(np.exp(1j * noisy)), unit))
     ins_csv = _write_ins(tmp_path / "INS.csv", ins, raw_ins)
     return ins_csv, photo_csv, unit, conv
@@ -153,3 +157,168 @@ def test_cli_detect_prints_the_mounting_flag_to_use(tmp_path, capsys):
     doc = json.loads(out.read_text())
     assert doc["settings"]["mounting"] == 90 and doc["best"]["mount_deg"] == 90
     assert "setting 'mounting' = 90" in doc["verdict"]
+
+
+# --------------------------------------------------------------------------------------
+# calibrate and compare with setting 'mounting'
+# --------------------------------------------------------------------------------------
+
+
+def _calibrate(ins_csv, photo_csv, system, unit, method, output=None, **more):
+    settings = pipeline.settings_for(
+        None, "calibrate", ins=str(ins_csv), photo=str(photo_csv), crs="EPSG:4979", system=system, photo_angle_unit=unit, method=method, output=output, **more
+    )
+    return pipeline.calibrate(settings)
+
+
+@pytest.mark.parametrize("method", ["linear", "nonlinear"])
+@pytest.mark.parametrize("mounting", [90, 180, 270])
+@pytest.mark.parametrize("system", DETECT_SYSTEMS)
+def test_calibrate_with_the_mounting_recovers_the_boresight(tmp_path, system, mounting, method):
+    """Photos converted with --mounting m --misalignment e (plus a bundle's and the INS's
+    noise), calibrated with setting 'mounting' = m: e to the noise level (within 4 sigma of
+    the nonlinear estimate's precision; the linear one within 0.01 deg), plausible residuals,
+    no warning, and RESULT.json's settings record the mounting. Before, calibrate had no
+    mounting: the nonlinear fit gave e_z near -m (the turn) with a warning."""
+    ins_csv, photo_csv, unit, _ = converted_block(tmp_path, system, mounting)
+    run = _calibrate(ins_csv, photo_csv, system, unit, method, str(tmp_path / "RESULT.json"), mounting=mounting)
+    error = np.degrees(run.result.misalignment - TRUE_E)
+    assert np.all(np.abs(error) < 0.01), error
+    if method == "nonlinear":
+        assert np.all(np.abs(error) < 4 * np.degrees(run.result.misalignment_std)), (error, np.degrees(run.result.misalignment_std))
+    assert np.all(from_rad(run.result.residual_std, "gon") < 0.05)
+    assert run.warnings == ()
+    doc = json.loads((tmp_path / "RESULT.json").read_text())
+    assert doc["settings"]["mounting_deg"] == mounting and doc["warnings"] == []
+
+
+def test_calibrate_and_compare_take_mounting_on_the_command_line_and_in_a_project(tmp_path, capsys):
+    """`dgeo calibrate --mounting 90` and `dgeo compare --mounting 90` (and `mounting = 90` in
+    a project file): both methods find e; COMPARE.json's settings record the mounting."""
+    ins_csv, photo_csv, _, _ = converted_block(tmp_path, "bluh", 90)
+    common = ["--ins", str(ins_csv), "--photo", str(photo_csv), "--crs", "EPSG:4979", "--system", "bluh"]
+    result = tmp_path / "RESULT.json"
+    assert dgeo(["calibrate", *common, "--method", "nonlinear", "--mounting", "90", "-o", str(result)]) == 0
+    assert "warning" not in capsys.readouterr().err
+    np.testing.assert_allclose(json.loads(result.read_text())["misalignment_deg"], np.degrees(TRUE_E), atol=0.01)
+    compare = tmp_path / "COMPARE.json"
+    assert dgeo(["compare", *common, "--mounting", "90", "-o", str(compare)]) == 0
+    doc = json.loads(compare.read_text())
+    assert doc["settings"]["mounting_deg"] == 90 and doc["warnings"] == []
+    for key in ("linear", "nonlinear"):
+        np.testing.assert_allclose(doc[key]["misalignment_deg"], np.degrees(TRUE_E), atol=0.01)
+    project = tmp_path / "project.toml"
+    project.write_text(f'ins = "{ins_csv.name}"\nphoto = "{photo_csv.name}"\ncrs = "EPSG:4979"\nsystem = "bluh"\nmounting = 90\n')
+    run = pipeline.calibrate(pipeline.settings_for(project, "calibrate", method="nonlinear"))
+    np.testing.assert_allclose(np.degrees(run.result.misalignment), np.degrees(TRUE_E), atol=0.01)
+    assert run.result.settings["mounting_deg"] == 90
+    capsys.readouterr()
+    with pytest.raises(SystemExit) as exit_:
+        dgeo(["calibrate", *common, "--mounting", "45", "-o", str(tmp_path / "R45.json")])
+    assert exit_.value.code == 2 and "--mounting" in capsys.readouterr().err
+
+
+# --------------------------------------------------------------------------------------
+# a calibration's mounting travels with it: convert --calibration, georef --calibration
+# --------------------------------------------------------------------------------------
+
+
+def _angles_gon(path, conv):
+    return from_rad(read_photo_csv(str(path), "gon", conv.angle_names).angles, "gon")
+
+
+def test_convert_with_a_calibration_applies_its_mounting_and_refuses_another(tmp_path, capsys):
+    """RESULT.json of calibrate --mounting 90: convert --calibration applies the mounting too
+    (the photo angles convert --mounting 90 made with the true e, to the estimate's error);
+    an explicit --mounting that differs is refused in one line, an equal one accepted. A
+    calibration without mounting (mounting_deg 0) with --mounting 90 is refused as well."""
+    ins_csv, photo_csv, unit, conv = converted_block(tmp_path, "bluh", 90)
+    result = tmp_path / "RESULT.json"
+    _calibrate(ins_csv, photo_csv, "bluh", unit, "nonlinear", str(result), mounting=90)
+    base = ["convert", str(tmp_path / "INS_true.csv"), "--crs", "EPSG:4979", "--system", "bluh", "--calibration", str(result)]
+    out = tmp_path / "EO_back.csv"
+    assert dgeo([*base, "-o", str(out)]) == 0
+    diff = np.angle(np.exp(1j * np.radians(_angles_gon(out, conv) - _angles_gon(tmp_path / "EO_90.csv", conv)) * 0.9)) / np.radians(0.9)
+    assert np.max(np.abs(diff)) < 0.02, np.max(np.abs(diff))  # gon: e estimated to < 0.01 deg
+    out.unlink()
+    assert dgeo([*base, "--mounting", "90", "-o", str(out)]) == 0
+    out.unlink()
+    capsys.readouterr()
+    for given, calibration in (("0", result), ("270", result)):
+        assert dgeo([*base[:-1], str(calibration), "--mounting", given, "-o", str(out)]) == 1
+        err = capsys.readouterr().err
+        assert len(err.strip().splitlines()) == 1 and "mounting 90" in err and f"--mounting is {given}" in err and not out.exists(), err
+    plain = tmp_path / "RESULT0.json"
+    _calibrate(ins_csv, photo_csv, "bluh", unit, "nonlinear", str(plain))
+    assert json.loads(plain.read_text())["settings"]["mounting_deg"] == 0
+    assert dgeo([*base[:-1], str(plain), "--mounting", "90", "-o", str(out)]) == 1
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1 and "mounting 0" in err and "--mounting is 90" in err and not out.exists(), err
+
+
+def test_georef_checks_the_mounting_of_a_calibration_result(tmp_path, capsys):
+    """The shipped aerial block (camera turned 90 deg): its INS converted with the block's
+    mounting and true e, calibrated with --mounting 90, georeferences with that RESULT.json;
+    a RESULT.json calibrated without the mounting (mounting_deg 0) is refused in one line."""
+    import shutil
+
+    from dgeo_graph.datasets import DATA_DIR
+
+    folder = tmp_path / "aerial"
+    shutil.copytree(DATA_DIR / "aerial_georef", folder)
+    truth = json.loads((folder / "truth.json").read_text())
+    photo = folder / "PHOTO.csv"
+    e = ",".join(map(repr, truth["misalignment_deg"]))
+    assert dgeo(["convert", str(folder / "project.toml"), "--misalignment", e, "-o", str(photo)]) == 0
+    origin = ",".join(map(repr, tomllib.loads((folder / "project.toml").read_text())["origin"]))  # the frame convert used
+    common = ["--ins", str(folder / "INS.csv"), "--photo", str(photo), "--crs", "EPSG:25832", "--system", "bluh", "--origin", origin, "--method", "nonlinear"]
+    assert dgeo(["calibrate", *common, "--mounting", "90", "-o", str(folder / "RESULT.json")]) == 0
+    assert dgeo(["calibrate", *common, "-o", str(folder / "RESULT0.json")]) == 0
+    capsys.readouterr()
+    out = folder / "GEOREF.json"
+    assert dgeo(["georef", str(folder / "project.toml"), "--calibration", str(folder / "RESULT.json"), "-o", str(out)]) == 0
+    np.testing.assert_allclose(json.loads(out.read_text())["calibration"]["misalignment_deg"], truth["misalignment_deg"], atol=1e-6)
+    out.unlink()
+    capsys.readouterr()
+    assert dgeo(["georef", str(folder / "project.toml"), "--calibration", str(folder / "RESULT0.json"), "-o", str(out)]) == 1
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1 and "mounting 0" in err and "--mounting" in err and not out.exists(), err
+
+
+# --------------------------------------------------------------------------------------
+# a calibration without the mounting says which one would explain it
+# --------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("method", ["linear", "nonlinear"])
+@pytest.mark.parametrize("mounting", [90, 180, 270])
+@pytest.mark.parametrize("system", DETECT_SYSTEMS)
+def test_the_implausible_warning_names_the_mounting_that_explains_it(tmp_path, system, mounting, method):
+    """Photos of a camera turned by m, calibrated without the mounting: the implausibility
+    warning names setting 'mounting' = m and the boresight it would leave (|e|); it does
+    not claim that residuals the fit leaves at the noise are implausible."""
+    ins_csv, photo_csv, unit, _ = converted_block(tmp_path, system, mounting)
+    run = _calibrate(ins_csv, photo_csv, system, unit, method)
+    warning = next(w for w in run.warnings if "far beyond" in w)
+    assert f"setting 'mounting' = {mounting} the misalignment would be" in warning, warning
+    rest = float(warning.split("misalignment would be ")[1].split(" deg")[0])
+    assert abs(rest - np.degrees(np.linalg.norm(TRUE_E))) < 0.01, warning
+    assert ("residual std" in warning) == bool(np.max(from_rad(run.result.residual_std, "gon")) > 0.5), warning
+
+
+def test_the_hint_is_the_absolute_mounting_and_absent_where_no_turn_explains(tmp_path, capsys):
+    """A wrong mounting given (270 for a camera turned 90): the hint names 90. A wrong system
+    (PATB angles read as BLUH) is no turn: no mounting hint, the usual advice. The command
+    line shows the setting as its flag."""
+    ins_csv, photo_csv, unit, _ = converted_block(tmp_path, "bluh", 90)
+    run = _calibrate(ins_csv, photo_csv, "bluh", unit, "nonlinear", mounting=270)
+    assert any("setting 'mounting' = 90 the misalignment" in w for w in run.warnings), run.warnings
+    assert dgeo(["calibrate", "--ins", str(ins_csv), "--photo", str(photo_csv), "--crs", "EPSG:4979", "--system", "bluh", "-o", str(tmp_path / "R.json")]) == 0
+    err = capsys.readouterr().err
+    assert "with --mounting 90 the misalignment would be" in err and "setting '" not in err, err
+    patb = tmp_path / "patb"
+    patb.mkdir()
+    ins_csv, photo_csv, unit, _ = converted_block(patb, "patb", 0)
+    run = _calibrate(ins_csv, photo_csv, "bluh", unit, "nonlinear")
+    warning = next(w for w in run.warnings if "far beyond" in w)
+    assert "setting 'mounting'" not in warning and "check setting 'system'" in warning, warning

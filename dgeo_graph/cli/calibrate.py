@@ -13,6 +13,14 @@ def add_parser(sub):
     p.add_argument("--ins", help="INS file (CSV); required without a project file or trajectory")
     p.add_argument("--photo", help="photogrammetric angles (CSV); required without a project file")
     P.add_method(p)
+    from dgeo_graph.georef.camera import MOUNTINGS_DEG
+
+    p.add_argument(
+        "--mounting",
+        type=int,
+        choices=MOUNTINGS_DEG,
+        help="the photos are of a camera turned about its axis by 0|90|180|270 deg (default 0; `dgeo detect` finds it): e is relative to the turned camera",
+    )
     P.add_nonlinear(p)
     P.add_trajectory_flags(p)
     R.add_report_flag(p)

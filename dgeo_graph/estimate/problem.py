@@ -21,6 +21,7 @@ from dgeo_graph.estimate.result import CalibrationResult
 from dgeo_graph.geometry.frames import make_object_frame
 from dgeo_graph.geometry.rotations import nav_from_body
 from dgeo_graph.georef import chain
+from dgeo_graph.georef.camera import mounted_convention
 from dgeo_graph.georef.origin import block_centre, check_frame, default_frame, resolve_origin  # noqa: F401  (re-exported)
 from dgeo_graph.records import InsRecords, PhotoRecords, match_ids
 from dgeo_graph.units import wrap
@@ -92,14 +93,19 @@ class CalibrationProblem:
         )
 
 
-def make_problem(ins: InsRecords, photo: PhotoRecords, system: str, frame: str | None = None, origin=None) -> CalibrationProblem:
+def make_problem(ins: InsRecords, photo: PhotoRecords, system: str, frame: str | None = None, origin=None, mounting_deg: int = 0) -> CalibrationProblem:
     """Match INS and photo records by id and precompute the chain for each photo.
 
     ``frame``: default the convention's own (``local-level`` for yaw/pitch/roll), else
     ``tangent``. ``origin``: P0 in the position CRS's columns (tangent and
-    grid-differential frames); default the block centre.
+    grid-differential frames); default the block centre. ``mounting_deg``: the photos are
+    of a camera turned by 0, 90, 180 or 270 deg about its axis (setting 'mounting'): the
+    problem's convention carries the mounted image_from_body
+    (:func:`~dgeo_graph.georef.camera.mounted_convention`), the one place T_b^B enters
+    the linear and the nonlinear estimators, so e is the small boresight relative to it.
     """
     conv = _conventions.get_any(system) if isinstance(system, str) else system
+    conv = mounted_convention(conv, mounting_deg)
     frame = default_frame(conv, frame)
     check_frame(conv, frame, origin)
     ins_index, photo_index = match_ids(ins, photo)
@@ -124,6 +130,7 @@ def make_problem(ins: InsRecords, photo: PhotoRecords, system: str, frame: str |
         "origin": None if origin is None else [float(v) for v in np.asarray(origin, float).reshape(3)],
         "ins_file": ins.source,
         "photo_file": photo.source,
+        "mounting_deg": int(mounting_deg),
     }
     return CalibrationProblem(
         ids=photo_m.ids,

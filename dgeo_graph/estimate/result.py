@@ -144,17 +144,61 @@ IMPLAUSIBLE_LEVER_ARM_M = 50.0
 NEAR_SINGULAR_COS = 0.1
 
 
-def implausible_warning(result) -> str | None:
-    """The residuals or the misalignment are beyond any INS/bundle accuracy (None if not)."""
+def implausible_warning(result, problem=None) -> str | None:
+    """The residuals or the misalignment are beyond any INS/bundle accuracy (None if not).
+    With the ``problem`` and when a turn of the camera about its axis explains the
+    misalignment (:func:`mounting_hint`), it names the setting 'mounting' that does."""
     r = from_rad(result.residual_std, "gon")
     worst = float(np.nanmax(r)) if np.any(np.isfinite(r)) else float("nan")
     size = float(np.degrees(np.linalg.norm(result.misalignment)))
-    if not (worst > IMPLAUSIBLE_RESIDUAL_GON or size > IMPLAUSIBLE_MISALIGNMENT_DEG):
+    residuals_off, e_off = worst > IMPLAUSIBLE_RESIDUAL_GON, size > IMPLAUSIBLE_MISALIGNMENT_DEG
+    if not (residuals_off or e_off):
         return None
-    return (
-        f"residual std up to {worst:.3g} gon and |e| = {size:.3g} deg are far beyond any INS/bundle "
-        f"accuracy or mounting tolerance: check setting 'system', setting 'frame' and the angle units (`dgeo detect` tries them all)"
-    )
+    found = [f"residual std up to {worst:.3g} gon is far beyond any INS/bundle accuracy"] if residuals_off else []
+    found += [f"|e| = {size:.3g} deg is far beyond any mounting tolerance"] if e_off else []
+    hint = None if problem is None else mounting_hint(problem)
+    if hint is not None:
+        turn, rest = hint
+        return (
+            f"{' and '.join(found)}: the photos look like those of a camera turned {turn} deg about its axis, "
+            f"with setting 'mounting' = {turn} the misalignment would be {rest:.3g} deg (`dgeo detect` tries every mounting)"
+        )
+    return f"{' and '.join(found)}: check setting 'system', setting 'frame' and the angle units (`dgeo detect` tries them all)"
+
+
+def mounting_hint(problem) -> tuple | None:
+    """(mounting [deg], |e| under it [deg]): the turn of the camera about its axis, one of
+    :data:`~dgeo_graph.georef.camera.MOUNTINGS_DEG` (setting 'mounting', relative to the
+    convention's T_b^B), that leaves the smallest boresight, when that is another one than
+    the problem's own (``settings['mounting_deg']``) and leaves a plausible boresight
+    (|e| <= :data:`IMPLAUSIBLE_MISALIGNMENT_DEG`); else None.
+
+    From the data, whatever the estimator made of them (the linear first-order model cannot
+    represent a quarter turn): the photos' image_from_body with the boresight,
+    A_i = C_E^B_i D_i^T (paper eq. 4: T R(e) for every photo), their mean rotation A (the
+    nearest rotation to sum A_i), and for each mounting m the angle of
+    image_from_body(m)^T A. None too when the A_i scatter about A by more than
+    :data:`IMPLAUSIBLE_RESIDUAL_GON` (RMS): no constant turn explains such photos (a wrong
+    system, frame or unit does not become right with a mounting)."""
+    from dgeo_graph.georef.camera import MOUNTINGS_DEG, image_from_body
+
+    own = int(problem.settings.get("mounting_deg") or 0)
+    a = problem.image_from_object_photo @ np.swapaxes(problem.body_from_object, -1, -2)
+    u, _, vt = np.linalg.svd(np.sum(a, axis=0))
+    mean = u @ np.diag([1.0, 1.0, np.linalg.det(u @ vt)]) @ vt
+
+    def angle(r) -> np.ndarray:
+        return np.arccos(np.clip((np.trace(r, axis1=-2, axis2=-1) - 1.0) / 2.0, -1.0, 1.0))
+
+    scatter = float(np.sqrt(np.mean(angle(mean.T @ a) ** 2)))
+    if not scatter <= float(np.radians(IMPLAUSIBLE_RESIDUAL_GON * 0.9)):  # 1 gon = 0.9 deg
+        return None
+    nominal = image_from_body(problem.convention.image_from_body, (360 - own) % 360)  # the convention's own T_b^B
+    sizes = {m: float(np.degrees(angle(image_from_body(nominal, m).T @ mean))) for m in MOUNTINGS_DEG}
+    best = min(sizes, key=sizes.get)
+    if best == own or sizes[best] > IMPLAUSIBLE_MISALIGNMENT_DEG:
+        return None
+    return best, sizes[best]
 
 
 def _ids(ids, limit: int = 10) -> str:
@@ -240,7 +284,7 @@ def calibration_warnings(result, problem) -> tuple:
     misalignment, photos flagged by data snooping, per-photo sigmas the linear method
     ignores, photo angles near their convention's singularity. A tuple of sentences."""
     found = (
-        implausible_warning(result),
+        implausible_warning(result, problem),
         blunder_warning(result),
         ignored_sigma_warning(result, problem),
         near_singular_warning(problem.convention, problem.photo_angles, problem.ids, problem.photo.source),

@@ -114,7 +114,7 @@ def problem_from_settings(settings: Settings):
     ins = inputs.read_ins(settings)
     photo_unit = inputs.photo_angle_unit(settings, conv)
     photo = read_photo_csv(settings.photo, photo_unit, conv.angle_names)
-    problem = make_problem(ins, photo, conv, *inputs.frame_and_origin(settings, conv))
+    problem = make_problem(ins, photo, conv, *inputs.frame_and_origin(settings, conv), mounting_deg=settings.mounting)
     ins_unit = settings.ins_angle_unit
     if settings.trajectory is not None and inputs.trajectory_kind(settings) == "sbet":
         ins_unit = "rad"  # an SBET's angles, whatever the INS-file default says

@@ -309,6 +309,9 @@ COMMAND_KEYS = {
     "georef": (*_IMAGES, *_COMMON, *_TRAJECTORY, "calibration", "points_out"),
 }
 COMMAND_KEYS["convert"] += ("lever_arm", "mounting")
+# the photo angles of calibrate and compare are of a camera turned by setting 'mounting'
+COMMAND_KEYS["calibrate"] += ("mounting",)
+COMMAND_KEYS["compare"] += ("mounting",)
 
 #: the commands whose settings a project file may hold in a table of their own
 #: (``[calibrate]``, ``[convert]``, ``[compare]``); a table's keys override the top level's
