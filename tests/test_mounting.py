@@ -5,7 +5,6 @@ image_from_body; a calibration's mounting travels with it to convert and georef;
 calibration without it says which mounting would explain a misalignment of a quarter turn."""
 
 import json
-import tomllib
 import zlib
 
 import numpy as np
@@ -24,6 +23,7 @@ from dgeo_graph.io.files import read_photo_csv
 from dgeo_graph.io.results import detection_json
 from dgeo_graph.project import pipeline
 from dgeo_graph.project.detection import detect_files
+from dgeo_graph.project.toml import read_toml
 from dgeo_graph.units import from_rad, to_rad
 
 MOUNTINGS = (0, 90, 180, 270)
@@ -270,7 +270,7 @@ def test_georef_checks_the_mounting_of_a_calibration_result(tmp_path, capsys):
     photo = folder / "PHOTO.csv"
     e = ",".join(map(repr, truth["misalignment_deg"]))
     assert dgeo(["convert", str(folder / "project.toml"), "--misalignment", e, "-o", str(photo)]) == 0
-    origin = ",".join(map(repr, tomllib.loads((folder / "project.toml").read_text())["origin"]))  # the frame convert used
+    origin = ",".join(map(repr, read_toml(folder / "project.toml")["origin"]))  # the frame convert used
     common = ["--ins", str(folder / "INS.csv"), "--photo", str(photo), "--crs", "EPSG:25832", "--system", "bluh", "--origin", origin, "--method", "nonlinear"]
     assert dgeo(["calibrate", *common, "--mounting", "90", "-o", str(folder / "RESULT.json")]) == 0
     assert dgeo(["calibrate", *common, "-o", str(folder / "RESULT0.json")]) == 0
