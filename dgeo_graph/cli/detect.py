@@ -23,7 +23,6 @@ def run(args) -> int:
     from dgeo_graph.cli.parser import flag_of
 
     result = pipeline.detect(args.ins, args.photo, args.crs, args.output, origin=args.origin, noise_gon=args.noise)
-
     report = result.report
     best, runner = report["best"], report["runner_up"]
     print(render_error(Exception(report["verdict"])))  # setting 'mounting' = 90 shown as --mounting 90

@@ -121,8 +121,8 @@ class Candidate:
     ``system``, ``frame``: the bundle convention and object frame; ``ins_angle_unit``,
     ``photo_angle_unit``: the units the raw numbers were read in; ``ins_variant``: a key of
     :data:`INS_VARIANTS`; ``mount_deg``: the camera's turn about its viewing axis, one of
-    :data:`MOUNTS` [deg], in the sense of setting 'mounting' (the value to give it). ``residual_std`` (3,) [rad]: the fit's per-angle
-    residual standard deviations, ``residual_level`` [rad] their RMS (inf when the fit
+    :data:`MOUNTS` [deg], in the sense of setting 'mounting' (the value to give it).
+    ``residual_std`` (3,) [rad]: the fit's per-angle residual standard deviations, ``residual_level`` [rad] their RMS (inf when the fit
     failed, ``note`` then says why), ``misalignment`` (3,) [rad] the fitted e (None when the
     fit failed); ``tools``: the tools whose angles this reading is (best and runner-up only).
     """
