@@ -67,8 +67,9 @@ def test_points_out_in_the_crs(aerial_run):
 
 def test_noise_free_flight_is_recovered(tmp_path):
     """No sensor or image noise, the true calibration: every check point to 1 mm (the files'
-    4 decimals of pixels and metres), and a RESULT.json-style calibration (no lever arm) is
-    read too."""
+    4 decimals of pixels and metres); a RESULT.json-style calibration (no lever arm) needs the
+    lever arm stated: with setting 'lever_arm' the true one recovers the points as well, with
+    an explicit 0,0,0 the errors are the lever arm's size."""
     from dgeo_graph.datasets.aerial import write_aerial_project
 
     sim = write_aerial_project(
@@ -88,11 +89,17 @@ def test_noise_free_flight_is_recovered(tmp_path):
     assert cli.main(argv) == 0
     report = json.loads(out.read_text())
     assert max(np.max(np.abs(p["error_m"])) for p in report["check_points"]["points"]) < 1e-3
-    # without the lever arm (a RESULT.json has none) the errors are the lever arm's size
+    # a RESULT.json has no lever arm: stated as the true one, the points are recovered
     del cal["lever_arm_m"]
     (tmp_path / "cal.json").write_text(json.dumps(cal))
     out.unlink()
-    assert cli.main(argv) == 0
+    assert cli.main([*argv, "--lever-arm", ",".join(repr(float(v)) for v in t.lever_arm_body)]) == 0
+    report = json.loads(out.read_text())
+    assert max(np.max(np.abs(p["error_m"])) for p in report["check_points"]["points"]) < 1e-3
+    assert report["calibration"]["lever_arm_source"] == "setting" and report["calibration"]["lever_arm_taken_as_exact"]
+    # stated as zero, the errors are the lever arm's size
+    out.unlink()
+    assert cli.main([*argv, "--lever-arm", "0,0,0"]) == 0
     worst = np.max(np.abs(json.loads(out.read_text())["check_points"]["mean_m"]))
     assert 0.5 * np.min(np.abs(t.lever_arm_body)) < worst < 1.5 * np.linalg.norm(t.lever_arm_body)
 

@@ -13,7 +13,20 @@ def add_parser(sub):
     p = sub.add_parser("georef", help="direct georeferencing accuracy: intersect with the INS/GNSS EO and a calibration, compare with check points")
     P.add_common(p, positional="project", output_help="GEOREF.json to write (required; '[georef] output' in a project file)")
     add_block_flags(p)
-    p.add_argument("--calibration", metavar="BUNDLE.json", help="the calibration to apply (BUNDLE.json, or a RESULT.json: no lever arm)")
+    p.add_argument(
+        "--calibration",
+        metavar="BUNDLE.json",
+        help="the calibration to apply (BUNDLE.json with its lever arm, or a RESULT.json: misalignment only, give --lever-arm)",
+    )
+    p.add_argument(
+        "--lever-arm",
+        metavar="X,Y,Z",
+        help="lever arm [m], INS body frame, reference point -> projection centre, for a --calibration without one (a RESULT.json); "
+        "0,0,0 if it is zero or already applied to the positions",
+    )
+    p.add_argument(
+        "--lever-arm-sigma", metavar="X,Y,Z", help="standard deviations of --lever-arm [m] in the error budget (default 0: the lever arm taken as exact)"
+    )
     p.add_argument("--points-out", metavar="POINTS.csv", help="also write the intersected points (CRS positions, rays, sigmas)")
     P.add_trajectory_flags(p)
     R.add_report_flag(p)

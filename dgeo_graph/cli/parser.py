@@ -20,7 +20,7 @@ from dgeo_graph.values import finite_numbers
 
 #: flags whose value is a comma list of numbers: argparse takes "-51.2,-6.5,1250" for an
 #: option, so :func:`join_negative_lists` joins such a value to its flag first
-LIST_FLAGS = ("--origin", "--misalignment", "--ins-sigma", "--photo-sigma", "--camera", "--position-sigma", "--lever-arm")
+LIST_FLAGS = ("--origin", "--misalignment", "--ins-sigma", "--photo-sigma", "--camera", "--position-sigma", "--lever-arm", "--lever-arm-sigma")
 _NUMBER_LIST = re.compile(r"^-[0-9.]")
 
 #: settings whose value is "three numbers" on the command line

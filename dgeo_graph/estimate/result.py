@@ -157,6 +157,74 @@ def implausible_warning(result) -> str | None:
     )
 
 
+def misalignment_size_warning(e_rad, source: str, *, image_from_body=None, mounting_deg=None) -> str | None:
+    """A misalignment e (3,) [rad] beyond the mounting's neighbourhood (|e| >
+    :data:`IMPLAUSIBLE_MISALIGNMENT_DEG`), or None: a boresight is a small mounting error of
+    the camera against the INS, not a way to turn it. ``source`` names where e comes from
+    (``setting 'misalignment'``, a file). When R(e) (the exact rotation) lies within that
+    bound of a turn by 90, 180 or 270 deg about the camera axis (the INS body z axis in
+    every system here), the warning says that setting 'mounting' expresses it; with the
+    system's ``image_from_body`` (3, 3) (T_b^B) and the ``mounting_deg`` in use, it names
+    the mounting and the misalignment that remains."""
+    e = np.asarray(e_rad, dtype=float).reshape(3)
+    size = float(np.degrees(np.linalg.norm(e)))
+    if not size > IMPLAUSIBLE_MISALIGNMENT_DEG:
+        return None
+    text = (
+        f"{source}: the misalignment |e| = {size:.3g} deg is beyond the mounting's neighbourhood ({IMPLAUSIBLE_MISALIGNMENT_DEG:g} deg): "
+        "a boresight is a small mounting error of the camera against the INS"
+    )
+    turn = _camera_axis_turn(e, image_from_body, mounting_deg)
+    if turn is None:
+        return text + "; check its values, their unit and sign, and setting 'system'"
+    angle, left, mounting = turn
+    text += f"; it is a turn by {angle} deg about the camera axis ({left:.2f} deg from it), which is a mounting, not a misalignment: "
+    if mounting is None:
+        return text + "setting 'mounting' (0|90|180|270 deg) expresses it"
+    return text + f"setting 'mounting' = {mounting} expresses it, with a misalignment of {left:.2f} deg left"
+
+
+def _camera_axis_turn(e, image_from_body=None, mounting_deg=None):
+    """(turn [deg] of 90 or 180, distance of R(e) from it [deg], the mounting [deg] that
+    expresses it or None) when R(e) lies within :data:`IMPLAUSIBLE_MISALIGNMENT_DEG` of a turn
+    by a multiple of 90 deg about the camera axis; None otherwise. With ``image_from_body``
+    and ``mounting_deg``: the mounting m' whose image_from_body(m') is nearest to
+    image_from_body(m) @ R(e) (the chain applies e in the body frame, the mounting after it)."""
+    from dgeo_graph.geometry.rotations import angle_between, rot_z
+    from dgeo_graph.georef.misalignment import misalignment_matrix
+
+    rotation = misalignment_matrix(e, "exact")
+    limit = np.radians(IMPLAUSIBLE_MISALIGNMENT_DEG)
+    if image_from_body is not None and mounting_deg is not None:
+        from dgeo_graph.georef.camera import MOUNTINGS_DEG
+        from dgeo_graph.georef.camera import image_from_body as mounted
+
+        now = mounted(image_from_body, mounting_deg) @ rotation
+        left = {m: float(angle_between(mounted(image_from_body, m), now)) for m in MOUNTINGS_DEG if m != int(mounting_deg)}
+        best = min(left, key=left.get)
+        if not left[best] <= limit:
+            return None
+        d = (best - int(mounting_deg)) % 360
+        return min(d, 360 - d), float(np.degrees(left[best])), best
+    left = {k: float(angle_between(rot_z(np.radians(k)), rotation)) for k in (90, 180, 270)}
+    best = min(left, key=left.get)
+    return (min(best, 360 - best), float(np.degrees(left[best])), None) if left[best] <= limit else None
+
+
+def lever_arm_warning(l_m, source: str) -> str | None:
+    """A lever arm l (3,) [m] longer than :data:`IMPLAUSIBLE_LEVER_ARM_M`, or None: no survey
+    installation's is (the largest aircraft's are a few metres); ``source`` names where l
+    comes from (``setting 'lever_arm'``, a file)."""
+    size = float(np.linalg.norm(np.asarray(l_m, dtype=float).reshape(3)))
+    if not size > IMPLAUSIBLE_LEVER_ARM_M:
+        return None
+    return (
+        f"{source}: the lever arm |l| = {size:.3g} m is longer than any survey installation's ({IMPLAUSIBLE_LEVER_ARM_M:g} m; "
+        "the largest aircraft installations are a few metres): check its unit (metres) and that it is the INS body frame's "
+        "vector from the reference point to the projection centre"
+    )
+
+
 def _ids(ids, limit: int = 10) -> str:
     ids = [str(i) for i in ids]
     return ", ".join(ids[:limit]) + (f" and {len(ids) - limit} more" if len(ids) > limit else "")

@@ -346,10 +346,19 @@ def georef_json(
     return _jsonable(out)
 
 
+#: GEOREF.json's calibration.lever_arm_source in the terminal summary
+_LEVER_ARM_SOURCES = {"calibration": "the calibration's", "setting": "as given (lever_arm)", "none": "none in the calibration"}
+
+
 def georef_summary(report: dict) -> str:
     """A few lines of GEOREF.json for the terminal."""
     i = report["intersection"]
     lines = [f"{i['n_photos']} photos, {i['n_observations']} observations; {i['points']} points intersected ({i['dropped']} with fewer than 2 usable rays)"]
+    cal = report["calibration"]
+    if "lever_arm_source" in cal:
+        how = "taken as exact" if cal["lever_arm_taken_as_exact"] else "sigma " + "/".join(f"{v:.4g}" for v in cal["lever_arm_std_m"]) + " m"
+        lever = "/".join(f"{v:+.4f}" for v in cal["lever_arm_m"])
+        lines.append(f"lever arm x/y/z = {lever} m, {_LEVER_ARM_SOURCES.get(cal['lever_arm_source'], cal['lever_arm_source'])} ({how})")
     if report["check_points"] is not None:
         lines.append(_check_line(report["check_points"]))
     return "\n".join(lines)

@@ -23,9 +23,13 @@ from dgeo_graph.project import inputs
 from dgeo_graph.project.block import Block, check_outputs, crs_positions, provenance, read_block
 from dgeo_graph.project.calibration import (  # noqa: F401 (dgeo convert's helpers, re-exported)
     Calibration,
+    bundle_start_warnings,
     convert_lever_arm_and_mounting,
+    convert_plausibility,
     eo_at_projection_centres,
+    georef_calibration,
     mounted_eo,
+    plausibility_warnings,
     read_bundle_calibration,
     write_centres_eo_csv,
 )
@@ -198,7 +202,7 @@ def bundle(settings: Settings, callback=None) -> BundleRun:
         raise InputError(f"setting 'blunder_threshold': must be > 0, got {settings.blunder_threshold:g}", key="blunder_threshold")
     adjustment = adjust_bundle(problem, BundleOptions(blunder_threshold=settings.blunder_threshold), callback=callback)
     eo = adjusted_eo(block, adjustment)
-    warnings = tuple(block.warnings) + tuple(adjustment.warnings)
+    warnings = tuple(block.warnings) + bundle_start_warnings(settings, block.convention) + tuple(adjustment.warnings)
     cp_warning = getattr(adjustment.check_points, "warning", None)
     if cp_warning and cp_warning not in warnings:
         warnings += (cp_warning,)
@@ -326,9 +330,11 @@ def georef(settings: Settings) -> GeorefRun:
 
     inputs.require(settings, "calibration")
     outs = check_outputs(settings, ("points_out",))
-    cal = read_bundle_calibration(settings.calibration)
+    cal = georef_calibration(settings)  # its lever arm, or setting 'lever_arm' for one without
     block = read_block(settings)
     warnings = list(block.warnings) + _check_calibration(block, cal) + _self_calibrated_camera(block, settings.calibration)
+    l_source = cal.path if cal.lever_arm_source == "calibration" else "setting 'lever_arm'"
+    warnings += plausibility_warnings(cal.misalignment, cal.path, cal.lever_arm, l_source, convention=block.convention, mounting=block.mounting)
     eo = ins_exterior_orientation(block.ins, block.frame, block.convention, cal.misalignment, cal.lever_arm, block.mounting)
     obs = block.observations
     names, pidx = np.unique(obs.point_ids.astype(str), return_inverse=True)

@@ -14,14 +14,27 @@ from dgeo_graph.errors import InputError
 from dgeo_graph.project import inputs
 from dgeo_graph.project.settings import Settings
 
-__all__ = ["Calibration", "read_bundle_calibration", "convert_lever_arm_and_mounting", "mounted_eo", "eo_at_projection_centres", "write_centres_eo_csv"]
+__all__ = [
+    "Calibration",
+    "read_bundle_calibration",
+    "georef_calibration",
+    "plausibility_warnings",
+    "convert_plausibility",
+    "bundle_start_warnings",
+    "convert_lever_arm_and_mounting",
+    "mounted_eo",
+    "eo_at_projection_centres",
+    "write_centres_eo_csv",
+]
 
 
 @dataclass(frozen=True)
 class Calibration:
     """A calibration read from a BUNDLE.json or RESULT.json: e [rad] and its model, the lever
     arm l [m] (zeros when the file has none), the 6 x 6 covariance of (e, l) (None when the
-    file has no sigmas) and the file's settings."""
+    file has no sigmas) and the file's settings; ``lever_arm_source``: ``calibration`` (the
+    file's), ``setting`` (setting 'lever_arm', :func:`georef_calibration`) or ``none`` (a
+    file without one, taken as is)."""
 
     path: str
     misalignment: np.ndarray
@@ -30,11 +43,25 @@ class Calibration:
     covariance: np.ndarray | None
     settings: dict
     raw_keys: frozenset = frozenset()
+    lever_arm_source: str = "calibration"
+
+    @property
+    def has_lever_arm(self) -> bool:
+        """The file holds a lever arm (a BUNDLE.json; a RESULT.json has none)."""
+        return "lever_arm_m" in self.raw_keys
+
+    @property
+    def lever_arm_std(self) -> np.ndarray:
+        """σ (3,) [m] of the lever arm in the error budget (zeros: taken as exact)."""
+        if self.covariance is None:
+            return np.zeros(3)
+        return np.sqrt(np.clip(np.diag(self.covariance)[3:], 0.0, None))
 
     def as_dict(self) -> dict:
-        """GEOREF.json's ``calibration``; with a covariance also the σ of e [deg] and l [m]
-        and ``covariance`` {order, matrix} (6 x 6 of e [rad], l [m], as BUNDLE.json's
-        ``calibration_covariance``)."""
+        """GEOREF.json's ``calibration``: the lever arm used, its ``lever_arm_source``, its σ
+        ``lever_arm_std_m`` and ``lever_arm_taken_as_exact`` (σ 0 in the error budget); with
+        a covariance also the σ of e [deg] and ``covariance`` {order, matrix} (6 x 6 of e
+        [rad], l [m], as BUNDLE.json's ``calibration_covariance``)."""
         from dgeo_graph.io.bundle_results import CALIBRATION_ORDER
 
         out = {
@@ -42,13 +69,14 @@ class Calibration:
             "misalignment_deg": np.degrees(self.misalignment),
             "misalignment_model": self.model,
             "lever_arm_m": self.lever_arm,
+            "lever_arm_source": self.lever_arm_source,
+            "lever_arm_std_m": self.lever_arm_std,
+            "lever_arm_taken_as_exact": not bool(np.any(self.lever_arm_std > 0)),
             "covariance_used": self.covariance is not None,
         }
         if self.covariance is not None:
             std = np.sqrt(np.clip(np.diag(self.covariance), 0.0, None))
-            out.update(
-                misalignment_std_deg=np.degrees(std[:3]), lever_arm_std_m=std[3:], covariance={"order": list(CALIBRATION_ORDER), "matrix": self.covariance}
-            )
+            out.update(misalignment_std_deg=np.degrees(std[:3]), covariance={"order": list(CALIBRATION_ORDER), "matrix": self.covariance})
         return out
 
 
@@ -78,7 +106,99 @@ def read_bundle_calibration(path: str) -> Calibration:
     if cov is not None and not np.all(np.isfinite(cov)):
         raise InputError(f"{path}: the calibration covariance has non-finite entries", file=path)
     settings = data.get("settings") if isinstance(data.get("settings"), dict) else {}
-    return Calibration(path, np.asarray(e, float), model, lever, cov, settings, frozenset(data))
+    return Calibration(path, np.asarray(e, float), model, lever, cov, settings, frozenset(data), "calibration" if "lever_arm_m" in data else "none")
+
+
+def _fmt(values) -> str:
+    return ",".join(f"{float(v):.6g}" for v in values)
+
+
+def georef_calibration(settings: Settings) -> Calibration:
+    """The calibration ``dgeo georef`` applies: setting 'calibration' with the lever arm it
+    holds (a BUNDLE.json: its covariance gives the σ), or, for one without (a RESULT.json),
+    setting 'lever_arm' [m] with setting 'lever_arm_sigma' [m] as the σ of the error budget
+    (not given: 0, the lever arm taken as exact). A calibration without a lever arm and no
+    setting 'lever_arm' is refused (an unstated lever arm is no zero one), and so is setting
+    'lever_arm' or 'lever_arm_sigma' beside a calibration that has one (its lever arm was
+    estimated together with its misalignment: give one source)."""
+    cal = read_bundle_calibration(settings.calibration)
+    given, sigma = settings.lever_arm, settings.lever_arm_sigma
+
+    def where(key):
+        return "" if key in settings.flags else f" ({key!r} in the project file)"
+
+    if sigma is not None and not all(v >= 0 for v in sigma):
+        raise InputError(f"setting 'lever_arm_sigma': standard deviations must be >= 0 m (0: exact), got {_fmt(sigma)}", key="lever_arm_sigma")
+    if cal.has_lever_arm:
+        for key, value in (("lever_arm", given), ("lever_arm_sigma", sigma)):
+            if value is not None:
+                raise InputError(
+                    f"setting {key!r}{where(key)} = {_fmt(value)} beside setting 'calibration': {cal.path} has a lever arm "
+                    f"(l = {_fmt(cal.lever_arm)} m, estimated with its misalignment, its σ in its covariance); give one of them, not both",
+                    key=key,
+                )
+        return cal
+    if given is None:
+        raise InputError(
+            f"{cal.path} has no lever arm (a RESULT.json calibrates the misalignment only): give setting 'lever_arm' = X,Y,Z "
+            "[m, INS body frame, reference point -> projection centre] (and setting 'lever_arm_sigma' for its σ), "
+            "or setting 'lever_arm' = 0,0,0 if it is truly zero or already applied to the positions",
+            key="lever_arm",
+        )
+    variance = np.square(np.zeros(3) if sigma is None else np.asarray(sigma, float))
+    cov = cal.covariance
+    if cov is not None or np.any(variance > 0):
+        cov = np.zeros((6, 6)) if cov is None else np.array(cov, float)
+        cov[3:, :], cov[:, 3:] = 0.0, 0.0
+        cov[3:, 3:] = np.diag(variance)
+    return dataclasses.replace(cal, lever_arm=np.asarray(given, float), covariance=cov, lever_arm_source="setting")
+
+
+def plausibility_warnings(
+    misalignment=None, misalignment_source: str = "", lever_arm=None, lever_arm_source: str = "", *, convention=None, mounting=None
+) -> tuple:
+    """The warnings of a misalignment e [rad] and a lever arm l [m] that a user gives (a
+    setting, a calibration file, a bundle's start value): e beyond the mounting's
+    neighbourhood, l longer than any installation's
+    (:func:`~dgeo_graph.estimate.result.misalignment_size_warning`,
+    :func:`~dgeo_graph.estimate.result.lever_arm_warning`); None skips either."""
+    from dgeo_graph.estimate.result import lever_arm_warning, misalignment_size_warning
+
+    found = []
+    if misalignment is not None:
+        t = None if convention is None else convention.image_from_body
+        found.append(misalignment_size_warning(misalignment, misalignment_source, image_from_body=t, mounting_deg=mounting))
+    if lever_arm is not None:
+        found.append(lever_arm_warning(lever_arm, lever_arm_source))
+    return tuple(w for w in found if w)
+
+
+def convert_plausibility(settings: Settings, misalignment, lever_arm, mounting: int, convention) -> tuple:
+    """:func:`plausibility_warnings` of ``dgeo convert``'s misalignment and lever arm, each
+    named by its source (the setting, or the calibration file)."""
+    e_source = "setting 'misalignment'" if settings.misalignment is not None else f"{settings.calibration}"
+    l_source = "setting 'lever_arm'" if settings.lever_arm is not None else f"{settings.calibration}"
+    return plausibility_warnings(misalignment, e_source, lever_arm, l_source, convention=convention, mounting=mounting)
+
+
+def bundle_start_warnings(settings: Settings, convention) -> tuple:
+    """:func:`plausibility_warnings` of the misalignment and lever arm a user gives the bundle
+    (setting 'misalignment', setting 'lever_arm': its start values, or its fixed ones where
+    setting 'estimate' leaves them out)."""
+    from dgeo_graph.units import to_rad
+
+    def role(name):
+        return "the bundle's start value" if name in settings.estimate else "held fixed: not estimated"
+
+    e = None if settings.misalignment is None else to_rad(np.asarray(settings.misalignment, float), settings.misalignment_unit)
+    return plausibility_warnings(
+        e,
+        f"setting 'misalignment' ({role('misalignment')})",
+        settings.lever_arm,
+        f"setting 'lever_arm' ({role('lever-arm')})",
+        convention=convention,
+        mounting=int(settings.mounting),
+    )
 
 
 def convert_lever_arm_and_mounting(settings: Settings) -> tuple:
@@ -89,7 +209,7 @@ def convert_lever_arm_and_mounting(settings: Settings) -> tuple:
     if settings.calibration is None:
         return (None if lever is None else np.asarray(lever, float)), mounting
     cal = read_bundle_calibration(settings.calibration)
-    if "lever_arm_m" in cal.raw_keys:
+    if cal.has_lever_arm:
         if lever is not None:
             raise InputError(f"give either setting 'lever_arm' or setting 'calibration' ({settings.calibration} has a lever arm), not both", key="lever_arm")
         lever = cal.lever_arm

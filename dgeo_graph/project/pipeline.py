@@ -269,14 +269,16 @@ def convert(settings: Settings, export_options: dict | None = None) -> Conversio
     from dgeo_graph.project import bundle as image_blocks  # a lever arm and a mounting (BUNDLE.json)
 
     lever, mounting = image_blocks.convert_lever_arm_and_mounting(settings)
+    plausibility = image_blocks.convert_plausibility(settings, e, lever, mounting, conv)  # e, l beyond any mounting's
     streamed = settings.to is None or settings.to.lower() in STREAMED_TARGETS
     if streamed and lever is None and not mounting and settings.ins_system is None and inputs.ins_keys(settings) == ("ins",):
-        return _convert_streamed(settings, conv, frame, origin, e, model, out, export_options)
+        run = _convert_streamed(settings, conv, frame, origin, e, model, out, export_options)
+        return dataclasses.replace(run, warnings=plausibility + run.warnings)
     ins = inputs.read_ins(settings)
     eo = image_blocks.mounted_eo(exterior_orientation(ins, conv, frame, origin, e, model), mounting)
     if lever is not None:
         eo = image_blocks.eo_at_projection_centres(eo, lever)
-    warnings = conversion_warnings(eo, settings.to)
+    warnings = plausibility + conversion_warnings(eo, settings.to)
     if settings.to is not None:
         from dgeo_graph.io.exports import write_export
 

@@ -96,6 +96,7 @@ class Settings:
     image_sigma: float = 0.5
     position_sigma: tuple | None = None
     lever_arm: tuple | None = None
+    lever_arm_sigma: tuple | None = None  # dgeo georef: the σ [m] of setting 'lever_arm' in the error budget
     estimate: tuple = ESTIMATE_DEFAULT
     mounting: int = 0
     eo: str | None = None
@@ -156,6 +157,7 @@ SCHEMA = {
     "image_sigma": ("positive", None),
     "position_sigma": ("triple", None),
     "lever_arm": ("triple", None),
+    "lever_arm_sigma": ("triple", None),
     "estimate": ("estimate", ESTIMATE_CHOICES),
     "mounting": ("mounting", MOUNTINGS_DEG),
     "eo": ("path", None),
@@ -215,14 +217,23 @@ def _check(where: str, key: str, value, *, base_dir: str | None = None):
 
 
 def _estimate(where: str, key: str, value, choices) -> tuple:
-    """A comma list (text) or a list of names out of ``choices``; "none" or [] for nothing."""
+    """A comma list (text) or a list of names out of ``choices``; "none" (alone) for nothing.
+    An empty value or name ("", [], "misalignment,") is refused: it is no way to say "none"."""
     names = value.replace(" ", "").split(",") if isinstance(value, str) else value
     if not isinstance(names, (list, tuple)) or not all(isinstance(n, str) for n in names):
         raise InputError(f"{where}: key {key!r} must be a list of names out of {', '.join(choices)}, got {value!r}", key=key)
-    names = [n for n in names if n and n != "none"]
+    expected = f"expected a comma list of {', '.join(choices)} (each once), or none to estimate nothing"
+    if not names or all(not n for n in names):
+        raise InputError(f"{where}: key {key!r} is empty ({value!r}); {expected}", key=key)
+    if "" in names:
+        raise InputError(f"{where}: key {key!r} is {value!r}, with an empty name; {expected}", key=key)
+    if "none" in names:
+        if len(names) > 1:
+            raise InputError(f"{where}: key {key!r} is {value!r}: none means nothing, and may not stand with other names; {expected}", key=key)
+        return ()
     bad = [n for n in names if n not in choices]
     if bad or len(set(names)) != len(names):
-        raise InputError(f"{where}: key {key!r} is {value!r}; expected a comma list of {', '.join(choices)} (each once) or none", key=key)
+        raise InputError(f"{where}: key {key!r} is {value!r}; {expected}", key=key)
     return tuple(n for n in choices if n in names)
 
 
@@ -306,7 +317,7 @@ COMMAND_KEYS = {
         "require_all_ins",
         "start",
     ),
-    "georef": (*_IMAGES, *_COMMON, *_TRAJECTORY, "calibration", "points_out"),
+    "georef": (*_IMAGES, *_COMMON, *_TRAJECTORY, "calibration", "points_out", "lever_arm", "lever_arm_sigma"),
 }
 COMMAND_KEYS["convert"] += ("lever_arm", "mounting")
 

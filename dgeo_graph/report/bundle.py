@@ -279,6 +279,8 @@ def georef_report(payload: dict, source: str) -> Report:
         ("calibration file", text_of(cal.get("file"))),
         ("misalignment model", text_of(cal.get("misalignment_model"))),
         ("its covariance in the error budget", text_of(cal.get("covariance_used"))),
+        ("lever arm from", text_of(cal.get("lever_arm_source"))),
+        ("lever arm taken as exact (sigma 0)", text_of(cal.get("lever_arm_taken_as_exact"))),
     ]
     inter = payload.get("intersection") if isinstance(payload.get("intersection"), dict) else {}
     counts = [
