@@ -24,13 +24,16 @@ from dgeo_graph.project.block import Block, check_outputs, crs_positions, proven
 from dgeo_graph.project.calibration import (  # noqa: F401 (dgeo convert's helpers, re-exported)
     Calibration,
     bundle_start_warnings,
+    check_calibration,
     convert_lever_arm_and_mounting,
     convert_plausibility,
     eo_at_projection_centres,
     georef_calibration,
     mounted_eo,
     plausibility_warnings,
+    quality_of_file,
     read_bundle_calibration,
+    self_calibrated_camera_warnings,
     write_centres_eo_csv,
 )
 from dgeo_graph.project.colmap import START_WORDS, read_colmap_block, start_of
@@ -340,7 +343,7 @@ def georef(settings: Settings) -> GeorefRun:
     outs = check_outputs(settings, ("points_out",))
     cal = georef_calibration(settings)  # its lever arm, or setting 'lever_arm' for one without
     block = read_block(settings)
-    warnings = list(block.warnings) + _check_calibration(block, cal) + _self_calibrated_camera(block, settings.calibration)
+    warnings = list(block.warnings) + check_calibration(block, cal) + self_calibrated_camera_warnings(block, settings.calibration)
     l_source = cal.path if cal.lever_arm_source == "calibration" else "setting 'lever_arm'"
     warnings += plausibility_warnings(cal.misalignment, cal.path, cal.lever_arm, l_source, convention=block.convention, mounting=block.mounting)
     eo = ins_exterior_orientation(block.ins, block.frame, block.convention, cal.misalignment, cal.lever_arm, block.mounting)
@@ -379,7 +382,7 @@ def georef(settings: Settings) -> GeorefRun:
     }
     observations, rms = _intersection_residuals(block, names, pidx.ravel(), inter, rot, trans)
     report = bundle_results.georef_json(cal.as_dict(), counts, stats, predicted, provenance(block), warnings, observations, rms)
-    quality = georef_quality(stats, predicted, _quality_of_file(settings.calibration), settings.calibration)
+    quality = georef_quality(stats, predicted, quality_of_file(settings.calibration), settings.calibration)
     report = {"quality": quality_json(quality), **report}
     report.update(provenance_json(settings))
     write_json_atomic(outs["output"], report)
@@ -401,15 +404,6 @@ def georef(settings: Settings) -> GeorefRun:
         tuple(warnings),
         quality,
     )
-
-
-def _quality_of_file(path) -> dict | None:
-    """The ``quality`` dict of a result file (None for a file written before dgeo recorded one)."""
-    import json
-
-    with open(path, encoding="utf-8") as fh:
-        q = json.load(fh).get("quality")
-    return q if isinstance(q, dict) else None
 
 
 def _intersection_residuals(block: Block, names, point_index, inter, rot, trans) -> tuple:
@@ -444,41 +438,6 @@ def _check_selection(block: Block, inter):
     k, j = (np.array(v, dtype=int) for v in zip(*rows))
     pts = block.points
     return inter.point_ids[j], inter.xyz[j], pts.object[k], inter.rays[j], pts.sigma[k]
-
-
-def _self_calibrated_camera(block: Block, path) -> list:
-    """A warning when the calibration self-calibrated the camera (BUNDLE.json ``camera.estimated``)
-    and this block's camera differs from it: direct georeferencing uses the block's camera."""
-    import json
-
-    from dgeo_graph.io.bundle_results import CAMERA_KEYS
-
-    with open(path) as fh:
-        cam = json.load(fh).get("camera")
-    if not isinstance(cam, dict) or not cam.get("estimated"):
-        return []
-    ours = {"focal_px": block.camera.focal, "cx_px": block.camera.cx, "cy_px": block.camera.cy, "k1": block.camera.k1, "k2": block.camera.k2}
-    ours.update(p1=block.camera.p1, p2=block.camera.p2)
-    differ = [k for k in cam["estimated"] if k in CAMERA_KEYS.values() and not abs(float(cam[k]) - float(ours[k])) <= 1e-6 * max(1.0, abs(float(cam[k])))]
-    if not differ:
-        return []
-    shown = ", ".join(f"{k} {float(cam[k]):.6g} (block {float(ours[k]):.6g})" for k in differ)
-    return [f"{path}: the calibration self-calibrated the camera and this block's setting 'camera' differs in {shown}; the block's camera is used"]
-
-
-def _check_calibration(block: Block, cal) -> list:
-    """The calibration must be for this system and mounting; a first-order e is applied as
-    the exact rotation (they differ by O(|e|^2)): a warning says so."""
-    s = cal.settings
-    for key, ours in (("system", block.convention.name), ("mounting_deg", block.mounting)):
-        if key in s and s[key] is not None and s[key] != ours:
-            name = "system" if key == "system" else "mounting"
-            raise InputError(
-                f"{block.settings.calibration}: the calibration is for {key.split('_')[0]} {s[key]!r}, this block's setting {name!r} is {ours!r}", key=name
-            )
-    if cal.model != "exact":
-        return [f"{block.settings.calibration}: a {cal.model} misalignment, applied as the exact rotation (difference O(|e|^2))"]
-    return []
 
 
 # --------------------------------------------------------------------------------------

@@ -25,6 +25,9 @@ __all__ = [
     "mounted_eo",
     "eo_at_projection_centres",
     "write_centres_eo_csv",
+    "check_calibration",
+    "self_calibrated_camera_warnings",
+    "quality_of_file",
 ]
 
 
@@ -265,3 +268,47 @@ def write_centres_eo_csv(path, eo, angle_unit: str, lever_arm) -> None:
         eo.ins.position_crs.name,
     )
     write_eo_table(path, adj, lever_arm=lever_arm)
+
+
+def self_calibrated_camera_warnings(block, path) -> list:
+    """A warning when the calibration self-calibrated the camera (BUNDLE.json ``camera.estimated``)
+    and this block's camera differs from it: direct georeferencing uses the block's camera."""
+    import json
+
+    from dgeo_graph.io.bundle_results import CAMERA_KEYS
+
+    with open(path) as fh:
+        cam = json.load(fh).get("camera")
+    if not isinstance(cam, dict) or not cam.get("estimated"):
+        return []
+    ours = {"focal_px": block.camera.focal, "cx_px": block.camera.cx, "cy_px": block.camera.cy, "k1": block.camera.k1, "k2": block.camera.k2}
+    ours.update(p1=block.camera.p1, p2=block.camera.p2)
+    differ = [k for k in cam["estimated"] if k in CAMERA_KEYS.values() and not abs(float(cam[k]) - float(ours[k])) <= 1e-6 * max(1.0, abs(float(cam[k])))]
+    if not differ:
+        return []
+    shown = ", ".join(f"{k} {float(cam[k]):.6g} (block {float(ours[k]):.6g})" for k in differ)
+    return [f"{path}: the calibration self-calibrated the camera and this block's setting 'camera' differs in {shown}; the block's camera is used"]
+
+
+def check_calibration(block, cal) -> list:
+    """The calibration must be for this system and mounting; a first-order e is applied as
+    the exact rotation (they differ by O(|e|^2)): a warning says so."""
+    s = cal.settings
+    for key, ours in (("system", block.convention.name), ("mounting_deg", block.mounting)):
+        if key in s and s[key] is not None and s[key] != ours:
+            name = "system" if key == "system" else "mounting"
+            raise InputError(
+                f"{block.settings.calibration}: the calibration is for {key.split('_')[0]} {s[key]!r}, this block's setting {name!r} is {ours!r}", key=name
+            )
+    if cal.model != "exact":
+        return [f"{block.settings.calibration}: a {cal.model} misalignment, applied as the exact rotation (difference O(|e|^2))"]
+    return []
+
+
+def quality_of_file(path) -> dict | None:
+    """The ``quality`` dict of a result file (None for a file written before dgeo recorded one)."""
+    import json
+
+    with open(path, encoding="utf-8") as fh:
+        q = json.load(fh).get("quality")
+    return q if isinstance(q, dict) else None
