@@ -276,11 +276,12 @@ def test_georef_checks_the_mounting_of_a_calibration_result(tmp_path, capsys):
     assert dgeo(["calibrate", *common, "-o", str(folder / "RESULT0.json")]) == 0
     capsys.readouterr()
     out = folder / "GEOREF.json"
-    assert dgeo(["georef", str(folder / "project.toml"), "--calibration", str(folder / "RESULT.json"), "-o", str(out)]) == 0
+    lever = ",".join(map(repr, truth["lever_arm_m"]))  # a RESULT.json has none: georef needs it stated
+    assert dgeo(["georef", str(folder / "project.toml"), "--calibration", str(folder / "RESULT.json"), "--lever-arm", lever, "-o", str(out)]) == 0
     np.testing.assert_allclose(json.loads(out.read_text())["calibration"]["misalignment_deg"], truth["misalignment_deg"], atol=1e-6)
     out.unlink()
     capsys.readouterr()
-    assert dgeo(["georef", str(folder / "project.toml"), "--calibration", str(folder / "RESULT0.json"), "-o", str(out)]) == 1
+    assert dgeo(["georef", str(folder / "project.toml"), "--calibration", str(folder / "RESULT0.json"), "--lever-arm", lever, "-o", str(out)]) == 1
     err = capsys.readouterr().err
     assert len(err.strip().splitlines()) == 1 and "mounting 0" in err and "--mounting" in err and not out.exists(), err
 

@@ -307,3 +307,34 @@ def test_reasons_are_escaped_in_html(tmp_path, lab_calibration):
     assert dgeo("report", "x.json", "-o", "r.html", cwd=tmp_path).returncode == 0
     html = (tmp_path / "r.html").read_text()
     assert "<script>alert(1)" not in html and "&lt;script&gt;alert(1)&lt;/script&gt; &amp; co" in html
+
+
+# --------------------------------------------------------------------------------------
+# a calibration's verdict travels with it: convert and georef refuse a failed one
+# --------------------------------------------------------------------------------------
+
+
+def _with_status(path, out, status):
+    data = json.loads(path.read_text())
+    data["quality"] = dict(data["quality"], status=status, reasons=["the adjustment did not converge in 100 iterations"])
+    out.write_text(json.dumps(data))
+    return out
+
+
+def test_convert_and_georef_refuse_a_failed_calibration(tmp_path, lab_calibration):
+    failed = _with_status(lab_calibration, tmp_path / "failed.json", "failed")
+    ins = LAB / "INS.csv"
+    proc = dgeo("convert", ins, "--crs", "EPSG:31466", "--system", "bluh", "--calibration", failed, "-o", "EO.csv", cwd=tmp_path)
+    assert proc.returncode == 1 and not (tmp_path / "EO.csv").exists()
+    assert proc.stderr.count("\n") == 1 and "failed its quality check" in proc.stderr and "did not converge" in proc.stderr
+    proc = dgeo("georef", AERIAL / "project.toml", "--calibration", failed, "-o", "G.json", cwd=tmp_path)
+    assert proc.returncode == 1 and not (tmp_path / "G.json").exists() and "failed its quality check" in proc.stderr
+
+
+def test_convert_warns_of_a_suspect_calibration(tmp_path, lab_calibration):
+    suspect = _with_status(lab_calibration, tmp_path / "suspect.json", "suspect")
+    proc = dgeo("convert", LAB / "INS.csv", "--crs", "EPSG:31466", "--system", "bluh", "--calibration", suspect, "-o", "EO.csv", cwd=tmp_path)
+    assert proc.returncode == 0 and (tmp_path / "EO.csv").is_file()
+    assert "dgeo: warning: " in proc.stderr and "the calibration is suspect" in proc.stderr
+    ok = dgeo("convert", LAB / "INS.csv", "--crs", "EPSG:31466", "--system", "bluh", "--calibration", lab_calibration, "-o", "EO2.csv", cwd=tmp_path)
+    assert ok.returncode == 0 and "suspect" not in ok.stderr

@@ -28,6 +28,7 @@ __all__ = [
     "check_calibration",
     "self_calibrated_camera_warnings",
     "quality_of_file",
+    "refuse_failed_calibration",
 ]
 
 
@@ -124,6 +125,7 @@ def georef_calibration(settings: Settings) -> Calibration:
     setting 'lever_arm' is refused (an unstated lever arm is no zero one), and so is setting
     'lever_arm' or 'lever_arm_sigma' beside a calibration that has one (its lever arm was
     estimated together with its misalignment: give one source)."""
+    refuse_failed_calibration(settings.calibration)
     cal = read_bundle_calibration(settings.calibration)
     given, sigma = settings.lever_arm, settings.lever_arm_sigma
 
@@ -181,7 +183,25 @@ def convert_plausibility(settings: Settings, misalignment, lever_arm, mounting: 
     named by its source (the setting, or the calibration file)."""
     e_source = "setting 'misalignment'" if settings.misalignment is not None else f"{settings.calibration}"
     l_source = "setting 'lever_arm'" if settings.lever_arm is not None else f"{settings.calibration}"
-    return plausibility_warnings(misalignment, e_source, lever_arm, l_source, convention=convention, mounting=mounting)
+    verdict = ()
+    if settings.calibration is not None and settings.misalignment is None:
+        verdict = refuse_failed_calibration(settings.calibration)
+    return verdict + plausibility_warnings(misalignment, e_source, lever_arm, l_source, convention=convention, mounting=mounting)
+
+
+def refuse_failed_calibration(path) -> tuple:
+    """A calibration file whose quality verdict is ``failed`` is refused (it is no solution:
+    it was written for diagnosis); a ``suspect`` one gives a warning with its first reason; ()
+    for an ok one or a file written before dgeo recorded a verdict."""
+    q = quality_of_file(path)
+    if q is None or q.get("status") not in ("suspect", "failed"):
+        return ()
+    reasons = [str(r) for r in q.get("reasons") or ()]
+    first = f": {reasons[0]}" if reasons else ""
+    if q["status"] == "failed":
+        raise InputError(f"{path}: the calibration failed its quality check{first}; it must not be applied (it was written for diagnosis)", file=str(path))
+    more = f" (and {len(reasons) - 1} more reason(s))" if len(reasons) > 1 else ""
+    return (f"{path}: the calibration is suspect{first}{more}; what is computed with it inherits that",)
 
 
 def bundle_start_warnings(settings: Settings, convention) -> tuple:
@@ -306,9 +326,14 @@ def check_calibration(block, cal) -> list:
 
 
 def quality_of_file(path) -> dict | None:
-    """The ``quality`` dict of a result file (None for a file written before dgeo recorded one)."""
+    """The ``quality`` dict of a result file (None for a file written before dgeo recorded one,
+    or a file that is no JSON object: its reader says what is wrong with it)."""
     import json
 
-    with open(path, encoding="utf-8") as fh:
-        q = json.load(fh).get("quality")
+    try:
+        with open(path, encoding="utf-8") as fh:
+            data = json.load(fh)
+    except (OSError, ValueError):
+        return None
+    q = data.get("quality") if isinstance(data, dict) else None
     return q if isinstance(q, dict) else None
