@@ -42,6 +42,7 @@ __all__ = [
     "georef_quality",
     "radial_pattern",
     "quality_json",
+    "comparison_quality_json",
     "GLOBAL_TEST_ALPHA",
 ]
 
@@ -311,3 +312,12 @@ def quality_json(q: Quality) -> dict:
             "passed": bool(t.passed),
         }
     return {"status": q.status, "converged": q.converged, "iterations": q.iterations, "global_test": test, "reasons": list(q.reasons)}
+
+
+def comparison_quality_json(comparison) -> dict:
+    """COMPARE.json's ``quality``: the worse of the two methods' verdicts, its reasons each
+    prefixed with the method, and each method's own verdict (``linear``, ``nonlinear``)."""
+    lin, nl = quality_json(comparison.linear.quality), quality_json(comparison.nonlinear.quality)
+    reasons = [f"linear: {r}" for r in lin["reasons"]] + [f"nonlinear: {r}" for r in nl["reasons"]]
+    top = dict(nl, status=worst(lin["status"], nl["status"]), reasons=reasons)
+    return dict(top, linear=lin, nonlinear=nl)

@@ -294,6 +294,8 @@ def comparison_json(comparison) -> dict:
         "linear": _stats(c.linear),
         "nonlinear": _nonlinear_stats(c.nonlinear),
     }
+    from dgeo_graph.estimate.quality import comparison_quality_json
+
     report = {"quality": comparison_quality_json(c), **report}
     if c.linear_same_photos is not None:
         report["linear_same_photos"] = _stats(c.linear_same_photos)
@@ -319,17 +321,6 @@ def comparison_json(comparison) -> dict:
             with np.errstate(all="ignore"):  # no redundancy: std NaN -> null
                 report[name]["error_in_std"] = err / res.misalignment_std
     return _jsonable(report)
-
-
-def comparison_quality_json(c) -> dict:
-    """COMPARE.json's ``quality``: the worse of the two methods' verdicts, its reasons each
-    prefixed with the method, and each method's own verdict (``linear``, ``nonlinear``)."""
-    from dgeo_graph.estimate.quality import quality_json, worst
-
-    lin, nl = quality_json(c.linear.quality), quality_json(c.nonlinear.quality)
-    reasons = [f"linear: {r}" for r in lin["reasons"]] + [f"nonlinear: {r}" for r in nl["reasons"]]
-    top = dict(nl, status=worst(lin["status"], nl["status"]), reasons=reasons)
-    return dict(top, linear=lin, nonlinear=nl)
 
 
 def _row(label, values, fmt="{:+.6f}"):
