@@ -456,6 +456,7 @@ def test_project_file_estimate_and_a_model_without_the_intrinsic(selfcal_project
     assert cli.main(["bundle", str(project), "-o", str(out)]) == 0
     with open(out) as fh:
         assert json.load(fh)["camera"]["estimated"] == ["focal_px", "cx_px", "cy_px"]
+    capsys.readouterr()  # its warnings: the distortion left unestimated flags most observations
     out2 = tmp_path / "B2.json"
     err = run_failing(["bundle", project, "--camera", "3060,2036,3111", "--estimate", "focal,radial", "-o", out2], capsys, out2)
     assert "cannot estimate radial: the camera model is 'pinhole'" in err

@@ -8,7 +8,7 @@ from dgeo_graph.cli import parser as P
 from dgeo_graph.cli import report as R
 from dgeo_graph.georef.camera import MOUNTINGS_DEG
 from dgeo_graph.project import bundle as B
-from dgeo_graph.project.settings import START_CHOICES
+from dgeo_graph.project.settings import SNOOPING_LEVELS, START_CHOICES
 from dgeo_graph.units import ANGLE_UNITS
 
 
@@ -48,7 +48,17 @@ def add_parser(sub):
 
     g.add_argument("--robust", choices=tuple(ROBUST_KERNELS), help="robust kernel on the reprojection residuals (default none)")
     g.add_argument("--robust-threshold", type=float, metavar="K", help="robust kernel threshold (normalised residual)")
-    g.add_argument("--blunder-threshold", type=float, metavar="W", help="critical normalised residual of data snooping (default 3.29)")
+    g.add_argument(
+        "--snooping-level", choices=SNOOPING_LEVELS,
+        help="level of the data snooping of the image observations: block (default; Sidak, 0.1 %% for the whole block: critical |w| 4.8 "
+        "on the lab block's 694 tests) or per-test (Baarda, alpha0 = 0.1 %% per test, |w| > 3.29)",
+    )  # fmt: skip
+    g.add_argument("--blunder-threshold", type=float, metavar="W", help="critical normalised residual |w|; overrides --snooping-level")
+    g.add_argument(
+        "--exclude-blunders", action="store_true", default=None,
+        help="re-adjust without the image observations data snooping flags: one at a time, the worst first, until none "
+        "exceeds the critical value (default off: flagged observations are reported and kept)",
+    )  # fmt: skip
     p.add_argument("--eo", metavar="EO.csv", help="also write the adjusted EO (projection centres, angles) as an EO CSV")
     g = p.add_argument_group("COLMAP model")
     g.add_argument(

@@ -117,7 +117,13 @@ def bundle_json(adjustment, eo: AdjustedEO, settings: dict, warnings=None, diagn
         "residual_std_gon": _lst(np.std(r_ins, axis=0, ddof=1) if len(r_ins) > 1 else np.zeros(3)),
         "residual_convention": RESIDUAL_CONVENTION,
         "n_photos": len(eo.ids),
-        "observations": {"n": int(a.n_observations), "tie_points": int(a.tie_points), "dropped_single_ray": list(a.dropped_single_ray), "blunders": blunders},
+        "observations": {
+            "n": int(a.n_observations),
+            "tie_points": int(a.tie_points),
+            "dropped_single_ray": list(a.dropped_single_ray),
+            "blunders": blunders,
+            **snooping_json(a),
+        },
         "blunders": sorted({str(b["image_id"]) for b in blunders}),
         "iterations": int(a.iterations),
         "converged": bool(a.converged),
@@ -232,6 +238,33 @@ def residuals_json(ids, observed, residuals, what: str, normalised=None) -> dict
     return {"residuals": rows, "residuals_listed": listed}
 
 
+def snooping_json(a) -> dict:
+    """``observations.snooping`` (the level of the tests: ``level``, ``tests`` m (the
+    normalised-residual components tested, x and y of each image observation with
+    redundancy, in the first round), ``alpha_test``, ``critical_w``, ``alpha_block``,
+    ``expected_false_alarms`` = m·alpha_test, ``exclude_blunders``, ``flagged`` (kept),
+    ``excluded``, ``rounds``; None without snooping) and ``observations.excluded``
+    [{image_id, point_id, w (at its exclusion), round, residual_px (observed minus the
+    projection with the final adjustment; not in ``residuals``)}]."""
+    level = getattr(a, "snooping_level", None)
+    excluded = [dict(e) for e in getattr(a, "excluded", ())]
+    snoop = None
+    if level is not None:
+        snoop = {
+            "level": level.level,
+            "tests": int(level.tests),
+            "alpha_test": float(level.alpha_test),
+            "critical_w": float(level.critical),
+            "alpha_block": level.alpha_block,
+            "expected_false_alarms": float(level.expected_false_alarms),
+            "exclude_blunders": bool(getattr(a, "exclude_blunders", False)),
+            "flagged": len(a.blunders),
+            "excluded": len(excluded),
+            "rounds": int(getattr(a, "rounds", 1)),
+        }
+    return {"snooping": snoop, "excluded": excluded}
+
+
 def _diagnostics(a, extra: dict) -> dict:
     """RESULT.json's diagnostics keys, as they apply to the bundle: the scaled covariance,
     the robust kernel, the snooping threshold and the largest normalised residuals (``extra``:
@@ -245,9 +278,9 @@ def _diagnostics(a, extra: dict) -> dict:
         "sigmas": extra.get("sigmas"),
         "robust": extra.get("robust"),
         "blunder_threshold": extra.get("blunder_threshold"),
-        "excluded": [],
-        "rounds": 1,
-        "iterations_total": int(a.iterations),
+        "excluded": sorted({str(e["image_id"]) for e in getattr(a, "excluded", ())}),  # photos with an excluded observation
+        "rounds": int(getattr(a, "rounds", 1)),
+        "iterations_total": int(getattr(a, "iterations_total", None) or a.iterations),
         "optimizer": {
             "name": "integrated bundle (Schur-complement Levenberg-Marquardt)",
             "message": a.termination,
@@ -288,11 +321,25 @@ def bundle_summary(report: dict) -> str:
     ]
     if report.get("camera", {}).get("estimated"):
         lines.append(_camera_line(report["camera"]))
-    if o["blunders"]:
+    if o.get("snooping"):
+        lines.append(_snooping_line(o))
+    elif o["blunders"]:
         lines.append(f"blunders: {len(o['blunders'])} observations (photos {', '.join(report['blunders'][:8])})")
     if "check_points" in report:
         lines.append(_check_line(report["check_points"]))
     return "\n".join(lines)
+
+
+def _snooping_line(o: dict) -> str:
+    """The level the image observations were tested at and what it flagged, excluded and kept."""
+    sn = o["snooping"]
+    text = f"data snooping: {sn['level']} level, critical |w| {sn['critical_w']:.3g} on {sn['tests']} tests"
+    if sn["exclude_blunders"]:
+        text += f"; {sn['excluded']} observation(s) excluded in {sn['rounds']} round(s)"
+    text += f"; {sn['flagged']} flagged" + (" and kept" if sn["flagged"] else "")
+    if o["blunders"]:
+        text += f" (photos {', '.join(sorted({b['image_id'] for b in o['blunders']})[:8])})"
+    return text
 
 
 def _check_line(cp: dict) -> str:

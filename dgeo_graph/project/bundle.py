@@ -196,7 +196,10 @@ def bundle(settings: Settings, callback=None) -> BundleRun:
     problem = bundle_problem(block, colmap, start)
     if settings.blunder_threshold is not None and not settings.blunder_threshold > 0:
         raise InputError(f"setting 'blunder_threshold': must be > 0, got {settings.blunder_threshold:g}", key="blunder_threshold")
-    adjustment = adjust_bundle(problem, BundleOptions(blunder_threshold=settings.blunder_threshold), callback=callback)
+    options = BundleOptions(blunder_threshold=settings.blunder_threshold, exclude_blunders=settings.exclude_blunders)
+    if settings.snooping_level is not None:
+        options = dataclasses.replace(options, snooping_level=settings.snooping_level)
+    adjustment = adjust_bundle(problem, options, callback=callback)
     eo = adjusted_eo(block, adjustment)
     warnings = tuple(block.warnings) + tuple(adjustment.warnings)
     cp_warning = getattr(adjustment.check_points, "warning", None)
@@ -240,7 +243,6 @@ def bundle_diagnostics(block: Block, problem, adjustment) -> dict:
     sources, the robust kernel, the critical |w| and the (image, point) ids of the image
     observations in the adjustment (tie and control, single-ray ties dropped; the rows of
     its residuals and normalised residuals, in the problem's order)."""
-    from dgeo_graph.estimate.statistics import BAARDA_THRESHOLD
     from dgeo_graph.units import from_rad
 
     s, ins = block.settings, block.ins
@@ -261,7 +263,8 @@ def bundle_diagnostics(block: Block, problem, adjustment) -> dict:
     robust = (
         None if s.robust is None else {"kernel": s.robust, "threshold": s.robust_threshold, "applied_to": "norm of each image observation's whitened 2-vector"}
     )
-    return {"sigmas": sigmas, "robust": robust, "blunder_threshold": s.blunder_threshold or BAARDA_THRESHOLD, "observation_ids": ids}
+    level = getattr(adjustment, "snooping_level", None)  # the critical |w| tested at (None: no snooping ran)
+    return {"sigmas": sigmas, "robust": robust, "blunder_threshold": None if level is None else level.critical, "observation_ids": ids}
 
 
 def output_image_from_object(block: Block, image_from_tangent, lat, lon):

@@ -301,6 +301,8 @@ COMMAND_KEYS = {
         "robust",
         "robust_threshold",
         "blunder_threshold",
+        "snooping_level",
+        "exclude_blunders",
         "colmap",
         "colmap_out",
         "require_all_ins",

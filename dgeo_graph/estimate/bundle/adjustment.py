@@ -21,6 +21,9 @@ from dgeo_graph.georef.camera import IMAGE_FROM_CAMERA, project, world_to_camera
 
 __all__ = ["BundleAdjustment", "build_adjustment"]
 
+#: a normalised-residual component whose redundancy number is below this cannot be tested
+UNTESTABLE_REDUNDANCY = 1e-10
+
 
 @dataclass(frozen=True)
 class BundleAdjustment:
@@ -47,8 +50,9 @@ class BundleAdjustment:
     n_observations: int
     tie_points: int
     dropped_single_ray: tuple
-    #: the image observations with |w| above the critical value: {image_id, point_id, w} (w of
-    #: the larger component, the sign of normalised_residuals)
+    #: the image observations with |w| above the critical value (of snooping_level) in the final
+    #: round, kept in the adjustment: {image_id, point_id, w} (w of the larger component, the
+    #: sign of normalised_residuals); the excluded ones are in ``excluded``
     blunders: tuple
     #: (M_used, 2) Baarda's normalised residuals of the image observations: observed minus
     #: adjusted, over its standard deviation (the sign of residuals_px); None without snooping
@@ -78,6 +82,18 @@ class BundleAdjustment:
     #: distorted image as observed; reprojection_rms_px = sqrt(mean of their squares))
     observed_px: np.ndarray | None = None
     residuals_px: np.ndarray | None = None
+    #: the level the image observations were tested at (a statistics.SnoopingLevel, fixed in the
+    #: first round from its m tested components; None without snooping)
+    snooping_level: object | None = None
+    #: the image observations excluded (option exclude_blunders, :mod:`.snooping`), in the order
+    #: removed: {image_id, point_id, w (at its exclusion, as blunders' w), round, residual_px
+    #: (observed minus the projection with the final adjustment)}; none is in the rows above
+    excluded: tuple = ()
+    #: adjustments run (1 + the exclusions) and their LM iterations in all
+    rounds: int = 1
+    iterations_total: int | None = None
+    #: whether flagged observations were to be excluded (option exclude_blunders)
+    exclude_blunders: bool = False
 
 
 def _misalignment_of(b, m):
@@ -104,10 +120,11 @@ def _calibration(sv, glob, q_gg, m, fixed_e):
     return e, full[3:6], (full[6:] if len(full) > 6 else None), cov, tuple(order)
 
 
-def build_adjustment(problem, options, graph, normals, cams, pts, glob, info) -> BundleAdjustment:
+def build_adjustment(problem, options, graph, normals, cams, pts, glob, info, level=None) -> BundleAdjustment:
     """The :class:`BundleAdjustment` of ``problem`` at the solution (``cams``, ``pts``, ``glob``) of
     :class:`~.integrated._Graph` ``graph``: ``normals`` (normal, snoop) the normal systems of the
-    covariances and of the snooping, ``info`` the solver's (cost, iterations, history, termination)."""
+    covariances and of the snooping, ``info`` the solver's (cost, iterations, history, termination);
+    ``level`` the snooping level to test at (None: ``options.level`` of this round's tests)."""
     sv = graph.sv
     normal, snoop = normals
     warnings = list(sv.warnings)
@@ -133,7 +150,7 @@ def build_adjustment(problem, options, graph, normals, cams, pts, glob, info) ->
     residuals_px = problem.pixels[used] - pix
     rms = float(np.sqrt(np.mean(residuals_px**2)))
     by_index = np.argsort(used, kind="stable")
-    w_norm, r_num, blunders = _snooping(problem, options, graph, snoop, used, warnings)
+    w_norm, r_num, blunders, level = _snooping(problem, options, graph, snoop, warnings, level)
     checks = _check_points(problem, sv, cam_rot, cam_t, xyz, warnings, camera)
     return BundleAdjustment(
         misalignment=e,
@@ -174,18 +191,23 @@ def build_adjustment(problem, options, graph, normals, cams, pts, glob, info) ->
         camera_start=problem.camera,
         calibration_names=tuple(selfcal.CALIBRATION_LABELS[g] for g in order),
         calibration_cov=cov,
+        snooping_level=level,
+        iterations_total=int(info["iterations"]),
     )
 
 
-def _snooping(problem, options, graph, normal, used, warnings):
+def _snooping(problem, options, graph, normal, warnings, level=None):
     """Normalised residuals (observed minus adjusted, over their standard deviation) and
     redundancy numbers (M_used, 2) of the used image observations (ascending problem index),
-    and the blunders."""
+    the blunders (max |w| of the two components above the critical value) and the level
+    (``level``, else ``options.level`` of m = the components with redundancy: a component
+    without any cannot be tested, its w is written 0)."""
     if not options.snooping:
-        return None, None, ()
+        return None, None, (), None
     if normal.size > DENSE_LIMIT:
-        warnings.append(f"data snooping skipped: the reduced system has {normal.size} variables (limit {DENSE_LIMIT})")
-        return None, None, ()
+        skipped = " (setting 'exclude_blunders' has no effect)" if options.exclude_blunders else ""
+        warnings.append(f"data snooping skipped: the reduced system has {normal.size} variables (limit {DENSE_LIMIT}){skipped}")
+        return None, None, (), None
     model_rows = np.flatnonzero(~graph.is_pseudo)
     fixed_rows = np.zeros(0, dtype=np.int64)
     if graph.fixed is not None:
@@ -199,11 +221,13 @@ def _snooping(problem, options, graph, normal, used, warnings):
     r_num = 1.0 - np.einsum("kii->ki", h)
     with np.errstate(invalid="ignore", divide="ignore"):
         w = resid / np.sqrt(np.maximum(r_num, 1e-300))
-    w[r_num < 1e-10] = 0.0
+    testable = r_num >= UNTESTABLE_REDUNDANCY
+    w[~testable] = 0.0
     obs = np.concatenate([graph.obs_of_row[model_rows], graph.sv.fixed_obs])  # problem index of each row
     by_index = np.argsort(obs)
     out_w, out_r, order = w[by_index], r_num[by_index], obs[by_index]
-    threshold = options.blunder_threshold or statistics.BAARDA_THRESHOLD
+    if level is None:
+        level = options.level(int(np.count_nonzero(testable)))
     worst = np.max(np.abs(out_w), axis=1)
     blunders = tuple(
         {
@@ -211,9 +235,9 @@ def _snooping(problem, options, graph, normal, used, warnings):
             "point_id": str(problem.point_ids[problem.obs_point[order[k]]]),
             "w": float(out_w[k][np.argmax(np.abs(out_w[k]))]),
         }
-        for k in np.flatnonzero(worst > threshold)
+        for k in np.flatnonzero(worst > level.critical)
     )
-    return out_w, out_r, blunders
+    return out_w, out_r, blunders, level
 
 
 def _check_points(problem, sv, cam_rot, cam_t, xyz, warnings, camera):

@@ -37,7 +37,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from dgeo_graph.errors import DataError, EstimationError
-from dgeo_graph.estimate.bundle import selfcal
+from dgeo_graph.estimate import statistics
+from dgeo_graph.estimate.bundle import selfcal, snooping
 from dgeo_graph.estimate.bundle._blas import blas_threads
 from dgeo_graph.estimate.bundle.adjustment import BundleAdjustment, build_adjustment
 from dgeo_graph.estimate.bundle.covariance import EIGEN_LIMIT, NormalSystem
@@ -54,6 +55,9 @@ ROBUST_THRESHOLD = 2.45
 #: IRLS: re-weighting stops when no weight changes by more than this
 IRLS_TOLERANCE = 1e-6
 IRLS_MAX = 30
+#: the level data snooping tests the image observations at unless told otherwise (as calibrate's)
+DEFAULT_SNOOPING_LEVEL = "block"
+BLOCK_ALPHA = statistics.BLOCK_ALPHA
 
 
 @dataclass(frozen=True)
@@ -95,9 +99,23 @@ class BundleProblem:
 
 @dataclass(frozen=True)
 class BundleOptions:
+    """``snooping``: Baarda's data snooping of the image observations, at ``snooping_level``
+    (:data:`~dgeo_graph.estimate.statistics.SNOOPING_LEVELS`: ``block``, the default, Šidák's
+    level for the whole block with α_block = ``block_alpha``, or ``per-test``, Baarda's 3.29)
+    on m = the normalised-residual components tested; ``blunder_threshold`` (a critical |w|)
+    overrides the level, as calibrate's. ``exclude_blunders``: re-adjust without the flagged
+    image observations, one at a time, worst first (:mod:`.snooping`)."""
+
     max_iterations: int = 100
-    blunder_threshold: float | None = None  # None: Baarda 3.29
+    blunder_threshold: float | None = None  # None: the level's critical value
     snooping: bool = True
+    snooping_level: str = DEFAULT_SNOOPING_LEVEL
+    exclude_blunders: bool = False
+    block_alpha: float = BLOCK_ALPHA
+
+    def level(self, tests: int):
+        """The :class:`~dgeo_graph.estimate.statistics.SnoopingLevel` of ``tests`` components."""
+        return statistics.snooping_level(self.snooping_level, tests, self.block_alpha, self.blunder_threshold)
 
 
 def _sqrt_information(cov):
@@ -263,6 +281,10 @@ def adjust_bundle(problem: BundleProblem, options: BundleOptions = BundleOptions
         raise DataError(f"unknown robust kernel {problem.robust!r}; expected huber or cauchy", key="robust")
     if problem.robust_threshold is not None and not problem.robust_threshold > 0:
         raise DataError(f"the robust threshold must be positive, not {problem.robust_threshold!r}", key="robust_threshold")
+    if options.snooping_level not in statistics.SNOOPING_LEVELS:
+        raise DataError(f"unknown snooping level {options.snooping_level!r}; expected one of {', '.join(statistics.SNOOPING_LEVELS)}", key="snooping_level")
+    if options.blunder_threshold is not None and not options.blunder_threshold > 0:
+        raise DataError(f"the blunder threshold must be positive, not {options.blunder_threshold!r}", key="blunder_threshold")
     selfcal.check_camera_model(problem.estimate, problem.camera)
     # idle OpenBLAS workers steal the core from the element-wise work (see _blas); the heap
     # setting keeps the large temporaries of start values, LM and covariances mapped (see schur)
@@ -271,6 +293,12 @@ def adjust_bundle(problem: BundleProblem, options: BundleOptions = BundleOptions
 
 
 def _adjust(problem, options, callback=None):
+    """The adjustment, data snooping and (``exclude_blunders``) its exclusion rounds: :mod:`.snooping`."""
+    return snooping.adjust_excluding(problem, options, _adjust_once, callback)
+
+
+def _adjust_once(problem, options, callback=None, level=None):
+    """One adjustment of ``problem`` and its data snooping at ``level`` (None: from its tests)."""
     sv = start_values(problem)
     graph = _Graph(problem, sv)
     point_names = [problem.point_ids[i] for i in sv.variable_points]
@@ -296,4 +324,4 @@ def _adjust(problem, options, callback=None):
         snoop = NormalSystem(graph.model, graph.observed().T, cams, pts, glob, graph.priors)
         snoop.check_points(point_names)
         snoop.check_determinacy(namer)
-    return build_adjustment(problem, options, graph, (normal, snoop), cams, pts, glob, info)
+    return build_adjustment(problem, options, graph, (normal, snoop), cams, pts, glob, info, level)
