@@ -8,7 +8,8 @@ so that ``dgeo convert --calibration BUNDLE.json`` and ``dgeo georef`` read it, 
 ``lever_arm_m``, ``lever_arm_std_m``, ``lever_arm_cov_m2``, ``calibration_covariance`` (6 x 6
 of e [rad] and l [m]: what the error budget of ``dgeo georef`` needs), ``s0``,
 ``reprojection_rms_px``, ``observations`` {n, tie_points, dropped_single_ray, blunders:
-[{image_id, point_id, w}], residuals, residuals_listed} (:func:`residuals_json`), the
+[{image_id, point_id, w}], snooping, excluded (:func:`snooping_json`), residuals,
+residuals_listed} (:func:`residuals_json`), the
 per-photo adjusted EO (``photos[*].projection_centre``, ``angles``, ``reference_point``,
 described by ``eo``; ``ins_terms``: whether the photo had GNSS/INS terms; without them its
 ``residual_gon`` is null and its reference point the projection centre moved back by the

@@ -165,6 +165,13 @@ def _bundle_section(payload: dict) -> BundleSection:
     if obs.get("dropped_single_ray") is not None:
         rows.append(("tie points seen once (dropped)", str(len(obs["dropped_single_ray"]))))
     rows.append(("blunder observations", str(len(blunders))))
+    if isinstance(obs.get("snooping"), dict):
+        sn = obs["snooping"]
+        critical = _number(sn.get("critical_w"))
+        rows.append(
+            ("data snooping", f"{sn.get('level')} level, critical |w| {'-' if critical is None else f'{critical:.3g}'} on {text_of(sn.get('tests'))} tests")
+        )
+        rows.append(("excluded observations", str(len(obs.get("excluded") or ()))))
     if payload.get("termination"):
         rows.append(("termination", str(payload["termination"])))
     camera, estimated = _self_calibration(payload.get("camera"))

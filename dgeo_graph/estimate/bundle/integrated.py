@@ -27,7 +27,8 @@ the solution with the stated sigmas (a priori), via :mod:`.covariance`; e = −L
 M = diag(1,−1,−1)·image_from_body, with the exact Jacobian de/dδb = −J_l⁻¹(−e)·Mᵀ.
 
 The result (:class:`~.adjustment.BundleAdjustment`: the adjusted EO, residuals, data
-snooping, check points) is made from the solution in :mod:`.adjustment`.
+snooping, check points) is made from the solution in :mod:`.adjustment`; the level of the
+snooping and the exclusion of blunders (``exclude_blunders``) are :mod:`.snooping`'s.
 """
 
 from __future__ import annotations
