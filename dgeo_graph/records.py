@@ -104,22 +104,62 @@ class PhotoRecords:
         )
 
 
+@dataclass(frozen=True)
+class IdMatch:
+    """The photos present in both an INS and a photo file (:func:`match_records`):
+    ``ins_index``, ``photo_index`` (K,) pair them in photo order; ``ins_unused``: the ids of
+    the INS records without a photo (INS order: a whole flight's INS file holds the
+    exposures an aerotriangulation did not orient); ``photos_without_ins``: the ids of the
+    photos without an INS record (photo order), which are not used."""
+
+    ins_index: np.ndarray
+    photo_index: np.ndarray
+    ins_unused: tuple = ()
+    photos_without_ins: tuple = ()
+
+
+def mismatch_message(ins: InsRecords, photo: PhotoRecords, only_photo, only_ins) -> str:
+    """'photo id(s) ... of PHOTO are not in INS; INS id(s) ... of INS are not in PHOTO'
+    (the parts that apply)."""
+    parts = []
+    if only_photo:
+        parts.append(f"photo id(s) {_list(only_photo)} of {photo.source} are not in {ins.source}")
+    if only_ins:
+        parts.append(f"INS id(s) {_list(only_ins)} of {ins.source} are not in {photo.source}")
+    return "; ".join(parts)
+
+
+def match_records(ins: InsRecords, photo: PhotoRecords, require_all_ins: bool = False) -> IdMatch:
+    """Pair the photos with their INS records by id, in photo order (:class:`IdMatch`).
+
+    INS records without a photo are left out and counted; photos without an INS record
+    are left out and named (the caller warns of them). ``require_all_ins``: an id in one
+    file but not the other is a DataError naming them (key ``require_all_ins``).
+    """
+    where_ins = {pid: i for i, pid in enumerate(ins.ids)}
+    where_photo = {pid: i for i, pid in enumerate(photo.ids)}
+    only_photo = [pid for pid in photo.ids if pid not in where_ins]
+    only_ins = [pid for pid in ins.ids if pid not in where_photo]
+    if require_all_ins and (only_photo or only_ins):
+        message = mismatch_message(ins, photo, only_photo, only_ins)
+        raise DataError(f"{message} (setting 'require_all_ins': every photo needs an INS record and every INS record a photo)", key="require_all_ins")
+    photo_index = np.array([i for i, pid in enumerate(photo.ids) if pid in where_ins], dtype=int)
+    ins_index = np.array([where_ins[photo.ids[i]] for i in photo_index], dtype=int)
+    return IdMatch(ins_index, photo_index, tuple(only_ins), tuple(only_photo))
+
+
 def match_ids(ins: InsRecords, photo: PhotoRecords):
     """Indices (ins_index, photo_index) pairing the photos present in both, in photo order.
 
-    Ids present in one file but not the other are an error naming them.
+    Ids present in one file but not the other are an error naming them (the strict form of
+    :func:`match_records`).
     """
     where_ins = {pid: i for i, pid in enumerate(ins.ids)}
     where_photo = {pid: i for i, pid in enumerate(photo.ids)}
     only_photo = [pid for pid in photo.ids if pid not in where_ins]
     only_ins = [pid for pid in ins.ids if pid not in where_photo]
     if only_photo or only_ins:
-        parts = []
-        if only_photo:
-            parts.append(f"photo id(s) {_list(only_photo)} of {photo.source} are not in {ins.source}")
-        if only_ins:
-            parts.append(f"INS id(s) {_list(only_ins)} of {ins.source} are not in {photo.source}")
-        raise DataError("; ".join(parts))
+        raise DataError(mismatch_message(ins, photo, only_photo, only_ins))
     photo_index = np.arange(len(photo.ids))
     ins_index = np.array([where_ins[pid] for pid in photo.ids], dtype=int)
     return ins_index, photo_index

@@ -85,10 +85,11 @@ def test_duplicate_ids(paper_copy, tmp_path, capsys):
 
 
 def test_ids_missing_in_one_file(paper_copy, tmp_path, capsys):
+    # with --require-all-ins (the default uses the photos with an INS record: tests/test_ins_matching.py)
     ins, photo = paper_copy
     edit(ins, lambda ls: [l for l in ls if not l.startswith("403,")])
     edit(photo, lambda ls: [l for l in ls if not l.startswith("101,")])
-    err = run_failing(calibrate_argv(ins, photo, tmp_path / "R.json"), capsys, tmp_path / "R.json")
+    err = run_failing(calibrate_argv(ins, photo, tmp_path / "R.json", "--require-all-ins"), capsys, tmp_path / "R.json")
     assert "'403'" in err and "'101'" in err and str(ins) in err and str(photo) in err
 
 

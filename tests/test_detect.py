@@ -198,7 +198,8 @@ def test_cli_detect_writes_detect_json(tmp_path, capsys):
     (tmp_path / "bad.csv").write_text("id,phi,omega,kappa\n101,1,2,3\n")
     rc = dgeo(["detect", "--ins", os.path.join(PAPER, "table4_ins.csv"), "--photo", str(tmp_path / "bad.csv"), "--crs", "EPSG:31466"])
     err = capsys.readouterr().err
-    assert rc == 1 and "not in" in err and len(err.strip().splitlines()) == 1
+    # the one photo with an INS record is too few (the INS records of other photos are no error any more)
+    assert rc == 1 and "1 photo in common" in err and len(err.strip().splitlines()) == 1
 
 
 @pytest.mark.parametrize("variant", ["heading-negated", "roll-pitch-swapped"])

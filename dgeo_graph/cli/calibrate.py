@@ -12,6 +12,7 @@ def add_parser(sub):
     P.add_common(p, positional="project", output_help="RESULT.json to write (required; '[calibrate] output' in a project file)")
     p.add_argument("--ins", help="INS file (CSV); required without a project file or trajectory")
     p.add_argument("--photo", help="photogrammetric angles (CSV); required without a project file")
+    P.add_require_all_ins(p)
     P.add_method(p)
     P.add_nonlinear(p)
     P.add_trajectory_flags(p)

@@ -12,6 +12,7 @@ def add_parser(sub):
     P.add_common(p, positional="project", output_help="COMPARE.json to write (optional; '[compare] output' in a project file)")
     p.add_argument("--ins", help="INS file (CSV); required without a project file")
     p.add_argument("--photo", help="photogrammetric angles (CSV); required without a project file")
+    P.add_require_all_ins(p)
     p.add_argument("--truth", help="truth.json of a simulated project (adds each estimate's error)")
     P.add_nonlinear(p)
     R.add_report_flag(p)

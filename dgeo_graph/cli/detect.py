@@ -3,6 +3,7 @@ bundle's angles."""
 
 from __future__ import annotations
 
+from dgeo_graph.cli.parser import add_require_all_ins, emit_warnings
 from dgeo_graph.project import pipeline
 
 
@@ -13,13 +14,15 @@ def add_parser(sub):
     p.add_argument("--crs", required=True, help="CRS of the INS positions")
     p.add_argument("--origin", metavar="E,N,H", help="tangent-plane origin in the position columns (default: block centre)")
     p.add_argument("--noise", type=float, metavar="GON", help="plausible angle noise [gon] for the 'fits' verdict (default 0.1)")
+    add_require_all_ins(p)
     p.add_argument("-o", "--output", help="DETECT.json to write (optional)")
     p.set_defaults(func=run)
     return p
 
 
 def run(args) -> int:
-    result = pipeline.detect(args.ins, args.photo, args.crs, args.output, origin=args.origin, noise_gon=args.noise)
+    result = pipeline.detect(args.ins, args.photo, args.crs, args.output, origin=args.origin, noise_gon=args.noise, require_all_ins=args.require_all_ins)
+    emit_warnings(result.report["warnings"])
     report = result.report
     best, runner = report["best"], report["runner_up"]
     print(report["verdict"])
@@ -35,6 +38,8 @@ def run(args) -> int:
             f"  level {runner['residual_level_gon']:.4g} gon (best {best['residual_level_gon']:.4g})"
         )
     print(f"fits: {report['fits']}  ambiguous: {report['ambiguous']}  ({len(report['candidates'])} candidates tried)")
+    if report["ins_records_unused"] or report["photos_without_ins"]:
+        print(f"{report['ins_records_unused']} INS record(s) without a photo not used; {report['photos_without_ins']} photo(s) without an INS record left out")
     if result.output:
         print(f"written {result.output}")
     return 0

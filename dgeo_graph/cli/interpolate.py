@@ -43,5 +43,6 @@ def run(args) -> int:
             latency=args.latency,
             max_gap=args.max_gap,
         )
+    P.emit_warnings(result.warnings)
     print(result.message)
     return 0

@@ -117,6 +117,17 @@ def add_trajectory_flags(p: argparse.ArgumentParser, *, required: bool = False):
     g.add_argument("--max-gap", type=float, help=f"largest trajectory gap [s] an event may fall in (default {DEFAULT_MAX_GAP})")
 
 
+def add_require_all_ins(p: argparse.ArgumentParser):
+    """--require-all-ins of the commands that match photos to INS records by id (calibrate, compare, detect)."""
+    p.add_argument(
+        "--require-all-ins",
+        action="store_true",
+        default=None,
+        help="refuse an INS record without a photo and a photo without an INS record (default: the photos with an INS record are used, "
+        "the INS records of other exposures counted, photos without one left out with a warning)",
+    )
+
+
 def add_method(p: argparse.ArgumentParser):
     p.add_argument("--method", choices=METHODS, help="linear: the paper's closed form (default); nonlinear: the factor graph")
 

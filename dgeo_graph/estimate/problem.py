@@ -22,7 +22,7 @@ from dgeo_graph.geometry.frames import make_object_frame
 from dgeo_graph.geometry.rotations import nav_from_body
 from dgeo_graph.georef import chain
 from dgeo_graph.georef.origin import block_centre, check_frame, default_frame, resolve_origin  # noqa: F401  (re-exported)
-from dgeo_graph.records import InsRecords, PhotoRecords, match_ids
+from dgeo_graph.records import InsRecords, PhotoRecords, match_records, mismatch_message
 from dgeo_graph.units import wrap
 
 
@@ -39,6 +39,11 @@ class CalibrationProblem:
     ins: InsRecords
     photo: PhotoRecords
     settings: dict = field(default_factory=dict)
+    #: INS records without a photo (left out), the photos without an INS record (left out,
+    #: their ids), and the warnings of the inputs (sentences: those photos, the direction of travel)
+    ins_records_unused: int = 0
+    photos_without_ins: tuple = ()
+    warnings: tuple = ()
 
     def __len__(self) -> int:
         return len(self.ids)
@@ -89,28 +94,44 @@ class CalibrationProblem:
             ins=self.ins.take(index),
             photo=self.photo.take(index),
             settings=self.settings,
+            ins_records_unused=self.ins_records_unused,
+            photos_without_ins=self.photos_without_ins,
+            warnings=self.warnings,
         )
 
 
-def make_problem(ins: InsRecords, photo: PhotoRecords, system: str, frame: str | None = None, origin=None) -> CalibrationProblem:
+def make_problem(ins: InsRecords, photo: PhotoRecords, system: str, frame: str | None = None, origin=None, require_all_ins: bool = False) -> CalibrationProblem:
     """Match INS and photo records by id and precompute the chain for each photo.
 
     ``frame``: default the convention's own (``local-level`` for yaw/pitch/roll), else
     ``tangent``. ``origin``: P0 in the position CRS's columns (tangent and
-    grid-differential frames); default the block centre.
+    grid-differential frames); default the centre of the photos calibrated.
+    The photos with an INS record are calibrated: INS records without a photo (a whole
+    flight's INS file) are counted (``ins_records_unused``), photos without an INS record
+    are left out with a warning naming them (``photos_without_ins``, ``warnings``); with
+    ``require_all_ins`` either is a DataError naming the ids (setting 'require_all_ins').
     """
     conv = _conventions.get_any(system) if isinstance(system, str) else system
     frame = default_frame(conv, frame)
     check_frame(conv, frame, origin)
-    ins_index, photo_index = match_ids(ins, photo)
+    match = match_records(ins, photo, require_all_ins)
+    ins_index, photo_index = match.ins_index, match.photo_index
     if len(photo_index) < 2:  # one photo determines e exactly: no residual, no precision, no check
+        missing = f" ({mismatch_message(ins, photo, match.photos_without_ins, ())})" if match.photos_without_ins else ""
         raise InputError(
-            f"{photo.source}: {len(photo_index)} photo in common with {ins.source}; a calibration needs at least 2 (the paper used 28)",
+            f"{photo.source}: {len(photo_index)} photo in common with {ins.source}; a calibration needs at least 2 (the paper used 28){missing}",
             file=photo.source,
         )
     ins_m = ins.take(ins_index)
     photo_m = photo.take(photo_index)
-    origin_geodetic = resolve_origin(ins, origin)
+    warnings = ()
+    if match.photos_without_ins:
+        warnings = (
+            f"{photo.source}: {len(match.photos_without_ins)} photo(s) without an INS record in {ins.source} left out of the "
+            f"calibration: {_id_list(match.photos_without_ins)} (setting 'require_all_ins' refuses them)",
+        )
+    # the centre of the photos calibrated, not of the whole flight (their records in INS order: the old numbers)
+    origin_geodetic = resolve_origin(ins.take(np.sort(ins_index)), origin)
     object_frame = make_object_frame(frame, ins.position_crs, origin_geodetic)
     settings = {
         "system": conv.name,
@@ -135,7 +156,15 @@ def make_problem(ins: InsRecords, photo: PhotoRecords, system: str, frame: str |
         ins=ins_m,
         photo=photo_m,
         settings=settings,
+        ins_records_unused=len(match.ins_unused),
+        photos_without_ins=match.photos_without_ins,
+        warnings=warnings,
     )
+
+
+def _id_list(ids, limit: int = 5) -> str:
+    shown = ", ".join(str(i) for i in ids[:limit])
+    return shown + (f" and {len(ids) - limit} more" if len(ids) > limit else "")
 
 
 def calibrate_linear(problem: CalibrationProblem) -> CalibrationResult:

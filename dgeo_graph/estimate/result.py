@@ -236,10 +236,13 @@ def with_warnings(result: CalibrationResult, problem) -> CalibrationResult:
 
 
 def calibration_warnings(result, problem) -> tuple:
-    """The warnings of a calibration ``result`` of ``problem``: implausible residuals or
-    misalignment, photos flagged by data snooping, per-photo sigmas the linear method
-    ignores, photo angles near their convention's singularity. A tuple of sentences."""
+    """The warnings of a calibration ``result`` of ``problem``: those of its inputs
+    (``problem.warnings``: photos without an INS record, the direction of travel against
+    the heading), implausible residuals or misalignment, photos flagged by data snooping,
+    per-photo sigmas the linear method ignores, photo angles near their convention's
+    singularity. A tuple of sentences."""
     found = (
+        *getattr(problem, "warnings", ()),
         implausible_warning(result),
         blunder_warning(result),
         ignored_sigma_warning(result, problem),

@@ -216,8 +216,8 @@ class TravelCheck:
                 why = "easting/northing or latitude/longitude swapped (on lines of one direction), or a heading counted from east"
             else:
                 why = "a heading counted from another reference than north"
-            shown = "180" if abs(crab) >= 179.5 else f"{crab:+.0f}"
-            return f"systematic: a crab of about {shown} deg on every straight line: {why}"
+            shown = f"180 deg (mean {crab:+.0f} deg)" if abs(crab) >= 150.0 else f"{crab:+.0f} deg"
+            return f"systematic: a crab of about {shown} on every straight line: {why}"
         if r_sum >= SYSTEMATIC_R:
             if abs(abs(total) - 90.0) <= 30.0:
                 why = (

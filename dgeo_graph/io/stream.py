@@ -25,7 +25,8 @@ What only the whole file can tell makes it run the three calls on the whole file
 so that the message is theirs: an id repeated in another chunk or written with blanks
 around it, positions outside the CRS's area of use (the message counts them), text that
 is not UTF-8 (its byte offset), singular angles (every photo is named), no data row, a
-file whose header the chunked reader does not serve. In a file with several problems of
+file whose header the chunked reader does not serve, and times that go backwards (the
+direction-of-travel check of ``on_chunk`` takes the exposures in time order). In a file with several problems of
 the cells (or, without those, of the geodesy) the first chunk with one reports it (the
 whole-file readers report the first check's first problem: the same but for problems of
 different checks in different chunks). The partial output is never renamed into place.
@@ -95,7 +96,9 @@ def convert_ins_csv(
     chunks of ``chunk_bytes`` (default :data:`CHUNK_BYTES`). Same
     arguments, bytes and messages as the three calls (``write_export`` for an export).
     ``on_chunk(eo)``, if given, sees the exterior orientation of every chunk written, e.g. to
-    collect warnings; where the streamed pass gives up part-way and the whole file is read
+    collect warnings, the chunks' records with their times (where the file has a time column)
+    and in time order: a file whose times go backwards is read whole (its ``eo`` in the
+    file's order); where the streamed pass gives up part-way and the whole file is read
     instead, ``on_chunk(None)`` says "start again" before the whole file's ``eo``."""
     check_unit(ins_angle_unit)
     check_unit(photo_angle_unit)
@@ -152,7 +155,7 @@ def _streamed(path, position_crs, angle_unit, conv, frame, origin, misalignment,
         return None if found is None else (found, _compact_ids(found.ids.column))
 
     def geodesy(found):  # a chunk's records and ECEF positions (for the block centre), from its cells
-        ins = dataclasses.replace(ins_geodesy(found, chunk=True), time=None, sigma=None)
+        ins = dataclasses.replace(ins_geodesy(found, chunk=True), sigma=None)
         with np.errstate(all="ignore"):
             ecef = ecef_from_geodetic(ins.lat, ins.lon, ins.height, position_crs.ellipsoid) if origin is None else None
         return ins, ecef
@@ -200,18 +203,18 @@ def _chunk_ids(table) -> TextColumn:
 
 def _checked(table, position_crs, angle_unit) -> InsRecords:
     """A chunk's INS records, every check of one chunk made; what the chain and the EO
-    file need (the times and sigmas are checked, not kept)."""
+    file need, and the times (the order of the exposures; the sigmas are checked, not kept)."""
     if not len(table):  # (comment or blank lines only)
         return InsRecords((), *([np.empty(0)] * 6), np.empty((0, 3)), position_crs)
-    return dataclasses.replace(ins_from_table(table, position_crs, angle_unit, chunk_ids=_chunk_ids), time=None, sigma=None)
+    return dataclasses.replace(ins_from_table(table, position_crs, angle_unit, chunk_ids=_chunk_ids), sigma=None)
 
 
 def _cells(table, position_crs, angle_unit) -> InsCells | None:
-    """A chunk's checked cells (:func:`~dgeo_graph.io.files.ins_cells`), the times and
-    sigmas checked, not kept; None for a chunk of comment or blank lines only."""
+    """A chunk's checked cells (:func:`~dgeo_graph.io.files.ins_cells`), the sigmas checked,
+    not kept; None for a chunk of comment or blank lines only."""
     if not len(table):
         return None
-    return dataclasses.replace(ins_cells(table, position_crs, angle_unit, chunk_ids=_chunk_ids), time=None, sigma=None)
+    return dataclasses.replace(ins_cells(table, position_crs, angle_unit, chunk_ids=_chunk_ids), sigma=None)
 
 
 def _in_threads(work, items: list):
@@ -234,11 +237,15 @@ def _write(out, source, layout, orientation, on_chunk) -> int:
     frame, origin, misalignment and model) and write the file ``layout`` describes (its
     first line, header row and columns, from the first chunk's EO); the rows written."""
     conv, frame, object_frame, origin_geodetic, e, model = orientation
-    rows = 0
+    rows, last_time = 0, -np.inf
     with tables.atomic_writer(out, "wb") as fh:
         writer = None
         try:
             for ins in source:
+                if ins.time is not None:  # on_chunk sees the exposures in time order, or the whole file sorts them
+                    if ins.time.size and (ins.time[0] < last_time or np.any(np.diff(ins.time) < 0)):
+                        raise _WholeFile
+                    last_time = ins.time[-1] if ins.time.size else last_time
                 try:
                     phi, omega, kappa = chain.photo_angles_from_ins(ins.roll, ins.pitch, ins.heading, ins.lat, ins.lon, object_frame, conv, e, model)
                 except DgeoError:

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from dgeo_graph.errors import DataError, InputError
-from dgeo_graph.project import inputs
+from dgeo_graph.project import checks, inputs
 from dgeo_graph.project.settings import Settings
 
 __all__ = ["Block", "check_outputs", "read_block", "crs_positions", "provenance"]
@@ -157,9 +157,10 @@ def read_block(settings: Settings) -> Block:
     ins_sigma, position_sigma = _sigmas(settings, ins)
     obs = read_observations(settings.observations, settings.camera)
     obs_image = _photo_index(ins, obs)
-    points, warnings = None, ()
+    points, warnings = None, checks.travel_warnings(ins)
     if settings.points is not None:
-        points, warnings = _object_points(read_points(settings.points, ins.position_crs), tangent, set(map(str, obs.point_ids)))
+        points, more = _object_points(read_points(settings.points, ins.position_crs), tangent, set(map(str, obs.point_ids)))
+        warnings += more
     return Block(
         settings,
         ins,

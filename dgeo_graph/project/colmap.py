@@ -21,7 +21,7 @@ import dataclasses
 import numpy as np
 
 from dgeo_graph.errors import DataError, InputError
-from dgeo_graph.project import inputs
+from dgeo_graph.project import checks, inputs
 from dgeo_graph.project.block import Block
 from dgeo_graph.project.settings import Settings
 
@@ -50,12 +50,12 @@ def read_colmap_block(settings: Settings) -> tuple:
     frame_name, origin = inputs.frame_and_origin(settings, conv)
     all_ins = inputs.read_ins(settings)
     index = cm.match_images(model, all_ins.ids)
-    warnings = ()
+    warnings = checks.travel_warnings(all_ins)
     unmatched = cm.unmatched_message(model, index, all_ins.source)
     if unmatched and settings.require_all_ins:
         raise DataError(unmatched + "; every image needs one (setting 'require_all_ins')", key="require_all_ins")
     if unmatched:
-        warnings = (unmatched + "; adjusted with their image observations only (no GNSS/INS terms)",)
+        warnings += (unmatched + "; adjusted with their image observations only (no GNSS/INS terms)",)
     obs = cm.observation_records(model, index, all_ins.ids)
     matched = np.flatnonzero(index >= 0)
     ins_sigma, position_sigma = _sigmas(settings, all_ins)

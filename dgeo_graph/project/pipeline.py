@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from dgeo_graph.errors import InputError
-from dgeo_graph.project import inputs
+from dgeo_graph.project import checks, inputs
 from dgeo_graph.project.settings import COMMAND_KEYS, NONLINEAR_KEYS, Settings, resolve
 from dgeo_graph.project.toml import load_project
 from dgeo_graph.values import finite_numbers
@@ -114,7 +114,9 @@ def problem_from_settings(settings: Settings):
     ins = inputs.read_ins(settings)
     photo_unit = inputs.photo_angle_unit(settings, conv)
     photo = read_photo_csv(settings.photo, photo_unit, conv.angle_names)
-    problem = make_problem(ins, photo, conv, *inputs.frame_and_origin(settings, conv))
+    problem = checks.with_travel_warning(
+        make_problem(ins, photo, conv, *inputs.frame_and_origin(settings, conv), require_all_ins=settings.require_all_ins), ins
+    )
     ins_unit = settings.ins_angle_unit
     if settings.trajectory is not None and inputs.trajectory_kind(settings) == "sbet":
         ins_unit = "rad"  # an SBET's angles, whatever the INS-file default says
@@ -189,6 +191,7 @@ def calibration_payload(settings: Settings, problem, result) -> dict:
     from dgeo_graph.io.results import calibration_json
 
     payload = with_context(calibration_json(result), photo_context_json(problem, result.photo_ids))
+    payload.update(checks.matching_json(problem))
     payload["inputs"] = input_files_json(input_roles(settings))
     payload["software"] = software_json()
     return payload
@@ -212,6 +215,7 @@ def summary(result, problem) -> str:
     names = problem.convention.angle_names
     lines = [
         f"{len(result.photo_ids)} photos, {problem.convention.name.upper()}, {problem.settings['frame']} frame, {problem.settings['crs']}",
+        *filter(None, [checks.matching_line(problem)]),
         f"method {result.method} (misalignment model {result.misalignment_model})",
         "misalignment [deg]  " + "  ".join(f"e_{a} = {v:+.4f} +- {sd:.4f}" for a, v, sd in zip("xyz", e, s)),
         "residual std [gon]  "
@@ -276,7 +280,7 @@ def convert(settings: Settings, export_options: dict | None = None) -> Conversio
     eo = image_blocks.mounted_eo(exterior_orientation(ins, conv, frame, origin, e, model), mounting)
     if lever is not None:
         eo = image_blocks.eo_at_projection_centres(eo, lever)
-    warnings = conversion_warnings(eo, settings.to)
+    warnings = checks.travel_warnings(ins) + conversion_warnings(eo, settings.to)
     if settings.to is not None:
         from dgeo_graph.io.exports import write_export
 
@@ -301,40 +305,12 @@ def _convert_streamed(settings: Settings, conv, frame, origin, e, model, out, ex
 
     inputs.check_ins_source(settings)
     unit = inputs.photo_angle_unit(settings, conv)
-    near = _NearSingular()
+    found = checks.StreamedWarnings()
     export = None if settings.to is None else (settings.to, {k: v for k, v in export_options.items() if v is not None})
-    n = convert_ins_csv(settings.ins, settings.crs, settings.ins_angle_unit, conv, frame, origin, e, model, out, unit, on_chunk=near.add, export=export)
-    warnings = (*near.warnings(conv), *_first_order_export_warning(settings.to, e, model))
+    n = convert_ins_csv(settings.ins, settings.crs, settings.ins_angle_unit, conv, frame, origin, e, model, out, unit, on_chunk=found.add, export=export)
+    warnings = (*found.warnings(conv), *_first_order_export_warning(settings.to, e, model))
     message = f"{n} photos converted to {conv.name.upper()} ({default_frame(conv, frame)} frame, {unit}); written {out}"
     return ConversionRun(settings, None, out, message if export is None else f"{n} photos exported for {settings.to}; written {out}", warnings)
-
-
-class _NearSingular:
-    """The photos of a streamed conversion near their convention's singularity (kept: only
-    those few, chunk by chunk) and their warning."""
-
-    def __init__(self):
-        self.angles, self.ids, self.source = [], [], None
-
-    def add(self, eo) -> None:
-        from dgeo_graph.estimate.result import near_singular_rows
-
-        if eo is None:  # the streamed pass gave up: the whole file follows
-            self.angles, self.ids = [], []
-            return
-        a = np.stack([eo.phi, eo.omega, eo.kappa], axis=-1)
-        keep = near_singular_rows(eo.convention, a)
-        self.source = f"{eo.ins.source}, as {eo.convention.name}"
-        if keep.size:
-            self.angles.append(a[keep])
-            self.ids.extend(eo.ids[int(i)] for i in keep)
-
-    def warnings(self, conv) -> tuple:
-        from dgeo_graph.estimate.result import near_singular_warning
-
-        if not self.ids:
-            return ()
-        return (near_singular_warning(conv, np.concatenate(self.angles), self.ids, self.source),)
 
 
 def conversion_warnings(eo, target: str | None) -> tuple:
@@ -377,10 +353,11 @@ def compare(settings: Settings, callback=None) -> ComparisonRun:
     problem = problem_from_settings(settings)
     truth = read_truth(settings.truth) if settings.truth is not None else None
     comparison = compare_methods(problem, nonlinear_options(settings), truth, callback)
-    report = comparison_json(comparison)
+    report = comparison_json(comparison) | checks.matching_json(problem)
     if out is not None:
         write_json_atomic(out, report)
-    return ComparisonRun(settings, problem, report, out, comparison_table(report), comparison.warnings)
+    table = "\n".join(filter(None, [checks.matching_line(problem), comparison_table(report)]))
+    return ComparisonRun(settings, problem, report, out, table, comparison.warnings)
 
 
 def read_truth(path: str) -> dict:
@@ -428,11 +405,13 @@ def demo() -> tuple:
 
 @dataclass(frozen=True)
 class InterpolationRun:
-    """Per-photo INS records interpolated from a trajectory, and the file written."""
+    """Per-photo INS records interpolated from a trajectory, the file written and the
+    warnings (the direction of travel against the heading; the command prints them on stderr)."""
 
     ins: object
     output: str
     message: str
+    warnings: tuple = field(default=())
 
 
 def interpolate(trajectory: str, events: str, output: str, *, fmt=None, crs=None, ins_angle_unit=None, latency=None, max_gap=None) -> InterpolationRun:
@@ -461,7 +440,8 @@ def interpolate(trajectory: str, events: str, output: str, *, fmt=None, crs=None
     ins = ins_from_trajectory(trajectory, events, kind, position_crs, ins_angle_unit or "deg", latency or 0.0, max_gap)
     write_ins_csv(output, ins)
     cols = ",".join(ins_csv_columns(ins))
-    return InterpolationRun(ins, output, f"{len(ins)} events interpolated from {trajectory}; written {output} ({cols}; {ins.position_crs.name}, degrees)")
+    message = f"{len(ins)} events interpolated from {trajectory}; written {output} ({cols}; {ins.position_crs.name}, degrees)"
+    return InterpolationRun(ins, output, message, checks.travel_warnings(ins))
 
 
 @dataclass(frozen=True)
@@ -472,9 +452,9 @@ class DetectionRun:
     output: str | None
 
 
-def detect(ins: str, photo: str, crs: str, output: str | None = None, *, origin=None, noise_gon=None) -> DetectionRun:
+def detect(ins: str, photo: str, crs: str, output: str | None = None, *, origin=None, noise_gon=None, require_all_ins: bool = False) -> DetectionRun:
     """Try every convention, angle unit and object frame on an INS file and a bundle's
-    angles; DETECT.json written to ``output`` when given."""
+    angles (photos with an INS record; :func:`~dgeo_graph.project.detection.detect_files`); DETECT.json written to ``output`` when given."""
     from dgeo_graph.estimate.detect import PLAUSIBLE_NOISE_GON
     from dgeo_graph.io.results import write_json_atomic
     from dgeo_graph.project.detection import detect_files
@@ -486,7 +466,7 @@ def detect(ins: str, photo: str, crs: str, output: str | None = None, *, origin=
     settings = Settings(ins=ins, photo=photo, output=output)
     out = inputs.check_output(settings, required=False)
     try:
-        report = detect_files(ins, photo, crs, origin, noise_gon if noise_gon is not None else PLAUSIBLE_NOISE_GON)
+        report = detect_files(ins, photo, crs, origin, noise_gon if noise_gon is not None else PLAUSIBLE_NOISE_GON, bool(require_all_ins))
     except ValueError as exc:
         if isinstance(exc, InputError):
             raise

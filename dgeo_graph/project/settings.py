@@ -286,9 +286,9 @@ _IMAGES = ("ins", "observations", "points", "camera", "image_sigma", "ins_sigma"
 
 #: the settings each command takes (a project file may hold others: a command ignores them)
 COMMAND_KEYS = {
-    "calibrate": ("ins", "photo", "method", *_COMMON, *NONLINEAR_KEYS, *_TRAJECTORY),
+    "calibrate": ("ins", "photo", "method", *_COMMON, *NONLINEAR_KEYS, *_TRAJECTORY, "require_all_ins"),
     "convert": ("ins", "misalignment", "misalignment_unit", "misalignment_model", "calibration", *_COMMON, *_TRAJECTORY, "to"),
-    "compare": ("ins", "photo", "truth", *_COMMON, *NONLINEAR_KEYS),
+    "compare": ("ins", "photo", "truth", *_COMMON, *NONLINEAR_KEYS, "require_all_ins"),
     "bundle": (
         *_IMAGES,
         *_COMMON,
