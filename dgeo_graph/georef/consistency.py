@@ -93,34 +93,51 @@ def _wrap(a):
     return np.remainder(np.asarray(a, dtype=float) + math.pi, _TWO_PI) - math.pi
 
 
+def _east_north(lat, lon, ellipsoid: Ellipsoid) -> tuple:
+    """(east, north) [m] (N-1,) from each position to the next: the differences of latitude
+    and longitude at the pair's mid-latitude times the meridian and prime-vertical radii."""
+    lat = np.asarray(lat, dtype=float)
+    lon = np.asarray(lon, dtype=float)
+    s = np.sin(0.5 * (lat[1:] + lat[:-1]))
+    w = 1.0 - ellipsoid.e2 * s * s
+    north = (ellipsoid.a * (1.0 - ellipsoid.e2)) * (lat[1:] - lat[:-1]) / (w * np.sqrt(w))
+    east = ellipsoid.a * np.sqrt((1.0 - s * s) / w) * _wrap(lon[1:] - lon[:-1])
+    return east, north
+
+
 def courses(lat, lon, ellipsoid: Ellipsoid = WGS84) -> tuple:
     """(course [rad] (N-1,), distance [m] (N-1,)) of consecutive positions ``lat``, ``lon``
     [rad]: the true azimuth of each position seen from the one before, at the pair's
     mid-latitude on ``ellipsoid`` (module docstring), and the distance between them."""
-    lat = np.asarray(lat, dtype=float)
-    lon = np.asarray(lon, dtype=float)
-    mid = 0.5 * (lat[1:] + lat[:-1])
-    north = ellipsoid.meridian_radius(mid) * (lat[1:] - lat[:-1])
-    east = ellipsoid.prime_vertical_radius(mid) * np.cos(mid) * _wrap(lon[1:] - lon[:-1])
+    east, north = _east_north(lat, lon, ellipsoid)
     return np.arctan2(east, north), np.hypot(east, north)
 
 
 def straight_pairs(lat, lon, heading, ellipsoid: Ellipsoid = WGS84) -> tuple:
-    """(straight (N-1,) bool, with a course (N-1,) bool, crab (N-1,) [rad], course (N-1,)
-    [rad], pair heading (N-1,) [rad]) of consecutive exposures in order: which pairs lie on
-    a straight line (module docstring; the first and last pair never do), which are long
-    enough for a course, their crab angle course minus heading wrapped to [-pi, pi), their
-    course and heading."""
-    course, base = courses(lat, lon, ellipsoid)
+    """The pairs of consecutive exposures in order, on unit vectors (no arc tangent): (straight
+    (N-1,) bool: on a straight line (module docstring; the first and last pair never are),
+    with a course (N-1,) bool, and four (N-1,) arrays: cos, sin of the crab angle (course
+    minus the pair's heading) and of course plus heading; NaN where a pair has no course)."""
+    east, north = _east_north(lat, lon, ellipsoid)
+    d2 = east * east + north * north
+    long = d2 >= MIN_BASE_M * MIN_BASE_M
     h = np.asarray(heading, dtype=float)
-    pair_heading = h[:-1] + 0.5 * _wrap(h[1:] - h[:-1])  # the circular mean of the two
-    straight = np.zeros(course.shape, dtype=bool)
-    long = base >= MIN_BASE_M
-    if course.size >= 3:
-        turn = np.abs(_wrap(np.diff(course)))  # (N-2,): from pair k to pair k+1
-        limit = math.radians(STRAIGHT_DEG)
-        straight[1:-1] = long[1:-1] & long[:-2] & long[2:] & (turn[:-1] <= limit) & (turn[1:] <= limit)
-    return straight, long, _wrap(course - pair_heading), course, pair_heading
+    ch, sh = np.cos(h), np.sin(h)
+    hc, hs = ch[1:] + ch[:-1], sh[1:] + sh[:-1]  # the circular mean of the pair's two headings
+    with np.errstate(divide="ignore", invalid="ignore"):
+        inv = 1.0 / np.sqrt(d2)
+        cc, sc = north * inv, east * inv  # cos, sin of the course
+        inv = 1.0 / np.sqrt(hc * hc + hs * hs)
+        hc *= inv
+        hs *= inv
+    opposite = ~np.isfinite(inv)
+    if opposite.any():  # (two headings half a turn apart: the first one's)
+        hc[opposite], hs[opposite] = ch[:-1][opposite], sh[:-1][opposite]
+    straight = np.zeros(east.shape, dtype=bool)
+    if east.size >= 3:
+        steady = cc[1:] * cc[:-1] + sc[1:] * sc[:-1] >= math.cos(math.radians(STRAIGHT_DEG))  # (N-2,): pair k to k+1
+        straight[1:-1] = long[1:-1] & long[:-2] & long[2:] & steady[:-1] & steady[1:]
+    return straight, long, (cc * hc + sc * hs, sc * hc - cc * hs, cc * hc - sc * hs, sc * hc + cc * hs)
 
 
 class TravelCheck:
@@ -164,20 +181,21 @@ class TravelCheck:
         self._tail = ([id_of(k) for k in range(keep, len(tail_ids) + n)], lat[keep:], lon[keep:], heading[keep:])
 
     def _pairs(self, id_of, lat, lon, heading) -> None:
-        straight, long, crab, course, pair_heading = straight_pairs(lat, lon, heading, self.ellipsoid)
+        straight, long, angles = straight_pairs(lat, lon, heading, self.ellipsoid)
         # pair 0 was judged with the part before (or is the sequence's first); the last waits for its successor
         straight[0] = straight[-1] = False
         self.with_course += int(np.count_nonzero(long[1:-1]))
-        if not straight.any():
+        index = np.flatnonzero(straight)
+        if not index.size:
             return
-        c, s = crab[straight], _wrap(course[straight] + pair_heading[straight])
-        self.straight += int(c.size)
-        self._sums += (np.cos(c).sum(), np.sin(c).sum(), np.cos(s).sum(), np.sin(s).sum())
-        bad = np.flatnonzero(straight & (np.abs(crab) > math.radians(CRAB_LIMIT_DEG)))
+        self.straight += int(index.size)
+        self._sums += [np.sum(a, where=straight) for a in angles]
+        bad = np.flatnonzero(straight & (angles[0] < math.cos(math.radians(CRAB_LIMIT_DEG))))
         if not bad.size:
             return
         self.disagreeing += int(bad.size)
-        self._crab_range = [min(self._crab_range[0], float(crab[bad].min())), max(self._crab_range[1], float(crab[bad].max()))]
+        crab = np.arctan2(angles[1][bad], angles[0][bad])
+        self._crab_range = [min(self._crab_range[0], float(crab.min())), max(self._crab_range[1], float(crab.max()))]
         flagged = np.zeros(len(lat), dtype=bool)
         flagged[bad] = flagged[bad + 1] = True  # the two photos of each disagreeing pair
         rows = np.flatnonzero(flagged)
