@@ -3,6 +3,7 @@ bundle's angles."""
 
 from __future__ import annotations
 
+from dgeo_graph.cli.parser import add_require_all_ins, emit_warnings
 from dgeo_graph.project import pipeline
 
 
@@ -13,6 +14,7 @@ def add_parser(sub):
     p.add_argument("--crs", required=True, help="CRS of the INS positions")
     p.add_argument("--origin", metavar="E,N,H", help="tangent-plane origin in the position columns (default: block centre)")
     p.add_argument("--noise", type=float, metavar="GON", help="plausible angle noise [gon] for the 'fits' verdict (default 0.1)")
+    add_require_all_ins(p)
     p.add_argument("-o", "--output", help="DETECT.json to write (optional)")
     p.set_defaults(func=run)
     return p
@@ -22,7 +24,8 @@ def run(args) -> int:
     from dgeo_graph.cli.command import render_error
     from dgeo_graph.cli.parser import flag_of
 
-    result = pipeline.detect(args.ins, args.photo, args.crs, args.output, origin=args.origin, noise_gon=args.noise)
+    result = pipeline.detect(args.ins, args.photo, args.crs, args.output, origin=args.origin, noise_gon=args.noise, require_all_ins=args.require_all_ins)
+    emit_warnings(result.report["warnings"])
     report = result.report
     best, runner = report["best"], report["runner_up"]
     print(render_error(Exception(report["verdict"])))  # setting 'mounting' = 90 shown as --mounting 90
@@ -44,6 +47,8 @@ def run(args) -> int:
         fix = "" if best["ins_variant"] == "as-given" else f" (and the INS file corrected: {best['ins_variant']})"
         doubt = " -- ambiguous: the runner-up's reading fits as well" if report["ambiguous"] else ""
         print(f"settings for convert, calibrate, compare, bundle: {use}{fix}{doubt}")
+    if report["ins_records_unused"] or report["photos_without_ins"]:
+        print(f"{report['ins_records_unused']} INS record(s) without a photo not used; {report['photos_without_ins']} photo(s) without an INS record left out")
     if result.output:
         print(f"written {result.output}")
     return 0
