@@ -43,7 +43,9 @@ def run(argv, capsys) -> tuple:
     """(BUNDLE.json, stdout, stderr lines) of ``dgeo bundle ARGV``."""
     assert cli.main(["bundle", *map(str, argv)]) == 0
     out, err = capsys.readouterr()
-    return json.loads(open(argv[argv.index("-o") + 1]).read()), out, err.strip().splitlines()
+    # the warning lines (a kept blunder also fails the global test: the verdict's lines, tests/test_quality.py)
+    lines = [line for line in err.strip().splitlines() if not line.startswith(("dgeo: suspect: ", "dgeo: the result is SUSPECT"))]
+    return json.loads(open(argv[argv.index("-o") + 1]).read()), out, lines
 
 
 def sidak_critical(tests: int, alpha_block: float = BLOCK_ALPHA) -> float:

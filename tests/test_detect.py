@@ -62,7 +62,10 @@ def simulate_block(
     pcrs = PositionCRS.from_user(crs)
     n = n_strips * per_strip
     geod = pyproj.Geod(ellps="WGS84")
-    along = np.tile(np.linspace(-extent_m / 2, extent_m / 2, per_strip), n_strips)
+    # flown as the headings say: the strips at headings[1] run the other way (before, every strip's
+    # exposures ran along 30 deg, so those at 210 deg flew backwards: the direction-of-travel check finds that)
+    line = np.linspace(-extent_m / 2, extent_m / 2, per_strip)
+    along = np.concatenate([line if k % 2 == 0 else line[::-1] for k in range(n_strips)])
     across = np.repeat(np.linspace(-extent_m / 3, extent_m / 3, n_strips), per_strip)
     lon1, lat1, _ = geod.fwd(np.full(n, lon0_deg), np.full(n, lat0_deg), np.full(n, 30.0), along)
     lon2, lat2, _ = geod.fwd(lon1, lat1, np.full(n, 120.0), across)

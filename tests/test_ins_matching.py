@@ -69,7 +69,8 @@ def test_extra_ins_records_give_the_same_misalignment_and_are_counted(paper, tmp
     assert a["settings"]["origin_geodetic_deg"] == b["settings"]["origin_geodetic_deg"]
     assert (a["ins_records_unused"], a["photos_without_ins"]) == (0, 0)
     assert (b["ins_records_unused"], b["photos_without_ins"]) == (3, 0)
-    assert b["warnings"] == a["warnings"] and captured.err == ""
+    assert b["warnings"] == a["warnings"] and not [ln for ln in captured.err.splitlines() if ln.startswith("dgeo: warning: ")]
+    assert a["quality"] == b["quality"]  # (nonlinear with the default sigmas: suspect, s0 0.43, the same verdict)
     lines = [ln for ln in captured.out.splitlines() if "INS record(s) without a photo" in ln]
     assert lines == ["3 INS record(s) without a photo not used; 0 photo(s) without an INS record left out"]
 

@@ -190,6 +190,8 @@ def test_bundle_start_values_are_checked(tmp_path, capsys):
     assert any("|l| = 60 m" in w for w in report["warnings"])
     out.unlink()
     warnings = run_ok(["bundle", LAB / "project.toml", "--misalignment", "12,0,0", "--estimate", "misalignment", "-o", out, "-q"], capsys, out)
+    # (the lever arm held at 0 m, 0.12 m from the truth, also makes data snooping flag observations: a warning of its own)
+    warnings = [w for w in warnings if "start value" in w]
     assert len(warnings) == 1 and "--misalignment (the bundle's start value)" in warnings[0] and "|e| = 12 deg" in warnings[0], warnings
 
 

@@ -220,6 +220,8 @@ def bundle(settings: Settings, callback=None) -> BundleRun:
     report = bundle_results.bundle_json(adjustment, eo, provenance(block), warnings, bundle_diagnostics(block, problem, adjustment))
     quality = bundle_quality(adjustment, problem.estimate)
     report = {"quality": quality_json(quality), **report}
+    # RESULT.json's counts: every INS record of a bundle is a photo (one seeing no point is an error); a COLMAP image without one is adjusted
+    report.update(ins_records_unused=0, photos_without_ins=0 if block.has_ins is None else int(np.count_nonzero(~np.asarray(block.has_ins, bool))))
     summary = bundle_results.bundle_summary(report)
     if colmap is not None:
         report["colmap"] = dict(
