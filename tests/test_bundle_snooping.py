@@ -156,6 +156,9 @@ def test_exclude_blunders_removes_exactly_the_blunder(blundered, clean_lab, tmp_
     assert [(e["image_id"], e["point_id"], e["round"]) for e in obs["excluded"]] == [(*key, 1)]
     assert obs["blunders"] == [] and obs["n"] == clean_lab["observations"]["n"] - 1 and report["rounds"] == obs["snooping"]["rounds"] == 2
     assert key not in {(r["image_id"], r["point_id"]) for r in obs["residuals"]} and report["excluded"] == [key[0]]
+    with open(folder / "observations.csv", newline="") as fh:  # each row still names its own observation
+        observed = {(r["image_id"], r["point_id"]): (float(r["x"]), float(r["y"])) for r in csv.DictReader(fh)}
+    assert all(observed[(r["image_id"], r["point_id"])] == pytest.approx((r["x_px"], r["y_px"]), abs=1e-9) for r in obs["residuals"])
     excluded = obs["excluded"][0]
     assert excluded["w"] > 4.82  # observed minus adjusted: +8 px gives a positive w
     # its residual without it in the adjustment: the blunder plus the image noise (and the projection's own sigma, smaller)
