@@ -29,7 +29,8 @@ The rule (:func:`travel_warning`; the constants below):
   pair after (turns, the first and last pair of a line and the first and last pair of the
   file are skipped);
 * the **crab angle** of a straight pair is course minus heading, wrapped to [-180, 180);
-  the pair **disagrees** when |crab| > :data:`CRAB_LIMIT_DEG`;
+  the pair **disagrees** when |crab| > :data:`CRAB_LIMIT_DEG` (tested as cos(crab) <
+  cos(limit), as the course's change is as cos(change) >= cos(:data:`STRAIGHT_DEG`));
 * a **warning** when at least :data:`MIN_DISAGREEING_PAIRS` straight pairs disagree, they
   are at least :data:`MIN_DISAGREEING_FRACTION` of the straight pairs (one outlier pair, a
   heading blunder on one photo, is no mix-up), and the straight pairs are at least
@@ -52,8 +53,9 @@ crab; a heading of the other sign mirrors about north-south, so lines flown nort
 keep theirs. A block with lines in two directions (strips and cross strips) shows both.
 
 :class:`TravelCheck` accumulates the same rule over the chunks of a file given in order
-(the streamed ``dgeo convert``): the same sentence as the whole file's. Vectorised: about
-0.1-0.2 s per million records (``docs/performance.md``).
+(the streamed ``dgeo convert``): the same sentence as the whole file's. Vectorised, on the
+unit vectors of course and heading (an arc tangent only for the pairs that disagree): about
+0.07-0.09 s per million records (``docs/performance.md``).
 """
 
 from __future__ import annotations
