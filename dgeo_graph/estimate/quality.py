@@ -70,10 +70,6 @@ class Quality:
     global_test: GlobalTest | None
     reasons: tuple = ()
 
-    @property
-    def ok(self) -> bool:
-        return self.status == "ok"
-
 
 def verdict(converged, iterations, global_test, failures=(), suspicions=()) -> Quality:
     """The :class:`Quality` from what failed and what is suspect (sentences, None ignored)."""
@@ -269,13 +265,13 @@ def georef_quality(check_points=None, predicted=None, calibration_quality=None, 
     """The verdict of direct georeferencing: no adjustment (converged, no global test); the
     measured check-point RMSE against the predicted 99 % band, and the quality of the
     calibration it used (``calibration_quality``: its file's ``quality`` dict, if any)."""
-    failures, suspicions = [], []
+    suspicions = []
     if isinstance(calibration_quality, dict) and calibration_quality.get("status") in ("suspect", "failed"):
         status = calibration_quality["status"]
         reasons = calibration_quality.get("reasons") or []
         first = f": {reasons[0]}" if reasons and isinstance(reasons[0], str) else ""
         more = f" (and {len(reasons) - 1} more)" if len(reasons) > 1 else ""
-        suspicions.append(f"the calibration {calibration_path or ''} is {status}{first}{more}".replace("  ", " "))
+        suspicions.append(f"the calibration {calibration_path or 'applied'} is {status}{first}{more}")
     if check_points is not None and predicted is not None:
         rmse = [*np.asarray(check_points.rmse_m, dtype=float), float(check_points.rmse_horizontal_m)]
         low, high = (np.asarray(b, dtype=float) for b in predicted.band(0.99))
@@ -289,7 +285,7 @@ def georef_quality(check_points=None, predicted=None, calibration_quality=None, 
                 f"check-point RMSE outside the predicted 99 % band: {parts}; the calibration, the sigmas or the data "
                 "do not describe this block (a lever arm, a time offset, a datum?)"
             )
-    return verdict(True, None, None, failures, suspicions)
+    return verdict(True, None, None, (), suspicions)
 
 
 # --------------------------------------------------------------------------------------

@@ -31,7 +31,6 @@ from dgeo_graph.project.calibration import (  # noqa: F401 (dgeo convert's helpe
     georef_calibration,
     mounted_eo,
     plausibility_warnings,
-    quality_of_file,
     read_bundle_calibration,
     self_calibrated_camera_warnings,
     write_centres_eo_csv,
@@ -387,7 +386,7 @@ def georef(settings: Settings) -> GeorefRun:
     }
     observations, rms = _intersection_residuals(block, names, pidx.ravel(), inter, rot, trans)
     report = bundle_results.georef_json(cal.as_dict(), counts, stats, predicted, provenance(block), warnings, observations, rms)
-    quality = georef_quality(stats, predicted, quality_of_file(settings.calibration), settings.calibration)
+    quality = georef_quality(stats, predicted, cal.quality, settings.calibration)
     report = {"quality": quality_json(quality), **report}
     report.update(provenance_json(settings))
     write_json_atomic(outs["output"], report)

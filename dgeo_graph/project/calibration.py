@@ -48,6 +48,8 @@ class Calibration:
     settings: dict
     raw_keys: frozenset = frozenset()
     lever_arm_source: str = "calibration"
+    #: the file's ``quality`` verdict (None for a file written before dgeo recorded one)
+    quality: dict | None = None
 
     @property
     def has_lever_arm(self) -> bool:
@@ -110,7 +112,8 @@ def read_bundle_calibration(path: str) -> Calibration:
     if cov is not None and not np.all(np.isfinite(cov)):
         raise InputError(f"{path}: the calibration covariance has non-finite entries", file=path)
     settings = data.get("settings") if isinstance(data.get("settings"), dict) else {}
-    return Calibration(path, np.asarray(e, float), model, lever, cov, settings, frozenset(data), "calibration" if "lever_arm_m" in data else "none")
+    quality = data.get("quality") if isinstance(data.get("quality"), dict) else None
+    return Calibration(path, np.asarray(e, float), model, lever, cov, settings, frozenset(data), "calibration" if "lever_arm_m" in data else "none", quality)
 
 
 def _fmt(values) -> str:
@@ -125,8 +128,8 @@ def georef_calibration(settings: Settings) -> Calibration:
     setting 'lever_arm' is refused (an unstated lever arm is no zero one), and so is setting
     'lever_arm' or 'lever_arm_sigma' beside a calibration that has one (its lever arm was
     estimated together with its misalignment: give one source)."""
-    refuse_failed_calibration(settings.calibration)
     cal = read_bundle_calibration(settings.calibration)
+    refuse_failed_calibration(settings.calibration, cal.quality)
     given, sigma = settings.lever_arm, settings.lever_arm_sigma
 
     def where(key):
@@ -189,11 +192,11 @@ def convert_plausibility(settings: Settings, misalignment, lever_arm, mounting: 
     return verdict + plausibility_warnings(misalignment, e_source, lever_arm, l_source, convention=convention, mounting=mounting)
 
 
-def refuse_failed_calibration(path) -> tuple:
+def refuse_failed_calibration(path, quality: dict | None = None) -> tuple:
     """A calibration file whose quality verdict is ``failed`` is refused (it is no solution:
     it was written for diagnosis); a ``suspect`` one gives a warning with its first reason; ()
     for an ok one or a file written before dgeo recorded a verdict."""
-    q = quality_of_file(path)
+    q = quality_of_file(path) if quality is None else quality
     if q is None or q.get("status") not in ("suspect", "failed"):
         return ()
     reasons = [str(r) for r in q.get("reasons") or ()]
