@@ -256,6 +256,7 @@ def run(settings: Settings, callback=None) -> BundleRun:
     if colmap is not None:
         summary += "\n" + colmap.summary() + f"; start values: {START_WORDS[start]}"
     if extras.bias is not None:
+        report["gnss_bias"] = bundle_results.gnss_bias_json(adjustment.gnss_bias, extras.bias, problem.photo_ids)  # with each strip's photos
         report["gnss_bias_strips"] = extras.strips
         summary += "\n" + bundle_results.gnss_bias_summary(report)
     if extras.latency is not None:
@@ -263,7 +264,10 @@ def run(settings: Settings, callback=None) -> BundleRun:
         summary += "\n" + bundle_results.latency_summary(report)
     write_json_atomic(outs["output"], report)
     if "eo" in outs:
-        bundle_results.write_eo_table(outs["eo"], eo, camera=adjustment.camera if report["camera"]["estimated"] else None)
+        from dgeo_graph.project.gnss_corrections import bundle_corrected_trajectory
+
+        corrected = bundle_corrected_trajectory(block, problem, adjustment, extras)  # None without a GNSS bias or time offset
+        bundle_results.write_eo_table(outs["eo"], eo, camera=adjustment.camera if report["camera"]["estimated"] else None, corrected=corrected)
     if "points_out" in outs:
         write_points(outs["points_out"], block, adjustment)
     if colmap is not None and settings.colmap_out is not None:

@@ -5,18 +5,24 @@ drift per strip), ``gnss_bias_strips``, and the time offset's ``latency_s``, ``l
 
 from __future__ import annotations
 
+import numpy as np
+
 __all__ = ["gnss_bias_json", "gnss_bias_summary", "latency_json", "latency_summary"]
 
 
-def gnss_bias_json(groups) -> list:
+def gnss_bias_json(groups, bias=None, photo_ids=None) -> list:
     """BUNDLE.json's ``gnss_bias``: per strip (or ``block``) its photos, the GNSS shift [m]
-    east, north, up and its σ, the drift [m/s] and its σ (None without drift)."""
+    east, north, up and its σ, the drift [m/s] and its σ (None without drift); with ``bias``
+    (the :class:`~dgeo_graph.estimate.bundle.gnss_bias.GnssBias`) and the problem's
+    ``photo_ids`` also each strip's ``photo_ids`` and ``time_reference_s`` (t̄_k, the time the
+    drift is counted from; None without drift): what ``dgeo georef`` matches its photos by."""
 
     def triple(v):
         return None if v is None else [float(x) for x in v]
 
-    return [
-        dict(
+    out = []
+    for k, g in enumerate(groups):
+        entry = dict(
             strip=g["strip"],
             photos=int(g["photos"]),
             shift_m=triple(g["shift_m"]),
@@ -24,8 +30,12 @@ def gnss_bias_json(groups) -> list:
             drift_m_per_s=triple(g["drift_m_per_s"]),
             drift_std_m_per_s=triple(g["drift_std_m_per_s"]),
         )
-        for g in groups
-    ]
+        if bias is not None:
+            rows = np.flatnonzero(bias.group_of() == k)
+            entry["photo_ids"] = [str(photo_ids[i]) for i in rows]
+            entry["time_reference_s"] = None if g["drift_m_per_s"] is None else float(np.mean(np.asarray(bias.time, float)[rows]))
+        out.append(entry)
+    return out
 
 
 def gnss_bias_summary(report: dict) -> str:

@@ -18,7 +18,21 @@ from dgeo_graph.errors import InputError
 from dgeo_graph.io.bundle_results import CALIBRATION_ORDER
 from dgeo_graph.values import finite_numbers, plausible_misalignment
 
-__all__ = ["Calibration", "read_calibration_file"]
+__all__ = ["Calibration", "GnssBiasStrip", "read_calibration_file"]
+
+
+@dataclass(frozen=True)
+class GnssBiasStrip:
+    """One entry of BUNDLE.json's ``gnss_bias``: the ``strip`` name, its ``photo_ids`` (None in
+    a file that does not list them), the shift [m] (3,) east, north, up, the drift [m/s] (3,)
+    or None, ``time_reference_s`` t̄ the drift is counted from (None without drift)."""
+
+    strip: str
+    photo_ids: tuple | None
+    shift_m: np.ndarray
+    shift_std_m: np.ndarray | None
+    drift_m_per_s: np.ndarray | None
+    time_reference_s: float | None
 
 
 @dataclass(frozen=True)
@@ -42,6 +56,12 @@ class Calibration:
     quality: dict | None = None
     #: BUNDLE.json's ``camera`` (None for a file without one)
     camera: dict | None = None
+    #: BUNDLE.json's time offset Δt ``latency_s`` [s] and its σ ``latency_std_s`` (None: the
+    #: bundle estimated none): the exposure's GNSS/INS time is its stamped time + Δt
+    latency_s: float | None = None
+    latency_std_s: float | None = None
+    #: BUNDLE.json's ``gnss_bias``: one :class:`GnssBiasStrip` per strip (None: none estimated)
+    gnss_bias: tuple | None = None
 
     @property
     def has_lever_arm(self) -> bool:
@@ -110,7 +130,76 @@ def read_calibration_file(path: str) -> Calibration:
         return data.get(key) if isinstance(data.get(key), dict) else None
 
     source = "calibration" if "lever_arm_m" in data else "none"
-    return Calibration(path, np.asarray(e, float), model, lever, cov, mapping("settings") or {}, frozenset(data), source, mapping("quality"), mapping("camera"))
+    latency = _number(path, data, "latency_s")
+    latency_std = _number(path, data, "latency_std_s") if latency is not None else None
+    return Calibration(
+        path,
+        np.asarray(e, float),
+        model,
+        lever,
+        cov,
+        mapping("settings") or {},
+        frozenset(data),
+        source,
+        mapping("quality"),
+        mapping("camera"),
+        latency,
+        latency_std,
+        _gnss_bias(path, data),
+    )
+
+
+def _number(path: str, data: dict, key: str) -> float | None:
+    """A finite number under ``key`` (None where the file has no such key, or null)."""
+    value = data.get(key)
+    if value is None:
+        return None
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value):
+        raise InputError(f"{path}: key {key!r} must be a finite number (seconds), got {value!r}", file=path, key=key)
+    return float(value)
+
+
+def _triple(entry: dict, name: str, where: str, required: bool = False):
+    """Three finite numbers under ``name`` of ``entry`` (None where absent or null, unless required)."""
+    if entry.get(name) is None and not required:
+        return None
+    return np.asarray(finite_numbers(entry.get(name), 3, what=f"{where}{name}'", text=False))
+
+
+def _gnss_bias(path: str, data: dict) -> tuple | None:
+    """BUNDLE.json's ``gnss_bias`` as :class:`GnssBiasStrip` entries (None without the key)."""
+    entries = data.get("gnss_bias")
+    if entries is None:
+        return None
+    if not isinstance(entries, list) or not entries or not all(isinstance(g, dict) for g in entries):
+        raise InputError(f"{path}: key 'gnss_bias' must be a list of strips (objects with 'strip' and 'shift_m')", file=path, key="gnss_bias")
+    out = []
+    for k, g in enumerate(entries):
+        where = f"{path}: key 'gnss_bias[{k}]."
+        strip = g.get("strip")
+        if not isinstance(strip, str) or not strip:
+            raise InputError(f"{where}strip' must be a non-empty text, got {strip!r}", file=path, key="gnss_bias")
+        ids = g.get("photo_ids")
+        if ids is not None and (not isinstance(ids, list) or not all(isinstance(i, str) for i in ids)):
+            raise InputError(f"{where}photo_ids' must be a list of photo ids (texts)", file=path, key="gnss_bias")
+        drift = _triple(g, "drift_m_per_s", where)
+        t_ref = g.get("time_reference_s")
+        if drift is not None and (isinstance(t_ref, bool) or not isinstance(t_ref, (int, float)) or not np.isfinite(t_ref)):
+            raise InputError(f"{where}time_reference_s' must be a finite number of seconds beside a drift, got {t_ref!r}", file=path, key="gnss_bias")
+        out.append(
+            GnssBiasStrip(
+                strip,
+                None if ids is None else tuple(ids),
+                _triple(g, "shift_m", where, True),
+                _triple(g, "shift_std_m", where),
+                drift,
+                None if drift is None else float(t_ref),
+            )
+        )
+    names = [g.strip for g in out]
+    if len(set(names)) != len(names):
+        raise InputError(f"{path}: key 'gnss_bias' names a strip twice", file=path, key="gnss_bias")
+    return tuple(out)
 
 
 def _load(path: str) -> dict:

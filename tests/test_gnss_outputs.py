@@ -1,0 +1,246 @@
+"""The outputs of issue 20's GNSS/INS parameters: the corrected trajectory of ``dgeo bundle
+--eo`` and ``dgeo georef --calibration BUNDLE.json`` applying the time offset and (where asked)
+the GNSS shifts, checked against the simulation's truth: a noise-free block whose GNSS
+positions carry shifts and drifts per strip and whose exposures are 3 ms late."""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+
+import numpy as np
+import pytest
+from helpers import problem_from_sim, run_json
+
+from dgeo_graph.datasets.aerial import simulate_aerial
+from dgeo_graph.datasets.bundle_sim import positions_from_object, write_bundle_project
+from dgeo_graph.estimate.bundle import so3
+from dgeo_graph.estimate.bundle.gnss_bias import GnssBias, strips_from_trajectory
+from dgeo_graph.estimate.bundle.integrated import adjust_bundle
+from dgeo_graph.estimate.bundle.latency import Latency, motion_from_records
+from dgeo_graph.project.gnss_corrections import angles_of, body_from_object_of, bundle_corrected_records, correct_records
+
+SHIFTS = np.array([[0.3, -0.3, 0.3], [-0.3, 0.3, 0.3], [0.3, 0.3, -0.3]])
+DRIFTS = np.array([[0.002, -0.001, 0.0], [-0.001, 0.002, 0.001], [0.0, 0.001, -0.002]])
+SPEEDS = (55.0, 70.0, 85.0)
+DT = 0.003
+NOISE_FREE = dict(image_sigma_px=0.0, ins_sigma=(0.0, 0.0, 0.0), position_sigma=(0.0, 0.0, 0.0), control_sigma=(0.0, 0.0, 0.0))
+STATED = dict(ins_sigma=np.radians([0.003] * 3), position_sigma=0.05, pixel_sigma=0.5)
+
+
+def _sim(seed=3):
+    return simulate_aerial(np.random.default_rng(seed), photos_per_strip=(8, 8, 8), n_points=300, n_control=8, check_points=False, **NOISE_FREE)
+
+
+def _times(strip):
+    """Exposure times [s]: 4 s apart along a strip, 300 s between strips."""
+    k = np.concatenate([np.arange(c) for c in np.bincount(strip)])
+    return 300.0 * strip + 4.0 * k
+
+
+def _measured(sim, strip, time, shifts=SHIFTS, drifts=DRIFTS, dt=DT, rates=True):
+    """(GNSS positions (N, 3) object frame, INS body_from_object (N, 3, 3), velocity NED (N, 3)):
+    the trajectory's at the stamped time (exposed dt later), with the strips' bias; the rates as
+    the bundle differences them from these records (a fixed point: they move with the records)."""
+    ins, frame = sim.ins, sim.object_frame
+    true_x = sim.truth.reference_object
+    h = np.asarray(sim.truth.heading)
+    speed = np.asarray(SPEEDS)[strip]
+    ned = speed[:, None] * np.column_stack([np.cos(h), np.sin(h), np.zeros(len(h))])
+    ofn = frame.object_from_nav(ins.lat, ins.lon)
+    v = np.einsum("nij,nj->ni", ofn, ned)
+    t_mean = np.array([time[strip == k].mean() for k in range(len(shifts))])
+    bias = shifts[strip] + (0.0 if drifts is None else drifts[strip] * (time - t_mean[strip])[:, None])
+    x = true_x + bias - v * dt
+    true_r = body_from_object_of(ofn, sim.truth.roll, sim.truth.pitch, sim.truth.heading)
+    r = true_r
+    for _ in range(4 if rates else 0):
+        _, omega = motion_from_records(time, x, r, strip)
+        r = so3.matrix_from_vector(-omega * dt) @ true_r
+    return x, r, ned, ofn
+
+
+# ---- the model's algebra ----------------------------------------------------------------------
+
+
+def test_correct_records_inverts_the_bundles_observation_model():
+    """X_gnss = X − v·Δt + b and R₀ = Exp(−ω·Δt)·R (latency.py, gnss_bias.py): corrected, X and R."""
+    rng = np.random.default_rng(0)
+    n = 5
+    x, v, w, b = rng.normal(0, 100, (n, 3)), rng.normal(0, 60, (n, 3)), rng.normal(0, 0.05, (n, 3)), rng.normal(0, 0.3, (n, 3))
+    r = so3.matrix_from_vector(rng.normal(0, 0.5, (n, 3)))
+    r0 = so3.matrix_from_vector(-w * DT) @ r
+    cx, cr, corr = correct_records(x - v * DT + b, r0, b, v, w, DT)
+    np.testing.assert_allclose(cx, x, atol=1e-9)
+    np.testing.assert_allclose(cr, r, atol=1e-12)
+    np.testing.assert_allclose(corr, v * DT - b, atol=1e-12)
+    same_x, same_r, zero = correct_records(x, r)
+    assert np.array_equal(same_x, x) and np.array_equal(same_r, r) and not zero.any()
+
+
+def test_angles_keep_the_records_heading_range():
+    ofn = np.tile(np.eye(3), (2, 1, 1))
+    heading = np.radians([350.0, 10.0])
+    r = body_from_object_of(ofn, np.zeros(2), np.zeros(2), heading)
+    np.testing.assert_allclose(np.degrees(angles_of(ofn, r, heading)[2]), [350.0, 10.0], atol=1e-9)
+
+
+# ---- the bundle's corrected trajectory, in memory ---------------------------------------------
+
+
+def test_noise_free_corrected_records_are_the_truth():
+    sim = _sim()
+    strip = strips_from_trajectory(None, np.asarray(sim.ins.heading))
+    time = _times(strip)
+    x, r, ned, ofn = _measured(sim, strip, time)
+    p = problem_from_sim(sim, estimate=("misalignment",), lever_arm=sim.truth.lever_arm_body, **STATED)
+    from dgeo_graph.geometry.rotations import roll_pitch_heading_from_nav_from_body
+
+    roll, pitch, heading = roll_pitch_heading_from_nav_from_body(np.swapaxes(ofn, 1, 2) @ np.swapaxes(r, 1, 2))
+    _, omega = motion_from_records(time, x, r, strip)
+    velocity = np.einsum("nij,nj->ni", ofn, ned)
+    bias = GnssBias("strip-drift", strip, ("1", "2", "3"), time=time)
+    p = dataclasses.replace(p, reference_object=x, roll=roll, pitch=pitch, heading=heading, gnss_bias=bias, latency=Latency(velocity, omega, "simulated"))
+    res = adjust_bundle(p)
+    assert res.converged and abs(res.latency["latency_s"] - DT) < 1e-8
+    cx, cr, corr = bundle_corrected_records(p, res)
+    np.testing.assert_allclose(cx, sim.truth.reference_object, atol=1e-6)
+    true_r = body_from_object_of(ofn, sim.truth.roll, sim.truth.pitch, sim.truth.heading)
+    assert np.max(np.abs(so3.vector_from_matrix(cr @ np.swapaxes(true_r, 1, 2)))) < 1e-9
+    assert np.max(np.abs(so3.vector_from_matrix(r @ np.swapaxes(true_r, 1, 2)))) > 1e-5  # the rates did move the records
+    np.testing.assert_allclose(corr, sim.truth.reference_object - x, atol=1e-6)
+
+
+# ---- dgeo bundle --eo -------------------------------------------------------------------------
+
+
+def _rewrite(path, columns):
+    """Replace ``columns`` {name: cells} of the CSV at ``path`` (added where missing)."""
+    with open(path, newline="") as fh:
+        rows = list(csv.reader(fh))
+    head = rows[0]
+    for name in columns:
+        if name not in head:
+            head.append(name)
+            for row in rows[1:]:
+                row.append("")
+    for name, cells in columns.items():
+        j = head.index(name)
+        for row, cell in zip(rows[1:], cells):
+            row[j] = cell
+    with open(path, "w", newline="") as fh:
+        csv.writer(fh, lineterminator="\n").writerows(rows)
+
+
+def _project(folder, shifts=SHIFTS, drifts=DRIFTS, dt=DT, strip_column=False):
+    """A noise-free project on disk (every number to 1e-9) whose INS file holds the biased,
+    3 ms early records, their velocities and times; returns (sim, strip, folder)."""
+    sim = _sim()
+    strip = strips_from_trajectory(None, np.asarray(sim.ins.heading))
+    time = _times(strip)
+    write_bundle_project(sim, folder, outputs=False, write_sigmas=False)
+    x, r, ned, ofn = _measured(sim, strip, time, shifts, drifts, dt)
+    from dgeo_graph.geometry.rotations import roll_pitch_heading_from_nav_from_body
+
+    pcrs = sim.ins.position_crs
+    pos = positions_from_object(sim.object_frame, pcrs, x)
+    angles = np.degrees(np.stack(roll_pitch_heading_from_nav_from_body(np.swapaxes(ofn, 1, 2) @ np.swapaxes(r, 1, 2)), axis=-1))
+    cells = {c: [f"{v:.9f}" for v in pos[:, j]] for j, c in enumerate(pcrs.position_columns)}
+    cells.update({a: [f"{v:.12f}" for v in angles[:, j]] for j, a in enumerate(("roll", "pitch", "heading"))})
+    cells.update({c: [f"{v:.9f}" for v in ned[:, j]] for j, c in enumerate(("v_north", "v_east", "v_down"))})
+    cells["time"] = [f"{t:.3f}" for t in time]
+    if strip_column:
+        cells["strip"] = [f"S{k + 1}" for k in strip]
+    _rewrite(folder / "INS.csv", cells)
+    _rewrite(folder / "observations.csv", {c: [f"{v:.9f}" for v in sim.observations.pixels[:, j]] for j, c in enumerate(("x", "y"))})
+    _rewrite(folder / "points.csv", {c: [f"{v:.9f}" for v in sim.points.positions[:, j]] for j, c in enumerate(sim.points.position_crs.position_columns)})
+    return sim, strip, folder
+
+
+BUNDLE_FLAGS = ["--estimate", "misalignment,latency", "--gnss-bias", "strip-drift", "--position-sigma", "0.05,0.05,0.05", "--ins-sigma", "0.003,0.003,0.003"]
+
+
+def _read_eo(path):
+    with open(path) as fh:
+        first = fh.readline()
+        rows = list(csv.DictReader(fh))
+    return first, rows
+
+
+def _bundle(tmp_path, folder, sim, *more, name="B"):
+    lever = ",".join(f"{v:.12g}" for v in sim.truth.lever_arm_body)
+    out, eo = tmp_path / f"{name}.json", tmp_path / f"{name}_EO.csv"
+    res = run_json(["bundle", folder / "project.toml", "--lever-arm", lever, *more, "-o", out, "--eo", eo])
+    return res, out, eo
+
+
+@pytest.fixture(scope="module")
+def bundled(tmp_path_factory):
+    """The noise-free block adjusted with strip shifts and drifts and the time offset."""
+    tmp = tmp_path_factory.mktemp("gnss_out")
+    sim, strip, folder = _project(tmp / "block")
+    res, out, eo = _bundle(tmp, folder, sim, *BUNDLE_FLAGS)
+    return sim, strip, folder, res, out, eo, tmp
+
+
+def test_bundle_eo_has_the_corrected_trajectory_equal_to_the_truth(bundled):
+    sim, strip, folder, res, out, eo, _ = bundled
+    # constant speed along a strip: its shift takes most of v·Δt (σ of ms), the rates tell Δt
+    assert abs(res["latency_s"] - DT) < 1e-5 < res["latency_std_s"]
+    np.testing.assert_allclose([g["shift_m"] for g in res["gnss_bias"]], SHIFTS, atol=1e-3)
+    first, rows = _read_eo(eo)
+    cols = sim.ins.position_crs.position_columns
+    head = list(rows[0])
+    assert head[:4] == ["id", *cols] and head[7:10] == ["sigma_e", "sigma_n", "sigma_u"] and len(head) == 13 + 10
+    extra = [
+        *(f"corrected_{c}" for c in cols),
+        "corrected_roll",
+        "corrected_pitch",
+        "corrected_heading",
+        "correction_e",
+        "correction_n",
+        "correction_u",
+        "strip",
+    ]
+    assert head[-len(extra) :] == extra
+    assert "corrected_*: the GNSS/INS record" in first and "time offset" in first and "s (BUNDLE.json latency_s;" in first and "shift and drift" in first
+    truth = positions_from_object(sim.object_frame, sim.ins.position_crs, sim.truth.reference_object)
+    got = np.array([[float(r[f"corrected_{c}"]) for c in cols] for r in rows])
+    np.testing.assert_allclose(got, truth, atol=2e-6)  # metres (UTM); the adjustment's to ~1e-7 m
+    angles = np.array([[float(r[f"corrected_{a}"]) for a in ("roll", "pitch", "heading")] for r in rows])
+    true_angles = np.degrees(np.stack([sim.truth.roll, sim.truth.pitch, sim.truth.heading], axis=-1))
+    # the rates × the recovered Δt (2e-7 s off): 1e-9 rad
+    np.testing.assert_allclose(angles[:, :2], true_angles[:, :2], atol=2e-7)
+    np.testing.assert_allclose(np.angle(np.exp(1j * np.radians(angles[:, 2] - true_angles[:, 2]))), 0.0, atol=4e-9)
+    assert [r["strip"] for r in rows] == [str(k + 1) for k in strip]
+    assert [g["photo_ids"] for g in res["gnss_bias"]] == [[r["id"] for r, k in zip(rows, strip) if k == s] for s in range(3)]
+    for g, s in zip(res["gnss_bias"], range(3)):
+        assert g["time_reference_s"] == pytest.approx(_times(strip)[strip == s].mean())
+
+
+def test_bundle_eo_without_the_parameters_has_its_old_columns(bundled, tmp_path):
+    sim, _, folder, _, _, _, _ = bundled
+    _, _, eo = _bundle(tmp_path, folder, sim, "--position-sigma", "0.05,0.05,0.05", "--ins-sigma", "0.003,0.003,0.003")
+    first, rows = _read_eo(eo)
+    plain_head = list(rows[0])
+    assert "corrected" not in first and plain_head[-1].startswith("sigma_") and len(plain_head) == 13
+    _, _, eo_bias = _bundle(tmp_path, folder, sim, "--gnss-bias", "strip", "--position-sigma", "0.05,0.05,0.05", "--ins-sigma", "0.003,0.003,0.003", name="S")
+    first, rows = _read_eo(eo_bias)
+    assert list(rows[0])[:13] == plain_head
+    assert list(rows[0])[13:] == [
+        *(f"corrected_{c}" for c in sim.ins.position_crs.position_columns),
+        "corrected_roll",
+        "corrected_pitch",
+        "corrected_heading",
+        "correction_e",
+        "correction_n",
+        "correction_u",
+        "strip",
+    ]
+    assert "time offset" not in first and "GNSS shift of its strip" in first
+    # without a time offset the corrected attitudes are the records' own
+    with open(folder / "INS.csv") as fh:
+        ins = {r["id"]: r for r in csv.DictReader(fh)}
+    for r in rows:
+        for a in ("roll", "pitch", "heading"):
+            assert float(r[f"corrected_{a}"]) == pytest.approx(float(ins[r["id"]][a]), abs=1e-9)
