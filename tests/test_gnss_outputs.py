@@ -7,10 +7,11 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import json
 
 import numpy as np
 import pytest
-from helpers import problem_from_sim, run_json
+from helpers import problem_from_sim, run_failing, run_json
 
 from dgeo_graph.datasets.aerial import simulate_aerial
 from dgeo_graph.datasets.bundle_sim import positions_from_object, write_bundle_project
@@ -244,3 +245,144 @@ def test_bundle_eo_without_the_parameters_has_its_old_columns(bundled, tmp_path)
     for r in rows:
         for a in ("roll", "pitch", "heading"):
             assert float(r[f"corrected_{a}"]) == pytest.approx(float(ins[r["id"]][a]), abs=1e-9)
+
+
+# ---- dgeo georef --calibration BUNDLE.json --------------------------------------------------------
+
+
+def _georef(folder, calibration, output, **kw):
+    from dgeo_graph.commands.georef import run
+    from dgeo_graph.project.toml import settings_for
+
+    sig = dict(position_sigma=(0.05, 0.05, 0.05), ins_sigma=(0.003, 0.003, 0.003))
+    return run(settings_for(folder / "project.toml", "georef", calibration=str(calibration), output=str(output), **sig, **kw))
+
+
+def _corrected_of_eo(run):
+    """The georef EO's reference points in the CRS and its roll, pitch, heading [deg]."""
+    from dgeo_graph.project.block import crs_positions
+
+    b = run.block
+    pos = crs_positions(b.frame, b.ins.position_crs, run.eo.reference_object)
+    return pos, np.degrees(np.stack([run.eo.roll, run.eo.pitch, run.eo.heading], axis=-1))
+
+
+def _eo_columns(eo, sim):
+    _, rows = _read_eo(eo)
+    cols = sim.ins.position_crs.position_columns
+    pos = np.array([[float(r[f"corrected_{c}"]) for c in cols] for r in rows])
+    ang = np.array([[float(r[f"corrected_{a}"]) for a in ("roll", "pitch", "heading")] for r in rows])
+    return pos, ang
+
+
+def test_georef_applies_the_bundles_time_offset_and_bias_as_the_bundles_corrected_trajectory(bundled, tmp_path):
+    sim, strip, folder, res, out, eo, _ = bundled
+    run = _georef(folder, out, tmp_path / "G.json", apply_gnss_bias=True)
+    pos, ang = _corrected_of_eo(run)
+    want_pos, want_ang = _eo_columns(eo, sim)
+    np.testing.assert_allclose(pos, want_pos, atol=1e-8)  # the same correction: to the EO file's digits
+    np.testing.assert_allclose(ang[:, :2], want_ang[:, :2], atol=1e-9)
+    np.testing.assert_allclose(np.angle(np.exp(1j * np.radians(ang[:, 2] - want_ang[:, 2]))), 0.0, atol=1e-10)
+    truth = positions_from_object(sim.object_frame, sim.ins.position_crs, sim.truth.reference_object)
+    np.testing.assert_allclose(pos, truth, atol=2e-6)
+    cal = run.report["calibration"]
+    assert cal["time_offset"]["applied"] and cal["time_offset"]["latency_s"] == res["latency_s"]
+    assert cal["time_offset"]["how"].startswith("first order: positions + v·Δt, attitudes turned by the angular rate·Δt")
+    assert cal["gnss_bias"]["applied"] and cal["gnss_bias"]["matched"] == "24 photo(s) by id"
+    assert [g["photos"] for g in cal["gnss_bias"]["strips"]] == [8, 8, 8]
+    assert "time offset +3.000 ms" in run.summary and "GNSS bias of" in run.summary
+    with open(tmp_path / "G.json") as fh:
+        assert json.load(fh)["calibration"]["gnss_bias"]["strips"][1]["shift_m"] == res["gnss_bias"][1]["shift_m"]
+
+
+def test_georef_without_the_flag_applies_the_time_offset_only(bundled, tmp_path):
+    sim, strip, folder, res, out, eo, _ = bundled
+    run = _georef(folder, out, tmp_path / "G.json")
+    pos, _ = _corrected_of_eo(run)
+    want, _ = _eo_columns(eo, sim)
+    assert "gnss_bias" not in run.report["calibration"] and np.max(np.abs(pos - want)) > 0.1
+    # the time offset alone: the truth plus the estimated bias of each photo (the object frame is the simulation's)
+    time = _times(strip)
+    t_ref = np.array([g["time_reference_s"] for g in res["gnss_bias"]])[strip]
+    bias = np.array([g["shift_m"] for g in res["gnss_bias"]])[strip] + np.array([g["drift_m_per_s"] for g in res["gnss_bias"]])[strip] * (time - t_ref)[:, None]
+    assert run.block.frame.lat0 == pytest.approx(sim.object_frame.lat0, abs=1e-12)
+    b = run.block
+    _, _, ned, ofn = _measured(sim, strip, time)
+    measured = b.frame.object_coordinates(b.ins.lat, b.ins.lon, b.ins.height)
+    np.testing.assert_allclose(run.eo.reference_object, measured + np.einsum("nij,nj->ni", ofn, ned) * res["latency_s"], atol=1e-9)
+    # Δt is 2e-7 s off (the strips' shifts take the rest of v·Δt): 70 m/s × 2e-7 s ≈ 2e-5 m
+    np.testing.assert_allclose(run.eo.reference_object - bias, sim.truth.reference_object, atol=1e-4)
+
+
+def _edited(out, tmp_path, edit, name="E.json"):
+    with open(out) as fh:
+        data = json.load(fh)
+    edit(data)
+    path = tmp_path / name
+    path.write_text(json.dumps(data))
+    return path
+
+
+def test_georef_matches_photos_the_bundle_did_not_list_by_the_found_strips(bundled, tmp_path):
+    sim, strip, folder, res, out, eo, _ = bundled
+
+    def fewer(data):
+        for g in data["gnss_bias"]:
+            g["photo_ids"] = g["photo_ids"][::3]
+
+    run = _georef(folder, _edited(out, tmp_path, fewer), tmp_path / "G.json", apply_gnss_bias=True)
+    assert run.report["calibration"]["gnss_bias"]["matched"].startswith("9 photo(s) by id, 15 by the strips found (3 strip(s) from the times")
+    np.testing.assert_allclose(_corrected_of_eo(run)[0], _eo_columns(eo, sim)[0], atol=1e-8)
+
+    def none_of_strip_2(data):
+        data["gnss_bias"][1]["photo_ids"] = []
+
+    with pytest.raises(Exception, match=r"key 'gnss_bias': photo '02000' cannot be matched to a strip \(none of the photos of its strip"):
+        _georef(folder, _edited(out, tmp_path, none_of_strip_2), tmp_path / "G.json", apply_gnss_bias=True)
+
+
+def test_georef_matches_by_the_strip_column_by_name(tmp_path, bundled):
+    sim, strip, folder, res, out, eo, _ = bundled
+    other = tmp_path / "col"
+    _project(other, strip_column=True)
+
+    def unlisted(data):
+        for g in data["gnss_bias"]:
+            g["photo_ids"] = []
+
+    cal = _edited(out, tmp_path, unlisted)
+    with pytest.raises(Exception, match=r"INS.csv: photo '01000' is in strip 'S1', which .*E.json's key 'gnss_bias' does not have \(strips 1, 2, 3\)"):
+        _georef(other, cal, tmp_path / "G.json", apply_gnss_bias=True)
+
+    def renamed(data):
+        unlisted(data)
+        for g in data["gnss_bias"]:
+            g["strip"] = "S" + g["strip"]
+
+    run = _georef(other, _edited(out, tmp_path, renamed, "R.json"), tmp_path / "G.json", apply_gnss_bias=True)
+    assert run.report["calibration"]["gnss_bias"]["matched"] == "0 photo(s) by id, 24 by the INS file's strip column"
+    np.testing.assert_allclose(_corrected_of_eo(run)[0], _eo_columns(eo, sim)[0], atol=1e-8)
+
+
+def test_georef_wrong_calibrations_are_one_line_errors(bundled, tmp_path, capsys):
+    sim, strip, folder, res, out, eo, _ = bundled
+    argv = ["georef", folder / "project.toml", "--position-sigma", "0.05,0.05,0.05", "--ins-sigma", "0.003,0.003,0.003", "-o", tmp_path / "G.json"]
+    plain = _edited(out, tmp_path, lambda d: [d.pop(k) for k in ("gnss_bias", "gnss_bias_strips", "latency_s", "latency_std_s")], "P.json")
+    err = run_failing([*argv, "--calibration", plain, "--apply-gnss-bias"], capsys, tmp_path / "G.json")
+    assert "P.json: no key 'gnss_bias'" in err and "--apply-gnss-bias" in err, err
+    report = run_json([*argv[:-2], "-o", tmp_path / "OK.json", "--calibration", plain])
+    assert report["calibration"]["time_offset"] == {
+        "applied": False,
+        "latency_s": None,
+        "how": f"none: {plain} has no latency_s (the bundle estimated no time offset)",
+    }
+    assert "time offset: none in" in capsys.readouterr().out
+    bad = _edited(out, tmp_path, lambda d: d.update(latency_s="3 ms"), "L.json")
+    err = run_failing([*argv, "--calibration", bad], capsys, tmp_path / "G.json")
+    assert "L.json: key 'latency_s' must be a finite number (seconds), got '3 ms'" in err, err
+    bad = _edited(out, tmp_path, lambda d: d["gnss_bias"][0].update(shift_m=[0.3, None, 0.1]), "S.json")
+    err = run_failing([*argv, "--calibration", bad, "--apply-gnss-bias"], capsys, tmp_path / "G.json")
+    assert "S.json: key 'gnss_bias[0].shift_m'" in err, err
+    rig = _edited(out, tmp_path, lambda d: d.update(cameras=[{"id": "a"}, {"id": "b"}]), "RIG.json")
+    err = run_failing([*argv, "--calibration", rig], capsys, tmp_path / "G.json")
+    assert "RIG.json: the calibration of 2 cameras (a, b)" in err, err

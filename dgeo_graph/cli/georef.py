@@ -27,6 +27,13 @@ def add_parser(sub):
     p.add_argument(
         "--lever-arm-sigma", metavar="X,Y,Z", help="standard deviations of --lever-arm [m] in the error budget (default 0: the lever arm taken as exact)"
     )
+    p.add_argument(
+        "--apply-gnss-bias",
+        action="store_true",
+        default=None,
+        help="also apply the --calibration's GNSS shifts (and drifts) per strip (its gnss_bias; photos matched by id, else by the strip "
+        "column or the strips found from time gaps and turns); its time offset latency_s is always applied",
+    )
     p.add_argument("--points-out", metavar="POINTS.csv", help="also write the intersected points (CRS positions, rays, sigmas)")
     P.add_trajectory_flags(p)
     R.add_report_flag(p)

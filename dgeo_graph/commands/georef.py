@@ -14,8 +14,9 @@ import numpy as np
 
 from dgeo_graph.errors import InputError
 from dgeo_graph.project import inputs
-from dgeo_graph.project.block import Block, check_outputs, crs_positions, provenance, provenance_json, read_block
+from dgeo_graph.project.block import Block, check_outputs, crs_positions, provenance, provenance_json
 from dgeo_graph.project.calibration import check_calibration, georef_calibration, plausibility_warnings, self_calibrated_camera_warnings
+from dgeo_graph.project.georef_gnss import apply_gnss_ins, check_gnss_bias, georef_block
 from dgeo_graph.project.points import with_height_check
 from dgeo_graph.project.settings import Settings
 
@@ -65,11 +66,13 @@ def run(settings: Settings) -> GeorefRun:
     _one_camera(settings)
     outs = check_outputs(settings, ("points_out",))
     cal = georef_calibration(settings)  # its lever arm, or setting 'lever_arm' for one without
-    block = read_block(settings)
+    check_gnss_bias(settings, cal)
+    block = georef_block(settings, cal)  # a trajectory: interpolated at the calibration's time offset
     warnings = list(block.warnings) + check_calibration(block, cal) + self_calibrated_camera_warnings(block, cal)
     l_source = cal.path if cal.lever_arm_source == "calibration" else "setting 'lever_arm'"
     warnings += plausibility_warnings(cal.misalignment, cal.path, cal.lever_arm, l_source, convention=block.convention, mounting=block.mounting)
     eo = ins_exterior_orientation(block.ins, block.frame, block.convention, cal.misalignment, cal.lever_arm, block.mounting)
+    eo, gnss_ins, gnss_ins_lines = apply_gnss_ins(settings, block, cal, eo)  # the bundle's time offset (and GNSS bias)
     obs = block.observations
     names, pidx = np.unique(obs.point_ids.astype(str), return_inverse=True)
     sigma = obs.sigma if obs.sigma is not None else np.full((len(obs), 2), float(settings.image_sigma))
@@ -104,7 +107,7 @@ def run(settings: Settings) -> GeorefRun:
         "dropped_ids": [str(i) for i in inter.dropped_ids[:100]],
     }
     observations, rms = _intersection_residuals(block, names, pidx.ravel(), inter, rot, trans)
-    report = bundle_results.georef_json(cal.as_dict(), counts, stats, predicted, provenance(block), warnings, observations, rms)
+    report = bundle_results.georef_json({**cal.as_dict(), **gnss_ins}, counts, stats, predicted, provenance(block), warnings, observations, rms)
     quality = with_height_check(georef_quality(stats, predicted, cal.quality, settings.calibration), block, cal.misalignment, cal.lever_arm)
     report = {"quality": quality_json(quality), **report}
     report.update(provenance_json(settings))
@@ -123,7 +126,7 @@ def run(settings: Settings) -> GeorefRun:
         report,
         outs["output"],
         outs.get("points_out"),
-        bundle_results.georef_summary(report),
+        "\n".join([bundle_results.georef_summary(report), *gnss_ins_lines]),
         tuple(warnings),
         quality,
     )

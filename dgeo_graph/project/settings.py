@@ -119,6 +119,7 @@ class Settings:
     colmap: str | None = None
     colmap_out: str | None = None
     require_all_ins: bool = False
+    apply_gnss_bias: bool = False  # dgeo georef: also apply the calibration's GNSS shifts per strip
     start: str | None = None  # None: sfm with setting 'colmap', else ins
     threads: int | None = None  # the bundle's threads; None: the machine's cores
     gnss_bias: str = "none"  # dgeo bundle: GNSS shift per block or strip, and drift per strip
@@ -194,6 +195,7 @@ SCHEMA = {
     "colmap": ("path", None),
     "colmap_out": ("path", None),
     "require_all_ins": ("bool", None),
+    "apply_gnss_bias": ("bool", None),
     "start": ("str", START_CHOICES),
     "threads": ("count", None),
     "date": ("date", None),
@@ -416,7 +418,7 @@ COMMAND_KEYS = {
         "camera_out",
         "camera_out_format",
     ),
-    "georef": (*_IMAGES, *_COMMON, *_TRAJECTORY, "calibration", "points_out", "lever_arm", "lever_arm_sigma"),
+    "georef": (*_IMAGES, *_COMMON, *_TRAJECTORY, "calibration", "points_out", "lever_arm", "lever_arm_sigma", "apply_gnss_bias"),
 }
 COMMAND_KEYS["convert"] += ("lever_arm", "mounting")
 # the photo angles of calibrate and compare are of a camera turned by setting 'mounting'
