@@ -386,3 +386,49 @@ def test_georef_wrong_calibrations_are_one_line_errors(bundled, tmp_path, capsys
     rig = _edited(out, tmp_path, lambda d: d.update(cameras=[{"id": "a"}, {"id": "b"}]), "RIG.json")
     err = run_failing([*argv, "--calibration", rig], capsys, tmp_path / "G.json")
     assert "RIG.json: the calibration of 2 cameras (a, b)" in err, err
+
+
+def test_georef_interpolates_a_trajectory_at_the_calibrations_time_offset(bundled, tmp_path):
+    """Records from a trajectory: interpolated at event time + latency + Δt (rigorous, no first
+    order): a trajectory moving linearly (and turning at a constant rate) through each true
+    exposure at t_i + 3 ms, stamped t_i."""
+    from dgeo_graph.geometry.rotations import roll_pitch_heading_from_nav_from_body
+
+    sim, strip, folder, res, out, eo, _ = bundled
+    ins, frame, pcrs = sim.ins, sim.object_frame, sim.ins.position_crs
+    time = _times(strip)
+    _, _, ned, ofn = _measured(sim, strip, time)
+    v = np.einsum("nij,nj->ni", ofn, ned)
+    omega = np.random.default_rng(5).normal(0.0, 0.02, (len(time), 3))
+    true_r = body_from_object_of(ofn, sim.truth.roll, sim.truth.pitch, sim.truth.heading)
+    rows = []
+    for i in range(len(time)):
+        for tau in (-0.1, -0.05, 0.0, 0.05, 0.1):
+            x = sim.truth.reference_object[i] + v[i] * tau
+            r = so3.matrix_from_vector(omega[i] * tau) @ true_r[i]
+            angles = np.degrees(roll_pitch_heading_from_nav_from_body(ofn[i].T @ r.T))
+            rows.append([f"{time[i] + DT + tau:.4f}", *(f"{c:.9f}" for c in positions_from_object(frame, pcrs, x)), *(f"{a:.12f}" for a in angles)])
+    traj = tmp_path / "traj.csv"
+    with open(traj, "w", newline="") as fh:
+        csv.writer(fh, lineterminator="\n").writerows([["time", *pcrs.position_columns, "roll", "pitch", "heading"], *rows])
+    events = tmp_path / "events.csv"
+    events.write_text("id,time\n" + "".join(f"{pid},{t:.4f}\n" for pid, t in zip(ins.ids, time)))
+    text = (folder / "project.toml").read_text().replace('ins = "INS.csv"\n', f'trajectory = "{traj}"\nevents = "{events}"\n')
+    project = tmp_path / "project.toml"
+    project.write_text(text.replace('observations = "', f'observations = "{folder}/').replace('points = "', f'points = "{folder}/'))
+    from dgeo_graph.commands.georef import run
+    from dgeo_graph.project.toml import settings_for
+
+    sig = dict(position_sigma=(0.05, 0.05, 0.05), ins_sigma=(0.003, 0.003, 0.003), format="csv")
+    got = run(settings_for(project, "georef", calibration=str(out), output=str(tmp_path / "G.json"), **sig))
+    moved = sim.truth.reference_object + v * (res["latency_s"] - DT)  # the trajectory at t_i + the estimated Δt
+    np.testing.assert_allclose(got.eo.reference_object, moved, atol=1e-6)
+    assert np.max(np.abs(got.eo.reference_object - sim.truth.reference_object)) < 1e-4
+    r = body_from_object_of(got.eo.object_from_nav, got.eo.roll, got.eo.pitch, got.eo.heading)
+    assert np.max(np.abs(so3.vector_from_matrix(r @ np.swapaxes(true_r, 1, 2)))) < 5e-8  # |ω| 0.05 rad/s × 2e-7 s
+    offset = got.report["calibration"]["time_offset"]
+    assert offset["applied"] and offset["how"] == "the trajectory interpolated at event time + latency (0 s) + the time offset"
+    assert got.settings.latency is None and got.block.settings.latency is None  # the user's settings, as given
+    plain = _edited(out, tmp_path, lambda d: d.pop("latency_s"), "P.json")
+    before = run(settings_for(project, "georef", calibration=str(plain), output=str(tmp_path / "P_G.json"), **sig))
+    np.testing.assert_allclose(before.eo.reference_object, sim.truth.reference_object - v * DT, atol=1e-6)
