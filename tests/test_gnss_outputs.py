@@ -432,3 +432,81 @@ def test_georef_interpolates_a_trajectory_at_the_calibrations_time_offset(bundle
     plain = _edited(out, tmp_path, lambda d: d.pop("latency_s"), "P.json")
     before = run(settings_for(project, "georef", calibration=str(plain), output=str(tmp_path / "P_G.json"), **sig))
     np.testing.assert_allclose(before.eo.reference_object, sim.truth.reference_object - v * DT, atol=1e-6)
+
+
+# ---- the report ---------------------------------------------------------------------------------
+
+
+def test_report_plots_and_tables_the_shifts_per_strip(bundled, tmp_path):
+    from helpers import decoded_images, parse
+
+    from dgeo_graph.report.build import build
+
+    _, _, _, res, out, _, _ = bundled
+    page_path = tmp_path / "report.html"
+    build(out, page_path)
+    html = page_path.read_text()
+    page = parse(html)
+    assert 'id="plot-gnss_bias"' in html
+    k = html.index('id="plot-gnss_bias"')
+    image = decoded_images(parse(html[k : html.index("</figure>", k)]))
+    assert len(image) == 1 and image[0].shape[0] > 300 and image[0].std() > 0.01  # a figure, not a blank
+    shifts = [c for c in page.values if "gnss-shift" in c["class"].split()]
+    drifts = [c for c in page.values if "gnss-drift" in c["class"].split()]
+    assert [json.loads(c["value"]) for c in shifts] == [v for g in res["gnss_bias"] for v in g["shift_m"]]
+    assert [json.loads(c["value"]) for c in drifts] == [v for g in res["gnss_bias"] for v in g["drift_m_per_s"]]
+    for c, (v, s) in zip(shifts, [(v, s) for g in res["gnss_bias"] for v, s in zip(g["shift_m"], g["shift_std_m"])]):
+        assert c["text"] == f"{v:+.4f} ± {s:.4f}"
+    latency = [c for c in page.values if "latency" in c["class"].split()]
+    assert len(latency) == 1 and json.loads(latency[0]["value"]) == res["latency_s"]
+    md = build(out).text
+    assert "## GNSS shift per strip" in md and "## Time offset" in md
+    rows = [line for line in md.splitlines() if line.startswith("| 1 |") or line.startswith("| 2 |") or line.startswith("| 3 |")]
+    assert len(rows) == 3
+    for line, g in zip(rows, res["gnss_bias"]):
+        cells = [c.strip() for c in line.strip("|").split("|")]
+        assert cells[1] == str(g["photos"])
+        assert cells[2:5] == [f"{v:+.4f} ± {s:.4f}" for v, s in zip(g["shift_m"], g["shift_std_m"])]
+        assert cells[5:8] == [f"{1e3 * v:+.3f} ± {1e3 * s:.3f}" for v, s in zip(g["drift_m_per_s"], g["drift_std_m_per_s"])]
+
+
+def test_report_without_gnss_parameters_has_no_such_section(bundled, tmp_path):
+    from dgeo_graph.report.build import build
+
+    _, _, _, _, out, _, _ = bundled
+    plain = _edited(out, tmp_path, lambda d: [d.pop(k) for k in ("gnss_bias", "gnss_bias_strips", "latency_s", "latency_std_s", "latency_motion")], "P.json")
+    build(plain, tmp_path / "p.html")
+    html = (tmp_path / "p.html").read_text()
+    assert "gnss-" not in html and "plot-gnss_bias" not in html and "GNSS shift" not in html and "Time offset" not in html
+    assert "GNSS shift" not in build(plain).text
+
+
+def test_report_escapes_the_strip_names(bundled, tmp_path):
+    from helpers import XSS, parse
+
+    from dgeo_graph.report.build import build
+
+    _, _, _, _, out, _, _ = bundled
+
+    def hostile(d):
+        d["gnss_bias"][0]["strip"] = XSS
+        d["gnss_bias_strips"] = XSS
+        d["latency_motion"] = XSS
+
+    bad = _edited(out, tmp_path, hostile, "X.json")
+    build(bad, tmp_path / "x.html")
+    html = (tmp_path / "x.html").read_text()
+    assert XSS not in html and parse(html).scripts == 0 and "&lt;script&gt;" in html
+    assert XSS not in build(bad).text
+
+
+def test_georef_report_shows_what_was_applied(bundled, tmp_path):
+    from dgeo_graph.report.build import build
+
+    _, _, folder, res, out, _, _ = bundled
+    run = _georef(folder, out, tmp_path / "G.json", apply_gnss_bias=True)
+    md = build(tmp_path / "G.json").text
+    assert f"time offset applied: {1e3 * res['latency_s']:+.3f} ms: first order" in md
+    shown = "; ".join(f"{g['strip']}: " + ", ".join(f"{v:+.3f}" for v in g["shift_m"]) for g in res["gnss_bias"])
+    assert f"GNSS shifts applied \\[m] E, N, U: 3 strip(s), matched 24 photo(s) by id; {shown}" in md, md
+    assert run.report["calibration"]["gnss_bias"]["applied"]

@@ -18,6 +18,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from dgeo_graph.report.bundle_gnss import applied_gnss_rows, gnss_markdown_lines, gnss_of
 from dgeo_graph.report.bundle_rig import cameras_of, control_points_of, rig_markdown_lines
 from dgeo_graph.report.calibration import angle_names_of, calibration_report
 from dgeo_graph.report.data import COMPONENTS, Report, float_or_none, floats_of, missing_provenance, provenance_of
@@ -114,6 +115,7 @@ class BundleSection:
     camera_estimated: tuple = ()  # (key, adjusted, σ, start) of BUNDLE.json's self-calibrated intrinsics
     cameras: tuple = ()  # a rig's cameras: (id, model, photos, rows) (report.bundle_rig)
     control_points: tuple = ()  # (id, residual, σ, rays, fixed) of the control points
+    gnss: object | None = None  # the GNSS shifts per strip and the time offset (report.bundle_gnss)
 
 
 def _corr(matrix) -> tuple | None:
@@ -197,6 +199,7 @@ def _bundle_section(payload: dict) -> BundleSection:
         image_residuals=image_residuals_of(obs),
         cameras=cameras_of(payload),
         control_points=control_points_of(payload),
+        gnss=gnss_of(payload),
     )
 
 
@@ -325,6 +328,7 @@ def georef_report(payload: dict, source: str) -> Report:
         ("lever arm from", text_of(cal.get("lever_arm_source"))),
         ("lever arm taken as exact (sigma 0)", text_of(cal.get("lever_arm_taken_as_exact"))),
     ]
+    applied += applied_gnss_rows(cal)
     inter = payload.get("intersection") if isinstance(payload.get("intersection"), dict) else {}
     counts = [
         ("photos", text_of(inter.get("n_photos"))),
@@ -405,7 +409,7 @@ def markdown_lines(section: BundleSection) -> list:
         names = [o.split(" ")[0] for o in section.calibration_order] or [""] * len(section.calibration_corr)
         lines += [f"Correlation of the calibration ({'e, l and the intrinsics' if section.camera_estimated else 'e, l'}):", ""]
         lines += table(["", *names], [[n, *(num(v, "{:+.3f}") for v in row)] for n, row in zip(names, section.calibration_corr)])
-    lines += rig_markdown_lines(section)
+    lines += rig_markdown_lines(section) + gnss_markdown_lines(section)
     if section.calibration_applied:
         lines += [f"- {escape(k)}: {escape(v)}" for k, v in section.calibration_applied] + [""]
     if section.intersection:

@@ -190,4 +190,12 @@ def check_point_plan(cp) -> Plot | None:
 
 
 def bundle_plots(section) -> list:
-    return [reprojection_vectors(section), reprojection_histogram(section), check_point_errors(section.check_points), check_point_plan(section.check_points)]
+    from dgeo_graph.report.bundle_gnss import gnss_bias_plot
+
+    return [
+        reprojection_vectors(section),
+        reprojection_histogram(section),
+        check_point_errors(section.check_points),
+        check_point_plan(section.check_points),
+        gnss_bias_plot(section),
+    ]

@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 
 from dgeo_graph.report.bundle import ASPRS_MIN_CHECK_POINTS, asprs_rows
+from dgeo_graph.report.bundle_gnss import latency_text, table_header, table_rows
 from dgeo_graph.report.data import COMPONENTS, worst_photos
 from dgeo_graph.report.text import num
 
@@ -60,6 +61,7 @@ def environment():
     )
     env.filters["fmt"] = fmt
     env.globals.update(num=num, corr_colour=corr_colour, components=COMPONENTS, asprs_rows=asprs_rows, asprs_min=ASPRS_MIN_CHECK_POINTS)
+    env.globals.update(gnss_header=table_header, gnss_rows=table_rows, latency_text=latency_text)
     return env
 
 
