@@ -374,7 +374,7 @@ def test_georef_wrong_calibrations_are_one_line_errors(bundled, tmp_path, capsys
     assert report["calibration"]["time_offset"] == {
         "applied": False,
         "latency_s": None,
-        "how": f"none: {plain} has no latency_s (the bundle estimated no time offset)",
+        "how": f"none: {plain} has no latency_s (no time offset was estimated)",
     }
     assert "time offset: none in" in capsys.readouterr().out
     bad = _edited(out, tmp_path, lambda d: d.update(latency_s="3 ms"), "L.json")
@@ -383,6 +383,9 @@ def test_georef_wrong_calibrations_are_one_line_errors(bundled, tmp_path, capsys
     bad = _edited(out, tmp_path, lambda d: d["gnss_bias"][0].update(shift_m=[0.3, None, 0.1]), "S.json")
     err = run_failing([*argv, "--calibration", bad, "--apply-gnss-bias"], capsys, tmp_path / "G.json")
     assert "S.json: key 'gnss_bias[0].shift_m'" in err, err
+    bad = _edited(out, tmp_path, lambda d: d["gnss_bias"][1].update(strip=d["gnss_bias"][0]["strip"]), "T.json")
+    err = run_failing([*argv, "--calibration", bad], capsys, tmp_path / "G.json")
+    assert "T.json: key 'gnss_bias' names a strip twice" in err, err
     rig = _edited(out, tmp_path, lambda d: d.update(cameras=[{"id": "a"}, {"id": "b"}]), "RIG.json")
     err = run_failing([*argv, "--calibration", rig], capsys, tmp_path / "G.json")
     assert "RIG.json: the calibration of 2 cameras (a, b)" in err, err
@@ -510,3 +513,17 @@ def test_georef_report_shows_what_was_applied(bundled, tmp_path):
     shown = "; ".join(f"{g['strip']}: " + ", ".join(f"{v:+.3f}" for v in g["shift_m"]) for g in res["gnss_bias"])
     assert f"GNSS shifts applied \\[m] E, N, U: 3 strip(s), matched 24 photo(s) by id; {shown}" in md, md
     assert run.report["calibration"]["gnss_bias"]["applied"]
+
+
+def test_georef_time_offset_on_records_without_motion_is_a_one_line_error(bundled, tmp_path, capsys):
+    sim, _, folder, _, out, _, _ = bundled
+    other = tmp_path / "bare"
+    _project(other)
+    with open(other / "INS.csv", newline="") as fh:
+        rows = list(csv.reader(fh))
+    keep = [j for j, name in enumerate(rows[0]) if name not in ("time", "v_north", "v_east", "v_down")]
+    with open(other / "INS.csv", "w", newline="") as fh:
+        csv.writer(fh, lineterminator="\n").writerows([[r[j] for j in keep] for r in rows])
+    argv = ["georef", other / "project.toml", "--position-sigma", "0.05,0.05,0.05", "--ins-sigma", "0.003,0.003,0.003", "-o", tmp_path / "G.json"]
+    err = run_failing([*argv, "--calibration", out], capsys, tmp_path / "G.json")
+    assert "B.json: key 'latency_s' = 0.0029" in err and "needs their velocity: v_north, v_east, v_down columns or a time column in" in err, err

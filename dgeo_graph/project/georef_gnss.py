@@ -170,7 +170,9 @@ def _bias(settings, block, cal) -> tuple:
             )
         drift = np.array([np.zeros(3) if e.drift_m_per_s is None else e.drift_m_per_s for e in entries], float)
         t_ref = np.array([0.0 if e.time_reference_s is None else e.time_reference_s for e in entries], float)
-        shift = shift + drift[strip] * (np.asarray(block.ins.time, float) - t_ref[strip])[:, None]
+        # the stamped times (a trajectory's records carry event + latency + Δt: the bundle's t̄ is of stamped times)
+        time = np.asarray(block.ins.time, float) - (cal.latency_s if cal.latency_s is not None and _from_trajectory(settings) else 0.0)
+        shift = shift + drift[strip] * (time - t_ref[strip])[:, None]
     counts = np.bincount(strip, minlength=len(entries))
     applied = {
         "applied": True,
@@ -195,7 +197,7 @@ def apply_gnss_ins(settings, block, cal, eo) -> tuple:
     extra, lines = {}, []
     dt = cal.latency_s
     if dt is None:
-        extra["time_offset"] = {"applied": False, "latency_s": None, "how": f"none: {cal.path} has no latency_s (the bundle estimated no time offset)"}
+        extra["time_offset"] = {"applied": False, "latency_s": None, "how": f"none: {cal.path} has no latency_s (no time offset was estimated)"}
         lines.append(f"time offset: none in {cal.path} (no latency_s), none applied")
     elif _from_trajectory(settings):
         how = f"the trajectory interpolated at event time + latency ({settings.latency or 0.0:g} s) + the time offset"
