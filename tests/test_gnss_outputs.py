@@ -527,3 +527,34 @@ def test_georef_time_offset_on_records_without_motion_is_a_one_line_error(bundle
     argv = ["georef", other / "project.toml", "--position-sigma", "0.05,0.05,0.05", "--ins-sigma", "0.003,0.003,0.003", "-o", tmp_path / "G.json"]
     err = run_failing([*argv, "--calibration", out], capsys, tmp_path / "G.json")
     assert "B.json: key 'latency_s' = 0.0029" in err and "needs their velocity: v_north, v_east, v_down columns or a time column in" in err, err
+
+
+def _enu(lat_deg, lon_deg):
+    """Rows east, north, up at a geodetic latitude and longitude, in ECEF (the textbook's)."""
+    p, lam = np.radians(lat_deg), np.radians(lon_deg)
+    return np.array(
+        [
+            [-np.sin(lam), np.cos(lam), 0.0],
+            [-np.sin(p) * np.cos(lam), -np.sin(p) * np.sin(lam), np.cos(p)],
+            [np.cos(p) * np.cos(lam), np.cos(p) * np.sin(lam), np.sin(p)],
+        ]
+    )
+
+
+def test_georef_turns_the_shifts_from_the_bundles_axes_into_its_own(bundled, tmp_path):
+    sim, strip, folder, res, out, _, _ = bundled
+    lat0, lon0 = res["settings"]["origin_geodetic_deg"][:2]
+    far = _edited(out, tmp_path, lambda d: d["settings"].update(origin_geodetic_deg=[lat0 + 1.0, lon0 + 1.5, 0.0]), "F.json")
+    with_bias = _georef(folder, far, tmp_path / "G1.json", apply_gnss_bias=True)
+    without = _georef(folder, far, tmp_path / "G2.json")
+    time = _times(strip)
+    g = res["gnss_bias"]
+    bias_b = (
+        np.array([x["shift_m"] for x in g])[strip]
+        + np.array([x["drift_m_per_s"] for x in g])[strip] * (time - np.array([x["time_reference_s"] for x in g])[strip])[:, None]
+    )
+    turn = _enu(lat0, lon0) @ _enu(lat0 + 1.0, lon0 + 1.5).T  # georef_from_bundle
+    np.testing.assert_allclose(without.eo.reference_object - with_bias.eo.reference_object, bias_b @ turn.T, atol=1e-9)
+    assert np.max(np.abs(bias_b @ turn.T - bias_b)) > 5e-3  # 1.5° of longitude turn the axes visibly
+    angle = np.degrees(np.arccos((np.trace(turn) - 1.0) / 2.0))
+    assert f"turned by {angle:.3g} deg into this block's" in with_bias.report["calibration"]["gnss_bias"]["axes"]

@@ -14,7 +14,9 @@ time + Δt) is applied wherever the calibration has one:
   ``time`` column (without one the attitudes are not moved, as in the bundle).
 
 **The GNSS bias** (setting 'apply_gnss_bias'; BUNDLE.json ``gnss_bias``) is subtracted per
-strip: s_k + d_k·(t_i − t̄_k), east, north, up of the tangent plane. A photo is in the strip
+strip: s_k + d_k·(t_i − t̄_k), east, north, up of the bundle's tangent plane (at its
+``settings.origin_geodetic_deg``) turned into this block's (the axes of two origins 50 km
+apart differ by 0.45°: 2 mm on a 0.3 m shift). A photo is in the strip
 whose ``photo_ids`` list it; otherwise in the strip of the INS file's ``strip`` column (by
 name), else in the strip of the bundle's photos that the found strip (the time-gap and turn
 rule) holds. A photo that matches no strip, or a found strip holding photos of two, is a
@@ -156,11 +158,30 @@ def strips_of_calibration(settings, block, cal) -> tuple:
     return out, words + f", {len(rest)} by the strips found ({rule})"
 
 
+def _axes(cal, block) -> tuple:
+    """(georef_from_bundle (3, 3): the bundle's tangent-plane axes (at BUNDLE.json's
+    ``settings.origin_geodetic_deg``) turned into this block's, the words saying so)."""
+    from dgeo_graph.geometry.frames import TangentFrame
+
+    origin = cal.settings.get("origin_geodetic_deg")
+    try:
+        lat, lon = (float(v) for v in origin[:2])
+    except (TypeError, ValueError):
+        lat = lon = float("nan")
+    if not (np.isfinite(lat) and np.isfinite(lon)):
+        return np.eye(3), "east, north, up of this block's tangent plane (the calibration states no origin_geodetic_deg)"
+    bundle = TangentFrame(np.radians(lat), np.radians(lon), 0.0, block.frame.ellipsoid)
+    rotation = block.frame.object_from_ecef @ bundle.object_from_ecef.T
+    angle = float(np.degrees(np.arccos(np.clip((np.trace(rotation) - 1.0) / 2.0, -1.0, 1.0))))
+    return rotation, f"east, north, up of the bundle's tangent plane (lat {lat:.6f}, lon {lon:.6f} deg), turned by {angle:.3g} deg into this block's"
+
+
 def _bias(settings, block, cal) -> tuple:
     """(the bias (N, 3) [m] of each photo, GEOREF.json's ``gnss_bias`` dict)."""
     strip, words = strips_of_calibration(settings, block, cal)
     entries = cal.gnss_bias
-    shift = np.array([e.shift_m for e in entries], float)[strip]
+    rotation, axes = _axes(cal, block)
+    shift = (np.array([e.shift_m for e in entries], float) @ rotation.T)[strip]
     if any(e.drift_m_per_s is not None for e in entries):
         if block.ins.time is None:
             raise InputError(
@@ -168,7 +189,7 @@ def _bias(settings, block, cal) -> tuple:
                 file=cal.path,
                 key="gnss_bias",
             )
-        drift = np.array([np.zeros(3) if e.drift_m_per_s is None else e.drift_m_per_s for e in entries], float)
+        drift = np.array([np.zeros(3) if e.drift_m_per_s is None else e.drift_m_per_s for e in entries], float) @ rotation.T
         t_ref = np.array([0.0 if e.time_reference_s is None else e.time_reference_s for e in entries], float)
         # the stamped times (a trajectory's records carry event + latency + Δt: the bundle's t̄ is of stamped times)
         time = np.asarray(block.ins.time, float) - (cal.latency_s if cal.latency_s is not None and _from_trajectory(settings) else 0.0)
@@ -177,6 +198,7 @@ def _bias(settings, block, cal) -> tuple:
     applied = {
         "applied": True,
         "matched": words,
+        "axes": axes,
         "strips": [
             {
                 "strip": e.strip,
