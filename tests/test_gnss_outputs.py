@@ -300,7 +300,8 @@ def test_georef_without_the_flag_applies_the_time_offset_only(bundled, tmp_path)
     run = _georef(folder, out, tmp_path / "G.json")
     pos, _ = _corrected_of_eo(run)
     want, _ = _eo_columns(eo, sim)
-    assert "gnss_bias" not in run.report["calibration"] and np.max(np.abs(pos - want)) > 0.1
+    assert run.report["calibration"]["gnss_bias"] == {"applied": False, "how": "not asked for (setting 'apply_gnss_bias')"}
+    assert "(3 strip(s)) not applied (setting 'apply_gnss_bias' not given)" in run.summary and np.max(np.abs(pos - want)) > 0.1
     # the time offset alone: the truth plus the estimated bias of each photo (the object frame is the simulation's)
     time = _times(strip)
     t_ref = np.array([g["time_reference_s"] for g in res["gnss_bias"]])[strip]
@@ -370,6 +371,8 @@ def test_georef_wrong_calibrations_are_one_line_errors(bundled, tmp_path, capsys
     plain = _edited(out, tmp_path, lambda d: [d.pop(k) for k in ("gnss_bias", "gnss_bias_strips", "latency_s", "latency_std_s")], "P.json")
     err = run_failing([*argv, "--calibration", plain, "--apply-gnss-bias"], capsys, tmp_path / "G.json")
     assert "P.json: no key 'gnss_bias'" in err and "--apply-gnss-bias" in err, err
+    run_json([*argv[:-2], "-o", tmp_path / "NB.json", "--calibration", out])
+    assert "(3 strip(s)) not applied (--apply-gnss-bias not given)" in capsys.readouterr().out
     report = run_json([*argv[:-2], "-o", tmp_path / "OK.json", "--calibration", plain])
     assert report["calibration"]["time_offset"] == {
         "applied": False,

@@ -48,4 +48,7 @@ def run(args) -> int:
 
 
 def _lines(run) -> list:
-    return [run.summary, f"written {run.output}" + (f" and {run.points_output}" if run.points_output else "")]
+    from dgeo_graph.cli.errors import render_error
+
+    summary = "\n".join(render_error(Exception(line)) if "setting '" in line else line for line in run.summary.splitlines())  # a setting as its flag
+    return [summary, f"written {run.output}" + (f" and {run.points_output}" if run.points_output else "")]

@@ -235,6 +235,9 @@ def apply_gnss_ins(settings, block, cal, eo) -> tuple:
     if settings.apply_gnss_bias:
         bias, extra["gnss_bias"] = _bias(settings, block, cal)
         lines.append(f"GNSS bias of {cal.path} applied: {len(cal.gnss_bias)} strip(s), matched {extra['gnss_bias']['matched']}")
+    elif cal.gnss_bias is not None:
+        extra["gnss_bias"] = {"applied": False, "how": "not asked for (setting 'apply_gnss_bias')"}
+        lines.append(f"GNSS bias of {cal.path} ({len(cal.gnss_bias)} strip(s)) not applied (setting 'apply_gnss_bias' not given)")
     if bias is None and velocity is None:
         return eo, extra, lines
     body = body_from_object_of(eo.object_from_nav, eo.roll, eo.pitch, eo.heading)
