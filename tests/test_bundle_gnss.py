@@ -289,13 +289,16 @@ def test_cli_latency_from_velocity_columns_and_from_times(tmp_path, capsys):
     argv[1] = folder / "project.toml"
     res = run_json([*argv, "-o", tmp_path / "B.json"])
     printed = capsys.readouterr().out
-    assert "time offset" in printed and "v_north, v_east, v_down columns (no times: no angular rates)" in printed
+    assert "time offset" in printed and "v_north, v_east, v_down columns, no angular rates (no times)" in printed
     assert abs(res["latency_s"]) < 3 * res["latency_std_s"]  # the shipped block has no offset
     assert len(res["latency_correlation_lever_arm"]) == 3 and "latency" in res["settings"]["estimate"]
     folder = copy_project("aerial_egm96", tmp_path / "c")
     _with_columns(folder, ["time"], lambda pid, c: [300.0 * int(pid[:2]) + 4.0 * int(pid[2:])])
     res = run_json(["bundle", folder / "project.toml", "--estimate", "misalignment,latency", "-o", tmp_path / "C.json"])
-    assert res["latency_motion"].startswith("velocities and angular rates differenced") and res["latency_correlation_lever_arm"] is None
+    assert (
+        res["latency_motion"] == "velocities differenced from the neighbouring records in time, angular rates differenced from the neighbouring records in time"
+        and res["latency_correlation_lever_arm"] is None
+    )
     plain = run_json(["bundle", folder / "project.toml", "-o", tmp_path / "D.json"])
     assert "latency_s" not in plain
 

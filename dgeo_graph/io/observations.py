@@ -12,6 +12,10 @@ of ``dgeo bundle`` and ``dgeo georef``).
   columns), which wins over the CRS the caller gives; optional ``geoid_undulation`` [m]:
   the row's heights are orthometric, N (the geoid's height above the ellipsoid, h = H + N)
   given (docs/heights.md).
+* **Angular rates** of an INS file: ``rate_x, rate_y, rate_z``, the body-frame angular rate
+  (x forward, y right, z down: the frame of roll, pitch, heading; what the INS's gyros
+  measure, earth rotation removed) in the file's angle unit per second (setting
+  'ins_angle_unit': deg/s by default), all three or none.
 * **Position sigmas** of an INS file: ``sigma_<column>`` for its three position columns
   (``sigma_easting, sigma_northing, sigma_height``) [m], taken along east, north, up.
 
@@ -29,6 +33,7 @@ from dgeo_graph.errors import InputError
 from dgeo_graph.geometry.crs import PositionCRS
 from dgeo_graph.io import fastcsv, limits
 from dgeo_graph.io.tables import Table, id_column, number_column, read_table, require_columns, shown
+from dgeo_graph.units import to_rad
 
 __all__ = [
     "ObservationRecords",
@@ -280,6 +285,27 @@ def read_velocity_columns(path):
             v = np.stack([number_column(table, n) for n in names], axis=-1)
             return dict(zip(id_column(table), v)), names
     return None
+
+
+#: the body-frame angular rate columns of an INS file [angle unit / s]
+RATE_COLUMNS = ("rate_x", "rate_y", "rate_z")
+
+
+def read_rate_columns(path, angle_unit: str = "deg"):
+    """{photo id: (rate_x, rate_y, rate_z)} [rad/s] (body frame; the module docstring) of an INS
+    file whose angles are in ``angle_unit``, or None without rate columns; one or two of the
+    three, or a non-numeric cell, is an InputError naming the column or line."""
+    table = read_table(path)
+    present = [n for n in RATE_COLUMNS if n in table.header]
+    if not present:
+        return None
+    missing = [n for n in RATE_COLUMNS if n not in table.header]
+    if missing:
+        raise InputError(
+            f"{path}: angular rate columns {', '.join(present)} without {', '.join(missing)} (give all of rate_x, rate_y, rate_z)", file=path, column=missing[0]
+        )
+    rates = to_rad(np.stack([number_column(table, n) for n in RATE_COLUMNS], axis=-1), angle_unit)
+    return dict(zip(id_column(table), rates))
 
 
 def read_position_sigma(path, position_crs: PositionCRS):

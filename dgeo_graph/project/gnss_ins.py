@@ -5,9 +5,15 @@ need from the block's INS file: its strips and the trajectory's motion at each e
 Strips: the INS file's ``strip`` column, else found from the time gaps and heading changes
 (:func:`~dgeo_graph.estimate.bundle.gnss_bias.strips_from_trajectory`). Motion: the INS
 file's ``v_north, v_east, v_down`` (or ``velocity_*``) columns [m/s], else the positions
-differenced from the neighbouring records in time within each strip; the angular rates are
-differenced from the attitudes where the records have times, else the attitude rows are not
-moved (:mod:`~dgeo_graph.estimate.bundle.latency`).
+differenced from the neighbouring records in time within each strip. The angular rates: the
+INS file's ``rate_x, rate_y, rate_z`` columns (the body-frame rate ω_b in the file's angle
+unit per second, :mod:`~dgeo_graph.io.observations`), turned into the left tangent of
+body_from_object that :mod:`~dgeo_graph.estimate.bundle.latency` uses: ω = −ω_b (the body
+axes are the ones the rotation acts on from the left: body_from_object(t + Δt) =
+Exp(−ω_b·Δt)·body_from_object(t); the local level's own turn, earth rate and transport rate,
+below 1e-4 rad/s, is left out); else differenced from the attitudes where the records have
+times, else the attitude rows are not moved. Differencing per-photo records 2-3 s apart is
+no measure of turbulence's rates (their periods are seconds): give the rate columns.
 """
 
 from __future__ import annotations
@@ -62,35 +68,42 @@ def strips_of(block) -> tuple:
 def _latency(block, problem, strip):
     """The :class:`~dgeo_graph.estimate.bundle.latency.Latency` of the block (module docstring)."""
     from dgeo_graph.estimate.bundle.latency import Latency, motion_from_records
-    from dgeo_graph.io.observations import read_velocity_columns
+    from dgeo_graph.io.observations import read_rate_columns, read_velocity_columns
 
     ins, path = block.ins, _csv_ins(block)
     if block.has_ins is not None and not np.all(block.has_ins):
         raise InputError("setting 'estimate' latency: every photo needs its INS record (the model has images without one)", key="estimate")
     time = None if ins.time is None else np.asarray(ins.time, float)
-    read = read_velocity_columns(path) if path is not None else None
     body = np.swapaxes(np.asarray(problem.object_from_nav, float) @ _nav_from_body(problem), 1, 2)
-    rate = velocity = None
+    velocity = rate = None
+    words = ["no angular rates (no times)", "no velocities"]
     if time is not None:
         velocity, rate = motion_from_records(time, problem.reference_object, body, strip)
-        source = "velocities and angular rates differenced from the neighbouring records in time"
+        words = ["angular rates differenced from the neighbouring records in time", "velocities differenced from the neighbouring records in time"]
+    read = read_velocity_columns(path) if path is not None else None
     if read is not None:
-        by_id, names = read
-        missing = [str(i) for i in ins.ids if str(i) not in by_id]
-        if missing:
-            raise InputError(f"{path}: no velocity for photo {missing[0]!r}", file=path)
-        ned = np.array([by_id[str(i)] for i in ins.ids], float)
+        ned = _per_photo(read[0], ins.ids, path, "velocity")
         velocity = np.einsum("nij,nj->ni", np.asarray(problem.object_from_nav, float), ned)
-        source = f"velocities from the INS file's {', '.join(names)} columns" + (
-            ", angular rates differenced from the neighbouring records in time" if rate is not None else " (no times: no angular rates)"
-        )
+        words[1] = f"velocities from the INS file's {', '.join(read[1])} columns"
+    rates = read_rate_columns(path, block.settings.ins_angle_unit) if path is not None else None
+    if rates is not None:
+        rate = -_per_photo(rates, ins.ids, path, "angular rate")  # the left tangent: minus the body-frame rate
+        words[0] = "angular rates from the INS file's rate_x, rate_y, rate_z columns (body frame)"
     if velocity is None:
         raise InputError(
             "setting 'estimate' latency needs the trajectory's velocity at each photo: v_north, v_east, v_down columns in the INS file, "
             "or a time column to difference the positions",
             key="estimate",
         )
-    return Latency(velocity, rate, source)
+    return Latency(velocity, rate, f"{words[1]}, {words[0]}")
+
+
+def _per_photo(by_id, ids, path, what):
+    """(N, 3) of ``by_id`` in the order of ``ids``; a photo without a row is an InputError."""
+    missing = [str(i) for i in ids if str(i) not in by_id]
+    if missing:
+        raise InputError(f"{path}: no {what} for photo {missing[0]!r}", file=path)
+    return np.array([by_id[str(i)] for i in ids], float)
 
 
 def _nav_from_body(problem):
