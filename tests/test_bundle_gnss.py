@@ -322,3 +322,59 @@ def test_cli_strip_drift_with_times(tmp_path):
         assert len(g["drift_m_per_s"]) == 3 and all(s > 0 for s in g["drift_std_m_per_s"])
         # the shipped block has no bias: within 4 σ (a 4-strip, 24-component check at the 1e-4 level)
         assert all(abs(v) < 4 * s for v, s in zip(g["shift_m"] + g["drift_m_per_s"], g["shift_std_m"] + g["drift_std_m_per_s"])), g
+
+
+# ---- correlations with the lever arm -----------------------------------------------------------
+
+
+def test_correlation_warnings_name_the_pair_and_rho():
+    from dgeo_graph.estimate.bundle.gnss_bias import CORRELATION_WARNING, correlation_warnings
+
+    bias = GnssBias("strip", np.array([0, 0, 1, 1]), ("A", "B"))
+    free = [0, 1, 2, 3, 4, 5]
+    n = len(free) + bias.size + 1
+    corr = np.eye(n)
+    pairs = {(3, 6 + 3): 0.95, (4, 6 + 4): -0.92, (5, 6 + 2): 0.89, (3, n - 1): -0.97, (5, n - 1): 0.5}  # l_x~E of B, l_y~N of B, l_z~U of A
+    for (i, j), r in pairs.items():
+        corr[i, j] = corr[j, i] = r
+    std = np.linspace(0.5, 2.0, n)
+    q = corr * np.outer(std, std)
+    out = correlation_warnings(bias, True, free, q)
+    assert len(out) == 2 and CORRELATION_WARNING == 0.9
+    assert "in 2 pair(s): l_x with the GNSS shift E of strip B (rho = +0.950); l_y with the GNSS shift N of strip B (rho = -0.920);" in out[0]
+    assert "U of strip A" not in out[0]  # 0.89: below the threshold
+    assert "the time offset correlates with the lever arm beyond |rho| 0.9: l_x (rho = -0.970);" in out[1] and "l_z" not in out[1]
+    assert correlation_warnings(bias, True, [0, 1, 2], q[3:, 3:]) == []  # the lever arm fixed: nothing to warn of
+
+
+def test_lever_arm_estimated_with_strip_shifts_warns_of_their_correlation():
+    """On the calibration flight (strips flown both ways) strip shifts and an estimated lever arm
+    are nearly one parameter: the warning names l_x with the east shifts (|rho| 0.999); with the
+    lever arm held fixed, none. Nearly constant speed without rates: Δt with l_x."""
+    from dgeo_graph.datasets.aerial_gnss import simulate_gnss_flight
+
+    sim, flight = simulate_gnss_flight(np.random.default_rng(11))
+    p = problem_from_sim(sim, estimate=("misalignment", "lever-arm"), gnss_bias=GnssBias("strip", flight.strip, flight.strip_names))
+    res = adjust_bundle(p)
+    lines = [w for w in res.warnings if w.startswith("the lever arm correlates with the GNSS bias")]
+    assert len(lines) == 1 and "l_x with the GNSS shift E of strip" in lines[0] and "(rho = " in lines[0], res.warnings
+    fixed = adjust_bundle(dataclasses.replace(p, estimate=frozenset({"misalignment"})))
+    assert not any("correlates" in w for w in fixed.warnings)
+    p = _latency_block(3, 0.003, speeds=(68.0, 70.0, 72.0), estimate=("misalignment", "lever-arm"), rates=False)
+    res = adjust_bundle(p)
+    rho = res.latency["correlation_lever_arm"][0]
+    assert abs(rho) > 0.9
+    assert f"the time offset correlates with the lever arm beyond |rho| 0.9: l_x (rho = {rho:+.3f})" in " ".join(res.warnings), res.warnings
+    wide = adjust_bundle(_latency_block(3, 0.003, speeds=(55.0, 70.0, 85.0), estimate=("misalignment", "lever-arm"), rates=False))
+    assert abs(wide.latency["correlation_lever_arm"][0]) < 0.9 and not any("time offset correlates" in w for w in wide.warnings)
+
+
+def test_cli_correlation_warning_in_bundle_json_and_printed(tmp_path, capsys):
+    from dgeo_graph.datasets import DATA_DIR
+
+    out = tmp_path / "B.json"
+    capsys.readouterr()
+    res = run_json(["bundle", DATA_DIR / "aerial_gnss" / "project.toml", "--estimate", "misalignment,lever-arm,latency", "-o", out])
+    printed = capsys.readouterr()
+    lines = [w for w in res["warnings"] if w.startswith("the lever arm correlates with the GNSS bias")]
+    assert len(lines) == 1 and lines[0] in printed.err + printed.out

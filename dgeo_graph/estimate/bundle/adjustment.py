@@ -13,7 +13,7 @@ import numpy as np
 from dgeo_graph.errors import DataError, EstimationError
 from dgeo_graph.estimate import statistics
 from dgeo_graph.estimate.accuracy import check_point_statistics
-from dgeo_graph.estimate.bundle import selfcal, so3
+from dgeo_graph.estimate.bundle import gnss_bias, selfcal, so3
 from dgeo_graph.estimate.bundle.models import left_jacobian_inverse
 from dgeo_graph.estimate.bundle.precision import adjustment_precision
 from dgeo_graph.estimate.intersection import intersect
@@ -177,6 +177,7 @@ def build_adjustment(problem, options, graph, normals, cams, pts, glob, info, le
     q_all = normal.global_covariance()
     nf = len(sv.free)
     e, lever, intrinsics, cov, order = _calibration(sv, glob[:nf], q_all[:nf, :nf], sv.m, problem.misalignment)
+    warnings += gnss_bias.correlation_warnings(problem.gnss_bias, problem.latency is not None, sv.free, q_all)
     camera = problem.camera if intrinsics is None else selfcal.adjusted_camera(problem.camera, intrinsics)
     chi2 = float(2.0 * info["cost"])
     n_image = len(sv.var_obs) + len(sv.fixed_obs)

@@ -40,6 +40,8 @@ __all__ = [
     "check_extras_allowed",
     "GAP_FACTOR",
     "TURN_DEG",
+    "CORRELATION_WARNING",
+    "correlation_warnings",
 ]
 
 GNSS_BIAS_MODES = ("none", "block", "strip", "strip-drift")
@@ -228,3 +230,50 @@ def check_problem(problem) -> None:
             f"gnss_bias {bias.mode}: {what} cannot be determined without control points (a shift of the GNSS moves the whole block "
             "with it); give control points (role control in setting 'points')"
         )
+
+
+#: a correlation of a GNSS shift or the time offset with the lever arm above this (in
+#: magnitude) is a warning: the data hardly tell them apart
+CORRELATION_WARNING = 0.9
+#: the strongest pairs a warning names
+CORRELATION_PAIRS_SHOWN = 4
+
+
+def correlation_warnings(bias, has_latency: bool, free, q) -> list:
+    """Warning lines where the lever arm (free entries 3, 4, 5 of ``free``, the calibration's
+    free globals) correlates with a GNSS shift or drift of ``bias`` (entries after the free
+    ones) or with the time offset (the last entry) beyond :data:`CORRELATION_WARNING`: opposite
+    strips make a strip shift look like l_x, l_y, a common up-shift like l_z; constant speed
+    makes Δt an along-track lever arm. ``q`` the covariance of all the globals."""
+    free = [int(f) for f in free]
+    lever = [(free.index(c), f"l_{'xyz'[c - 3]}") for c in (3, 4, 5) if c in free]
+    if not lever:
+        return []
+    q = np.asarray(q, float)
+    std = np.sqrt(np.maximum(np.diag(q), 0.0))
+    nf = len(free)
+
+    def rho(i, j):
+        return float(q[i, j] / (std[i] * std[j])) if std[i] > 0 and std[j] > 0 else 0.0
+
+    out = []
+    if bias is not None:
+        pairs = sorted(((rho(i, nf + j), name, bias.parameter_name(j)) for i, name in lever for j in range(bias.size)), key=lambda p: -abs(p[0]))
+        strong = [p for p in pairs if abs(p[0]) > CORRELATION_WARNING]
+        if strong:
+            shown = "; ".join(f"{name} with {what} (rho = {r:+.3f})" for r, name, what in strong[:CORRELATION_PAIRS_SHOWN])
+            more = f" and {len(strong) - CORRELATION_PAIRS_SHOWN} more" if len(strong) > CORRELATION_PAIRS_SHOWN else ""
+            out.append(
+                f"the lever arm correlates with the GNSS bias beyond |rho| {CORRELATION_WARNING:g} in {len(strong)} pair(s): {shown}{more}; "
+                "the strips' shifts take up the lever arm (cross strips, attitude changes or a surveyed lever arm held fixed separate them)"
+            )
+    if has_latency:
+        strong = [(rho(i, len(q) - 1), name) for i, name in lever]
+        strong = [p for p in strong if abs(p[0]) > CORRELATION_WARNING]
+        if strong:
+            shown = "; ".join(f"{name} (rho = {r:+.3f})" for r, name in strong)
+            out.append(
+                f"the time offset correlates with the lever arm beyond |rho| {CORRELATION_WARNING:g}: {shown}; "
+                "v*dt is an along-track lever arm where the speed hardly changes (speed changes, turns or a fixed lever arm separate them)"
+            )
+    return out
