@@ -13,7 +13,11 @@ axes are the ones the rotation acts on from the left: body_from_object(t + Δt) 
 Exp(−ω_b·Δt)·body_from_object(t); the local level's own turn, earth rate and transport rate,
 below 1e-4 rad/s, is left out); else differenced from the attitudes where the records have
 times, else the attitude rows are not moved. Differencing per-photo records 2-3 s apart is
-no measure of turbulence's rates (their periods are seconds): give the rate columns.
+no measure of turbulence's rates (their periods are seconds): give the rate columns. Where the
+records were interpolated from a trajectory (settings 'trajectory', 'events'), the velocity and
+the rate come from it at each exposure: an SBET's velocity and body angular rate fields, a CSV
+trajectory's velocity columns and its attitudes differenced between the epochs around the
+exposure (:mod:`~dgeo_graph.io.trajectory_motion`).
 """
 
 from __future__ import annotations
@@ -80,6 +84,9 @@ def _latency(block, problem, strip):
     if time is not None:
         velocity, rate = motion_from_records(time, problem.reference_object, body, strip)
         words = ["angular rates differenced from the neighbouring records in time", "velocities differenced from the neighbouring records in time"]
+    if block.settings.trajectory is not None and time is not None:
+        velocity, rate, source = _trajectory_motion(block.settings, time)
+        return Latency(np.einsum("nij,nj->ni", np.asarray(problem.object_from_nav, float), velocity), -rate, source)
     read = read_velocity_columns(path) if path is not None else None
     if read is not None:
         ned = _per_photo(read[0], ins.ids, path, "velocity")
@@ -96,6 +103,15 @@ def _latency(block, problem, strip):
             key="estimate",
         )
     return Latency(velocity, rate, f"{words[1]}, {words[0]}")
+
+
+def _trajectory_motion(settings, time):
+    """(velocity NED (N, 3), body-frame rate (N, 3), words) of setting 'trajectory' at ``time``."""
+    from dgeo_graph.io.files import position_crs_from_user
+    from dgeo_graph.io.trajectory_motion import motion_at
+
+    crs = position_crs_from_user(settings.crs) if settings.crs else None
+    return motion_at(settings.trajectory, time, inputs.trajectory_kind(settings), crs, settings.ins_angle_unit)
 
 
 def _per_photo(by_id, ids, path, what):
