@@ -54,6 +54,8 @@ CASES = (
     ("bundle-aerial-error", ["bundle", "{data}/aerial_georef/project.toml", "-o", "{out}/BUNDLE.json"]),
     ("bundle-aerial-egm96", ["bundle", "{data}/aerial_egm96/project.toml", "-o", "{out}/BUNDLE.json"]),
     ("bundle-aerial-egm96-heights-mixed", ["bundle", "{data}/aerial_egm96/project.toml", "-o", "{out}/BUNDLE.json", "--points-crs", "EPSG:25832"]),
+    ("bundle-aerial-gnss", ["bundle", "{data}/aerial_gnss/project.toml", "-o", "{out}/BUNDLE.json"]),
+    ("bundle-aerial-gnss-plain", ["bundle", "{data}/aerial_gnss/project.toml", "-o", "{out}/BUNDLE.json", "--gnss-bias", "none", "--estimate", "misalignment"]),
     ("bundle-lab-selfcal", ["bundle", "{data}/lab_bundle/project.toml", "-o", "{out}/BUNDLE.json", "--estimate", "misalignment,lever-arm,focal"]),
     ("convert-lab-bundle-calibration", ["convert", "{data}/lab_bundle/project.toml", "-o", "{out}/EO.csv", "--calibration", "{root}/bundle-lab/BUNDLE.json"]),
     ("georef-aerial", ["georef", "{data}/aerial_georef/project.toml", "-o", "{out}/GEOREF.json"]),

@@ -125,3 +125,21 @@ def test_noise_free_project_files_recover_the_truth_through_the_egm96_heights(tm
     assert len(rows) > 900
     for row in rows:
         np.testing.assert_allclose([float(row[c]) for c in ("easting", "northing", "height")], truth["points"][row["point_id"]], atol=3e-3)
+
+
+def test_noise_free_self_calibration_with_strip_shifts_and_offset_recovers_everything():
+    """Strip shifts and the time offset with the camera self-calibrated (focal length, principal
+    point, radial distortion from a wrong start camera): every parameter exactly (issue 20's
+    parameters once were refused with self-calibration)."""
+    from dgeo_graph.datasets.bundle_sim import wrong_start_camera
+
+    sim, flight, p = _problem(3, noise=False)
+    start = dataclasses.replace(wrong_start_camera(sim.camera), model="radial")
+    res = adjust_bundle(dataclasses.replace(p, estimate=frozenset({"misalignment", "focal", "principal-point", "radial"}), camera=start))
+    assert res.converged
+    assert abs(res.latency["latency_s"] - ag.LATENCY_S) < 1e-9
+    np.testing.assert_allclose([g["shift_m"] for g in res.gnss_bias], flight.shifts_m, atol=1e-6)
+    np.testing.assert_allclose([res.camera.focal, res.camera.cx, res.camera.cy], [sim.camera.focal, sim.camera.cx, sim.camera.cy], atol=1e-6)
+    np.testing.assert_allclose([res.camera.k1, res.camera.k2], 0.0, atol=1e-9)
+    rows, truth = _point_truth(sim, res)
+    np.testing.assert_allclose(res.points[rows], truth, atol=1e-6)

@@ -203,19 +203,17 @@ def bias_priors(bias: GnssBias, offset: int, dg: int) -> list:
 
 def check_extras_allowed(problem, key: str) -> None:
     """DataError (key ``key``: 'gnss_bias' or 'latency') where the problem lacks what the
-    GNSS/INS parameters need: GNSS positions, one camera with fixed intrinsics."""
+    GNSS/INS parameters need: GNSS positions and one camera (self-calibrated or not)."""
     setting = "estimate" if key == "latency" else key
     if problem.position_cov is None:
         raise DataError(f"{key} needs GNSS positions with their sigmas (setting 'position_sigma' or sigma_ columns)", key=setting)
     if problem.rig is not None:
         raise DataError(f"{key} is not available for a camera rig or a camera of model brown yet", key=setting)
-    if set(problem.estimate) - {"misalignment", "lever-arm"}:
-        raise DataError(f"{key} is not available with self-calibration (setting 'estimate' of intrinsics) yet", key=setting)
 
 
 def check_problem(problem) -> None:
     """DataError / EstimationError naming what the bias needs and the problem lacks: GNSS
-    positions, one camera with fixed intrinsics, and control points (weighted or fixed: without
+    positions, one camera, and control points (weighted or fixed: without
     them a shift of the block's GNSS is a shift of the whole block, not determinable)."""
     bias = problem.gnss_bias
     check_extras_allowed(problem, "gnss_bias")

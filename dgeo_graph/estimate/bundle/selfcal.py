@@ -348,11 +348,16 @@ def check_determinacy(normal, model, priors, values, free, variable_name, warnin
         normal.check_determinacy(variable_name)
         return
     full = getattr(normal, "full", None)  # diag(J_rᵀJ_r) of the reduced columns, where the normal system keeps it
-    information = np.asarray(full)[-len(free) :] if full is not None and len(full) == normal.size else information_diagonal(model, priors, *values)
+    n_glob, nf = len(values[2]), len(free)  # the globals: the free calibration, then a GNSS bias's and a time offset's
+    information = np.asarray(full)[-n_glob:] if full is not None and len(full) == normal.size else information_diagonal(model, priors, *values)
+    information = np.asarray(information)[:nf]
     try:
         normal.check_determinacy(variable_name)
     except EstimationError:
-        better = diagnose_singular(normal.reduced(), 6 * len(values[0]), information, free)
+        import scipy.sparse
+
+        k = 6 * len(values[0]) + nf  # the cameras and the calibration (a GNSS bias or time offset after them held)
+        better = diagnose_singular(scipy.sparse.csc_matrix(normal.reduced())[:k, :k], 6 * len(values[0]), information, free)
         if better is not None:
             raise better from None
         raise
@@ -360,4 +365,4 @@ def check_determinacy(normal, model, priors, values, free, variable_name, warnin
     if camera is not None:
         g = model.full_globals(values[2])
         corner, focal = corner_sensitivity(g, camera.width, camera.height), g[6]
-    check_intrinsics(normal.global_covariance(), information, free, warnings, corner, focal)
+    check_intrinsics(normal.global_covariance()[:nf, :nf], information, free, warnings, corner, focal)
