@@ -4,18 +4,21 @@ heights in EGM96 while the GNSS heights are ellipsoidal.
 
 The flight (all numbers are module constants):
 
-* Camera, site and height as the paper's aerial test (:mod:`dgeo_graph.datasets.aerial`:
-  Kodak DCS 460, f = 28 mm, 700 m above a terrain of 60 m relief near Bochum, ETRS89 / UTM
-  32N), 60 % forward and 40 % side overlap. Five strips east-west (E1, W2, E3, W4, E5,
-  serpentine) and two cross strips (N6 flown north, S7 south), 16 + 12 photos: 104 photos.
+* A 100-megapixel medium-format camera (:data:`CAMERA`: 11 664 x 8 750 px of 3.76 µm, f =
+  50 mm, 5.3 cm ground pixel) 700 m above a terrain of 60 m relief at the paper's aerial site
+  (:mod:`dgeo_graph.datasets.aerial`: near Bochum, ETRS89 / UTM 32N, N about 46 m), 60 % forward
+  and 40 % side overlap. Five strips east-west (E1, W2, E3, W4, E5, serpentine) and two cross
+  strips (N6 flown north, S7 south), 16 + 12 photos: 104 photos, about 47 tie points each.
+  Its image attitudes (0.5 px of 13 300 px) are some ten times better than the INS's, so the
+  INS rows show the attitude's ω·Δt rather than absorbing it into the photo's pose.
 * Wind :data:`WIND_SPEED_M_S` from the west, true airspeed :data:`AIRSPEED_M_S`: ground speed
   80 m/s flown east (tailwind), 55 m/s west (headwind), 66.3 m/s north and south with a crab
   (heading against track) of 10.7 deg. The camera is triggered by an intervalometer set for
   the base at each strip's ground speed (2.3 s east, 3.35 s west).
 * Turbulence: gusts along, across and up the track of :data:`GUST_RMS_M_S` (rms; periods
   3-15 s), so the speed changes within a strip too; attitude motion with angular rates of
-  :data:`TURBULENCE_RATE_RMS_DEG_S` (roll, pitch, yaw rate rms; periods 1.5-6 s, about
-  1.5 deg of roll); a trim pitch of 1.5 deg. Each component is a sum of sinusoids of random
+  :data:`TURBULENCE_RATE_RMS_DEG_S` (roll, pitch, yaw rate rms; periods 1-4 s, about 2 deg
+  of roll rms, 6 deg at most); a trim pitch of 1.5 deg. Each component is a sum of sinusoids of random
   periods and phases (``rng``), so velocities and angular rates are analytic.
 * GNSS/INS time stamps ``t_i``; the exposures are :data:`LATENCY_S` later. The exposure's
   pose is the trajectory's at ``t_i`` moved to first order over Δt, the model of
@@ -38,6 +41,11 @@ The flight (all numbers are module constants):
 :func:`simulate_gnss_flight` returns the simulation and its :class:`GnssFlight` (times,
 strips, motion, truth of shifts and offset); :func:`write_aerial_gnss_project` writes the
 project: the shipped ``datasets/aerial_gnss`` is ``write_aerial_gnss_project(folder)``.
+
+What it shows (seed 2020, ``dgeo bundle``): with the strip shifts and the time offset, Δt =
+3.03 ± 0.09 ms and the global test passes (s0 0.99); without the time offset the strip shifts
+take the along-track part v̄_k·Δt (0.24 m east, 0.17 m west) but the attitudes' ω·Δt (0.015° at
+5°/s, five INS σ) stays: s0 1.08 against the upper bound 1.02; without the shifts s0 1.28.
 """
 
 from __future__ import annotations
