@@ -66,7 +66,7 @@ def test_noisy_flight_within_3_sigma_and_the_parameters_make_the_global_test_pas
     assert abs(lat["latency_s"] - ag.LATENCY_S) < 3 * lat["latency_std_s"], lat
     assert 2e-5 < lat["latency_std_s"] < 3e-4  # the turbulence's rates determine it to ~0.1 ms
     z = (np.array([g["shift_m"] for g in res.gnss_bias]) - flight.shifts_m) / np.array([g["shift_std_m"] for g in res.gnss_bias])
-    assert np.all(np.abs(z) < 3.0), z
+    assert np.all(np.abs(z) < 3.0) and 0.4 < np.sqrt(np.mean(z**2)) < 1.7, z  # 21 shifts: their σ neither too small nor too large
     rows, truth = _point_truth(sim, res)
     tie = np.asarray(res.point_role)[rows] == "tie"  # check points are not in the adjustment
     zh = (res.points[rows[tie], 2] - truth[tie, 2]) / np.sqrt(res.precision.point_cov[rows[tie], 2, 2])
@@ -117,14 +117,14 @@ def test_noise_free_project_files_recover_the_truth_through_the_egm96_heights(tm
     ag.write_aerial_gnss_project(tmp_path / "w", noise=False)
     truth = json.loads((tmp_path / "w" / "truth.json").read_text())
     report = run_json(["bundle", tmp_path / "w" / "project.toml", "-o", tmp_path / "B.json", "--points-out", tmp_path / "P.csv"])
-    assert abs(report["latency_s"] - ag.LATENCY_S) < 2e-6
+    assert abs(report["latency_s"] - ag.LATENCY_S) < 1e-7
     for g in report["gnss_bias"]:
-        np.testing.assert_allclose(g["shift_m"], truth["gnss_shifts_m"][g["strip"]], atol=2e-3)
+        np.testing.assert_allclose(g["shift_m"], truth["gnss_shifts_m"][g["strip"]], atol=2e-4)
     with open(tmp_path / "P.csv") as fh:
         rows = list(csv.DictReader(fh))
     assert len(rows) > 900
     for row in rows:
-        np.testing.assert_allclose([float(row[c]) for c in ("easting", "northing", "height")], truth["points"][row["point_id"]], atol=3e-3)
+        np.testing.assert_allclose([float(row[c]) for c in ("easting", "northing", "height")], truth["points"][row["point_id"]], atol=3e-4)
 
 
 def test_noise_free_self_calibration_with_strip_shifts_and_offset_recovers_everything():

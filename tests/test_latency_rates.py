@@ -260,10 +260,22 @@ def test_bundle_from_an_sbet_takes_its_rate_fields(tmp_path):
         report["latency_motion"]
         == "velocities interpolated from the trajectory's SBET velocity fields, angular rates interpolated from the SBET's body angular rate fields"
     )
-    assert abs(report["latency_s"] - 0.003) < 2e-6, report["latency_s"]
+    assert abs(report["latency_s"] - 0.003) < 1e-7, report["latency_s"]
     assert report["gnss_bias_strips"].startswith("7 strip(s) from the times and headings")
 
 
 def run_json_ok(project, out):
     assert cli.main(["bundle", str(project), "-o", str(out)]) == 0
     return json.loads(out.read_text())
+
+
+def test_a_non_numeric_rate_cell_is_an_error_naming_the_line(base, tmp_path, capsys):
+    folder = _smooth(base, tmp_path / "n")
+    lines = (folder / "INS.csv").read_text().splitlines()
+    header = lines[0].split(",")
+    cells = lines[5].split(",")
+    cells[header.index("rate_y")] = "fast"
+    lines[5] = ",".join(cells)
+    (folder / "INS.csv").write_text("\n".join(lines) + "\n")
+    err = run_failing(["bundle", folder / "project.toml", "-o", tmp_path / "B.json"], capsys, tmp_path / "B.json")
+    assert "INS.csv" in err and "line 6" in err and "rate_y" in err, err
