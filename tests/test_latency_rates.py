@@ -279,3 +279,18 @@ def test_a_non_numeric_rate_cell_is_an_error_naming_the_line(base, tmp_path, cap
     (folder / "INS.csv").write_text("\n".join(lines) + "\n")
     err = run_failing(["bundle", folder / "project.toml", "-o", tmp_path / "B.json"], capsys, tmp_path / "B.json")
     assert "INS.csv" in err and "line 6" in err and "rate_y" in err, err
+
+
+def test_velocity_and_rate_columns_need_no_differencing(tmp_path):
+    """With both kinds of column nothing is differenced: a strip of one record (which cannot be
+    differenced) is no error then."""
+    write_aerial_gnss_project(tmp_path / "w", noise=False)
+    path = tmp_path / "w" / "INS.csv"
+    lines = path.read_text().splitlines()
+    lines[1] = lines[1].replace(",E1,", ",lonely,")
+    path.write_text("\n".join(lines) + "\n")
+    report = run_json_ok(tmp_path / "w" / "project.toml", tmp_path / "B.json")
+    assert report["latency_motion"] == (
+        "velocities from the INS file's v_north, v_east, v_down columns, angular rates from the INS file's rate_x, rate_y, rate_z columns (body frame)"
+    )
+    assert abs(report["latency_s"] - 0.003) < 1e-7 and [g["photos"] for g in report["gnss_bias"]][:2] == [1, 15]

@@ -78,21 +78,21 @@ def _latency(block, problem, strip):
     if block.has_ins is not None and not np.all(block.has_ins):
         raise InputError("setting 'estimate' latency: every photo needs its INS record (the model has images without one)", key="estimate")
     time = None if ins.time is None else np.asarray(ins.time, float)
-    body = np.swapaxes(np.asarray(problem.object_from_nav, float) @ _nav_from_body(problem), 1, 2)
-    velocity = rate = None
-    words = ["no angular rates (no times)", "no velocities"]
-    if time is not None:
-        velocity, rate = motion_from_records(time, problem.reference_object, body, strip)
-        words = ["angular rates differenced from the neighbouring records in time", "velocities differenced from the neighbouring records in time"]
     if block.settings.trajectory is not None and time is not None:
         velocity, rate, source = _trajectory_motion(block.settings, time)
         return Latency(np.einsum("nij,nj->ni", np.asarray(problem.object_from_nav, float), velocity), -rate, source)
     read = read_velocity_columns(path) if path is not None else None
+    rates = read_rate_columns(path, block.settings.ins_angle_unit) if path is not None else None
+    velocity = rate = None
+    words = ["no angular rates (no times)", "no velocities"]
+    if time is not None and (read is None or rates is None):  # difference what the columns do not give
+        body = np.swapaxes(np.asarray(problem.object_from_nav, float) @ _nav_from_body(problem), 1, 2)
+        velocity, rate = motion_from_records(time, problem.reference_object, body, strip)
+        words = ["angular rates differenced from the neighbouring records in time", "velocities differenced from the neighbouring records in time"]
     if read is not None:
         ned = _per_photo(read[0], ins.ids, path, "velocity")
         velocity = np.einsum("nij,nj->ni", np.asarray(problem.object_from_nav, float), ned)
         words[1] = f"velocities from the INS file's {', '.join(read[1])} columns"
-    rates = read_rate_columns(path, block.settings.ins_angle_unit) if path is not None else None
     if rates is not None:
         rate = -_per_photo(rates, ins.ids, path, "angular rate")  # the left tangent: minus the body-frame rate
         words[0] = "angular rates from the INS file's rate_x, rate_y, rate_z columns (body frame)"
