@@ -378,3 +378,20 @@ def test_cli_correlation_warning_in_bundle_json_and_printed(tmp_path, capsys):
     printed = capsys.readouterr()
     lines = [w for w in res["warnings"] if w.startswith("the lever arm correlates with the GNSS bias")]
     assert len(lines) == 1 and lines[0] in printed.err + printed.out
+
+
+def test_latency_with_strip_shifts_at_constant_speeds_warns_of_their_correlation():
+    """Within a strip at one speed v·Δt is the strip's shift: without angular rates Δt is
+    nearly undetermined (σ of centimetres' worth) and the warning names Δt with the east shifts;
+    the turbulence's rates separate them (no warning)."""
+    _, strip, _ = _block(3)
+    bias = GnssBias("strip", strip, ("1", "2", "3"))
+    for rates in (False, True):
+        p = _latency_block(3, 0.003, speeds=(55.0, 70.0, 85.0), rates=rates)
+        res = adjust_bundle(dataclasses.replace(p, reference_object=p.reference_object + SHIFTS[strip], gnss_bias=bias))
+        lines = [w for w in res.warnings if w.startswith("the time offset correlates with the GNSS bias")]
+        if rates:
+            assert not lines and res.latency["latency_std_s"] < 1e-3, res.warnings
+            assert abs(res.latency["latency_s"] - 0.003) < 3 * res.latency["latency_std_s"]
+        else:
+            assert len(lines) == 1 and "the time offset with the GNSS shift E of strip" in lines[0] and res.latency["latency_std_s"] > 5e-3, res.warnings

@@ -240,38 +240,47 @@ CORRELATION_PAIRS_SHOWN = 4
 def correlation_warnings(bias, has_latency: bool, free, q) -> list:
     """Warning lines where the lever arm (free entries 3, 4, 5 of ``free``, the calibration's
     free globals) correlates with a GNSS shift or drift of ``bias`` (entries after the free
-    ones) or with the time offset (the last entry) beyond :data:`CORRELATION_WARNING`: opposite
-    strips make a strip shift look like l_x, l_y, a common up-shift like l_z; constant speed
-    makes Δt an along-track lever arm. ``q`` the covariance of all the globals."""
+    ones) or with the time offset (the last entry), or the time offset with a shift, beyond
+    :data:`CORRELATION_WARNING`: opposite strips make a strip shift look like l_x, l_y, a common
+    up-shift like l_z; constant speed makes v·Δt an along-track lever arm, or within a strip that
+    strip's shift. ``q`` the covariance of all the globals."""
     free = [int(f) for f in free]
     lever = [(free.index(c), f"l_{'xyz'[c - 3]}") for c in (3, 4, 5) if c in free]
-    if not lever:
-        return []
     q = np.asarray(q, float)
     std = np.sqrt(np.maximum(np.diag(q), 0.0))
-    nf = len(free)
+    nf, last = len(free), len(q) - 1
 
     def rho(i, j):
         return float(q[i, j] / (std[i] * std[j])) if std[i] > 0 and std[j] > 0 else 0.0
 
+    def strongest(pairs):
+        strong = sorted((p for p in pairs if abs(p[0]) > CORRELATION_WARNING), key=lambda p: -abs(p[0]))
+        shown = "; ".join(f"{a} with {b} (rho = {r:+.3f})" for r, a, b in strong[:CORRELATION_PAIRS_SHOWN])
+        more = f" and {len(strong) - CORRELATION_PAIRS_SHOWN} more" if len(strong) > CORRELATION_PAIRS_SHOWN else ""
+        return len(strong), shown + more
+
     out = []
-    if bias is not None:
-        pairs = sorted(((rho(i, nf + j), name, bias.parameter_name(j)) for i, name in lever for j in range(bias.size)), key=lambda p: -abs(p[0]))
-        strong = [p for p in pairs if abs(p[0]) > CORRELATION_WARNING]
-        if strong:
-            shown = "; ".join(f"{name} with {what} (rho = {r:+.3f})" for r, name, what in strong[:CORRELATION_PAIRS_SHOWN])
-            more = f" and {len(strong) - CORRELATION_PAIRS_SHOWN} more" if len(strong) > CORRELATION_PAIRS_SHOWN else ""
+    if bias is not None and lever:
+        n, shown = strongest((rho(i, nf + j), name, bias.parameter_name(j)) for i, name in lever for j in range(bias.size))
+        if n:
             out.append(
-                f"the lever arm correlates with the GNSS bias beyond |rho| {CORRELATION_WARNING:g} in {len(strong)} pair(s): {shown}{more}; "
+                f"the lever arm correlates with the GNSS bias beyond |rho| {CORRELATION_WARNING:g} in {n} pair(s): {shown}; "
                 "the strips' shifts take up the lever arm (cross strips, attitude changes or a surveyed lever arm held fixed separate them)"
             )
-    if has_latency:
-        strong = [(rho(i, len(q) - 1), name) for i, name in lever]
-        strong = [p for p in strong if abs(p[0]) > CORRELATION_WARNING]
+    if has_latency and lever:
+        strong = [(rho(i, last), name) for i, name in lever if abs(rho(i, last)) > CORRELATION_WARNING]
         if strong:
             shown = "; ".join(f"{name} (rho = {r:+.3f})" for r, name in strong)
             out.append(
                 f"the time offset correlates with the lever arm beyond |rho| {CORRELATION_WARNING:g}: {shown}; "
                 "v*dt is an along-track lever arm where the speed hardly changes (speed changes, turns or a fixed lever arm separate them)"
+            )
+    if has_latency and bias is not None:
+        n, shown = strongest((rho(last, nf + j), "the time offset", bias.parameter_name(j)) for j in range(bias.size))
+        if n:
+            out.append(
+                f"the time offset correlates with the GNSS bias beyond |rho| {CORRELATION_WARNING:g} in {n} pair(s): {shown}; "
+                "within a strip at one speed v*dt is the strip's shift (speed changes within the strips or the angular rates, "
+                "rate_x, rate_y, rate_z columns, separate them)"
             )
     return out
