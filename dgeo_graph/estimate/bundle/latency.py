@@ -16,7 +16,11 @@ calibration's free globals and a GNSS bias's (start 0).
 **Separability.** For a straight strip at constant speed, v_i·Δt is a fixed along-track
 offset in the body frame: the lever arm's x takes it exactly. Only speed changes (or turns
 with a rate, through the attitude rows) separate Δt from an estimated lever arm;
-:func:`check_separable` refuses a block that has neither, saying so.
+:func:`check_separable` refuses a block that has neither, saying so. With GNSS shifts per strip
+(:mod:`.gnss_bias`) the mean v̄_k·Δt of a strip is that strip's shift: the position rows keep only
+the speed's changes within a strip, and the attitude rows (ω_i·Δt, some 0.015° at 5°/s and 3 ms
+against an INS's 0.003°) carry most of Δt; a correlation of Δt with a shift beyond 0.9 is a
+warning (:func:`.gnss_bias.correlation_warnings`). ``datasets/aerial_gnss`` is such a flight.
 """
 
 from __future__ import annotations
