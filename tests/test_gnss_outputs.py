@@ -480,7 +480,12 @@ def test_report_without_gnss_parameters_has_no_such_section(bundled, tmp_path):
     from dgeo_graph.report.build import build
 
     _, _, _, _, out, _, _ = bundled
-    plain = _edited(out, tmp_path, lambda d: [d.pop(k) for k in ("gnss_bias", "gnss_bias_strips", "latency_s", "latency_std_s", "latency_motion")], "P.json")
+    def strip_gnss(d):
+        for k in ("gnss_bias", "gnss_bias_strips", "latency_s", "latency_std_s", "latency_motion"):
+            d.pop(k)
+        d["warnings"] = [w for w in d.get("warnings", []) if "GNSS" not in str(w)]  # the correlation warning names the shifts
+
+    plain = _edited(out, tmp_path, strip_gnss, "P.json")
     build(plain, tmp_path / "p.html")
     html = (tmp_path / "p.html").read_text()
     assert "gnss-" not in html and "plot-gnss_bias" not in html and "GNSS shift" not in html and "Time offset" not in html
