@@ -480,6 +480,7 @@ def test_report_without_gnss_parameters_has_no_such_section(bundled, tmp_path):
     from dgeo_graph.report.build import build
 
     _, _, _, _, out, _, _ = bundled
+
     def strip_gnss(d):
         for k in ("gnss_bias", "gnss_bias_strips", "latency_s", "latency_std_s", "latency_motion"):
             d.pop(k)
