@@ -567,3 +567,18 @@ def test_georef_turns_the_shifts_from_the_bundles_axes_into_its_own(bundled, tmp
     assert np.max(np.abs(bias_b @ turn.T - bias_b)) > 5e-3  # 1.5° of longitude turn the axes visibly
     angle = np.degrees(np.arccos((np.trace(turn) - 1.0) / 2.0))
     assert f"turned by {angle:.3g} deg into this block's" in with_bias.report["calibration"]["gnss_bias"]["axes"]
+
+
+def test_georef_of_the_shipped_flight_moves_the_attitudes_by_the_rate_columns_the_bundle_used(tmp_path):
+    """Georef applies the time offset with the motion the bundle estimated it with: the shipped
+    flight's INS file has rate_x, rate_y, rate_z columns (turbulence of 5 deg/s the records 2-3 s
+    apart cannot resolve). With the rates differenced instead, its check points fell outside the
+    predicted band (y 0.118 m, z 0.252 m: suspect); with the columns they are within it."""
+    from pathlib import Path
+
+    project = Path(__file__).resolve().parents[1] / "datasets" / "aerial_gnss" / "project.toml"
+    bundle = tmp_path / "B.json"
+    run_json(["bundle", project, "-o", bundle])
+    res = run_json(["georef", project, "--calibration", bundle, "--apply-gnss-bias", "-o", tmp_path / "G.json"])
+    assert "rate_x, rate_y, rate_z columns" in res["calibration"]["time_offset"]["how"]
+    assert res["quality"]["status"] == "ok", res["quality"]["reasons"]

@@ -68,37 +68,20 @@ def georef_block(settings, cal):
 
 def _motion(settings, block, eo, cal) -> tuple:
     """(velocity (N, 3) object frame [m/s], rate (N, 3) [rad/s] or None, the words of whence)
-    of the per-photo records (module docstring)."""
-    from dgeo_graph.estimate.bundle.latency import motion_from_records
-    from dgeo_graph.io.observations import read_velocity_columns
-    from dgeo_graph.project.gnss_ins import strips_of
+    of the per-photo records: the bundle's own source (:func:`~dgeo_graph.project.gnss_ins.record_motion`:
+    the INS file's velocity and rate columns, else differenced in time)."""
+    from dgeo_graph.project.gnss_ins import record_motion, strips_of
 
-    ins, path = block.ins, _csv_ins(settings)
-    velocity = rate = None
-    words = ""
-    if ins.time is not None:
-        body = body_from_object_of(eo.object_from_nav, eo.roll, eo.pitch, eo.heading)
-        try:
-            velocity, rate = motion_from_records(np.asarray(ins.time, float), eo.reference_object, body, strips_of(block)[0])
-        except DataError:
-            raise InputError(
-                f"{cal.path}: key 'latency_s': the INS records' velocities cannot be differenced (a strip of one record, or repeated times "
-                f"in {ins.source}); give v_north, v_east, v_down columns",
-                file=cal.path,
-                key="calibration",
-            ) from None
-        words = "velocities and angular rates differenced from the neighbouring records in time"
-    read = read_velocity_columns(path) if path is not None else None
-    if read is not None:
-        by_id, names = read
-        missing = [str(i) for i in ins.ids if str(i) not in by_id]
-        if missing:
-            raise InputError(f"{path}: no velocity for photo {missing[0]!r}", file=path)
-        ned = np.array([by_id[str(i)] for i in ins.ids], float)
-        velocity = np.einsum("nij,nj->ni", eo.object_from_nav, ned)
-        words = f"velocities from the INS file's {', '.join(names)} columns" + (
-            ", angular rates differenced from the neighbouring records in time" if rate is not None else " (no times: attitudes not moved)"
-        )
+    ins = block.ins
+    try:
+        velocity, rate, words = record_motion(block, eo, strips_of(block)[0])
+    except DataError:
+        raise InputError(
+            f"{cal.path}: key 'latency_s': the INS records' velocities cannot be differenced (a strip of one record, or repeated times "
+            f"in {ins.source}); give v_north, v_east, v_down columns",
+            file=cal.path,
+            key="calibration",
+        ) from None
     if velocity is None:
         raise InputError(
             f"{cal.path}: key 'latency_s' = {cal.latency_s:g} s: applying the time offset to per-photo INS records needs their velocity: "

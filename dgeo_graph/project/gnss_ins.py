@@ -29,7 +29,7 @@ import numpy as np
 from dgeo_graph.errors import InputError
 from dgeo_graph.project import inputs
 
-__all__ = ["GnssInsParameters", "gnss_ins_parameters", "strips_of"]
+__all__ = ["GnssInsParameters", "gnss_ins_parameters", "record_motion", "strips_of"]
 
 
 @dataclass(frozen=True)
@@ -71,38 +71,53 @@ def strips_of(block) -> tuple:
 
 def _latency(block, problem, strip):
     """The :class:`~dgeo_graph.estimate.bundle.latency.Latency` of the block (module docstring)."""
-    from dgeo_graph.estimate.bundle.latency import Latency, motion_from_records
-    from dgeo_graph.io.observations import read_rate_columns, read_velocity_columns
+    from dgeo_graph.estimate.bundle.latency import Latency
 
-    ins, path = block.ins, _csv_ins(block)
+    ins = block.ins
     if block.has_ins is not None and not np.all(block.has_ins):
         raise InputError("setting 'estimate' latency: every photo needs its INS record (the model has images without one)", key="estimate")
     time = None if ins.time is None else np.asarray(ins.time, float)
     if block.settings.trajectory is not None and time is not None:
         velocity, rate, source = _trajectory_motion(block.settings, time)
         return Latency(np.einsum("nij,nj->ni", np.asarray(problem.object_from_nav, float), velocity), -rate, source)
-    read = read_velocity_columns(path) if path is not None else None
-    rates = read_rate_columns(path, block.settings.ins_angle_unit) if path is not None else None
-    velocity = rate = None
-    words = ["no angular rates (no times)", "no velocities"]
-    if time is not None and (read is None or rates is None):  # difference what the columns do not give
-        body = np.swapaxes(np.asarray(problem.object_from_nav, float) @ _nav_from_body(problem), 1, 2)
-        velocity, rate = motion_from_records(time, problem.reference_object, body, strip)
-        words = ["angular rates differenced from the neighbouring records in time", "velocities differenced from the neighbouring records in time"]
-    if read is not None:
-        ned = _per_photo(read[0], ins.ids, path, "velocity")
-        velocity = np.einsum("nij,nj->ni", np.asarray(problem.object_from_nav, float), ned)
-        words[1] = f"velocities from the INS file's {', '.join(read[1])} columns"
-    if rates is not None:
-        rate = -_per_photo(rates, ins.ids, path, "angular rate")  # the left tangent: minus the body-frame rate
-        words[0] = "angular rates from the INS file's rate_x, rate_y, rate_z columns (body frame)"
+    velocity, rate, words = record_motion(block, problem, strip)
     if velocity is None:
         raise InputError(
             "setting 'estimate' latency needs the trajectory's velocity at each photo: v_north, v_east, v_down columns in the INS file, "
             "or a time column to difference the positions",
             key="estimate",
         )
-    return Latency(velocity, rate, f"{words[1]}, {words[0]}")
+    return Latency(velocity, rate, words)
+
+
+def record_motion(block, records, strip) -> tuple:
+    """(velocity (N, 3) object frame [m/s] or None, rate (N, 3) [rad/s] or None, the words of
+    whence) of the per-photo INS ``records`` (anything with ``object_from_nav``,
+    ``reference_object``, ``roll``, ``pitch``, ``heading`` per photo: the bundle's problem,
+    georef's EO): the INS file's ``v_*`` and ``rate_*`` columns, what they do not give differenced
+    from the records in time (within each ``strip``). The one source of the motion for the
+    bundle's time offset and for georef applying it."""
+    from dgeo_graph.estimate.bundle.latency import motion_from_records
+    from dgeo_graph.io.observations import read_rate_columns, read_velocity_columns
+
+    ins, path = block.ins, _csv_ins(block)
+    time = None if ins.time is None else np.asarray(ins.time, float)
+    read = read_velocity_columns(path) if path is not None else None
+    rates = read_rate_columns(path, block.settings.ins_angle_unit) if path is not None else None
+    velocity = rate = None
+    words = ["no angular rates (no times)", "no velocities"]
+    if time is not None and (read is None or rates is None):  # difference what the columns do not give
+        body = np.swapaxes(np.asarray(records.object_from_nav, float) @ _nav_from_body(records), 1, 2)
+        velocity, rate = motion_from_records(time, records.reference_object, body, strip)
+        words = ["angular rates differenced from the neighbouring records in time", "velocities differenced from the neighbouring records in time"]
+    if read is not None:
+        ned = _per_photo(read[0], ins.ids, path, "velocity")
+        velocity = np.einsum("nij,nj->ni", np.asarray(records.object_from_nav, float), ned)
+        words[1] = f"velocities from the INS file's {', '.join(read[1])} columns"
+    if rates is not None:
+        rate = -_per_photo(rates, ins.ids, path, "angular rate")  # the left tangent: minus the body-frame rate
+        words[0] = "angular rates from the INS file's rate_x, rate_y, rate_z columns (body frame)"
+    return velocity, rate, f"{words[1]}, {words[0]}"
 
 
 def _trajectory_motion(settings, time):
