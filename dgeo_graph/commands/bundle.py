@@ -367,7 +367,10 @@ def bundle_diagnostics(block: Block, problem, adjustment) -> dict:
         "image_sigma_px": problem.pixel_sigma,
         "image_sigma_source": "observation file columns" if block.observations.sigma is not None else "setting 'image_sigma'",
     }
-    ids = [(problem.photo_ids[problem.obs_image[k]], str(problem.point_ids[problem.obs_point[k]])) for k in adjustment.observation_index]
+    index = np.asarray(adjustment.observation_index, dtype=np.intp)
+    photos = np.asarray(problem.photo_ids, dtype=object)[np.asarray(problem.obs_image)[index]].tolist()
+    points = np.asarray(problem.point_ids, dtype=object)[np.asarray(problem.obs_point)[index]].tolist()
+    ids = list(zip(photos, map(str, points)))
     level = getattr(adjustment, "snooping_level", None)  # the critical |w| tested at (None: no snooping ran)
     return diagnostics_json(sigmas, s.robust, s.robust_threshold, None if level is None else level.critical, ids)
 

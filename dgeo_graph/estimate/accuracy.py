@@ -27,7 +27,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.sparse
-import scipy.stats
 
 from dgeo_graph.errors import DataError
 from dgeo_graph.estimate.intersection import Intersection, point_jacobian
@@ -131,6 +130,8 @@ class PredictedAccuracy:
     def band(self, probability: float = 0.99):
         """(low, high) (3,) [m]: the two-sided interval of probability ``probability`` for the
         RMSE of one realisation in x, y, z (scaled chi-square with nu degrees of freedom)."""
+        import scipy.stats  # here: 0.3-0.9 s to import, and a bundle without check points never needs it
+
         nu = np.asarray(self.effective_n, float)
         lo = scipy.stats.chi2.ppf((1 - probability) / 2, nu) / nu
         hi = scipy.stats.chi2.ppf((1 + probability) / 2, nu) / nu
@@ -138,6 +139,8 @@ class PredictedAccuracy:
 
     def band_horizontal(self, probability: float = 0.99):
         """(low, high) [m] for RMSE_H."""
+        import scipy.stats
+
         nu = float(self.effective_n_horizontal)
         q = scipy.stats.chi2.ppf([(1 - probability) / 2, (1 + probability) / 2], nu) / nu
         return self.rmse_horizontal_m * np.sqrt(q[0]), self.rmse_horizontal_m * np.sqrt(q[1])

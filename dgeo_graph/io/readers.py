@@ -70,12 +70,13 @@ def read_observation_files(paths, fmt: str | None = None, camera=None, image_sig
         " + ".join(paths),
         np.repeat(np.asarray([p for p, _ in parts], dtype=object), n),
     )
-    pairs = [(str(i), str(p)) for i, p in zip(obs.image_ids, obs.point_ids)]
-    first = {}
-    for k, pair in enumerate(pairs):
-        if pair in first:
-            raise DataError(f"{obs.where(k)}: point {pair[1]!r} in image {pair[0]!r} is measured again (first at {obs.where(first[pair])})")
-        first[pair] = k
+    pairs = list(zip(map(str, obs.image_ids), map(str, obs.point_ids)))
+    if len(dict.fromkeys(pairs)) < len(pairs):  # a pair measured twice: the first one named (the loop only then)
+        first = {}
+        for k, pair in enumerate(pairs):
+            if pair in first:
+                raise DataError(f"{obs.where(k)}: point {pair[1]!r} in image {pair[0]!r} is measured again (first at {obs.where(first[pair])})")
+            first[pair] = k
     if camera is not None:
         outside = np.flatnonzero(~in_image(obs.pixels, camera))
         if outside.size:

@@ -14,12 +14,12 @@ the same sign. DETECT.json has residual standard deviations and levels only (no 
 
 from __future__ import annotations
 
-import json
 import math
 
 import numpy as np
 
 from dgeo_graph.estimate.detect import AMBIGUITY_FACTOR, FIT_MULTIPLE, TIE_FACTOR
+from dgeo_graph.io.jsontext import dumps_indented, plain_records
 from dgeo_graph.io.tables import atomic_writer
 from dgeo_graph.units import from_rad
 
@@ -40,7 +40,8 @@ def jsonable(value):
     if isinstance(value, dict):
         return {str(k): jsonable(v) for k, v in value.items()}
     if isinstance(value, (list, tuple)):
-        return [jsonable(v) for v in value]
+        rows = plain_records(value)  # a long list of flat records already JSON's: copied, not walked
+        return [jsonable(v) for v in value] if rows is None else rows
     if isinstance(value, np.ndarray):
         return jsonable(value.tolist())
     if isinstance(value, (np.floating, float)):
@@ -55,8 +56,10 @@ def jsonable(value):
 
 def json_bytes(payload: dict) -> bytes:
     """The JSON text of ``payload`` as UTF-8 bytes: ids and names as they are (no ``\\u``
-    escapes, ``ensure_ascii=False``), whatever the locale's encoding; NaN/inf as null."""
-    return (json.dumps(jsonable(payload), indent=2, ensure_ascii=False) + "\n").encode("utf-8")
+    escapes, ``ensure_ascii=False``), whatever the locale's encoding; NaN/inf as null: the
+    characters of ``json.dumps(jsonable(payload), indent=2, ensure_ascii=False)``, written
+    faster (:mod:`dgeo_graph.io.jsontext`)."""
+    return (dumps_indented(payload) + "\n").encode("utf-8")
 
 
 def write_json_atomic(path, payload: dict) -> None:

@@ -14,6 +14,7 @@ never flags.
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import os
 from dataclasses import dataclass
 
@@ -122,7 +123,7 @@ def sigmas_of(settings: Settings, ins) -> tuple:
 
 def _photo_index(ins, obs) -> np.ndarray:
     where = {str(pid): k for k, pid in enumerate(ins.ids)}
-    index = np.fromiter((where.get(str(i), -1) for i in obs.image_ids), dtype=int, count=len(obs))
+    index = np.fromiter(map(where.get, map(str, obs.image_ids), itertools.repeat(-1)), dtype=int, count=len(obs))
     unknown = np.flatnonzero(index < 0)
     if unknown.size:
         k = int(unknown[0])
