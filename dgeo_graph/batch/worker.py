@@ -68,6 +68,15 @@ PRELOAD = (
 )
 
 
+#: the bundle's threads in a batch for a project file that sets none (setting 'threads'; the
+#: single command's default is the machine's cores): a batch fills the cores with projects
+#: (a worker per core, or one after the other), and a project's own threads only took CPU
+#: from the others: a 300-photo project took 1.2-1.5 s and 1.9-2.4 CPU s on two threads,
+#: 1.0-1.1 s and 1.0-1.1 CPU s on one (2 cores, serial, interleaved). One thread also makes a
+#: project's numbers the same on every machine of a batch (two move the last digits of the
+#: sparse path through BLAS's sums)
+BATCH_THREADS = 1
+
 #: the temporary folder of the task running in this process (removed on SIGTERM)
 _CURRENT: list = []
 
@@ -184,6 +193,8 @@ def _in_folder(task: Task, folder: str, t0: float) -> TaskResult:
     settings = settings_for(task.project, task.command, output=os.path.join(folder, RESULT_NAMES[task.command]))
     moved = _side_outputs(settings, folder, task.command)
     settings = dataclasses.replace(settings, **moved)
+    if task.command == "bundle" and settings.threads is None:
+        settings = dataclasses.replace(settings, threads=BATCH_THREADS)
     run = function(settings)
     files = {}
     for root, dirs, names in os.walk(folder):

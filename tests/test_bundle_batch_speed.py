@@ -2,10 +2,11 @@
 files' JSON text (:mod:`dgeo_graph.io.jsontext`) against the standard library's encoder, the
 record lists :func:`~dgeo_graph.io.results.jsonable` copies against the value-by-value walk,
 the residual rows against row-by-row construction, the messages of the checks that no longer
-loop per row; and a bundle run that does not import scipy.stats."""
+loop per row; a bundle run that does not import scipy.stats, and a batch's bundle threads."""
 
 import json
 import math
+import os
 import shutil
 import subprocess
 import sys
@@ -191,3 +192,29 @@ def test_a_bundle_run_does_not_import_scipy_stats(tmp_path):
     )
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert done.stdout.strip().splitlines()[-1] == "False"
+
+
+@pytest.mark.parametrize("given", [None, 2])
+def test_a_batch_runs_a_bundle_on_one_thread_unless_the_project_sets_threads(tmp_path, monkeypatch, given):
+    """A batch fills the cores with projects: a project file without setting 'threads' runs on
+    batch.worker.BATCH_THREADS (1), one that sets it on that many; the single command's
+    default stays the machine's cores."""
+    from dgeo_graph import batch
+    from dgeo_graph.batch.worker import BATCH_THREADS
+    from dgeo_graph.estimate.bundle import integrated
+
+    folder = tmp_path / "lab"
+    shutil.copytree(DATA_DIR / "lab_bundle", folder)
+    if given is not None:
+        project = folder / "project.toml"
+        text = project.read_text()
+        project.write_text(text.replace("[bundle]\n", f"[bundle]\nthreads = {given}\n") if "[bundle]\n" in text else text + f"\n[bundle]\nthreads = {given}\n")
+    seen = []
+    adjust = integrated.adjust_bundle
+    monkeypatch.setattr(integrated, "adjust_bundle", lambda problem, options, **kw: seen.append(options.threads) or adjust(problem, options, **kw))
+    run = batch.run([folder / "project.toml"], "bundle", workers=1, out_dir=tmp_path / "OUT")
+    assert [o.status for o in run] == ["ok"] and seen == [BATCH_THREADS if given is None else given]
+    assert BATCH_THREADS == 1
+    seen.clear()
+    assert cli.main(["bundle", str(folder / "project.toml"), "-o", str(tmp_path / "B.json")]) == 0
+    assert seen == [given or os.cpu_count()]
