@@ -218,3 +218,19 @@ def test_a_batch_runs_a_bundle_on_one_thread_unless_the_project_sets_threads(tmp
     seen.clear()
     assert cli.main(["bundle", str(folder / "project.toml"), "-o", str(tmp_path / "B.json")]) == 0
     assert seen == [given or os.cpu_count()]
+
+
+def test_a_batch_bundles_summary_values_are_its_files(tmp_path):
+    """The summary's values and status of a bundle project come from the run's report, not from
+    BUNDLE.json parsed again: they are the file's (parsed here) all the same."""
+    from dgeo_graph import batch
+    from dgeo_graph.batch.worker import quality_of, values_from_json
+
+    run = batch.run([DATA_DIR / "lab_bundle" / "project.toml"], "bundle", workers=1, out_dir=tmp_path / "OUT")
+    (outcome,) = run.outcomes
+    payload = json.loads(open(outcome.result_file, encoding="utf-8").read())
+    record = json.loads(open(os.path.join(outcome.folder, "BATCH.json"), encoding="utf-8").read())
+    status, reasons = quality_of(payload)
+    assert record["values"] == values_from_json("bundle", payload) and record["status"] == status == outcome.status
+    assert outcome.error == ("; ".join(reasons) if reasons else None)
+    assert outcome.misalignment_deg == tuple(payload["misalignment_deg"]) and outcome.s0 == payload["s0"]

@@ -25,6 +25,7 @@ from dataclasses import dataclass, field
 from dgeo_graph.batch.store import RECORD_NAME
 from dgeo_graph.commands import COMMANDS
 from dgeo_graph.io.result_files import parse_result_json
+from dgeo_graph.io.results import jsonable
 from dgeo_graph.signals import STOP_SIGNALS, guard_imports
 
 __all__ = [
@@ -231,12 +232,24 @@ def _side_outputs(settings, folder: str, command: str) -> dict:
     return moved
 
 
+#: commands whose run record's ``report`` is the dict their result file was written from
+#: (its last change before the file): the summary's values are taken from it, not from the
+#: file parsed again (BUNDLE.json of 300 photos: 20-30 ms)
+REPORTED = ("bundle",)
+#: the keys of a result file the summary's values and the status come from
+SUMMARY_KEYS = ("quality", "misalignment_deg", "misalignment_std_deg", "s0", "n_photos", "blunders")
+
+
 def _finished(task: Task, files: dict, run, t0: float) -> TaskResult:
     name = RESULT_NAMES[task.command]
     seconds = time.perf_counter() - t0
     if name not in files:
         return TaskResult("failed", seconds, error=f"the {task.command} run wrote no {name}")
-    payload = parse_result_json(files[name], name)
+    report = getattr(run, "report", None) if task.command in REPORTED else None
+    if isinstance(report, dict):  # the file's values as parsing it gives them (jsonable: NaN -> None, arrays -> lists)
+        payload = jsonable({key: report[key] for key in SUMMARY_KEYS if key in report})
+    else:
+        payload = parse_result_json(files[name], name)
     values = values_from_json(task.command, payload)
     status, reasons = quality_of(payload)
     return TaskResult(status, seconds, files, values, _first_time(run), "; ".join(reasons) if reasons else None)

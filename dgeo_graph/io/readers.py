@@ -54,7 +54,8 @@ def read_observation_files(paths, fmt: str | None = None, camera=None, image_sig
     from dgeo_graph.io.observations import ObservationRecords
 
     paths = as_paths(paths)
-    parts = [(p, _one_observation_file(p, detect("observations", p, fmt), camera)) for p in paths]
+    formats = [detect("observations", p, fmt) for p in paths]
+    parts = [(p, _one_observation_file(p, f, camera)) for p, f in zip(paths, formats)]
     if len(parts) == 1 and camera is None:
         return parts[0][1]
     n = [len(o) for _, o in parts]
@@ -70,7 +71,7 @@ def read_observation_files(paths, fmt: str | None = None, camera=None, image_sig
         " + ".join(paths),
         np.repeat(np.asarray([p for p, _ in parts], dtype=object), n),
     )
-    pairs = list(zip(map(str, obs.image_ids), map(str, obs.point_ids)))
+    pairs = [] if formats == ["csv"] else list(zip(map(str, obs.image_ids), map(str, obs.point_ids)))  # one CSV file: its reader checked
     if len(dict.fromkeys(pairs)) < len(pairs):  # a pair measured twice: the first one named (the loop only then)
         first = {}
         for k, pair in enumerate(pairs):
