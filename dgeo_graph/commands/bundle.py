@@ -369,8 +369,8 @@ def bundle_diagnostics(block: Block, problem, adjustment) -> dict:
     }
     index = np.asarray(adjustment.observation_index, dtype=np.intp)
     photos = np.asarray(problem.photo_ids, dtype=object)[np.asarray(problem.obs_image)[index]].tolist()
-    points = np.asarray(problem.point_ids, dtype=object)[np.asarray(problem.obs_point)[index]].tolist()
-    ids = list(zip(photos, map(str, points)))
+    points = np.asarray([str(p) for p in problem.point_ids], dtype=object)[np.asarray(problem.obs_point)[index]].tolist()
+    ids = list(zip(photos, points))
     level = getattr(adjustment, "snooping_level", None)  # the critical |w| tested at (None: no snooping ran)
     return diagnostics_json(sigmas, s.robust, s.robust_threshold, None if level is None else level.critical, ids)
 

@@ -161,6 +161,8 @@ def plain_records(rows) -> list | None:
     for key in keys:
         values = [r[key] for r in rows]
         types = set(map(type, values))
-        if not types <= _SCALARS or (float in types and not all(map(math.isfinite, (v for v in values if type(v) is float)))):
+        if not types <= _SCALARS:
+            return None
+        if float in types and not all(map(math.isfinite, values if types == {float} else (v for v in values if type(v) is float))):
             return None
     return [dict(r) for r in rows]
