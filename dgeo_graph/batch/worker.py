@@ -25,6 +25,7 @@ from dataclasses import dataclass, field
 from dgeo_graph.batch.store import RECORD_NAME
 from dgeo_graph.commands import COMMANDS
 from dgeo_graph.io.result_files import parse_result_json
+from dgeo_graph.io.results import jsonable
 from dgeo_graph.signals import STOP_SIGNALS, guard_imports
 
 __all__ = [
@@ -67,6 +68,15 @@ PRELOAD = (
     "dgeo_graph.estimate.bundle.linsolve",  # run_tasks' blas_threads (the bundle package: scipy.sparse, scipy.linalg)
 )
 
+
+#: the bundle's threads in a batch for a project file that sets none (setting 'threads'; the
+#: single command's default is the machine's cores): a batch fills the cores with projects
+#: (a worker per core, or one after the other), and a project's own threads only took CPU
+#: from the others: a 300-photo project took 1.2-1.5 s and 1.9-2.4 CPU s on two threads,
+#: 1.0-1.1 s and 1.0-1.1 CPU s on one (2 cores, serial, interleaved). One thread also makes a
+#: project's numbers the same on every machine of a batch (two move the last digits of the
+#: sparse path through BLAS's sums)
+BATCH_THREADS = 1
 
 #: the temporary folder of the task running in this process (removed on SIGTERM)
 _CURRENT: list = []
@@ -184,6 +194,8 @@ def _in_folder(task: Task, folder: str, t0: float) -> TaskResult:
     settings = settings_for(task.project, task.command, output=os.path.join(folder, RESULT_NAMES[task.command]))
     moved = _side_outputs(settings, folder, task.command)
     settings = dataclasses.replace(settings, **moved)
+    if task.command == "bundle" and settings.threads is None:
+        settings = dataclasses.replace(settings, threads=BATCH_THREADS)
     run = function(settings)
     files = {}
     for root, dirs, names in os.walk(folder):
@@ -220,12 +232,24 @@ def _side_outputs(settings, folder: str, command: str) -> dict:
     return moved
 
 
+#: commands whose run record's ``report`` is the dict their result file was written from
+#: (its last change before the file): the summary's values are taken from it, not from the
+#: file parsed again (BUNDLE.json of 300 photos: 20-30 ms)
+REPORTED = ("bundle",)
+#: the keys of a result file the summary's values and the status come from
+SUMMARY_KEYS = ("quality", "misalignment_deg", "misalignment_std_deg", "s0", "n_photos", "blunders")
+
+
 def _finished(task: Task, files: dict, run, t0: float) -> TaskResult:
     name = RESULT_NAMES[task.command]
     seconds = time.perf_counter() - t0
     if name not in files:
         return TaskResult("failed", seconds, error=f"the {task.command} run wrote no {name}")
-    payload = parse_result_json(files[name], name)
+    report = getattr(run, "report", None) if task.command in REPORTED else None
+    if isinstance(report, dict):  # the file's values as parsing it gives them (jsonable: NaN -> None, arrays -> lists)
+        payload = jsonable({key: report[key] for key in SUMMARY_KEYS if key in report})
+    else:
+        payload = parse_result_json(files[name], name)
     values = values_from_json(task.command, payload)
     status, reasons = quality_of(payload)
     return TaskResult(status, seconds, files, values, _first_time(run), "; ".join(reasons) if reasons else None)
