@@ -18,6 +18,11 @@ records were interpolated from a trajectory (settings 'trajectory', 'events'), t
 the rate come from it at each exposure: an SBET's velocity and body angular rate fields, a CSV
 trajectory's velocity columns and its attitudes differenced between the epochs around the
 exposure (:mod:`~dgeo_graph.io.trajectory_motion`).
+
+A block of several cameras (setting 'cameras') has one GNSS/INS record per exposure, shared by
+its photos: the strips are found from the exposures and the motion differenced between them
+(a photo takes its exposure's), and the bundle checks that the photos of one exposure agree
+(:func:`~dgeo_graph.estimate.bundle.gnss_bias.check_exposures`).
 """
 
 from __future__ import annotations
@@ -29,7 +34,7 @@ import numpy as np
 from dgeo_graph.errors import InputError
 from dgeo_graph.project import inputs
 
-__all__ = ["GnssInsParameters", "gnss_ins_parameters", "record_motion", "strips_of"]
+__all__ = ["GnssInsParameters", "gnss_ins_parameters", "record_motion", "strips_of", "exposures"]
 
 
 @dataclass(frozen=True)
@@ -47,23 +52,48 @@ def _csv_ins(block):
     return s.ins if s.ins is not None and inputs.ins_format_of(s) == "csv" else None
 
 
+def exposures(block) -> tuple:
+    """(exposure of each photo (N,), first photo of each exposure (E,)) of a block of several
+    cameras (setting 'cameras': the photos of one exposure share its GNSS/INS record), or of
+    one photo per exposure."""
+    n = len(block.ins)
+    if block.cameras is None or block.photo_exposure is None:
+        return np.arange(n), np.arange(n)
+    exposure = np.asarray(block.photo_exposure, dtype=np.int64)
+    first = np.zeros(int(exposure.max()) + 1 if n else 0, dtype=np.int64)
+    first[exposure[::-1]] = np.arange(n)[::-1]
+    return exposure, first
+
+
 def strips_of(block) -> tuple:
-    """(strip index (N,), strip ids, the words saying how many and whence) of the block's photos."""
+    """(strip index (N,), strip ids, the words saying how many and whence) of the block's photos;
+    with several cameras found from the exposures (one record each) and the same for every
+    photo of an exposure (a strip column that differs within one is an InputError naming it)."""
     from dgeo_graph.estimate.bundle.gnss_bias import GAP_FACTOR, TURN_DEG, strips_from_trajectory
     from dgeo_graph.io.observations import read_strip_column
 
     ins, path = block.ins, _csv_ins(block)
+    exposure, first = exposures(block)
     column = read_strip_column(path) if path is not None else None
     if column is not None:
         missing = [str(i) for i in ins.ids if str(i) not in column]
         if missing:
             raise InputError(f"{path}: column 'strip': no strip for photo {missing[0]!r}", file=path, column="strip")
         names = [column[str(i)] for i in ins.ids]
+        for k, name in enumerate(names):
+            if name != names[first[exposure[k]]]:
+                raise InputError(
+                    f"{path}: column 'strip': photos {ins.ids[first[exposure[k]]]!r} and {ins.ids[k]!r} of exposure "
+                    f"{block.exposure_ids[exposure[k]]} are in strips {names[first[exposure[k]]]!r} and {name!r}; the photos of one exposure "
+                    "share its GNSS/INS record and its strip",
+                    file=path,
+                    column="strip",
+                )
         ids = tuple(dict.fromkeys(names))
         where = {n: k for k, n in enumerate(ids)}
         return np.array([where[n] for n in names], dtype=np.int64), ids, f"{len(ids)} strip(s) from the INS file's strip column"
     time = None if ins.time is None else np.asarray(ins.time, float)
-    strip = strips_from_trajectory(time, ins.heading)
+    strip = strips_from_trajectory(None if time is None else time[first], np.asarray(ins.heading, float)[first])[exposure]
     ids = tuple(str(k + 1) for k in range(int(strip.max()) + 1 if len(strip) else 0))
     rule = f"a time gap over {GAP_FACTOR:g}x the median interval or a turn over {TURN_DEG:g} deg starts a strip"
     return strip, ids, f"{len(ids)} strip(s) from the {'times and ' if time is not None else ''}headings ({rule})"
@@ -106,9 +136,11 @@ def record_motion(block, records, strip) -> tuple:
     rates = read_rate_columns(path, block.settings.ins_angle_unit) if path is not None else None
     velocity = rate = None
     words = ["no angular rates (no times)", "no velocities"]
-    if time is not None and (read is None or rates is None):  # difference what the columns do not give
-        body = np.swapaxes(np.asarray(records.object_from_nav, float) @ _nav_from_body(records), 1, 2)
-        velocity, rate = motion_from_records(time, records.reference_object, body, strip)
+    if time is not None and (read is None or rates is None):  # difference what the columns do not give (per exposure)
+        exposure, first = exposures(block)
+        body = np.swapaxes(np.asarray(records.object_from_nav, float)[first] @ _nav_from_body(records, first), 1, 2)
+        velocity, rate = motion_from_records(time[first], np.asarray(records.reference_object, float)[first], body, np.asarray(strip)[first])
+        velocity, rate = velocity[exposure], rate[exposure]
         words = ["angular rates differenced from the neighbouring records in time", "velocities differenced from the neighbouring records in time"]
     if read is not None:
         ned = _per_photo(read[0], ins.ids, path, "velocity")
@@ -137,10 +169,10 @@ def _per_photo(by_id, ids, path, what):
     return np.array([by_id[str(i)] for i in ids], float)
 
 
-def _nav_from_body(problem):
+def _nav_from_body(problem, rows):
     from dgeo_graph.geometry.rotations import nav_from_body
 
-    return nav_from_body(problem.roll, problem.pitch, problem.heading)
+    return nav_from_body(np.asarray(problem.roll)[rows], np.asarray(problem.pitch)[rows], np.asarray(problem.heading)[rows])
 
 
 def gnss_ins_parameters(block, problem) -> GnssInsParameters:
@@ -152,9 +184,6 @@ def gnss_ins_parameters(block, problem) -> GnssInsParameters:
     want_latency = "latency" in s.estimate
     if s.gnss_bias == "none" and not want_latency:
         return GnssInsParameters()
-    if block.cameras is not None:
-        key = "gnss_bias" if s.gnss_bias != "none" else "estimate"
-        raise InputError(f"setting {key!r}: the GNSS bias and the time offset are not available for a block of several cameras yet", key=key)
     strip, ids, words = strips_of(block)
     bias = None
     if s.gnss_bias != "none":

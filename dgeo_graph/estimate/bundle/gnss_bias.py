@@ -42,6 +42,8 @@ __all__ = [
     "TURN_DEG",
     "CORRELATION_WARNING",
     "correlation_warnings",
+    "rig_levers",
+    "check_exposures",
 ]
 
 GNSS_BIAS_MODES = ("none", "block", "strip", "strip-drift")
@@ -203,12 +205,53 @@ def bias_priors(bias: GnssBias, offset: int, dg: int) -> list:
 
 def check_extras_allowed(problem, key: str) -> None:
     """DataError (key ``key``: 'gnss_bias' or 'latency') where the problem lacks what the
-    GNSS/INS parameters need: GNSS positions and one camera (self-calibrated or not)."""
+    GNSS/INS parameters need: GNSS positions; in a camera rig (:mod:`.rig`, also a camera of
+    model brown) the photos of one exposure agreeing on what the exposure's record gives
+    (:func:`check_exposures`)."""
     setting = "estimate" if key == "latency" else key
     if problem.position_cov is None:
         raise DataError(f"{key} needs GNSS positions with their sigmas (setting 'position_sigma' or sigma_ columns)", key=setting)
     if problem.rig is not None:
-        raise DataError(f"{key} is not available for a camera rig or a camera of model brown yet", key=setting)
+        check_exposures(problem, key)
+
+
+#: photos of one exposure must agree on their velocity [m/s] and angular rate [rad/s] to this
+EXPOSURE_MOTION_TOLERANCE = (1e-6, 1e-9)
+
+
+def check_exposures(problem, key: str) -> None:
+    """DataError naming the first exposure of a rig whose photos differ in what the bias
+    (``key`` 'gnss_bias': the strip, the exposure time) or the time offset ('latency': the
+    velocity, the angular rate) takes from the exposure's GNSS/INS record: the photos of one
+    exposure share its body pose, so these act once per exposure."""
+    rig = problem.rig
+    exposure = np.asarray(rig.photo_exposure, dtype=np.int64)
+    first = np.full(len(rig.exposure_ids), -1, dtype=np.int64)
+    first[exposure[::-1]] = np.arange(len(exposure))[::-1]
+    setting = "estimate" if key == "latency" else key
+    if key == "gnss_bias":
+        bias = problem.gnss_bias
+        if len(bias.strip) != len(exposure):
+            return  # check_problem names the count
+        fields = [("strip", np.asarray(bias.strip)[:, None].astype(float), 0.0)]
+        if bias.time is not None:
+            fields.append(("exposure time", np.asarray(bias.time, float)[:, None], 1e-9))
+    else:
+        lat = problem.latency
+        fields = [("velocity", np.asarray(lat.velocity, float), EXPOSURE_MOTION_TOLERANCE[0])]
+        if lat.rate is not None:
+            fields.append(("angular rate", np.asarray(lat.rate, float), EXPOSURE_MOTION_TOLERANCE[1]))
+    for what, value, tol in fields:
+        if len(value) != len(exposure):
+            continue
+        bad = np.flatnonzero(np.max(np.abs(value - value[first[exposure]]), axis=1) > tol)
+        if bad.size:
+            k = int(bad[0])
+            raise DataError(
+                f"{key}: the photos {problem.photo_ids[first[exposure[k]]]!r} and {problem.photo_ids[k]!r} of exposure "
+                f"{rig.exposure_ids[exposure[k]]} differ in their {what}; the photos of one exposure share its GNSS/INS record",
+                key=setting,
+            )
 
 
 def check_problem(problem) -> None:
@@ -237,15 +280,17 @@ CORRELATION_WARNING = 0.9
 CORRELATION_PAIRS_SHOWN = 4
 
 
-def correlation_warnings(bias, has_latency: bool, free, q) -> list:
+def correlation_warnings(bias, has_latency: bool, free, q, levers=None) -> list:
     """Warning lines where the lever arm (free entries 3, 4, 5 of ``free``, the calibration's
     free globals) correlates with a GNSS shift or drift of ``bias`` (entries after the free
     ones) or with the time offset (the last entry), or the time offset with a shift, beyond
     :data:`CORRELATION_WARNING`: opposite strips make a strip shift look like l_x, l_y, a common
     up-shift like l_z; constant speed makes v·Δt an along-track lever arm, or within a strip that
-    strip's shift. ``q`` the covariance of all the globals."""
+    strip's shift. ``q`` the covariance of all the globals. ``levers``: [(position in ``free``,
+    name)] of the lever arm entries where they are not entries 3, 4, 5 (a camera rig: every
+    camera's own lever arm, ``l_x of camera left``; :func:`rig_levers`)."""
     free = [int(f) for f in free]
-    lever = [(free.index(c), f"l_{'xyz'[c - 3]}") for c in (3, 4, 5) if c in free]
+    lever = [(free.index(c), f"l_{'xyz'[c - 3]}") for c in (3, 4, 5) if c in free] if levers is None else list(levers)
     q = np.asarray(q, float)
     std = np.sqrt(np.maximum(np.diag(q), 0.0))
     nf, last = len(free), len(q) - 1
@@ -283,4 +328,16 @@ def correlation_warnings(bias, has_latency: bool, free, q) -> list:
                 "within a strip at one speed v*dt is the strip's shift (speed changes within the strips or the angular rates, "
                 "rate_x, rate_y, rate_z columns, separate them)"
             )
+    return out
+
+
+def rig_levers(rig, free, block: int) -> list:
+    """[(position in ``free``, ``l_x of camera <id>``)] of every camera's free lever arm entries
+    (entries 3, 4, 5 of each camera's ``block`` entries of a rig's globals), for
+    :func:`correlation_warnings`."""
+    out = []
+    for i, f in enumerate(int(f) for f in free):
+        cam, j = divmod(f, block)
+        if 3 <= j < 6:
+            out.append((i, f"l_{'xyz'[j - 3]} of camera {rig.cameras[cam].id}"))
     return out

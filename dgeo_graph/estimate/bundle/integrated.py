@@ -164,11 +164,12 @@ def _ins_priors(problem, sv, dg) -> list:
     ins, nf = sv.ins_photos, len(sv.free)
     bias, lat = problem.gnss_bias, problem.latency
     column = dg - 1  # the time offset's entry, the last
+    photo = np.arange(len(problem.photo_ids)) if sv.rig is None else sv.rig.exposure_photo  # the record of each pose block
     attitude = (sv.ins_body_from_object[ins], sv.attitude_sqrt_info[ins])
     if lat is None or lat.rate is None:
         priors = [AttitudePrior(ins, *attitude)]
     else:
-        priors = [latency.LatencyAttitudePrior(ins, *attitude, lat.rate, column, dg)]
+        priors = [latency.LatencyAttitudePrior(ins, *attitude, np.asarray(lat.rate, float)[photo], column, dg)]
     if sv.position_sqrt_info is not None:
         reference = np.asarray(problem.reference_object if sv.reference is None else sv.reference)
         args = (ins, reference[ins], sv.position_sqrt_info[ins])
@@ -177,10 +178,10 @@ def _ins_priors(problem, sv, dg) -> list:
         else:
             design = np.zeros((len(ins), 3, dg))
             if bias is not None:
-                design += gnss_bias.bias_design(bias, ins, nf, dg)
+                design += gnss_bias.bias_design(bias, photo[ins], nf, dg)
                 priors += gnss_bias.bias_priors(bias, nf, dg)
             if lat is not None:
-                design += latency.position_design(lat, ins, column, dg)
+                design += latency.position_design(lat, photo[ins], column, dg)
             priors.insert(1, gnss_bias.BiasedPositionPrior(*args, design))
     return priors
 
@@ -358,7 +359,7 @@ def adjust_bundle(problem: BundleProblem, options: BundleOptions = BundleOptions
         gnss_bias.check_problem(problem)
     if problem.latency is not None:
         gnss_bias.check_extras_allowed(problem, "latency")
-        latency.check_separable(problem.latency, start_ins_photos(problem), "lever-arm" in problem.estimate)
+        latency.check_separable(problem.latency, start_ins_photos(problem), latency.lever_arm_free(problem))
     # idle OpenBLAS workers steal the core from the element-wise work (see _blas); the heap
     # setting keeps the large temporaries of start values, LM and covariances mapped (see schur)
     with blas_threads(1), heap_reuse():

@@ -35,7 +35,16 @@ from . import so3
 from .models import left_jacobian_inverse
 from .priors import AttitudePrior
 
-__all__ = ["Latency", "LatencyAttitudePrior", "position_design", "check_separable", "motion_from_records", "MIN_SPEED_SPREAD", "MIN_RATE_RAD_S"]
+__all__ = [
+    "Latency",
+    "LatencyAttitudePrior",
+    "position_design",
+    "check_separable",
+    "lever_arm_free",
+    "motion_from_records",
+    "MIN_SPEED_SPREAD",
+    "MIN_RATE_RAD_S",
+]
 
 #: a relative spread (std / mean) of the speed below this is "constant speed"
 MIN_SPEED_SPREAD = 0.02
@@ -100,6 +109,14 @@ class LatencyAttitudePrior(AttitudePrior):
         jg[:, :, self.column] = -np.einsum("mij,mj->mi", left_jacobian_inverse(-error), self.rate)
         w = self.sqrt_information
         return self.camera_index, np.einsum("mij,mj->mi", w, error), w @ jac, w @ jg
+
+
+def lever_arm_free(problem) -> bool:
+    """Whether ``problem`` estimates a lever arm: setting 'estimate' ``lever-arm`` (one camera),
+    any camera's (a rig: ``lever-arm`` or ``lever-arm@camera``)."""
+    if problem.rig is None:
+        return "lever-arm" in problem.estimate
+    return any("lever-arm" in cam.estimate for cam in problem.rig.cameras)
 
 
 def check_separable(latency: Latency, photos, lever_arm_free: bool) -> None:

@@ -19,7 +19,9 @@ it) and :meth:`RigModel.retract_globals` their retraction (Euclidean: nothing to
 from setting 'estimate'; the solver, the covariances and the determinacy checks take every
 free column alike. A block that enters through the body pose and not the image (a position
 bias seen by the GNSS prior) is a prior block's global columns instead
-(:class:`ParameterPrior` shows the interface).
+(:class:`ParameterPrior` shows the interface): the GNSS shift and drift per strip
+(:mod:`.gnss_bias`) and the time offset (:mod:`.latency`) are such entries after the free
+ones, acting on the exposures' GNSS and INS rows (one record per exposure).
 
 ``--estimate`` names apply to every camera (``focal``) or to one (``focal@oblique_left``);
 a camera's lens entries are only those of its model (:data:`.lens.MODEL_PARAMETERS`).
@@ -142,11 +144,15 @@ class Rig:
         what = _LONG[j] if j < 6 else LENS_NAMES[LENS_PARAMETERS[j - 6]]
         return f"{what} of camera {self.cameras[cam].id}"
 
-    def variable_name(self, col: int, n_blocks: int, free) -> str:
-        """The words of reduced column ``col`` (poses of ``n_blocks`` exposures, then ``free``)."""
+    def variable_name(self, col: int, n_blocks: int, free, extra_names=()) -> str:
+        """The words of reduced column ``col`` (poses of ``n_blocks`` exposures, then ``free``,
+        then the global entries after them, named ``extra_names``: a GNSS bias, a time offset)."""
         if col < 6 * n_blocks:
             return f"the pose of exposure {self.exposure_ids[col // 6]}"
-        return self.parameter_name(int(np.asarray(free)[col - 6 * n_blocks]))
+        k = col - 6 * n_blocks
+        if k >= len(free):
+            return extra_names[k - len(free)]
+        return self.parameter_name(int(np.asarray(free)[k]))
 
 
 class RigModel:

@@ -7,7 +7,9 @@ of a parameter k is VIF_k = Q_kk·N_kk = 1/(1 − R_k²). Every free parameter o
 EstimationError naming it and its camera, with the parameters it is confounded with
 (|ρ| > 0.99): a camera that sees flat ground from one direction only (its focal length and
 lever arm z, its principal point and boresight), a lever arm without attitude variation and
-without control (it and the GNSS positions). A lens parameter whose σ moves an image corner
+without control (it and the GNSS positions). The global entries after the cameras' (a GNSS
+bias per strip, the time offset: :mod:`.gnss_bias`, :mod:`.latency`) are checked alike and
+named as in the one-camera bundle (``the GNSS shift E of strip 2``). A lens parameter whose σ moves an image corner
 by more than 1 mrad of view angle is a warning naming it (as :func:`.selfcal.check_intrinsics`).
 """
 
@@ -43,21 +45,25 @@ def check_rig_determinacy(normal, graph, values, warnings) -> None:
     sv = graph.sv
     rig = sv.rig.rig
     free = np.asarray(sv.free, dtype=np.int64)
-    if not len(free):
+    if not len(free) and not len(sv.rig.extra_names):
         return
-    q = normal.global_covariance()
-    information = np.asarray(normal.full)[-len(free) :]
+    q = normal.global_covariance()  # the free entries, then a GNSS bias's and the time offset's
+    information = np.asarray(normal.full)[-len(q) :]
     var = np.diag(q)
     with np.errstate(invalid="ignore", divide="ignore"):
         vif = var * information
         std = np.sqrt(np.clip(var, 0.0, None))
         corr = q / np.outer(std, std)
-    bad = [k for k in range(len(free)) if not vif[k] < UNDETERMINED_VIF]
+
+    def named(k):
+        return rig.parameter_name(free[k]) if k < len(free) else sv.rig.extra_names[k - len(free)]
+
+    bad = [k for k in range(len(q)) if not vif[k] < UNDETERMINED_VIF]
     if bad:
         partners = sorted({int(j) for k in bad for j in np.flatnonzero(np.abs(corr[k]) > PARTNER_CORRELATION) if j not in bad})
-        also = f" (together with {', '.join(rig.parameter_name(free[j]) for j in partners)})" if partners else ""
+        also = f" (together with {', '.join(named(j) for j in partners)})" if partners else ""
         raise EstimationError(
-            f"not determined by the block: {', '.join(rig.parameter_name(free[k]) for k in bad)}{also}; its variance is inflated "
+            f"not determined by the block: {', '.join(named(k) for k in bad)}{also}; its variance is inflated "
             f"{np.nanmax(vif[bad]):.1e}x by its correlation with the other unknowns (bound {UNDETERMINED_VIF:.0e}): {_HINT}",
             key="estimate",
         )

@@ -2,7 +2,10 @@
 covariance, each photo's adjusted EO (its exposure's body pose and its camera's boresight and
 lever arm), the image residuals with each photo's own lens, data snooping and check points,
 as :class:`~.adjustment.BundleAdjustment` holds them for one camera (its top-level e, l and
-camera are the first camera's; ``cameras`` has them all).
+camera are the first camera's; ``cameras`` has them all), and the GNSS shift and drift per
+strip and the time offset as the one-camera bundle gives them (``latency``'s correlation with
+the lever arm is the first camera's, as the top-level l; the correlation warnings name each
+camera's lever arm).
 """
 
 from __future__ import annotations
@@ -11,8 +14,16 @@ import numpy as np
 
 from dgeo_graph.errors import DataError, EstimationError
 from dgeo_graph.estimate.accuracy import check_point_statistics
-from dgeo_graph.estimate.bundle import so3
-from dgeo_graph.estimate.bundle.adjustment import BundleAdjustment, CameraResult, misalignment_of, shared_fields, snooping_results
+from dgeo_graph.estimate.bundle import gnss_bias, so3
+from dgeo_graph.estimate.bundle.adjustment import (
+    BundleAdjustment,
+    CameraResult,
+    bias_results,
+    latency_result,
+    misalignment_of,
+    shared_fields,
+    snooping_results,
+)
 from dgeo_graph.estimate.bundle.lens import LENS_PARAMETERS, lens_camera
 from dgeo_graph.estimate.bundle.precision import adjustment_precision
 from dgeo_graph.estimate.bundle.rig import CAMERA_BLOCK
@@ -118,13 +129,16 @@ def build_rig_adjustment(problem, options, graph, normals, cams, pts, glob, info
     warnings = list(sv.warnings)
     full = graph.model.full_globals(glob)
     counts = np.bincount(rig.photo_camera, minlength=len(rig.cameras))
-    results = camera_results(rig_start, full, sv.free, normal.global_covariance(), counts)
+    q_all = normal.global_covariance()  # the free entries, then a GNSS bias's and the time offset's
+    results = camera_results(rig_start, full, sv.free, q_all, counts)
+    bias, nf = problem.gnss_bias, len(sv.free)
+    warnings += gnss_bias.correlation_warnings(bias, problem.latency is not None, sv.free, q_all, gnss_bias.rig_levers(rig, sv.free, CAMERA_BLOCK))
     blocks = full.reshape(len(rig.cameras), CAMERA_BLOCK)
     head = rig.photo_camera
     body, reference, centres, cam_rot, cam_t = photo_poses(rig, cams, blocks)
     chi2 = float(2.0 * info["cost"])
     n_image = len(sv.var_obs) + len(sv.fixed_obs)
-    unknowns = 6 * len(cams) + 3 * len(pts) + len(sv.free)
+    unknowns = 6 * len(cams) + 3 * len(pts) + len(glob)  # the free entries and the extra ones
     prior_obs = sum(int(np.prod(p.residuals(cams, glob).shape)) for p in graph.priors if not hasattr(p, "raw_residuals"))
     redundancy = 2 * n_image - unknowns + prior_obs + 3 * len(sv.weighted_slots)
     used = np.concatenate([sv.var_obs, sv.fixed_obs])
@@ -161,4 +175,6 @@ def build_rig_adjustment(problem, options, graph, normals, cams, pts, glob, info
         photo_cameras=tuple(rig.cameras[h].id for h in head),
         ins_image_from_object=ins_image,
         precision=precision,
+        gnss_bias=None if bias is None else bias_results(bias, glob[nf : nf + bias.size], q_all[nf : nf + bias.size, nf : nf + bias.size]),
+        latency=None if problem.latency is None else latency_result(sv.free, glob, q_all),
     )

@@ -22,7 +22,7 @@ from dgeo_graph.geometry.rotations import nav_from_body
 from dgeo_graph.georef.camera import IMAGE_FROM_CAMERA, Camera, image_from_body, normalised_from_pixels
 from dgeo_graph.georef.misalignment import misalignment_matrix
 
-__all__ = ["RigStart", "rig_start_values", "rig_priors", "UNIT_CAMERA"]
+__all__ = ["RigStart", "rig_start_values", "rig_priors", "extra_names", "UNIT_CAMERA"]
 
 #: the camera of normalised coordinates (focal 1, principal point 0): the intersection of rays
 #: of several cameras, each undistorted with its own lens first
@@ -33,19 +33,22 @@ UNIT_CAMERA = Camera(1.0, 1.0, 1.0, 0.0, 0.0)
 class RigStart:
     """A rig's bookkeeping in :class:`~.start.StartValues` (``rig``): the rig, ``obs_head``
     (M,) the camera of each observation of the problem, ``m`` (K, 3, 3) every camera's
-    diag(1, −1, −1)·image_from_body, ``exposure_photo`` (E,) the first photo of each exposure."""
+    diag(1, −1, −1)·image_from_body, ``exposure_photo`` (E,) the first photo of each exposure
+    (whose record the exposure's GNSS/INS rows, strip and motion are), ``extra_names`` the
+    words of the global entries after the free ones (a GNSS bias's, the time offset)."""
 
     rig: Rig
     obs_head: np.ndarray
     m: np.ndarray
     exposure_photo: np.ndarray
+    extra_names: tuple = ()
 
     def model(self, heads) -> RigModel:
         """The projection of observation rows of cameras ``heads``."""
         return RigModel(heads, len(self.rig.cameras))
 
     def variable_name(self, col, n_blocks, free) -> str:
-        return self.rig.variable_name(col, n_blocks, free)
+        return self.rig.variable_name(col, n_blocks, free, self.extra_names)
 
 
 def _camera_matrices(problem, rig):
@@ -121,8 +124,15 @@ def rig_start_values(problem) -> StartValues:
         ins_photos=np.arange(n_exp),
         obs_block=obs_block,
         reference=reference,
-        rig=RigStart(rig, head[problem.obs_image], m, first),
+        rig=RigStart(rig, head[problem.obs_image], m, first, extra_names(problem)),
     )
+
+
+def extra_names(problem) -> tuple:
+    """The words of the global entries after a rig's free ones: a GNSS bias's, the time offset."""
+    bias = problem.gnss_bias
+    names = () if bias is None else tuple(bias.parameter_name(j) for j in range(bias.size))
+    return names + (("the time offset (latency)",) if problem.latency is not None else ())
 
 
 def rig_priors(sv) -> list:
