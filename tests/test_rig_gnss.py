@@ -15,10 +15,12 @@ import numpy as np
 import pytest
 
 from dgeo_graph.datasets.oblique import OBLIQUE_HEADS, oblique_problem, simulate_oblique
+from dgeo_graph.errors import DataError, EstimationError
 from dgeo_graph.estimate.bundle import so3
 from dgeo_graph.estimate.bundle.gnss_bias import GnssBias
 from dgeo_graph.estimate.bundle.integrated import BundleOptions, adjust_bundle
 from dgeo_graph.estimate.bundle.latency import Latency
+from dgeo_graph.estimate.quality import bundle_quality
 from dgeo_graph.geometry.rotations import nav_from_body, roll_pitch_heading_from_nav_from_body
 
 #: per strip (the simulator's 2 heights x 2 strips, flown east and west alternately)
@@ -75,6 +77,9 @@ def test_noise_free_rig_recovers_strip_shifts_time_offset_and_every_camera(exact
     assert adj.latency["latency_std_s"] > 0 and len(adj.latency["correlation_lever_arm"]) == 3
     _check_cameras(adj, exact)
     assert adj.reprojection_rms_px < 1e-6
+    # every camera's lever arm is nearly the strips' shifts (strips flown both ways): named per camera
+    lines = [w for w in adj.warnings if w.startswith("the lever arm correlates with the GNSS bias")]
+    assert len(lines) == 1 and " of camera " in lines[0] and "with the GNSS shift" in lines[0], adj.warnings
     # redundancy: the 12 bias entries and the offset are unknowns of the rig (against the block without them)
     plain = adjust_bundle(_biased(exact, dt=0.0, shifts=0 * SHIFTS), NO_SNOOPING)
     free = adjust_bundle(dataclasses.replace(_biased(exact, dt=0.0, shifts=0 * SHIFTS), gnss_bias=None, latency=None), NO_SNOOPING)
@@ -90,3 +95,84 @@ def test_noise_free_brown_camera_block_recovers_shifts_offset_and_lens_calibrati
     np.testing.assert_allclose([g["shift_m"] for g in adj.gnss_bias], SHIFTS, rtol=0, atol=1e-6)
     assert abs(adj.latency["latency_s"] - DT) < 1e-9
     _check_cameras(adj, sim)
+
+
+def _surveyed_lever_arms(p, sim):
+    """``p`` with every camera's lever arm held at its truth (surveyed): only the boresights estimated."""
+    cams = tuple(dataclasses.replace(c, lever_arm=np.asarray(h[5], float), estimate=frozenset({"misalignment"})) for c, h in zip(p.rig.cameras, sim.heads))
+    return dataclasses.replace(p, estimate=frozenset({"misalignment"}), rig=dataclasses.replace(p.rig, cameras=cams))
+
+
+def test_noisy_rig_recovers_shifts_and_offset_within_3_sigma_and_needs_them_for_the_global_test():
+    sim = simulate_oblique(np.random.default_rng(23))
+    p = _surveyed_lever_arms(_biased(sim, estimate=("misalignment",), seed=23), sim)
+    res = adjust_bundle(p)
+    assert res.converged and res.global_test.passed and bundle_quality(res, p.estimate).status == "ok"
+    shift = np.array([g["shift_m"] for g in res.gnss_bias])
+    std = np.array([g["shift_std_m"] for g in res.gnss_bias])
+    assert np.all(np.abs(shift - SHIFTS) < 3 * std), (shift - SHIFTS) / std
+    # σ of a shift: at least that of the mean of a strip's 7 GNSS positions, at most 4x it (Δt shares the east)
+    mean_sigma = np.asarray(sim.position_sigma_m) / np.sqrt(7)
+    assert np.all(std > mean_sigma) and np.all(std < 4 * mean_sigma), std / mean_sigma
+    lat = res.latency
+    assert abs(lat["latency_s"] - DT) < 3 * lat["latency_std_s"] and 1e-4 < lat["latency_std_s"] < 1e-3, lat
+    assert lat["correlation_lever_arm"] is None  # the lever arms held
+    for result, (hid, _, _, _, e, _) in zip(res.cameras, sim.heads):
+        assert np.all(np.abs(result.misalignment - e) < 3 * np.sqrt(np.diag(result.cov)[:3])), hid
+    without = adjust_bundle(dataclasses.replace(p, gnss_bias=None, latency=None))
+    assert not without.global_test.passed and without.global_test.s0_squared > without.global_test.interval[1]
+    assert bundle_quality(without, p.estimate).status == "suspect"
+
+
+def test_rig_bias_drift_and_offset_columns_are_the_numerical_derivatives(exact):
+    """The rig's GNSS rows (one per exposure) and INS rows: d r / d (shift, drift, Δt)."""
+    from dgeo_graph.estimate.bundle import integrated
+    from dgeo_graph.estimate.bundle.rig_start import rig_start_values
+
+    p = _biased(exact, seed=1)
+    strip = _strips(exact)
+    time = 300.0 * strip + 4.0 * (np.asarray(exact.photo_exposure) % 7)
+    p = dataclasses.replace(p, gnss_bias=GnssBias("strip-drift", strip, ("1", "2", "3", "4"), time=time))
+    sv = rig_start_values(p)
+    graph = integrated._Graph(p, sv)
+    rng = np.random.default_rng(2)
+    cams = sv.cameras + np.hstack([rng.normal(0, 1e-3, (len(sv.cameras), 3)), rng.normal(0, 0.5, (len(sv.cameras), 3))])
+    glob = graph.start_globals()
+    nf, dg = len(sv.free), len(glob)
+    assert dg - nf == 4 * 6 + 1
+    glob[nf:] = np.r_[rng.normal(0, 0.3, 24), 0.004]
+    h = 1e-6
+    moved = set()
+    for prior in graph.priors:
+        index, r, _, jg = prior.linearize(cams, glob)
+        if jg is None:
+            continue
+        if index is not None:
+            assert np.max(index) < len(exact.exposure_ids)  # one row block per exposure
+        for j in range(nf, dg):
+            d = np.zeros(dg)
+            d[j] = h
+            numeric = (prior.residuals(cams, glob + d) - prior.residuals(cams, glob - d)) / (2 * h)
+            scale = max(1.0, float(np.max(np.abs(numeric))))
+            np.testing.assert_allclose(jg[:, :, j], numeric.reshape(jg[:, :, j].shape), rtol=0, atol=1e-6 * scale)
+            moved |= {j} if np.any(numeric) else set()
+    assert moved == set(range(nf, dg))  # every extra entry moves some rows: 12 shifts, 12 drifts, the offset
+
+
+def test_photos_of_one_exposure_must_agree_on_strip_and_motion(exact):
+    p = _biased(exact)
+    strip = _strips(exact).copy()
+    strip[1] = 1  # the forward photo of the first exposure in another strip
+    with pytest.raises(DataError, match=r"gnss_bias: the photos 'E1101_nadir' and 'E1101_forward' of exposure E1101 differ in their strip"):
+        adjust_bundle(dataclasses.replace(p, gnss_bias=GnssBias("strip", strip, ("1", "2", "3", "4"))))
+    velocity = np.array(p.latency.velocity)
+    velocity[7, 0] += 0.5  # a photo of the second exposure
+    with pytest.raises(DataError, match=r"latency: the photos 'E1102_nadir' and 'E1102_backward' of exposure E1102 differ in their velocity"):
+        adjust_bundle(dataclasses.replace(p, latency=Latency(velocity, p.latency.rate, "x")))
+
+
+def test_rig_strip_shifts_without_control_are_an_error_naming_them(exact):
+    p = _biased(exact)
+    role = np.where(np.asarray(p.point_role) == "control", "tie", np.asarray(p.point_role))
+    with pytest.raises(EstimationError, match="the GNSS shifts of strips 1, 2, 3, 4 cannot be determined without control points"):
+        adjust_bundle(dataclasses.replace(p, point_role=role))
