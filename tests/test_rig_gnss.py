@@ -176,3 +176,70 @@ def test_rig_strip_shifts_without_control_are_an_error_naming_them(exact):
     role = np.where(np.asarray(p.point_role) == "control", "tie", np.asarray(p.point_role))
     with pytest.raises(EstimationError, match="the GNSS shifts of strips 1, 2, 3, 4 cannot be determined without control points"):
         adjust_bundle(dataclasses.replace(p, point_role=role))
+
+
+# ---- the command ---------------------------------------------------------------------------
+
+
+def _with_columns(folder, names, values):
+    """The project's INS.csv with columns ``names`` appended: ``values(row cells) -> list of str``."""
+    path = folder / "INS.csv"
+    lines = path.read_text().splitlines()
+    header = lines[0].split(",")
+    out = [lines[0] + "," + ",".join(names)]
+    for line in lines[1:]:
+        out.append(line + "," + ",".join(values(dict(zip(header, line.split(","))))))
+    path.write_text("\n".join(out) + "\n")
+
+
+def _strip_of(cells):
+    """0 … 3 from the exposure id E<height><strip><k>."""
+    e = cells["exposure"]
+    return 2 * (int(e[1]) - 1) + int(e[2]) - 1
+
+
+def _time(cells):
+    return [f"{300.0 * _strip_of(cells) + 4.0 * int(cells['exposure'][3:]):.3f}"]
+
+
+def _velocity(cells):
+    h = np.radians(float(cells["heading"]))
+    s = SPEEDS[_strip_of(cells)]
+    return [f"{s * np.cos(h):.4f}", f"{s * np.sin(h):.4f}", "0.0"]
+
+
+def test_cli_rig_strips_from_the_exposures_times_and_the_time_offset(tmp_path, capsys):
+    """The shipped oblique rig with times: the strips are found from the exposures (the photos
+    of one exposure share a time: counted per photo every exposure would start a strip); the
+    block has no bias and no offset: the estimates within 4 σ of 0."""
+    from helpers import copy_project, run_json
+
+    folder = copy_project("oblique_rig", tmp_path)
+    _with_columns(folder, ["time"], _time)
+    capsys.readouterr()
+    res = run_json(["bundle", folder / "project.toml", "--gnss-bias", "strip", "-o", tmp_path / "B.json"])
+    printed = capsys.readouterr().out
+    assert res["gnss_bias_strips"].startswith("4 strip(s) from the times and headings") and "GNSS bias: 4 strip(s)" in printed
+    assert [g["photos"] for g in res["gnss_bias"]] == [35] * 4 and all(len(g["photo_ids"]) == 35 for g in res["gnss_bias"])
+    assert res["gnss_bias"][0]["photo_ids"][:2] == ["E1101_nadir", "E1101_forward"]
+    for g in res["gnss_bias"]:
+        assert all(abs(v) < 4 * s for v, s in zip(g["shift_m"], g["shift_std_m"])), g
+    assert res["quality"]["status"] in ("ok", "suspect") and len(res["cameras"]) == 5
+    folder = copy_project("oblique_rig", tmp_path / "v")
+    _with_columns(folder, ["v_north", "v_east", "v_down"], _velocity)
+    res = run_json(["bundle", folder / "project.toml", "--estimate", "misalignment,lever-arm,latency", "-o", tmp_path / "L.json"])
+    assert abs(res["latency_s"]) < 4 * res["latency_std_s"] and res["latency_std_s"] < 0.01, res["latency_s"]
+    assert len(res["latency_correlation_lever_arm"]) == 3 and res["latency_motion"].startswith("velocities from the INS file's v_north")
+
+
+def test_cli_rig_photos_of_one_exposure_in_different_strips_or_speeds_are_one_line_errors(tmp_path, capsys):
+    from helpers import copy_project, run_failing
+
+    folder = copy_project("oblique_rig", tmp_path)
+    _with_columns(folder, ["strip"], lambda c: ["X" if c["id"] == "E1203_left" else f"S{_strip_of(c)}"])
+    err = run_failing(["bundle", folder / "project.toml", "--gnss-bias", "strip", "-o", tmp_path / "B.json"], capsys, tmp_path / "B.json")
+    assert "INS.csv" in err and "column 'strip'" in err and "'E1203_nadir' and 'E1203_left' of exposure E1203" in err and "'S1' and 'X'" in err, err
+    folder = copy_project("oblique_rig", tmp_path / "v")
+    _with_columns(folder, ["v_north", "v_east", "v_down"], lambda c: ["1.0", "70.0", "0.0"] if c["id"] == "E2101_right" else _velocity(c))
+    err = run_failing(["bundle", folder / "project.toml", "--estimate", "misalignment,latency", "-o", tmp_path / "L.json"], capsys, tmp_path / "L.json")
+    assert "of exposure E2101 differ in their velocity" in err, err
