@@ -13,6 +13,7 @@ import dataclasses
 
 import numpy as np
 import pytest
+from helpers import copy_project, run_failing, run_json
 
 from dgeo_graph.datasets.oblique import OBLIQUE_HEADS, oblique_problem, simulate_oblique
 from dgeo_graph.errors import DataError, EstimationError
@@ -212,8 +213,6 @@ def test_cli_rig_strips_from_the_exposures_times_and_the_time_offset(tmp_path, c
     """The shipped oblique rig with times: the strips are found from the exposures (the photos
     of one exposure share a time: counted per photo every exposure would start a strip); the
     block has no bias and no offset: the estimates within 4 σ of 0."""
-    from helpers import copy_project, run_json
-
     folder = copy_project("oblique_rig", tmp_path)
     _with_columns(folder, ["time"], _time)
     capsys.readouterr()
@@ -233,8 +232,6 @@ def test_cli_rig_strips_from_the_exposures_times_and_the_time_offset(tmp_path, c
 
 
 def test_cli_rig_photos_of_one_exposure_in_different_strips_or_speeds_are_one_line_errors(tmp_path, capsys):
-    from helpers import copy_project, run_failing
-
     folder = copy_project("oblique_rig", tmp_path)
     _with_columns(folder, ["strip"], lambda c: ["X" if c["id"] == "E1203_left" else f"S{_strip_of(c)}"])
     err = run_failing(["bundle", folder / "project.toml", "--gnss-bias", "strip", "-o", tmp_path / "B.json"], capsys, tmp_path / "B.json")
