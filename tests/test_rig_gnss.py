@@ -240,3 +240,33 @@ def test_cli_rig_photos_of_one_exposure_in_different_strips_or_speeds_are_one_li
     _with_columns(folder, ["v_north", "v_east", "v_down"], lambda c: ["1.0", "70.0", "0.0"] if c["id"] == "E2101_right" else _velocity(c))
     err = run_failing(["bundle", folder / "project.toml", "--estimate", "misalignment,latency", "-o", tmp_path / "L.json"], capsys, tmp_path / "L.json")
     assert "of exposure E2101 differ in their velocity" in err, err
+
+
+def test_rig_undetermined_shift_or_time_offset_is_named_as_for_one_camera(exact):
+    p = _surveyed_lever_arms(_biased(exact, estimate=("misalignment",)), exact)
+    empty = GnssBias("strip", _strips(exact), ("1", "2", "3", "4", "5"))  # strip 5 has no photo
+    with pytest.raises(EstimationError, match=r"^the GNSS shift E of strip 5 is not determined"):
+        adjust_bundle(dataclasses.replace(p, gnss_bias=empty), NO_SNOOPING)
+    still = Latency(np.zeros_like(p.latency.velocity), None, "hovering")  # no motion: nothing sees Δt
+    with pytest.raises(EstimationError, match=r"^the time offset \(latency\) is not determined"):
+        adjust_bundle(dataclasses.replace(p, latency=still), NO_SNOOPING)
+
+
+def test_cli_brown_camera_block_is_the_pinhole_block_with_shifts_and_time_offset(tmp_path):
+    """The shipped GNSS flight (strip shifts and a 3 ms offset) with its camera as model brown
+    (all lens terms 0) runs through the rig path: the same shifts, offset and boresight as the
+    pinhole camera's one-camera path."""
+    folder = copy_project("aerial_gnss", tmp_path)
+    pinhole = run_json(["bundle", folder / "project.toml", "-o", tmp_path / "P.json"])
+    toml = folder / "project.toml"
+    toml.write_text(toml.read_text().replace('model = "pinhole"', 'model = "brown"'))
+    brown = run_json(["bundle", folder / "project.toml", "-o", tmp_path / "B.json"])
+    assert brown["camera"]["model"] == "brown" and pinhole["camera"]["model"] == "pinhole"
+    assert [g["strip"] for g in brown["gnss_bias"]] == [g["strip"] for g in pinhole["gnss_bias"]]
+    for b, a in zip(brown["gnss_bias"], pinhole["gnss_bias"]):
+        np.testing.assert_allclose(b["shift_m"], a["shift_m"], rtol=0, atol=1e-6)
+        np.testing.assert_allclose(b["shift_std_m"], a["shift_std_m"], rtol=1e-5)
+        assert b["photo_ids"] == a["photo_ids"]
+    assert abs(brown["latency_s"] - pinhole["latency_s"]) < 1e-9 and abs(brown["latency_std_s"] / pinhole["latency_std_s"] - 1) < 1e-5
+    assert brown["latency_motion"] == pinhole["latency_motion"] and brown["gnss_bias_strips"] == pinhole["gnss_bias_strips"]
+    assert brown["redundancy"] == pinhole["redundancy"]
