@@ -215,8 +215,11 @@ def check_extras_allowed(problem, key: str) -> None:
         check_exposures(problem, key)
 
 
-#: photos of one exposure must agree on their velocity [m/s] and angular rate [rad/s] to this
-EXPOSURE_MOTION_TOLERANCE = (1e-6, 1e-9)
+#: photos of one exposure must agree on their exposure time [s], velocity [m/s] and angular rate
+#: [rad/s] to this (the exposure's record is its first photo's: 1e-5 s is 1 mm at 100 m/s, as
+#: the records' own agreement, project/rig_block.EXPOSURE_TOLERANCE; 1 mm/s and 1e-6 rad/s move
+#: a 10 ms offset's correction by 10 µm and 1e-8 rad)
+EXPOSURE_MOTION_TOLERANCE = (1e-5, 1e-3, 1e-6)
 
 
 def check_exposures(problem, key: str) -> None:
@@ -235,12 +238,12 @@ def check_exposures(problem, key: str) -> None:
             return  # check_problem names the count
         fields = [("strip", np.asarray(bias.strip)[:, None].astype(float), 0.0)]
         if bias.time is not None:
-            fields.append(("exposure time", np.asarray(bias.time, float)[:, None], 1e-9))
+            fields.append(("exposure time", np.asarray(bias.time, float)[:, None], EXPOSURE_MOTION_TOLERANCE[0]))
     else:
         lat = problem.latency
-        fields = [("velocity", np.asarray(lat.velocity, float), EXPOSURE_MOTION_TOLERANCE[0])]
+        fields = [("velocity", np.asarray(lat.velocity, float), EXPOSURE_MOTION_TOLERANCE[1])]
         if lat.rate is not None:
-            fields.append(("angular rate", np.asarray(lat.rate, float), EXPOSURE_MOTION_TOLERANCE[1]))
+            fields.append(("angular rate", np.asarray(lat.rate, float), EXPOSURE_MOTION_TOLERANCE[2]))
     for what, value, tol in fields:
         if len(value) != len(exposure):
             continue
