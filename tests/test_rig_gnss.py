@@ -15,12 +15,14 @@ import numpy as np
 import pytest
 from helpers import copy_project, run_failing, run_json
 
-from dgeo_graph.datasets.oblique import OBLIQUE_HEADS, oblique_problem, simulate_oblique
+from dgeo_graph.datasets.oblique import OBLIQUE_HEADS, oblique_problem, simulate_oblique, start_heads
 from dgeo_graph.errors import DataError, EstimationError
 from dgeo_graph.estimate.bundle import so3
 from dgeo_graph.estimate.bundle.gnss_bias import GnssBias
 from dgeo_graph.estimate.bundle.integrated import BundleOptions, adjust_bundle
 from dgeo_graph.estimate.bundle.latency import Latency
+from dgeo_graph.estimate.bundle.lens import LENS_PARAMETERS, lens_vector
+from dgeo_graph.estimate.bundle.rig_checks import corner_effects
 from dgeo_graph.estimate.quality import bundle_quality
 from dgeo_graph.geometry.rotations import nav_from_body, roll_pitch_heading_from_nav_from_body
 
@@ -36,11 +38,11 @@ def _strips(sim):
     return np.asarray(sim.photo_exposure) // 7
 
 
-def _biased(sim, estimate=("misalignment", "lever-arm"), dt=DT, shifts=SHIFTS, seed=0):
+def _biased(sim, estimate=("misalignment", "lever-arm"), dt=DT, shifts=SHIFTS, seed=0, heads=None):
     """The problem of ``sim`` whose exposures are ``dt`` late and whose GNSS positions carry
     ``shifts`` per strip: per exposure (its photos share it) the GNSS observes X − v·Δt + s_k and
     the INS Exp(−ω·Δt)·R (the model, to first order in Δt)."""
-    p = oblique_problem(sim, estimate)
+    p = oblique_problem(sim, estimate, heads)
     ex, strip = np.asarray(sim.photo_exposure), _strips(sim)
     rng = np.random.default_rng(seed)
     h = np.asarray(sim.heading)  # per exposure
@@ -96,6 +98,24 @@ def test_noise_free_brown_camera_block_recovers_shifts_offset_and_lens_calibrati
     np.testing.assert_allclose([g["shift_m"] for g in adj.gnss_bias], SHIFTS, rtol=0, atol=1e-6)
     assert abs(adj.latency["latency_s"] - DT) < 1e-9
     _check_cameras(adj, sim)
+
+
+@pytest.mark.parametrize("heads", [1, 5])
+def test_noise_free_self_calibration_with_shifts_and_offset_recovers_every_lens(heads):
+    """Every lens parameter of the model (the brown nadir head alone, or all five heads) from
+    a wrong start (focal 0.3 % off, principal point 3 px, no distortion) with the strip shifts
+    and the time offset."""
+    sim = simulate_oblique(np.random.default_rng(5 if heads == 1 else 19), noise=False, rig_heads=OBLIQUE_HEADS[:heads])
+    wrong = start_heads(sim, focal_factor=1.003, principal_shift_px=(3.0, -2.0), zero_distortion=True)
+    everything = ("misalignment", "lever-arm", "focal", "principal-point", "radial", "tangential", "affinity")
+    adj = adjust_bundle(_biased(sim, everything, heads=wrong), NO_SNOOPING)
+    assert adj.converged and len(adj.cameras) == heads
+    np.testing.assert_allclose([g["shift_m"] for g in adj.gnss_bias], SHIFTS, rtol=0, atol=1e-6)
+    assert abs(adj.latency["latency_s"] - DT) < 1e-9
+    _check_cameras(adj, sim)
+    for result, (hid, cam, *_) in zip(adj.cameras, sim.heads):
+        error = np.abs(lens_vector(result.camera) - lens_vector(cam)) * corner_effects(lens_vector(cam), cam.width, cam.height)
+        assert error.max() < 1e-6, (hid, dict(zip(LENS_PARAMETERS, error)))
 
 
 def _surveyed_lever_arms(p, sim):
