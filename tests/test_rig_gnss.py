@@ -290,3 +290,16 @@ def test_cli_brown_camera_block_is_the_pinhole_block_with_shifts_and_time_offset
     assert abs(brown["latency_s"] - pinhole["latency_s"]) < 1e-9 and abs(brown["latency_std_s"] / pinhole["latency_std_s"] - 1) < 1e-5
     assert brown["latency_motion"] == pinhole["latency_motion"] and brown["gnss_bias_strips"] == pinhole["gnss_bias_strips"]
     assert brown["redundancy"] == pinhole["redundancy"]
+
+
+def test_noise_free_rig_recovers_strip_shift_and_drift(exact):
+    strip = _strips(exact)
+    time = 300.0 * strip + 4.0 * (np.asarray(exact.photo_exposure) % 7)  # the exposure's time, shared by its photos
+    bias = GnssBias("strip-drift", strip, ("1", "2", "3", "4"), time=time)
+    drifts = np.array([[0.002, -0.001, 0.0], [-0.001, 0.002, 0.001], [0.0, 0.001, -0.002], [0.001, 0.0, 0.001]])
+    p = _biased(exact, estimate=("misalignment",))
+    p = dataclasses.replace(p, reference_object=p.reference_object + drifts[strip] * bias.centred_time()[:, None], gnss_bias=bias)
+    adj = adjust_bundle(_surveyed_lever_arms(p, exact), NO_SNOOPING)
+    np.testing.assert_allclose([g["shift_m"] for g in adj.gnss_bias], SHIFTS, rtol=0, atol=1e-6)
+    np.testing.assert_allclose([g["drift_m_per_s"] for g in adj.gnss_bias], drifts, rtol=0, atol=1e-7)
+    assert abs(adj.latency["latency_s"] - DT) < 1e-9

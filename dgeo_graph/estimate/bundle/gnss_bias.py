@@ -15,6 +15,12 @@ the GNSS rows (:class:`BiasedPositionPrior`). Start value 0.
 **Strips** are the INS file's ``strip`` column, else found by :func:`strips_from_trajectory`:
 a new strip begins where the time to the previous photo exceeds :data:`GAP_FACTOR` times the
 median interval, or the heading turns by more than :data:`TURN_DEG` against the previous photo.
+
+**A camera rig** (:mod:`.rig`; also one camera of model brown) has one body pose and one GNSS/INS
+record per exposure: the GNSS rows are the exposures', each taking the strip and time of its
+record (its first photo); the photos of one exposure must agree on them
+(:func:`check_exposures`), and the strips of a rig's block are found over the exposures
+(:func:`dgeo_graph.project.gnss_ins.strips_of`). ``photos`` of a strip count every camera's.
 """
 
 from __future__ import annotations
@@ -259,7 +265,7 @@ def check_exposures(problem, key: str) -> None:
 
 def check_problem(problem) -> None:
     """DataError / EstimationError naming what the bias needs and the problem lacks: GNSS
-    positions, one camera, and control points (weighted or fixed: without
+    positions, a strip per photo (in a rig the same for the photos of one exposure), and control points (weighted or fixed: without
     them a shift of the block's GNSS is a shift of the whole block, not determinable)."""
     bias = problem.gnss_bias
     check_extras_allowed(problem, "gnss_bias")

@@ -11,7 +11,9 @@ angular rate: R(t + Δt) = Exp(ω_i·Δt)·R(t)):
 
 so the GNSS rows gain the column −v_i (:func:`position_design`) and the attitude rows
 r = L·Log(R·R₀ᵀ·Exp(−ω_iΔt)) (:class:`LatencyAttitudePrior`). Δt is one global entry after the
-calibration's free globals and a GNSS bias's (start 0).
+calibration's free globals and a GNSS bias's (start 0). In a camera rig (:mod:`.rig`) the rows
+are the exposures' (one body pose and record each): v_i and ω_i are the exposure's, the same for
+its photos (:func:`.gnss_bias.check_exposures`).
 
 **Separability.** For a straight strip at constant speed, v_i·Δt is a fixed along-track
 offset in the body frame: the lever arm's x takes it exactly. Only speed changes (or turns
