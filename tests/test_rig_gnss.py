@@ -303,3 +303,27 @@ def test_noise_free_rig_recovers_strip_shift_and_drift(exact):
     np.testing.assert_allclose([g["shift_m"] for g in adj.gnss_bias], SHIFTS, rtol=0, atol=1e-6)
     np.testing.assert_allclose([g["drift_m_per_s"] for g in adj.gnss_bias], drifts, rtol=0, atol=1e-7)
     assert abs(adj.latency["latency_s"] - DT) < 1e-9
+
+
+def test_rig_shift_sigma_is_a_prior_that_holds_a_block_without_control(exact):
+    p = _surveyed_lever_arms(_biased(exact, estimate=("misalignment",), dt=0.0, shifts=0 * SHIFTS), exact)
+    role = np.where(np.asarray(p.point_role) == "control", "tie", np.asarray(p.point_role))
+    p = dataclasses.replace(p, point_role=role, latency=None, gnss_bias=GnssBias("block", _strips(exact), ("1", "2", "3", "4"), sigma=0.02))
+    res = adjust_bundle(p, NO_SNOOPING)
+    assert res.gnss_bias[0]["strip"] == "block" and res.gnss_bias[0]["photos"] == 140
+    # no control: nothing in the data sees a common shift of the GNSS, its posterior σ is the prior's
+    np.testing.assert_allclose(res.gnss_bias[0]["shift_std_m"], 0.02, rtol=1e-6)
+    free = adjust_bundle(dataclasses.replace(p, gnss_bias=None), NO_SNOOPING)
+    assert res.redundancy == free.redundancy  # 3 unknowns and 3 prior observations
+
+
+def test_cli_rig_time_offset_from_the_exposures_differenced_records(tmp_path):
+    """With times and no velocity columns the motion is differenced between the exposures
+    (one record each: the photos of one exposure share a time)."""
+    folder = copy_project("oblique_rig", tmp_path)
+    _with_columns(folder, ["time"], _time)
+    res = run_json(["bundle", folder / "project.toml", "--estimate", "misalignment,lever-arm,latency", "-o", tmp_path / "L.json"])
+    assert (
+        res["latency_motion"] == "velocities differenced from the neighbouring records in time, angular rates differenced from the neighbouring records in time"
+    )
+    assert abs(res["latency_s"]) < 4 * res["latency_std_s"] and len(res["latency_correlation_lever_arm"]) == 3
