@@ -89,7 +89,7 @@ def test_noise_free_rig_recovers_strip_shifts_time_offset_and_every_camera(exact
     assert free.redundancy - plain.redundancy == 13
 
 
-def test_noise_free_brown_camera_block_recovers_shifts_offset_and_lens_calibration():
+def test_noise_free_brown_camera_block_recovers_shifts_offset_boresight_and_lever_arm():
     """A one-camera block of model brown runs through the rig path: its lens terms non-zero."""
     sim = simulate_oblique(np.random.default_rng(5), noise=False, rig_heads=OBLIQUE_HEADS[:1])
     assert sim.heads[0][1].model == "brown" and sim.heads[0][1].k1 != 0 and sim.heads[0][1].b1 != 0
