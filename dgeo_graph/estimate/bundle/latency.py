@@ -11,7 +11,9 @@ angular rate: R(t + Δt) = Exp(ω_i·Δt)·R(t)):
 
 so the GNSS rows gain the column −v_i (:func:`position_design`) and the attitude rows
 r = L·Log(R·R₀ᵀ·Exp(−ω_iΔt)) (:class:`LatencyAttitudePrior`). Δt is one global entry after the
-calibration's free globals and a GNSS bias's (start 0).
+calibration's free globals and a GNSS bias's (start 0). In a camera rig (:mod:`.rig`) the rows
+are the exposures' (one body pose and record each): v_i and ω_i are the exposure's, the same for
+its photos (:func:`.gnss_bias.check_exposures`).
 
 **Separability.** For a straight strip at constant speed, v_i·Δt is a fixed along-track
 offset in the body frame: the lever arm's x takes it exactly. Only speed changes (or turns
@@ -35,7 +37,16 @@ from . import so3
 from .models import left_jacobian_inverse
 from .priors import AttitudePrior
 
-__all__ = ["Latency", "LatencyAttitudePrior", "position_design", "check_separable", "motion_from_records", "MIN_SPEED_SPREAD", "MIN_RATE_RAD_S"]
+__all__ = [
+    "Latency",
+    "LatencyAttitudePrior",
+    "position_design",
+    "check_separable",
+    "lever_arm_free",
+    "motion_from_records",
+    "MIN_SPEED_SPREAD",
+    "MIN_RATE_RAD_S",
+]
 
 #: a relative spread (std / mean) of the speed below this is "constant speed"
 MIN_SPEED_SPREAD = 0.02
@@ -100,6 +111,14 @@ class LatencyAttitudePrior(AttitudePrior):
         jg[:, :, self.column] = -np.einsum("mij,mj->mi", left_jacobian_inverse(-error), self.rate)
         w = self.sqrt_information
         return self.camera_index, np.einsum("mij,mj->mi", w, error), w @ jac, w @ jg
+
+
+def lever_arm_free(problem) -> bool:
+    """Whether ``problem`` estimates a lever arm: setting 'estimate' ``lever-arm`` (one camera),
+    any camera's (a rig: ``lever-arm`` or ``lever-arm@camera``)."""
+    if problem.rig is None:
+        return "lever-arm" in problem.estimate
+    return any("lever-arm" in cam.estimate for cam in problem.rig.cameras)
 
 
 def check_separable(latency: Latency, photos, lever_arm_free: bool) -> None:
