@@ -52,8 +52,11 @@ def retract_pose_columns(cameras: np.ndarray, delta: np.ndarray) -> np.ndarray:
 
 
 def world_to_camera(cameras, points, camera_index, point_index):
-    """Per observation: R row-major (9, N), R·X (3, N) and P = R·X + t (3, N)."""
-    rotation = _rows(so3.matrix_from_vector(cameras[:, :3]).reshape(-1, 9), camera_index)
+    """Per observation: R row-major (9, N), R·X (3, N) and P = R·X + t (3, N). The rotation
+    matrices are made for the cameras from the lowest to the highest of ``camera_index`` only
+    (the solver calls this on chunks of observations sorted by camera)."""
+    lo, hi = (int(np.min(camera_index)), int(np.max(camera_index)) + 1) if len(camera_index) else (0, 0)
+    rotation = _rows(so3.matrix_from_vector(cameras[lo:hi, :3]).reshape(-1, 9), camera_index - lo if lo else camera_index)
     x = _rows(points, point_index)
     rotated = np.empty_like(x)
     for i in range(3):
@@ -64,10 +67,11 @@ def world_to_camera(cameras, points, camera_index, point_index):
 def _rows(table: np.ndarray, index: np.ndarray) -> np.ndarray:
     """table (K, m) gathered at ``index`` as C-contiguous rows (m, N).
 
-    np.take along axis 1 of the transposed (small) table: ``a[:, index]`` comes back
+    The rows are gathered, then transposed into a C-ordered copy: ``a[:, index]`` comes back
     Fortran-ordered (numpy puts the indexed axis first, then transposes), which made the
-    later row arithmetic several times slower."""
-    return np.take(np.ascontiguousarray(table.T), index, axis=1)
+    later row arithmetic several times slower; transposing the table first costs the whole
+    table on every call (the solver calls this per chunk of observations)."""
+    return np.ascontiguousarray(np.take(table, index, axis=0).T)
 
 
 def gather_rows(table: np.ndarray, index: np.ndarray) -> np.ndarray:

@@ -27,12 +27,14 @@ bordered (:mod:`.linsolve`).
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse
 
 from ._kernels import Workers, camera_products, pair_products
+from ._observations import gathered_camera_products, observation_chunks
 from .linsolve import Bordered, BorderedFactor, SparseCholesky, dense_cholesky_solve, factor_symmetric, sparse_method
 
 __all__ = [
@@ -77,12 +79,15 @@ class Cholesky3:
             self.i21 = -l21 * self.i11 * self.i22
             self.i20 = -(l20 * self.i00 + l21 * self.i10) * self.i22
         self.ok = bool(np.all(np.isfinite(self.i22)) and np.all(np.isfinite(self.i20)))
+        self._stacked = None  # the six rows as one (6, P) array, made by the first gather
 
     def solve_lower(self, b: np.ndarray, index=None) -> np.ndarray:
         """L⁻¹·b for b (3, ..., M) where column m uses block ``index[m]`` (block m if None)."""
         inv = (self.i00, self.i10, self.i11, self.i20, self.i21, self.i22)
         if index is not None:
-            inv = np.take(np.stack(inv), index, axis=1)  # one C-ordered gather of 6 rows
+            if self._stacked is None:
+                self._stacked = np.stack(inv)  # (6, P), kept for the next chunk's gather
+            inv = np.take(self._stacked, index, axis=1)  # one C-ordered gather of 6 rows
         i00, i10, i11, i20, i21, i22 = inv
         out = np.empty_like(b)
         out[0] = i00 * b[0]
@@ -155,8 +160,7 @@ class ReducedStructure:
         self._slices = [(int(self.camera_starts[c]), int(self.camera_starts[c + 1])) for c in self.observed_cameras.tolist()]
         self._camera_slot = np.full(self.num_cameras, -1, dtype=np.int64)
         self._camera_slot[self.observed_cameras] = np.arange(len(self.observed_cameras))
-        n = len(self.point_index)
-        self.point_incidence = scipy.sparse.csr_matrix((np.ones(n), (self.point_index, np.arange(n))), shape=(self.num_points, n))
+        self.chunks = observation_chunks(self.camera_starts, len(self.point_index))
         self._build_pairs()
         if linear_solver == "auto":
             off_diagonal = np.count_nonzero(self.group_cameras[:, 0] != self.group_cameras[:, 1])
@@ -168,6 +172,12 @@ class ReducedStructure:
         self._extra = (np.zeros(0, np.int64), np.zeros(0, np.int64))
         self._pattern, self._cholesky, self._buffers = {}, {}, {}
         self.workers = Workers(1)  # the solver sets its threads (see _kernels)
+
+    @functools.cached_property
+    def point_incidence(self):
+        """(P, N) CSR: row p has a one at each observation of point p (built on first use)."""
+        n = len(self.point_index)
+        return scipy.sparse.csr_matrix((np.ones(n), (self.point_index, np.arange(n))), shape=(self.num_points, n))
 
     @property
     def global_columns(self) -> np.ndarray:
@@ -301,6 +311,11 @@ class ReducedStructure:
         -> (K, p)."""
         return camera_products(self._slices, a, b, self.workers)
 
+    def gathered_camera_products(self, a: np.ndarray, table: np.ndarray, index: np.ndarray) -> np.ndarray:
+        """Per observed camera Σ_{j∈c} A_jᵀ·table[index_j], gathered chunk by chunk: a (N, m, p),
+        table (K, m) -> (K, p) or (K, m, q) -> (K, p, q)."""
+        return gathered_camera_products(lambda sl, x, y: camera_products(sl, x, y, self.workers), self._slices, self.chunks, a, table, index)
+
     def normal(self, fc: np.ndarray, fg) -> CameraNormal:
         """Σ_j FᵀF of the observations' blocks Fc (N, m, dc), Fg (N, m, dg), a
         :class:`GlobalMap` or None."""
@@ -327,30 +342,37 @@ class ReducedStructure:
         v: L_p of every point; e (2, 3, N) the point Jacobians; fc, fg the observations'
         blocks (N, 2, ·) (fg or a :class:`GlobalMap`); grad_p (3, P) the points' gradient or None. Returns (Σ Zᵀ Z as a
         :class:`CameraNormal`, the pair-group blocks (G, dc, dc), Σ_j Zᵀ·L⁻¹·g_p (size,) or None).
+        Zc is made chunk by chunk of observations (:attr:`chunks`) and is the only array of
+        every observation this makes (144 B each for dc = 6); the pair blocks are a work
+        array overwritten by the next call.
         """
         n, dg = len(self.point_index), self.dg
-        y = v.solve_lower(e.transpose(1, 0, 2), self.point_index)  # (3, 2, N) = L⁻¹·E_jᵀ
-        # one batched matmul of (N, 3, 2) by (N, 2, dc) was 2.6× faster than the
-        # observation-last products + transpose
-        yt = self.buffer("yt", (n, 3, 2))
-        np.copyto(yt, y.transpose(2, 0, 1))
-        zc = np.matmul(yt, fc, out=self.buffer("zc", (n, 3, self.dc)))  # (N, 3, dc)
+        zc = np.empty((n, 3, self.dc))
+        zgo = np.empty((n, 3, dg)) if dg and not isinstance(fg, GlobalMap) else None  # L⁻¹·E_jᵀ·Fg_j
+        for s, t in self.chunks:
+            y = v.solve_lower(e[:, :, s:t].transpose(1, 0, 2), self.point_index[s:t])  # (3, 2, n) = L⁻¹·E_jᵀ
+            # one batched matmul of (n, 3, 2) by (n, 2, dc) was 2.6× faster than the
+            # observation-last products + transpose
+            yt = np.ascontiguousarray(y.transpose(2, 0, 1))
+            np.matmul(yt, fc[s:t], out=zc[s:t])  # (n, 3, dc)
+            if zgo is not None:
+                np.matmul(yt, fg[s:t], out=zgo[s:t])
         cc = self.camera_products(zc, zc)
         pairs = self.pair_products(zc.reshape(n, -1))
         if isinstance(fg, GlobalMap):
             return self._eliminate_mapped(v, zc, cc, pairs, fg.m, grad_p)
         if dg:
-            zg = (self.point_incidence @ np.matmul(yt, fg).reshape(n, -1)).reshape(-1, 3, dg)  # (P, 3, dg)
+            zg = (self.point_incidence @ zgo.reshape(n, -1)).reshape(-1, 3, dg)  # (P, 3, dg)
+            del zgo
             zg2 = zg.reshape(-1, dg)
-            blocks = CameraNormal(cc, self.camera_products(zc, np.take(zg, self.point_index, axis=0)), zg2.T @ zg2)
+            blocks = CameraNormal(cc, self.gathered_camera_products(zc, zg, self.point_index), zg2.T @ zg2)
         else:
             blocks = CameraNormal(cc, np.zeros((len(cc), self.dc, 0)), np.zeros((0, 0)))
         rhs = None
         if grad_p is not None:
             u = v.solve_lower(grad_p)  # (3, P) = L⁻¹·g_p
-            u_obs = np.ascontiguousarray(np.take(u, self.point_index, axis=1).T)  # (N, 3)
             glob = zg2.T @ np.ascontiguousarray(u.T).reshape(-1) if dg else np.zeros(0)
-            rhs = self.reduced_vector(self.camera_products(zc, u_obs), glob)
+            rhs = self.reduced_vector(self.gathered_camera_products(zc, np.ascontiguousarray(u.T), self.point_index), glob)
         return blocks, pairs, rhs
 
     def _eliminate_mapped(self, v, zc, cc, pairs, m, grad_p):
@@ -365,7 +387,7 @@ class ReducedStructure:
         rhs = None
         if grad_p is not None:
             u = v.solve_lower(grad_p)  # (3, P) = L⁻¹·g_p
-            per_camera = self.camera_products(zc, np.ascontiguousarray(np.take(u, self.point_index, axis=1).T))
+            per_camera = self.gathered_camera_products(zc, np.ascontiguousarray(u.T), self.point_index)
             rhs = self.reduced_vector(per_camera, np.einsum("kia,ki->a", m, per_camera))
         return blocks, pairs, rhs
 

@@ -26,7 +26,8 @@ from ..damping import TrustRegion
 from ._blas import blas_threads
 from ._heap import heap_reuse, heap_reuse_depth  # re-exported: the solver's public heap setting
 from ._kernels import Workers
-from .reduced import Cholesky3, GlobalMap, ReducedStructure, point_sums
+from ._observations import jacobi_scale, jacobians, residuals, row_point_sums
+from .reduced import Cholesky3, GlobalMap, ReducedStructure
 
 __all__ = ["SolverOptions", "BundleResult", "FinalLinearization", "solve_bundle", "heap_reuse", "heap_reuse_depth"]
 
@@ -185,16 +186,15 @@ class _Solver:
         self.scale = None  # (reduced scales (size,), point scales (3, P)) from the first linearisation
         self._prior_columns = None  # the priors' reduced columns, fixed after the first linearisation
 
-    def point_sums(self, values: np.ndarray) -> np.ndarray:
-        """(k, N) per-observation rows summed per point -> (k, P)."""
-        return point_sums(self.point_index, values, self.num_points)
+    def point_sums(self, rows) -> np.ndarray:
+        """Per-observation rows (N,) (an iterable, made one at a time) summed per point -> (k, P)."""
+        return row_point_sums(self.point_index, rows, self.num_points)
 
     # ---- cost -------------------------------------------------------------------------
     def evaluate(self, cameras, points, globals_) -> _State:
         """Residuals (2, N) and cost ½Σr² (plus priors; inf if not finite) at the parameters."""
         t0 = time.perf_counter()
-        pixels, _ = self.model.project(cameras, points, globals_, self.camera_index, self.point_index)
-        r = pixels - self.observed
+        r = residuals(self.model, cameras, points, globals_, self.camera_index, self.point_index, self.observed, self.structure.chunks)
         cost = 0.5 * float(np.dot(r[0], r[0]) + np.dot(r[1], r[1]))
         for prior in self.priors:
             rp = prior.residuals(cameras, globals_)
@@ -206,21 +206,31 @@ class _Solver:
 
     # ---- linearisation ----------------------------------------------------------------
     def linearize(self, state: _State):
-        """Everything of the step that does not depend on the trust-region radius."""
+        """Everything of the step that does not depend on the trust-region radius; the model's
+        Jacobians are made chunk by chunk of observations into the scaled blocks
+        (:func:`._observations.jacobians`), the first time unscaled, then scaled in place."""
         t0 = time.perf_counter()
         st = self.structure
-        _, _, jc, jp, jg = self.model.linearize(state.cameras, state.points, state.globals_, self.camera_index, self.point_index)
+        get = getattr(self.model, "global_from_camera", None)
+        m = get(state.cameras, state.globals_) if st.dg and get is not None else None
+        first = self.scale is None
+        squares_g = np.empty((st.dg, len(self.point_index))) if first and st.dg else None
+        args = (state.cameras, state.points, state.globals_, self.camera_index, self.point_index, st.chunks)
+        fc, e, fg = jacobians(self.model, *args, st.dg if m is None else 0, None if first else self._tables, squares_g)
         priors = [self._prior_rows(p, state) for p in self.priors]
-        if self.scale is None:
-            self.scale = self._jacobi_scale(jc, jg, jp, priors)
-            self.obs_scale_c = np.take(self.scale[0][: st.num_cameras * st.dc].reshape(-1, st.dc).T, self.camera_index, axis=1)  # (dc, N)
-            self.obs_scale_p = np.take(self.scale[1], self.point_index, axis=1)  # (3, N)
+        if first:
+            self.scale = jacobi_scale(st, fc, e, squares_g, priors, self.options.jacobi_scaling)
+            del squares_g
+            scale_r = self.scale[0]
+            self._tables = (np.ascontiguousarray(scale_r[: st.num_cameras * st.dc].reshape(-1, st.dc).T), self.scale[1], scale_r[st.global_columns])
+            for s, t in st.chunks:
+                fc[s:t] *= np.take(self._tables[0], self.camera_index[s:t], axis=1).T[:, None, :]
+                e[:, :, s:t] *= np.take(self._tables[1], self.point_index[s:t], axis=1)
+            if fg is not None:
+                fg *= self._tables[2]
         scale_r = self.scale[0]
-        fc = np.ascontiguousarray((jc * self.obs_scale_c).transpose(2, 0, 1))  # (N, 2, dc)
-        fg = self._global_map(state) if st.dg else None
-        if st.dg and fg is None:
-            fg = np.ascontiguousarray((jg * scale_r[st.global_columns][:, None]).transpose(2, 0, 1))
-        e = jp * self.obs_scale_p
+        if m is not None:
+            fg = self._global_map(m)
         priors = [(cols, r, jac * scale_r[cols][:, None, :]) for cols, r, jac in priors]
         r = state.residuals
         ftf = st.normal(fc, fg)
@@ -235,24 +245,20 @@ class _Solver:
             e=e,
             priors=priors,
             grad_r=grad_r,
-            grad_p=self.point_sums(e[0] * r[0] + e[1] * r[1]),
+            grad_p=self.point_sums(e[0, i] * r[0] + e[1, i] * r[1] for i in range(3)),
             norm_r=norm_r,
             ftf=ftf,
             prior_values=self._prior_values(priors) if priors else None,
-            ee=self.point_sums(np.stack([e[0, a] * e[0, b] + e[1, a] * e[1, b] for a, b in _PAIRS3])),
+            ee=self.point_sums(e[0, a] * e[0, b] + e[1, a] * e[1, b] for a, b in _PAIRS3),
         )
         self.timings["jacobians"] += time.perf_counter() - t0
         self.last_linearization = lin
         return lin
 
-    def _global_map(self, state):
-        """The model's J_global = J_camera·M_c in scaled coordinates (a :class:`~.reduced.GlobalMap`
-        of the observed cameras), or None when the model has none."""
+    def _global_map(self, m):
+        """The model's J_global = J_camera·M_c (``m`` (C, dc, dg) from its global_from_camera) in
+        scaled coordinates: a :class:`~.reduced.GlobalMap` of the observed cameras."""
         st = self.structure
-        get = getattr(self.model, "global_from_camera", None)
-        m = None if get is None else get(state.cameras, state.globals_)
-        if m is None:
-            return None
         scale_c = self.scale[0][: st.num_cameras * st.dc].reshape(st.num_cameras, st.dc)[st.observed_cameras]
         return GlobalMap(m[st.observed_cameras] / scale_c[:, :, None] * self.scale[0][st.global_columns][None, None, :])
 
@@ -268,20 +274,6 @@ class _Solver:
             parts.append(jglob)
             cols.append(np.broadcast_to(st.global_columns, (len(r), st.dg)))
         return np.hstack(cols), r, np.concatenate(parts, axis=2)
-
-    def _jacobi_scale(self, jc, jg, jp, priors):
-        """Ceres' column scaling 1/(1 + ‖column‖) of the first Jacobian (ones if disabled)."""
-        st = self.structure
-        squares = jc[0] * jc[0] + jc[1] * jc[1]  # (dc, N)
-        per_camera = np.add.reduceat(squares, st.camera_starts[st.observed_cameras], axis=1).T if len(st.observed_cameras) else np.zeros((0, st.dc))
-        glob = np.sum(jg[0] * jg[0] + jg[1] * jg[1], axis=1) if st.dg else np.zeros(0)
-        norm_r = st.reduced_vector(per_camera, glob)
-        for cols, _, jac in priors:
-            np.add.at(norm_r, cols, np.einsum("mki,mki->mi", jac, jac))
-        norm_p = self.point_sums(jp[0] * jp[0] + jp[1] * jp[1])
-        if not self.options.jacobi_scaling:
-            return np.ones_like(norm_r), np.ones_like(norm_p)
-        return 1.0 / (1.0 + np.sqrt(norm_r)), 1.0 / (1.0 + np.sqrt(norm_p))
 
     def _prior_values(self, priors):
         """Σ JᵀJ of the prior rows as values at the structure's extra entries (set once)."""
@@ -317,11 +309,16 @@ class _Solver:
         t0 = time.perf_counter()
         f_step = np.ascontiguousarray(st.apply(lin.fc, lin.fg, y_r).T)  # (2, N) = F_j·y
         e = lin.e
-        back = self.point_sums(e[0] * f_step[0] + e[1] * f_step[1])
+        back = self.point_sums(e[0, i] * f_step[0] + e[1, i] * f_step[1] for i in range(3))
         y_p = -v.solve_upper(v.solve_lower(lin.grad_p + back))
-        yp_obs = np.take(y_p, self.point_index, axis=1)
-        model_r = f_step + np.einsum("kin,in->kn", e, yp_obs)
-        change = -float(np.sum(model_r * (state.residuals + 0.5 * model_r)))
+        model_r = f_step  # += E_j·y_p, chunk by chunk; then ½‖r + model_r‖² − ½‖r‖² term by term
+        for s, t in st.chunks:
+            model_r[:, s:t] += np.einsum("kin,in->kn", e[:, :, s:t], np.take(y_p, self.point_index[s:t], axis=1))
+        terms = 0.5 * model_r
+        terms += state.residuals
+        terms *= model_r
+        change = -float(np.sum(terms))
+        del terms
         for cols, rp, jac in lin.priors:
             mp = np.einsum("mki,mi->mk", jac, y_r[cols])
             change -= float(np.sum(mp * (rp + 0.5 * mp)))
