@@ -37,6 +37,7 @@ def observation_chunks(camera_starts: np.ndarray, n: int, size: int = CHUNK) -> 
 def residuals(model, cameras, points, globals_, camera_index, point_index, observed, chunks) -> np.ndarray:
     """Predicted minus observed pixels (2, N), the model run chunk by chunk; ``observed`` (2, N)."""
     r = np.empty(observed.shape)
+    points = np.asfortranarray(points)  # the model's gathers read it as (3, P) rows without a copy per chunk
     for s, e in chunks:
         pixels, _ = model.project(cameras, points, globals_, camera_index[s:e], point_index[s:e])
         np.subtract(pixels, observed[:, s:e], out=r[:, s:e])
@@ -52,6 +53,7 @@ def jacobians(model, cameras, points, globals_, camera_index, point_index, chunk
     n, dc = len(camera_index), model.camera_dim
     fc, e = np.empty((n, 2, dc)), np.empty((2, 3, n))
     fg = np.empty((n, 2, dg)) if dg else None
+    points = np.asfortranarray(points)  # as in :func:`residuals`
     for s, t in chunks:
         _, _, jc, jp, jg = model.linearize(cameras, points, globals_, camera_index[s:t], point_index[s:t])
         if scale is not None:

@@ -56,7 +56,8 @@ def world_to_camera(cameras, points, camera_index, point_index):
     matrices are made for the cameras from the lowest to the highest of ``camera_index`` only
     (the solver calls this on chunks of observations sorted by camera)."""
     lo, hi = (int(np.min(camera_index)), int(np.max(camera_index)) + 1) if len(camera_index) else (0, 0)
-    rotation = _rows(so3.matrix_from_vector(cameras[lo:hi, :3]).reshape(-1, 9), camera_index - lo if lo else camera_index)
+    cameras, camera_index = (cameras[lo:hi], camera_index - lo) if lo or hi < len(cameras) else (cameras, camera_index)
+    rotation = _rows(so3.matrix_from_vector(cameras[:, :3]).reshape(-1, 9), camera_index)
     x = _rows(points, point_index)
     rotated = np.empty_like(x)
     for i in range(3):
@@ -67,11 +68,11 @@ def world_to_camera(cameras, points, camera_index, point_index):
 def _rows(table: np.ndarray, index: np.ndarray) -> np.ndarray:
     """table (K, m) gathered at ``index`` as C-contiguous rows (m, N).
 
-    The rows are gathered, then transposed into a C-ordered copy: ``a[:, index]`` comes back
+    np.take along axis 1 of the transposed (small) table: ``a[:, index]`` comes back
     Fortran-ordered (numpy puts the indexed axis first, then transposes), which made the
-    later row arithmetic several times slower; transposing the table first costs the whole
-    table on every call (the solver calls this per chunk of observations)."""
-    return np.ascontiguousarray(np.take(table, index, axis=0).T)
+    later row arithmetic several times slower. A Fortran-ordered table is not copied (the
+    solver passes the points so when it calls the model chunk by chunk)."""
+    return np.take(np.ascontiguousarray(table.T), index, axis=1)
 
 
 def gather_rows(table: np.ndarray, index: np.ndarray) -> np.ndarray:

@@ -33,7 +33,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse
 
-from ._kernels import Workers, camera_products, pair_products
+from ._kernels import Workers, camera_products, eliminate_points, pair_products
 from ._observations import gathered_camera_products, observation_chunks
 from .linsolve import Bordered, BorderedFactor, SparseCholesky, dense_cholesky_solve, factor_symmetric, sparse_method
 
@@ -342,25 +342,17 @@ class ReducedStructure:
         v: L_p of every point; e (2, 3, N) the point Jacobians; fc, fg the observations'
         blocks (N, 2, ·) (fg or a :class:`GlobalMap`); grad_p (3, P) the points' gradient or None. Returns (Σ Zᵀ Z as a
         :class:`CameraNormal`, the pair-group blocks (G, dc, dc), Σ_j Zᵀ·L⁻¹·g_p (size,) or None).
-        Zc is made chunk by chunk of observations (:attr:`chunks`) and is the only array of
-        every observation this makes (144 B each for dc = 6); the pair blocks are a work
-        array overwritten by the next call.
+        Zc is made chunk by chunk of observations and held for a window of them
+        (:func:`._kernels.eliminate_points`; all of them with per-observation global
+        blocks); the pair blocks are a work array overwritten by the next call.
         """
         n, dg = len(self.point_index), self.dg
-        zc = np.empty((n, 3, self.dc))
-        zgo = np.empty((n, 3, dg)) if dg and not isinstance(fg, GlobalMap) else None  # L⁻¹·E_jᵀ·Fg_j
-        for s, t in self.chunks:
-            y = v.solve_lower(e[:, :, s:t].transpose(1, 0, 2), self.point_index[s:t])  # (3, 2, n) = L⁻¹·E_jᵀ
-            # one batched matmul of (n, 3, 2) by (n, 2, dc) was 2.6× faster than the
-            # observation-last products + transpose
-            yt = np.ascontiguousarray(y.transpose(2, 0, 1))
-            np.matmul(yt, fc[s:t], out=zc[s:t])  # (n, 3, dc)
-            if zgo is not None:
-                np.matmul(yt, fg[s:t], out=zgo[s:t])
-        cc = self.camera_products(zc, zc)
-        pairs = self.pair_products(zc.reshape(n, -1))
-        if isinstance(fg, GlobalMap):
-            return self._eliminate_mapped(v, zc, cc, pairs, fg.m, grad_p)
+        mapped = isinstance(fg, GlobalMap)
+        u_rows = None if grad_p is None else np.ascontiguousarray(v.solve_lower(grad_p).T)  # (P, 3) = (L⁻¹·g_p)ᵀ
+        per_observation = fg if dg and not mapped else None
+        cc, pairs, ztu, zc, zgo = eliminate_points(self, v, e, fc, per_observation, u_rows, self.workers, self.buffer)
+        if mapped:
+            return self._eliminate_mapped(cc, pairs, fg.m, ztu)
         if dg:
             zg = (self.point_incidence @ zgo.reshape(n, -1)).reshape(-1, 3, dg)  # (P, 3, dg)
             del zgo
@@ -369,26 +361,22 @@ class ReducedStructure:
         else:
             blocks = CameraNormal(cc, np.zeros((len(cc), self.dc, 0)), np.zeros((0, 0)))
         rhs = None
-        if grad_p is not None:
-            u = v.solve_lower(grad_p)  # (3, P) = L⁻¹·g_p
-            glob = zg2.T @ np.ascontiguousarray(u.T).reshape(-1) if dg else np.zeros(0)
-            rhs = self.reduced_vector(self.gathered_camera_products(zc, np.ascontiguousarray(u.T), self.point_index), glob)
+        if u_rows is not None:
+            glob = zg2.T @ u_rows.reshape(-1) if dg else np.zeros(0)
+            rhs = self.reduced_vector(ztu, glob)
         return blocks, pairs, rhs
 
-    def _eliminate_mapped(self, v, zc, cc, pairs, m, grad_p):
+    def _eliminate_mapped(self, cc, pairs, m, per_camera):
         """:meth:`eliminate` with a :class:`GlobalMap`: the camera rows of Σ ZᵀZ times M give
-        its camera-global blocks, Mᵀ times those its global block (no per-observation work)."""
+        its camera-global blocks, Mᵀ times those its global block (no per-observation work);
+        ``per_camera`` Σ Zcᵀ·L⁻¹g_p (K, dc) or None."""
         slot = self._camera_slot
         a, b = slot[self.group_cameras[:, 0]], slot[self.group_cameras[:, 1]]
         cg = cc @ m  # Σ_c' (ZᵀZ)_cc'·M_c': the camera's own block, then its pair blocks
         np.add.at(cg, a, pairs @ m[b])
         np.add.at(cg, b, np.swapaxes(pairs, 1, 2) @ m[a])
         blocks = CameraNormal(cc, cg, np.einsum("kia,kib->ab", m, cg))
-        rhs = None
-        if grad_p is not None:
-            u = v.solve_lower(grad_p)  # (3, P) = L⁻¹·g_p
-            per_camera = self.gathered_camera_products(zc, np.ascontiguousarray(u.T), self.point_index)
-            rhs = self.reduced_vector(per_camera, np.einsum("kia,ki->a", m, per_camera))
+        rhs = None if per_camera is None else self.reduced_vector(per_camera, np.einsum("kia,ki->a", m, per_camera))
         return blocks, pairs, rhs
 
     def apply(self, fc: np.ndarray, fg, x: np.ndarray) -> np.ndarray:
