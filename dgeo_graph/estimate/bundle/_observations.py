@@ -19,10 +19,11 @@ __all__ = ["CHUNK", "observation_chunks", "residuals", "jacobians", "row_point_s
 CHUNK = 32_768
 
 
-def observation_chunks(camera_starts: np.ndarray, n: int, size: int = CHUNK) -> list:
+def observation_chunks(camera_starts: np.ndarray, n: int, size: int | None = None) -> list:
     """(start, end) ranges covering observations 0..n, each ending at a camera boundary
     (``camera_starts``: the first observation of every camera, sorted) and about ``size``
-    long (a camera with more observations is one range of its own)."""
+    long (default :data:`CHUNK`; a camera with more observations is one range of its own)."""
+    size = CHUNK if size is None else size
     bounds = np.unique(np.concatenate([np.asarray(camera_starts, dtype=np.int64), [0, n]]))
     bounds = bounds[bounds <= n]
     out, start = [], 0

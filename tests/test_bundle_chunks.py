@@ -1,0 +1,145 @@
+"""The bundle solver's work in chunks of observations (estimate/bundle/_observations,
+_kernels.eliminate_points): the Schur step made chunk by chunk, with Zc held in a ring of a
+few observations, equals the one-chunk step and the dense Schur complement; the solver
+takes the same steps to the same cost whatever the chunk and batch sizes."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from dgeo_graph.estimate.bundle import _kernels, _observations, so3
+from dgeo_graph.estimate.bundle.models import PinholePoseModel, PosePrior
+from dgeo_graph.estimate.bundle.reduced import Cholesky3, GlobalMap, ReducedStructure
+from dgeo_graph.estimate.bundle.schur import SolverOptions, solve_bundle
+
+_PAIRS3 = ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))
+
+
+def _banded(rng, num_cameras=40, per_camera=4, dc=6, dg=0):
+    """Observations sorted by camera of points each seen by 2–4 consecutive cameras (a strip:
+    the camera graph is banded), random blocks Fc (N, 2, dc), Fg (N, 2, dg), E (2, 3, N), r (N, 2)."""
+    cams, pts = [], []
+    for p in range((num_cameras - 3) * per_camera):
+        first = p // per_camera
+        seen = np.arange(first, first + rng.integers(2, 5))
+        cams += seen.tolist()
+        pts += [p] * len(seen)
+    order = np.argsort(cams, kind="stable")
+    cam, pt = np.asarray(cams)[order], np.asarray(pts)[order]
+    n = len(cam)
+    return cam, pt, rng.normal(size=(n, 2, dc)), rng.normal(size=(n, 2, dg)), rng.normal(size=(2, 3, n)), rng.normal(size=(n, 2))
+
+
+def _structure(monkeypatch, cam, pt, num_cameras, num_points, dc, dg, chunk, batch):
+    """A ReducedStructure whose chunks hold ~``chunk`` observations and whose pair batches
+    ``batch`` pairs (the defaults are far larger than these problems)."""
+    monkeypatch.setattr(_kernels, "PAIR_BATCH", batch)
+    monkeypatch.setattr(_observations, "CHUNK", chunk)
+    return ReducedStructure(cam, pt, num_cameras, num_points, dc, dg, "sparse")
+
+
+def _dense_schur(cam, pt, fc, fg, e, r, d_r, d_p, num_cameras, num_points):
+    """S and its right-hand side from the full normal matrix JᵀJ + D² (points eliminated densely)."""
+    n, dc, dg = len(cam), fc.shape[2], fg.shape[2]
+    size = num_cameras * dc + dg
+    j = np.zeros((2 * n, size + 3 * num_points))
+    for k in range(n):
+        rows = slice(2 * k, 2 * k + 2)
+        j[rows, cam[k] * dc : (cam[k] + 1) * dc] = fc[k]
+        j[rows, num_cameras * dc : size] = fg[k]
+        j[rows, size + 3 * pt[k] : size + 3 * pt[k] + 3] = e[:, :, k]
+    normal = j.T @ j + np.diag(np.r_[d_r, d_p.T.ravel()])
+    g = j.T @ r.ravel()
+    n_rp, n_pp = normal[:size, size:], normal[size:, size:]
+    return normal[:size, :size] - n_rp @ np.linalg.solve(n_pp, n_rp.T), -g[:size] + n_rp @ np.linalg.solve(n_pp, g[size:])
+
+
+@pytest.mark.parametrize("threads", [1, 2])
+@pytest.mark.parametrize("dg, mapped", [(0, False), (6, True), (4, False)])
+def test_chunked_schur_step_equals_the_one_chunk_step_and_the_dense_schur_complement(monkeypatch, dg, mapped, threads):
+    rng = np.random.default_rng(21 + dg)
+    num_cameras, dc = 40, 6
+    cam, pt, fc, fg, e, r = _banded(rng, num_cameras, 4, dc, dg)
+    num_points, n = int(pt.max()) + 1, len(cam)
+    given = fg if dg else None
+    if mapped:
+        m = rng.normal(size=(num_cameras, dc, dg))
+        fg = fc @ m[cam]
+        given = GlobalMap(m)
+    d_p = rng.uniform(0.1, 1.0, (3, num_points))
+    ee = np.stack([np.bincount(pt, weights=e[0, a] * e[0, b] + e[1, a] * e[1, b], minlength=num_points) for a, b in _PAIRS3])
+    grad_p = np.stack([np.bincount(pt, weights=e[0, i] * r[:, 0] + e[1, i] * r[:, 1], minlength=num_points) for i in range(3)])
+    v = Cholesky3(ee[0] + d_p[0], ee[1], ee[2], ee[3] + d_p[1], ee[4], ee[5] + d_p[2])
+
+    results = []
+    for chunk, batch in ((10**9, 10**9), (7, 8)):
+        st = _structure(monkeypatch, cam, pt, num_cameras, num_points, dc, dg, chunk, batch)
+        st.workers = _kernels.Workers(threads)
+        try:
+            ztz, pairs, ztu = st.eliminate(v, e, fc, given, grad_p)
+            d_r = np.linspace(0.2, 0.9, st.size)
+            s = st.assemble(st.normal(fc, given) - ztz, pairs, d_r).toarray()
+            results.append((st, ztz, pairs.copy(), ztu, s, d_r))
+        finally:
+            st.workers.close()
+    (one, ztz1, pairs1, ztu1, s1, d_r), (many, ztz2, pairs2, ztu2, s2, _) = results
+    assert len(one.chunks) == 1 and len(many.chunks) > 20
+    if not dg or mapped:  # the ring of Zc is a small part of the observations, so it wraps round
+        assert _kernels.window_rows(many, threads) < n / 4
+    for a, b in ((ztz1.cc, ztz2.cc), (ztz1.cg, ztz2.cg), (ztz1.gg, ztz2.gg), (pairs1, pairs2), (ztu1, ztu2), (s1, s2)):
+        np.testing.assert_allclose(b, a, rtol=0, atol=1e-12 * max(1.0, np.abs(a).max(initial=0.0)))
+    schur, rhs = _dense_schur(cam, pt, fc, fg, e, r, d_r, d_p, num_cameras, num_points)
+    np.testing.assert_allclose(s2, schur, rtol=0, atol=1e-11 * np.abs(schur).max())
+    np.testing.assert_allclose(ztu2 - many.gradient(fc, given, r), rhs, rtol=0, atol=1e-11 * np.abs(rhs).max())
+
+
+def test_observation_chunks_end_at_camera_boundaries():
+    starts = np.array([0, 0, 3, 10, 10, 30, 31])  # cameras 0 and 3 unobserved; camera 4 has 20
+    chunks = _observations.observation_chunks(starts, 40, 5)
+    assert chunks[0] == (0, 3) and chunks[-1][1] == 40
+    assert all(a[1] == b[0] for a, b in zip(chunks[:-1], chunks[1:]))
+    assert {e for _, e in chunks} <= {3, 10, 30, 31, 40} and (10, 30) in chunks
+
+
+def _strip(rng, num_cameras, spacing=3.0):
+    """A strip of cameras 3 m apart, each point seen by ~4 of them, pixels with 0.5 px noise."""
+    intrinsics = np.array([800.0, 800.0, 500.0, 400.0])
+    centres = np.column_stack([np.arange(num_cameras) * spacing, rng.uniform(-1, 1, num_cameras), np.zeros(num_cameras)])
+    rotations = rng.normal(0, 0.05, (num_cameras, 3))
+    cameras = np.hstack([rotations, -np.einsum("nij,nj->ni", so3.matrix_from_vector(rotations), centres)])
+    k = 10 * num_cameras
+    points = np.column_stack([rng.uniform(-6, spacing * num_cameras + 6, k), rng.uniform(-5, 5, k), rng.uniform(8, 14, k)])
+    near = np.clip(np.round(points[:, 0] / spacing).astype(int)[:, None] + np.arange(-4, 5), 0, num_cameras - 1)
+    key = np.unique(near.ravel() * len(points) + np.repeat(np.arange(len(points)), 9))
+    ci, pi = key // len(points), key % len(points)
+    pixels, depth = PinholePoseModel(intrinsics).project(cameras, points, None, ci, pi)
+    inside = (depth > 0) & (pixels[0] > 0) & (pixels[0] < 1000) & (pixels[1] > 0) & (pixels[1] < 800)
+    keep = np.bincount(pi[inside], minlength=len(points)) >= 2
+    inside &= keep[pi]
+    observed = pixels[:, inside].T + rng.normal(0, 0.5, (int(inside.sum()), 2))
+    return cameras, points[keep], intrinsics, ci[inside], (np.cumsum(keep) - 1)[pi[inside]], observed
+
+
+@pytest.mark.parametrize("threads", [1, 2])
+def test_the_solver_takes_the_same_steps_in_small_chunks(monkeypatch, threads):
+    """60-camera strip on the sparse path, perturbed start: chunks of ~40 observations and
+    pair batches of 16 (the ring of Zc wraps many times) against one chunk and one batch."""
+    rng = np.random.default_rng(5)
+    cameras, points, intrinsics, ci, pi, observed = _strip(rng, 60)
+    cameras0 = cameras + np.hstack([rng.normal(0, 1e-3, (60, 3)), rng.normal(0, 0.05, (60, 3))])
+    points0 = points + rng.normal(0, 0.05, points.shape)
+    gauge = PosePrior(np.arange(3), cameras[:3], np.eye(6) / 1e-3)
+    options = SolverOptions(linear_solver="sparse", threads=threads)
+    runs = []
+    for chunk, batch in ((10**9, 10**9), (40, 16)):
+        monkeypatch.setattr(_kernels, "PAIR_BATCH", batch)
+        monkeypatch.setattr(_observations, "CHUNK", chunk)
+        runs.append(solve_bundle(PinholePoseModel(intrinsics), cameras0, points0, ci, pi, observed, priors=[gauge], options=options))
+    one, many = runs
+    assert one.iterations == many.iterations > 3 and one.termination == many.termination
+    assert many.final_cost == pytest.approx(one.final_cost, rel=1e-12, abs=0)
+    np.testing.assert_allclose(many.cost_history, one.cost_history, rtol=1e-12)
+    np.testing.assert_allclose(many.cameras, one.cameras, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(many.points, one.points, rtol=0, atol=1e-9)
+    assert many.final_cost < 0.01 * one.initial_cost
