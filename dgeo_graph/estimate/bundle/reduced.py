@@ -273,6 +273,12 @@ class ReducedStructure:
                 self._pattern[key] = (in_a, _csc_pattern(rows[in_a], cols[in_a], nc), in_border, rows[in_border] * self.dg + cols[in_border] - nc)
         return key, self._pattern[key]
 
+    def prepare(self, bordered: bool = False) -> None:
+        """Build the layout :meth:`assemble` will use now (after :meth:`set_extra`): the
+        solver does so before the per-observation Jacobians exist, as the pattern's sort is
+        the assembly's largest temporary (≈ 190 MB at 1.9 M observations)."""
+        self._positions(bordered)
+
     def assemble(self, blocks: CameraNormal, pairs: np.ndarray, diagonal: np.ndarray, extra=None, bordered: bool = False):
         """S from the camera blocks, the pair-group blocks (G, dc, dc) (subtracted, with their
         transposes), the extra diagonal (size,) and the values of :meth:`set_extra`'s entries.

@@ -216,8 +216,11 @@ class _Solver:
         first = self.scale is None
         squares_g = np.empty((st.dg, len(self.point_index))) if first and st.dg else None
         args = (state.cameras, state.points, state.globals_, self.camera_index, self.point_index, st.chunks)
-        fc, e, fg = jacobians(self.model, *args, st.dg if m is None else 0, None if first else self._tables, squares_g)
         priors = [self._prior_rows(p, state) for p in self.priors]
+        if first:  # S's pattern (its sort is the assembly's largest temporary) before the Jacobians exist
+            self._prior_values(priors)
+            st.prepare(bordered=True)
+        fc, e, fg = jacobians(self.model, *args, st.dg if m is None else 0, None if first else self._tables, squares_g)
         if first:
             self.scale = jacobi_scale(st, fc, e, squares_g, priors, self.options.jacobi_scaling)
             del squares_g
@@ -451,12 +454,13 @@ def solve_bundle(
     point_index = np.asarray(point_index, dtype=np.int64)
     observed = np.asarray(observed, dtype=np.float64)
     _check_inputs(model, cameras, points, camera_index, point_index, observed, globals_)
-    _, depth = model.project(cameras, points, globals_, camera_index, point_index)
-    in_front = depth > 0
+    in_front = model.project(cameras, points, globals_, camera_index, point_index)[1] > 0
     if not in_front.any():
         raise ValueError(f"none of the {len(depth)} observations is in front of its camera")
     order = np.argsort(camera_index, kind="stable")
     order = order[in_front[order]]
+    dropped = np.flatnonzero(~in_front)
+    del in_front
     solver = _Solver(model, camera_index[order], point_index[order], observed[order], priors, options, len(cameras), len(points))
     threads = max(1, int(options.threads)) if solver.structure.linear_solver == "sparse" else 1
     solver.structure.workers = Workers(threads)
@@ -486,7 +490,7 @@ def solve_bundle(
         termination=termination,
         message=message,
         used=np.sort(order),
-        dropped=np.flatnonzero(~in_front),
+        dropped=dropped,
         timings=timings,
         linearization=final,
         factorization=solver.structure.factorization,
