@@ -456,7 +456,7 @@ def solve_bundle(
     _check_inputs(model, cameras, points, camera_index, point_index, observed, globals_)
     in_front = model.project(cameras, points, globals_, camera_index, point_index)[1] > 0
     if not in_front.any():
-        raise ValueError(f"none of the {len(depth)} observations is in front of its camera")
+        raise ValueError(f"none of the {len(in_front)} observations is in front of its camera")
     order = np.argsort(camera_index, kind="stable")
     order = order[in_front[order]]
     dropped = np.flatnonzero(~in_front)
