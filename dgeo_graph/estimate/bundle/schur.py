@@ -218,7 +218,8 @@ class _Solver:
         args = (state.cameras, state.points, state.globals_, self.camera_index, self.point_index, st.chunks)
         priors = [self._prior_rows(p, state) for p in self.priors]
         if first:  # S's pattern (its sort is the assembly's largest temporary) before the Jacobians exist
-            self._prior_values(priors)
+            if priors:
+                self._prior_values(priors)
             st.prepare(bordered=True)
         fc, e, fg = jacobians(self.model, *args, st.dg if m is None else 0, None if first else self._tables, squares_g)
         if first:
