@@ -92,12 +92,12 @@ def pair_batches(st):
     return cached
 
 
-def pair_products(st, zc_rows: np.ndarray, workers: Workers, buffer, fill=None, window: int | None = None) -> np.ndarray:
+def pair_products(st, zc_rows: np.ndarray, workers: Workers, buffer, fill=None) -> np.ndarray:
     """Σ_{pairs in group} Zc_jᵀ Zc_k for every camera-pair group of ``st``: (G, dc, dc).
 
-    zc_rows: row j = Zc_j (3 × dc) row-major, (N, 3dc); or, with ``window``, a ring of that
-    many rows holding row j at j mod window, which ``fill(end)`` completes up to observation
-    ``end`` before each round of batches (:func:`eliminate_points`). ``buffer(name, shape)``
+    zc_rows: row j = Zc_j (3 × dc) row-major, (N, 3dc); or a ring of fewer rows holding row
+    j at j mod its length, which ``fill(end)`` completes up to observation ``end`` before
+    each round of batches (:func:`eliminate_points`). ``buffer(name, shape)``
     gives the reused work arrays (the output, the rows of at most :data:`PAIR_BATCH` pairs per
     thread: at 6 384 photos all pairs' rows were 0.78 GB). The batches (:func:`pair_batches`)
     run in rounds of one per thread. One GEMM per camera pair: a single batched matmul over
@@ -119,11 +119,10 @@ def pair_products(st, zc_rows: np.ndarray, workers: Workers, buffer, fill=None, 
             p0, p1 = int(starts[b0]), int(ends[b1 - 1])
             if p1 - p0 > len(x):  # one group of more pairs than a batch
                 x, y = np.empty((p1 - p0, 3 * dc)), np.empty((p1 - p0, 3 * dc))
-            first, second = st.pair_first[p0:p1], st.pair_second[p0:p1]
-            if window is not None:
-                first, second = first % window, second % window
-            np.take(zc_rows, first, axis=0, out=x[: p1 - p0])
-            np.take(zc_rows, second, axis=0, out=y[: p1 - p0])
+            # mode "wrap": row j of the ring at j mod its length; and numpy buffers ``out`` in
+            # the default mode "raise" (2.3 ms against 0.33 ms for Ladybug-49's 45 000 rows)
+            np.take(zc_rows, st.pair_first[p0:p1], axis=0, out=x[: p1 - p0], mode="wrap")
+            np.take(zc_rows, st.pair_second[p0:p1], axis=0, out=y[: p1 - p0], mode="wrap")
             x2, y2 = x.reshape(-1, dc), y.reshape(-1, dc)  # pair-major rows of 3: group g spans rows 3*(start − p0) ..
             for g, s, e in zip(range(b0, b1), (3 * (starts[b0:b1] - p0)).tolist(), (3 * (ends[b0:b1] - p0)).tolist()):
                 np.dot(x2[s:e].T, y2[s:e], out=out[g])
@@ -189,6 +188,6 @@ def eliminate_points(st, v, e, fc, fg, u_rows, workers: Workers, buffer):
             if a >= b:  # the chunk wraps round the ring's end
                 ring[a:], ring[:b] = zc[: rows - a], zc[rows - a :]
 
-    pairs = pair_products(st, ring.reshape(rows, -1), workers, buffer, fill, rows if rows < n else None)
+    pairs = pair_products(st, ring.reshape(rows, -1), workers, buffer, fill)
     fill(n)
     return cc, pairs, ztu, (ring if fg is not None else None), zgo
