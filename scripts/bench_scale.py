@@ -9,9 +9,10 @@ For each size (photos; 300 observations per photo) the aerial block of
 ``--no-integrated``) ``adjust_bundle`` of the integrated bundle (boresight + lever arm, data
 snooping on, the photos' and points' covariances). Each solver on 1 thread (``--threads``
 for ours). One JSON line per size: photos, observations, ours_s, ceres_s, ratio (the median
-of the rounds' ours / Ceres; the same of process CPU seconds beside it), iterations, both final costs, ours_peak_mb and ceres_peak_mb
-(resident memory above that before the call, the heap's free memory returned first, sampled
-every 5 ms, the rounds' maximum), the
+of the rounds' ours / Ceres; the same of process CPU seconds beside it), iterations, both final costs, ours_peak_mb and ceres_peak_mb (and per observation)
+(resident memory above that before the call, the heap's free memory returned first: the
+kernel's high-water mark of the call, or where it cannot be reset the resident memory sampled
+every 5 ms; the rounds' maximum), the
 integrated seconds and integrated ÷ plain (median of the rounds), the load average at the
 start and the end, the reduced system's factorisation. Then one line with the exponent of
 time in photos (least squares of log time on log photos) for ours and Ceres.
@@ -53,10 +54,32 @@ def _trim() -> None:
         pass
 
 
+def _reset_peak() -> bool:
+    """Set the kernel's resident high-water mark (VmHWM) to the current resident memory
+    (Linux: /proc/self/clear_refs); False where that is not possible."""
+    try:
+        with open("/proc/self/clear_refs", "w") as refs:
+            refs.write("5")
+        return True
+    except OSError:
+        return False
+
+
+def _high_water() -> int:
+    with open("/proc/self/status") as status:
+        for line in status:
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1]) * 1024
+    return 0
+
+
 def peak_call(call):
     """(result, wall s, peak MB above the resident memory before the call, process CPU s) of
-    call(), the heap trimmed first (:func:`_trim`)."""
+    call(), the heap trimmed first (:func:`_trim`). The peak is the kernel's high-water mark
+    of the call (exact) where /proc/self/clear_refs can reset it, else the resident memory
+    sampled every 5 ms."""
     _trim()
+    exact = _reset_peak()
     base, peak, done = _rss(), [0], threading.Event()
 
     def sample():
@@ -64,15 +87,17 @@ def peak_call(call):
             peak[0] = max(peak[0], _rss())
 
     watcher = threading.Thread(target=sample, daemon=True)
-    watcher.start()
+    if not exact:
+        watcher.start()
     t0, c0 = time.perf_counter(), time.process_time()
     try:
         out = call()
     finally:
         wall, cpu = time.perf_counter() - t0, time.process_time() - c0
         done.set()
-        watcher.join()
-    peak[0] = max(peak[0], _rss())
+        if not exact:
+            watcher.join()
+    peak[0] = max(peak[0], _high_water() if exact else _rss())
     return out, wall, (peak[0] - base) / 2**20, cpu
 
 
@@ -119,6 +144,8 @@ def bench_size(photos: int, rounds: int, integrated: bool, threads: int, seed: i
         ceres_final_cost=float(summary.final_cost),
         ours_peak_mb=round(max(r[2] for r in runs["ours"]), 1),
         ceres_peak_mb=round(max(r[2] for r in runs["ceres"]), 1),
+        ours_bytes_per_observation=round(max(r[2] for r in runs["ours"]) * 2**20 / block.num_observations),
+        ceres_bytes_per_observation=round(max(r[2] for r in runs["ceres"]) * 2**20 / block.num_observations),
         rounds=rounds,
         threads=threads,
         factorization=result.factorization,

@@ -35,12 +35,24 @@ def observation_chunks(camera_starts: np.ndarray, n: int, size: int | None = Non
     return out
 
 
+def _tables(model, cameras, points, chunks):
+    """(cameras, points, keyword arguments) for the model's calls on ``chunks``: the points
+    Fortran-ordered (the model's gathers read them as (3, P) rows without a copy per chunk);
+    for a model with ``camera_rotations`` over several chunks, that table made once and the
+    cameras Fortran-ordered too (the rotation matrices were 0.5 ms per chunk made there)."""
+    points = np.asfortranarray(points)
+    get = getattr(model, "camera_rotations", None)
+    if get is None or len(chunks) < 2:
+        return cameras, points, {}
+    return np.asfortranarray(cameras), points, {"rotations": get(cameras)}
+
+
 def residuals(model, cameras, points, globals_, camera_index, point_index, observed, chunks) -> np.ndarray:
     """Predicted minus observed pixels (2, N), the model run chunk by chunk; ``observed`` (2, N)."""
     r = np.empty(observed.shape)
-    points = np.asfortranarray(points)  # the model's gathers read it as (3, P) rows without a copy per chunk
+    cameras, points, tables = _tables(model, cameras, points, chunks)
     for s, e in chunks:
-        pixels, _ = model.project(cameras, points, globals_, camera_index[s:e], point_index[s:e])
+        pixels, _ = model.project(cameras, points, globals_, camera_index[s:e], point_index[s:e], **tables)
         np.subtract(pixels, observed[:, s:e], out=r[:, s:e])
     return r
 
@@ -54,9 +66,9 @@ def jacobians(model, cameras, points, globals_, camera_index, point_index, chunk
     n, dc = len(camera_index), model.camera_dim
     fc, e = np.empty((n, 2, dc)), np.empty((2, 3, n))
     fg = np.empty((n, 2, dg)) if dg else None
-    points = np.asfortranarray(points)  # as in :func:`residuals`
+    cameras, points, tables = _tables(model, cameras, points, chunks)
     for s, t in chunks:
-        _, _, jc, jp, jg = model.linearize(cameras, points, globals_, camera_index[s:t], point_index[s:t])
+        _, _, jc, jp, jg = model.linearize(cameras, points, globals_, camera_index[s:t], point_index[s:t], **tables)
         if scale is not None:
             jc = jc * np.take(scale[0], camera_index[s:t], axis=1)
             jp = jp * np.take(scale[1], point_index[s:t], axis=1)

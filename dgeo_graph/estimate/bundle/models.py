@@ -11,6 +11,8 @@ contiguous (N,) vector, which made the element-wise work 2–3× faster than (N,
 Parameters stay one row per camera / point: cameras (C, k), points (P, 3).
 
 with ``camera_dim`` (dc) and ``global_dim`` (dg, 0 when there is no shared block). Optional:
+``camera_rotations(cameras)`` (as :func:`camera_rotations`): then project and linearize take
+``rotations=`` that table, which the solver makes once for all its chunks of observations;
 ``global_from_camera(cameras, globals_) -> M (C, dc, dg) | None`` when J_global_j =
 J_camera_j·M_{c_j} for every observation (the global block acts only through the camera's
 pose, as the rig's [b, l]); the solver then builds the global parts of its reduced system
@@ -39,6 +41,7 @@ __all__ = [
     "retract_pose_columns",
     "row_times_rotation",
     "world_to_camera",
+    "camera_rotations",
     "gather_rows",
 ]
 
@@ -51,13 +54,22 @@ def retract_pose_columns(cameras: np.ndarray, delta: np.ndarray) -> np.ndarray:
     return out
 
 
-def world_to_camera(cameras, points, camera_index, point_index):
-    """Per observation: R row-major (9, N), R·X (3, N) and P = R·X + t (3, N). The rotation
-    matrices are made for the cameras from the lowest to the highest of ``camera_index`` only
-    (the solver calls this on chunks of observations sorted by camera)."""
-    lo, hi = (int(np.min(camera_index)), int(np.max(camera_index)) + 1) if len(camera_index) else (0, 0)
-    cameras, camera_index = (cameras[lo:hi], camera_index - lo) if lo or hi < len(cameras) else (cameras, camera_index)
-    rotation = _rows(so3.matrix_from_vector(cameras[:, :3]).reshape(-1, 9), camera_index)
+def camera_rotations(cameras) -> np.ndarray:
+    """R of every camera block's rotation vector (columns 0:3), row-major (C, 9), Fortran-ordered
+    so that the per-observation gathers read it as (9, C) rows without a copy: made once for
+    all the chunks of observations of one evaluation (:func:`world_to_camera`'s ``rotations``)."""
+    return np.asfortranarray(so3.matrix_from_vector(np.asarray(cameras)[:, :3]).reshape(-1, 9))
+
+
+def world_to_camera(cameras, points, camera_index, point_index, rotations=None):
+    """Per observation: R row-major (9, N), R·X (3, N) and P = R·X + t (3, N). ``rotations``:
+    :func:`camera_rotations` of ``cameras``, or None to make the matrices here, for the
+    cameras from the lowest to the highest of ``camera_index`` only."""
+    if rotations is None:
+        lo, hi = (int(np.min(camera_index)), int(np.max(camera_index)) + 1) if len(camera_index) else (0, 0)
+        cameras, camera_index = (cameras[lo:hi], camera_index - lo) if lo or hi < len(cameras) else (cameras, camera_index)
+        rotations = so3.matrix_from_vector(cameras[:, :3]).reshape(-1, 9)
+    rotation = _rows(rotations, camera_index)
     x = _rows(points, point_index)
     rotated = np.empty_like(x)
     for i in range(3):
@@ -102,6 +114,7 @@ class BalModel:
 
     camera_dim = 9
     global_dim = 0
+    camera_rotations = staticmethod(camera_rotations)
 
     @staticmethod
     def _image(cameras, p_cam, camera_index):
@@ -114,14 +127,15 @@ class BalModel:
         d = 1.0 + r2 * (k1 + k2 * r2)
         return p, inv_z, f, k1, k2, r2, d, (f * d) * p
 
-    def project(self, cameras, points, globals_, camera_index, point_index):
-        """Pixels (2, N) and depths (N,) of the observations (see the module docstring)."""
-        _, _, p_cam = world_to_camera(cameras, points, camera_index, point_index)
+    def project(self, cameras, points, globals_, camera_index, point_index, rotations=None):
+        """Pixels (2, N) and depths (N,) of the observations (see the module docstring);
+        ``rotations``: :func:`camera_rotations` of ``cameras`` or None."""
+        _, _, p_cam = world_to_camera(cameras, points, camera_index, point_index, rotations)
         return self._image(cameras, p_cam, camera_index)[-1], -p_cam[2]
 
-    def linearize(self, cameras, points, globals_, camera_index, point_index):
+    def linearize(self, cameras, points, globals_, camera_index, point_index, rotations=None):
         """Pixels, depths and the Jacobians (2, dc, N), (2, 3, N), (2, dg, N) or None."""
-        rotation, rotated, p_cam = world_to_camera(cameras, points, camera_index, point_index)
+        rotation, rotated, p_cam = world_to_camera(cameras, points, camera_index, point_index, rotations)
         p, inv_z, f, k1, k2, r2, d, pixels = self._image(cameras, p_cam, camera_index)
         n = len(camera_index)
         # d pixel / d p = a·I + c·p·pᵀ with a = f·d, c = 2f(k1 + 2 k2 r²);
@@ -166,6 +180,7 @@ class PinholePoseModel:
     """
 
     camera_dim = 6
+    camera_rotations = staticmethod(camera_rotations)
 
     def __init__(self, intrinsics: np.ndarray, rig: bool = False):
         self.intrinsics = np.atleast_2d(np.asarray(intrinsics, dtype=np.float64))
@@ -174,8 +189,8 @@ class PinholePoseModel:
         self.rig = bool(rig)
         self.global_dim = 6 if self.rig else 0
 
-    def _camera_frame(self, cameras, points, globals_, camera_index, point_index):
-        rotation, rotated, p_body = world_to_camera(cameras, points, camera_index, point_index)
+    def _camera_frame(self, cameras, points, globals_, camera_index, point_index, rotations=None):
+        rotation, rotated, p_body = world_to_camera(cameras, points, camera_index, point_index, rotations)
         if not self.rig:
             return rotation, rotated, None, p_body
         boresight = so3.matrix_from_vector(globals_[:3])
@@ -188,14 +203,15 @@ class PinholePoseModel:
         pixels = np.stack([k[0] * p_cam[0] * inv_z + k[2], k[1] * p_cam[1] * inv_z + k[3]])
         return pixels, inv_z, k
 
-    def project(self, cameras, points, globals_, camera_index, point_index):
-        """Pixels (2, N) and depths (N,) of the observations (see the module docstring)."""
-        p_cam = self._camera_frame(cameras, points, globals_, camera_index, point_index)[3]
+    def project(self, cameras, points, globals_, camera_index, point_index, rotations=None):
+        """Pixels (2, N) and depths (N,) of the observations (see the module docstring);
+        ``rotations``: :func:`camera_rotations` of ``cameras`` or None."""
+        p_cam = self._camera_frame(cameras, points, globals_, camera_index, point_index, rotations)[3]
         return self._pixels(p_cam, camera_index)[0], p_cam[2]
 
-    def linearize(self, cameras, points, globals_, camera_index, point_index):
+    def linearize(self, cameras, points, globals_, camera_index, point_index, rotations=None):
         """Pixels, depths and the Jacobians (2, dc, N), (2, 3, N), (2, dg, N) or None."""
-        rotation, rotated, boresight, p_cam = self._camera_frame(cameras, points, globals_, camera_index, point_index)
+        rotation, rotated, boresight, p_cam = self._camera_frame(cameras, points, globals_, camera_index, point_index, rotations)
         pixels, inv_z, k = self._pixels(p_cam, camera_index)
         n = len(camera_index)
         zero = np.zeros(n)
