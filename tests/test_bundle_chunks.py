@@ -143,3 +143,34 @@ def test_the_solver_takes_the_same_steps_in_small_chunks(monkeypatch, threads):
     np.testing.assert_allclose(many.cameras, one.cameras, rtol=0, atol=1e-9)
     np.testing.assert_allclose(many.points, one.points, rtol=0, atol=1e-9)
     assert many.final_cost < 0.01 * one.initial_cost
+
+
+class _Recording(PinholePoseModel):
+    """PinholePoseModel that records how many observations each call gets."""
+
+    def __init__(self, intrinsics, chunkable):
+        super().__init__(intrinsics)
+        self.chunkable, self.calls = chunkable, []
+
+    def project(self, cameras, points, globals_, camera_index, point_index, **kw):
+        self.calls.append(len(camera_index))
+        return super().project(cameras, points, globals_, camera_index, point_index, **kw)
+
+    def linearize(self, cameras, points, globals_, camera_index, point_index, **kw):
+        self.calls.append(len(camera_index))
+        return super().linearize(cameras, points, globals_, camera_index, point_index, **kw)
+
+
+def test_a_model_that_is_not_chunkable_sees_every_observation_at_once(monkeypatch):
+    """A model holding per-observation data (as the integrated bundle's) is called on all the
+    observations; a ``chunkable`` one on chunks, to the same cost."""
+    rng = np.random.default_rng(8)
+    cameras, points, intrinsics, ci, pi, observed = _strip(rng, 30)
+    monkeypatch.setattr(_observations, "CHUNK", 50)
+    gauge = PosePrior(np.arange(3), cameras[:3], np.eye(6) / 1e-3)
+    whole, chunked = _Recording(intrinsics, False), _Recording(intrinsics, True)
+    runs = [solve_bundle(m, cameras, points + 0.01, ci, pi, observed, priors=[gauge], options=SolverOptions(linear_solver="sparse")) for m in (whole, chunked)]
+    n = len(ci)
+    assert set(whole.calls[1:]) == {n}  # the first call is the depth check on the caller's order
+    assert max(chunked.calls[1:]) < n / 10
+    assert runs[1].final_cost == pytest.approx(runs[0].final_cost, rel=1e-12, abs=0) and runs[0].iterations == runs[1].iterations

@@ -11,8 +11,11 @@ contiguous (N,) vector, which made the element-wise work 2–3× faster than (N,
 Parameters stay one row per camera / point: cameras (C, k), points (P, 3).
 
 with ``camera_dim`` (dc) and ``global_dim`` (dg, 0 when there is no shared block). Optional:
-``camera_rotations(cameras)`` (as :func:`camera_rotations`): then project and linearize take
-``rotations=`` that table, which the solver makes once for all its chunks of observations;
+``chunkable = True`` when project and linearize may be called on any subset of the
+observations (each observation's values do not depend on the others): the solver then calls
+them chunk by chunk of observations; ``camera_rotations(cameras)`` (as
+:func:`camera_rotations`): then project and linearize take ``rotations=`` that table, which
+the solver makes once for all its chunks;
 ``global_from_camera(cameras, globals_) -> M (C, dc, dg) | None`` when J_global_j =
 J_camera_j·M_{c_j} for every observation (the global block acts only through the camera's
 pose, as the rig's [b, l]); the solver then builds the global parts of its reduced system
@@ -114,6 +117,7 @@ class BalModel:
 
     camera_dim = 9
     global_dim = 0
+    chunkable = True
     camera_rotations = staticmethod(camera_rotations)
 
     @staticmethod
@@ -180,6 +184,7 @@ class PinholePoseModel:
     """
 
     camera_dim = 6
+    chunkable = True
     camera_rotations = staticmethod(camera_rotations)
 
     def __init__(self, intrinsics: np.ndarray, rig: bool = False):

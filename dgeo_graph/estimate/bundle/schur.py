@@ -182,6 +182,8 @@ class _Solver:
         self.structure = ReducedStructure(
             camera_index, point_index, num_cameras, num_points, model.camera_dim, model.global_dim, options.linear_solver, options.sparse_factorization
         )
+        # the model on chunks of observations where it allows (models.py: ``chunkable``), else on all at once
+        self.model_chunks = self.structure.chunks if getattr(model, "chunkable", False) else [(0, len(self.point_index))]
         self.timings = dict(jacobians=0.0, schur=0.0, solve=0.0, back_substitution=0.0, evaluate=0.0)
         self.scale = None  # (reduced scales (size,), point scales (3, P)) from the first linearisation
         self._prior_columns = None  # the priors' reduced columns, fixed after the first linearisation
@@ -194,7 +196,7 @@ class _Solver:
     def evaluate(self, cameras, points, globals_) -> _State:
         """Residuals (2, N) and cost ½Σr² (plus priors; inf if not finite) at the parameters."""
         t0 = time.perf_counter()
-        r = residuals(self.model, cameras, points, globals_, self.camera_index, self.point_index, self.observed, self.structure.chunks)
+        r = residuals(self.model, cameras, points, globals_, self.camera_index, self.point_index, self.observed, self.model_chunks)
         cost = 0.5 * float(np.dot(r[0], r[0]) + np.dot(r[1], r[1]))
         for prior in self.priors:
             rp = prior.residuals(cameras, globals_)
@@ -215,7 +217,7 @@ class _Solver:
         m = get(state.cameras, state.globals_) if st.dg and get is not None else None
         first = self.scale is None
         squares_g = np.empty((st.dg, len(self.point_index))) if first and st.dg else None
-        args = (state.cameras, state.points, state.globals_, self.camera_index, self.point_index, st.chunks)
+        args = (state.cameras, state.points, state.globals_, self.camera_index, self.point_index, self.model_chunks)
         priors = [self._prior_rows(p, state) for p in self.priors]
         if first:  # S's pattern (its sort is the assembly's largest temporary) before the Jacobians exist
             if priors:
