@@ -66,11 +66,8 @@ def camera_rotations(cameras) -> np.ndarray:
 
 def world_to_camera(cameras, points, camera_index, point_index, rotations=None):
     """Per observation: R row-major (9, N), R·X (3, N) and P = R·X + t (3, N). ``rotations``:
-    :func:`camera_rotations` of ``cameras``, or None to make the matrices here, for the
-    cameras from the lowest to the highest of ``camera_index`` only."""
+    :func:`camera_rotations` of ``cameras``, or None to make the matrices here."""
     if rotations is None:
-        lo, hi = (int(np.min(camera_index)), int(np.max(camera_index)) + 1) if len(camera_index) else (0, 0)
-        cameras, camera_index = (cameras[lo:hi], camera_index - lo) if lo or hi < len(cameras) else (cameras, camera_index)
         rotations = so3.matrix_from_vector(cameras[:, :3]).reshape(-1, 9)
     rotation = _rows(rotations, camera_index)
     x = _rows(points, point_index)
