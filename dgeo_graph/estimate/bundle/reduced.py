@@ -141,7 +141,9 @@ class ReducedStructure:
     (900 / 3 000 variables, ~6 % / 2 %) dense 10 / 270 ms, SuperLU 3 / 10 ms.
 
     Per-observation Jacobian blocks are (N, m, d) arrays (observation-major, rows of m), e.g.
-    Fc (N, 2, dc), Fg (N, 2, dg) or None when dg = 0.
+    Fc (N, 2, dc), Fg (N, 2, dg) or None when dg = 0. ``chunks``: the observation ranges
+    (whole cameras, :func:`._observations.observation_chunks`) the elimination and the
+    solver's per-observation work run on.
     """
 
     def __init__(self, camera_index, point_index, num_cameras, num_points, camera_dim, global_dim, linear_solver: str = "auto", factorization: str = "auto"):
