@@ -68,7 +68,8 @@ def camera_products(slices, a: np.ndarray, b: np.ndarray, workers: Workers) -> n
     return out
 
 
-#: pairs gathered at a time by :func:`pair_products` (2 × 144 B each for dc = 6: 75 MB)
+#: pairs gathered at a time by :func:`pair_products` (2 × 144 B each for dc = 6: 19 MB; it also sets the
+#: ring of Zc of :func:`eliminate_points`, a batch being the widest stretch of it)
 PAIR_BATCH = 65_536
 
 
