@@ -11,6 +11,11 @@ contiguous (N,) vector, which made the element-wise work 2–3× faster than (N,
 Parameters stay one row per camera / point: cameras (C, k), points (P, 3).
 
 with ``camera_dim`` (dc) and ``global_dim`` (dg, 0 when there is no shared block). Optional:
+``chunkable = True`` when project and linearize may be called on any subset of the
+observations (each observation's values do not depend on the others): the solver then calls
+them chunk by chunk of observations; ``camera_rotations(cameras)`` (as
+:func:`camera_rotations`): then project and linearize take ``rotations=`` that table, which
+the solver makes once for all its chunks;
 ``global_from_camera(cameras, globals_) -> M (C, dc, dg) | None`` when J_global_j =
 J_camera_j·M_{c_j} for every observation (the global block acts only through the camera's
 pose, as the rig's [b, l]); the solver then builds the global parts of its reduced system
@@ -39,6 +44,7 @@ __all__ = [
     "retract_pose_columns",
     "row_times_rotation",
     "world_to_camera",
+    "camera_rotations",
     "gather_rows",
 ]
 
@@ -51,9 +57,19 @@ def retract_pose_columns(cameras: np.ndarray, delta: np.ndarray) -> np.ndarray:
     return out
 
 
-def world_to_camera(cameras, points, camera_index, point_index):
-    """Per observation: R row-major (9, N), R·X (3, N) and P = R·X + t (3, N)."""
-    rotation = _rows(so3.matrix_from_vector(cameras[:, :3]).reshape(-1, 9), camera_index)
+def camera_rotations(cameras) -> np.ndarray:
+    """R of every camera block's rotation vector (columns 0:3), row-major (C, 9), Fortran-ordered
+    so that the per-observation gathers read it as (9, C) rows without a copy: made once for
+    all the chunks of observations of one evaluation (:func:`world_to_camera`'s ``rotations``)."""
+    return np.asfortranarray(so3.matrix_from_vector(np.asarray(cameras)[:, :3]).reshape(-1, 9))
+
+
+def world_to_camera(cameras, points, camera_index, point_index, rotations=None):
+    """Per observation: R row-major (9, N), R·X (3, N) and P = R·X + t (3, N). ``rotations``:
+    :func:`camera_rotations` of ``cameras``, or None to make the matrices here."""
+    if rotations is None:
+        rotations = so3.matrix_from_vector(cameras[:, :3]).reshape(-1, 9)
+    rotation = _rows(rotations, camera_index)
     x = _rows(points, point_index)
     rotated = np.empty_like(x)
     for i in range(3):
@@ -66,7 +82,8 @@ def _rows(table: np.ndarray, index: np.ndarray) -> np.ndarray:
 
     np.take along axis 1 of the transposed (small) table: ``a[:, index]`` comes back
     Fortran-ordered (numpy puts the indexed axis first, then transposes), which made the
-    later row arithmetic several times slower."""
+    later row arithmetic several times slower. A Fortran-ordered table is not copied (the
+    solver passes the points so when it calls the model chunk by chunk)."""
     return np.take(np.ascontiguousarray(table.T), index, axis=1)
 
 
@@ -97,6 +114,8 @@ class BalModel:
 
     camera_dim = 9
     global_dim = 0
+    chunkable = True
+    camera_rotations = staticmethod(camera_rotations)
 
     @staticmethod
     def _image(cameras, p_cam, camera_index):
@@ -109,14 +128,15 @@ class BalModel:
         d = 1.0 + r2 * (k1 + k2 * r2)
         return p, inv_z, f, k1, k2, r2, d, (f * d) * p
 
-    def project(self, cameras, points, globals_, camera_index, point_index):
-        """Pixels (2, N) and depths (N,) of the observations (see the module docstring)."""
-        _, _, p_cam = world_to_camera(cameras, points, camera_index, point_index)
+    def project(self, cameras, points, globals_, camera_index, point_index, rotations=None):
+        """Pixels (2, N) and depths (N,) of the observations (see the module docstring);
+        ``rotations``: :func:`camera_rotations` of ``cameras`` or None."""
+        _, _, p_cam = world_to_camera(cameras, points, camera_index, point_index, rotations)
         return self._image(cameras, p_cam, camera_index)[-1], -p_cam[2]
 
-    def linearize(self, cameras, points, globals_, camera_index, point_index):
+    def linearize(self, cameras, points, globals_, camera_index, point_index, rotations=None):
         """Pixels, depths and the Jacobians (2, dc, N), (2, 3, N), (2, dg, N) or None."""
-        rotation, rotated, p_cam = world_to_camera(cameras, points, camera_index, point_index)
+        rotation, rotated, p_cam = world_to_camera(cameras, points, camera_index, point_index, rotations)
         p, inv_z, f, k1, k2, r2, d, pixels = self._image(cameras, p_cam, camera_index)
         n = len(camera_index)
         # d pixel / d p = a·I + c·p·pᵀ with a = f·d, c = 2f(k1 + 2 k2 r²);
@@ -161,6 +181,8 @@ class PinholePoseModel:
     """
 
     camera_dim = 6
+    chunkable = True
+    camera_rotations = staticmethod(camera_rotations)
 
     def __init__(self, intrinsics: np.ndarray, rig: bool = False):
         self.intrinsics = np.atleast_2d(np.asarray(intrinsics, dtype=np.float64))
@@ -169,8 +191,8 @@ class PinholePoseModel:
         self.rig = bool(rig)
         self.global_dim = 6 if self.rig else 0
 
-    def _camera_frame(self, cameras, points, globals_, camera_index, point_index):
-        rotation, rotated, p_body = world_to_camera(cameras, points, camera_index, point_index)
+    def _camera_frame(self, cameras, points, globals_, camera_index, point_index, rotations=None):
+        rotation, rotated, p_body = world_to_camera(cameras, points, camera_index, point_index, rotations)
         if not self.rig:
             return rotation, rotated, None, p_body
         boresight = so3.matrix_from_vector(globals_[:3])
@@ -183,14 +205,15 @@ class PinholePoseModel:
         pixels = np.stack([k[0] * p_cam[0] * inv_z + k[2], k[1] * p_cam[1] * inv_z + k[3]])
         return pixels, inv_z, k
 
-    def project(self, cameras, points, globals_, camera_index, point_index):
-        """Pixels (2, N) and depths (N,) of the observations (see the module docstring)."""
-        p_cam = self._camera_frame(cameras, points, globals_, camera_index, point_index)[3]
+    def project(self, cameras, points, globals_, camera_index, point_index, rotations=None):
+        """Pixels (2, N) and depths (N,) of the observations (see the module docstring);
+        ``rotations``: :func:`camera_rotations` of ``cameras`` or None."""
+        p_cam = self._camera_frame(cameras, points, globals_, camera_index, point_index, rotations)[3]
         return self._pixels(p_cam, camera_index)[0], p_cam[2]
 
-    def linearize(self, cameras, points, globals_, camera_index, point_index):
+    def linearize(self, cameras, points, globals_, camera_index, point_index, rotations=None):
         """Pixels, depths and the Jacobians (2, dc, N), (2, 3, N), (2, dg, N) or None."""
-        rotation, rotated, boresight, p_cam = self._camera_frame(cameras, points, globals_, camera_index, point_index)
+        rotation, rotated, boresight, p_cam = self._camera_frame(cameras, points, globals_, camera_index, point_index, rotations)
         pixels, inv_z, k = self._pixels(p_cam, camera_index)
         n = len(camera_index)
         zero = np.zeros(n)
