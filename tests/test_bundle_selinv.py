@@ -194,3 +194,24 @@ def test_the_rigs_precision_and_redundancy_numbers_on_the_selected_path(monkeypa
         want, got = getattr(dense.precision, name), getattr(selected.precision, name)
         np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-12 * np.nanmax(np.abs(want)))
     np.testing.assert_allclose(selected.redundancy_numbers, dense.redundancy_numbers, rtol=0, atol=1e-10)
+
+
+def test_hat_blocks_of_globals_mapped_through_the_cameras_equal_the_per_observation_formulas(monkeypatch):
+    """Fg_j = Fc_j·M_c (the boresight and lever arm): the folded camera blocks Q̂ of
+    redundancy._mapped_hat_blocks give the H and M of the general formulas with Fg per observation."""
+    from dgeo_graph.estimate.bundle import redundancy
+    from dgeo_graph.estimate.bundle.reduced import Cholesky3, GlobalMap
+
+    prob, graph, values, info = _selected_path(monkeypatch, seed=4)
+    normal = NormalSystem(graph.model, graph.observed().T, *values, graph.priors, info["linearization"])
+    normal.check_points(list(prob.point_ids))
+    normal.check_determinacy(str)
+    assert isinstance(normal._fg, GlobalMap)
+    st, ee = normal.structure, normal._ee
+    blocks, _ = normal._inverse_blocks()
+    v = Cholesky3(*ee)
+    fg = redundancy.per_camera(st, normal._fc, normal._fg.m)
+    h_mapped, m_mapped = redundancy.hat_and_point_blocks(st, blocks, normal._fc, normal._fg, normal._e, v)
+    h_rows, m_rows = redundancy.hat_and_point_blocks(st, blocks, normal._fc, fg, normal._e, v)
+    np.testing.assert_allclose(h_mapped, h_rows, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(m_mapped, m_rows, rtol=1e-10, atol=1e-12 * np.abs(m_rows).max())

@@ -31,7 +31,7 @@ import scipy.sparse.linalg
 
 from dgeo_graph.errors import EstimationError
 from dgeo_graph.estimate.bundle.reduced import Bordered, BorderedFactor, Cholesky3, GlobalMap, ReducedStructure, factor_symmetric, point_sums
-from dgeo_graph.estimate.bundle.redundancy import InverseBlocks, hat_and_point_blocks, per_camera, prior_hat_blocks
+from dgeo_graph.estimate.bundle.redundancy import InverseBlocks, hat_and_point_blocks, prior_hat_blocks
 from dgeo_graph.estimate.bundle.selinv import SelectedInverse
 
 #: smallest relative eigenvalue of the correlation-form normal matrix taken as determined
@@ -347,9 +347,10 @@ class NormalSystem:
             nc = self.num_cameras * self.dc
             fc = self._fc * u[:nc].reshape(-1, self.dc)[st.camera_index][:, None, :]
             fg = None
-            if self.dg:
-                fg = self._fg if not isinstance(self._fg, GlobalMap) else per_camera(st, self._fc, self._fg.m)  # Fc_j·M_c
-                fg = fg * u[nc:]
+            if self.dg and isinstance(self._fg, GlobalMap):  # Fg_j = Fc_j·M_c in the blocks' coordinates too
+                fg = GlobalMap(self._fg.m * u[nc:] / u[:nc].reshape(-1, self.dc)[st.observed_cameras][:, :, None])
+            elif self.dg:
+                fg = self._fg * u[nc:]
             v = Cholesky3(ee[0], ee[1], ee[2], ee[3], ee[4], ee[5])
             h, m = hat_and_point_blocks(st, blocks, fc, fg, self._e, v)
             self._statistics = (blocks, h, m, v)

@@ -19,7 +19,9 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["InverseBlocks", "hat_and_point_blocks", "per_camera", "prior_hat_blocks"]
+from .reduced import GlobalMap
+
+__all__ = ["InverseBlocks", "folded_blocks", "hat_and_point_blocks", "per_camera", "prior_hat_blocks"]
 
 #: camera pairs (observation pairs of one point) per chunk of :func:`_pair_terms` (memory: ~600 B each)
 PAIR_CHUNK = 262_144
@@ -87,15 +89,54 @@ def _pair_terms(st, zc, q_pairs):
     return out.reshape(n, 3, dc)
 
 
+def folded_blocks(st, blocks, m):
+    """(Q̂ of the observed cameras (K, dc, dc), Q̂ of the pair groups (G, dc, dc)) for a global
+    block that acts through the cameras (Fg_j = Fc_j·M_{c_j}, ``m`` (K, dc, dg) per observed
+    camera): Q̂_ab = P_a·Q_[a g][b g]·P_bᵀ with P_a = [I | M_a], so that f_j·Q·f_kᵀ =
+    Fc_j·Q̂_{c_j c_k}·Fc_kᵀ and the hat blocks need the camera terms only."""
+    oc = st.observed_cameras
+    cg = blocks.cg[oc]  # (K, dc, dg)
+    x = cg + m @ blocks.gg  # Q_ag + M_a·Q_gg
+
+    def fold(a, b, q_ab):
+        return q_ab + m[a] @ np.swapaxes(cg[b], 1, 2) + x[a] @ np.swapaxes(m[b], 1, 2)
+
+    k = np.arange(len(oc))
+    ga, gb = st.camera_slot(st.group_cameras[:, 0]), st.camera_slot(st.group_cameras[:, 1])
+    return fold(k, k, blocks.pair(oc, oc)), fold(ga, gb, blocks.pair(st.group_cameras[:, 0], st.group_cameras[:, 1]))
+
+
+def _mapped_hat_blocks(st, blocks, fc, m, yt, zc):
+    """:func:`hat_and_point_blocks` for Fg_j = Fc_j·M_{c_j}: the camera-only formulas with Q̂
+    (:func:`folded_blocks`) in place of Q's camera blocks (U_j = Σ_k Zc_k·Q̂_{c_k c_j}, M_p =
+    Σ_k U_k·Zc_kᵀ, C_j = Fc_j·U_jᵀ·Y_j): no per-observation pass for the globals."""
+    n, pt = fc.shape[0], st.point_index
+    q_cc, q_pairs = folded_blocks(st, blocks, m)
+    u = per_camera(st, zc, q_cc)
+    u += _pair_terms(st, zc, q_pairs)  # U_j
+    mp = (st.point_incidence @ np.matmul(u, np.swapaxes(zc, 1, 2)).reshape(n, 9)).reshape(-1, 3, 3)  # M_p
+    c = np.matmul(fc, np.matmul(np.swapaxes(u, 1, 2), yt))  # C_j = Fc_j·U_jᵀ·Y_j
+    inner = np.take(mp, pt, axis=0)
+    inner += np.eye(3)
+    h = np.matmul(per_camera(st, fc, q_cc), np.swapaxes(fc, 1, 2))  # Fc·Q̂_cc·Fcᵀ
+    h -= c
+    h -= np.swapaxes(c, 1, 2)
+    h += np.matmul(np.swapaxes(yt, 1, 2), np.matmul(inner, yt))
+    return h, mp
+
+
 def hat_and_point_blocks(st, blocks, fc, fg, e, v):
     """(H (N, 2, 2), M (P, 3, 3)) of the observations of ``st`` in its order (module docstring).
 
-    blocks: :class:`InverseBlocks` of Q in the coordinates of fc (N, 2, dc), fg (N, 2, dg) or
-    None (per observation, not a map) and e (2, 3, N); v the points' :class:`~.reduced.Cholesky3`."""
+    blocks: :class:`InverseBlocks` of Q in the coordinates of fc (N, 2, dc), fg (N, 2, dg), a
+    :class:`~.reduced.GlobalMap` (Fg_j = Fc_j·M_{c_j} in these coordinates: :func:`_mapped_hat_blocks`)
+    or None, and e (2, 3, N); v the points' :class:`~.reduced.Cholesky3`."""
     n, dg = fc.shape[0], st.dg
     pt = st.point_index
     yt = np.ascontiguousarray(v.solve_lower(e.transpose(1, 0, 2), pt).transpose(2, 0, 1))  # Y_j (N, 3, 2)
     zc = np.matmul(yt, fc)  # (N, 3, dc)
+    if dg and isinstance(fg, GlobalMap):
+        return _mapped_hat_blocks(st, blocks, fc, fg.m, yt, zc)
     oc = st.observed_cameras
     q_cc = blocks.pair(oc, oc)  # (K, dc, dc)
     u = per_camera(st, zc, q_cc) + _pair_terms(st, zc, blocks.pair(st.group_cameras[:, 0], st.group_cameras[:, 1]))  # U_j
