@@ -8,7 +8,9 @@ L̃_RJ = L_RJ·L_JJ⁻¹ (R the block rows below J)
 
     Z_RJ = −Z_RR·L̃_RJ,        Z_JJ = (L_JJ·L_JJᵀ)⁻¹ − L̃_RJᵀ·Z_RJ,
 
-where Z_RR is already known (the rows of a column of L are pairwise coupled in L). That
+where Z_RR is already known (the rows of a column of L are pairwise coupled in L). J runs
+over the block supernodes (consecutive block columns sharing their rows below), one dense
+step each (1 608-photo block: 453 steps for 1 608 cameras, 0.09 s against 0.29 s). That
 pattern holds every pair of blocks A couples (the camera pairs that share a point), so the
 blocks the statistics need cost one pass over L instead of n solves or a dense inverse.
 Without scikit-sparse the inverse is dense (LAPACK) up to :data:`DENSE_FALLBACK_LIMIT`
@@ -19,6 +21,7 @@ time (slow: one solve per variable).
 from __future__ import annotations
 
 import numpy as np
+import scipy.linalg
 import scipy.linalg.lapack
 import scipy.sparse
 import scipy.sparse.linalg
@@ -138,32 +141,68 @@ class SelectedInverse:
         self._ptr = np.searchsorted(keys // nb, np.arange(nb + 1))
         self._rows = keys % nb
 
+    def _supernodes(self) -> np.ndarray:
+        """Starts (S + 1,) of the block supernodes: runs of block columns J, J + 1, … where each
+        one's rows below its diagonal are the next column followed by that column's rows below
+        its diagonal (the rows are then shared: one dense step takes the run)."""
+        ptr, rows, nb = self._ptr, self._rows, self.nb
+        counts = np.diff(ptr)
+        j = np.flatnonzero((counts[:-1] == counts[1:] + 1) & (counts[:-1] > 1))
+        j = j[rows[ptr[j] + 1] == j + 1]
+        length = counts[j] - 2  # rows below J + 1 to compare
+        offset = np.repeat(np.cumsum(length) - length, length)
+        at = np.arange(int(length.sum())) - offset
+        same = np.ones(len(j), bool)
+        if at.size:
+            owner = np.repeat(np.arange(len(j)), length)
+            differ = rows[np.repeat(ptr[j] + 2, length) + at] != rows[np.repeat(ptr[j + 1] + 1, length) + at]
+            same = np.bincount(owner, weights=differ, minlength=len(j)) == 0
+        merged = np.zeros(nb, bool)
+        merged[j[same] + 1] = True  # column J + 1 continues J's supernode
+        return np.r_[np.flatnonzero(~merged), nb]
+
     def _takahashi(self) -> np.ndarray:
-        """Z blocks on L's block pattern (the recurrences of the module docstring)."""
+        """Z blocks on L's block pattern (the recurrences of the module docstring), one dense
+        step per supernode S (:meth:`_supernodes`): with L_SS its k·b × k·b diagonal part and R
+        the blocks below, Z_RS = −Z_RR·L̃_RS and Z_SS = (L_SS·L_SSᵀ)⁻¹ − L̃_RSᵀ·Z_RS."""
         b, nb, keys, lb, ptr, rows = self.b, self.nb, self._keys, self._lb, self._ptr, self._rows
-        linv = np.linalg.inv(lb[ptr[:-1]])  # L_JJ⁻¹ of every block column
-        dinv = np.swapaxes(linv, 1, 2) @ linv  # (L_JJ·L_JJᵀ)⁻¹
         z = np.empty_like(lb)
+        starts = self._supernodes()
         pairs = {}
-        for j in range(nb - 1, -1, -1):
-            s, e = int(ptr[j]), int(ptr[j + 1])
-            r = e - s - 1
+        for j0, j1 in zip(starts[-2::-1].tolist(), (starts[:0:-1] - 1).tolist()):
+            k = j1 - j0 + 1
+            kb = k * b
+            r = int(ptr[j1 + 1] - ptr[j1]) - 1
+            inside = [int(ptr[i]) + np.arange(j1 - i + 1) for i in range(j0, j1 + 1)]  # rows i..j1 of column i
+            col = np.repeat(np.arange(k), np.arange(k, 0, -1))
+            row = np.concatenate([np.arange(i, k) for i in range(k)])
+            at = np.concatenate(inside)
+            lss = np.zeros((k, k, b, b))
+            lss[row, col] = lb[at]
+            lss = lss.transpose(0, 2, 1, 3).reshape(kb, kb)
+            dinv, info = scipy.linalg.lapack.dpotri(lss, lower=1)  # (L_SS·L_SSᵀ)⁻¹, its lower triangle
+            if info:
+                raise np.linalg.LinAlgError("a singular diagonal block in the factor")
+            dinv = np.tril(dinv) + np.tril(dinv, -1).T
             if r == 0:
-                z[s] = dinv[j]
-                continue
-            below = rows[s + 1 : e]
-            lt = lb[s + 1 : e].reshape(r * b, b) @ linv[j]  # L̃_RJ
-            if r not in pairs:
-                pairs[r] = np.tril_indices(r)
-            ii, kk = pairs[r]
-            known = z[np.searchsorted(keys, below[kk] * nb + below[ii])]  # Z[R_i, R_k], i ≥ k
-            zrr = np.empty((r, r, b, b))
-            zrr[kk, ii] = np.swapaxes(known, 1, 2)
-            zrr[ii, kk] = known
-            zrj = -(zrr.transpose(0, 2, 1, 3).reshape(r * b, r * b) @ lt)
-            z[s + 1 : e] = zrj.reshape(r, b, b)
-            zjj = dinv[j] - lt.T @ zrj
-            z[s] = 0.5 * (zjj + zjj.T)
+                zss = dinv
+            else:
+                below = rows[int(ptr[j1]) + 1 : int(ptr[j1 + 1])]
+                under = (ptr[j0 : j1 + 1, None] + (j1 - np.arange(j0, j1 + 1) + 1)[:, None] + np.arange(r)[None, :]).T  # (r, k)
+                lrs = lb[under].transpose(0, 2, 1, 3).reshape(r * b, kb)
+                lt = scipy.linalg.solve_triangular(lss, lrs.T, lower=True, trans="T").T  # L̃_RS = L_RS·L_SS⁻¹
+                if r not in pairs:
+                    pairs[r] = np.tril_indices(r)
+                ii, kk = pairs[r]
+                known = z[np.searchsorted(keys, below[kk] * nb + below[ii])]  # Z[R_i, R_k], i ≥ k
+                zrr = np.empty((r, r, b, b))
+                zrr[kk, ii] = np.swapaxes(known, 1, 2)
+                zrr[ii, kk] = known
+                zrs = -(zrr.transpose(0, 2, 1, 3).reshape(r * b, r * b) @ lt)
+                z[under] = zrs.reshape(r, b, k, b).transpose(0, 2, 1, 3)
+                zss = dinv - lt.T @ zrs
+                zss = 0.5 * (zss + zss.T)
+            z[at] = zss.reshape(k, b, k, b).transpose(0, 2, 1, 3)[row, col]
         return z
 
     def _solved_blocks(self, i, j) -> np.ndarray:
