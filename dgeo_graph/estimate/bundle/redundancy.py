@@ -18,6 +18,7 @@ V_p⁻¹ + G_p·Q·G_pᵀ = L_p⁻ᵀ·(I + M_p)·L_p⁻¹.
 from __future__ import annotations
 
 import numpy as np
+import scipy.sparse
 
 from .reduced import GlobalMap
 
@@ -65,27 +66,32 @@ def per_camera(st, rows, blocks):
 
 
 def _pair_terms(st, zc, q_pairs):
-    """Σ_{k∈p, k≠j} Zc_k·Q_{c_k c_j} for every observation j: (N, 3, dc), one GEMM per camera pair."""
+    """Σ_{k∈p, k≠j} Zc_k·Q_{c_k c_j} for every observation j: (N, 3, dc), one GEMM per camera pair,
+    the two products of a chunk's pairs summed into their observations by a CSC incidence (one
+    entry per column: built without sorting; the CSR of :meth:`~.reduced.ReducedStructure.pair_incidence`
+    cost 0.07 s to build at 396 photos, more than its product)."""
     n, dc = zc.shape[0], zc.shape[2]
     out = np.zeros((n, 3 * dc))
     rows, total = zc.reshape(n, 3 * dc), len(st.pair_first)
     starts, ends = st.group_starts.tolist(), st.group_ends.tolist()
     bounds = np.searchsorted(st.group_starts, np.arange(0, total + PAIR_CHUNK, PAIR_CHUNK)).tolist()
     size = min(total, max([ends[g1 - 1] - starts[g0] for g0, g1 in zip(bounds[:-1], bounds[1:]) if g1 > g0], default=0))
-    x, y, to = np.empty((size, 3 * dc)), np.empty((size, 3 * dc)), np.empty((2, size, 3 * dc))  # reused by every chunk
+    x, y, to = np.empty((size, 3 * dc)), np.empty((size, 3 * dc)), np.empty((2 * size, 3 * dc))  # reused by every chunk
     for g0, g1 in zip(bounds[:-1], bounds[1:]):
         if g0 == g1:
             continue
         p0, p1 = starts[g0], ends[g1 - 1]
         m = p1 - p0
-        np.take(rows, st.pair_first[p0:p1], axis=0, out=x[:m])  # Zc_j of the pair's first observation
-        np.take(rows, st.pair_second[p0:p1], axis=0, out=y[:m])
-        x2, y2, t0, t1 = x[:m].reshape(-1, dc), y[:m].reshape(-1, dc), to[0, :m].reshape(-1, dc), to[1, :m].reshape(-1, dc)
+        first, second = st.pair_first[p0:p1], st.pair_second[p0:p1]
+        np.take(rows, first, axis=0, out=x[:m])  # Zc_j of the pair's first observation
+        np.take(rows, second, axis=0, out=y[:m])
+        x2, y2, t0, t1 = x[:m].reshape(-1, dc), y[:m].reshape(-1, dc), to[:m].reshape(-1, dc), to[m : 2 * m].reshape(-1, dc)
         for g in range(g0, g1):
             s, e = 3 * (starts[g] - p0), 3 * (ends[g] - p0)
             np.dot(y2[s:e], q_pairs[g].T, out=t0[s:e])  # to the first: Zc_k·Q_{c_k c_j}, Q_{c_k c_j} = Q_{c_j c_k}ᵀ
             np.dot(x2[s:e], q_pairs[g], out=t1[s:e])  # to the second
-        out += st.pair_incidence(p0, p1) @ np.concatenate([to[0, :m], to[1, :m]])
+        incidence = scipy.sparse.csc_matrix((np.ones(2 * m), np.concatenate([first, second]), np.arange(2 * m + 1)), shape=(n, 2 * m))
+        out += incidence @ to[: 2 * m]
     return out.reshape(n, 3, dc)
 
 
