@@ -231,7 +231,7 @@ class NormalSystem:
         zero = np.flatnonzero(full <= 0)
         if zero.size:
             raise EstimationError(f"{variable_name(zero[0])} is not determined (no observation constrains it)")
-        self._d, self._dense_scaled, self._statistics = d, None, None
+        self._d, self._dense_scaled, self._statistics, self._covariances = d, None, None, None
         singular = "the normal matrix is singular: some photo poses, points or the calibration are not determined by the observations"
         if self.size > EIGEN_LIMIT and self.dg:
             s = self.reduced(bordered=True)
@@ -373,7 +373,13 @@ class NormalSystem:
     def covariances(self):
         """(photos (C, dc, dc), photos × globals (C, dc, dg), points (P, 3, 3)): the a-priori
         covariances of the camera blocks, their cross terms with the free globals and the
-        points at the solution, from the blocks of Q_rr (:mod:`.redundancy`)."""
+        points at the solution, from the blocks of Q_rr (:mod:`.redundancy`); made once (the
+        photos' and the points' precision both read them)."""
+        if self._covariances is None:
+            self._covariances = self._block_covariances()
+        return self._covariances
+
+    def _block_covariances(self):
         blocks, _, m = self._block_statistics()
         v, c, dc = self._statistics[3], self.num_cameras, self.dc
         w = self._to_blocks * self._scale  # the blocks' coordinates -> unscaled
