@@ -215,3 +215,40 @@ def test_hat_blocks_of_globals_mapped_through_the_cameras_equal_the_per_observat
     h_rows, m_rows = redundancy.hat_and_point_blocks(st, blocks, normal._fc, fg, normal._e, v)
     np.testing.assert_allclose(h_mapped, h_rows, rtol=0, atol=1e-12)
     np.testing.assert_allclose(m_mapped, m_rows, rtol=1e-10, atol=1e-12 * np.abs(m_rows).max())
+
+
+def _bench_bundle():
+    import importlib.util
+    import sys
+    from pathlib import Path
+
+    spec = importlib.util.spec_from_file_location("bench_bundle", Path(__file__).resolve().parent.parent / "scripts" / "bench_bundle.py")
+    module = sys.modules.get(spec.name)
+    if module is None:
+        module = importlib.util.module_from_spec(spec)
+        sys.modules[spec.name] = module  # its dataclasses look their module up
+        spec.loader.exec_module(module)
+    return module
+
+
+def test_statistics_just_above_the_dense_cut_off_equal_the_dense_inverses(monkeypatch):
+    """An aerial block of 1 236 reduced variables (above covariance.EIGEN_LIMIT: the selected
+    inverse, the folded camera blocks, the supernodal recurrences) against the same adjustment
+    with the dense inverse of the reduced normal matrix and the point-by-point hat blocks: the
+    redundancy numbers to 1e-12, the normalised residuals as far as r's rounding carries
+    (δw/w = −δr/2r), the photos' and points' covariances to 1e-10 relative."""
+    bench = _bench_bundle()
+    problem = bench.aerial_problem(bench.aerial_simulation(n_photos=205, n_observations=12_300, seed=5))
+    options = BundleOptions(precision=True, points_precision=True)
+    selected = adjust_bundle(problem, options)
+    assert 6 * len(problem.photo_ids) + 6 > covariance.EIGEN_LIMIT
+    monkeypatch.setattr(covariance, "EIGEN_LIMIT", 10**6)
+    dense = adjust_bundle(problem, options)
+    assert "selected inversion" in selected.precision.method and "dense inverse" in dense.precision.method
+    assert selected.chi2 == dense.chi2 and selected.normalised_residuals is not None
+    r, w = dense.redundancy_numbers, dense.normalised_residuals
+    np.testing.assert_allclose(selected.redundancy_numbers, r, rtol=0, atol=1e-12)
+    assert np.all(np.abs(selected.normalised_residuals - w) <= 1e-12 * np.abs(w) / np.maximum(r, 1e-10) + 1e-12)
+    for name in ("position_cov", "rotation_cov", "point_cov"):
+        want, got = getattr(dense.precision, name), getattr(selected.precision, name)
+        np.testing.assert_allclose(got, want, rtol=1e-10, atol=1e-10 * np.nanmax(np.abs(want)))
