@@ -121,13 +121,14 @@ def _mapped_hat_blocks(st, blocks, fc, m, yt, zc):
     u = per_camera(st, zc, q_cc)
     u += _pair_terms(st, zc, q_pairs)  # U_j
     mp = (st.point_incidence @ np.matmul(u, np.swapaxes(zc, 1, 2)).reshape(n, 9)).reshape(-1, 3, 3)  # M_p
-    c = np.matmul(fc, np.matmul(np.swapaxes(u, 1, 2), yt))  # C_j = Fc_j·U_jᵀ·Y_j
+    # Fc·Q̂_cc·Fcᵀ − C_j − C_jᵀ with C_jᵀ = Y_jᵀ·U_j·Fc_jᵀ: the symmetric part of (Fc·Q̂_cc − 2·Y_jᵀ·U_j)·Fc_jᵀ
+    a = per_camera(st, fc, q_cc)
+    a -= 2.0 * np.matmul(np.swapaxes(yt, 1, 2), u)
+    x = np.matmul(a, np.swapaxes(fc, 1, 2))
     inner = np.take(mp, pt, axis=0)
     inner += np.eye(3)
-    h = np.matmul(per_camera(st, fc, q_cc), np.swapaxes(fc, 1, 2))  # Fc·Q̂_cc·Fcᵀ
-    h -= c
-    h -= np.swapaxes(c, 1, 2)
-    h += np.matmul(np.swapaxes(yt, 1, 2), np.matmul(inner, yt))
+    h = np.matmul(np.swapaxes(yt, 1, 2), np.matmul(inner, yt))
+    h += 0.5 * (x + np.swapaxes(x, 1, 2))
     return h, mp
 
 
