@@ -133,12 +133,25 @@ class SelectedInverse:
         block_row = indices[at] // b
         new = np.r_[True, (np.diff(block_row) != 0) | (np.diff(column) != 0)]
         keys = column[new] * nb + block_row[new]
-        cols = np.repeat(np.arange(lower.shape[1]), np.diff(indptr))
-        slot = np.searchsorted(keys, (cols // b) * nb + indices // b)
+        per_column = np.diff(indptr)
+        cols = np.repeat(np.arange(lower.shape[1]), per_column)
+        block_row = indices // b
+        want = (cols // b) * nb + block_row
+        self._ptr = np.searchsorted(keys // nb, np.arange(nb + 1))
+        # a scalar column of block J holds J's block rows from J on, as a rule all of them: its
+        # entry's slot is then J's first one plus the block rows before it in the column (checked;
+        # else searched: 3× the time)
+        change = np.ones(len(indices), bool)
+        change[1:] = block_row[1:] != block_row[:-1]
+        change[indptr[:-1][per_column > 0]] = True
+        rank = np.cumsum(change) - 1
+        rank -= np.repeat(rank[np.minimum(indptr[:-1], max(len(rank) - 1, 0))], per_column)
+        slot = self._ptr[cols // b] + rank
+        if slot.size and (slot.max() >= len(keys) or not np.array_equal(keys[slot], want)):
+            slot = np.searchsorted(keys, want)
         self._keys = keys
         self._lb = np.zeros((len(keys), b, b))
         self._lb[slot, indices % b, cols % b] = lower.data
-        self._ptr = np.searchsorted(keys // nb, np.arange(nb + 1))
         self._rows = keys % nb
 
     def _supernodes(self) -> np.ndarray:
