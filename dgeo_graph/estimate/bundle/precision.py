@@ -55,8 +55,10 @@ def precision_of(normal, cams, full, free, photo_block, photo_bl, points, rays, 
     points, the roles, the given (P, 3) and adjusted (P, 3) coordinates) and ``rays`` (P,);
     ``all_points`` False: the control points only."""
     pose, cross, q_gg, method = photo_covariances(normal)
-    free = [int(f) for f in free]
-    where = np.array([[free.index(int(i)) if int(i) in free else -1 for i in row] for row in photo_bl], dtype=np.int64)  # (N, 6)
+    photo_bl = np.asarray(photo_bl, dtype=np.int64).reshape(-1, 6)
+    table = np.full(int(max(photo_bl.max(initial=0), max((int(f) for f in free), default=0))) + 1, -1, dtype=np.int64)
+    table[np.asarray(free, dtype=np.int64)] = np.arange(len(free))
+    where = table[photo_bl]  # (N, 6): the entry of each of the photo's [b, l] among the free globals, −1 if fixed
     n = len(photo_block)
     sigma = np.zeros((n, 12, 12))
     sigma[:, :6, :6] = pose[photo_block]
