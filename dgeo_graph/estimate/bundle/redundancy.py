@@ -25,7 +25,7 @@ from .reduced import GlobalMap
 __all__ = ["InverseBlocks", "folded_blocks", "hat_and_point_blocks", "per_camera", "prior_hat_blocks"]
 
 #: camera pairs (observation pairs of one point) per chunk of :func:`_pair_terms` (memory: ~600 B each)
-PAIR_CHUNK = 262_144
+PAIR_CHUNK = 65536
 
 
 class InverseBlocks:
@@ -65,14 +65,18 @@ def per_camera(st, rows, blocks):
     return out
 
 
-def _pair_terms(st, zc, q_pairs):
-    """Σ_{k∈p, k≠j} Zc_k·Q_{c_k c_j} for every observation j: (N, 3, dc), one GEMM per camera pair,
-    the two products of a chunk's pairs summed into their observations by a CSC incidence (one
-    entry per column: built without sorting; the CSR of :meth:`~.reduced.ReducedStructure.pair_incidence`
-    cost 0.07 s to build at 396 photos, more than its product)."""
+def _pair_terms(st, zc, q_pairs, out):
+    """Σ_{k∈p, k≠j} Zc_k·Q_{c_k c_j} for every observation j, added to ``out`` (N, 3, dc) and
+    returned: one GEMM per camera pair, each chunk's two products summed into the chunk's
+    observations by a CSC incidence (one entry per column, no sort of its entries; the CSR of
+    :meth:`~.reduced.ReducedStructure.pair_incidence` cost 0.07 s to build at 396 photos).
+    Chunks of :data:`PAIR_CHUNK` pairs keep the work arrays small: fresh pages cost more than
+    the products (396 photos: 0.08 s against 0.12 s with 262 144 pairs a chunk)."""
     n, dc = zc.shape[0], zc.shape[2]
-    out = np.zeros((n, 3 * dc))
-    rows, total = zc.reshape(n, 3 * dc), len(st.pair_first)
+    total = len(st.pair_first)
+    if not total:
+        return out
+    rows, acc = zc.reshape(n, 3 * dc), out.reshape(n, 3 * dc)
     starts, ends = st.group_starts.tolist(), st.group_ends.tolist()
     bounds = np.searchsorted(st.group_starts, np.arange(0, total + PAIR_CHUNK, PAIR_CHUNK)).tolist()
     size = min(total, max([ends[g1 - 1] - starts[g0] for g0, g1 in zip(bounds[:-1], bounds[1:]) if g1 > g0], default=0))
@@ -90,9 +94,10 @@ def _pair_terms(st, zc, q_pairs):
             s, e = 3 * (starts[g] - p0), 3 * (ends[g] - p0)
             np.dot(y2[s:e], q_pairs[g].T, out=t0[s:e])  # to the first: Zc_k·Q_{c_k c_j}, Q_{c_k c_j} = Q_{c_j c_k}ᵀ
             np.dot(x2[s:e], q_pairs[g], out=t1[s:e])  # to the second
-        incidence = scipy.sparse.csc_matrix((np.ones(2 * m), np.concatenate([first, second]), np.arange(2 * m + 1)), shape=(n, 2 * m))
-        out += incidence @ to[: 2 * m]
-    return out.reshape(n, 3, dc)
+        touched, local = np.unique(np.concatenate([first, second]), return_inverse=True)  # the chunk's observations
+        incidence = scipy.sparse.csc_matrix((np.ones(2 * m), local.ravel(), np.arange(2 * m + 1)), shape=(len(touched), 2 * m))
+        acc[touched] += incidence @ to[: 2 * m]
+    return out
 
 
 def folded_blocks(st, blocks, m):
@@ -118,8 +123,7 @@ def _mapped_hat_blocks(st, blocks, fc, m, yt, zc):
     Σ_k U_k·Zc_kᵀ, C_j = Fc_j·U_jᵀ·Y_j): no per-observation pass for the globals."""
     n, pt = fc.shape[0], st.point_index
     q_cc, q_pairs = folded_blocks(st, blocks, m)
-    u = per_camera(st, zc, q_cc)
-    u += _pair_terms(st, zc, q_pairs)  # U_j
+    u = _pair_terms(st, zc, q_pairs, per_camera(st, zc, q_cc))  # U_j
     mp = (st.point_incidence @ np.matmul(u, np.swapaxes(zc, 1, 2)).reshape(n, 9)).reshape(-1, 3, 3)  # M_p
     # Fc·Q̂_cc·Fcᵀ − C_j − C_jᵀ with C_jᵀ = Y_jᵀ·U_j·Fc_jᵀ: the symmetric part of (Fc·Q̂_cc − 2·Y_jᵀ·U_j)·Fc_jᵀ
     a = per_camera(st, fc, q_cc)
@@ -146,7 +150,7 @@ def hat_and_point_blocks(st, blocks, fc, fg, e, v):
         return _mapped_hat_blocks(st, blocks, fc, fg.m, yt, zc)
     oc = st.observed_cameras
     q_cc = blocks.pair(oc, oc)  # (K, dc, dc)
-    u = per_camera(st, zc, q_cc) + _pair_terms(st, zc, blocks.pair(st.group_cameras[:, 0], st.group_cameras[:, 1]))  # U_j
+    u = _pair_terms(st, zc, blocks.pair(st.group_cameras[:, 0], st.group_cameras[:, 1]), per_camera(st, zc, q_cc))  # U_j
     if dg:
         q_cg = blocks.cg[oc]  # (K, dc, dg)
         zg = (st.point_incidence @ np.matmul(yt, fg).reshape(n, 3 * dg)).reshape(-1, 3, dg)  # Zg_p
