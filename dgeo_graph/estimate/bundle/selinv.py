@@ -211,10 +211,10 @@ class SelectedInverse:
                     pairs[r] = np.tril_indices(r)
                 ii, kk = pairs[r]
                 known = z[np.searchsorted(keys, below[kk] * nb + below[ii])]  # Z[R_i, R_k], i ≥ k
-                zrr = np.empty((r, r, b, b))
-                zrr[kk, ii] = np.swapaxes(known, 1, 2)
-                zrr[ii, kk] = known
-                zrs = -(zrr.transpose(0, 2, 1, 3).reshape(r * b, r * b) @ lt)
+                zrr = np.empty((r, b, r, b))  # Z_RR laid out as its (r·b × r·b) matrix
+                zrr[kk, :, ii, :] = np.swapaxes(known, 1, 2)
+                zrr[ii, :, kk, :] = known
+                zrs = -(zrr.reshape(r * b, r * b) @ lt)
                 z[under] = zrs.reshape(r, b, k, b).transpose(0, 2, 1, 3)
                 zss = dinv - lt.T @ zrs
                 zss = 0.5 * (zss + zss.T)
