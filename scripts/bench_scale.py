@@ -102,7 +102,7 @@ def bench_size(photos: int, rounds: int, integrated: bool, threads: int, seed: i
         runs["ceres"].append(peak_call(lambda copy=copy: bb.ceres_solve(copy, config, "SPARSE_SCHUR", 1)[0]))
         del copy
         if integrated:
-            runs["integrated"].append(peak_call(lambda: adjust_bundle(problem, BundleOptions(threads=threads))))
+            runs["integrated"].append(peak_call(lambda: adjust_bundle(problem, BundleOptions(threads=threads, precision=True, points_precision=True))))
     result, summary = runs["ours"][-1][0], runs["ceres"][-1][0]
     record = dict(
         photos=len(block.cameras),
