@@ -252,3 +252,28 @@ def test_statistics_just_above_the_dense_cut_off_equal_the_dense_inverses(monkey
     for name in ("position_cov", "rotation_cov", "point_cov"):
         want, got = getattr(dense.precision, name), getattr(selected.precision, name)
         np.testing.assert_allclose(got, want, rtol=1e-10, atol=1e-10 * np.nanmax(np.abs(want)))
+
+
+@pytest.mark.parametrize("ragged", [False, True])
+def test_the_factors_blocks_hold_its_entries_whatever_its_columns_pattern(ragged):
+    """SelectedInverse._blocks_of on a lower-triangular pattern of 3 × 3 blocks: the fast slot
+    (the rank in the column) when every scalar column of a block holds all its block rows, the
+    searched one when one does not (``ragged``); each block equal to the dense L's."""
+    b, nb = 3, 5
+    rng = np.random.default_rng(7)
+    dense = np.zeros((nb * b, nb * b))
+    coupled = [(0, 0), (1, 0), (3, 0), (1, 1), (3, 1), (2, 2), (4, 2), (3, 3), (4, 3), (4, 4)]
+    for i, j in coupled:
+        block = rng.normal(size=(b, b)) + (5 * np.eye(b) if i == j else 0)
+        dense[i * b : (i + 1) * b, j * b : (j + 1) * b] = np.tril(block) if i == j else block
+    if ragged:
+        dense[1 * b : 2 * b, 0] = 0.0  # the first column of block 0 lacks block row 1 (its last column has it)
+    lower = scipy.sparse.csc_matrix(dense)
+    selected = SelectedInverse.__new__(SelectedInverse)
+    selected.b, selected.nb = b, nb
+    selected._blocks_of(lower)
+    keys = [j * nb + i for i, j in sorted(coupled, key=lambda ij: (ij[1], ij[0]))]
+    np.testing.assert_array_equal(selected._keys, keys)
+    for k, key in enumerate(selected._keys):
+        j, i = divmod(int(key), nb)
+        np.testing.assert_array_equal(selected._lb[k], dense[i * b : (i + 1) * b, j * b : (j + 1) * b])
