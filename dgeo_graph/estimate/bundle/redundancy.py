@@ -81,6 +81,7 @@ def _pair_terms(st, zc, q_pairs, out):
     bounds = np.searchsorted(st.group_starts, np.arange(0, total + PAIR_CHUNK, PAIR_CHUNK)).tolist()
     size = min(total, max([ends[g1 - 1] - starts[g0] for g0, g1 in zip(bounds[:-1], bounds[1:]) if g1 > g0], default=0))
     x, y, to = np.empty((size, 3 * dc)), np.empty((size, 3 * dc)), np.empty((2 * size, 3 * dc))  # reused by every chunk
+    where = np.full(n, -1, dtype=np.int64)
     for g0, g1 in zip(bounds[:-1], bounds[1:]):
         if g0 == g1:
             continue
@@ -94,9 +95,13 @@ def _pair_terms(st, zc, q_pairs, out):
             s, e = 3 * (starts[g] - p0), 3 * (ends[g] - p0)
             np.dot(y2[s:e], q_pairs[g].T, out=t0[s:e])  # to the first: Zc_k·Q_{c_k c_j}, Q_{c_k c_j} = Q_{c_j c_k}ᵀ
             np.dot(x2[s:e], q_pairs[g], out=t1[s:e])  # to the second
-        touched, local = np.unique(np.concatenate([first, second]), return_inverse=True)  # the chunk's observations
-        incidence = scipy.sparse.csc_matrix((np.ones(2 * m), local.ravel(), np.arange(2 * m + 1)), shape=(len(touched), 2 * m))
+        where[first] = 0  # the chunk's observations, ascending, and each pair end's place among them
+        where[second] = 0
+        touched = np.flatnonzero(where == 0)
+        where[touched] = np.arange(len(touched))
+        incidence = scipy.sparse.csc_matrix((np.ones(2 * m), np.concatenate([where[first], where[second]]), np.arange(2 * m + 1)), shape=(len(touched), 2 * m))
         acc[touched] += incidence @ to[: 2 * m]
+        where[touched] = -1
     return out
 
 
