@@ -37,10 +37,12 @@ SOLVE_BATCH = 384
 
 
 def _block_ordering(a, b: int) -> np.ndarray:
-    """A fill-reducing order (CHOLMOD's METIS, else AMD) of the nb blocks of A (from its block graph)."""
+    """A fill-reducing order (CHOLMOD's METIS, else AMD) of the nb blocks of A (from its block
+    graph, read off the first scalar column of each block: A's blocks are dense; a block whose
+    first column were empty would only cost fill)."""
     nb = a.shape[0] // b
-    coo = a.tocoo()
-    graph = scipy.sparse.csc_matrix((np.ones(len(coo.row)), (coo.row // b, coo.col // b)), shape=(nb, nb))
+    first = scipy.sparse.csc_matrix(a)[:, ::b]
+    graph = scipy.sparse.csc_matrix((np.ones(first.nnz), first.indices // b, first.indptr), shape=(nb, nb))
     graph.sum_duplicates()
     graph.data[:] = 1.0
     graph = (graph + nb * scipy.sparse.identity(nb, format="csc")).tocsc()  # diagonally dominant: a factorisable stand-in
