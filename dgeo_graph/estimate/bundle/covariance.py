@@ -345,14 +345,14 @@ class NormalSystem:
             self._to_blocks = w / self._scale  # scaled columns -> the blocks' coordinates
             u = self._to_blocks
             nc = self.num_cameras * self.dc
-            fc = self._fc * u[:nc].reshape(-1, self.dc)[st.camera_index][:, None, :]
+            scale = u[:nc].reshape(-1, self.dc)[st.observed_cameras]  # the LM's camera columns -> the blocks'
             fg = None
             if self.dg and isinstance(self._fg, GlobalMap):  # Fg_j = Fc_j·M_c in the blocks' coordinates too
-                fg = GlobalMap(self._fg.m * u[nc:] / u[:nc].reshape(-1, self.dc)[st.observed_cameras][:, :, None])
+                fg = GlobalMap(self._fg.m * u[nc:] / scale[:, :, None])
             elif self.dg:
                 fg = self._fg * u[nc:]
             v = Cholesky3(ee[0], ee[1], ee[2], ee[3], ee[4], ee[5])
-            h, m = hat_and_point_blocks(st, blocks, fc, fg, self._e, v)
+            h, m = hat_and_point_blocks(st, blocks, self._fc, fg, self._e, v, camera_scale=scale)
             self._statistics = (blocks, h, m, v)
         return self._statistics[:3]
 

@@ -122,12 +122,18 @@ def folded_blocks(st, blocks, m):
     return fold(k, k, blocks.pair(oc, oc)), fold(ga, gb, blocks.pair(st.group_cameras[:, 0], st.group_cameras[:, 1]))
 
 
-def _mapped_hat_blocks(st, blocks, fc, m, yt, zc):
+def _mapped_hat_blocks(st, blocks, fc, m, yt, zc, camera_scale=None):
     """:func:`hat_and_point_blocks` for Fg_j = Fc_j·M_{c_j}: the camera-only formulas with Q̂
     (:func:`folded_blocks`) in place of Q's camera blocks (U_j = Σ_k Zc_k·Q̂_{c_k c_j}, M_p =
-    Σ_k U_k·Zc_kᵀ, C_j = Fc_j·U_jᵀ·Y_j): no per-observation pass for the globals."""
+    Σ_k U_k·Zc_kᵀ, C_j = Fc_j·U_jᵀ·Y_j): no per-observation pass for the globals. With
+    ``camera_scale`` (K, dc) fc and zc are in coordinates s times the blocks' (Fc·diag(s) in
+    theirs): Q̂_ab becomes diag(s_a)·Q̂_ab·diag(s_b) instead of every row of Fc being scaled."""
     n, pt = fc.shape[0], st.point_index
     q_cc, q_pairs = folded_blocks(st, blocks, m)
+    if camera_scale is not None:
+        ga, gb = st.camera_slot(st.group_cameras[:, 0]), st.camera_slot(st.group_cameras[:, 1])
+        q_cc = camera_scale[:, :, None] * q_cc * camera_scale[:, None, :]
+        q_pairs = camera_scale[ga][:, :, None] * q_pairs * camera_scale[gb][:, None, :]
     u = _pair_terms(st, zc, q_pairs, per_camera(st, zc, q_cc))  # U_j
     mp = (st.point_incidence @ np.matmul(u, np.swapaxes(zc, 1, 2)).reshape(n, 9)).reshape(-1, 3, 3)  # M_p
     # Fc·Q̂_cc·Fcᵀ − C_j − C_jᵀ with C_jᵀ = Y_jᵀ·U_j·Fc_jᵀ: the symmetric part of (Fc·Q̂_cc − 2·Y_jᵀ·U_j)·Fc_jᵀ
@@ -141,18 +147,22 @@ def _mapped_hat_blocks(st, blocks, fc, m, yt, zc):
     return h, mp
 
 
-def hat_and_point_blocks(st, blocks, fc, fg, e, v):
+def hat_and_point_blocks(st, blocks, fc, fg, e, v, camera_scale=None):
     """(H (N, 2, 2), M (P, 3, 3)) of the observations of ``st`` in its order (module docstring).
 
     blocks: :class:`InverseBlocks` of Q in the coordinates of fc (N, 2, dc), fg (N, 2, dg), a
     :class:`~.reduced.GlobalMap` (Fg_j = Fc_j·M_{c_j} in these coordinates: :func:`_mapped_hat_blocks`)
-    or None, and e (2, 3, N); v the points' :class:`~.reduced.Cholesky3`."""
+    or None, and e (2, 3, N); v the points' :class:`~.reduced.Cholesky3`. ``camera_scale``
+    (K, dc) per observed camera: fc is given in coordinates s times the blocks' (theirs is
+    Fc·diag(s); fg and the globals' blocks are in the blocks' coordinates)."""
     n, dg = fc.shape[0], st.dg
     pt = st.point_index
     yt = np.ascontiguousarray(v.solve_lower(e.transpose(1, 0, 2), pt).transpose(2, 0, 1))  # Y_j (N, 3, 2)
-    zc = np.matmul(yt, fc)  # (N, 3, dc)
     if dg and isinstance(fg, GlobalMap):
-        return _mapped_hat_blocks(st, blocks, fc, fg.m, yt, zc)
+        return _mapped_hat_blocks(st, blocks, fc, fg.m, yt, np.matmul(yt, fc), camera_scale)
+    if camera_scale is not None:
+        fc = fc * camera_scale[st.camera_slot(st.camera_index)][:, None, :]
+    zc = np.matmul(yt, fc)  # (N, 3, dc)
     oc = st.observed_cameras
     q_cc = blocks.pair(oc, oc)  # (K, dc, dc)
     u = _pair_terms(st, zc, blocks.pair(st.group_cameras[:, 0], st.group_cameras[:, 1]), per_camera(st, zc, q_cc))  # U_j
