@@ -194,3 +194,86 @@ def test_the_rigs_precision_and_redundancy_numbers_on_the_selected_path(monkeypa
         want, got = getattr(dense.precision, name), getattr(selected.precision, name)
         np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-12 * np.nanmax(np.abs(want)))
     np.testing.assert_allclose(selected.redundancy_numbers, dense.redundancy_numbers, rtol=0, atol=1e-10)
+
+
+def test_hat_blocks_of_globals_mapped_through_the_cameras_equal_the_per_observation_formulas(monkeypatch):
+    """Fg_j = Fc_j·M_c (the boresight and lever arm): the folded camera blocks Q̂ of
+    redundancy._mapped_hat_blocks give the H and M of the general formulas with Fg per observation."""
+    from dgeo_graph.estimate.bundle import redundancy
+    from dgeo_graph.estimate.bundle.reduced import Cholesky3, GlobalMap
+
+    prob, graph, values, info = _selected_path(monkeypatch, seed=4)
+    normal = NormalSystem(graph.model, graph.observed().T, *values, graph.priors, info["linearization"])
+    normal.check_points(list(prob.point_ids))
+    normal.check_determinacy(str)
+    assert isinstance(normal._fg, GlobalMap)
+    st, ee = normal.structure, normal._ee
+    blocks, _ = normal._inverse_blocks()
+    v = Cholesky3(*ee)
+    fg = redundancy.per_camera(st, normal._fc, normal._fg.m)
+    h_mapped, m_mapped = redundancy.hat_and_point_blocks(st, blocks, normal._fc, normal._fg, normal._e, v)
+    h_rows, m_rows = redundancy.hat_and_point_blocks(st, blocks, normal._fc, fg, normal._e, v)
+    np.testing.assert_allclose(h_mapped, h_rows, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(m_mapped, m_rows, rtol=1e-10, atol=1e-12 * np.abs(m_rows).max())
+
+
+def _bench_bundle():
+    import importlib.util
+    import sys
+    from pathlib import Path
+
+    spec = importlib.util.spec_from_file_location("bench_bundle", Path(__file__).resolve().parent.parent / "scripts" / "bench_bundle.py")
+    module = sys.modules.get(spec.name)
+    if module is None:
+        module = importlib.util.module_from_spec(spec)
+        sys.modules[spec.name] = module  # its dataclasses look their module up
+        spec.loader.exec_module(module)
+    return module
+
+
+def test_statistics_just_above_the_dense_cut_off_equal_the_dense_inverses(monkeypatch):
+    """An aerial block of 1 236 reduced variables (above covariance.EIGEN_LIMIT: the selected
+    inverse, the folded camera blocks, the supernodal recurrences) against the same adjustment
+    with the dense inverse of the reduced normal matrix and the point-by-point hat blocks: the
+    redundancy numbers to 1e-12, the normalised residuals as far as r's rounding carries
+    (δw/w = −δr/2r), the photos' and points' covariances to 1e-10 relative."""
+    bench = _bench_bundle()
+    problem = bench.aerial_problem(bench.aerial_simulation(n_photos=205, n_observations=12_300, seed=5))
+    options = BundleOptions(precision=True, points_precision=True)
+    selected = adjust_bundle(problem, options)
+    assert 6 * len(problem.photo_ids) + 6 > covariance.EIGEN_LIMIT
+    monkeypatch.setattr(covariance, "EIGEN_LIMIT", 10**6)
+    dense = adjust_bundle(problem, options)
+    assert "selected inversion" in selected.precision.method and "dense inverse" in dense.precision.method
+    assert selected.chi2 == dense.chi2 and selected.normalised_residuals is not None
+    r, w = dense.redundancy_numbers, dense.normalised_residuals
+    np.testing.assert_allclose(selected.redundancy_numbers, r, rtol=0, atol=1e-12)
+    assert np.all(np.abs(selected.normalised_residuals - w) <= 1e-12 * np.abs(w) / np.maximum(r, 1e-10) + 1e-12)
+    for name in ("position_cov", "rotation_cov", "point_cov"):
+        want, got = getattr(dense.precision, name), getattr(selected.precision, name)
+        np.testing.assert_allclose(got, want, rtol=1e-10, atol=1e-10 * np.nanmax(np.abs(want)))
+
+
+@pytest.mark.parametrize("ragged", [False, True])
+def test_the_factors_blocks_hold_its_entries_whatever_its_columns_pattern(ragged):
+    """SelectedInverse._blocks_of on a lower-triangular pattern of 3 × 3 blocks: the fast slot
+    (the rank in the column) when every scalar column of a block holds all its block rows, the
+    searched one when one does not (``ragged``); each block equal to the dense L's."""
+    b, nb = 3, 5
+    rng = np.random.default_rng(7)
+    dense = np.zeros((nb * b, nb * b))
+    coupled = [(0, 0), (1, 0), (3, 0), (1, 1), (3, 1), (2, 2), (4, 2), (3, 3), (4, 3), (4, 4)]
+    for i, j in coupled:
+        block = rng.normal(size=(b, b)) + (5 * np.eye(b) if i == j else 0)
+        dense[i * b : (i + 1) * b, j * b : (j + 1) * b] = np.tril(block) if i == j else block
+    if ragged:
+        dense[1 * b : 2 * b, 0] = 0.0  # the first column of block 0 lacks block row 1 (its last column has it)
+    lower = scipy.sparse.csc_matrix(dense)
+    selected = SelectedInverse.__new__(SelectedInverse)
+    selected.b, selected.nb = b, nb
+    selected._blocks_of(lower)
+    keys = [j * nb + i for i, j in sorted(coupled, key=lambda ij: (ij[1], ij[0]))]
+    np.testing.assert_array_equal(selected._keys, keys)
+    for k, key in enumerate(selected._keys):
+        j, i = divmod(int(key), nb)
+        np.testing.assert_array_equal(selected._lb[k], dense[i * b : (i + 1) * b, j * b : (j + 1) * b])

@@ -31,7 +31,7 @@ import scipy.sparse.linalg
 
 from dgeo_graph.errors import EstimationError
 from dgeo_graph.estimate.bundle.reduced import Bordered, BorderedFactor, Cholesky3, GlobalMap, ReducedStructure, factor_symmetric, point_sums
-from dgeo_graph.estimate.bundle.redundancy import InverseBlocks, hat_and_point_blocks, per_camera, prior_hat_blocks
+from dgeo_graph.estimate.bundle.redundancy import InverseBlocks, hat_and_point_blocks, prior_hat_blocks
 from dgeo_graph.estimate.bundle.selinv import SelectedInverse
 
 #: smallest relative eigenvalue of the correlation-form normal matrix taken as determined
@@ -231,7 +231,7 @@ class NormalSystem:
         zero = np.flatnonzero(full <= 0)
         if zero.size:
             raise EstimationError(f"{variable_name(zero[0])} is not determined (no observation constrains it)")
-        self._d, self._dense_scaled, self._statistics = d, None, None
+        self._d, self._dense_scaled, self._statistics, self._covariances = d, None, None, None
         singular = "the normal matrix is singular: some photo poses, points or the calibration are not determined by the observations"
         if self.size > EIGEN_LIMIT and self.dg:
             s = self.reduced(bordered=True)
@@ -345,13 +345,14 @@ class NormalSystem:
             self._to_blocks = w / self._scale  # scaled columns -> the blocks' coordinates
             u = self._to_blocks
             nc = self.num_cameras * self.dc
-            fc = self._fc * u[:nc].reshape(-1, self.dc)[st.camera_index][:, None, :]
+            scale = u[:nc].reshape(-1, self.dc)[st.observed_cameras]  # the LM's camera columns -> the blocks'
             fg = None
-            if self.dg:
-                fg = self._fg if not isinstance(self._fg, GlobalMap) else per_camera(st, self._fc, self._fg.m)  # Fc_j·M_c
-                fg = fg * u[nc:]
+            if self.dg and isinstance(self._fg, GlobalMap):  # Fg_j = Fc_j·M_c in the blocks' coordinates too
+                fg = GlobalMap(self._fg.m * u[nc:] / scale[:, :, None])
+            elif self.dg:
+                fg = self._fg * u[nc:]
             v = Cholesky3(ee[0], ee[1], ee[2], ee[3], ee[4], ee[5])
-            h, m = hat_and_point_blocks(st, blocks, fc, fg, self._e, v)
+            h, m = hat_and_point_blocks(st, blocks, self._fc, fg, self._e, v, camera_scale=scale)
             self._statistics = (blocks, h, m, v)
         return self._statistics[:3]
 
@@ -372,7 +373,13 @@ class NormalSystem:
     def covariances(self):
         """(photos (C, dc, dc), photos × globals (C, dc, dg), points (P, 3, 3)): the a-priori
         covariances of the camera blocks, their cross terms with the free globals and the
-        points at the solution, from the blocks of Q_rr (:mod:`.redundancy`)."""
+        points at the solution, from the blocks of Q_rr (:mod:`.redundancy`); made once (the
+        photos' and the points' precision both read them)."""
+        if self._covariances is None:
+            self._covariances = self._block_covariances()
+        return self._covariances
+
+    def _block_covariances(self):
         blocks, _, m = self._block_statistics()
         v, c, dc = self._statistics[3], self.num_cameras, self.dc
         w = self._to_blocks * self._scale  # the blocks' coordinates -> unscaled

@@ -18,11 +18,14 @@ V_p⁻¹ + G_p·Q·G_pᵀ = L_p⁻ᵀ·(I + M_p)·L_p⁻¹.
 from __future__ import annotations
 
 import numpy as np
+import scipy.sparse
 
-__all__ = ["InverseBlocks", "hat_and_point_blocks", "per_camera", "prior_hat_blocks"]
+from .reduced import GlobalMap
+
+__all__ = ["InverseBlocks", "folded_blocks", "hat_and_point_blocks", "per_camera", "prior_hat_blocks"]
 
 #: camera pairs (observation pairs of one point) per chunk of :func:`_pair_terms` (memory: ~600 B each)
-PAIR_CHUNK = 262_144
+PAIR_CHUNK = 65536
 
 
 class InverseBlocks:
@@ -62,43 +65,107 @@ def per_camera(st, rows, blocks):
     return out
 
 
-def _pair_terms(st, zc, q_pairs):
-    """Σ_{k∈p, k≠j} Zc_k·Q_{c_k c_j} for every observation j: (N, 3, dc), one GEMM per camera pair."""
+def _pair_terms(st, zc, q_pairs, out):
+    """Σ_{k∈p, k≠j} Zc_k·Q_{c_k c_j} for every observation j, added to ``out`` (N, 3, dc) and
+    returned: one GEMM per camera pair, each chunk's two products summed into the chunk's
+    observations by a CSC incidence (one entry per column, no sort of its entries; the CSR of
+    :meth:`~.reduced.ReducedStructure.pair_incidence` cost 0.07 s to build at 396 photos).
+    Chunks of :data:`PAIR_CHUNK` pairs keep the work arrays small: fresh pages cost more than
+    the products (396 photos: 0.08 s against 0.12 s with 262 144 pairs a chunk)."""
     n, dc = zc.shape[0], zc.shape[2]
-    out = np.zeros((n, 3 * dc))
-    rows, total = zc.reshape(n, 3 * dc), len(st.pair_first)
+    total = len(st.pair_first)
+    if not total:
+        return out
+    rows, acc = zc.reshape(n, 3 * dc), out.reshape(n, 3 * dc)
     starts, ends = st.group_starts.tolist(), st.group_ends.tolist()
     bounds = np.searchsorted(st.group_starts, np.arange(0, total + PAIR_CHUNK, PAIR_CHUNK)).tolist()
     size = min(total, max([ends[g1 - 1] - starts[g0] for g0, g1 in zip(bounds[:-1], bounds[1:]) if g1 > g0], default=0))
-    x, y, to = np.empty((size, 3 * dc)), np.empty((size, 3 * dc)), np.empty((2, size, 3 * dc))  # reused by every chunk
+    x, y, to = np.empty((size, 3 * dc)), np.empty((size, 3 * dc)), np.empty((2 * size, 3 * dc))  # reused by every chunk
+    where = np.full(n, -1, dtype=np.int64)
     for g0, g1 in zip(bounds[:-1], bounds[1:]):
         if g0 == g1:
             continue
         p0, p1 = starts[g0], ends[g1 - 1]
         m = p1 - p0
-        np.take(rows, st.pair_first[p0:p1], axis=0, out=x[:m])  # Zc_j of the pair's first observation
-        np.take(rows, st.pair_second[p0:p1], axis=0, out=y[:m])
-        x2, y2, t0, t1 = x[:m].reshape(-1, dc), y[:m].reshape(-1, dc), to[0, :m].reshape(-1, dc), to[1, :m].reshape(-1, dc)
+        first, second = st.pair_first[p0:p1], st.pair_second[p0:p1]
+        np.take(rows, first, axis=0, out=x[:m])  # Zc_j of the pair's first observation
+        np.take(rows, second, axis=0, out=y[:m])
+        x2, y2, t0, t1 = x[:m].reshape(-1, dc), y[:m].reshape(-1, dc), to[:m].reshape(-1, dc), to[m : 2 * m].reshape(-1, dc)
         for g in range(g0, g1):
             s, e = 3 * (starts[g] - p0), 3 * (ends[g] - p0)
             np.dot(y2[s:e], q_pairs[g].T, out=t0[s:e])  # to the first: Zc_k·Q_{c_k c_j}, Q_{c_k c_j} = Q_{c_j c_k}ᵀ
             np.dot(x2[s:e], q_pairs[g], out=t1[s:e])  # to the second
-        out += st.pair_incidence(p0, p1) @ np.concatenate([to[0, :m], to[1, :m]])
-    return out.reshape(n, 3, dc)
+        where[first] = 0  # the chunk's observations, ascending, and each pair end's place among them
+        where[second] = 0
+        touched = np.flatnonzero(where == 0)
+        where[touched] = np.arange(len(touched))
+        incidence = scipy.sparse.csc_matrix((np.ones(2 * m), np.concatenate([where[first], where[second]]), np.arange(2 * m + 1)), shape=(len(touched), 2 * m))
+        acc[touched] += incidence @ to[: 2 * m]
+        where[touched] = -1
+    return out
 
 
-def hat_and_point_blocks(st, blocks, fc, fg, e, v):
+def folded_blocks(st, blocks, m):
+    """(Q̂ of the observed cameras (K, dc, dc), Q̂ of the pair groups (G, dc, dc)) for a global
+    block that acts through the cameras (Fg_j = Fc_j·M_{c_j}, ``m`` (K, dc, dg) per observed
+    camera): Q̂_ab = P_a·Q_[a g][b g]·P_bᵀ with P_a = [I | M_a], so that f_j·Q·f_kᵀ =
+    Fc_j·Q̂_{c_j c_k}·Fc_kᵀ and the hat blocks need the camera terms only."""
+    oc = st.observed_cameras
+    cg = blocks.cg[oc]  # (K, dc, dg)
+    x = cg + m @ blocks.gg  # Q_ag + M_a·Q_gg
+
+    def fold(a, b, q_ab):
+        return q_ab + m[a] @ np.swapaxes(cg[b], 1, 2) + x[a] @ np.swapaxes(m[b], 1, 2)
+
+    k = np.arange(len(oc))
+    ga, gb = st.camera_slot(st.group_cameras[:, 0]), st.camera_slot(st.group_cameras[:, 1])
+    return fold(k, k, blocks.pair(oc, oc)), fold(ga, gb, blocks.pair(st.group_cameras[:, 0], st.group_cameras[:, 1]))
+
+
+def _mapped_hat_blocks(st, blocks, fc, m, yt, zc, camera_scale=None):
+    """:func:`hat_and_point_blocks` for Fg_j = Fc_j·M_{c_j}: the camera-only formulas with Q̂
+    (:func:`folded_blocks`) in place of Q's camera blocks (U_j = Σ_k Zc_k·Q̂_{c_k c_j}, M_p =
+    Σ_k U_k·Zc_kᵀ, C_j = Fc_j·U_jᵀ·Y_j): no per-observation pass for the globals. With
+    ``camera_scale`` (K, dc) fc and zc are in coordinates s times the blocks' (Fc·diag(s) in
+    theirs): Q̂_ab becomes diag(s_a)·Q̂_ab·diag(s_b) instead of every row of Fc being scaled."""
+    n, pt = fc.shape[0], st.point_index
+    q_cc, q_pairs = folded_blocks(st, blocks, m)
+    if camera_scale is not None:
+        ga, gb = st.camera_slot(st.group_cameras[:, 0]), st.camera_slot(st.group_cameras[:, 1])
+        q_cc = camera_scale[:, :, None] * q_cc * camera_scale[:, None, :]
+        q_pairs = camera_scale[ga][:, :, None] * q_pairs * camera_scale[gb][:, None, :]
+    u = _pair_terms(st, zc, q_pairs, per_camera(st, zc, q_cc))  # U_j
+    mp = (st.point_incidence @ np.matmul(u, np.swapaxes(zc, 1, 2)).reshape(n, 9)).reshape(-1, 3, 3)  # M_p
+    # Fc·Q̂_cc·Fcᵀ − C_j − C_jᵀ with C_jᵀ = Y_jᵀ·U_j·Fc_jᵀ: the symmetric part of (Fc·Q̂_cc − 2·Y_jᵀ·U_j)·Fc_jᵀ
+    a = per_camera(st, fc, q_cc)
+    a -= 2.0 * np.matmul(np.swapaxes(yt, 1, 2), u)
+    x = np.matmul(a, np.swapaxes(fc, 1, 2))
+    inner = np.take(mp, pt, axis=0)
+    inner += np.eye(3)
+    h = np.matmul(np.swapaxes(yt, 1, 2), np.matmul(inner, yt))
+    h += 0.5 * (x + np.swapaxes(x, 1, 2))
+    return h, mp
+
+
+def hat_and_point_blocks(st, blocks, fc, fg, e, v, camera_scale=None):
     """(H (N, 2, 2), M (P, 3, 3)) of the observations of ``st`` in its order (module docstring).
 
-    blocks: :class:`InverseBlocks` of Q in the coordinates of fc (N, 2, dc), fg (N, 2, dg) or
-    None (per observation, not a map) and e (2, 3, N); v the points' :class:`~.reduced.Cholesky3`."""
+    blocks: :class:`InverseBlocks` of Q in the coordinates of fc (N, 2, dc), fg (N, 2, dg), a
+    :class:`~.reduced.GlobalMap` (Fg_j = Fc_j·M_{c_j} in these coordinates: :func:`_mapped_hat_blocks`)
+    or None, and e (2, 3, N); v the points' :class:`~.reduced.Cholesky3`. ``camera_scale``
+    (K, dc) per observed camera: fc is given in coordinates s times the blocks' (theirs is
+    Fc·diag(s); fg and the globals' blocks are in the blocks' coordinates)."""
     n, dg = fc.shape[0], st.dg
     pt = st.point_index
     yt = np.ascontiguousarray(v.solve_lower(e.transpose(1, 0, 2), pt).transpose(2, 0, 1))  # Y_j (N, 3, 2)
+    if dg and isinstance(fg, GlobalMap):
+        return _mapped_hat_blocks(st, blocks, fc, fg.m, yt, np.matmul(yt, fc), camera_scale)
+    if camera_scale is not None:
+        fc = fc * camera_scale[st.camera_slot(st.camera_index)][:, None, :]
     zc = np.matmul(yt, fc)  # (N, 3, dc)
     oc = st.observed_cameras
     q_cc = blocks.pair(oc, oc)  # (K, dc, dc)
-    u = per_camera(st, zc, q_cc) + _pair_terms(st, zc, blocks.pair(st.group_cameras[:, 0], st.group_cameras[:, 1]))  # U_j
+    u = _pair_terms(st, zc, blocks.pair(st.group_cameras[:, 0], st.group_cameras[:, 1]), per_camera(st, zc, q_cc))  # U_j
     if dg:
         q_cg = blocks.cg[oc]  # (K, dc, dg)
         zg = (st.point_incidence @ np.matmul(yt, fg).reshape(n, 3 * dg)).reshape(-1, 3, dg)  # Zg_p
