@@ -350,3 +350,26 @@ def test_an_eo_named_like_the_result_file_is_kept_and_named(tmp_path):
     single.mkdir()
     assert main(["bundle", str(project / "project.toml"), "-o", str(single / "B.json"), "--eo", str(single / "EO.csv")]) == 0
     assert (single / "EO.csv").read_bytes() == open(os.path.join(o.folder, "eo_BUNDLE.json"), "rb").read()
+
+
+def test_a_pool_worker_whose_client_stopped_listening_ends_without_a_traceback(tmp_path, capfd):
+    """Ctrl-C'd, the client closes its pipes while a worker finishes a project: the worker's
+    send of the result found a broken pipe and multiprocessing printed its traceback
+    (BrokenPipeError in _worker_main; seen under load in the Ctrl-C test). Now it just ends."""
+    import multiprocessing
+
+    from dgeo_graph.batch import pool
+
+    root = make_projects(str(tmp_path / "p"), n=1, broken=False)
+    project = next(os.path.join(d, f) for d, _, fs in os.walk(root) for f in fs if f.endswith(".toml"))
+    context = multiprocessing.get_context("fork")
+    client, child = context.Pipe(duplex=True)
+    process = context.Process(target=pool._worker_main, args=(child, client, None), daemon=True)
+    process.start()
+    child.close()
+    assert client.recv()[0] == "ready"
+    client.send([(0, worker.Task(os.path.abspath(project), "calibrate"))])
+    client.close()  # nobody listens for "started" and "done" any more
+    process.join(60)
+    assert process.exitcode == 0
+    assert "Traceback" not in capfd.readouterr().err

@@ -148,25 +148,40 @@ def _memory_limit(limit_mb: float | None) -> None:
     resource.setrlimit(resource.RLIMIT_AS, (limit, hard))
 
 
+class _ClientGone(Exception):
+    """The client closed its end of the pipe (it was interrupted or died): the worker stops."""
+
+
+def _send(conn, message) -> None:
+    try:
+        conn.send(message)
+    except (EOFError, OSError):  # BrokenPipeError, ConnectionResetError: nobody listens any more
+        raise _ClientGone from None
+
+
 def _worker_main(conn, client_end, memory_limit) -> None:
     """A worker: groups of (index, Task) in, ("started", index) and ("done", index, result) out,
     until None or end of file (``client_end``, the client's end of the pipe, closed here: the
-    client's death is then an end of file)."""
+    client's death is then an end of file). A client that stops listening (Ctrl-C while this
+    worker finishes a project) ends the worker quietly: its result has nowhere to go."""
     client_end.close()
     init_pool_worker()
     _memory_limit(memory_limit)
-    conn.send(("ready", os.getpid()))
-    while True:
-        try:
-            group = conn.recv()
-        except (EOFError, OSError):
-            return
-        if group is None:
-            return
-        for index, result in run_tasks_streamed(group, lambda index: conn.send(("started", index))):
-            if memory_limit is not None and result.error and any(word in result.error for word in OUT_OF_MEMORY):
-                result = TaskResult("failed", result.seconds, error=f"exceeded the memory limit of {memory_limit:g} MB ({result.error})")
-            conn.send(("done", index, result))
+    try:
+        _send(conn, ("ready", os.getpid()))
+        while True:
+            try:
+                group = conn.recv()
+            except (EOFError, OSError):
+                return
+            if group is None:
+                return
+            for index, result in run_tasks_streamed(group, lambda index: _send(conn, ("started", index))):
+                if memory_limit is not None and result.error and any(word in result.error for word in OUT_OF_MEMORY):
+                    result = TaskResult("failed", result.seconds, error=f"exceeded the memory limit of {memory_limit:g} MB ({result.error})")
+                _send(conn, ("done", index, result))
+    except _ClientGone:
+        return
 
 
 def run_pool(tasks, n: int, workers: int, context, *, group_size, retries: int = 1, timeout: float | None = None, memory_limit: float | None = None):
