@@ -325,3 +325,37 @@ def test_check_point_statistics_asprs():
     assert many.warning is None
     with pytest.raises(DataError):
         check_point_statistics(np.zeros((0, 3)), np.zeros((0, 3)), [], [])
+
+
+def test_dropping_other_points_leaves_the_kept_points_bit_for_bit():
+    """The observations of single-ray and unobserved points, dropped first, and of a point with
+    parallel rays, dropped last, change nothing of the others: the path that keeps every
+    observation uncopied gives the same bits as the one that drops some."""
+    sim = _lab(np.random.default_rng(41), image_sigma_px=0.5)
+    o = sim.observations
+    rot, trans = sim.truth.cam_from_world
+    where = {pid: k for k, pid in enumerate(sim.ins.ids)}
+    img = np.array([where[i] for i in o.image_ids])
+    names, pidx = np.unique(o.point_ids, return_inverse=True)
+    counts = np.bincount(pidx)
+    sel = counts[pidx] >= 2  # only points of two rays or more: nothing dropped
+    clean = intersect(img[sel], pidx[sel], o.pixels[sel], rot, trans, sim.camera, sigma_px=0.5)
+    assert len(clean.dropped_ids) == np.count_nonzero(counts < 2)  # unobserved ids only
+    q = len(names)
+    # one single-ray point and one of two rays from one photo (parallel: dropped at the end)
+    extra_img = np.array([img[0], img[0], img[0]])
+    extra_pt = np.array([q, q + 1, q + 1])
+    messy = intersect(
+        np.concatenate([img[sel], extra_img]),
+        np.concatenate([pidx[sel], extra_pt]),
+        np.concatenate([o.pixels[sel], o.pixels[[0, 1, 1]]]),  # the same ray twice
+        rot,
+        trans,
+        sim.camera,
+        sigma_px=0.5,
+    )
+    assert {q, q + 1} <= set(messy.dropped_ids.tolist())
+    assert list(messy.point_ids) == list(clean.point_ids)
+    for field in ("xyz", "covariance", "reprojection_rms_px", "image_index", "point_index", "normalised", "weight"):
+        a, b = getattr(clean, field), getattr(messy, field)
+        assert a.dtype == b.dtype and a.tobytes() == b.tobytes(), field

@@ -108,12 +108,15 @@ def _well_conditioned(sym):
     return ok
 
 
-def _ray_solution(pidx, p, centres, directions, w):
+def _ray_solution(pidx, p, centres, directions, w=None):
     """Weighted ray normal equations: unique entries (6, P) of Σ w (I - d dᵀ) and (3, P) of
-    Σ w (I - d dᵀ) C; centres, directions (3, N) rows."""
+    Σ w (I - d dᵀ) C; centres, directions (3, N) rows; ``w`` None: unit weights (the same
+    sums as ones, 1·x being x, without the products)."""
     dc = directions[0] * centres[0] + directions[1] * centres[1] + directions[2] * centres[2]
-    rows = [w * ((i == j) - directions[i] * directions[j]) for i, j in _SYM3]
-    rows += [w * (centres[i] - directions[i] * dc) for i in range(3)]
+    rows = [(i == j) - directions[i] * directions[j] for i, j in _SYM3]
+    rows += [centres[i] - directions[i] * dc for i in range(3)]
+    if w is not None:
+        rows = [w * row for row in rows]
     sums = _sums(pidx, rows, p)
     return sums[:6], sums[6:]
 
@@ -211,9 +214,9 @@ def intersect(
     # keep points with enough rays; renumber them 0..P-1
     good = rays >= min_rays
     keep = good[pidx]
-    img, pidx, pix, sigma = img[keep], pidx[keep], pix[keep], sigma[keep]
-    new_index = np.cumsum(good) - 1
-    pidx = new_index[pidx]
+    if not keep.all():  # else every observation stays, uncopied (0.03 s at 480 000 observations)
+        img, pidx, pix, sigma = img[keep], pidx[keep], pix[keep], sigma[keep]
+    pidx = (np.cumsum(good) - 1)[pidx]
     ids_used = ids[good]
     p = len(ids_used)
 
@@ -225,7 +228,7 @@ def intersect(
     directions = np.stack([r_obs[i] * d_cam[0] + r_obs[3 + i] * d_cam[1] + r_obs[6 + i] * d_cam[2] for i in range(3)])  # Rᵀ d
     centres = np.take(np.ascontiguousarray(centres_of_pose(rot, trans).T), img, axis=1)
 
-    a, b = _ray_solution(pidx, p, centres, directions, np.ones(len(pix)))
+    a, b = _ray_solution(pidx, p, centres, directions)
     ok = _well_conditioned(a) if p else np.zeros(0, bool)
     identity = np.array([1.0, 0, 0, 1.0, 0, 1.0])[:, None]
     a[:, ~ok] = identity
@@ -253,8 +256,11 @@ def intersect(
     rms = np.sqrt(np.bincount(pidx, weights=np.sum(res * res, axis=1), minlength=p) / np.maximum(rays[good], 1) / 2)
     dropped = np.concatenate([ids[~good], ids_used[~ok]])
     # drop ill-conditioned points and renumber once more
-    keep = ok[pidx]
-    renum = np.cumsum(ok) - 1
+    if ok.all():  # nothing to drop: the arrays as they are (0.03 s of copies at 480 000 observations)
+        keep, obs_image, obs_point = slice(None), img.copy(), pidx.copy()
+    else:
+        keep = ok[pidx]
+        obs_image, obs_point = img[keep], (np.cumsum(ok) - 1)[pidx[keep]]
     return Intersection(
         point_ids=ids_used[ok],
         xyz=xyz[ok],
@@ -262,8 +268,8 @@ def intersect(
         rays=rays[good][ok],
         reprojection_rms_px=rms[ok],
         dropped_ids=dropped,
-        image_index=img[keep],
-        point_index=renum[pidx[keep]],
+        image_index=obs_image,
+        point_index=obs_point,
         normalised=normalised[keep],
         weight=_full2(w_rows[:, keep]),
     )
