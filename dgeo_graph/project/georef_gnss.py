@@ -8,10 +8,11 @@ time + Δt) is applied wherever the calibration has one:
 * records interpolated from a trajectory at events (setting 'trajectory'): rigorously, the
   trajectory is interpolated at event time + setting 'latency' + Δt;
 * per-photo INS records: to first order, as the bundle models it, the position moved by v·Δt
-  and the attitude turned by Exp(ω·Δt), v and ω from the INS file's ``v_north, v_east,
-  v_down`` columns, else differenced from the neighbouring records in time within a strip
-  (strips as the bundle's: :func:`~dgeo_graph.project.gnss_ins.strips_of`); the rates need a
-  ``time`` column (without one the attitudes are not moved, as in the bundle).
+  and the attitude turned by Exp(ω·Δt), v and ω from the same source as the bundle's
+  (:func:`~dgeo_graph.project.gnss_ins.record_motion`: the INS file's ``v_north, v_east,
+  v_down`` and ``rate_x, rate_y, rate_z`` columns, else differenced from the neighbouring
+  records in time within a strip); without rate columns or times the attitudes are not moved,
+  as in the bundle.
 
 **The GNSS bias** (setting 'apply_gnss_bias'; BUNDLE.json ``gnss_bias``) is subtracted per
 strip: s_k + d_k·(t_i − t̄_k), east, north, up of the bundle's tangent plane (at its
@@ -30,7 +31,6 @@ import dataclasses
 import numpy as np
 
 from dgeo_graph.errors import DataError, InputError
-from dgeo_graph.project import inputs
 from dgeo_graph.project.gnss_corrections import angles_of, body_from_object_of, correct_records
 
 __all__ = ["georef_block", "check_gnss_bias", "apply_gnss_ins", "strips_of_calibration"]
@@ -38,10 +38,6 @@ __all__ = ["georef_block", "check_gnss_bias", "apply_gnss_ins", "strips_of_calib
 
 def _from_trajectory(settings) -> bool:
     return settings.trajectory is not None or settings.events is not None
-
-
-def _csv_ins(settings):
-    return settings.ins if settings.ins is not None and not _from_trajectory(settings) and inputs.ins_format_of(settings) == "csv" else None
 
 
 def check_gnss_bias(settings, cal) -> None:
@@ -96,7 +92,7 @@ def strips_of_calibration(settings, block, cal) -> tuple:
     """(index (N,) into ``cal.gnss_bias`` of each photo, the words saying how they matched)
     (module docstring)."""
     from dgeo_graph.io.observations import read_strip_column
-    from dgeo_graph.project.gnss_ins import strips_of
+    from dgeo_graph.project.gnss_ins import ins_csv, strips_of
 
     entries, ids = cal.gnss_bias, [str(i) for i in block.ins.ids]
     if len(entries) == 1 and entries[0].strip == "block":
@@ -107,7 +103,7 @@ def strips_of_calibration(settings, block, cal) -> tuple:
     words = f"{len(ids) - len(rest)} photo(s) by id"
     if not rest.size:
         return out, words
-    path = _csv_ins(settings)
+    path = None if _from_trajectory(settings) else ins_csv(block)
     column = read_strip_column(path) if path is not None else None
     if column is not None:
         names = {e.strip: k for k, e in enumerate(entries)}
@@ -142,7 +138,7 @@ def strips_of_calibration(settings, block, cal) -> tuple:
 
 
 def _axes(cal, block) -> tuple:
-    """(georef_from_bundle (3, 3): the bundle's tangent-plane axes (at BUNDLE.json's
+    """(object_from_bundle (3, 3): the bundle's tangent-plane axes (at BUNDLE.json's
     ``settings.origin_geodetic_deg``) turned into this block's, the words saying so)."""
     from dgeo_graph.geometry.frames import TangentFrame
 
@@ -154,17 +150,17 @@ def _axes(cal, block) -> tuple:
     if not (np.isfinite(lat) and np.isfinite(lon)):
         return np.eye(3), "east, north, up of this block's tangent plane (the calibration states no origin_geodetic_deg)"
     bundle = TangentFrame(np.radians(lat), np.radians(lon), 0.0, block.frame.ellipsoid)
-    rotation = block.frame.object_from_ecef @ bundle.object_from_ecef.T
-    angle = float(np.degrees(np.arccos(np.clip((np.trace(rotation) - 1.0) / 2.0, -1.0, 1.0))))
-    return rotation, f"east, north, up of the bundle's tangent plane (lat {lat:.6f}, lon {lon:.6f} deg), turned by {angle:.3g} deg into this block's"
+    object_from_bundle = block.frame.object_from_ecef @ bundle.object_from_ecef.T
+    angle = float(np.degrees(np.arccos(np.clip((np.trace(object_from_bundle) - 1.0) / 2.0, -1.0, 1.0))))
+    return object_from_bundle, f"east, north, up of the bundle's tangent plane (lat {lat:.6f}, lon {lon:.6f} deg), turned by {angle:.3g} deg into this block's"
 
 
 def _bias(settings, block, cal) -> tuple:
     """(the bias (N, 3) [m] of each photo, GEOREF.json's ``gnss_bias`` dict)."""
     strip, words = strips_of_calibration(settings, block, cal)
     entries = cal.gnss_bias
-    rotation, axes = _axes(cal, block)
-    shift = (np.array([e.shift_m for e in entries], float) @ rotation.T)[strip]
+    object_from_bundle, axes = _axes(cal, block)
+    shift = (np.array([e.shift_m for e in entries], float) @ object_from_bundle.T)[strip]
     if any(e.drift_m_per_s is not None for e in entries):
         if block.ins.time is None:
             raise InputError(
@@ -172,7 +168,7 @@ def _bias(settings, block, cal) -> tuple:
                 file=cal.path,
                 key="gnss_bias",
             )
-        drift = np.array([np.zeros(3) if e.drift_m_per_s is None else e.drift_m_per_s for e in entries], float) @ rotation.T
+        drift = np.array([np.zeros(3) if e.drift_m_per_s is None else e.drift_m_per_s for e in entries], float) @ object_from_bundle.T
         t_ref = np.array([0.0 if e.time_reference_s is None else e.time_reference_s for e in entries], float)
         # the stamped times (a trajectory's records carry event + latency + Δt: the bundle's t̄ is of stamped times)
         time = np.asarray(block.ins.time, float) - (cal.latency_s if cal.latency_s is not None and _from_trajectory(settings) else 0.0)

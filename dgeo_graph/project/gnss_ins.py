@@ -34,7 +34,7 @@ import numpy as np
 from dgeo_graph.errors import InputError
 from dgeo_graph.project import inputs
 
-__all__ = ["GnssInsParameters", "gnss_ins_parameters", "record_motion", "strips_of", "exposures"]
+__all__ = ["GnssInsParameters", "gnss_ins_parameters", "ins_csv", "record_motion", "strips_of", "exposures"]
 
 
 @dataclass(frozen=True)
@@ -47,7 +47,8 @@ class GnssInsParameters:
     latency: object | None = None
 
 
-def _csv_ins(block):
+def ins_csv(block):
+    """The block's INS file where it is a CSV (its strip, velocity and rate columns), else None."""
     s = block.settings
     return s.ins if s.ins is not None and inputs.ins_format_of(s) == "csv" else None
 
@@ -72,7 +73,7 @@ def strips_of(block) -> tuple:
     from dgeo_graph.estimate.bundle.gnss_bias import GAP_FACTOR, TURN_DEG, strips_from_trajectory
     from dgeo_graph.io.observations import read_strip_column
 
-    ins, path = block.ins, _csv_ins(block)
+    ins, path = block.ins, ins_csv(block)
     exposure, first = exposures(block)
     column = read_strip_column(path) if path is not None else None
     if column is not None:
@@ -130,7 +131,7 @@ def record_motion(block, records, strip) -> tuple:
     from dgeo_graph.estimate.bundle.latency import motion_from_records
     from dgeo_graph.io.observations import read_rate_columns, read_velocity_columns
 
-    ins, path = block.ins, _csv_ins(block)
+    ins, path = block.ins, ins_csv(block)
     time = None if ins.time is None else np.asarray(ins.time, float)
     read = read_velocity_columns(path) if path is not None else None
     rates = read_rate_columns(path, block.settings.ins_angle_unit) if path is not None else None
