@@ -174,3 +174,68 @@ def test_a_model_that_is_not_chunkable_sees_every_observation_at_once(monkeypatc
     assert set(whole.calls[1:]) == {n}  # the first call is the depth check on the caller's order
     assert max(chunked.calls[1:]) < n / 10
     assert runs[1].final_cost == pytest.approx(runs[0].final_cost, rel=1e-12, abs=0) and runs[0].iterations == runs[1].iterations
+
+
+def test_the_integrated_models_chunks_equal_its_whole_call():
+    """IntegratedModel (whitening with off-diagonal terms, pseudo rows of weighted control, a
+    GNSS-bias padding of the globals) called on chunks of observations with their ``rows``
+    gives the whole call's values bit for bit; a chunk passed with the wrong rows is refused."""
+    from dgeo_graph.estimate.bundle.priors import IntegratedModel
+
+    rng = np.random.default_rng(11)
+    cameras, points, intrinsics, ci, pi, _ = _strip(rng, 12)
+    n = len(ci)
+    w = np.eye(2) + rng.normal(0, 0.2, (n, 2, 2))
+    pseudo = np.zeros(n, bool)
+    pseudo[rng.choice(n, 9, replace=False)] = True
+    model = IntegratedModel(intrinsics, ci, pi, w, pseudo, [0.01, -0.02, 0.03, 0.1, 0.2, -0.3], [0, 1, 2, 3, 4, 5], n_extra=3)
+    model.pseudo_rows[pseudo] = rng.normal(size=(9, 2, 3))
+    assert model.chunkable and model.chunk_rows
+    args = (cameras, points, [0.01, -0.02, 0.03, 0.1, 0.2, -0.3, 0.0, 0.0, 0.0])
+    whole_p, whole_l = model.project(*args, ci, pi), model.linearize(*args, ci, pi)
+    rotations = model.camera_rotations(cameras)
+    bounds = [0, 7, 30, 31, n // 2, n]
+    for s, e in zip(bounds[:-1], bounds[1:]):
+        part_p = model.project(*args, ci[s:e], pi[s:e], rotations=rotations, rows=(s, e))
+        part_l = model.linearize(*args, ci[s:e], pi[s:e], rows=(s, e))
+        for mine, whole in zip(part_p, whole_p):
+            np.testing.assert_array_equal(mine, whole[..., s:e])
+        for mine, whole in zip(part_l, whole_l):
+            np.testing.assert_array_equal(mine, whole[..., s:e])
+    with pytest.raises(ValueError, match="model's order"):
+        model.project(*args, ci[7:30], pi[7:30], rows=(8, 31))
+
+
+def test_the_integrated_bundle_runs_in_chunks_to_the_same_bits(monkeypatch):
+    """adjust_bundle (boresight, lever arm, weighted control: pseudo rows) with chunks of ~40
+    observations against one chunk: the same iterations, parameters, σ and redundancy numbers,
+    bit for bit, and the model called on chunks."""
+    from helpers import problem_from_sim
+
+    from dgeo_graph.datasets.lab_images import simulate_lab_images
+    from dgeo_graph.estimate.bundle.integrated import adjust_bundle
+    from dgeo_graph.estimate.bundle.priors import IntegratedModel
+
+    problem = problem_from_sim(simulate_lab_images(np.random.default_rng(2)), control_sigma=(5e-4, 5e-4, 5e-4))
+    calls = []
+    inner = IntegratedModel.linearize
+
+    def counted(self, *args, rows=None, **kw):
+        calls.append(len(args[3]))
+        return inner(self, *args, rows=rows, **kw)
+
+    monkeypatch.setattr(IntegratedModel, "linearize", counted)
+    runs = []
+    for chunk in (10**9, 40):
+        monkeypatch.setattr(_observations, "CHUNK", chunk)
+        calls.clear()
+        runs.append(adjust_bundle(problem))
+        sizes = list(calls)
+    one, many = runs
+    assert sum(k <= 60 for k in sizes) > 10  # the solver's calls are on chunks
+    assert one.iterations_total == many.iterations_total
+    for key in ("misalignment", "lever_arm", "redundancy_numbers", "normalised_residuals"):
+        a, b = getattr(one, key, None), getattr(many, key, None)
+        if a is not None:
+            np.testing.assert_array_equal(np.asarray(b), np.asarray(a))
+    assert many.s0 == one.s0

@@ -134,6 +134,7 @@ class BundleOptions:
     exclude_blunders: bool = False
     block_alpha: float = BLOCK_ALPHA
     threads: int = 1
+    initial_trust_region_radius: float = 1e4
 
     def level(self, tests: int):
         """The :class:`~dgeo_graph.estimate.statistics.SnoopingLevel` of ``tests`` components."""
@@ -284,7 +285,12 @@ def _solve(graph: _Graph, problem: BundleProblem, options: BundleOptions, callba
     ``callback(iteration, cost)`` after each accepted step, counted across the rounds."""
     sv = graph.sv
     solver_options = SolverOptions(
-        max_iterations=options.max_iterations, function_tolerance=1e-12, parameter_tolerance=1e-12, gradient_tolerance=1e-14, threads=options.threads
+        max_iterations=options.max_iterations,
+        function_tolerance=1e-12,
+        parameter_tolerance=1e-12,
+        gradient_tolerance=1e-14,
+        threads=options.threads,
+        initial_trust_region_radius=options.initial_trust_region_radius,
     )
     cams, pts, glob = sv.cameras, sv.points, graph.start_globals()
     history, iterations, weights = [], 0, None

@@ -13,7 +13,9 @@ Parameters stay one row per camera / point: cameras (C, k), points (P, 3).
 with ``camera_dim`` (dc) and ``global_dim`` (dg, 0 when there is no shared block). Optional:
 ``chunkable = True`` when project and linearize may be called on any subset of the
 observations (each observation's values do not depend on the others): the solver then calls
-them chunk by chunk of observations; ``camera_rotations(cameras)`` (as
+them chunk by chunk of observations (with ``chunk_rows = True`` too, a model whose rows carry
+per-observation data of its own, it passes ``rows=(start, end)``, the chunk's place among the
+observations it was built with); ``camera_rotations(cameras)`` (as
 :func:`camera_rotations`): then project and linearize take ``rotations=`` that table, which
 the solver makes once for all its chunks;
 ``global_from_camera(cameras, globals_) -> M (C, dc, dg) | None`` when J_global_j =
@@ -41,6 +43,7 @@ __all__ = [
     "GlobalPrior",
     "left_jacobian_inverse",
     "cross_rows",
+    "rotate_rows",
     "retract_pose_columns",
     "row_times_rotation",
     "world_to_camera",
@@ -90,6 +93,15 @@ def _rows(table: np.ndarray, index: np.ndarray) -> np.ndarray:
 def gather_rows(table: np.ndarray, index: np.ndarray) -> np.ndarray:
     """table (K, m) gathered at ``index`` as C-contiguous rows (m, N) (see :func:`_rows`)."""
     return _rows(table, index)
+
+
+def rotate_rows(m: np.ndarray, rows: np.ndarray) -> np.ndarray:
+    """m (3, 3) · rows (3, n), by BLAS; one column as two: numpy's product of one column (a
+    GEMV) rounds differently from the GEMM of many, and a model called on a chunk of one
+    observation must give the values of its call on all of them (:mod:`._observations`)."""
+    if rows.shape[1] == 1:
+        return (m @ np.concatenate([rows, rows], axis=1))[:, :1]
+    return m @ rows
 
 
 def cross_rows(a, b, out):
@@ -196,7 +208,7 @@ class PinholePoseModel:
         if not self.rig:
             return rotation, rotated, None, p_body
         boresight = so3.matrix_from_vector(globals_[:3])
-        return rotation, rotated, boresight, boresight @ (p_body - globals_[3:6, None])
+        return rotation, rotated, boresight, rotate_rows(boresight, p_body - globals_[3:6, None])
 
     def _pixels(self, p_cam, camera_index):
         k = self.intrinsics[0] if len(self.intrinsics) == 1 else _rows(self.intrinsics, camera_index)  # (4,) or (4, N)
@@ -226,7 +238,7 @@ class PinholePoseModel:
         j_point = np.empty((2, 3, n))
         j_global = None if boresight is None else np.empty((2, 6, n))
         for row, h in enumerate(dpix_dp):
-            g = h if boresight is None else boresight.T @ h  # d pixel / d P_body
+            g = h if boresight is None else rotate_rows(boresight.T, h)  # d pixel / d P_body
             cross_rows(rotated, g, j_camera[row, 0:3])
             j_camera[row, 3:6] = g
             row_times_rotation(g, rotation, j_point[row])

@@ -134,11 +134,13 @@ class IntegratedModel:
         self._w = [[np.ascontiguousarray(w[:, i, j]) for j in range(2)] for i in range(2)]
         self._diagonal = not (np.any(w[:, 0, 1]) or np.any(w[:, 1, 0]))
 
-    def _whiten(self, rows):
-        """L·rows for rows (2, ..., N), in place (callers pass fresh arrays): rows 0 and 1
-        mixed per observation (element-wise; an einsum over (N, 2, 2) × (2, k, N) was 10×
-        slower at 480 000 observations, new stacked arrays 3× slower than in place)."""
-        (w00, w01), (w10, w11) = self._w
+    def _whiten(self, rows, span=None):
+        """L·rows for rows (2, ..., n), in place (callers pass fresh arrays), of the observations
+        ``span`` = (start, end) (default all): rows 0 and 1 mixed per observation (element-wise;
+        an einsum over (N, 2, 2) × (2, k, N) was 10× slower at 480 000 observations, new
+        stacked arrays 3× slower than in place)."""
+        s, e = (0, None) if span is None else span
+        (w00, w01), (w10, w11) = ((w[s:e] for w in pair) for pair in self._w)
         if self._diagonal:
             rows[0] *= w00
             rows[1] *= w11
@@ -162,9 +164,32 @@ class IntegratedModel:
             return jg
         return np.concatenate([jg, np.zeros((jg.shape[0], self.n_extra, jg.shape[2]))], axis=1)
 
-    def _check(self, camera_index, point_index):
-        if not (camera_index is self.camera_index or np.array_equal(camera_index, self.camera_index)) or not np.array_equal(point_index, self.point_index):
+    @property
+    def chunkable(self) -> bool:
+        """Chunk by chunk of observations where the base model allows it; the solver then
+        passes each chunk's ``rows`` (this model's rows are per observation)."""
+        return bool(getattr(self.base, "chunkable", False))
+
+    chunk_rows = True  # project / linearize take rows=(start, end) of a chunk (:mod:`._observations`)
+
+    @property
+    def camera_rotations(self):
+        """The base model's rotation table maker (see :mod:`.models`), or None."""
+        return getattr(self.base, "camera_rotations", None)
+
+    def _check(self, camera_index, point_index, rows=None):
+        """The observations' span (start, end) in the model's rows: all of them, or ``rows``."""
+        s, e = (0, len(self.camera_index)) if rows is None else (int(rows[0]), int(rows[1]))
+        mine, points = self.camera_index[s:e], self.point_index[s:e]
+        if not (camera_index is self.camera_index or np.array_equal(camera_index, mine)) or not np.array_equal(point_index, points):
             raise ValueError("IntegratedModel: the observations must be passed in the model's order")
+        return s, e
+
+    def _pseudo_in(self, span):
+        """(the pseudo rows inside ``span`` as model rows, the same relative to its start)."""
+        s, e = span
+        p = self.pseudo_index[np.searchsorted(self.pseudo_index, s) : np.searchsorted(self.pseudo_index, e)]
+        return p, p - s
 
     def observed(self, pixels) -> np.ndarray:
         """The solver's 'observed' rows (N, 2): whitened pixels, pseudo targets where pseudo."""
@@ -172,32 +197,42 @@ class IntegratedModel:
         out[self.pseudo_index] = self.pseudo_target[self.pseudo_index]
         return out
 
-    def _pseudo_values(self, points, point_index):
-        x = points[point_index[self.pseudo_index]]
-        return np.einsum("nij,nj->in", self.pseudo_rows[self.pseudo_index], x)
+    def _pseudo_values(self, points, point_index, p, local):
+        """L_X·X of the pseudo rows ``p`` (model rows; ``local`` their places in ``point_index``)."""
+        x = points[point_index[local]]
+        return np.einsum("nij,nj->in", self.pseudo_rows[p], x)
 
-    def project(self, cameras, points, globals_, camera_index, point_index):
-        """Whitened predictions (2, N) and depths (N,)."""
-        self._check(camera_index, point_index)
-        pixels, depth = self.base.project(cameras, points, self.full_globals(globals_), camera_index, point_index)
-        out = self._whiten(pixels)
-        if self.pseudo_index.size:
-            out[:, self.pseudo_index] = self._pseudo_values(points, point_index)
+    @staticmethod
+    def _base_options(rotations):
+        return {} if rotations is None else {"rotations": rotations}
+
+    def project(self, cameras, points, globals_, camera_index, point_index, rotations=None, rows=None):
+        """Whitened predictions (2, n) and depths (n,) of all the observations or of ``rows``
+        (start, end); ``rotations``: the base model's rotation table (see :mod:`.models`)."""
+        span = self._check(camera_index, point_index, rows)
+        pixels, depth = self.base.project(cameras, points, self.full_globals(globals_), camera_index, point_index, **self._base_options(rotations))
+        out = self._whiten(pixels, span)
+        p, local = self._pseudo_in(span)
+        if p.size:
+            out[:, local] = self._pseudo_values(points, point_index, p, local)
         return out, depth
 
-    def linearize(self, cameras, points, globals_, camera_index, point_index):
-        """Whitened predictions and Jacobians (2, 6, N), (2, 3, N), (2, dg, N) | None."""
-        self._check(camera_index, point_index)
-        pixels, depth, jc, jp, jg = self.base.linearize(cameras, points, self.full_globals(globals_), camera_index, point_index)
-        out, jc, jp = self._whiten(pixels), self._whiten(jc), self._whiten(jp)
-        jg = self._pad(self._whiten(jg[:, self.free])) if self.global_dim else None
-        p = self.pseudo_index
+    def linearize(self, cameras, points, globals_, camera_index, point_index, rotations=None, rows=None):
+        """Whitened predictions and Jacobians (2, 6, n), (2, 3, n), (2, dg, n) | None of all the
+        observations or of ``rows`` (start, end)."""
+        span = self._check(camera_index, point_index, rows)
+        pixels, depth, jc, jp, jg = self.base.linearize(
+            cameras, points, self.full_globals(globals_), camera_index, point_index, **self._base_options(rotations)
+        )
+        out, jc, jp = self._whiten(pixels, span), self._whiten(jc, span), self._whiten(jp, span)
+        jg = self._pad(self._whiten(jg[:, self.free], span)) if self.global_dim else None
+        p, local = self._pseudo_in(span)
         if p.size:
-            out[:, p] = self._pseudo_values(points, point_index)
-            jc[:, :, p] = 0.0
-            jp[:, :, p] = self.pseudo_rows[p].transpose(1, 2, 0)
+            out[:, local] = self._pseudo_values(points, point_index, p, local)
+            jc[:, :, local] = 0.0
+            jp[:, :, local] = self.pseudo_rows[p].transpose(1, 2, 0)
             if jg is not None:
-                jg[:, :, p] = 0.0
+                jg[:, :, local] = 0.0
         return out, depth, jc, jp, jg
 
     def global_from_camera(self, cameras, globals_):
