@@ -68,10 +68,11 @@ def _relative(a: float, b: float) -> float:
 # ---- pycolmap ----------------------------------------------------------------------------
 
 
-def ceres_solve(rec, config, linear_solver="SPARSE_SCHUR", threads=1, max_iterations=100, refine_intrinsics=False):
+def ceres_solve(rec, config, linear_solver="SPARSE_SCHUR", threads=1, max_iterations=100, refine_intrinsics=False, radius=None):
     """pycolmap's Ceres bundle adjuster on ``rec`` (edited in place) with explicit options:
     no loss, auto_select_solver_type off, ``linear_solver`` on ``threads`` threads, the module's
-    tolerances; f, k1, k2 refined when ``refine_intrinsics`` (principal point never).
+    tolerances; f, k1, k2 refined when ``refine_intrinsics`` (principal point never); the first
+    trust-region radius ``radius`` (None: Ceres' default, 1e4).
     Returns (summary, wall s, cpu s) of adjuster creation + solve."""
     import pycolmap
 
@@ -89,6 +90,8 @@ def ceres_solve(rec, config, linear_solver="SPARSE_SCHUR", threads=1, max_iterat
     solver.gradient_tolerance = TOLERANCES["gradient_tolerance"]
     solver.parameter_tolerance = TOLERANCES["parameter_tolerance"]
     solver.max_num_iterations = int(max_iterations)
+    if radius is not None:
+        solver.initial_trust_region_radius = float(radius)
     solver.minimizer_progress_to_stdout = False
     ceres.solver_options = solver
     options.ceres = ceres

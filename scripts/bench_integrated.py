@@ -1,12 +1,14 @@
 """Where the integrated bundle's time goes beside the plain solve, per phase, in CPU seconds.
 
-    python scripts/bench_integrated.py [--sizes 400 1600] [--rounds 3]
+    python scripts/bench_integrated.py [--sizes 400 1600] [--rounds 3] [--radius R]
 
 For each size (photos; 300 observations per photo) the aerial block of
 ``bench_bundle.aerial_simulation`` (seed 1600), then ``rounds`` rounds of: the plain
 ``solve_bundle`` of ``bench_bundle.plain_block`` (as ``bench_scale``'s *ours*) and
 ``adjust_bundle`` of the integrated bundle (boresight + lever arm, data snooping on, the
-photos' and points' precision), one thread each. One JSON line per round: photos, plain and
+photos' and points' precision), one thread each; the plain solve from the first trust-region
+radius ``--radius`` (default Ceres' 1e4), the integrated bundle from its own
+(``BundleOptions.initial_trust_region_radius``). One JSON line per round: photos, plain and
 integrated process CPU seconds, their ratio, and the integrated bundle's phases (start values,
 the solver's graph, the LM, the normal system at the solution, its determinacy check, the
 snooping statistics, the precision, the rest of the result, and what is left). The phases are
@@ -59,7 +61,7 @@ def _wrap_phases(spent: dict) -> None:
         setattr(target, name, timed)
 
 
-def bench_size(photos: int, rounds: int) -> list:
+def bench_size(photos: int, rounds: int, radius: float = 1e4) -> list:
     """The JSON records of one size's rounds (module docstring)."""
     from dgeo_graph.estimate.bundle.integrated import BundleOptions, adjust_bundle
     from dgeo_graph.estimate.bundle.models import PinholePoseModel
@@ -69,7 +71,7 @@ def bench_size(photos: int, rounds: int) -> list:
     block = bb.plain_block(problem)
     model = PinholePoseModel(block.intrinsics)
     prior = bb.FixedPointObservations(model, block.control_camera, block.control[block.control_index], block.control_pixels)
-    options = SolverOptions(threads=1, **bb.TOLERANCES)
+    options = SolverOptions(threads=1, initial_trust_region_radius=radius, **bb.TOLERANCES)
     spent, records = {}, []
     _wrap_phases(spent)
     for _ in range(rounds):
@@ -90,6 +92,7 @@ def bench_size(photos: int, rounds: int) -> list:
                 integrated_cpu_s=round(integrated_s, 3),
                 integrated_over_plain_cpu=round(integrated_s / plain_s, 4),
                 iterations=(plain.iterations, adjusted.iterations_total),
+                radius=(radius, BundleOptions().initial_trust_region_radius),
                 phases_cpu_s={k: round(v, 3) for k, v in phases.items()},
                 load_average=round(os.getloadavg()[0], 2),
             )
@@ -101,9 +104,10 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sizes", type=int, nargs="+", default=[400, 1600])
     parser.add_argument("--rounds", type=int, default=3)
+    parser.add_argument("--radius", type=float, default=1e4, help="the plain solve's first trust-region radius")
     args = parser.parse_args(argv)
     for photos in args.sizes:
-        for record in bench_size(photos, args.rounds):
+        for record in bench_size(photos, args.rounds, args.radius):
             print(json.dumps(record), flush=True)
     return 0
 

@@ -1,6 +1,6 @@
 """Bench the Schur bundle solver against Ceres (pycolmap, SPARSE_SCHUR) over block sizes.
 
-    python scripts/bench_bundle.py --scale [--sizes 400 1600 6400] [--rounds 3] [--no-integrated]
+    python scripts/bench_bundle.py --scale [--sizes 400 1600 6400] [--rounds 3] [--no-integrated] [--radius R]
     python scripts/bench_scale.py [the same options]
 
 For each size (photos; 300 observations per photo) the aerial block of
@@ -8,7 +8,9 @@ For each size (photos; 300 observations per photo) the aerial block of
 ``rounds`` interleaved rounds of: our ``solve_bundle``, pycolmap's Ceres adjuster, and (unless
 ``--no-integrated``) ``adjust_bundle`` of the integrated bundle (boresight + lever arm, data
 snooping on, the photos' and points' covariances). Each solver on 1 thread (``--threads``
-for ours). One JSON line per size: photos, observations, ours_s, ceres_s, ratio (the median
+for ours), both plain solvers from the first trust-region radius ``--radius`` (default
+Ceres' 1e4; the integrated bundle starts from its own, ``BundleOptions.initial_trust_region_radius``:
+give that value to compare the two at equal radius). One JSON line per size: photos, observations, ours_s, ceres_s, ratio (the median
 of the rounds' ours / Ceres; the same of process CPU seconds beside it), iterations, both final costs, ours_peak_mb and ceres_peak_mb (and per observation)
 (resident memory above that before the call, the heap's free memory returned first: the
 kernel's high-water mark of the call, or where it cannot be reset the resident memory sampled
@@ -101,7 +103,7 @@ def peak_call(call):
     return out, wall, (peak[0] - base) / 2**20, cpu
 
 
-def bench_size(photos: int, rounds: int, integrated: bool, threads: int, seed: int = 1600) -> dict:
+def bench_size(photos: int, rounds: int, integrated: bool, threads: int, seed: int = 1600, radius: float = 1e4) -> dict:
     """The JSON record of one size (module docstring)."""
     import pycolmap
 
@@ -115,7 +117,7 @@ def bench_size(photos: int, rounds: int, integrated: bool, threads: int, seed: i
     rec, config = bb.plain_reconstruction(block)
     model = PinholePoseModel(block.intrinsics)
     prior = bb.FixedPointObservations(model, block.control_camera, block.control[block.control_index], block.control_pixels)
-    options = SolverOptions(threads=threads, **bb.TOLERANCES)
+    options = SolverOptions(threads=threads, initial_trust_region_radius=radius, **bb.TOLERANCES)
 
     def ours():
         return solve_bundle(model, block.cameras, block.points, block.camera_index, block.point_index, block.pixels, priors=[prior], options=options)
@@ -124,7 +126,7 @@ def bench_size(photos: int, rounds: int, integrated: bool, threads: int, seed: i
     for _ in range(rounds):
         runs["ours"].append(peak_call(ours))
         copy = pycolmap.Reconstruction(rec)
-        runs["ceres"].append(peak_call(lambda copy=copy: bb.ceres_solve(copy, config, "SPARSE_SCHUR", 1)[0]))
+        runs["ceres"].append(peak_call(lambda copy=copy: bb.ceres_solve(copy, config, "SPARSE_SCHUR", 1, radius=radius)[0]))
         del copy
         if integrated:
             runs["integrated"].append(peak_call(lambda: adjust_bundle(problem, BundleOptions(threads=threads, precision=True, points_precision=True))))
@@ -148,6 +150,7 @@ def bench_size(photos: int, rounds: int, integrated: bool, threads: int, seed: i
         ceres_bytes_per_observation=round(max(r[2] for r in runs["ceres"]) * 2**20 / block.num_observations),
         rounds=rounds,
         threads=threads,
+        initial_trust_region_radius=radius,
         factorization=result.factorization,
         ours_phases={k: round(v, 3) for k, v in result.timings.items()},
     )
@@ -158,6 +161,8 @@ def bench_size(photos: int, rounds: int, integrated: bool, threads: int, seed: i
             integrated_over_plain=round(statistics.median(i[1] / o[1] for i, o in zip(runs["integrated"], runs["ours"])), 4),
             integrated_over_plain_cpu=round(statistics.median(i[3] / o[3] for i, o in zip(runs["integrated"], runs["ours"])), 4),
             integrated_peak_mb=round(max(r[2] for r in runs["integrated"]), 1),
+            integrated_iterations=adj.iterations_total,
+            integrated_radius=BundleOptions().initial_trust_region_radius,
             integrated_snooping=adj.normalised_residuals is not None,
             integrated_warnings=list(adj.warnings),
         )
@@ -180,12 +185,22 @@ def main(argv=None) -> int:
     parser.add_argument("--rounds", type=int, default=3)
     parser.add_argument("--threads", type=int, default=1, help="our solver's threads (Ceres: 1)")
     parser.add_argument("--no-integrated", action="store_true", help="skip the integrated bundle")
+    parser.add_argument("--radius", type=float, default=1e4, help="the plain solvers' first trust-region radius (Ceres' default 1e4)")
     args = parser.parse_args(argv)
     records = []
     for photos in args.sizes:
-        records.append(bench_size(photos, args.rounds, not args.no_integrated, args.threads))
+        records.append(bench_size(photos, args.rounds, not args.no_integrated, args.threads, radius=args.radius))
         print(json.dumps(records[-1]), flush=True)
-    print(json.dumps(dict(exponent_ours=exponent(records, "ours_s"), exponent_ceres=exponent(records, "ceres_s"), sizes=args.sizes)))
+    print(
+        json.dumps(
+            dict(
+                exponent_ours=exponent(records, "ours_s"),
+                exponent_ceres=exponent(records, "ceres_s"),
+                sizes=args.sizes,
+                initial_trust_region_radius=args.radius,
+            )
+        )
+    )
     return 0
 
 

@@ -348,3 +348,28 @@ def test_two_thousand_camera_strip_on_the_sparse_path():
     redundancy = n - (6 * len(cameras) + 3 * len(points) - 12)
     rms = np.sqrt(2 * result.final_cost / n)
     assert 0.9 < rms / (0.5 * np.sqrt(redundancy / n)) < 1.1
+
+
+@pytest.mark.parametrize("start_error", [0.0, 0.06])
+def test_the_integrated_bundles_first_radius_reaches_ceres_radius_minimum(start_error):
+    """The integrated bundle's first trust-region radius (1e8, almost Gauss–Newton) and Ceres'
+    1e4 reach the same minimum: the noisy aerial block from its georeferenced start (fewer
+    iterations), and from a boresight start 0.06 rad (3.4°) off, where the first steps are
+    rejected and the radius shrinks as in Ceres."""
+    from helpers import problem_from_sim
+
+    from dgeo_graph.datasets.aerial import simulate_aerial
+    from dgeo_graph.estimate.bundle.integrated import BundleOptions, adjust_bundle
+
+    assert BundleOptions().initial_trust_region_radius == 1e8
+    sim = simulate_aerial(np.random.default_rng(4), check_points=False)
+    problem = problem_from_sim(sim, misalignment=(start_error, -start_error, start_error))
+    wide, ceres = (adjust_bundle(problem, BundleOptions(initial_trust_region_radius=r)) for r in (1e8, 1e4))
+    assert wide.converged and ceres.converged
+    assert wide.s0 == pytest.approx(ceres.s0, rel=1e-9)
+    sigma_e, sigma_l = np.sqrt(np.diag(ceres.misalignment_cov)), np.sqrt(np.diag(ceres.lever_arm_cov))
+    assert np.all(np.abs(wide.misalignment - ceres.misalignment) < 1e-4 * sigma_e)
+    assert np.all(np.abs(wide.lever_arm - ceres.lever_arm) < 1e-4 * sigma_l)
+    np.testing.assert_allclose(wide.redundancy_numbers, ceres.redundancy_numbers, rtol=0, atol=1e-8)
+    if not start_error:
+        assert wide.iterations_total < ceres.iterations_total

@@ -134,7 +134,12 @@ class BundleOptions:
     exclude_blunders: bool = False
     block_alpha: float = BLOCK_ALPHA
     threads: int = 1
-    initial_trust_region_radius: float = 1e4
+    #: the LM's first trust-region radius (Jacobi-scaled; damping D/radius): 1e8, almost
+    #: Gauss–Newton, because the start values are georeferenced (:mod:`.start`). Ceres'
+    #: 1e4 (:class:`.schur.SolverOptions`) grows by at most 3× a step, so the block's weak,
+    #: long-wavelength modes stay damped for several steps more: 7 → 4 iterations at 396
+    #: photos, 8 → 4 at 1 608 (the same minimum; a bad step shrinks the radius as in Ceres)
+    initial_trust_region_radius: float = 1e8
 
     def level(self, tests: int):
         """The :class:`~dgeo_graph.estimate.statistics.SnoopingLevel` of ``tests`` components."""
