@@ -47,7 +47,7 @@ def _tables(model, cameras, points, chunks):
     return np.asfortranarray(cameras), points, {"rotations": get(cameras)}
 
 
-def _rows(model, s, e, tables) -> dict:
+def _call_options(model, s, e, tables) -> dict:
     """The keyword arguments of the model's call on observations s..e: ``tables`` and, for a
     model with per-observation rows of its own (``chunk_rows``, as the integrated bundle's
     whitening), the chunk's ``rows`` (s, e)."""
@@ -59,7 +59,7 @@ def residuals(model, cameras, points, globals_, camera_index, point_index, obser
     r = np.empty(observed.shape)
     cameras, points, tables = _tables(model, cameras, points, chunks)
     for s, e in chunks:
-        pixels, _ = model.project(cameras, points, globals_, camera_index[s:e], point_index[s:e], **_rows(model, s, e, tables))
+        pixels, _ = model.project(cameras, points, globals_, camera_index[s:e], point_index[s:e], **_call_options(model, s, e, tables))
         np.subtract(pixels, observed[:, s:e], out=r[:, s:e])
     return r
 
@@ -75,7 +75,7 @@ def jacobians(model, cameras, points, globals_, camera_index, point_index, chunk
     fg = np.empty((n, 2, dg)) if dg else None
     cameras, points, tables = _tables(model, cameras, points, chunks)
     for s, t in chunks:
-        _, _, jc, jp, jg = model.linearize(cameras, points, globals_, camera_index[s:t], point_index[s:t], **_rows(model, s, t, tables))
+        _, _, jc, jp, jg = model.linearize(cameras, points, globals_, camera_index[s:t], point_index[s:t], **_call_options(model, s, t, tables))
         if scale is not None:
             jc = jc * np.take(scale[0], camera_index[s:t], axis=1)
             jp = jp * np.take(scale[1], point_index[s:t], axis=1)
