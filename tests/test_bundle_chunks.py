@@ -206,10 +206,16 @@ def test_the_integrated_models_chunks_equal_its_whole_call():
         model.project(*args, ci[7:30], pi[7:30], rows=(8, 31))
 
 
-def test_the_integrated_bundle_runs_in_chunks_to_the_same_bits(monkeypatch):
+@pytest.mark.parametrize("selected", [False, True])
+def test_the_integrated_bundle_runs_in_chunks_to_the_same_bits(monkeypatch, selected):
     """adjust_bundle (boresight, lever arm, weighted control: pseudo rows) with chunks of ~40
     observations against one chunk: the same iterations, parameters, σ and redundancy numbers,
-    bit for bit, and the model called on chunks."""
+    bit for bit, and the model called on chunks; ``selected``: the statistics by the selected
+    inverse (covariance.EIGEN_LIMIT 0), whose hat blocks run chunk by chunk too."""
+    from dgeo_graph.estimate.bundle import covariance
+
+    if selected:
+        monkeypatch.setattr(covariance, "EIGEN_LIMIT", 0)
     from helpers import problem_from_sim
 
     from dgeo_graph.datasets.lab_images import simulate_lab_images
@@ -234,7 +240,7 @@ def test_the_integrated_bundle_runs_in_chunks_to_the_same_bits(monkeypatch):
     one, many = runs
     assert sum(k <= 60 for k in sizes) > 10  # the solver's calls are on chunks
     assert one.iterations_total == many.iterations_total
-    for key in ("misalignment", "lever_arm", "redundancy_numbers", "normalised_residuals"):
+    for key in ("misalignment", "lever_arm", "misalignment_cov", "lever_arm_cov", "redundancy_numbers", "normalised_residuals"):
         a, b = getattr(one, key, None), getattr(many, key, None)
         if a is not None:
             np.testing.assert_array_equal(np.asarray(b), np.asarray(a))

@@ -55,12 +55,17 @@ class InverseBlocks:
         return cls(pair, -xg, ginv)
 
 
-def per_camera(st, rows, blocks):
-    """rows (N, m, k) by each observation's camera block: (N, m, q) with blocks (K, k, q) per observed camera."""
+def per_camera(st, rows, blocks, first: int = 0):
+    """rows (n, m, k) by each observation's camera block: (n, m, q) with blocks (K, k, q) per
+    observed camera; ``rows`` are observations ``first`` .. ``first`` + n (whole cameras: a
+    chunk of :attr:`~.reduced.ReducedStructure.chunks`, or all of them)."""
     n, m = rows.shape[0], rows.shape[1]
     out = np.empty((n, m, blocks.shape[2]))
     flat, o = rows.reshape(n * m, -1), out.reshape(n * m, -1)
-    for k, (c, e) in enumerate(zip(st.camera_starts[st.observed_cameras].tolist(), st.camera_starts[st.observed_cameras + 1].tolist())):
+    starts = st.camera_starts[st.observed_cameras]
+    k0, k1 = int(np.searchsorted(starts, first)), int(np.searchsorted(starts, first + n))
+    ends = st.camera_starts[st.observed_cameras + 1]
+    for k, c, e in zip(range(k0, k1), (starts[k0:k1] - first).tolist(), (ends[k0:k1] - first).tolist()):
         np.dot(flat[m * c : m * e], blocks[k], out=o[m * c : m * e])
     return out
 
@@ -136,14 +141,20 @@ def _mapped_hat_blocks(st, blocks, fc, m, yt, zc, camera_scale=None):
         q_pairs = camera_scale[ga][:, :, None] * q_pairs * camera_scale[gb][:, None, :]
     u = _pair_terms(st, zc, q_pairs, per_camera(st, zc, q_cc))  # U_j
     mp = (st.point_incidence @ np.matmul(u, np.swapaxes(zc, 1, 2)).reshape(n, 9)).reshape(-1, 3, 3)  # M_p
-    # Fc·Q̂_cc·Fcᵀ − C_j − C_jᵀ with C_jᵀ = Y_jᵀ·U_j·Fc_jᵀ: the symmetric part of (Fc·Q̂_cc − 2·Y_jᵀ·U_j)·Fc_jᵀ
-    a = per_camera(st, fc, q_cc)
-    a -= 2.0 * np.matmul(np.swapaxes(yt, 1, 2), u)
-    x = np.matmul(a, np.swapaxes(fc, 1, 2))
-    inner = np.take(mp, pt, axis=0)
-    inner += np.eye(3)
-    h = np.matmul(np.swapaxes(yt, 1, 2), np.matmul(inner, yt))
-    h += 0.5 * (x + np.swapaxes(x, 1, 2))
+    # Fc·Q̂_cc·Fcᵀ − C_j − C_jᵀ with C_jᵀ = Y_jᵀ·U_j·Fc_jᵀ: the symmetric part of (Fc·Q̂_cc − 2·Y_jᵀ·U_j)·Fc_jᵀ,
+    # chunk by chunk of observations (the same values: each observation's products are its own;
+    # the temporaries a chunk's, not (N, 2, 6) and (N, 3, 3) of the whole block)
+    h = np.empty((n, 2, 2))
+    for s, e in st.chunks:
+        y_s = yt[s:e]
+        a = per_camera(st, fc[s:e], q_cc, s)
+        a -= 2.0 * np.matmul(np.swapaxes(y_s, 1, 2), u[s:e])
+        x = np.matmul(a, np.swapaxes(fc[s:e], 1, 2))
+        inner = np.take(mp, pt[s:e], axis=0)
+        inner += np.eye(3)
+        h_s = np.matmul(np.swapaxes(y_s, 1, 2), np.matmul(inner, y_s))
+        h_s += 0.5 * (x + np.swapaxes(x, 1, 2))
+        h[s:e] = h_s
     return h, mp
 
 
