@@ -190,3 +190,31 @@ def test_factor_symmetric_solves_like_dense_and_refuses_singular():
     singular[5, :] = 0.0
     singular[:, 5] = 0.0
     assert factor_symmetric(singular.tocsr()) is None
+
+
+def test_the_bench_gives_both_solvers_the_same_first_radius(small_block):
+    """``--radius``: ours and Ceres from the same first trust-region radius take the same steps
+    to the same final cost, and from 1e8 fewer than from Ceres' 1e4 (the option reaches Ceres)."""
+    from dgeo_graph.estimate.bundle.schur import SolverOptions, solve_bundle
+
+    _, _, block = small_block
+    model = bench.PinholePoseModel(block.intrinsics)
+    prior = bench.FixedPointObservations(model, block.control_camera, block.control[block.control_index], block.control_pixels)
+    steps = {}
+    for radius in (1e4, 1e8):
+        ours = solve_bundle(
+            model,
+            block.cameras,
+            block.points,
+            block.camera_index,
+            block.point_index,
+            block.pixels,
+            priors=[prior],
+            options=SolverOptions(initial_trust_region_radius=radius, **bench.TOLERANCES),
+        )
+        rec, config = bench.plain_reconstruction(block)
+        summary, _, _ = bench.ceres_solve(rec, config, "SPARSE_SCHUR", 1, radius=radius)
+        assert ours.iterations == bench.steps(summary)
+        assert ours.final_cost == pytest.approx(float(summary.final_cost), rel=1e-9)
+        steps[radius] = ours.iterations
+    assert steps[1e8] < steps[1e4]
