@@ -373,3 +373,19 @@ def test_the_integrated_bundles_first_radius_reaches_ceres_radius_minimum(start_
     np.testing.assert_allclose(wide.redundancy_numbers, ceres.redundancy_numbers, rtol=0, atol=1e-8)
     if not start_error:
         assert wide.iterations_total < ceres.iterations_total
+
+
+@pytest.mark.parametrize("radius", [0.0, -1.0, float("nan"), float("inf")])
+def test_a_first_radius_that_is_no_positive_number_is_refused(radius):
+    """BundleOptions.initial_trust_region_radius ≤ 0, nan or inf: a one-line DataError naming
+    the key, before any work."""
+    from helpers import problem_from_sim
+
+    from dgeo_graph.datasets.lab_images import simulate_lab_images
+    from dgeo_graph.errors import DataError
+    from dgeo_graph.estimate.bundle.integrated import BundleOptions, adjust_bundle
+
+    problem = problem_from_sim(simulate_lab_images(np.random.default_rng(2)))
+    with pytest.raises(DataError, match="initial trust-region radius must be a positive number") as caught:
+        adjust_bundle(problem, BundleOptions(initial_trust_region_radius=radius))
+    assert "\n" not in str(caught.value) and caught.value.key == "initial_trust_region_radius"

@@ -364,6 +364,10 @@ def adjust_bundle(problem: BundleProblem, options: BundleOptions = BundleOptions
         raise DataError(f"unknown snooping level {options.snooping_level!r}; expected one of {', '.join(statistics.SNOOPING_LEVELS)}", key="snooping_level")
     if options.blunder_threshold is not None and not options.blunder_threshold > 0:
         raise DataError(f"the blunder threshold must be positive, not {options.blunder_threshold!r}", key="blunder_threshold")
+    if not (np.isfinite(options.initial_trust_region_radius) and options.initial_trust_region_radius > 0):
+        raise DataError(
+            f"the initial trust-region radius must be a positive number, not {options.initial_trust_region_radius!r}", key="initial_trust_region_radius"
+        )
     if problem.rig is None:
         selfcal.check_camera_model(problem.estimate, problem.camera)
     if problem.gnss_bias is not None:
