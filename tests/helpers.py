@@ -561,3 +561,48 @@ def opf_schema_errors(doc: dict, schema_name: str) -> list:
     registry = Registry(retrieve=no_network).with_resources(resources)
     validator = Draft202012Validator(registry.contents(schema_name), registry=registry)
     return [f"{'/'.join(map(str, e.absolute_path))}: {e.message}" for e in validator.iter_errors(doc)]
+
+
+def strip_block(rng, num_cameras, spacing=3.0):
+    """A strip of cameras 3 m apart, each point seen by ~4 of them, pixels with 0.5 px noise."""
+    intrinsics = np.array([800.0, 800.0, 500.0, 400.0])
+    centres = np.column_stack([np.arange(num_cameras) * spacing, rng.uniform(-1, 1, num_cameras), np.zeros(num_cameras)])
+    rotations = rng.normal(0, 0.05, (num_cameras, 3))
+    cameras = np.hstack([rotations, -np.einsum("nij,nj->ni", so3.matrix_from_vector(rotations), centres)])
+    k = 10 * num_cameras
+    points = np.column_stack([rng.uniform(-6, spacing * num_cameras + 6, k), rng.uniform(-5, 5, k), rng.uniform(8, 14, k)])
+    near = np.clip(np.round(points[:, 0] / spacing).astype(int)[:, None] + np.arange(-4, 5), 0, num_cameras - 1)
+    key = np.unique(near.ravel() * len(points) + np.repeat(np.arange(len(points)), 9))
+    ci, pi = key // len(points), key % len(points)
+    pixels, depth = PinholePoseModel(intrinsics).project(cameras, points, None, ci, pi)
+    inside = (depth > 0) & (pixels[0] > 0) & (pixels[0] < 1000) & (pixels[1] > 0) & (pixels[1] < 800)
+    keep = np.bincount(pi[inside], minlength=len(points)) >= 2
+    inside &= keep[pi]
+    observed = pixels[:, inside].T + rng.normal(0, 0.5, (int(inside.sum()), 2))
+    return cameras, points[keep], intrinsics, ci[inside], (np.cumsum(keep) - 1)[pi[inside]], observed
+
+
+def dense_jacobian(cam, pt, fc, fg, e, num_cameras, num_points):
+    """The full Jacobian [J_r | J_p] (2N, C·dc + dg + 3P)."""
+    n, dc, dg = len(cam), fc.shape[2], fg.shape[2]
+    size = num_cameras * dc + dg
+    j = np.zeros((2 * n, size + 3 * num_points))
+    for k in range(n):
+        rows = slice(2 * k, 2 * k + 2)
+        j[rows, cam[k] * dc : (cam[k] + 1) * dc] = fc[k]
+        j[rows, num_cameras * dc : size] = fg[k]
+        j[rows, size + 3 * pt[k] : size + 3 * pt[k] + 3] = e[:, :, k]
+    return j, size
+
+
+def ins_with_columns(folder, names, values):
+    """The project's INS.csv with columns ``names`` appended: ``values(row cells) -> list``, a
+    string as it is, a number as ``{:.6f}``."""
+    path = Path(folder) / "INS.csv"
+    lines = path.read_text().splitlines()
+    header = lines[0].split(",")
+    out = [lines[0] + "," + ",".join(names)]
+    for line in lines[1:]:
+        cells = values(dict(zip(header, line.split(","))))
+        out.append(line + "," + ",".join(v if isinstance(v, str) else f"{v:.6f}" for v in cells))
+    path.write_text("\n".join(out) + "\n")

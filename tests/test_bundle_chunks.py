@@ -7,8 +7,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from helpers import dense_jacobian, strip_block
 
-from dgeo_graph.estimate.bundle import _kernels, _observations, so3
+from dgeo_graph.estimate.bundle import _kernels, _observations
 from dgeo_graph.estimate.bundle.models import PinholePoseModel, PosePrior
 from dgeo_graph.estimate.bundle.reduced import Cholesky3, GlobalMap, ReducedStructure
 from dgeo_graph.estimate.bundle.schur import SolverOptions, solve_bundle
@@ -41,14 +42,7 @@ def _structure(monkeypatch, cam, pt, num_cameras, num_points, dc, dg, chunk, bat
 
 def _dense_schur(cam, pt, fc, fg, e, r, d_r, d_p, num_cameras, num_points):
     """S and its right-hand side from the full normal matrix JᵀJ + D² (points eliminated densely)."""
-    n, dc, dg = len(cam), fc.shape[2], fg.shape[2]
-    size = num_cameras * dc + dg
-    j = np.zeros((2 * n, size + 3 * num_points))
-    for k in range(n):
-        rows = slice(2 * k, 2 * k + 2)
-        j[rows, cam[k] * dc : (cam[k] + 1) * dc] = fc[k]
-        j[rows, num_cameras * dc : size] = fg[k]
-        j[rows, size + 3 * pt[k] : size + 3 * pt[k] + 3] = e[:, :, k]
+    j, size = dense_jacobian(cam, pt, fc, fg, e, num_cameras, num_points)
     normal = j.T @ j + np.diag(np.r_[d_r, d_p.T.ravel()])
     g = j.T @ r.ravel()
     n_rp, n_pp = normal[:size, size:], normal[size:, size:]
@@ -102,31 +96,12 @@ def test_observation_chunks_end_at_camera_boundaries():
     assert {e for _, e in chunks} <= {3, 10, 30, 31, 40} and (10, 30) in chunks
 
 
-def _strip(rng, num_cameras, spacing=3.0):
-    """A strip of cameras 3 m apart, each point seen by ~4 of them, pixels with 0.5 px noise."""
-    intrinsics = np.array([800.0, 800.0, 500.0, 400.0])
-    centres = np.column_stack([np.arange(num_cameras) * spacing, rng.uniform(-1, 1, num_cameras), np.zeros(num_cameras)])
-    rotations = rng.normal(0, 0.05, (num_cameras, 3))
-    cameras = np.hstack([rotations, -np.einsum("nij,nj->ni", so3.matrix_from_vector(rotations), centres)])
-    k = 10 * num_cameras
-    points = np.column_stack([rng.uniform(-6, spacing * num_cameras + 6, k), rng.uniform(-5, 5, k), rng.uniform(8, 14, k)])
-    near = np.clip(np.round(points[:, 0] / spacing).astype(int)[:, None] + np.arange(-4, 5), 0, num_cameras - 1)
-    key = np.unique(near.ravel() * len(points) + np.repeat(np.arange(len(points)), 9))
-    ci, pi = key // len(points), key % len(points)
-    pixels, depth = PinholePoseModel(intrinsics).project(cameras, points, None, ci, pi)
-    inside = (depth > 0) & (pixels[0] > 0) & (pixels[0] < 1000) & (pixels[1] > 0) & (pixels[1] < 800)
-    keep = np.bincount(pi[inside], minlength=len(points)) >= 2
-    inside &= keep[pi]
-    observed = pixels[:, inside].T + rng.normal(0, 0.5, (int(inside.sum()), 2))
-    return cameras, points[keep], intrinsics, ci[inside], (np.cumsum(keep) - 1)[pi[inside]], observed
-
-
 @pytest.mark.parametrize("threads", [1, 2])
 def test_the_solver_takes_the_same_steps_in_small_chunks(monkeypatch, threads):
     """60-camera strip on the sparse path, perturbed start: chunks of ~40 observations and
     pair batches of 16 (the ring of Zc wraps many times) against one chunk and one batch."""
     rng = np.random.default_rng(5)
-    cameras, points, intrinsics, ci, pi, observed = _strip(rng, 60)
+    cameras, points, intrinsics, ci, pi, observed = strip_block(rng, 60)
     cameras0 = cameras + np.hstack([rng.normal(0, 1e-3, (60, 3)), rng.normal(0, 0.05, (60, 3))])
     points0 = points + rng.normal(0, 0.05, points.shape)
     gauge = PosePrior(np.arange(3), cameras[:3], np.eye(6) / 1e-3)
@@ -165,7 +140,7 @@ def test_a_model_that_is_not_chunkable_sees_every_observation_at_once(monkeypatc
     """A model holding per-observation data (as the integrated bundle's) is called on all the
     observations; a ``chunkable`` one on chunks, to the same cost."""
     rng = np.random.default_rng(8)
-    cameras, points, intrinsics, ci, pi, observed = _strip(rng, 30)
+    cameras, points, intrinsics, ci, pi, observed = strip_block(rng, 30)
     monkeypatch.setattr(_observations, "CHUNK", 50)
     gauge = PosePrior(np.arange(3), cameras[:3], np.eye(6) / 1e-3)
     whole, chunked = _Recording(intrinsics, False), _Recording(intrinsics, True)
@@ -183,7 +158,7 @@ def test_the_integrated_models_chunks_equal_its_whole_call():
     from dgeo_graph.estimate.bundle.priors import IntegratedModel
 
     rng = np.random.default_rng(11)
-    cameras, points, intrinsics, ci, pi, _ = _strip(rng, 12)
+    cameras, points, intrinsics, ci, pi, _ = strip_block(rng, 12)
     n = len(ci)
     w = np.eye(2) + rng.normal(0, 0.2, (n, 2, 2))
     pseudo = np.zeros(n, bool)

@@ -9,7 +9,7 @@ import dataclasses
 
 import numpy as np
 import pytest
-from helpers import copy_project, problem_from_sim, run_failing, run_json
+from helpers import copy_project, ins_with_columns, problem_from_sim, run_failing, run_json
 
 from dgeo_graph.datasets.aerial import simulate_aerial
 from dgeo_graph.errors import DataError, EstimationError
@@ -258,18 +258,6 @@ def test_latency_attitude_prior_jacobian_is_the_numerical_one():
     np.testing.assert_allclose(jg[:, :, :3], 0.0)
 
 
-def _with_columns(folder, names, values):
-    """INS.csv with columns ``names`` appended, ``values(photo id, row cells) -> list``."""
-    path = folder / "INS.csv"
-    lines = path.read_text().splitlines()
-    header = lines[0].split(",")
-    out = [lines[0] + "," + ",".join(names)]
-    for line in lines[1:]:
-        cells = dict(zip(header, line.split(",")))
-        out.append(line + "," + ",".join(f"{v:.6f}" for v in values(cells["id"], cells)))
-    path.write_text("\n".join(out) + "\n")
-
-
 def _velocity(pid, cells, speeds=(55.0, 70.0, 85.0, 62.0)):
     h = np.radians(float(cells["heading"]))
     s = speeds[int(pid[:2]) - 1]
@@ -281,11 +269,11 @@ def test_cli_latency_from_velocity_columns_and_from_times(tmp_path, capsys):
     argv = ["bundle", folder / "project.toml", "--estimate", "misalignment,lever-arm,latency"]
     err = run_failing([*argv, "-o", tmp_path / "A.json"], capsys, tmp_path / "A.json")
     assert "latency needs the trajectory's velocity" in err, err
-    _with_columns(folder, ["v_north", "v_east", "v_down"], lambda pid, c: _velocity(pid, c, (70.0,) * 4))
+    ins_with_columns(folder, ["v_north", "v_east", "v_down"], lambda c: _velocity(c["id"], c, (70.0,) * 4))
     err = run_failing([*argv, "-o", tmp_path / "A.json"], capsys, tmp_path / "A.json")  # constant speed, no times: no rates
     assert "not separable from the lever arm" in err and "different speeds or in turns" in err, err
     folder = copy_project("aerial_egm96", tmp_path / "b")
-    _with_columns(folder, ["v_north", "v_east", "v_down"], _velocity)
+    ins_with_columns(folder, ["v_north", "v_east", "v_down"], lambda c: _velocity(c["id"], c))
     argv[1] = folder / "project.toml"
     res = run_json([*argv, "-o", tmp_path / "B.json"])
     printed = capsys.readouterr().out
@@ -293,7 +281,7 @@ def test_cli_latency_from_velocity_columns_and_from_times(tmp_path, capsys):
     assert abs(res["latency_s"]) < 3 * res["latency_std_s"]  # the shipped block has no offset
     assert len(res["latency_correlation_lever_arm"]) == 3 and "latency" in res["settings"]["estimate"]
     folder = copy_project("aerial_egm96", tmp_path / "c")
-    _with_columns(folder, ["time"], lambda pid, c: [300.0 * int(pid[:2]) + 4.0 * int(pid[2:])])
+    ins_with_columns(folder, ["time"], lambda c: [300.0 * int(c["id"][:2]) + 4.0 * int(c["id"][2:])])
     res = run_json(["bundle", folder / "project.toml", "--estimate", "misalignment,latency", "-o", tmp_path / "C.json"])
     assert (
         res["latency_motion"] == "velocities differenced from the neighbouring records in time, angular rates differenced from the neighbouring records in time"
@@ -314,7 +302,7 @@ def test_noise_free_strip_shifts_and_latency_together_recovered_exactly():
 
 def test_cli_strip_drift_with_times(tmp_path):
     folder = copy_project("aerial_egm96", tmp_path)
-    _with_columns(folder, ["time"], lambda pid, c: [300.0 * int(pid[:2]) + 4.0 * int(pid[2:])])
+    ins_with_columns(folder, ["time"], lambda c: [300.0 * int(c["id"][:2]) + 4.0 * int(c["id"][2:])])
     argv = ["bundle", folder / "project.toml", "--estimate", "misalignment", "--lever-arm", "0.12,-0.05,-0.25", "--gnss-bias", "strip-drift"]
     res = run_json([*argv, "-o", tmp_path / "B.json"])
     assert res["gnss_bias_strips"].startswith("4 strip(s) from the times and headings")

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from helpers import dense_jacobian
 
 from dgeo_graph.estimate.bundle.reduced import Bordered, Cholesky3, GlobalMap, ReducedStructure
 
@@ -26,19 +27,6 @@ def _random_problem(rng, num_cameras=6, num_points=14, dc=6, dg=4):
     cam, pt = np.asarray(cams)[order], np.asarray(pts)[order]
     n = len(cam)
     return cam, pt, rng.normal(size=(n, 2, dc)), rng.normal(size=(n, 2, dg)), rng.normal(size=(2, 3, n)), rng.normal(size=(n, 2))
-
-
-def _dense(cam, pt, fc, fg, e, num_cameras, num_points):
-    """The full Jacobian [J_r | J_p] (2N, C·dc + dg + 3P)."""
-    n, dc, dg = len(cam), fc.shape[2], fg.shape[2]
-    size = num_cameras * dc + dg
-    j = np.zeros((2 * n, size + 3 * num_points))
-    for k in range(n):
-        rows = slice(2 * k, 2 * k + 2)
-        j[rows, cam[k] * dc : (cam[k] + 1) * dc] = fc[k]
-        j[rows, num_cameras * dc : size] = fg[k]
-        j[rows, size + 3 * pt[k] : size + 3 * pt[k] + 3] = e[:, :, k]
-    return j, size
 
 
 @pytest.mark.parametrize("dg, mapped", [(0, False), (4, False), (6, False), (4, True), (6, True)])
@@ -68,7 +56,7 @@ def test_reduced_system_equals_the_dense_schur_complement(dg, mapped, linear_sol
     s = s if linear_solver == "dense" else s.toarray()
     grad_r = st.gradient(fc, given, r)
 
-    j, size = _dense(cam, pt, fc, fg, e, num_cameras, num_points)
+    j, size = dense_jacobian(cam, pt, fc, fg, e, num_cameras, num_points)
     normal = j.T @ j
     normal[np.ix_(prior_cols, prior_cols)] += prior_jac.T @ prior_jac
     normal[np.diag_indices(size)] += d_r
@@ -107,7 +95,7 @@ def test_reduced_system_with_no_pairs():
     ztz, pairs, _ = st.eliminate(v, e, fc, fg)
     assert pairs.shape == (0, 6, 6)
     s = st.assemble(st.normal(fc, fg) - ztz, pairs, np.zeros(st.size))
-    j, size = _dense(cam, pt, fc, fg, e, 3, 4)
+    j, size = dense_jacobian(cam, pt, fc, fg, e, 3, 4)
     normal = j.T @ j + np.diag(np.r_[np.zeros(size), np.ones(12)])
     schur = normal[:size, :size] - normal[:size, size:] @ np.linalg.solve(normal[size:, size:], normal[size:, :size])
     np.testing.assert_allclose(s, schur, rtol=0, atol=1e-12 * np.abs(schur).max())

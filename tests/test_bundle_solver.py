@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from helpers import check_jacobians, synthetic_block
+from helpers import check_jacobians, strip_block, synthetic_block
 
 from dgeo_graph.estimate.bundle import so3
 from dgeo_graph.estimate.bundle.models import BalModel, GlobalPrior, PinholePoseModel, PosePrior
@@ -301,30 +301,10 @@ def test_bad_inputs_are_one_line_errors():
         solve_bundle(model, behind, *args[1:])
 
 
-def _strip(rng, num_cameras, spacing=3.0):
-    """A long strip of cameras 3 m apart (each point seen by ~4): a sparse reduced system."""
-    intrinsics = np.array([800.0, 800.0, 500.0, 400.0])
-    centres = np.column_stack([np.arange(num_cameras) * spacing, rng.uniform(-1, 1, num_cameras), np.zeros(num_cameras)])
-    rotations = rng.normal(0, 0.05, (num_cameras, 3))
-    cameras = np.hstack([rotations, -np.einsum("nij,nj->ni", so3.matrix_from_vector(rotations), centres)])
-    points = np.column_stack(
-        [rng.uniform(-6, spacing * num_cameras + 6, 10 * num_cameras), rng.uniform(-5, 5, 10 * num_cameras), rng.uniform(8, 14, 10 * num_cameras)]
-    )
-    near = np.clip(np.round(points[:, 0] / spacing).astype(int)[:, None] + np.arange(-4, 5), 0, num_cameras - 1)
-    key = np.unique(near.ravel() * len(points) + np.repeat(np.arange(len(points)), 9))
-    ci, pi = key // len(points), key % len(points)
-    pixels, depth = PinholePoseModel(intrinsics).project(cameras, points, None, ci, pi)
-    inside = (depth > 0) & (pixels[0] > 0) & (pixels[0] < 1000) & (pixels[1] > 0) & (pixels[1] < 800)
-    keep = np.bincount(pi[inside], minlength=len(points)) >= 2
-    inside &= keep[pi]
-    observed = pixels[:, inside].T + rng.normal(0, 0.5, (int(inside.sum()), 2))
-    return cameras, points[keep], intrinsics, ci[inside], (np.cumsum(keep) - 1)[pi[inside]], observed
-
-
 def test_sparse_and_dense_paths_take_the_same_steps():
     """150-camera strip (900 reduced variables): SuperLU and dense Cholesky, same iterates."""
     rng = np.random.default_rng(12)
-    cameras, points, intrinsics, ci, pi, observed = _strip(rng, 150)
+    cameras, points, intrinsics, ci, pi, observed = strip_block(rng, 150)
     cameras0, points0 = _perturbed_about_centres(rng, cameras, points)
     priors = _gauge_priors(cameras, sigma=1e-3)
     dense, sparse = (
@@ -341,7 +321,7 @@ def test_two_thousand_camera_strip_on_the_sparse_path():
     """2 000 cameras, ~87 000 observations (12 000 reduced variables): auto picks SuperLU and
     the RMS lands in the σ band (16–21 s here; the 6 km chain takes all 100 iterations)."""
     rng = np.random.default_rng(12)
-    cameras, points, intrinsics, ci, pi, observed = _strip(rng, 2000)
+    cameras, points, intrinsics, ci, pi, observed = strip_block(rng, 2000)
     cameras0, points0 = _perturbed_about_centres(rng, cameras, points)
     result = solve_bundle(PinholePoseModel(intrinsics), cameras0, points0, ci, pi, observed, priors=_gauge_priors(cameras, sigma=1e-3))
     n = 2 * len(observed)

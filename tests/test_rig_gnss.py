@@ -13,7 +13,7 @@ import dataclasses
 
 import numpy as np
 import pytest
-from helpers import copy_project, run_failing, run_json
+from helpers import copy_project, ins_with_columns, run_failing, run_json
 
 from dgeo_graph.datasets.oblique import OBLIQUE_HEADS, oblique_problem, simulate_oblique, start_heads
 from dgeo_graph.errors import DataError, EstimationError
@@ -202,17 +202,6 @@ def test_rig_strip_shifts_without_control_are_an_error_naming_them(exact):
 # ---- the command ---------------------------------------------------------------------------
 
 
-def _with_columns(folder, names, values):
-    """The project's INS.csv with columns ``names`` appended: ``values(row cells) -> list of str``."""
-    path = folder / "INS.csv"
-    lines = path.read_text().splitlines()
-    header = lines[0].split(",")
-    out = [lines[0] + "," + ",".join(names)]
-    for line in lines[1:]:
-        out.append(line + "," + ",".join(values(dict(zip(header, line.split(","))))))
-    path.write_text("\n".join(out) + "\n")
-
-
 def _strip_of(cells):
     """0 … 3 from the exposure id E<height><strip><k>."""
     e = cells["exposure"]
@@ -234,7 +223,7 @@ def test_cli_rig_strips_from_the_exposures_times_and_the_time_offset(tmp_path, c
     of one exposure share a time: counted per photo every exposure would start a strip); the
     block has no bias and no offset: the estimates within 4 σ of 0."""
     folder = copy_project("oblique_rig", tmp_path)
-    _with_columns(folder, ["time"], _time)
+    ins_with_columns(folder, ["time"], _time)
     capsys.readouterr()
     res = run_json(["bundle", folder / "project.toml", "--gnss-bias", "strip", "-o", tmp_path / "B.json"])
     printed = capsys.readouterr().out
@@ -245,7 +234,7 @@ def test_cli_rig_strips_from_the_exposures_times_and_the_time_offset(tmp_path, c
         assert all(abs(v) < 4 * s for v, s in zip(g["shift_m"], g["shift_std_m"])), g
     assert res["quality"]["status"] in ("ok", "suspect") and len(res["cameras"]) == 5
     folder = copy_project("oblique_rig", tmp_path / "v")
-    _with_columns(folder, ["v_north", "v_east", "v_down"], _velocity)
+    ins_with_columns(folder, ["v_north", "v_east", "v_down"], _velocity)
     res = run_json(["bundle", folder / "project.toml", "--estimate", "misalignment,lever-arm,latency", "-o", tmp_path / "L.json"])
     assert abs(res["latency_s"]) < 4 * res["latency_std_s"] and res["latency_std_s"] < 0.01, res["latency_s"]
     assert len(res["latency_correlation_lever_arm"]) == 3 and res["latency_motion"].startswith("velocities from the INS file's v_north")
@@ -253,11 +242,11 @@ def test_cli_rig_strips_from_the_exposures_times_and_the_time_offset(tmp_path, c
 
 def test_cli_rig_photos_of_one_exposure_in_different_strips_or_speeds_are_one_line_errors(tmp_path, capsys):
     folder = copy_project("oblique_rig", tmp_path)
-    _with_columns(folder, ["strip"], lambda c: ["X" if c["id"] == "E1203_left" else f"S{_strip_of(c)}"])
+    ins_with_columns(folder, ["strip"], lambda c: ["X" if c["id"] == "E1203_left" else f"S{_strip_of(c)}"])
     err = run_failing(["bundle", folder / "project.toml", "--gnss-bias", "strip", "-o", tmp_path / "B.json"], capsys, tmp_path / "B.json")
     assert "INS.csv" in err and "column 'strip'" in err and "'E1203_nadir' and 'E1203_left' of exposure E1203" in err and "'S1' and 'X'" in err, err
     folder = copy_project("oblique_rig", tmp_path / "v")
-    _with_columns(folder, ["v_north", "v_east", "v_down"], lambda c: ["1.0", "70.0", "0.0"] if c["id"] == "E2101_right" else _velocity(c))
+    ins_with_columns(folder, ["v_north", "v_east", "v_down"], lambda c: ["1.0", "70.0", "0.0"] if c["id"] == "E2101_right" else _velocity(c))
     err = run_failing(["bundle", folder / "project.toml", "--estimate", "misalignment,latency", "-o", tmp_path / "L.json"], capsys, tmp_path / "L.json")
     assert "of exposure E2101 differ in their velocity" in err, err
 
@@ -321,7 +310,7 @@ def test_cli_rig_time_offset_from_the_exposures_differenced_records(tmp_path):
     """With times and no velocity columns the motion is differenced between the exposures
     (one record each: the photos of one exposure share a time)."""
     folder = copy_project("oblique_rig", tmp_path)
-    _with_columns(folder, ["time"], _time)
+    ins_with_columns(folder, ["time"], _time)
     res = run_json(["bundle", folder / "project.toml", "--estimate", "misalignment,lever-arm,latency", "-o", tmp_path / "L.json"])
     assert (
         res["latency_motion"] == "velocities differenced from the neighbouring records in time, angular rates differenced from the neighbouring records in time"
