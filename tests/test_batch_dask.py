@@ -149,6 +149,14 @@ def _wait_mark(path, kind: str, needle: str, timeout=120) -> list:
     raise AssertionError(f"no {kind} of {needle}")
 
 
+def _wait_for(condition, what: str, timeout=60):
+    deadline = time.monotonic() + timeout
+    while not condition():
+        if time.monotonic() > deadline:
+            raise AssertionError(f"no {what} within {timeout} s")
+        time.sleep(0.02)
+
+
 def test_a_lost_workers_project_is_run_again_elsewhere_once(tmp_path, dask_cluster):
     """A worker killed (SIGKILL) while it runs a project: Dask runs that project again on
     another worker, exactly once more; every result is the bytes of a serial run."""
@@ -215,11 +223,54 @@ def test_all_workers_lost_for_the_worker_timeout_is_one_line(tmp_path, dask_clus
     out = str(tmp_path / "out")
     proc = _batch_cli([root, "-o", out, "--scheduler", dask_cluster.address, "--worker-timeout", "3"])
     _, pid, _ = _wait_mark(dask_cluster.marks, "start", os.path.join("f1", "project.toml"))
+    _wait_for(lambda: os.path.isdir(out) and _results(out), "f0's result at the client")  # (not lost with the worker: the next test)
     os.kill(int(pid), signal.SIGKILL)
     stdout, stderr = proc.communicate(timeout=120)
     assert proc.returncode == 1, stderr
     assert stderr.strip() == f"dgeo: error: scheduler {dask_cluster.address}: no usable worker for 3 s; the finished projects are written, a re-run skips them"
     assert [r["project"] for r in _rows(out)] == [os.path.join(root, "f0", "project.toml")]
+
+
+def test_a_result_lost_with_its_worker_before_it_arrived_is_waited_for_as_in_flight(tmp_path, dask_cluster, monkeypatch, capsys):
+    """Defect (CI, 1 in ~10 runs under load): a worker killed after it finished a group but
+    before the client had fetched its result: ``future.result()`` waited for Dask to run it
+    again, and with no worker left it waited forever, past --worker-timeout. Now the group
+    counts as in flight again: no worker for the timeout is one line, exit 1. The race is
+    forced: the client's first "done" is held until the worker is killed and the scheduler
+    has told the client that the result is lost."""
+    import dask.distributed
+
+    root = make_projects(str(tmp_path / "p"), n=2, broken=False)
+    dask_cluster.scheduler()
+    dask_cluster.worker("--no-nanny", preload=PRELOAD, name="a")
+    real_wait, killed = dask.distributed.wait, []
+
+    def wait(futures, **kwargs):
+        got = real_wait(futures, **kwargs)
+        if got.done and not killed:
+            (pid,) = {m[1] for m in _marks(dask_cluster.marks) if m[0] == "done" and m[2].startswith(root)}
+            os.kill(int(pid), signal.SIGKILL)
+            killed.append(pid)
+            _wait_for(lambda: all(f.status != "finished" for f in got.done), "the lost result told to the client")
+        return got
+
+    monkeypatch.setattr(dask.distributed, "wait", wait)
+    out = str(tmp_path / "out")
+
+    def hung(signum, frame):
+        raise AssertionError("the batch still waits for a result lost with its worker")
+
+    previous = signal.signal(signal.SIGALRM, hung)
+    signal.alarm(45)
+    try:
+        rc = main(["batch", root, "-o", out, "--scheduler", dask_cluster.address, "--worker-timeout", "3"])
+    finally:
+        signal.alarm(0)
+        signal.signal(signal.SIGALRM, previous)
+    assert killed and rc == 1
+    err = capsys.readouterr().err
+    assert err.strip() == f"dgeo: error: scheduler {dask_cluster.address}: no usable worker for 3 s; the finished projects are written, a re-run skips them"
+    assert _rows(out) == []  # the finished project's result never arrived: a re-run runs it
 
 
 def test_workers_without_dgeo_or_with_another_version_are_named_and_left_out(tmp_path, dask_cluster, capsys):

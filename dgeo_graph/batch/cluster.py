@@ -9,7 +9,9 @@
 - Workers that cannot import dgeo-graph, or have another version of it, are named in a
   warning and get no projects (their results would not be this version's).
 - Dask runs a group again elsewhere when its worker dies (up to the scheduler's
-  ``distributed.scheduler.allowed-failures``, then its projects fail with "worker died");
+  ``distributed.scheduler.allowed-failures``, then its projects fail with "worker died"),
+  also a group that had finished when its worker died but whose result had not reached
+  the client yet;
   a scheduler lost, or no usable worker for ``worker_timeout`` seconds, ends the batch in
   one line: the finished projects are written, and a re-run skips them.
 """
@@ -170,13 +172,42 @@ def usable_workers(client, warn, known: dict) -> dict:
     return {w: n for w, n in threads.items() if known.get(w)}
 
 
-def _results_of(future, n: int, address: str) -> list:
-    """A group's TaskResults; a lost scheduler ends the batch, a worker that died (Dask gave
-    up on the group) or an error past run_task fails the group's projects."""
+def _fetched(future):
+    """``future.result()``, or None when the result was lost before it arrived: its worker
+    died after the group finished, so Dask runs the group again (and ``result()`` alone
+    would wait for that, without a worker forever). The fetch runs in a thread the client
+    leaves once the future is no longer "finished"; a slow transfer of a big result is not
+    cut short, which a timeout on ``result()`` would do (it cancels the gather)."""
+    box = {}
+
+    def fetch():
+        try:
+            box["value"] = future.result()
+        except BaseException as exc:  # noqa: BLE001 - raised in the caller's thread
+            box["error"] = exc
+
+    thread = threading.Thread(target=fetch, name="dgeo-dask-fetch", daemon=True)
+    thread.start()
+    while True:
+        thread.join(POLL_S)
+        if not thread.is_alive():
+            break
+        if future.status in ("pending", "lost"):
+            return None
+    if "error" in box:
+        raise box["error"]
+    return box["value"]
+
+
+def _results_of(future, n: int, address: str) -> list | None:
+    """A group's TaskResults, or None when its result was lost with its worker before it
+    arrived (:func:`_fetched`: the group stays in flight); a lost scheduler ends the batch,
+    a worker that died (Dask gave up on the group) or an error past run_task fails the
+    group's projects."""
     if future.status == "cancelled":
         raise _fail(address, "lost (the connection to the scheduler was closed); the finished projects are written, a re-run skips them")
     try:
-        return future.result()
+        return _fetched(future)
     except Exception as exc:  # noqa: BLE001 - KilledWorker, a worker without our code
         if type(exc).__name__ == "KilledWorker":
             return [TaskResult("failed", 0.0, error=f"worker died (Dask gave up on it after its workers died: {one_line(exc)})")] * n
@@ -224,9 +255,11 @@ def dask(tasks, n: int, client, address: str, *, group_size, worker_timeout: flo
             except Exception as exc:  # noqa: BLE001 - FuturesCancelledError: the scheduler's connection was lost
                 raise _fail(address, f"lost ({one_line(exc).splitlines()[0][:160]}); the finished projects are written, a re-run skips them") from None
             for future in done:
+                results = _results_of(future, len(pending[future]), address)
+                if results is None:  # lost with its worker before it arrived: Dask runs it again
+                    continue
                 group = pending.pop(future)
                 allowed.pop(future, None)
-                results = _results_of(future, len(group), address)
                 seconds.extend(r.seconds for r in results)
                 yield from zip([i for i, _ in group], results)
     finally:
