@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 
 from dgeo_graph.errors import InputError
 from dgeo_graph.project import checks, inputs
-from dgeo_graph.project.problem import nonlinear_options, problem_from_settings
+from dgeo_graph.project.problem import nonlinear_options, problem_from_settings, with_overridden_sigmas
 from dgeo_graph.project.settings import NONLINEAR_KEYS, Settings
 
 __all__ = ["CalibrationRun", "run", "calibration_payload", "input_roles", "summary"]
@@ -60,6 +60,8 @@ def run(settings: Settings, callback=None) -> CalibrationRun:
     from dgeo_graph.estimate.result import with_warnings
 
     problem = problem_from_settings(settings)
+    if settings.method != "linear":
+        problem = with_overridden_sigmas(settings, problem)
     result = with_warnings(_estimate(settings, problem, callback), problem)
     if out is not None:
         write_json_atomic(out, calibration_payload(settings, problem, result))

@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 
 from dgeo_graph.io.result_files import read_truth_json
 from dgeo_graph.project import checks, inputs
-from dgeo_graph.project.problem import nonlinear_options, problem_from_settings
+from dgeo_graph.project.problem import nonlinear_options, problem_from_settings, with_overridden_sigmas
 from dgeo_graph.project.settings import Settings
 
 __all__ = ["ComparisonRun", "run"]
@@ -34,7 +34,7 @@ def run(settings: Settings, callback=None) -> ComparisonRun:
     from dgeo_graph.io.results import comparison_json, comparison_table, write_json_atomic
 
     out = inputs.check_output(settings, required=False)
-    problem = problem_from_settings(settings)
+    problem = with_overridden_sigmas(settings, problem_from_settings(settings))
     truth = read_truth_json(settings.truth) if settings.truth is not None else None
     comparison = compare_methods(problem, nonlinear_options(settings), truth, callback)
     report = comparison_json(comparison) | checks.matching_json(problem)

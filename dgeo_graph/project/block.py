@@ -96,7 +96,8 @@ def check_outputs(settings: Settings, extra: tuple) -> dict:
 
 
 def sigmas_of(settings: Settings, ins) -> tuple:
-    """(INS sigma (N, 3) [rad], position sigma (N, 3) [m] or None): per-photo columns win."""
+    """(INS sigma (N, 3) [rad], position sigma (N, 3) [m] or None, warnings): per-photo
+    columns win; a setting they override is named in a warning (it is not used)."""
     from dgeo_graph.estimate.options import DEFAULT_INS_SIGMA
     from dgeo_graph.io.observations import read_position_sigma
     from dgeo_graph.units import to_rad
@@ -106,8 +107,11 @@ def sigmas_of(settings: Settings, ins) -> tuple:
         value = getattr(settings, key)
         if value is not None and not all(v > 0 for v in value):
             raise InputError(f"setting {key!r}: standard deviations must be > 0, got {','.join(f'{v:g}' for v in value)}", key=key)
+    warnings = ()
     if ins.sigma is not None:
         ins_sigma = np.asarray(ins.sigma, float)
+        if settings.ins_sigma is not None:
+            warnings += (_overridden("ins_sigma", settings.ins_sigma, settings.ins_sigma_unit, ins.source, "attitude sigma columns"),)
     elif settings.ins_sigma is not None:
         ins_sigma = np.tile(to_rad(np.asarray(settings.ins_sigma, float), settings.ins_sigma_unit), (n, 1))
     else:
@@ -115,10 +119,18 @@ def sigmas_of(settings: Settings, ins) -> tuple:
     csv = settings.ins is not None and inputs.ins_format_of(settings) == "csv"
     columns = read_position_sigma(settings.ins, ins.position_crs) if csv else None
     if columns is not None:
-        return ins_sigma, columns
+        if settings.position_sigma is not None:
+            names = ", ".join(f"sigma_{c}" for c in ins.position_crs.position_columns)
+            warnings += (_overridden("position_sigma", settings.position_sigma, "m", settings.ins, names),)
+        return ins_sigma, columns, warnings
     if settings.position_sigma is not None:
-        return ins_sigma, np.tile(np.asarray(settings.position_sigma, float), (n, 1))
-    return ins_sigma, None
+        return ins_sigma, np.tile(np.asarray(settings.position_sigma, float), (n, 1)), warnings
+    return ins_sigma, None, warnings
+
+
+def _overridden(key: str, value, unit: str, source, columns: str) -> str:
+    values = ", ".join(f"{v:g}" for v in value)
+    return f"setting {key!r} ({values} {unit}) is not used: {source} has per-photo {columns}, which win"
 
 
 def _photo_index(ins, obs) -> np.ndarray:
@@ -180,11 +192,11 @@ def read_block(settings: Settings) -> Block:
     origin_geodetic = resolve_origin(ins, origin)
     tangent = TangentFrame(*origin_geodetic, ins.position_crs.ellipsoid)
     output_frame = make_object_frame(frame_name, ins.position_crs, origin_geodetic)
-    ins_sigma, position_sigma = sigmas_of(settings, ins)
+    ins_sigma, position_sigma, overridden = sigmas_of(settings, ins)
     obs = read_observation_files(settings.observations, settings.observations_format, camera, settings.image_sigma)
     obs_image = _photo_index(ins, obs)
     rig = None if settings.cameras is None else read_rig(settings, ins, obs, obs_image)
-    points, points_heights, warnings = None, None, checks.travel_warnings(ins)
+    points, points_heights, warnings = None, None, checks.travel_warnings(ins) + overridden
     if settings.points is not None:
         points, points_heights, more = read_block_points(settings, ins.position_crs)
         points, unseen = object_points(points, tangent, set(map(str, obs.point_ids)))

@@ -62,7 +62,8 @@ def read_colmap_block(settings: Settings) -> tuple:
         warnings += (unmatched + "; adjusted with their image observations only (no GNSS/INS terms)",)
     obs = cm.observation_records(model, index, all_ins.ids)
     matched = np.flatnonzero(index >= 0)
-    ins_sigma, position_sigma = sigmas_of(settings, all_ins)
+    ins_sigma, position_sigma, overridden = sigmas_of(settings, all_ins)
+    warnings += overridden
     matched_ins = all_ins.take(index[matched])
     origin_geodetic = resolve_origin(matched_ins, origin)
     tangent = TangentFrame(*origin_geodetic, matched_ins.position_crs.ellipsoid)

@@ -7,11 +7,13 @@ Messages name settings, never flags.
 
 from __future__ import annotations
 
+import dataclasses
+
 from dgeo_graph.errors import InputError
 from dgeo_graph.project import checks, inputs
 from dgeo_graph.project.settings import Settings
 
-__all__ = ["problem_from_settings", "read_photo_of", "nonlinear_options"]
+__all__ = ["problem_from_settings", "read_photo_of", "nonlinear_options", "with_overridden_sigmas"]
 
 
 def problem_from_settings(settings: Settings):
@@ -32,6 +34,23 @@ def problem_from_settings(settings: Settings):
         ins_unit = "rad"  # an SBET's angles, whatever the INS-file default says
     problem.settings.update({"ins_angle_unit": ins_unit, "photo_angle_unit": photo_unit})
     return problem
+
+
+def with_overridden_sigmas(settings: Settings, problem):
+    """``problem`` with a warning for each sigma setting of the angle calibration that
+    overrides per-photo sigma columns of its file ('ins_sigma', 'photo_sigma': the setting
+    wins there, :class:`~dgeo_graph.estimate.options.NonlinearOptions`; the columns are not
+    used)."""
+    found = []
+    for key, unit, records, what in (
+        ("ins_sigma", settings.ins_sigma_unit, problem.ins, "attitude"),
+        ("photo_sigma", settings.photo_sigma_unit, problem.photo, "photo angle"),
+    ):
+        value = getattr(settings, key)
+        if value is not None and (getattr(records, "sigma", None) is not None or getattr(records, "cov", None) is not None):
+            values = ", ".join(f"{v:g}" for v in value)
+            found.append(f"setting {key!r} ({values} {unit}) overrides the per-photo {what} sigma columns of {records.source} (they are not used)")
+    return dataclasses.replace(problem, warnings=(*problem.warnings, *found)) if found else problem
 
 
 def read_photo_of(settings: Settings, ins, conv, photo_unit: str):
