@@ -353,6 +353,28 @@ def test_the_integrated_bundles_first_radius_reaches_ceres_radius_minimum(start_
     np.testing.assert_allclose(wide.redundancy_numbers, ceres.redundancy_numbers, rtol=0, atol=1e-8)
     if not start_error:
         assert wide.iterations_total < ceres.iterations_total
+    # each result records the LM settings it ran with (BUNDLE.json's optimizer)
+    assert wide.solver["initial_trust_region_radius"] == 1e8 and ceres.solver["initial_trust_region_radius"] == 1e4
+    assert {k: wide.solver[k] for k in ("function_tolerance", "parameter_tolerance", "gradient_tolerance")} == dict(
+        function_tolerance=1e-12, parameter_tolerance=1e-12, gradient_tolerance=1e-14
+    )
+
+
+def test_bundle_json_records_the_lm_settings(tmp_path):
+    """BUNDLE.json's optimizer: the first trust-region radius, the tolerances and the
+    iteration limit the LM ran with, beside its termination (a run can be repeated)."""
+    import json
+    import os
+
+    from dgeo_graph.cli.command import main
+
+    project = os.path.join(os.path.dirname(__file__), os.pardir, "datasets", "lab_bundle", "project.toml")
+    assert main(["bundle", project, "-o", str(tmp_path / "B.json")]) == 0
+    optimizer = json.loads((tmp_path / "B.json").read_text())["optimizer"]
+    assert optimizer["message"] == "function_tolerance"
+    assert {
+        k: optimizer[k] for k in ("initial_trust_region_radius", "function_tolerance", "parameter_tolerance", "gradient_tolerance", "max_iterations")
+    } == dict(initial_trust_region_radius=1e8, function_tolerance=1e-12, parameter_tolerance=1e-12, gradient_tolerance=1e-14, max_iterations=100)
 
 
 @pytest.mark.parametrize("radius", [0.0, -1.0, float("nan"), float("inf")])

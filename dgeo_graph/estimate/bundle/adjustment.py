@@ -101,6 +101,9 @@ class BundleAdjustment:
     #: a rig: image_from_object (N, 3, 3) of each photo from its measured INS attitude and its
     #: camera's adjusted boresight (the chain the paper's residuals compare with)
     ins_image_from_object: np.ndarray | None = None
+    #: the LM's settings: {initial_trust_region_radius, function_tolerance,
+    #: parameter_tolerance, gradient_tolerance, max_iterations} (BUNDLE.json's ``optimizer``)
+    solver: dict | None = None
     #: the precision of the photos and points (:class:`.precision.Precision`; option precision)
     precision: object | None = None
     #: the GNSS shift (and drift) per strip (problem's gnss_bias, :mod:`.gnss_bias`): one dict per
@@ -283,6 +286,7 @@ def shared_fields(problem, sv, info, chi2, redundancy, n_image, used, residuals_
         converged=bool(info["converged"]),
         termination=info["termination"],
         cost_history=info["history"],
+        solver=info.get("solver"),
         check_points=checks,
         warnings=tuple(warnings),
         settings=dict(problem.settings),

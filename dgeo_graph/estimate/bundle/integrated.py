@@ -343,7 +343,11 @@ def _solve(graph: _Graph, problem: BundleProblem, options: BundleOptions, callba
     converged = result.termination in ("function_tolerance", "parameter_tolerance", "gradient_tolerance")
     # without a kernel the LM's last linearisation is the normal system's at the solution
     info = dict(history=history, iterations=iterations, termination=result.termination, converged=converged, cost=result.final_cost)
-    return cams, pts, glob, dict(info, linearization=result.linearization)
+    solver = {
+        key: getattr(solver_options, key)
+        for key in ("initial_trust_region_radius", "function_tolerance", "parameter_tolerance", "gradient_tolerance", "max_iterations")
+    }
+    return cams, pts, glob, dict(info, linearization=result.linearization, solver=solver)
 
 
 def adjust_bundle(problem: BundleProblem, options: BundleOptions = BundleOptions(), callback=None) -> BundleAdjustment:
