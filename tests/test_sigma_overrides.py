@@ -84,7 +84,7 @@ def test_the_angle_calibration_names_the_ins_columns_its_setting_overrides(tmp_p
     assert "overrides" not in capsys.readouterr().err
     assert main([*argv, "--ins-sigma", "0.01,0.01,0.02", "-o", str(tmp_path / "setting.json")]) == 0
     err = capsys.readouterr().err
-    expected = f"dgeo: warning: --ins-sigma (0.01, 0.01, 0.02 deg) overrides the per-photo attitude sigma columns of {folder / 'INS.csv'} (they are not used)"
+    expected = f"dgeo: warning: --ins-sigma (0.01, 0.01, 0.02 deg) overrides the per-photo attitude sigmas of {folder / 'INS.csv'} (they are not used)"
     assert expected in err.splitlines(), err
     columns, setting = (json.loads((tmp_path / n).read_text()) for n in ("columns.json", "setting.json"))
     assert columns != setting  # the setting's sigmas were used
@@ -96,3 +96,18 @@ def test_a_linear_calibration_says_nothing_of_sigmas_it_does_not_use(tmp_path, c
     toml.write_text(toml.read_text() + "ins_sigma = [0.01, 0.01, 0.02]\n")
     assert main(["calibrate", str(toml), "-o", str(tmp_path / "R.json")]) == 0
     assert "overrides" not in capsys.readouterr().err
+
+
+def test_the_angle_calibration_names_the_photo_columns_its_setting_overrides(tmp_path, capsys):
+    folder = _copy(tmp_path, "lab_demo")
+    photo = folder / "PHOTO.csv"
+    with open(photo, newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    with open(photo, "w", newline="") as fh:
+        writer = csv.DictWriter(fh, [*rows[0], "sigma_phi", "sigma_omega", "sigma_kappa"])
+        writer.writeheader()
+        writer.writerows(dict(row, sigma_phi="0.003", sigma_omega="0.003", sigma_kappa="0.011") for row in rows)
+    argv = ["calibrate", str(folder / "project.toml"), "--method", "nonlinear", "--photo-sigma", "0.01,0.01,0.02"]
+    assert main([*argv, "-o", str(tmp_path / "R.json")]) == 0
+    expected = f"dgeo: warning: --photo-sigma (0.01, 0.01, 0.02 gon) overrides the per-photo photo angle sigmas of {photo} (they are not used)"
+    assert expected in capsys.readouterr().err.splitlines()

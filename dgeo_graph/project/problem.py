@@ -49,7 +49,7 @@ def with_overridden_sigmas(settings: Settings, problem):
         value = getattr(settings, key)
         if value is not None and (getattr(records, "sigma", None) is not None or getattr(records, "cov", None) is not None):
             values = ", ".join(f"{v:g}" for v in value)
-            found.append(f"setting {key!r} ({values} {unit}) overrides the per-photo {what} sigma columns of {records.source} (they are not used)")
+            found.append(f"setting {key!r} ({values} {unit}) overrides the per-photo {what} sigmas of {records.source} (they are not used)")
     return dataclasses.replace(problem, warnings=(*problem.warnings, *found)) if found else problem
 
 
