@@ -1,9 +1,17 @@
 """Shared fixtures: the paper's data (Tables 4 and 5) and its origin, defined once in
 ``dgeo_graph.datasets`` (the origin is read from ``datasets/paper/published.json``)."""
 
+import signal
+
 import pytest
 
 from dgeo_graph.datasets import DATA_DIR, PAPER_CRS, PAPER_DIR, PAPER_ORIGIN
+
+# A shell starts a background job ("pytest &" in a script) with SIGINT ignored, and Python
+# keeps it so: the tests of Ctrl-C (in this process and in the commands they start, which
+# inherit the disposition) would see none. They test the default, a terminal's Ctrl-C.
+if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
 @pytest.fixture
