@@ -21,6 +21,7 @@ import pytest
 from helpers import make_projects
 
 from dgeo_graph import batch
+from dgeo_graph.batch.projects import folder_names
 from dgeo_graph.cli.command import main
 
 distributed = pytest.importorskip("distributed")
@@ -170,6 +171,10 @@ def test_a_lost_workers_project_is_run_again_elsewhere_once(tmp_path, dask_clust
     out = str(tmp_path / "out")
     proc = _batch_cli([root, "-o", out, "--scheduler", dask_cluster.address])
     _, pid, _ = _wait_mark(dask_cluster.marks, "start", os.path.join("f0", "project.toml"))
+    # what that worker finished before f0 has reached the client (a result lost with it would run again too)
+    names = folder_names([os.path.join(root, f"f{k}", "project.toml") for k in range(4)])
+    finished = {names[m[2]] for m in _marks(dask_cluster.marks) if m[0] == "done" and m[1] == pid and m[2] in names}
+    _wait_for(lambda: os.path.isdir(out) and finished <= set(_results(out)), "the killed worker's finished results at the client")
     os.kill(int(pid), signal.SIGKILL)
     stdout, stderr = proc.communicate(timeout=180)
     assert proc.returncode == 0, stderr
