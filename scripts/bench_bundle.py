@@ -50,6 +50,16 @@ from dgeo_graph.estimate.bundle.schur import SolverOptions, solve_bundle
 from dgeo_graph.io.bal import BalFormatError, read_bal
 
 DEFAULT = Path(__file__).resolve().parent.parent / "tests" / "data" / "bal" / "problem-49-7776-pre.txt"
+
+
+def trust_region_radius(text: str) -> float:
+    """argparse type of ``--radius``: a first trust-region radius, a positive finite number."""
+    value = float(text)
+    if not (np.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"must be a positive number, not {value}")
+    return value
+
+
 TOLERANCES = dict(function_tolerance=1e-6, gradient_tolerance=1e-10, parameter_tolerance=1e-8)
 _FLIP = np.diag([1.0, -1.0, -1.0])  # BAL's camera (looking down -z) <-> COLMAP's (+z)
 

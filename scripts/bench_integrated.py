@@ -26,8 +26,6 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
-
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import bench_bundle as bb  # noqa: E402  (this folder's module)
 
@@ -106,10 +104,8 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sizes", type=int, nargs="+", default=[400, 1600])
     parser.add_argument("--rounds", type=int, default=3)
-    parser.add_argument("--radius", type=float, default=1e4, help="the plain solve's first trust-region radius")
+    parser.add_argument("--radius", type=bb.trust_region_radius, default=1e4, help="the plain solve's first trust-region radius")
     args = parser.parse_args(argv)
-    if not (np.isfinite(args.radius) and args.radius > 0):
-        parser.error(f"--radius must be a positive number, not {args.radius}")
     for photos in args.sizes:
         for record in bench_size(photos, args.rounds, args.radius):
             print(json.dumps(record), flush=True)

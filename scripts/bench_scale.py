@@ -185,10 +185,8 @@ def main(argv=None) -> int:
     parser.add_argument("--rounds", type=int, default=3)
     parser.add_argument("--threads", type=int, default=1, help="our solver's threads (Ceres: 1)")
     parser.add_argument("--no-integrated", action="store_true", help="skip the integrated bundle")
-    parser.add_argument("--radius", type=float, default=1e4, help="the plain solvers' first trust-region radius (Ceres' default 1e4)")
+    parser.add_argument("--radius", type=bb.trust_region_radius, default=1e4, help="the plain solvers' first trust-region radius (Ceres' default 1e4)")
     args = parser.parse_args(argv)
-    if not (np.isfinite(args.radius) and args.radius > 0):
-        parser.error(f"--radius must be a positive number, not {args.radius}")
     records = []
     for photos in args.sizes:
         records.append(bench_size(photos, args.rounds, not args.no_integrated, args.threads, radius=args.radius))

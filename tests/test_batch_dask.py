@@ -141,13 +141,11 @@ def _batch_cli(argv, **kwargs):
 
 
 def _wait_mark(path, kind: str, needle: str, timeout=120) -> list:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        found = [m for m in _marks(path) if m[0] == kind and needle in m[2]]
-        if found:
-            return found[0]
-        time.sleep(0.02)
-    raise AssertionError(f"no {kind} of {needle}")
+    def found():
+        return [m for m in _marks(path) if m[0] == kind and needle in m[2]]
+
+    _wait_for(found, f"{kind} of {needle}", timeout)
+    return found()[0]
 
 
 def _wait_for(condition, what: str, timeout=60):

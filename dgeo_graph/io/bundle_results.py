@@ -338,7 +338,7 @@ def _diagnostics(a, extra: dict) -> dict:
             "message": a.termination,
             "initial_error": float(a.cost_history[0]) if a.cost_history else None,
             "final_error": float(a.cost_history[-1]) if a.cost_history else None,
-            **{key: (int(v) if key == "max_iterations" else float(v)) for key, v in (getattr(a, "solver", None) or {}).items()},
+            **(a.solver or {}),
         },
         "snooping": None,
         "normalised_residuals": [],

@@ -344,9 +344,9 @@ def _solve(graph: _Graph, problem: BundleProblem, options: BundleOptions, callba
     # without a kernel the LM's last linearisation is the normal system's at the solution
     info = dict(history=history, iterations=iterations, termination=result.termination, converged=converged, cost=result.final_cost)
     solver = {
-        key: getattr(solver_options, key)
-        for key in ("initial_trust_region_radius", "function_tolerance", "parameter_tolerance", "gradient_tolerance", "max_iterations")
+        key: float(getattr(solver_options, key)) for key in ("initial_trust_region_radius", "function_tolerance", "parameter_tolerance", "gradient_tolerance")
     }
+    solver["max_iterations"] = int(solver_options.max_iterations)
     return cams, pts, glob, dict(info, linearization=result.linearization, solver=solver)
 
 
