@@ -164,7 +164,7 @@ def test_the_integrated_models_chunks_equal_its_whole_call():
     pseudo = np.zeros(n, bool)
     pseudo[rng.choice(n, 9, replace=False)] = True
     model = IntegratedModel(intrinsics, ci, pi, w, pseudo, [0.01, -0.02, 0.03, 0.1, 0.2, -0.3], [0, 1, 2, 3, 4, 5], n_extra=3)
-    model.pseudo_rows[pseudo] = rng.normal(size=(9, 2, 3))
+    model.pseudo_rows[:] = rng.normal(size=(9, 2, 3))
     assert model.chunkable and model.chunk_rows
     args = (cameras, points, [0.01, -0.02, 0.03, 0.1, 0.2, -0.3, 0.0, 0.0, 0.0])
     whole_p, whole_l = model.project(*args, ci, pi), model.linearize(*args, ci, pi)

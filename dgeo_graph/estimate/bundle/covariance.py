@@ -210,6 +210,7 @@ class NormalSystem:
             )
         values = np.concatenate([np.einsum("mki,mkj->mij", jac, jac).ravel() for _, jac, _ in self.prior_blocks]) if self.prior_blocks else None
         s = st.assemble(self._normal - ztz, pairs, np.zeros(self.size), values, bordered=bordered)
+        st.release_buffers()  # the elimination's work arrays are not needed by the statistics that follow
         if isinstance(s, np.ndarray):  # the LM's structure of a small block is dense
             nc = self.size - self.dg
             s = Bordered(scipy.sparse.csc_matrix(s[:nc, :nc]), s[:, nc:].copy()) if bordered and self.dg else scipy.sparse.csc_matrix(s)

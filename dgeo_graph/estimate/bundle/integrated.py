@@ -230,17 +230,19 @@ class _Graph:
         self.ideal[~self.is_pseudo] = sv.ideal[self.obs_of_row[~self.is_pseudo]]
         cam = np.asarray(cam[order], dtype=np.int64)
         base = None if sv.rig is None else sv.rig.model(np.concatenate([sv.rig.obs_head[rows], np.zeros(len(pseudo_cam), np.int64)])[order])
-        self.model = IntegratedModel(sv.intrinsics, cam, pt[order], self.l0.copy(), self.is_pseudo, sv.globals_full, sv.free, base, extra_size(problem))
-        pl = np.zeros((n, 2, 3))
-        pt_target = np.zeros((n, 2))
-        pl[is_pseudo[order]] = np.asarray(pseudo_l).reshape(-1, 2, 3)[order[is_pseudo[order]] - len(rows)]
-        pt_target[is_pseudo[order]] = np.asarray(pseudo_target).reshape(-1, 2)[order[is_pseudo[order]] - len(rows)]
-        self.model.pseudo_rows, self.model.pseudo_target = pl, pt_target
+        self.model = IntegratedModel(sv.intrinsics, cam, pt[order], self.l0, self.is_pseudo, sv.globals_full, sv.free, base, extra_size(problem))
+        pseudo_of_row = order[self.is_pseudo] - len(rows)  # the pseudo rows in the model's order
+        self.model.pseudo_rows = np.asarray(pseudo_l, dtype=float).reshape(-1, 2, 3)[pseudo_of_row]
+        self.model.pseudo_target = np.asarray(pseudo_target, dtype=float).reshape(-1, 2)[pseudo_of_row]
         self.fixed = None
+        self.fixed_whitening = sv.whitening[sv.fixed_obs]  # L of the fixed points' observations
         if len(sv.fixed_obs):
             f = sv.fixed_obs
             fixed_base = None if sv.rig is None else sv.rig.model(sv.rig.obs_head[f])
-            self.fixed = FixedPointObservations(self.model, block[f], sv.fixed_xyz, sv.ideal[f], sv.whitening[f].copy(), fixed_base)
+            self.fixed = FixedPointObservations(self.model, block[f], sv.fixed_xyz, sv.ideal[f], self.fixed_whitening.copy(), fixed_base)
+        # the per-observation pixels and L are held once from here, in the model's order (ideal,
+        # l0) and for the fixed rows: the start values' copies in the problem's order go
+        sv.ideal = sv.whitening = None
         self.priors = _ins_priors(problem, sv, self.model.global_dim)
         if self.fixed is not None:
             self.priors.append(self.fixed)
@@ -260,7 +262,7 @@ class _Graph:
         norms = [np.linalg.norm(np.einsum("nij,nj->ni", self.l0, v), axis=1)[~self.is_pseudo]]
         if self.fixed is not None:
             rv, _ = self.fixed.raw_residuals(cameras, globals_)
-            norms.append(np.linalg.norm(np.einsum("nij,nj->ni", self.sv.whitening[self.sv.fixed_obs], rv), axis=1))
+            norms.append(np.linalg.norm(np.einsum("nij,nj->ni", self.fixed_whitening, rv), axis=1))
         return np.concatenate(norms)
 
     def set_weights(self, weights):
@@ -270,7 +272,7 @@ class _Graph:
         w[~self.is_pseudo] *= sq[:n_model, None, None]
         self.model.sqrt_information = w
         if self.fixed is not None:
-            self.fixed.sqrt_information = self.sv.whitening[self.sv.fixed_obs] * sq[n_model:, None, None]
+            self.fixed.sqrt_information = self.fixed_whitening * sq[n_model:, None, None]
 
     def variable_name(self, problem, col):
         c = len(self.sv.cameras)

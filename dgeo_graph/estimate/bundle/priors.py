@@ -114,8 +114,10 @@ class IntegratedModel:
         self.sqrt_information = np.asarray(sqrt_information, dtype=np.float64)  # (N, 2, 2); pseudo rows ignored
         self.pseudo = np.asarray(pseudo, dtype=bool)  # (N,)
         self.pseudo_index = np.flatnonzero(self.pseudo)
-        self.pseudo_rows = np.zeros((len(self.camera_index), 2, 3))  # L_X rows of pseudo-observations
-        self.pseudo_target = np.zeros((len(self.camera_index), 2))  # L_X rows · X₀
+        # L_X rows (K, 2, 3) and L_X rows · X₀ (K, 2) of the K pseudo rows, in the order of
+        # pseudo_index (only theirs: (N, 2, 3) of mostly zeros were 5 % of the statistics' peak)
+        self.pseudo_rows = np.zeros((len(self.pseudo_index), 2, 3))
+        self.pseudo_target = np.zeros((len(self.pseudo_index), 2))
         self.free = np.asarray(sorted(free), dtype=np.int64)
         self.n_free = len(self.free)
         self.n_extra = int(n_extra)
@@ -131,8 +133,8 @@ class IntegratedModel:
         self._sqrt_information = np.asarray(value, dtype=np.float64)
         w = self._sqrt_information
         # contiguous (N,) rows; the off-diagonal ones are None for a pinhole camera (L diagonal)
-        self._w = [[np.ascontiguousarray(w[:, i, j]) for j in range(2)] for i in range(2)]
         self._diagonal = not (np.any(w[:, 0, 1]) or np.any(w[:, 1, 0]))
+        self._w = [[None if i != j and self._diagonal else np.ascontiguousarray(w[:, i, j]) for j in range(2)] for i in range(2)]
 
     def _whiten(self, rows, span=None):
         """L·rows for rows (2, ..., n), in place (callers pass fresh arrays), of the observations
@@ -140,7 +142,7 @@ class IntegratedModel:
         an einsum over (N, 2, 2) × (2, k, N) was 10× slower at 480 000 observations, new
         stacked arrays 3× slower than in place)."""
         s, e = (0, None) if span is None else span
-        (w00, w01), (w10, w11) = ((w[s:e] for w in pair) for pair in self._w)
+        (w00, w01), (w10, w11) = ((None if w is None else w[s:e] for w in pair) for pair in self._w)
         if self._diagonal:
             rows[0] *= w00
             rows[1] *= w11
@@ -186,19 +188,20 @@ class IntegratedModel:
         return s, e
 
     def _pseudo_in(self, span):
-        """(the pseudo rows inside ``span`` as model rows, the same relative to its start)."""
+        """(the pseudo rows inside ``span`` as slots of :attr:`pseudo_index`, the same rows
+        relative to the span's start)."""
         s, e = span
-        p = self.pseudo_index[np.searchsorted(self.pseudo_index, s) : np.searchsorted(self.pseudo_index, e)]
-        return p, p - s
+        k0, k1 = int(np.searchsorted(self.pseudo_index, s)), int(np.searchsorted(self.pseudo_index, e))
+        return slice(k0, k1), self.pseudo_index[k0:k1] - s
 
     def observed(self, pixels) -> np.ndarray:
         """The solver's 'observed' rows (N, 2): whitened pixels, pseudo targets where pseudo."""
         out = self._whiten(np.array(pixels, dtype=float).T).T.copy()
-        out[self.pseudo_index] = self.pseudo_target[self.pseudo_index]
+        out[self.pseudo_index] = self.pseudo_target
         return out
 
     def _pseudo_values(self, points, point_index, p, local):
-        """L_X·X of the pseudo rows ``p`` (model rows; ``local`` their places in ``point_index``)."""
+        """L_X·X of the pseudo rows ``p`` (slots of :attr:`pseudo_index`; ``local`` their places in ``point_index``)."""
         x = points[point_index[local]]
         return np.einsum("nij,nj->in", self.pseudo_rows[p], x)
 
@@ -213,7 +216,7 @@ class IntegratedModel:
         pixels, depth = self.base.project(cameras, points, self.full_globals(globals_), camera_index, point_index, **self._base_options(rotations))
         out = self._whiten(pixels, span)
         p, local = self._pseudo_in(span)
-        if p.size:
+        if local.size:
             out[:, local] = self._pseudo_values(points, point_index, p, local)
         return out, depth
 
@@ -227,7 +230,7 @@ class IntegratedModel:
         out, jc, jp = self._whiten(pixels, span), self._whiten(jc, span), self._whiten(jp, span)
         jg = self._pad(self._whiten(jg[:, self.free], span)) if self.global_dim else None
         p, local = self._pseudo_in(span)
-        if p.size:
+        if local.size:
             out[:, local] = self._pseudo_values(points, point_index, p, local)
             jc[:, :, local] = 0.0
             jp[:, :, local] = self.pseudo_rows[p].transpose(1, 2, 0)

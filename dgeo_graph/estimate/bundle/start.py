@@ -66,8 +66,10 @@ class StartValues:
     weighted_slots: np.ndarray
     weighted_cov: np.ndarray
     weighted_camera: np.ndarray
-    ideal: np.ndarray
-    whitening: np.ndarray
+    #: (N, 2) ideal pixels and (N, 2, 2) their L, in the problem's order; :class:`.integrated._Graph`
+    #: takes them into the solver's order and sets both to None
+    ideal: np.ndarray | None
+    whitening: np.ndarray | None
     dropped_single_ray: tuple
     n_tie: int
     warnings: list
