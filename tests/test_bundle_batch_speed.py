@@ -66,7 +66,9 @@ def records(draw):
     """A list of dicts with the same keys (long enough for the column path), the values of
     each key of one kind or mixed, sometimes one row that breaks the pattern."""
     keys = draw(st.lists(TEXT, min_size=1, max_size=5, unique=True))
-    kinds = {k: draw(st.sampled_from([FLOATS, TEXT, st.integers(-(10**6), 10**6), st.booleans(), SCALARS])) for k in keys}
+    finite = st.floats(allow_nan=False, allow_infinity=False)
+    lists = [st.lists(f, min_size=n, max_size=n) for f in (FLOATS, finite) for n in (1, 3)]  # a photo's centre, angles: one length per key
+    kinds = {k: draw(st.sampled_from([FLOATS, TEXT, st.integers(-(10**6), 10**6), st.booleans(), SCALARS, *lists])) for k in keys}
     n = draw(st.integers(jsontext.COLUMNS_FROM - 1, 40))
     rows = [{k: draw(kinds[k]) for k in keys} for _ in range(n)]
     if rows and draw(st.booleans()):

@@ -214,3 +214,17 @@ def test_self_calibrated_residuals_are_of_the_adjusted_camera(distorted_lab, tmp
     assert worst_start > 1.0  # px: the test tells the two cameras apart
     d = np.array([[r["dx_px"], r["dy_px"]] for r in payload["observations"]["residuals"]])
     np.testing.assert_allclose(np.sqrt(np.mean(d**2)), payload["reprojection_rms_px"], rtol=1e-5)
+
+
+def test_observation_ids_are_the_pairs_of_the_problems_arrays():
+    """ObservationIds (made when asked for) holds the (image_id, point_id) the list of pairs
+    held: the photo id as given, the point id as text, in the adjustment's order."""
+    from dgeo_graph.io.bundle_results import ObservationIds
+
+    photo_ids, point_ids = ("a", "b", "c"), np.array([7, "P2", "x"], dtype=object)
+    photo_of, point_of = np.array([2, 0, 0, 1]), np.array([0, 1, 2, 1])
+    ids = ObservationIds(photo_ids, point_ids, photo_of, point_of)
+    want = [(photo_ids[i], str(point_ids[j])) for i, j in zip(photo_of, point_of)]
+    assert len(ids) == 4 and list(ids) == want and [ids[k] for k in np.int64([3, 0])] == [want[3], want[0]]
+    with pytest.raises(ValueError, match="same length"):
+        ObservationIds(photo_ids, point_ids, photo_of, point_of[:2])

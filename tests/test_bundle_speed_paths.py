@@ -218,3 +218,25 @@ def test_the_bench_gives_both_solvers_the_same_first_radius(small_block):
         assert ours.final_cost == pytest.approx(float(summary.final_cost), rel=1e-9)
         steps[radius] = ours.iterations
     assert steps[1e8] < steps[1e4]
+
+
+def test_the_integrated_bundle_holds_its_per_observation_arrays_once():
+    """The integrated bundle's traced peak (numpy's buffers, tracemalloc) on a 250-photo block
+    (76 541 observations, the sparse statistics' path) stays under 1 900 bytes per observation.
+    Measured 1 687 with each per-observation array held once; 2 099 before, when the pseudo rows
+    were (N, 2, 3) of mostly zeros, the model copied its L, the start values kept theirs and the
+    elimination's work arrays lived on through the statistics."""
+    import tracemalloc
+
+    from dgeo_graph.estimate.bundle.integrated import BundleOptions, adjust_bundle
+
+    problem = bench.aerial_problem(bench.aerial_simulation(n_photos=250, n_observations=75_000, seed=1600))
+    n = len(problem.obs_image)
+    tracemalloc.start()
+    try:
+        adjusted = adjust_bundle(problem, BundleOptions(threads=1, precision=True, points_precision=True))
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert adjusted.converged and adjusted.normalised_residuals is not None and adjusted.precision is not None
+    assert peak / n < 1900, f"{peak / n:.0f} bytes per observation"

@@ -570,3 +570,29 @@ def test_a_bad_cell_on_the_last_line_costs_no_geodesy(tmp_path, big_lines, monke
     monkeypatch.setattr(stream, "read_ins_csv", lambda *a: pytest.fail("the chunked conversion read the whole file"))
     with pytest.raises(InputError, match=f"line {len(big_lines)}: column 'heading': 'x' is not a number"):
         stream.convert_ins_csv(path, CRS, "deg", "bluh", None, None, None, "exact", tmp_path / "EO.csv", "gon", chunk_bytes=CHUNK)
+
+
+IDS = st.text(alphabet=st.characters(codec="utf-8", exclude_categories=("Cc", "Cs")), min_size=1, max_size=5) | st.sampled_from(
+    ["P1", "P10", "P2", "é", "Ä", "😀", "a b"]
+)
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(IDS, min_size=0, max_size=60), st.booleans())
+def test_unique_texts_are_numpys_unique_of_the_texts(ids, as_object):
+    """fastcsv.unique_texts (pyarrow's hash, a sort of the distinct texts) gives numpy's sorted
+    names and inverse of the same ids, for object and str arrays."""
+    values = np.array(ids, dtype=object if as_object else str) if ids else np.array([], dtype=object)
+    names, inverse = fastcsv.unique_texts(values)
+    want_names, want_inverse = np.unique(values.astype(str), return_inverse=True)
+    np.testing.assert_array_equal(names, want_names)
+    np.testing.assert_array_equal(inverse, want_inverse.ravel())
+    assert names.dtype.kind == "U" and inverse.dtype == np.intp
+
+
+def test_unique_texts_of_values_that_are_not_all_text_go_numpys_way():
+    values = np.array([3, "P1", 3, 2.5, "P1"], dtype=object)
+    names, inverse = fastcsv.unique_texts(values)
+    want_names, want_inverse = np.unique(values.astype(str), return_inverse=True)
+    np.testing.assert_array_equal(names, want_names)
+    np.testing.assert_array_equal(inverse, want_inverse.ravel())

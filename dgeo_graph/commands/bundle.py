@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from dgeo_graph.errors import DataError, InputError
+from dgeo_graph.io.fastcsv import unique_texts
 from dgeo_graph.project import inputs
 from dgeo_graph.project.block import Block, check_outputs, crs_positions, provenance, provenance_json, read_block
 from dgeo_graph.project.calibration import bundle_start_warnings
@@ -53,19 +54,19 @@ class BundleRun:
 def _points_of(block: Block) -> tuple:
     """(point_ids, obs_point, role, object, cov) of every observed point (sorted ids)."""
     obs = block.observations
-    ids, obs_point = np.unique(obs.point_ids.astype(str), return_inverse=True)
+    ids, obs_point = unique_texts(obs.point_ids)
     p = len(ids)
     role = np.full(p, "tie", dtype=object)
     xyz = np.full((p, 3), np.nan)
     cov = np.zeros((p, 3, 3))
-    if block.points is not None:
-        where = {pid: k for k, pid in enumerate(ids)}
-        for k, pid in enumerate(block.points.ids):
-            j = where.get(str(pid))
-            if j is not None:
-                role[j], xyz[j] = block.points.role[k], block.points.object[k]
-                cov[j] = np.diag(block.points.sigma[k] ** 2)
-    return tuple(ids), obs_point.ravel(), role, xyz, cov
+    if block.points is not None and len(block.points.ids) and p:
+        given = np.asarray([str(pid) for pid in block.points.ids], dtype=str)
+        slot = np.minimum(np.searchsorted(ids, given), p - 1)  # ids are sorted: the given points' places
+        for k in np.flatnonzero(ids[slot] == given):
+            j = slot[k]
+            role[j], xyz[j] = block.points.role[k], block.points.object[k]
+            cov[j] = np.diag(block.points.sigma[k] ** 2)
+    return tuple(ids), obs_point, role, xyz, cov
 
 
 def _check_gauge(block: Block, obs_point, role) -> None:
@@ -360,7 +361,7 @@ def bundle_diagnostics(block: Block, problem, adjustment) -> dict:
     critical |w| and the (image, point) ids of the image observations in the adjustment (tie
     and control, single-ray ties dropped; the rows of its residuals and normalised residuals,
     in the problem's order)."""
-    from dgeo_graph.io.bundle_results import diagnostics_json
+    from dgeo_graph.io.bundle_results import ObservationIds, diagnostics_json
 
     s, ins = block.settings, block.ins
     has_ins = slice(None) if block.has_ins is None else block.has_ins
@@ -372,9 +373,7 @@ def bundle_diagnostics(block: Block, problem, adjustment) -> dict:
         "image_sigma_source": "observation file columns" if block.observations.sigma is not None else "setting 'image_sigma'",
     }
     index = np.asarray(adjustment.observation_index, dtype=np.intp)
-    photos = np.asarray(problem.photo_ids, dtype=object)[np.asarray(problem.obs_image)[index]].tolist()
-    points = np.asarray([str(p) for p in problem.point_ids], dtype=object)[np.asarray(problem.obs_point)[index]].tolist()
-    ids = list(zip(photos, points))
+    ids = ObservationIds(problem.photo_ids, problem.point_ids, np.asarray(problem.obs_image)[index], np.asarray(problem.obs_point)[index])
     level = getattr(adjustment, "snooping_level", None)  # the critical |w| tested at (None: no snooping ran)
     return diagnostics_json(sigmas, s.robust, s.robust_threshold, None if level is None else level.critical, ids)
 

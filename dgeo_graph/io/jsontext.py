@@ -1,6 +1,7 @@
 """Indented JSON text of a result payload, fast: the same characters as
 ``json.dumps(jsonable(payload), indent=2, ensure_ascii=False)`` (tested on random payloads
-and on every shipped result file), in one pass and with long lists of flat records written
+and on every shipped result file), in one pass and with long lists of flat records (their
+values scalars, or lists of floats of one length per key, as BUNDLE.json's photos) written
 column by column.
 
 The standard library writes indented JSON with its pure-Python encoder (its C encoder has
@@ -16,6 +17,7 @@ strings as :func:`json.encoder.encode_basestring` (no ``\\u`` escapes but the co
 
 from __future__ import annotations
 
+import itertools
 import math
 from json.encoder import encode_basestring
 
@@ -108,9 +110,33 @@ def _list(value, level: int, out: list) -> None:
     out.append("\n" + _INDENT * level + "]")
 
 
-def _column(values: list) -> list | None:
-    """The JSON texts of a column of scalars; None if it holds anything else."""
+def _float_lists(values: list) -> tuple | None:
+    """(n, the float.__repr__ of every item, row by row) of a column of lists of n >= 1
+    floats each (BUNDLE.json's photos: centres, angles, sigmas); None for any other column."""
+    n = len(values[0])
+    if not n or not all(len(v) == n for v in values):
+        return None
+    flat = list(itertools.chain.from_iterable(values))
+    if set(map(type, flat)) != {float}:
+        return None
+    texts = list(map(float.__repr__, flat))
+    if not _NON_FINITE.isdisjoint(texts):
+        texts = ["null" if t in _NON_FINITE else t for t in texts]
+    return n, texts
+
+
+def _column(values: list, level: int) -> list | None:
+    """The JSON texts of a column of scalars, or of lists of floats of one length written at
+    ``level``; None if it holds anything else."""
     types = set(map(type, values))
+    if types == {list}:
+        found = _float_lists(values)
+        if found is None:
+            return None
+        n, texts = found
+        inner, close = "\n" + _INDENT * (level + 1), "\n" + _INDENT * level + "]"
+        sep = "," + inner
+        return ["[" + inner + sep.join(texts[k : k + n]) + close for k in range(0, len(texts), n)]
     if not types <= _SCALARS:
         return None
     if types == {float}:
@@ -134,7 +160,7 @@ def _records(rows, level: int, inner: str, out: list) -> bool:
         return False
     columns = []
     for key in keys:
-        texts = _column([r[key] for r in rows])
+        texts = _column([r[key] for r in rows], level + 1)
         if texts is None:
             return False
         columns.append(texts)
@@ -148,8 +174,9 @@ def _records(rows, level: int, inner: str, out: list) -> bool:
 
 def plain_records(rows) -> list | None:
     """``jsonable(rows)`` of a list of at least :data:`COLUMNS_FROM` dicts with the same str
-    keys and values that are already JSON's (str, int, bool, None, finite floats): new dicts
-    of the same items, without a call per value; None for any other list."""
+    keys and values that are already JSON's (str, int, bool, None, finite floats, or lists of
+    finite floats of one length per key): new dicts of the same items (such lists copied),
+    without a call per value; None for any other list."""
     if len(rows) < COLUMNS_FROM:
         return None
     first = rows[0]
@@ -158,11 +185,20 @@ def plain_records(rows) -> list | None:
     keys = list(first)
     if not all(type(k) is str for k in keys) or not all(type(r) is dict and len(r) == len(keys) and list(r) == keys for r in rows):
         return None
+    lists = []  # the keys of columns of lists of floats (copied: jsonable's lists are new ones)
     for key in keys:
         values = [r[key] for r in rows]
         types = set(map(type, values))
+        if types == {list}:
+            flat = list(itertools.chain.from_iterable(values))
+            if set(map(type, flat)) != {float} or not all(map(math.isfinite, flat)):
+                return None
+            lists.append(key)
+            continue
         if not types <= _SCALARS:
             return None
         if float in types and not all(map(math.isfinite, values if types == {float} else (v for v in values if type(v) is float))):
             return None
-    return [dict(r) for r in rows]
+    if not lists:
+        return [dict(r) for r in rows]
+    return [{k: (list(v) if k in lists else v) for k, v in r.items()} for r in rows]
