@@ -107,6 +107,7 @@ def bench_size(photos: int, rounds: int, threads: int, folder: Path, against: Pa
     project = folder / "project.toml"
     if not project.exists():
         write_aerial_project(folder, 1600, outputs=True, check_points=False, **scaled_aerial_parameters(photos, 300 * photos))
+    os.sync()  # the written files' dirty pages go to disk now, not during the first round (12 797 photos: 81 s against 57 s)
     problem, options = library_problem(project, threads)
     load0 = os.getloadavg()[0]
     commands, library, others = [], [], []

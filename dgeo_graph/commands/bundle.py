@@ -76,7 +76,7 @@ def _check_gauge(block: Block, obs_point, role) -> None:
             "role control) or position sigmas (setting 'position_sigma', or sigma_<column> columns in the INS file)",
             key="position_sigma",
         )
-    used = role[obs_point] != "check"  # check points never enter the adjustment
+    used = ~(role == "check")[obs_point]  # check points never enter the adjustment (compared per point, not per observation)
     counts = np.bincount(block.obs_image[used], minlength=len(block.ins))
     few = np.flatnonzero(counts < MIN_POINTS_PER_PHOTO)
     if few.size:
