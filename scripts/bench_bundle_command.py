@@ -70,8 +70,7 @@ def library_problem(project: Path, threads: int):
     """(problem, options) as :func:`dgeo_graph.commands.bundle.run` makes them from ``project``."""
     import dataclasses
 
-    from dgeo_graph.commands.bundle import bundle_problem, start_of
-    from dgeo_graph.estimate.bundle.integrated import BundleOptions
+    from dgeo_graph.commands.bundle import bundle_options, bundle_problem, start_of
     from dgeo_graph.project.block import read_block
     from dgeo_graph.project.gnss_ins import gnss_ins_parameters
     from dgeo_graph.project.toml import settings_for
@@ -80,15 +79,7 @@ def library_problem(project: Path, threads: int):
     block = read_block(settings)
     problem = bundle_problem(block, None, start_of(settings))
     extras = gnss_ins_parameters(block, problem)
-    problem = dataclasses.replace(problem, gnss_bias=extras.bias, latency=extras.latency)
-    options = BundleOptions(
-        blunder_threshold=settings.blunder_threshold,
-        exclude_blunders=settings.exclude_blunders,
-        precision=True,
-        points_precision=settings.points_out is not None,
-        threads=threads,
-    )
-    return problem, options
+    return dataclasses.replace(problem, gnss_bias=extras.bias, latency=extras.latency), bundle_options(settings)
 
 
 def _same_results(a: Path, b: Path) -> bool:

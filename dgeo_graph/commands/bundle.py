@@ -27,7 +27,7 @@ from dgeo_graph.project.gnss_ins import gnss_ins_parameters
 from dgeo_graph.project.points import with_height_check
 from dgeo_graph.project.settings import Settings
 
-__all__ = ["BundleRun", "run", "bundle_problem", "bundle_diagnostics", "adjusted_eo"]
+__all__ = ["BundleRun", "run", "bundle_problem", "bundle_options", "bundle_diagnostics", "adjusted_eo"]
 
 #: fewest points a photo of a bundle must see
 MIN_POINTS_PER_PHOTO = 3
@@ -202,12 +202,31 @@ def rig_of(block: Block, e0, l0):
     return Rig(tuple(cams), np.asarray(block.photo_camera), np.asarray(block.photo_exposure), tuple(block.exposure_ids))
 
 
+def bundle_options(settings: Settings):
+    """The :class:`~dgeo_graph.estimate.bundle.integrated.BundleOptions` of ``settings``
+    (threads: the setting, else the machine's cores; the points' σ when 'points_out' is set)."""
+    from dgeo_graph.estimate.bundle.integrated import BundleOptions
+
+    if settings.blunder_threshold is not None and not settings.blunder_threshold > 0:
+        raise InputError(f"setting 'blunder_threshold': must be > 0, got {settings.blunder_threshold:g}", key="blunder_threshold")
+    options = BundleOptions(
+        blunder_threshold=settings.blunder_threshold,
+        exclude_blunders=settings.exclude_blunders,
+        precision=True,
+        points_precision=settings.points_out is not None,
+        threads=settings.threads or os.cpu_count() or 1,
+    )
+    if settings.snooping_level is not None:
+        options = dataclasses.replace(options, snooping_level=settings.snooping_level)
+    return options
+
+
 def run(settings: Settings, callback=None) -> BundleRun:
     """Adjust the block of ``settings`` in one integrated bundle; BUNDLE.json written to
     setting 'output' and, with setting 'eo', the adjusted EO as an EO CSV (with its σ), with
     setting 'points_out' the adjusted points (with their σ and rays).
     ``callback(iteration, cost)`` after each accepted LM step (a progress display)."""
-    from dgeo_graph.estimate.bundle.integrated import BundleOptions, adjust_bundle
+    from dgeo_graph.estimate.bundle.integrated import adjust_bundle
     from dgeo_graph.estimate.quality import bundle_quality, quality_json
     from dgeo_graph.io import bundle_results
     from dgeo_graph.io.results import write_json_atomic
@@ -219,19 +238,7 @@ def run(settings: Settings, callback=None) -> BundleRun:
     problem = bundle_problem(block, colmap, start)
     extras = gnss_ins_parameters(block, problem)
     problem = dataclasses.replace(problem, gnss_bias=extras.bias, latency=extras.latency)
-    if settings.blunder_threshold is not None and not settings.blunder_threshold > 0:
-        raise InputError(f"setting 'blunder_threshold': must be > 0, got {settings.blunder_threshold:g}", key="blunder_threshold")
-    threads = settings.threads or os.cpu_count() or 1
-    options = BundleOptions(
-        blunder_threshold=settings.blunder_threshold,
-        exclude_blunders=settings.exclude_blunders,
-        precision=True,
-        points_precision=settings.points_out is not None,
-        threads=threads,
-    )
-    if settings.snooping_level is not None:
-        options = dataclasses.replace(options, snooping_level=settings.snooping_level)
-    adjustment = adjust_bundle(problem, options, callback=callback)
+    adjustment = adjust_bundle(problem, bundle_options(settings), callback=callback)
     eo = adjusted_eo(block, adjustment)
     warnings = tuple(block.warnings) + bundle_start_warnings(settings, block.convention) + tuple(adjustment.warnings)
     cp_warning = getattr(adjustment.check_points, "warning", None)
