@@ -591,8 +591,8 @@ def test_unique_texts_are_numpys_unique_of_the_texts(ids, as_object):
 
 
 def test_unique_texts_of_values_that_are_not_all_text_go_numpys_way():
-    values = np.array([3, "P1", 3, 2.5, "P1"], dtype=object)
-    names, inverse = fastcsv.unique_texts(values)
-    want_names, want_inverse = np.unique(values.astype(str), return_inverse=True)
-    np.testing.assert_array_equal(names, want_names)
-    np.testing.assert_array_equal(inverse, want_inverse.ravel())
+    for values in (np.array([3, "P1", 3, 2.5, "P1"], dtype=object), np.array(["P1", None, "P0", None], dtype=object), np.arange(5)):
+        names, inverse = fastcsv.unique_texts(values)
+        want_names, want_inverse = np.unique(values.astype(str), return_inverse=True)
+        np.testing.assert_array_equal(names, want_names)
+        np.testing.assert_array_equal(inverse, want_inverse.ravel())

@@ -145,13 +145,15 @@ def unique_texts(values) -> tuple:
     return_inverse=True)``, the same arrays, by a hash of the texts (pyarrow's dictionary
     encoding) and a sort of the distinct ones only. Written for speed: 1 916 701 point ids of
     582 941 points in 0.39 s against numpy's 1.31 s (its sort of every cell). Values that are
-    not all text go numpy's way."""
+    not all text (numbers, None) go numpy's way."""
     arr = np.asarray(values)
     encoded = None
     if pa is not None:
         try:
             encoded = pc.dictionary_encode(pa.array(arr.ravel(), type=pa.string()))
         except (pa.ArrowInvalid, pa.ArrowTypeError):
+            encoded = None
+        if encoded is not None and encoded.null_count:  # a None among them: numpy's text of it
             encoded = None
     if encoded is None:
         names, inverse = np.unique(arr.astype(str), return_inverse=True)
