@@ -110,19 +110,14 @@ def _list(value, level: int, out: list) -> None:
     out.append("\n" + _INDENT * level + "]")
 
 
-def _float_lists(values: list) -> tuple | None:
-    """(n, the float.__repr__ of every item, row by row) of a column of lists of n >= 1
-    floats each (BUNDLE.json's photos: centres, angles, sigmas); None for any other column."""
+def _float_rows(values: list) -> list | None:
+    """The items, row after row, of a column of lists of n >= 1 floats each (one n for the
+    column: BUNDLE.json's photos' centres, angles, sigmas); None for any other column."""
     n = len(values[0])
     if not n or not all(len(v) == n for v in values):
         return None
     flat = list(itertools.chain.from_iterable(values))
-    if set(map(type, flat)) != {float}:
-        return None
-    texts = list(map(float.__repr__, flat))
-    if not _NON_FINITE.isdisjoint(texts):
-        texts = ["null" if t in _NON_FINITE else t for t in texts]
-    return n, texts
+    return flat if set(map(type, flat)) == {float} else None
 
 
 def _column(values: list, level: int) -> list | None:
@@ -130,10 +125,10 @@ def _column(values: list, level: int) -> list | None:
     ``level``; None if it holds anything else."""
     types = set(map(type, values))
     if types == {list}:
-        found = _float_lists(values)
-        if found is None:
+        flat = _float_rows(values)
+        if flat is None:
             return None
-        n, texts = found
+        n, texts = len(values[0]), _column(flat, level + 1)
         inner, close = "\n" + _INDENT * (level + 1), "\n" + _INDENT * level + "]"
         sep = "," + inner
         return ["[" + inner + sep.join(texts[k : k + n]) + close for k in range(0, len(texts), n)]
@@ -190,8 +185,8 @@ def plain_records(rows) -> list | None:
         values = [r[key] for r in rows]
         types = set(map(type, values))
         if types == {list}:
-            flat = list(itertools.chain.from_iterable(values))
-            if set(map(type, flat)) != {float} or not all(map(math.isfinite, flat)):
+            flat = _float_rows(values)
+            if flat is None or not all(map(math.isfinite, flat)):
                 return None
             lists.append(key)
             continue
