@@ -596,3 +596,42 @@ def test_unique_texts_of_values_that_are_not_all_text_go_numpys_way():
         want_names, want_inverse = np.unique(values.astype(str), return_inverse=True)
         np.testing.assert_array_equal(names, want_names)
         np.testing.assert_array_equal(inverse, want_inverse.ravel())
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(IDS, min_size=1, max_size=40, unique=True), st.lists(st.integers(0, 10**6), max_size=60), st.randoms(use_true_random=False))
+def test_sorted_codes_are_numpys_unique_of_the_coded_texts(distinct, extra, rnd):
+    """fastcsv.sorted_codes (a reader's distinct texts and codes; a sort of the distinct ones
+    only) gives numpy's sorted names and inverse of the texts the codes make."""
+    codes = list(range(len(distinct))) + [e % len(distinct) for e in extra]  # every distinct text used, as a reader's are
+    rnd.shuffle(codes)
+    codes = np.array(codes, dtype=np.int32)
+    names, inverse = fastcsv.sorted_codes(np.array(distinct, dtype=object), codes)
+    want_names, want_inverse = np.unique(np.array(distinct, dtype=str)[codes], return_inverse=True)
+    np.testing.assert_array_equal(names, want_names)
+    np.testing.assert_array_equal(inverse, want_inverse.ravel())
+    assert names.dtype.kind == "U" and inverse.dtype == np.intp
+
+
+@pytest.mark.parametrize("blank", ["", " "], ids=["pyarrow's codes", "the exact reader's codes"])
+def test_observation_records_index_their_ids_as_numpy_does(tmp_path, blank):
+    """read_observations keeps its codes of the ids; image_index and point_index give numpy's
+    unique of the ids from them, and from the ids themselves once a replace gave the records
+    other arrays (the codes no longer theirs)."""
+    import dataclasses
+
+    from dgeo_graph.io.observations import read_observations
+
+    images, points = ["IMG_10", "IMG_2", "é1", "IMG_10", "10", "IMG_2", "é1"], ["P7", "P10", "Ä", "P10", "7", "😀", "P7"]
+    lines = ["image_id,point_id,x,y"] + [f"{blank}{i},{p}{blank},{k}.5,{2 * k}.25" for k, (i, p) in enumerate(zip(images, points))]
+    obs = read_observations(write(tmp_path, lines, "observations.csv"))
+    assert obs.codes is not None
+    for got, ids in ((obs.image_index(), images), (obs.point_index(), points)):
+        want = np.unique(np.array(ids, dtype=str), return_inverse=True)
+        np.testing.assert_array_equal(got[0], want[0])
+        np.testing.assert_array_equal(got[1], want[1].ravel())
+    other = dataclasses.replace(obs, image_ids=obs.image_ids[::-1].copy(), point_ids=obs.point_ids[::-1].copy())
+    for got, ids in ((other.image_index(), images[::-1]), (other.point_index(), points[::-1])):
+        want = np.unique(np.array(ids, dtype=str), return_inverse=True)
+        np.testing.assert_array_equal(got[0], want[0])
+        np.testing.assert_array_equal(got[1], want[1].ravel())

@@ -18,7 +18,6 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from dgeo_graph.errors import DataError, InputError
-from dgeo_graph.io.fastcsv import unique_texts
 from dgeo_graph.project import inputs
 from dgeo_graph.project.block import Block, check_outputs, crs_positions, provenance, provenance_json, read_block
 from dgeo_graph.project.calibration import bundle_start_warnings
@@ -54,7 +53,7 @@ class BundleRun:
 def _points_of(block: Block) -> tuple:
     """(point_ids, obs_point, role, object, cov) of every observed point (sorted ids)."""
     obs = block.observations
-    ids, obs_point = unique_texts(obs.point_ids)
+    ids, obs_point = obs.point_index()
     p = len(ids)
     role = np.full(p, "tie", dtype=object)
     xyz = np.full((p, 3), np.nan)

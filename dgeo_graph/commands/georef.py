@@ -13,7 +13,6 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from dgeo_graph.errors import InputError
-from dgeo_graph.io.fastcsv import unique_texts
 from dgeo_graph.project import inputs
 from dgeo_graph.project.block import Block, check_outputs, crs_positions, provenance, provenance_json
 from dgeo_graph.project.calibration import check_calibration, georef_calibration, plausibility_warnings, self_calibrated_camera_warnings
@@ -75,7 +74,7 @@ def run(settings: Settings) -> GeorefRun:
     eo = ins_exterior_orientation(block.ins, block.frame, block.convention, cal.misalignment, cal.lever_arm, block.mounting)
     eo, gnss_ins, gnss_ins_lines = apply_gnss_ins(settings, block, cal, eo)  # the bundle's time offset (and GNSS bias)
     obs = block.observations
-    names, pidx = unique_texts(obs.point_ids)
+    names, pidx = obs.point_index()
     sigma = obs.sigma if obs.sigma is not None else np.full((len(obs), 2), float(settings.image_sigma))
     rot, trans = eo.cam_from_world()
     inter = intersect(block.obs_image, pidx.ravel(), obs.pixels, rot, trans, block.camera, sigma_px=sigma, point_ids=names.astype(object))

@@ -143,9 +143,9 @@ def text_codes(column) -> tuple | None:
 def unique_texts(values) -> tuple:
     """(names (U,) str, inverse (N,) intp): ``np.unique(np.asarray(values).astype(str),
     return_inverse=True)``, the same arrays, by a hash of the texts (pyarrow's dictionary
-    encoding) and a sort of the distinct ones only. Written for speed: 1 916 701 point ids of
-    582 941 points in 0.39 s against numpy's 1.31 s (its sort of every cell). Values that are
-    not all text (numbers, None) go numpy's way."""
+    encoding) and a sort of the distinct ones only (:func:`sorted_codes`). Written for speed:
+    1 916 701 point ids of 582 941 points in 0.39 s against numpy's 1.31 s (its sort of every
+    cell). Values that are not all text (numbers, None) go numpy's way."""
     arr = np.asarray(values)
     encoded = None
     if pa is not None:
@@ -158,11 +158,18 @@ def unique_texts(values) -> tuple:
     if encoded is None:
         names, inverse = np.unique(arr.astype(str), return_inverse=True)
         return names, inverse.ravel()
-    distinct = np.array(encoded.dictionary.to_pylist(), dtype=str)
+    return sorted_codes(encoded.dictionary.to_pylist(), encoded.indices.to_numpy(zero_copy_only=False))
+
+
+def sorted_codes(distinct, codes) -> tuple:
+    """(names (U,) str, inverse (N,) intp) of the texts ``distinct[codes]`` whose distinct
+    values are ``distinct`` (each text once, any order; ``codes`` (N,) ints into them): the
+    arrays of :func:`unique_texts` of those texts, by a sort of the distinct ones only."""
+    distinct = np.asarray(distinct, dtype=str)
     order = np.argsort(distinct, kind="stable")
     rank = np.empty(len(order), dtype=np.intp)
     rank[order] = np.arange(len(order))
-    return distinct[order], rank[encoded.indices.to_numpy(zero_copy_only=False)]
+    return distinct[order], rank[np.asarray(codes, dtype=np.intp)]
 
 
 def _read(

@@ -25,7 +25,7 @@ the line and the column.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -64,9 +64,33 @@ class ObservationRecords:
     lines: np.ndarray | None = None
     source: str = "<memory>"
     sources: np.ndarray | None = None
+    #: the reader's ``{"image": (ids, codes, distinct), "point": ...}``: ``ids`` the very array
+    #: of ``image_ids`` (``point_ids``) that ``distinct[codes]`` made; :meth:`image_index` and
+    #: :meth:`point_index` use it while that array is still the record's (not after a replace)
+    codes: dict | None = field(default=None, repr=False, compare=False)
+    _index: dict = field(default_factory=dict, init=False, repr=False, compare=False)
 
     def __len__(self) -> int:
         return len(self.image_ids)
+
+    def image_index(self) -> tuple:
+        """(names (U,) str sorted, inverse (N,) intp): ``np.unique`` of the image ids as text,
+        with ``return_inverse``."""
+        return self._sorted(self.image_ids, "image")
+
+    def point_index(self) -> tuple:
+        """(names (U,) str sorted, inverse (N,) intp): ``np.unique`` of the point ids as text,
+        with ``return_inverse`` (kept after the first call: the problem's obs_point)."""
+        kept = self._index.get("point")
+        if kept is None or kept[0] is not self.point_ids:
+            kept = self._index["point"] = (self.point_ids, *self._sorted(self.point_ids, "point"))
+        return kept[1], kept[2]
+
+    def _sorted(self, ids, which: str) -> tuple:
+        made = None if self.codes is None else self.codes.get(which)
+        if made is not None and made[0] is ids:  # the reader's codes: a sort of the distinct texts only
+            return fastcsv.sorted_codes(made[2], made[1])
+        return fastcsv.unique_texts(ids)
 
     def where(self, k: int) -> str:
         """``file: line n`` of observation ``k`` (for messages)."""
@@ -216,7 +240,6 @@ def read_observations(path, camera=None) -> ObservationRecords:
     lines = table.lines
     images, points = image_names[image_codes], point_names[point_codes]
     repeat = _first_repeat(image_codes, point_codes, len(point_names))
-    del image_codes, point_codes
     if repeat is not None:
         k, first = repeat
         raise InputError(
@@ -232,7 +255,10 @@ def read_observations(path, camera=None) -> ObservationRecords:
                 f"{table.path}: line {lines[k]}: pixel ({pixels[k, 0]:g}, {pixels[k, 1]:g}) lies outside the "
                 f"{camera.width:g} x {camera.height:g} image (COLMAP pixels: 0 <= x < width, 0 <= y < height)"
             )
-    return ObservationRecords(images, points, pixels, sigma, lines, table.path)
+    small = np.int32 if max(len(image_names), len(point_names)) < 2**31 else np.int64  # 4 bytes a row each, kept with the records
+    codes = {"image": (images, image_codes.astype(small), image_names), "point": (points, point_codes.astype(small), point_names)}
+    del image_codes, point_codes
+    return ObservationRecords(images, points, pixels, sigma, lines, table.path, codes=codes)
 
 
 def read_points(path, position_crs: PositionCRS) -> PointRecords:

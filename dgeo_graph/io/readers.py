@@ -56,7 +56,7 @@ def read_observation_files(paths, fmt: str | None = None, camera=None, image_sig
     paths = as_paths(paths)
     formats = [detect("observations", p, fmt) for p in paths]
     parts = [(p, _one_observation_file(p, f, camera)) for p, f in zip(paths, formats)]
-    if len(parts) == 1 and camera is None:
+    if len(parts) == 1 and (camera is None or formats == ["csv"]):  # (the CSV reader checked the pixels against the camera)
         return parts[0][1]
     n = [len(o) for _, o in parts]
     sigma = None

@@ -135,7 +135,8 @@ def _overridden(key: str, value, unit: str, source, columns: str) -> str:
 
 def _photo_index(ins, obs) -> np.ndarray:
     where = {str(pid): k for k, pid in enumerate(ins.ids)}
-    index = np.fromiter(map(where.get, map(str, obs.image_ids), itertools.repeat(-1)), dtype=int, count=len(obs))
+    names, inverse = obs.image_index()  # a look-up per image, not per observation
+    index = np.fromiter(map(where.get, names.tolist(), itertools.repeat(-1)), dtype=int, count=len(names))[inverse]
     unknown = np.flatnonzero(index < 0)
     if unknown.size:
         k = int(unknown[0])
@@ -199,7 +200,7 @@ def read_block(settings: Settings) -> Block:
     points, points_heights, warnings = None, None, checks.travel_warnings(ins) + overridden
     if settings.points is not None:
         points, points_heights, more = read_block_points(settings, ins.position_crs)
-        points, unseen = object_points(points, tangent, set(map(str, obs.point_ids)))
+        points, unseen = object_points(points, tangent, set(obs.point_index()[0].tolist()))
         warnings += more + unseen
     return Block(
         settings,

@@ -70,7 +70,7 @@ def read_colmap_block(settings: Settings) -> tuple:
     points = points_heights = None
     if settings.points is not None:
         points, points_heights, more = read_block_points(settings, matched_ins.position_crs)
-        points, unseen = object_points(points, tangent, set(map(str, obs.point_ids)))
+        points, unseen = object_points(points, tangent, set(obs.point_index()[0].tolist()))
         warnings += more + unseen
     lever = np.zeros(3) if settings.lever_arm is None else np.asarray(settings.lever_arm, float)
     body_from_object = np.swapaxes(

@@ -213,7 +213,8 @@ def height_mixup_reason(block, misalignment, lever_arm) -> str | None:
     rot, trans = eo.cam_from_world()
     known = {str(p): k for k, p in enumerate(pts.ids)}
     with_ins = np.all(np.isfinite(rot), axis=(1, 2)) & np.all(np.isfinite(trans), axis=1)
-    sel = np.isin(obs.point_ids.astype(str), np.array(list(known), dtype=str)) & with_ins[block.obs_image]
+    observed, inverse = obs.point_index()
+    sel = np.isin(observed, np.array(list(known), dtype=str))[inverse] & with_ins[block.obs_image]  # per point, not per observation
     if not sel.any():
         return None
     names, pidx = np.unique(obs.point_ids[sel].astype(str), return_inverse=True)
