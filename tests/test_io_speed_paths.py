@@ -635,3 +635,17 @@ def test_observation_records_index_their_ids_as_numpy_does(tmp_path, blank):
         want = np.unique(np.array(ids, dtype=str), return_inverse=True)
         np.testing.assert_array_equal(got[0], want[0])
         np.testing.assert_array_equal(got[1], want[1].ravel())
+
+
+def test_the_kept_point_index_cannot_be_changed_by_a_caller(tmp_path):
+    """point_index is kept and shared (the problem's obs_point): its arrays are read-only, so a
+    caller's in-place change fails instead of changing what the next caller gets."""
+    from dgeo_graph.io.observations import read_observations
+
+    obs = read_observations(write(tmp_path, ["image_id,point_id,x,y", "1,P2,1.5,2.5", "1,P1,3.5,4.5", "2,P2,5.5,6.5"], "observations.csv"))
+    names, inverse = obs.point_index()
+    with pytest.raises(ValueError):
+        inverse[0] = 1
+    with pytest.raises(ValueError):
+        names[0] = "Q"
+    assert obs.point_index()[1].tolist() == [1, 0, 1] and obs.point_index()[0] is names

@@ -83,7 +83,9 @@ class ObservationRecords:
         with ``return_inverse`` (kept after the first call: the problem's obs_point)."""
         kept = self._index.get("point")
         if kept is None or kept[0] is not self.point_ids:
-            kept = self._index["point"] = (self.point_ids, *self._sorted(self.point_ids, "point"))
+            names, inverse = self._sorted(self.point_ids, "point")
+            names.flags.writeable = inverse.flags.writeable = False  # shared by every caller: none may change them
+            kept = self._index["point"] = (self.point_ids, names, inverse)
         return kept[1], kept[2]
 
     def _sorted(self, ids, which: str) -> tuple:
