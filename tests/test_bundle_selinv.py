@@ -277,3 +277,37 @@ def test_the_factors_blocks_hold_its_entries_whatever_its_columns_pattern(ragged
     for k, key in enumerate(selected._keys):
         j, i = divmod(int(key), nb)
         np.testing.assert_array_equal(selected._lb[k], dense[i * b : (i + 1) * b, j * b : (j + 1) * b])
+
+
+def test_the_factors_blocks_are_read_with_little_memory_beside_it():
+    """SelectedInverse._blocks_of holds its per-entry arrays as int32 (only the block keys are
+    int64): numpy's traced peak while it reads a factor of a 20 × 20 grid of 6 × 6 blocks stays
+    under 30 bytes per entry of L beside the blocks it keeps (int64 throughout: 44.5 here). The
+    blocks are those of the dense L."""
+    import tracemalloc
+
+    b, side = 6, 20
+    nb = side * side
+    rng = np.random.default_rng(3)
+    rows, cols = [], []
+    for i in range(nb):
+        for j in range(nb):
+            (yi, xi), (yj, xj) = divmod(i, side), divmod(j, side)
+            if abs(yi - yj) <= 1 and abs(xi - xj) <= 1:
+                rows.append(i), cols.append(j)
+    graph = scipy.sparse.csc_matrix((np.ones(len(rows)), (rows, cols)), shape=(nb, nb))
+    a = scipy.sparse.kron(graph, np.ones((b, b))).tocsc()
+    a.data = rng.normal(size=a.nnz) * 0.1
+    a = (a + a.T + 40 * scipy.sparse.identity(nb * b)).tocsc()  # symmetric, diagonally dominant
+    selected = SelectedInverse(a, b)
+    lower = scipy.sparse.csc_matrix(selected._factor.L())
+    tracemalloc.start()
+    selected._blocks_of(lower)
+    held, peak = tracemalloc.get_traced_memory()
+    tracemalloc.stop()
+    kept = selected._lb.nbytes + selected._keys.nbytes + selected._rows.nbytes + selected._ptr.nbytes
+    assert (peak - kept) / lower.nnz < 30  # 16.5 now
+    dense = lower.toarray()
+    for k in range(0, len(selected._keys), 97):
+        j, i = divmod(int(selected._keys[k]), nb)
+        np.testing.assert_array_equal(selected._lb[k], dense[i * b : (i + 1) * b, j * b : (j + 1) * b])

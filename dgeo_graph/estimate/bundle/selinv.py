@@ -125,19 +125,22 @@ class SelectedInverse:
 
         The block rows of block column J are those of its last scalar column: a column's rows
         below its parent are in the parent's (elimination tree), and within the dense diagonal
-        block the parent of a column is the next one."""
+        block the parent of a column is the next one. The arrays as long as L's entries are
+        int32 (a row, a column, a slot: fewer than 2**31 entries of a factor that fits in
+        memory); only the keys (J·nb + block row) are int64. At 12 797 photos (L 25 M
+        entries) int64 throughout touched 1.2 GB of fresh memory and took 1.36 s."""
         b, nb = self.b, self.nb
-        indptr, indices = lower.indptr.astype(np.int64), lower.indices.astype(np.int64)
+        indptr, indices = lower.indptr.astype(np.int64), lower.indices.astype(np.int32, copy=False)
         last = np.arange(nb) * b + b - 1
         counts = indptr[last + 1] - indptr[last]
         at = np.repeat(indptr[last] - np.cumsum(np.r_[0, counts[:-1]]), counts) + np.arange(counts.sum())
         column = np.repeat(np.arange(nb), counts)
-        block_row = indices[at] // b
+        block_row = indices[at].astype(np.int64) // b
         new = np.r_[True, (np.diff(block_row) != 0) | (np.diff(column) != 0)]
         keys = column[new] * nb + block_row[new]
         per_column = np.diff(indptr)
-        cols = np.repeat(np.arange(lower.shape[1]), per_column)
-        block_row = indices // b
+        cols = np.repeat(np.arange(lower.shape[1], dtype=np.int32), per_column)
+        block_row = indices // np.int32(b)
         self._ptr = np.searchsorted(keys // nb, np.arange(nb + 1))
         # a scalar column of block J holds J's block rows from J on, as a rule all of them: its
         # entry's slot is then J's first one plus the block rows before it in the column (checked;
@@ -145,17 +148,24 @@ class SelectedInverse:
         change = np.ones(len(indices), bool)
         np.not_equal(block_row[1:], block_row[:-1], out=change[1:])
         change[indptr[:-1][per_column > 0]] = True
-        slot = np.cumsum(change)
+        slot = np.cumsum(change, dtype=np.int32)
         slot -= np.repeat(slot[np.minimum(indptr[:-1], max(len(slot) - 1, 0))], per_column)
-        slot += self._ptr[cols // b]
-        if slot.size and (slot.max() >= len(keys) or not np.array_equal(keys[slot], (cols // b) * nb + block_row)):
-            slot = np.searchsorted(keys, (cols // b) * nb + block_row)
+        block_col = cols // np.int32(b)
+        slot += self._ptr.astype(np.int32)[block_col]
+        if slot.size and (
+            slot.max() >= len(keys)
+            or not (np.array_equal((keys // nb).astype(np.int32)[slot], block_col) and np.array_equal((keys % nb).astype(np.int32)[slot], block_row))
+        ):
+            slot = np.searchsorted(keys, block_col.astype(np.int64) * nb + block_row).astype(np.int32)
+        del block_col, block_row, change
         self._keys = keys
         self._lb = np.zeros((len(keys), b, b))
-        slot *= b
-        slot += indices % b
-        slot *= b
-        slot += cols % b
+        if len(keys) * b * b >= 2**31:  # the flat index of a block entry needs int64 (a 17 GB factor)
+            slot = slot.astype(np.int64)
+        slot *= np.int32(b)
+        slot += indices % np.int32(b)
+        slot *= np.int32(b)
+        slot += cols % np.int32(b)
         self._lb.reshape(-1)[slot] = lower.data  # (slot, row in block, column in block), flat: 6× faster than three index arrays
         self._rows = keys % nb
 
