@@ -217,7 +217,8 @@ def height_mixup_reason(block, misalignment, lever_arm) -> str | None:
     sel = np.isin(observed, np.array(list(known), dtype=str))[inverse] & with_ins[block.obs_image]  # per point, not per observation
     if not sel.any():
         return None
-    names, pidx = np.unique(obs.point_ids[sel].astype(str), return_inverse=True)
+    used = np.unique(inverse[sel])  # the selected points, in the sorted order of their ids
+    names, pidx = observed[used], np.searchsorted(used, inverse[sel])
     sigma = obs.sigma[sel] if obs.sigma is not None else 1.0
     inter = intersect(block.obs_image[sel], pidx.ravel(), obs.pixels[sel], rot, trans, block.camera, sigma_px=sigma, point_ids=names.astype(object))
     if len(inter) < MIXUP_MIN_POINTS:

@@ -138,10 +138,11 @@ class SelectedInverse:
         block_row = indices[at].astype(np.int64) // b
         new = np.r_[True, (np.diff(block_row) != 0) | (np.diff(column) != 0)]
         keys = column[new] * nb + block_row[new]
+        key_column, key_row = column[new], block_row[new]  # each key's block column and row
         per_column = np.diff(indptr)
         cols = np.repeat(np.arange(lower.shape[1], dtype=np.int32), per_column)
         block_row = indices // np.int32(b)
-        self._ptr = np.searchsorted(keys // nb, np.arange(nb + 1))
+        self._ptr = np.searchsorted(key_column, np.arange(nb + 1))
         # a scalar column of block J holds J's block rows from J on, as a rule all of them: its
         # entry's slot is then J's first one plus the block rows before it in the column (checked;
         # else searched: 3× the time)
@@ -154,7 +155,7 @@ class SelectedInverse:
         slot += self._ptr.astype(np.int32)[block_col]
         if slot.size and (
             slot.max() >= len(keys)
-            or not (np.array_equal((keys // nb).astype(np.int32)[slot], block_col) and np.array_equal((keys % nb).astype(np.int32)[slot], block_row))
+            or not (np.array_equal(key_column.astype(np.int32)[slot], block_col) and np.array_equal(key_row.astype(np.int32)[slot], block_row))
         ):
             slot = np.searchsorted(keys, block_col.astype(np.int64) * nb + block_row).astype(np.int32)
         del block_col, block_row, change
@@ -167,7 +168,7 @@ class SelectedInverse:
         slot *= np.int32(b)
         slot += cols % np.int32(b)
         self._lb.reshape(-1)[slot] = lower.data  # (slot, row in block, column in block), flat: 6× faster than three index arrays
-        self._rows = keys % nb
+        self._rows = key_row
 
     def _supernodes(self) -> np.ndarray:
         """Starts (S + 1,) of the block supernodes: runs of block columns J, J + 1, … where each
